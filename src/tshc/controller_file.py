@@ -1,0 +1,452 @@
+"""The controller file ``tshc-controller/1`` (SPEC 8): write, read, rebuild and verify.
+
+A controller file is one self-contained JSON document: model, VVC, features, network and theta, and every
+task with the result a float64 re-simulation gives (SPEC 2). ``verify`` re-simulates and lists every claim
+that does not hold, so a file is a certificate that anyone can check.
+
+Non-finite numbers (a crash on a non-finite state, SPEC 2 step 7) are written as Python's json does
+(``NaN``, ``Infinity``); they round-trip through ``read_controller``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from numbers import Integral, Real
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tshc.constraints import VVC, VVC_KINDS
+from tshc.features import FEATURES, Features
+from tshc.models.bicycle import BicycleParams
+from tshc.networks import MLP
+from tshc.problem import MODELS, Problem
+from tshc.rewards import bicycle_goal_flag
+from tshc.tasks import TOLERANCE_KEYS, Task
+
+FORMAT = "tshc-controller/1"
+#: Relative tolerance of ``verify`` on path length and final state (SPEC 9: about 1e-9 relative);
+#: the error allowed is ``RTOL * max(1, |re-simulated value|)``.
+RTOL = 1e-9
+
+TOP_KEYS = ("format", "tshc_version", "model", "vvc", "features", "network", "tasks", "goal_tuples",
+            "training", "docs")
+NETWORK_KINDS = ("mlp",)  # SPEC 8 also names lstm and gru; not implemented yet
+ACTIVATIONS = ("tanh",)
+TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
+RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
+
+
+# --------------------------------------------------------------------------------------------- validation
+def _is_num(v: Any) -> bool:
+    return isinstance(v, Real) and not isinstance(v, bool)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, Integral) and not isinstance(v, bool)
+
+
+def _obj(v: Any, where: str) -> dict:
+    if not isinstance(v, dict):
+        raise ValueError(f"{where}: must be a JSON object, got {type(v).__name__}")
+    return v
+
+
+def _keys(d: dict, where: str, allowed: Sequence[str], required: Sequence[str] = ()) -> None:
+    unknown = sorted(k for k in d if k not in allowed)
+    if unknown:
+        raise ValueError(f"{where}: unknown field(s) {unknown}; allowed: {list(allowed)}")
+    missing = [k for k in required if k not in d]
+    if missing:
+        raise ValueError(f"{where}: missing field(s) {missing}")
+
+
+def _number(v: Any, where: str, finite: bool = True) -> float:
+    if not _is_num(v) or (finite and not math.isfinite(v)):
+        raise ValueError(f"{where}: {v!r} must be a {'finite ' if finite else ''}number")
+    return float(v)
+
+
+def _numbers(v: Any, where: str, n: int | None = None, finite: bool = True) -> list[float]:
+    if not isinstance(v, list):
+        raise ValueError(f"{where}: must be a list of numbers, got {type(v).__name__}")
+    if n is not None and len(v) != n:
+        raise ValueError(f"{where}: needs {n} numbers, got {len(v)}")
+    return [_number(x, f"{where}[{i}]", finite) for i, x in enumerate(v)]
+
+
+def _integer(v: Any, where: str, lo: int, hi: int | None = None) -> int:
+    if not _is_int(v) or v < lo or (hi is not None and v > hi):
+        rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ValueError(f"{where}: {v!r} must be an integer {rng}")
+    return int(v)
+
+
+def _model(doc: dict) -> BicycleParams:
+    m = _obj(doc["model"], "model")
+    _keys(m, "model", ("name", "params"), ("name", "params"))
+    name = m["name"]
+    if name not in MODELS:
+        raise ValueError(f"model.name: {name!r} is not supported by this version of tshc "
+                         f"(supported: {', '.join(MODELS)})")
+    p = _obj(m["params"], "model.params")
+    known = [f for f in BicycleParams.__dataclass_fields__]
+    _keys(p, "model.params", known, known)
+    return BicycleParams.from_dict({k: _number(v, f"model.params.{k}") for k, v in p.items()})
+
+
+def _vvc(doc: dict) -> VVC:
+    v = _obj(doc["vvc"], "vvc")
+    _keys(v, "vvc", ("kind", "margin", "radius"), ("kind",))
+    kind = v["kind"]
+    if kind not in VVC_KINDS:
+        raise ValueError(f"vvc.kind: {kind!r} is not one of {', '.join(VVC_KINDS)}")
+    need = {"constant_margin": "margin", "spatial": "radius"}.get(kind)
+    if need is not None and need not in v:
+        raise ValueError(f"vvc.{need}: required for vvc.kind {kind!r}")
+    kw = {k: _number(v[k], f"vvc.{k}") for k in ("margin", "radius") if k in v}
+    return VVC(kind=kind, **kw)
+
+
+def _features(doc: dict) -> Features:
+    f = _obj(doc["features"], "features")
+    _keys(f, "features", ("name", "scale"), ("name", "scale"))
+    if f["name"] not in FEATURES:
+        raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(FEATURES)}")
+    return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale")))
+
+
+def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
+    n = _obj(doc["network"], "network")
+    _keys(n, "network", ("kind", "layers", "activation", "params", "theta"), ("kind", "layers", "activation",
+                                                                              "theta"))
+    if n["kind"] not in NETWORK_KINDS:
+        raise ValueError(f"network.kind: {n['kind']!r} is not supported by this version of tshc "
+                         f"(supported: {', '.join(NETWORK_KINDS)})")
+    if n["activation"] not in ACTIVATIONS:
+        raise ValueError(f"network.activation: {n['activation']!r} is not one of {', '.join(ACTIVATIONS)}")
+    layers = n["layers"]
+    if not (isinstance(layers, list) and len(layers) >= 2 and all(_is_int(k) and k >= 1 for k in layers)):
+        raise ValueError(f"network.layers: {layers!r} must be a list of >= 2 integers, each >= 1")
+    net = MLP(tuple(layers))
+    if net.n_in != features.n_inputs:
+        raise ValueError(f"network.layers: the first layer must have {features.n_inputs} inputs for features "
+                         f"{features.name}, got {net.n_in}")
+    if net.n_out != 2:  # kinematic_bicycle, the only model so far: speed and steering
+        raise ValueError(f"network.layers: kinematic_bicycle needs 2 outputs (speed, steering), "
+                         f"got {net.n_out}")
+    theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
+    if theta.size != net.n_params:
+        raise ValueError(f"network.theta: network {layers} needs {net.n_params} parameters, got {theta.size}")
+    if "params" in n:
+        p = _obj(n["params"], "network.params")
+        names = [f"{c}{k}" for k in range(len(layers) - 1) for c in "Wb"]
+        _keys(p, "network.params", names, names)
+        for k, (W, b) in enumerate(net.unflatten(theta)):
+            for name, ref in ((f"W{k}", W), (f"b{k}", b)):
+                try:
+                    arr = np.array(p[name], dtype=np.float64)
+                except (TypeError, ValueError) as e:
+                    raise ValueError(f"network.params.{name}: not a numeric array ({e})") from None
+                if arr.shape != ref.shape:
+                    raise ValueError(f"network.params.{name}: shape {list(arr.shape)} should be "
+                                     f"{list(ref.shape)} for layers {layers}")
+                if not np.array_equal(arr.view(np.uint64), ref.view(np.uint64)):
+                    raise ValueError(f"network.params.{name}: disagrees with network.theta (theta is "
+                                     "authoritative; remove params or rewrite them from theta)")
+    return net, theta
+
+
+def _result(r: Any, where: str) -> None:
+    r = _obj(r, where)
+    _keys(r, where, RESULT_KEYS, RESULT_KEYS)
+    if not isinstance(r["solved"], bool):
+        raise ValueError(f"{where}.solved: {r['solved']!r} must be true or false")
+    _integer(r["steps"], f"{where}.steps", 0)
+    _number(r["path_length"], f"{where}.path_length", finite=False)
+    _numbers(r["final_state"], f"{where}.final_state", 4, finite=False)
+
+
+def _task(t: Any, k: int, model_name: str) -> Task:
+    w = f"tasks[{k}]"
+    t = _obj(t, w)
+    _keys(t, w, TASK_KEYS, ("start", "goal", "tolerance", "t_max"))
+    start = _numbers(t["start"], f"{w}.start", 4)
+    goal = _numbers(t["goal"], f"{w}.goal", 4)
+    tol = _obj(t["tolerance"], f"{w}.tolerance")
+    allowed = TOLERANCE_KEYS[model_name]
+    _keys(tol, f"{w}.tolerance", allowed, allowed)
+    tol = {key: _number(val, f"{w}.tolerance.{key}") for key, val in tol.items()}
+    for key, val in tol.items():
+        if val < 0:
+            raise ValueError(f"{w}.tolerance.{key}: {val} must be >= 0")
+    t_max = _integer(t["t_max"], f"{w}.t_max", 1, 10_000_000)
+    t_goal = _integer(t.get("t_goal", 1), f"{w}.t_goal", 1, t_max)
+    obstacles = t.get("obstacles", [])
+    if obstacles != []:
+        raise ValueError(f"{w}.obstacles: obstacles are not supported yet; the list must be empty")
+    ws = t.get("workspace")
+    if ws is not None:
+        ws = _numbers(ws, f"{w}.workspace", 4, finite=False)
+    if "result" in t:
+        _result(t["result"], f"{w}.result")
+    try:
+        return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
+    except ValueError as e:
+        raise ValueError(f"{w}: {e}") from None
+
+
+def _goal_tuples(v: Any, n_tasks: int) -> None:
+    if not isinstance(v, list):
+        raise ValueError(f"goal_tuples: must be a list, got {type(v).__name__}")
+    for i, g in enumerate(v):
+        w = f"goal_tuples[{i}]"
+        g = _obj(g, w)
+        _keys(g, w, ("task", "intended", "reached"), ("intended", "reached"))
+        if "task" in g:
+            _integer(g["task"], f"{w}.task", 0, n_tasks - 1)
+        _numbers(g["intended"], f"{w}.intended", 4)
+        _numbers(g["reached"], f"{w}.reached", 4, finite=False)
+
+
+def check_format(doc: Any) -> dict:
+    """The document as a dict if its ``format`` is ``tshc-controller/1`` (SPEC 8), else ValueError."""
+    doc = _obj(doc, "document")
+    fmt = doc.get("format")
+    if fmt != FORMAT:
+        raise ValueError(f"format: {fmt!r} is not a tshc controller file; expected {FORMAT!r}")
+    return doc
+
+
+def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
+    """Rebuild ``(Problem, theta)`` from a controller document alone (SPEC 8).
+
+    Every malformed field raises ValueError naming its path (``network.layers``, ``tasks[3].t_max``, ...) and
+    what is allowed. ``network.params``, when present, must equal theta bit for bit.
+    """
+    doc = check_format(doc)
+    _keys(doc, "document", TOP_KEYS, ("format", "model", "vvc", "features", "network", "tasks"))
+    if "tshc_version" in doc and not isinstance(doc["tshc_version"], str):
+        raise ValueError(f"tshc_version: {doc['tshc_version']!r} must be a string")
+    model = _model(doc)
+    model_name = doc["model"]["name"]
+    vvc = _vvc(doc)
+    features = _features(doc)
+    net, theta = _network(doc, features)
+    tasks = doc["tasks"]
+    if not isinstance(tasks, list) or not tasks:
+        raise ValueError("tasks: must be a non-empty list of task objects")
+    task_list = [_task(t, k, model_name) for k, t in enumerate(tasks)]
+    if "goal_tuples" in doc:
+        _goal_tuples(doc["goal_tuples"], len(task_list))
+    if "training" in doc and doc["training"] is not None:
+        _obj(doc["training"], "training")
+    problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc,
+                      model_name=model_name)
+    return problem, theta
+
+
+# --------------------------------------------------------------------------------------------- writing
+def tshc_version() -> str:
+    """``tshc.__version__`` if the package defines it, else the installed distribution's version."""
+    import tshc
+
+    v = getattr(tshc, "__version__", None)
+    if v:
+        return str(v)
+    try:
+        from importlib.metadata import version
+
+        return version("tshc")
+    except Exception:  # noqa: BLE001 - not installed (source checkout): still write a file
+        return "unknown"
+
+
+def evaluate_float64(problem: Problem, thetas: np.ndarray, backend: str = "numba"):
+    """``tshc.engine.evaluate`` with a fallback to ``numpy`` when the numba backend cannot be imported."""
+    from tshc.engine import evaluate
+
+    if backend == "numba":
+        try:
+            return evaluate(problem, thetas, "numba")
+        except ImportError:
+            backend = "numpy"
+    return evaluate(problem, thetas, backend)
+
+
+def controller_dict(
+    problem: Problem,
+    theta: np.ndarray,
+    training: dict | None = None,
+    results: Any = None,
+    backend: str = "numba",
+) -> dict:
+    """The SPEC 8 document for ``theta`` on ``problem``.
+
+    Every task's ``result`` comes from a float64 re-simulation (``tshc.engine.evaluate``); ``results`` lets a
+    caller pass an EvalResult it already has for exactly this theta (shape [1, n_tasks]).
+    """
+    theta = np.asarray(theta, dtype=np.float64).reshape(-1)
+    if theta.size != problem.n_params:
+        raise ValueError(f"theta: network {list(problem.network.layers)} needs {problem.n_params} "
+                         f"parameters, got {theta.size}")
+    if results is None:
+        results = evaluate_float64(problem, theta[None], backend)
+    if np.shape(results.solved) != (1, problem.n_tasks):
+        raise ValueError(f"results: expected an EvalResult of shape [1, {problem.n_tasks}] for this theta, "
+                         f"got {list(np.shape(results.solved))}")
+    tasks, tuples = [], []
+    for k, task in enumerate(problem.tasks):
+        final = [float(c) for c in results.final_state[0, k]]
+        solved = bool(results.solved[0, k])
+        d = task.to_dict()
+        d["result"] = {"solved": solved, "steps": int(results.steps[0, k]),
+                       "path_length": float(results.path[0, k]), "final_state": final}
+        tasks.append(d)
+        if solved:
+            tuples.append({"task": k, "intended": list(task.goal), "reached": final})
+    doc = {
+        "format": FORMAT,
+        "tshc_version": tshc_version(),
+        "model": {"name": problem.model_name, "params": problem.model.to_dict()},
+        "vvc": problem.vvc.to_dict(),
+        "features": problem.features.to_dict(),
+        "network": {"kind": "mlp", "layers": list(problem.network.layers), "activation": "tanh",
+                    "params": problem.network.named_params(theta), "theta": theta.tolist()},
+        "tasks": tasks,
+        "goal_tuples": tuples,
+    }
+    if training is not None:
+        doc["training"] = dict(training)
+    return doc
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
+
+
+def write_controller(path: str | os.PathLike, doc: dict) -> Path:
+    """Write ``doc`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
+
+    On any failure the temp file is removed and an existing file at ``path`` is left untouched. Floats are
+    written with ``repr`` and read back bit for bit.
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        try:
+            mode = os.stat(path).st_mode & 0o777
+        except FileNotFoundError:
+            mode = 0o644
+        os.fchmod(fd, mode)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            fd = -1
+            json.dump(doc, f, indent=1, default=_json_default)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename itself durable
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    return path
+
+
+def read_controller(path: str | os.PathLike) -> dict:
+    """Load a controller file and check its ``format`` (SPEC 8); the fields are checked by
+    ``problem_from_dict``."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not a JSON document ({e})") from None
+    return check_format(doc)
+
+
+# --------------------------------------------------------------------------------------------- verifying
+def _close(claim: float, sim: float, rtol: float = RTOL) -> bool:
+    if not (math.isfinite(claim) and math.isfinite(sim)):
+        return claim == sim or (math.isnan(claim) and math.isnan(sim))
+    return abs(claim - sim) <= rtol * max(1.0, abs(sim))
+
+
+def verify(doc: dict, backend: str = "numba") -> list[str]:
+    """Re-simulate every task in float64 and list the claims that do not hold (SPEC 8); empty = certificate
+    holds.
+
+    Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_length`` and
+    ``final_state`` to ``RTOL`` (scaled by ``max(1, |value|)``); a solved claim's final state lies within the
+    task's tolerances; each goal tuple belongs to a solved task and names its goal and the re-simulated
+    final state.
+    """
+    try:
+        problem, theta = problem_from_dict(doc)
+    except ValueError as e:
+        return [f"invalid controller file: {e}"]
+    res = evaluate_float64(problem, theta[None], backend)
+    issues: list[str] = []
+    for k, (task, td) in enumerate(zip(problem.tasks, doc["tasks"], strict=True)):
+        w = f"tasks[{k}]"
+        r = td.get("result")
+        if r is None:
+            issues.append(f"{w}: no result claim to verify")
+            continue
+        s_solved, s_steps = bool(res.solved[0, k]), int(res.steps[0, k])
+        s_path, s_final = float(res.path[0, k]), [float(c) for c in res.final_state[0, k]]
+        if r["solved"] != s_solved:
+            issues.append(f"{w}: claims solved={r['solved']}, re-simulation gives solved={s_solved} "
+                          f"after {s_steps} steps")
+        if r["steps"] != s_steps:
+            issues.append(f"{w}: claims steps={r['steps']}, re-simulation gives {s_steps}")
+        if not _close(float(r["path_length"]), s_path):
+            issues.append(f"{w}: claims path_length={r['path_length']!r}, re-simulation gives {s_path!r}")
+        bad = [i for i in range(4) if not _close(float(r["final_state"][i]), s_final[i])]
+        if bad:
+            issues.append(f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} "
+                          f"(components {bad} differ)")
+        if r["solved"]:
+            fs = [float(c) for c in r["final_state"]]
+            if not (all(math.isfinite(c) for c in fs) and bicycle_goal_flag(fs, task.goal, task.tolerance)):
+                issues.append(f"{w}: claims solved but its final_state {fs} is not within the tolerances "
+                              f"{task.tolerance} of the goal {list(task.goal)}")
+    for i, g in enumerate(doc.get("goal_tuples") or []):
+        w = f"goal_tuples[{i}]"
+        k = g.get("task")
+        if k is None:  # older writers: find the task by its goal
+            ks = [j for j, t in enumerate(problem.tasks) if list(t.goal) == [float(c) for c in g["intended"]]]
+            if not ks:
+                issues.append(f"{w}: intended {g['intended']} is the goal of no task")
+                continue
+            k = ks[0]
+        if [float(c) for c in g["intended"]] != list(problem.tasks[k].goal):
+            issues.append(f"{w}: intended {g['intended']} is not the goal of tasks[{k}]")
+        if not res.solved[0, k]:
+            issues.append(f"{w}: tasks[{k}] is not solved on re-simulation, so it has no reached goal")
+        sim = [float(c) for c in res.final_state[0, k]]
+        if not all(_close(float(a), b) for a, b in zip(g["reached"], sim, strict=True)):
+            issues.append(f"{w}: reached {g['reached']} differs from the re-simulated final state {sim} "
+                          f"of tasks[{k}]")
+    return issues

@@ -1,0 +1,134 @@
+"""Online use of a trained controller (SPEC 2 steps 1-4) and its goal tuples (SPEC 8).
+
+``Controller.act`` turns a measured state and a goal into the controls ``[v_t, delta_t]`` to apply, keeping
+the actuator memory itself; ``Controller.simulate`` drives a stored task closed-loop through ``act`` and the
+kinematic bicycle (SPEC 2 step 5), which reproduces the engine's trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from tshc.constraints import clip, scale_output
+from tshc.controller_file import problem_from_dict, read_controller
+from tshc.models import bicycle
+from tshc.models.bicycle import BicycleParams
+from tshc.problem import Problem
+from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
+
+#: Default weight of the wrapped heading difference in ``for_setpoint``: metres per radian.
+HEADING_WEIGHT = 1.0
+
+
+def apply_controls(z: Sequence[float], v_t: float, delta_t: float, params: BicycleParams):
+    """Kinematic-bicycle Euler step with given applied controls (SPEC 2 steps 5-6).
+
+    Returns ``(z_next, dp)``; cos/sin use the heading before the update; ``dp`` is the negative path
+    increment.
+    """
+    x, y, psi, _ = z
+    dx = params.ts * v_t * math.cos(psi)
+    dy = params.ts * v_t * math.sin(psi)
+    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
+    return (x + dx, y + dy, psi_n, v_t), -math.sqrt(dx * dx + dy * dy)
+
+
+class Controller:
+    """A trained controller: ``reset(start)``, then ``act(state, goal)`` once per sampling time ``ts``."""
+
+    def __init__(self, problem: Problem, theta: np.ndarray, goal_tuples: Sequence[dict] = ()) -> None:
+        self.problem = problem
+        self.theta = np.asarray(theta, dtype=np.float64).copy()
+        if self.theta.shape != (problem.n_params,):
+            raise ValueError(f"theta: needs {problem.n_params} entries, got shape {list(self.theta.shape)}")
+        self.goal_tuples = [{"task": g.get("task"), "intended": np.array(g["intended"], dtype=np.float64),
+                             "reached": np.array(g["reached"], dtype=np.float64)} for g in goal_tuples]
+        self.delta_prev = 0.0
+        self.v_prev = 0.0
+        self.u_prev_steer = 0.0
+        self._ready = False
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> Controller:
+        """From a ``tshc-controller/1`` document (SPEC 8)."""
+        problem, theta = problem_from_dict(doc)
+        return cls(problem, theta, doc.get("goal_tuples") or ())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Controller:
+        """From a controller file (SPEC 8)."""
+        return cls.from_dict(read_controller(path))
+
+    @property
+    def ts(self) -> float:
+        """Sampling time: call ``act`` once every ``ts`` seconds."""
+        return self.problem.model.ts
+
+    def reset(self, start_state: Sequence[float]) -> None:
+        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``."""
+        self.delta_prev = 0.0
+        self.u_prev_steer = 0.0
+        self.v_prev = float(start_state[3])
+        self._ready = True
+
+    def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+        """Controls ``[v_t, delta_t]`` for ``state = [x, y, psi, v]`` and ``goal`` (SPEC 2 steps 1-4).
+
+        Features use the measured state; the speed rate window uses the actuator memory ``v_prev`` (the last
+        commanded speed), which equals the state's speed in simulation. The memory then advances.
+        """
+        if not self._ready:
+            raise RuntimeError("Controller.act: call reset(start_state) first")
+        p = self.problem
+        s = p.features(state, goal, self.u_prev_steer)  # step 1
+        u = p.network.forward(self.theta, s)  # step 2
+        z_mem = (state[0], state[1], state[2], self.v_prev)
+        lo_v, hi_v, lo_d, hi_d = bicycle.windows(z_mem, self.delta_prev, goal, p.model, p.vvc)  # step 3
+        v_t = scale_output(clip(float(u[0]), -1.0, 1.0), lo_v, hi_v)  # step 4
+        delta_t = scale_output(clip(float(u[1]), -1.0, 1.0), lo_d, hi_d)
+        self.v_prev, self.delta_prev, self.u_prev_steer = v_t, delta_t, float(u[1])
+        return np.array([v_t, delta_t])
+
+    def simulate(self, task_index: int) -> dict:
+        """Run stored task ``task_index`` closed-loop through ``act`` and the bicycle model (SPEC 2).
+
+        Returns ``solved``, ``steps``, ``path_length``, ``final_state``, ``states`` [steps+1, 4] and
+        ``controls`` [steps, 2].
+        """
+        task = self.problem.tasks[task_index]
+        z = task.start
+        self.reset(z)
+        counter = GoalCounter(task.t_goal)
+        P, solved, steps = 0.0, False, 0
+        states, controls = [z], []
+        for _t in range(task.t_max):
+            v_t, delta_t = self.act(z, task.goal)
+            z, dp = apply_controls(z, float(v_t), float(delta_t), self.problem.model)
+            steps += 1
+            P += dp
+            states.append(z)
+            controls.append((v_t, delta_t))
+            if crash_flag(z, task.workspace):
+                break
+            if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):
+                solved = True
+                break
+        return {"solved": solved, "steps": steps, "path_length": P, "final_state": list(z),
+                "states": np.array(states), "controls": np.array(controls)}
+
+    def for_setpoint(self, z: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> np.ndarray:
+        """The intended goal to feed ``act`` to end near setpoint ``z = [x, y, psi, ...]`` (goal tuples).
+
+        Picks the goal tuple whose reached state minimises ``hypot(dx, dy) + heading_weight * |wrap(dpsi)|``
+        (metres, and ``heading_weight`` metres per radian; speed is ignored); ties go to the first tuple.
+        """
+        if not self.goal_tuples:
+            raise ValueError("goal_tuples: this controller has none (no task was solved)")
+        costs = [math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1])
+                 + heading_weight * abs(wrap_angle(float(g["reached"][2]) - float(z[2])))
+                 for g in self.goal_tuples]
+        return self.goal_tuples[int(np.argmin(costs))]["intended"].copy()

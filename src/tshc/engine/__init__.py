@@ -1,0 +1,74 @@
+"""Rollout engine: evaluate a batch of parameter vectors on every task of a problem (Alg. 1 steps 7-22).
+
+Whatever the backend, the answer is the per-candidate x per-task result matrices (evojax-style), not sums:
+Algorithm 1 needs N_i, P_i and J_i, and the controller file needs each task's result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tshc.problem import Problem
+
+BACKENDS = ("numba", "numpy", "python")
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Per-candidate x per-task results of one evaluation (shapes [n_candidates, n_tasks])."""
+
+    solved: np.ndarray  # bool: F = 1 reached (eq. 2)
+    steps: np.ndarray  # int64: time steps simulated
+    path: np.ndarray  # float64: P, sum of the (negative) path increments dp_t
+    ret: np.ndarray  # float64: J, sum of rewards (-inf after a crash)
+    final_state: np.ndarray  # float64 [n, T, 4]: state after the last step
+
+    @property
+    def n_solved(self) -> np.ndarray:
+        """N_i^{tasks,*} per candidate (Alg. 1 step 22)."""
+        return self.solved.sum(axis=1)
+
+    @property
+    def total_path(self) -> np.ndarray:
+        """P_i per candidate: sum over tasks (Alg. 1 step 17)."""
+        return self.path.sum(axis=1)
+
+    @property
+    def total_ret(self) -> np.ndarray:
+        """J_i per candidate: sum over tasks (Alg. 1 step 18)."""
+        return self.ret.sum(axis=1)
+
+    @property
+    def rollout_steps(self) -> int:
+        return int(self.steps.sum())
+
+
+def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba") -> EvalResult:
+    """Simulate every candidate ``thetas[i]`` on every task; float64 throughout, results identical in meaning
+    across backends (tests hold them to 1e-9)."""
+    thetas = np.ascontiguousarray(np.atleast_2d(np.asarray(thetas, dtype=np.float64)))
+    if thetas.shape[1] != problem.n_params:
+        raise ValueError(f"thetas: each candidate needs {problem.n_params} parameters for network "
+                         f"{list(problem.network.layers)}, got {thetas.shape[1]}")
+    if backend == "numba":
+        from tshc.engine.numba_cpu import evaluate_numba
+
+        return evaluate_numba(problem, thetas)
+    if backend == "numpy":
+        from tshc.engine.numpy_ref import evaluate_numpy
+
+        return evaluate_numpy(problem, thetas)
+    if backend == "python":
+        from tshc.engine.reference import rollout
+
+        rows = [[rollout(problem, th, k) for k in range(problem.n_tasks)] for th in thetas]
+        return EvalResult(
+            solved=np.array([[r["solved"] for r in row] for row in rows], dtype=bool),
+            steps=np.array([[r["steps"] for r in row] for row in rows], dtype=np.int64),
+            path=np.array([[r["path_length"] for r in row] for row in rows]),
+            ret=np.array([[r["ret"] for r in row] for row in rows]),
+            final_state=np.array([[r["final_state"] for r in row] for row in rows]),
+        )
+    raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")

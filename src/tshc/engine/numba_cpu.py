@@ -1,0 +1,256 @@
+"""numba backend: the whole time loop of every rollout inside one parallel kernel.
+
+Layout for SIMD (numba has no SVML here, so the vectoriser needs plain arithmetic): rollouts are processed in
+blocks of ``BLOCK`` lanes, every per-rollout quantity is an array over the lanes, and each loop over lanes is
+innermost, so LLVM turns it into AVX vector code. Each lane carries its own copy of its candidate's parameters
+(a [n_params, BLOCK] tile), so one block may mix candidates and tasks freely. ``prange`` spreads blocks over
+the cores. A block stops as soon as all of its lanes have ended (goal, crash or t_max); ended lanes are frozen by
+selects, so every rollout's result equals running it alone (SPEC 2).
+
+Two variants are compiled from the same source: ``fast=True`` (default) uses the vectorisable elementary
+functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
+Both are float64; tests hold them and the numpy reference together to 1e-9.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from tshc.engine import EvalResult
+from tshc.engine import fastmath as fm
+from tshc.problem import Problem
+
+BLOCK = 64
+
+
+@njit(inline="always", error_model="numpy")
+def _libm_sincos(x: float) -> tuple[float, float]:
+    return math.sin(x), math.cos(x)
+
+
+@njit(inline="always", error_model="numpy")
+def _libm_tanh(x: float) -> float:
+    return math.tanh(x)
+
+
+def _make_kernel(fast: bool):
+    tanh_ = fm.tanh if fast else _libm_tanh
+    sincos_ = fm.sincos if fast else _libm_sincos
+
+    @njit(error_model="numpy", nogil=True)
+    def run_block(W, layers, mp, steer_feature, fscale, xg, yg, pg, vg, td, tp, tv, tm, tgl, wx0, wx1, wy0, wy1,
+                  x, y, psi, v, dprev, uprev, P, J, run, steps, alive, solved, h0, h1, t_end):
+        """Advance one block of lanes until every lane has ended (SPEC 2 steps 1-9 per time step)."""
+        B = x.shape[0]
+        n_layers = layers.shape[0] - 1
+        ts, L = mp[0], mp[1]
+        vmin_abs, vmax_abs, dvmin, dvmax = mp[2], mp[3], mp[4], mp[5]
+        dmin, dmax, ddmin, ddmax = mp[6], mp[7], mp[8], mp[9]
+        vvc, margin, radius = int(mp[10]), mp[11], mp[12]
+        isx, isy, ispsi, isv = 1.0 / fscale[0], 1.0 / fscale[1], 1.0 / fscale[2], 1.0 / fscale[3]
+        ts_over_L = ts / L
+        for t in range(t_end):
+            # SPEC 2 step 1: features
+            for j in range(B):
+                h0[0, j] = (xg[j] - x[j]) * isx
+                h0[1, j] = (yg[j] - y[j]) * isy
+                h0[2, j] = (pg[j] - psi[j]) * ispsi
+                h0[3, j] = (vg[j] - v[j]) * isv
+            if steer_feature:
+                for j in range(B):
+                    h0[4, j] = uprev[j]
+            # step 2: tanh MLP, every layer
+            off = 0
+            for li in range(n_layers):
+                n_in, n_out = layers[li], layers[li + 1]
+                hin = h0 if li % 2 == 0 else h1
+                hout = h1 if li % 2 == 0 else h0
+                boff = off + n_in * n_out
+                for o in range(n_out):
+                    acc = hout[o]
+                    bo = W[boff + o]
+                    for j in range(B):
+                        acc[j] = bo[j]
+                    for i in range(n_in):
+                        w = W[off + o * n_in + i]
+                        hi = hin[i]
+                        for j in range(B):
+                            acc[j] += w[j] * hi[j]
+                    for j in range(B):
+                        acc[j] = tanh_(acc[j])
+                off = boff + n_out
+            hout = h1 if n_layers % 2 == 1 else h0
+            u0 = hout[0]
+            u1 = hout[1]
+            n_alive = 0
+            for j in range(B):
+                xj, yj, pj, vj = x[j], y[j], psi[j], v[j]
+                # step 3: speed window (VVC, absolute, rate), steering window
+                if vvc == 0:
+                    lo_a, hi_a = vmin_abs, vmax_abs
+                elif vvc == 1:
+                    lo_a, hi_a = vg[j] - margin, vg[j] + margin
+                else:
+                    ex, ey = xj - xg[j], yj - yg[j]
+                    e_d = math.sqrt(ex * ex + ey * ey)
+                    f = e_d / radius
+                    inside = e_d < radius
+                    lo_a = vg[j] + (vmin_abs - vg[j]) * f if inside else vmin_abs
+                    hi_a = vg[j] + (vmax_abs - vg[j]) * f if inside else vmax_abs
+                lo_a = max(lo_a, vmin_abs)
+                hi_a = min(hi_a, vmax_abs)
+                r_lo, r_hi = vj + dvmin * ts, vj + dvmax * ts
+                lo = max(lo_a, r_lo)
+                hi = min(hi_a, r_hi)
+                pn = min(max(min(max(vj, lo_a), hi_a), r_lo), r_hi)
+                empty = lo > hi
+                lo = pn if empty else lo
+                hi = pn if empty else hi
+                dp_ = dprev[j]
+                d_lo = max(dmin, dp_ + ddmin * ts)
+                d_hi = min(dmax, dp_ + ddmax * ts)
+                # step 4: affine scaling
+                v_t = lo + (u0[j] + 1.0) * 0.5 * (hi - lo)
+                d_t = d_lo + (u1[j] + 1.0) * 0.5 * (d_hi - d_lo)
+                # step 5: Euler
+                sp, cp = sincos_(pj)
+                sd, cd = sincos_(d_t)
+                dx = ts * v_t * cp
+                dy = ts * v_t * sp
+                xn = xj + dx
+                yn = yj + dy
+                pn_ = pj + ts_over_L * v_t * (sd / cd)
+                # step 6: path increment
+                dpath = -math.sqrt(dx * dx + dy * dy)
+                # step 7: crash on non-finite state or leaving the workspace
+                ok = (abs(xn) < np.inf) & (abs(yn) < np.inf) & (abs(pn_) < np.inf) & (abs(v_t) < np.inf)
+                ok = ok & (xn >= wx0[j]) & (xn <= wx1[j]) & (yn >= wy0[j]) & (yn <= wy1[j])
+                # step 8: goal flag, eq. (1), wrapped heading error
+                gx, gy = xn - xg[j], yn - yg[j]
+                e = pn_ - pg[j]
+                e = e - 2.0 * np.pi * np.floor((e + np.pi) / (2.0 * np.pi))
+                flag = (math.sqrt(gx * gx + gy * gy) <= td[j]) & (abs(e) <= tp[j]) & (abs(v_t - vg[j]) <= tv[j])
+                # step 9: F with t_goal
+                rn = run[j] + 1 if (flag & ok) else 0
+                reached = ok & (rn >= tgl[j])
+                a = alive[j] != 0
+                x[j] = xn if a else xj
+                y[j] = yn if a else yj
+                psi[j] = pn_ if a else pj
+                v[j] = v_t if a else vj
+                dprev[j] = d_t if a else dp_
+                uprev[j] = u1[j] if a else uprev[j]
+                P[j] = P[j] + dpath if a else P[j]
+                J[j] = (J[j] - 1.0 if ok else -np.inf) if a else J[j]
+                run[j] = rn if a else run[j]
+                steps[j] += 1 if a else 0
+                solved[j] = 1 if (a & reached) else solved[j]
+                still = a & ok & (not reached) & (t + 1 < tm[j])
+                alive[j] = 1 if still else 0
+                n_alive += 1 if still else 0
+            if n_alive == 0:
+                break
+
+
+    @njit(parallel=True, error_model="numpy", nogil=True)
+    def kernel(thetas, layers, mp, steer_feature, fscale, start, goal, tol, tmax, tgoal, ws, block,
+               o_solved, o_steps, o_path, o_ret, o_final):
+        n_cand, n_par = thetas.shape
+        n_tasks = start.shape[0]
+        R = n_cand * n_tasks
+        n_blk = (R + block - 1) // block
+        width = 0
+        for li in range(layers.shape[0]):
+            width = max(width, layers[li])
+        for blk in prange(n_blk):
+            B = block
+            r0 = blk * B
+            W = np.empty((n_par, B))
+            xg = np.empty(B)
+            yg = np.empty(B)
+            pg = np.empty(B)
+            vg = np.empty(B)
+            td = np.empty(B)
+            tp = np.empty(B)
+            tv = np.empty(B)
+            tm = np.empty(B, dtype=np.int64)
+            tgl = np.empty(B, dtype=np.int64)
+            wx0 = np.empty(B)
+            wx1 = np.empty(B)
+            wy0 = np.empty(B)
+            wy1 = np.empty(B)
+            x = np.empty(B)
+            y = np.empty(B)
+            psi = np.empty(B)
+            v = np.empty(B)
+            dprev = np.zeros(B)
+            uprev = np.zeros(B)
+            P = np.zeros(B)
+            J = np.zeros(B)
+            run = np.zeros(B, dtype=np.int64)
+            steps = np.zeros(B, dtype=np.int64)
+            alive = np.zeros(B, dtype=np.int64)
+            solved = np.zeros(B, dtype=np.int64)
+            h0 = np.empty((width, B))
+            h1 = np.empty((width, B))
+            t_end = 0
+            for j in range(B):
+                r = r0 + j
+                live = r < R
+                if not live:
+                    r = R - 1  # padding lane: a copy of the last rollout, never alive
+                c = r // n_tasks
+                k = r - c * n_tasks
+                for p in range(n_par):
+                    W[p, j] = thetas[c, p]
+                x[j], y[j], psi[j], v[j] = start[k, 0], start[k, 1], start[k, 2], start[k, 3]
+                xg[j], yg[j], pg[j], vg[j] = goal[k, 0], goal[k, 1], goal[k, 2], goal[k, 3]
+                td[j], tp[j], tv[j] = tol[k, 0], tol[k, 1], tol[k, 2]
+                tm[j], tgl[j] = tmax[k], tgoal[k]
+                wx0[j], wx1[j], wy0[j], wy1[j] = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
+                alive[j] = 1 if live else 0
+                if live:
+                    t_end = max(t_end, tmax[k])
+            run_block(W, layers, mp, steer_feature, fscale, xg, yg, pg, vg, td, tp, tv, tm, tgl, wx0, wx1, wy0,
+                      wy1, x, y, psi, v, dprev, uprev, P, J, run, steps, alive, solved, h0, h1, t_end)
+            for j in range(B):
+                r = r0 + j
+                if r < R:
+                    o_solved[r] = solved[j] != 0
+                    o_steps[r] = steps[j]
+                    o_path[r] = P[j]
+                    o_ret[r] = J[j]
+                    o_final[r, 0] = x[j]
+                    o_final[r, 1] = y[j]
+                    o_final[r, 2] = psi[j]
+                    o_final[r, 3] = v[j]
+
+    return kernel, run_block
+
+
+_KERNELS: dict[bool, object] = {}
+
+
+def get_kernel(fast: bool = True):
+    if fast not in _KERNELS:
+        _KERNELS[fast] = _make_kernel(fast)
+    return _KERNELS[fast][0]
+
+
+def evaluate_numba(problem: Problem, thetas: np.ndarray, fast: bool = True, block: int = BLOCK) -> EvalResult:
+    pk = problem.pack()
+    n, T = thetas.shape[0], problem.n_tasks
+    R = n * T
+    o_solved = np.zeros(R, dtype=np.bool_)
+    o_steps = np.zeros(R, dtype=np.int64)
+    o_path = np.zeros(R)
+    o_ret = np.zeros(R)
+    o_final = np.zeros((R, 4))
+    get_kernel(fast)(np.ascontiguousarray(thetas, dtype=np.float64), pk.layers, pk.mp,
+                     problem.features.name == "goal_delta_steer", pk.fscale, pk.start, pk.goal, pk.tol,
+                     pk.t_max, pk.t_goal, pk.workspace, block, o_solved, o_steps, o_path, o_ret, o_final)
+    return EvalResult(solved=o_solved.reshape(n, T), steps=o_steps.reshape(n, T), path=o_path.reshape(n, T),
+                      ret=o_ret.reshape(n, T), final_state=o_final.reshape(n, T, 4))

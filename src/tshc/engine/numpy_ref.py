@@ -1,0 +1,111 @@
+"""numpy backend: every rollout of the batch advanced together, one time step per loop turn.
+
+A readable vectorised reference for the numba kernels; the SPEC 2 step numbers are in the comments.
+Finished rollouts are masked out (their state is frozen), so the result equals running each rollout alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
+from tshc.engine import EvalResult
+from tshc.models import bicycle as B
+from tshc.problem import Problem
+
+TWO_PI = 2.0 * np.pi
+
+
+def _rate_window(prev, lo_abs, hi_abs, rate_lo, rate_hi, ts):
+    r_lo, r_hi = prev + rate_lo * ts, prev + rate_hi * ts
+    lo, hi = np.maximum(lo_abs, r_lo), np.minimum(hi_abs, r_hi)
+    empty = lo > hi
+    p = np.minimum(np.maximum(np.minimum(np.maximum(prev, lo_abs), hi_abs), r_lo), r_hi)
+    return np.where(empty, p, lo), np.where(empty, p, hi)
+
+
+def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
+    pk = problem.pack()
+    mp = pk.mp
+    n, T = thetas.shape[0], problem.n_tasks
+    task = np.tile(np.arange(T), n)
+    weights = problem.network.unflatten(np.repeat(thetas, T, axis=0))  # per-rollout (W, b)
+    start, goal, tol = pk.start[task], pk.goal[task], pk.tol[task]
+    t_max, t_goal, ws = pk.t_max[task], pk.t_goal[task], pk.workspace[task]
+    xg, yg, psig, vg = goal.T
+    sc = pk.fscale
+    x, y, psi, v = (start[:, i].copy() for i in range(4))
+    R = n * T
+    d_prev = np.zeros(R)
+    u_prev = np.zeros(R)
+    active = np.ones(R, dtype=bool)
+    solved = np.zeros(R, dtype=bool)
+    steps = np.zeros(R, dtype=np.int64)
+    run = np.zeros(R, dtype=np.int64)
+    P = np.zeros(R)
+    J = np.zeros(R)
+    ts, L = mp[B.P_TS], mp[B.P_L]
+    vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
+    vvc = int(mp[B.P_VVC])
+    for t in range(int(t_max.max())):
+        active &= t < t_max
+        if not active.any():
+            break
+        # 1. features
+        cols = [(xg - x) / sc[0], (yg - y) / sc[1], (psig - psi) / sc[2], (vg - v) / sc[3]]
+        if problem.features.name == "goal_delta_steer":
+            cols.append(u_prev)
+        h = np.stack(cols, axis=1)
+        # 2. network
+        for W, b in weights:
+            h = np.tanh(np.einsum("roi,ri->ro", W, h) + b)
+        # 3. windows (VVC on speed, measured before the step)
+        if vvc == VVC_NONE:
+            vlo, vhi = np.full(R, vmin_abs), np.full(R, vmax_abs)
+        elif vvc == VVC_CONSTANT_MARGIN:
+            vlo, vhi = vg - mp[B.P_MARGIN], vg + mp[B.P_MARGIN]
+        else:
+            e_d = np.hypot(x - xg, y - yg)
+            f = e_d / mp[B.P_RADIUS]
+            inside = e_d < mp[B.P_RADIUS]
+            vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
+            vhi = np.where(inside, vg + (vmax_abs - vg) * f, vmax_abs)
+        vlo, vhi = np.maximum(vlo, vmin_abs), np.minimum(vhi, vmax_abs)
+        lo_v, hi_v = _rate_window(v, vlo, vhi, mp[B.P_DVMIN], mp[B.P_DVMAX], ts)
+        lo_d, hi_d = _rate_window(d_prev, mp[B.P_DMIN], mp[B.P_DMAX], mp[B.P_DDMIN], mp[B.P_DDMAX], ts)
+        # 4. affine scaling
+        v_t = lo_v + (h[:, 0] + 1.0) * 0.5 * (hi_v - lo_v)
+        d_t = lo_d + (h[:, 1] + 1.0) * 0.5 * (hi_d - lo_d)
+        # 5. Euler step
+        dx = ts * v_t * np.cos(psi)
+        dy = ts * v_t * np.sin(psi)
+        xn, yn = x + dx, y + dy
+        psin = psi + ts * v_t / L * np.tan(d_t)
+        # 6. path increment
+        dp = -np.sqrt(dx * dx + dy * dy)
+        # 7. crash
+        finite = np.isfinite(xn) & np.isfinite(yn) & np.isfinite(psin) & np.isfinite(v_t)
+        inside_ws = (xn >= ws[:, 0]) & (xn <= ws[:, 1]) & (yn >= ws[:, 2]) & (yn <= ws[:, 3])
+        crash = ~(finite & inside_ws)
+        # 8. goal flag, eq. (1), heading error wrapped
+        dpsi = psin - psig
+        dpsi = dpsi - TWO_PI * np.floor((dpsi + np.pi) / TWO_PI)
+        flag = ((np.hypot(xn - xg, yn - yg) <= tol[:, 0]) & (np.abs(dpsi) <= tol[:, 1])
+                & (np.abs(v_t - vg) <= tol[:, 2]))
+        # 9. F with t_goal
+        run_n = np.where(flag & ~crash, run + 1, 0)
+        done_goal = (run_n >= t_goal) & ~crash
+        # commit the step for active rollouts only
+        a = active
+        x, y, psi, v = np.where(a, xn, x), np.where(a, yn, y), np.where(a, psin, psi), np.where(a, v_t, v)
+        d_prev = np.where(a, d_t, d_prev)
+        u_prev = np.where(a, h[:, 1], u_prev)
+        P = np.where(a, P + dp, P)
+        J = np.where(a, np.where(crash, -np.inf, J - 1.0), J)
+        run = np.where(a, run_n, run)
+        steps += a
+        solved |= a & done_goal
+        active = a & ~crash & ~done_goal
+    shape = (n, T)
+    return EvalResult(solved=solved.reshape(shape), steps=steps.reshape(shape), path=P.reshape(shape),
+                      ret=J.reshape(shape), final_state=np.stack([x, y, psi, v], axis=1).reshape(n, T, 4))

@@ -1,0 +1,49 @@
+"""Plain-Python rollout of one controller on one task, straight from SPEC 2 (slow, readable, for tests)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tshc.models.bicycle import reference_step
+from tshc.problem import Problem
+from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, sparse_reward
+
+
+def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
+    """Simulate task ``task_index`` with parameters ``theta``; returns solved, steps, P, J, final state.
+
+    With ``record`` the dict also holds ``states`` [steps+1, 4] and ``controls`` [steps, 2] (applied v, delta).
+    """
+    task = problem.tasks[task_index]
+    net, feats = problem.network, problem.features
+    z = task.start
+    delta_prev, u_prev_steer = 0.0, 0.0
+    counter = GoalCounter(task.t_goal)
+    P = J = 0.0
+    solved, steps = False, 0
+    states, controls = [z], []
+    for _t in range(task.t_max):
+        s = feats(z, task.goal, u_prev_steer)  # step 1
+        u = net.forward(theta, s)  # step 2
+        z, delta_prev, v_t, dp = reference_step(z, delta_prev, u, task.goal, problem.model, problem.vvc)
+        u_prev_steer = float(u[1])
+        steps += 1
+        P += dp  # step 6
+        crashed = crash_flag(z, task.workspace)  # step 7
+        J += sparse_reward(crashed)
+        if record:
+            states.append(z)
+            controls.append((v_t, delta_prev))
+        if crashed:
+            break
+        if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):  # steps 8-9
+            solved = True
+            break
+    out = {"solved": solved, "steps": steps, "path_length": P, "ret": J if not math.isnan(J) else -math.inf,
+           "final_state": list(z)}
+    if record:
+        out["states"] = np.array(states)
+        out["controls"] = np.array(controls)
+    return out

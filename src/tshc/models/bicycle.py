@@ -1,0 +1,112 @@
+"""Kinematic bicycle model (paper Sect. II-B, SPEC 1-2).
+
+State ``z = [x, y, psi, v]`` plus the actuator memory ``delta_prev``; control ``a = [v, delta]`` commanded
+directly, its rate limits make speed acceleration-limited and steering rate-limited.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from tshc.constraints import KMH, VVC, clip, rate_window, scale_output, vvc_bounds
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class BicycleParams:
+    """Parameters of the kinematic bicycle with SPEC 1 defaults (SI units: m, s, rad, m/s)."""
+
+    ts: float = 0.01
+    wheelbase: float = 3.5
+    v_min: float = -10.0 * KMH
+    v_max: float = 50.0 * KMH
+    dv_min: float = -4.0
+    dv_max: float = 2.5
+    delta_min: float = -35.0 * DEG
+    delta_max: float = 35.0 * DEG
+    ddelta_min: float = -60.0 * DEG
+    ddelta_max: float = 60.0 * DEG
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            val = getattr(self, f.name)
+            if not isinstance(val, (int, float)) or not math.isfinite(val):
+                raise ValueError(f"model.params.{f.name}: {val!r} must be a finite number")
+        if self.ts <= 0:
+            raise ValueError(f"model.params.ts: {self.ts} must be > 0 s")
+        if self.wheelbase <= 0:
+            raise ValueError(f"model.params.wheelbase: {self.wheelbase} must be > 0 m")
+        for lo, hi in (("v_min", "v_max"), ("dv_min", "dv_max"), ("delta_min", "delta_max"),
+                       ("ddelta_min", "ddelta_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ValueError(f"model.params.{lo} must be < {hi} (got {getattr(self, lo)} >= "
+                                 f"{getattr(self, hi)})")
+        for name in ("dv_min", "ddelta_min"):
+            if getattr(self, name) > 0:
+                raise ValueError(f"model.params.{name}: {getattr(self, name)} must be <= 0")
+        for name in ("dv_max", "ddelta_max"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"model.params.{name}: {getattr(self, name)} must be >= 0")
+        if not (-math.pi / 2 < self.delta_min and self.delta_max < math.pi / 2):
+            raise ValueError("model.params.delta_min/delta_max must lie in (-90, 90) deg")
+        if self.delta_min > 0 or self.delta_max < 0:
+            raise ValueError("model.params: the steering range [delta_min, delta_max] must contain 0")
+
+    @property
+    def r_min(self) -> float:
+        """Minimum turning radius ``wheelbase / tan(delta_max)`` (for the symmetric default range)."""
+        return self.wheelbase / math.tan(min(self.delta_max, -self.delta_min))
+
+    def to_dict(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BicycleParams:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+
+# Index layout of the packed parameter vector the kernels read (see pack()).
+P_TS, P_L, P_VMIN, P_VMAX, P_DVMIN, P_DVMAX, P_DMIN, P_DMAX, P_DDMIN, P_DDMAX, P_VVC, P_MARGIN, P_RADIUS = range(13)
+
+
+def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
+    """Model and VVC parameters as one float64 vector for the kernels (layout: the ``P_*`` indices)."""
+    return np.array([params.ts, params.wheelbase, params.v_min, params.v_max, params.dv_min, params.dv_max,
+                     params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max,
+                     float(vvc.code), vvc.margin, vvc.radius], dtype=np.float64)
+
+
+def windows(z, delta_prev: float, goal, params: BicycleParams, vvc: VVC) -> tuple[float, float, float, float]:
+    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (SPEC 2 step 3)."""
+    x, y, _, v = z
+    e_d = math.hypot(x - goal[0], y - goal[1])
+    vmin_t, vmax_t = vvc_bounds(vvc, params.v_min, params.v_max, goal[3], e_d)
+    vmin_t, vmax_t = max(vmin_t, params.v_min), min(vmax_t, params.v_max)
+    lo_v, hi_v = rate_window(v, vmin_t, vmax_t, params.dv_min, params.dv_max, params.ts)
+    lo_d, hi_d = rate_window(delta_prev, params.delta_min, params.delta_max, params.ddelta_min,
+                             params.ddelta_max, params.ts)
+    return lo_v, hi_v, lo_d, hi_d
+
+
+def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VVC):
+    """One SPEC 2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
+
+    ``u`` is the network output in [-1, 1]^2, ``dp`` the (negative) path increment of the paper.
+    """
+    lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc)
+    v_t = scale_output(clip(u[0], -1.0, 1.0), lo_v, hi_v)
+    delta_t = scale_output(clip(u[1], -1.0, 1.0), lo_d, hi_d)
+    x, y, psi, _ = z
+    dx = params.ts * v_t * math.cos(psi)
+    dy = params.ts * v_t * math.sin(psi)
+    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
+    dp = -math.sqrt(dx * dx + dy * dy)
+    return (x + dx, y + dy, psi_n, v_t), delta_t, v_t, dp

@@ -1,0 +1,117 @@
+"""Training tasks (Algorithm 1 step 10): start state, goal, tolerances, horizon; and task-set builders."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEG = math.pi / 180.0
+KMH = 1.0 / 3.6
+
+#: Tolerance keys each model understands (SPEC 8: ``distance``, ``heading``, ``speed``; cart-pole ``angle``).
+TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading", "speed"), "cartpole": ("angle",)}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One deterministic task: drive from ``start`` to ``goal`` within the tolerances (paper eqs. 1-2).
+
+    ``workspace`` is an optional rectangle ``(x_min, x_max, y_min, y_max)``: leaving it is a crash.
+    """
+
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    tolerance: dict = field(default_factory=dict)
+    t_max: int = 1000
+    t_goal: int = 1
+    workspace: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", tuple(float(v) for v in self.start))
+        object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
+        object.__setattr__(self, "tolerance", {k: float(v) for k, v in self.tolerance.items()})
+        if len(self.start) != 4 or len(self.goal) != 4:
+            raise ValueError(f"task.start/goal: need 4 entries each, got {len(self.start)} and {len(self.goal)}")
+        if not all(math.isfinite(v) for v in self.start + self.goal):
+            raise ValueError("task.start/goal: entries must be finite numbers")
+        for k, v in self.tolerance.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"task.tolerance.{k}: {v} must be a finite number >= 0")
+        if not (isinstance(self.t_max, (int, np.integer)) and 1 <= self.t_max <= 10_000_000):
+            raise ValueError(f"task.t_max: {self.t_max!r} must be an integer in [1, 10000000]")
+        if not (isinstance(self.t_goal, (int, np.integer)) and 1 <= self.t_goal <= self.t_max):
+            raise ValueError(f"task.t_goal: {self.t_goal!r} must be an integer in [1, t_max={self.t_max}]")
+        object.__setattr__(self, "t_max", int(self.t_max))
+        object.__setattr__(self, "t_goal", int(self.t_goal))
+        if self.workspace is not None:
+            ws = tuple(float(v) for v in self.workspace)
+            if len(ws) != 4 or not (ws[0] < ws[1] and ws[2] < ws[3]):
+                raise ValueError(f"task.workspace: {self.workspace!r} must be (x_min, x_max, y_min, y_max) "
+                                 "with x_min < x_max and y_min < y_max")
+            object.__setattr__(self, "workspace", ws)
+
+    def check_for(self, model_name: str) -> None:
+        """Refuse tolerances that the model does not know or misses."""
+        keys = TOLERANCE_KEYS[model_name]
+        missing = [k for k in keys if k not in self.tolerance]
+        extra = [k for k in self.tolerance if k not in keys]
+        if missing or extra:
+            raise ValueError(f"task.tolerance: {model_name} needs exactly the keys {list(keys)} "
+                             f"(missing {missing}, unknown {extra})")
+
+    def to_dict(self) -> dict:
+        d = {"start": list(self.start), "goal": list(self.goal), "tolerance": dict(self.tolerance),
+             "t_max": self.t_max, "t_goal": self.t_goal, "obstacles": []}
+        if self.workspace is not None:
+            d["workspace"] = list(self.workspace)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Task:
+        if d.get("obstacles"):
+            raise ValueError("task.obstacles: obstacles are not supported yet; leave the list empty")
+        return cls(start=d["start"], goal=d["goal"], tolerance=d["tolerance"], t_max=int(d["t_max"]),
+                   t_goal=int(d.get("t_goal", 1)), workspace=d.get("workspace"))
+
+
+class TaskSet(tuple):
+    """An ordered, immutable list of tasks; its order is the column order of every result matrix."""
+
+    def __new__(cls, tasks: Iterable[Task]):
+        tasks = tuple(tasks)
+        if not tasks:
+            raise ValueError("tasks: a task set needs at least one task")
+        if not all(isinstance(t, Task) for t in tasks):
+            raise TypeError("tasks: every entry must be a Task")
+        return super().__new__(cls, tasks)
+
+    @property
+    def t_max(self) -> int:
+        return max(t.t_max for t in self)
+
+
+def bicycle_tolerance(eps_d: float = 0.25, eps_psi_deg: float = 1.0, eps_v_kmh: float = 5.0) -> dict:
+    """Tolerances in SI units from the user-facing units of the paper (m, deg, km/h)."""
+    return {"distance": float(eps_d), "heading": eps_psi_deg * DEG, "speed": eps_v_kmh * KMH}
+
+
+def heading_grid(
+    psi_goal_deg: Sequence[float] | None = None,
+    step_deg: float = 1.0,
+    lo_deg: float = 0.0,
+    hi_deg: float = 180.0,
+    tolerance: dict | None = None,
+    t_max: int = 3000,
+) -> TaskSet:
+    """Experiment 3's tasks: (0,0,0,0) -> (0,0,psi_goal,0) for psi_goal on a degree grid (inclusive)."""
+    if psi_goal_deg is None:
+        if not step_deg > 0:
+            raise ValueError(f"step_deg: {step_deg} must be > 0")
+        n = int(math.floor((hi_deg - lo_deg) / step_deg + 1e-9)) + 1
+        psi_goal_deg = [lo_deg + k * step_deg for k in range(n)]
+    tol = bicycle_tolerance() if tolerance is None else tolerance
+    return TaskSet(Task(start=(0, 0, 0, 0), goal=(0, 0, p * DEG, 0), tolerance=tol, t_max=t_max, t_goal=1)
+                   for p in psi_goal_deg)
