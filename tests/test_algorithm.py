@@ -164,9 +164,7 @@ def test_random_sigma_per_restart_and_per_iteration():
 
 def test_documented_draw_order_and_perturbation():
     """One PCG64 stream: restart init N(0, init_std^2), then sigma (per restart), then per iteration zeta."""
-    c = cfg(
-        n=3, n_iter=2, n_restarts=2, sigma=SigmaRule("random", lo=2.0, hi=5.0, per="restart"), init_std=0.5
-    )
+    c = cfg(n=3, n_iter=2, n_restarts=2, sigma=SigmaRule("random", lo=2.0, hi=5.0, per="restart"), init_std=0.5)
     st = init(c, n_params=4, n_tasks=1, seed=11)
     rng = np.random.Generator(np.random.PCG64(11))
     theta0 = rng.normal(0.0, 0.5, 4)
@@ -430,9 +428,7 @@ def test_real_engine_learns_a_short_forward_drive():
         tolerance={"distance": 0.5, "heading": 0.5, "speed": 1.4},
         t_max=300,
     )
-    prob = Problem(
-        tasks=[task], network=tshc.networks.MLP((5, 8, 2)), vvc=tshc.constraints.VVC("constant_margin")
-    )
+    prob = Problem(tasks=[task], network=tshc.networks.MLP((5, 8, 2)), vvc=tshc.constraints.VVC("constant_margin"))
     c = TSHCConfig(n_restarts=1, n_iter=10, n=50, sigma=SigmaRule("constant", value=10.0), early_break=True)
     from tshc.engine import evaluate
 

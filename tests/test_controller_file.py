@@ -33,8 +33,9 @@ CARTPOLE = [3, 4]
 
 
 def _have_numba_backend() -> bool:
-    return importlib.util.find_spec("numba") is not None and importlib.util.find_spec(
-        "tshc.engine.numba_cpu") is not None
+    return (
+        importlib.util.find_spec("numba") is not None and importlib.util.find_spec("tshc.engine.numba_cpu") is not None
+    )
 
 
 BACKENDS = ["numpy"] + (["numba"] if _have_numba_backend() else [])
@@ -55,8 +56,12 @@ def docs() -> dict[int, dict]:
     out = {}
     for i in BICYCLE:
         problem, theta = problem_from_dict(golden(i))
-        out[i] = controller_dict(problem, theta, training={"seed": 0, "config": {"n": 1}, "wall_time_s": 1.5,
-                                                            "history": "log.jsonl"}, backend="numpy")
+        out[i] = controller_dict(
+            problem,
+            theta,
+            training={"seed": 0, "config": {"n": 1}, "wall_time_s": 1.5, "history": "log.jsonl"},
+            backend="numpy",
+        )
     return out
 
 
@@ -93,8 +98,7 @@ def test_document_contents(docs, i: int) -> None:
     assert doc["format"] == FORMAT
     assert isinstance(doc["tshc_version"], str) and doc["tshc_version"]
     assert doc["network"]["theta"] == CASES[i]["network"]["theta"]
-    assert set(doc["network"]["params"]) == {f"{c}{k}" for k in range(len(doc["network"]["layers"]) - 1)
-                                             for c in "Wb"}
+    assert set(doc["network"]["params"]) == {f"{c}{k}" for k in range(len(doc["network"]["layers"]) - 1) for c in "Wb"}
     assert doc["training"]["history"] == "log.jsonl"
     solved = [k for k, t in enumerate(doc["tasks"]) if t["result"]["solved"]]
     assert [g["task"] for g in doc["goal_tuples"]] == solved
@@ -223,8 +227,9 @@ def test_verify_goal_tuples(docs) -> None:
     doc["goal_tuples"][0]["reached"][0] += 0.1
     assert any(s.startswith("goal_tuples[0]") for s in verify(doc, backend="numpy"))
     doc = copy.deepcopy(docs[0])
-    doc["goal_tuples"].append({"task": 0, "intended": doc["tasks"][0]["goal"],
-                               "reached": doc["tasks"][0]["result"]["final_state"]})
+    doc["goal_tuples"].append(
+        {"task": 0, "intended": doc["tasks"][0]["goal"], "reached": doc["tasks"][0]["result"]["final_state"]}
+    )
     assert any("not solved" in s for s in verify(doc, backend="numpy"))
 
 
@@ -293,6 +298,7 @@ def _set(path: str, value):
             d[int(last)] = value
         else:
             d[last] = value
+
     return edit
 
 
@@ -327,10 +333,16 @@ BAD = [
     ("tasks/0/tolerance/distance", -1.0, r"^tasks\[0\]\.tolerance\.distance: .*>= 0"),
     ("tasks/0/obstacles", [[0, 0, 1]], r"^tasks\[0\]\.obstacles"),
     ("tasks/0/colour", "red", r"^tasks\[0\]: unknown .*colour"),
-    ("tasks/5/result", {"solved": 1, "steps": 3, "path_length": 0.0, "final_state": [0, 0, 0, 0]},
-     r"^tasks\[5\]\.result\.solved"),
-    ("goal_tuples", [{"task": 99, "intended": [0, 0, 0, 0], "reached": [0, 0, 0, 0]}],
-     r"^goal_tuples\[0\]\.task"),
+    (
+        "tasks/5/result",
+        {"solved": 1, "steps": 3, "path_length": 0.0, "final_state": [0, 0, 0, 0]},
+        r"^tasks\[5\]\.result\.solved",
+    ),
+    (
+        "goal_tuples",
+        [{"task": 99, "intended": [0, 0, 0, 0], "reached": [0, 0, 0, 0]}],
+        r"^goal_tuples\[0\]\.task",
+    ),
     ("extra", 1, r"^document: unknown .*extra"),
 ]
 

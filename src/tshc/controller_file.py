@@ -34,8 +34,18 @@ FORMAT = "tshc-controller/1"
 #: the error allowed is ``RTOL * max(1, |re-simulated value|)``.
 RTOL = 1e-9
 
-TOP_KEYS = ("format", "tshc_version", "model", "vvc", "features", "network", "tasks", "goal_tuples",
-            "training", "docs")
+TOP_KEYS = (
+    "format",
+    "tshc_version",
+    "model",
+    "vvc",
+    "features",
+    "network",
+    "tasks",
+    "goal_tuples",
+    "training",
+    "docs",
+)
 NETWORK_KINDS = ("mlp",)  # SPEC 8 also names lstm and gru; not implemented yet
 ACTIVATIONS = ("tanh",)
 TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
@@ -92,8 +102,9 @@ def _model(doc: dict) -> BicycleParams:
     _keys(m, "model", ("name", "params"), ("name", "params"))
     name = m["name"]
     if name not in MODELS:
-        raise ValueError(f"model.name: {name!r} is not supported by this version of tshc "
-                         f"(supported: {', '.join(MODELS)})")
+        raise ValueError(
+            f"model.name: {name!r} is not supported by this version of tshc (supported: {', '.join(MODELS)})"
+        )
     p = _obj(m["params"], "model.params")
     known = [f for f in BicycleParams.__dataclass_fields__]
     _keys(p, "model.params", known, known)
@@ -123,11 +134,17 @@ def _features(doc: dict) -> Features:
 
 def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
     n = _obj(doc["network"], "network")
-    _keys(n, "network", ("kind", "layers", "activation", "params", "theta"), ("kind", "layers", "activation",
-                                                                              "theta"))
+    _keys(
+        n,
+        "network",
+        ("kind", "layers", "activation", "params", "theta"),
+        ("kind", "layers", "activation", "theta"),
+    )
     if n["kind"] not in NETWORK_KINDS:
-        raise ValueError(f"network.kind: {n['kind']!r} is not supported by this version of tshc "
-                         f"(supported: {', '.join(NETWORK_KINDS)})")
+        raise ValueError(
+            f"network.kind: {n['kind']!r} is not supported by this version of tshc "
+            f"(supported: {', '.join(NETWORK_KINDS)})"
+        )
     if n["activation"] not in ACTIVATIONS:
         raise ValueError(f"network.activation: {n['activation']!r} is not one of {', '.join(ACTIVATIONS)}")
     layers = n["layers"]
@@ -135,11 +152,12 @@ def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
         raise ValueError(f"network.layers: {layers!r} must be a list of >= 2 integers, each >= 1")
     net = MLP(tuple(layers))
     if net.n_in != features.n_inputs:
-        raise ValueError(f"network.layers: the first layer must have {features.n_inputs} inputs for features "
-                         f"{features.name}, got {net.n_in}")
+        raise ValueError(
+            f"network.layers: the first layer must have {features.n_inputs} inputs for features "
+            f"{features.name}, got {net.n_in}"
+        )
     if net.n_out != 2:  # kinematic_bicycle, the only model so far: speed and steering
-        raise ValueError(f"network.layers: kinematic_bicycle needs 2 outputs (speed, steering), "
-                         f"got {net.n_out}")
+        raise ValueError(f"network.layers: kinematic_bicycle needs 2 outputs (speed, steering), got {net.n_out}")
     theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
     if theta.size != net.n_params:
         raise ValueError(f"network.theta: network {layers} needs {net.n_params} parameters, got {theta.size}")
@@ -154,11 +172,15 @@ def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
                 except (TypeError, ValueError) as e:
                     raise ValueError(f"network.params.{name}: not a numeric array ({e})") from None
                 if arr.shape != ref.shape:
-                    raise ValueError(f"network.params.{name}: shape {list(arr.shape)} should be "
-                                     f"{list(ref.shape)} for layers {layers}")
+                    raise ValueError(
+                        f"network.params.{name}: shape {list(arr.shape)} should be "
+                        f"{list(ref.shape)} for layers {layers}"
+                    )
                 if not np.array_equal(arr.view(np.uint64), ref.view(np.uint64)):
-                    raise ValueError(f"network.params.{name}: disagrees with network.theta (theta is "
-                                     "authoritative; remove params or rewrite them from theta)")
+                    raise ValueError(
+                        f"network.params.{name}: disagrees with network.theta (theta is "
+                        "authoritative; remove params or rewrite them from theta)"
+                    )
     return net, theta
 
 
@@ -246,8 +268,7 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
         _goal_tuples(doc["goal_tuples"], len(task_list))
     if "training" in doc and doc["training"] is not None:
         _obj(doc["training"], "training")
-    problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc,
-                      model_name=model_name)
+    problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc, model_name=model_name)
     return problem, theta
 
 
@@ -293,20 +314,27 @@ def controller_dict(
     """
     theta = np.asarray(theta, dtype=np.float64).reshape(-1)
     if theta.size != problem.n_params:
-        raise ValueError(f"theta: network {list(problem.network.layers)} needs {problem.n_params} "
-                         f"parameters, got {theta.size}")
+        raise ValueError(
+            f"theta: network {list(problem.network.layers)} needs {problem.n_params} parameters, got {theta.size}"
+        )
     if results is None:
         results = evaluate_float64(problem, theta[None], backend)
     if np.shape(results.solved) != (1, problem.n_tasks):
-        raise ValueError(f"results: expected an EvalResult of shape [1, {problem.n_tasks}] for this theta, "
-                         f"got {list(np.shape(results.solved))}")
+        raise ValueError(
+            f"results: expected an EvalResult of shape [1, {problem.n_tasks}] for this theta, "
+            f"got {list(np.shape(results.solved))}"
+        )
     tasks, tuples = [], []
     for k, task in enumerate(problem.tasks):
         final = [float(c) for c in results.final_state[0, k]]
         solved = bool(results.solved[0, k])
         d = task.to_dict()
-        d["result"] = {"solved": solved, "steps": int(results.steps[0, k]),
-                       "path_length": float(results.path[0, k]), "final_state": final}
+        d["result"] = {
+            "solved": solved,
+            "steps": int(results.steps[0, k]),
+            "path_length": float(results.path[0, k]),
+            "final_state": final,
+        }
         tasks.append(d)
         if solved:
             tuples.append({"task": k, "intended": list(task.goal), "reached": final})
@@ -316,8 +344,13 @@ def controller_dict(
         "model": {"name": problem.model_name, "params": problem.model.to_dict()},
         "vvc": problem.vvc.to_dict(),
         "features": problem.features.to_dict(),
-        "network": {"kind": "mlp", "layers": list(problem.network.layers), "activation": "tanh",
-                    "params": problem.network.named_params(theta), "theta": theta.tolist()},
+        "network": {
+            "kind": "mlp",
+            "layers": list(problem.network.layers),
+            "activation": "tanh",
+            "params": problem.network.named_params(theta),
+            "theta": theta.tolist(),
+        },
         "tasks": tasks,
         "goal_tuples": tuples,
     }
@@ -417,21 +450,25 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
         s_solved, s_steps = bool(res.solved[0, k]), int(res.steps[0, k])
         s_path, s_final = float(res.path[0, k]), [float(c) for c in res.final_state[0, k]]
         if r["solved"] != s_solved:
-            issues.append(f"{w}: claims solved={r['solved']}, re-simulation gives solved={s_solved} "
-                          f"after {s_steps} steps")
+            issues.append(
+                f"{w}: claims solved={r['solved']}, re-simulation gives solved={s_solved} after {s_steps} steps"
+            )
         if r["steps"] != s_steps:
             issues.append(f"{w}: claims steps={r['steps']}, re-simulation gives {s_steps}")
         if not _close(float(r["path_length"]), s_path):
             issues.append(f"{w}: claims path_length={r['path_length']!r}, re-simulation gives {s_path!r}")
         bad = [i for i in range(4) if not _close(float(r["final_state"][i]), s_final[i])]
         if bad:
-            issues.append(f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} "
-                          f"(components {bad} differ)")
+            issues.append(
+                f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} (components {bad} differ)"
+            )
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
             if not (all(math.isfinite(c) for c in fs) and bicycle_goal_flag(fs, task.goal, task.tolerance)):
-                issues.append(f"{w}: claims solved but its final_state {fs} is not within the tolerances "
-                              f"{task.tolerance} of the goal {list(task.goal)}")
+                issues.append(
+                    f"{w}: claims solved but its final_state {fs} is not within the tolerances "
+                    f"{task.tolerance} of the goal {list(task.goal)}"
+                )
     for i, g in enumerate(doc.get("goal_tuples") or []):
         w = f"goal_tuples[{i}]"
         k = g.get("task")
@@ -447,6 +484,5 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
             issues.append(f"{w}: tasks[{k}] is not solved on re-simulation, so it has no reached goal")
         sim = [float(c) for c in res.final_state[0, k]]
         if not all(_close(float(a), b) for a, b in zip(g["reached"], sim, strict=True)):
-            issues.append(f"{w}: reached {g['reached']} differs from the re-simulated final state {sim} "
-                          f"of tasks[{k}]")
+            issues.append(f"{w}: reached {g['reached']} differs from the re-simulated final state {sim} of tasks[{k}]")
     return issues

@@ -45,8 +45,14 @@ class Controller:
         self.theta = np.asarray(theta, dtype=np.float64).copy()
         if self.theta.shape != (problem.n_params,):
             raise ValueError(f"theta: needs {problem.n_params} entries, got shape {list(self.theta.shape)}")
-        self.goal_tuples = [{"task": g.get("task"), "intended": np.array(g["intended"], dtype=np.float64),
-                             "reached": np.array(g["reached"], dtype=np.float64)} for g in goal_tuples]
+        self.goal_tuples = [
+            {
+                "task": g.get("task"),
+                "intended": np.array(g["intended"], dtype=np.float64),
+                "reached": np.array(g["reached"], dtype=np.float64),
+            }
+            for g in goal_tuples
+        ]
         self.delta_prev = 0.0
         self.v_prev = 0.0
         self.u_prev_steer = 0.0
@@ -117,8 +123,14 @@ class Controller:
             if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):
                 solved = True
                 break
-        return {"solved": solved, "steps": steps, "path_length": P, "final_state": list(z),
-                "states": np.array(states), "controls": np.array(controls)}
+        return {
+            "solved": solved,
+            "steps": steps,
+            "path_length": P,
+            "final_state": list(z),
+            "states": np.array(states),
+            "controls": np.array(controls),
+        }
 
     def for_setpoint(self, z: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> np.ndarray:
         """The intended goal to feed ``act`` to end near setpoint ``z = [x, y, psi, ...]`` (goal tuples).
@@ -128,7 +140,9 @@ class Controller:
         """
         if not self.goal_tuples:
             raise ValueError("goal_tuples: this controller has none (no task was solved)")
-        costs = [math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1])
-                 + heading_weight * abs(wrap_angle(float(g["reached"][2]) - float(z[2])))
-                 for g in self.goal_tuples]
+        costs = [
+            math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1])
+            + heading_weight * abs(wrap_angle(float(g["reached"][2]) - float(z[2])))
+            for g in self.goal_tuples
+        ]
         return self.goal_tuples[int(np.argmin(costs))]["intended"].copy()

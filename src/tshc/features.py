@@ -55,7 +55,12 @@ class Features:
         if self.name == "cartpole_sincos":
             x, xd, th, thd = z
             return np.array([x / sc[0], xd / sc[1], math.sin(th) / sc[2], math.cos(th) / sc[3], thd / sc[4]])
-        s = [(goal[0] - z[0]) / sc[0], (goal[1] - z[1]) / sc[1], (goal[2] - z[2]) / sc[2], (goal[3] - z[3]) / sc[3]]
+        s = [
+            (goal[0] - z[0]) / sc[0],
+            (goal[1] - z[1]) / sc[1],
+            (goal[2] - z[2]) / sc[2],
+            (goal[3] - z[3]) / sc[3],
+        ]
         if self.name == "goal_delta_steer":
             s.append(u_prev_steer)
         return np.array(s)

@@ -48,10 +48,9 @@ class MLP:
         """``[(W, b), ...]`` views of a theta of shape [..., n_params]; W has shape [..., out, in]."""
         theta = np.asarray(theta)
         if theta.shape[-1] != self.n_params:
-            raise ValueError(f"theta has {theta.shape[-1]} entries, network {list(self.layers)} needs "
-                             f"{self.n_params}")
+            raise ValueError(f"theta has {theta.shape[-1]} entries, network {list(self.layers)} needs {self.n_params}")
         lead = theta.shape[:-1]
-        return [(theta[..., w:b].reshape(*lead, o, i), theta[..., b:b + o]) for i, o, w, b in self.offsets()]
+        return [(theta[..., w:b].reshape(*lead, o, i), theta[..., b : b + o]) for i, o, w, b in self.offsets()]
 
     def flatten(self, params: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
         return np.concatenate([np.concatenate([np.ravel(W), np.ravel(b)]) for W, b in params])

@@ -58,21 +58,27 @@ class Problem:
         if self.reward not in REWARD_KINDS:
             raise ValueError(f"reward: {self.reward!r} is not one of {', '.join(REWARD_KINDS)}")
         if self.features.name not in ("goal_delta", "goal_delta_steer"):
-            raise ValueError(f"features.name: {self.features.name!r} does not fit {self.model_name}; "
-                             "use goal_delta or goal_delta_steer")
+            raise ValueError(
+                f"features.name: {self.features.name!r} does not fit {self.model_name}; "
+                "use goal_delta or goal_delta_steer"
+            )
         if self.network.n_in != self.features.n_inputs:
-            raise ValueError(f"network.layers: the first layer must have {self.features.n_inputs} inputs for "
-                             f"features {self.features.name}, got {self.network.n_in}")
+            raise ValueError(
+                f"network.layers: the first layer must have {self.features.n_inputs} inputs for "
+                f"features {self.features.name}, got {self.network.n_in}"
+            )
         if self.network.n_out != 2:
-            raise ValueError(f"network.layers: {self.model_name} needs 2 outputs (speed, steering), "
-                             f"got {self.network.n_out}")
+            raise ValueError(
+                f"network.layers: {self.model_name} needs 2 outputs (speed, steering), got {self.network.n_out}"
+            )
         m = self.model
         for k, t in enumerate(self.tasks):
             t.check_for(self.model_name)
             for what, z in (("start", t.start), ("goal", t.goal)):
                 if not m.v_min <= z[3] <= m.v_max:
-                    raise ValueError(f"tasks[{k}].{what}[3]: speed {z[3]} m/s must lie in "
-                                     f"[v_min, v_max] = [{m.v_min}, {m.v_max}]")
+                    raise ValueError(
+                        f"tasks[{k}].{what}[3]: speed {z[3]} m/s must lie in [v_min, v_max] = [{m.v_min}, {m.v_max}]"
+                    )
 
     @property
     def n_params(self) -> int:
@@ -85,8 +91,9 @@ class Problem:
     def pack(self) -> Packed:
         ts = self.tasks
         inf = math.inf
-        ws = np.array([t.workspace if t.workspace is not None else (-inf, inf, -inf, inf) for t in ts],
-                      dtype=np.float64)
+        ws = np.array(
+            [t.workspace if t.workspace is not None else (-inf, inf, -inf, inf) for t in ts], dtype=np.float64
+        )
         tol = np.array([[t.tolerance["distance"], t.tolerance["heading"], t.tolerance["speed"]] for t in ts])
         return Packed(
             mp=bicycle.pack(self.model, self.vvc),

@@ -14,8 +14,8 @@ REWARD_SPARSE = 0
 
 def wrap_angle(a: float) -> float:
     """Wrap to (-pi, pi]."""
-    w = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-    return math.pi if w == -math.pi else w
+    w = math.remainder(a, 2.0 * math.pi)
+    return w if w > -math.pi else w + 2.0 * math.pi
 
 
 def bicycle_goal_flag(z, goal, tol: dict) -> bool:

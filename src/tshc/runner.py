@@ -63,14 +63,10 @@ def run_tshc(
         rec = state.tell(result)
         steps = int(np.asarray(result.steps).sum())
         total_steps += steps
-        entry = per_restart.setdefault(
-            rec.restart, {"restart": rec.restart, "solved": False, "best_path": None}
-        )
+        entry = per_restart.setdefault(rec.restart, {"restart": rec.restart, "solved": False, "best_path": None})
         if rec.n_tasks_star == state.n_tasks:
             entry["solved"] = True
-            if rec.best_path > -math.inf and (
-                entry["best_path"] is None or rec.best_path > entry["best_path"]
-            ):
+            if rec.best_path > -math.inf and (entry["best_path"] is None or rec.best_path > entry["best_path"]):
                 entry["best_path"] = rec.best_path
         row = {
             "restart": rec.restart,

@@ -49,8 +49,10 @@ class Task:
         if self.workspace is not None:
             ws = tuple(float(v) for v in self.workspace)
             if len(ws) != 4 or not (ws[0] < ws[1] and ws[2] < ws[3]):
-                raise ValueError(f"task.workspace: {self.workspace!r} must be (x_min, x_max, y_min, y_max) "
-                                 "with x_min < x_max and y_min < y_max")
+                raise ValueError(
+                    f"task.workspace: {self.workspace!r} must be (x_min, x_max, y_min, y_max) "
+                    "with x_min < x_max and y_min < y_max"
+                )
             object.__setattr__(self, "workspace", ws)
 
     def check_for(self, model_name: str) -> None:
@@ -59,12 +61,19 @@ class Task:
         missing = [k for k in keys if k not in self.tolerance]
         extra = [k for k in self.tolerance if k not in keys]
         if missing or extra:
-            raise ValueError(f"task.tolerance: {model_name} needs exactly the keys {list(keys)} "
-                             f"(missing {missing}, unknown {extra})")
+            raise ValueError(
+                f"task.tolerance: {model_name} needs exactly the keys {list(keys)} (missing {missing}, unknown {extra})"
+            )
 
     def to_dict(self) -> dict:
-        d = {"start": list(self.start), "goal": list(self.goal), "tolerance": dict(self.tolerance),
-             "t_max": self.t_max, "t_goal": self.t_goal, "obstacles": []}
+        d = {
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "tolerance": dict(self.tolerance),
+            "t_max": self.t_max,
+            "t_goal": self.t_goal,
+            "obstacles": [],
+        }
         if self.workspace is not None:
             d["workspace"] = list(self.workspace)
         return d
@@ -73,8 +82,14 @@ class Task:
     def from_dict(cls, d: dict) -> Task:
         if d.get("obstacles"):
             raise ValueError("task.obstacles: obstacles are not supported yet; leave the list empty")
-        return cls(start=d["start"], goal=d["goal"], tolerance=d["tolerance"], t_max=int(d["t_max"]),
-                   t_goal=int(d.get("t_goal", 1)), workspace=d.get("workspace"))
+        return cls(
+            start=d["start"],
+            goal=d["goal"],
+            tolerance=d["tolerance"],
+            t_max=int(d["t_max"]),
+            t_goal=int(d.get("t_goal", 1)),
+            workspace=d.get("workspace"),
+        )
 
 
 class TaskSet(tuple):
@@ -113,5 +128,6 @@ def heading_grid(
         n = int(math.floor((hi_deg - lo_deg) / step_deg + 1e-9)) + 1
         psi_goal_deg = [lo_deg + k * step_deg for k in range(n)]
     tol = bicycle_tolerance() if tolerance is None else tolerance
-    return TaskSet(Task(start=(0, 0, 0, 0), goal=(0, 0, p * DEG, 0), tolerance=tol, t_max=t_max, t_goal=1)
-                   for p in psi_goal_deg)
+    return TaskSet(
+        Task(start=(0, 0, 0, 0), goal=(0, 0, p * DEG, 0), tolerance=tol, t_max=t_max, t_goal=1) for p in psi_goal_deg
+    )

@@ -50,8 +50,10 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba") -> Ev
     across backends (tests hold them to 1e-9)."""
     thetas = np.ascontiguousarray(np.atleast_2d(np.asarray(thetas, dtype=np.float64)))
     if thetas.shape[1] != problem.n_params:
-        raise ValueError(f"thetas: each candidate needs {problem.n_params} parameters for network "
-                         f"{list(problem.network.layers)}, got {thetas.shape[1]}")
+        raise ValueError(
+            f"thetas: each candidate needs {problem.n_params} parameters for network "
+            f"{list(problem.network.layers)}, got {thetas.shape[1]}"
+        )
     if backend == "numba":
         from tshc.engine.numba_cpu import evaluate_numba
 

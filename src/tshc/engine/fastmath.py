@@ -66,7 +66,7 @@ def expm1_pos(y: float) -> float:
 @njit(inline="always", error_model="numpy")
 def tanh(x: float) -> float:
     a = abs(x)
-    a = a if a < 20.0 else 20.0
+    a = 20.0 if a >= 20.0 else a  # keeps NaN a NaN
     em = expm1_pos(2.0 * a)
     t = em / (em + 2.0)
     return t if x >= 0.0 else -t
@@ -103,3 +103,46 @@ def sincos(x: float) -> tuple[float, float]:
     sin_x = -ss if (k & 2) != 0 else ss
     cos_x = -cc if ((k + 1) & 2) != 0 else cc
     return sin_x, cos_x
+
+
+# numpy twins: the same IEEE operations in the same order, so the numpy backend gives the numba kernel's results
+# bit for bit (elementwise +, -, *, /, floor and integer ops are exactly rounded in both).
+def np_expm1_pos(y: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        k = (y * INV_LN2 + 0.5).astype(np.int64)
+    kf = k.astype(np.float64)
+    r = (y - kf * LN2_HI) - kf * LN2_LO
+    p = np.full_like(r, E13)
+    for c in (E12, E11, E10, E9, E8, E7, E6, E5, E4, E3, E2):
+        p = p * r + c
+    er = r + r * r * p
+    two_k = np.where((k & 1) != 0, 2.0, 1.0)
+    for bit, f in ((2, 4.0), (4, 16.0), (8, 256.0), (16, 65536.0), (32, 4294967296.0)):
+        two_k = two_k * np.where((k & bit) != 0, f, 1.0)
+    return two_k * er + (two_k - 1.0)
+
+
+def np_tanh(x: np.ndarray) -> np.ndarray:
+    a = np.abs(x)
+    a = np.where(a >= 20.0, 20.0, a)
+    em = np_expm1_pos(2.0 * a)
+    t = em / (em + 2.0)
+    return np.where(x >= 0.0, t, -t)
+
+
+def np_sincos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    kf = np.floor(x * TWO_OVER_PI + 0.5)
+    with np.errstate(invalid="ignore"):
+        k = kf.astype(np.int64)
+    r = ((x - kf * PIO2_1) - kf * PIO2_2) - kf * PIO2_3
+    z = r * r
+    v = z * r
+    s = r + v * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))))
+    rc = z * (C1 + z * (C2 + z * (C3 + z * (C4 + z * (C5 + z * C6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + (((1.0 - w) - hz) + z * rc)
+    swap = (k & 1) != 0
+    ss = np.where(swap, c, s)
+    cc = np.where(swap, s, c)
+    return np.where((k & 2) != 0, -ss, ss), np.where(((k + 1) & 2) != 0, -cc, cc)

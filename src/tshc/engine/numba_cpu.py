@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import llvmlite.binding as llvm
 import numpy as np
 from numba import njit, prange
 
@@ -23,7 +24,13 @@ from tshc.engine import EvalResult
 from tshc.engine import fastmath as fm
 from tshc.problem import Problem
 
-BLOCK = 64
+BLOCK = 128
+
+# The step loop touches ~30 lane arrays; LLVM's default limits on runtime alias checks (8, or 128 with a pragma)
+# make it give up vectorising that loop ("too many memory checks needed"). Raising them only allows more loop
+# versioning; it changes no result.
+llvm.set_option("", "-vectorize-memory-check-threshold=4096")
+llvm.set_option("", "-runtime-memory-check-threshold=4096")
 
 
 @njit(inline="always", error_model="numpy")
@@ -41,8 +48,41 @@ def _make_kernel(fast: bool):
     sincos_ = fm.sincos if fast else _libm_sincos
 
     @njit(error_model="numpy", nogil=True)
-    def run_block(W, layers, mp, steer_feature, fscale, xg, yg, pg, vg, td, tp, tv, tm, tgl, wx0, wx1, wy0, wy1,
-                  x, y, psi, v, dprev, uprev, P, J, run, steps, alive, solved, h0, h1, t_end):
+    def run_block(
+        W,
+        layers,
+        mp,
+        steer_feature,
+        fscale,
+        xg,
+        yg,
+        pg,
+        vg,
+        td,
+        tp,
+        tv,
+        tm,
+        tgl,
+        wx0,
+        wx1,
+        wy0,
+        wy1,
+        x,
+        y,
+        psi,
+        v,
+        dprev,
+        uprev,
+        P,
+        J,
+        run,
+        steps,
+        alive,
+        solved,
+        h0,
+        h1,
+        t_end,
+    ):
         """Advance one block of lanes until every lane has ended (SPEC 2 steps 1-9 per time step)."""
         B = x.shape[0]
         n_layers = layers.shape[0] - 1
@@ -50,6 +90,7 @@ def _make_kernel(fast: bool):
         vmin_abs, vmax_abs, dvmin, dvmax = mp[2], mp[3], mp[4], mp[5]
         dmin, dmax, ddmin, ddmax = mp[6], mp[7], mp[8], mp[9]
         vvc, margin, radius = int(mp[10]), mp[11], mp[12]
+        is_cm, is_spatial = vvc == 1, vvc == 2
         isx, isy, ispsi, isv = 1.0 / fscale[0], 1.0 / fscale[1], 1.0 / fscale[2], 1.0 / fscale[3]
         ts_over_L = ts / L
         for t in range(t_end):
@@ -89,17 +130,16 @@ def _make_kernel(fast: bool):
             for j in range(B):
                 xj, yj, pj, vj = x[j], y[j], psi[j], v[j]
                 # step 3: speed window (VVC, absolute, rate), steering window
-                if vvc == 0:
-                    lo_a, hi_a = vmin_abs, vmax_abs
-                elif vvc == 1:
-                    lo_a, hi_a = vg[j] - margin, vg[j] + margin
-                else:
-                    ex, ey = xj - xg[j], yj - yg[j]
-                    e_d = math.sqrt(ex * ex + ey * ey)
-                    f = e_d / radius
-                    inside = e_d < radius
-                    lo_a = vg[j] + (vmin_abs - vg[j]) * f if inside else vmin_abs
-                    hi_a = vg[j] + (vmax_abs - vg[j]) * f if inside else vmax_abs
+                # branch-free VVC choice (a branch here would stop the vectoriser)
+                ex, ey = xj - xg[j], yj - yg[j]
+                e_d = math.sqrt(ex * ex + ey * ey)
+                f = e_d / radius
+                inside = e_d < radius
+                lo_sp = vg[j] + (vmin_abs - vg[j]) * f if inside else vmin_abs
+                hi_sp = vg[j] + (vmax_abs - vg[j]) * f if inside else vmax_abs
+                lo_cm, hi_cm = vg[j] - margin, vg[j] + margin
+                lo_a = lo_sp if is_spatial else (lo_cm if is_cm else vmin_abs)
+                hi_a = hi_sp if is_spatial else (hi_cm if is_cm else vmax_abs)
                 lo_a = max(lo_a, vmin_abs)
                 hi_a = min(hi_a, vmax_abs)
                 r_lo, r_hi = vj + dvmin * ts, vj + dvmax * ts
@@ -154,10 +194,26 @@ def _make_kernel(fast: bool):
             if n_alive == 0:
                 break
 
-
     @njit(parallel=True, error_model="numpy", nogil=True)
-    def kernel(thetas, layers, mp, steer_feature, fscale, start, goal, tol, tmax, tgoal, ws, block,
-               o_solved, o_steps, o_path, o_ret, o_final):
+    def kernel(
+        thetas,
+        layers,
+        mp,
+        steer_feature,
+        fscale,
+        start,
+        goal,
+        tol,
+        tmax,
+        tgoal,
+        ws,
+        block,
+        o_solved,
+        o_steps,
+        o_path,
+        o_ret,
+        o_final,
+    ):
         n_cand, n_par = thetas.shape
         n_tasks = start.shape[0]
         R = n_cand * n_tasks
@@ -214,8 +270,41 @@ def _make_kernel(fast: bool):
                 alive[j] = 1 if live else 0
                 if live:
                     t_end = max(t_end, tmax[k])
-            run_block(W, layers, mp, steer_feature, fscale, xg, yg, pg, vg, td, tp, tv, tm, tgl, wx0, wx1, wy0,
-                      wy1, x, y, psi, v, dprev, uprev, P, J, run, steps, alive, solved, h0, h1, t_end)
+            run_block(
+                W,
+                layers,
+                mp,
+                steer_feature,
+                fscale,
+                xg,
+                yg,
+                pg,
+                vg,
+                td,
+                tp,
+                tv,
+                tm,
+                tgl,
+                wx0,
+                wx1,
+                wy0,
+                wy1,
+                x,
+                y,
+                psi,
+                v,
+                dprev,
+                uprev,
+                P,
+                J,
+                run,
+                steps,
+                alive,
+                solved,
+                h0,
+                h1,
+                t_end,
+            )
             for j in range(B):
                 r = r0 + j
                 if r < R:
@@ -249,8 +338,29 @@ def evaluate_numba(problem: Problem, thetas: np.ndarray, fast: bool = True, bloc
     o_path = np.zeros(R)
     o_ret = np.zeros(R)
     o_final = np.zeros((R, 4))
-    get_kernel(fast)(np.ascontiguousarray(thetas, dtype=np.float64), pk.layers, pk.mp,
-                     problem.features.name == "goal_delta_steer", pk.fscale, pk.start, pk.goal, pk.tol,
-                     pk.t_max, pk.t_goal, pk.workspace, block, o_solved, o_steps, o_path, o_ret, o_final)
-    return EvalResult(solved=o_solved.reshape(n, T), steps=o_steps.reshape(n, T), path=o_path.reshape(n, T),
-                      ret=o_ret.reshape(n, T), final_state=o_final.reshape(n, T, 4))
+    get_kernel(fast)(
+        np.ascontiguousarray(thetas, dtype=np.float64),
+        pk.layers,
+        pk.mp,
+        problem.features.name == "goal_delta_steer",
+        pk.fscale,
+        pk.start,
+        pk.goal,
+        pk.tol,
+        pk.t_max,
+        pk.t_goal,
+        pk.workspace,
+        block,
+        o_solved,
+        o_steps,
+        o_path,
+        o_ret,
+        o_final,
+    )
+    return EvalResult(
+        solved=o_solved.reshape(n, T),
+        steps=o_steps.reshape(n, T),
+        path=o_path.reshape(n, T),
+        ret=o_ret.reshape(n, T),
+        final_state=o_final.reshape(n, T, 4),
+    )

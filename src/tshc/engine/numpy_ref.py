@@ -1,7 +1,11 @@
 """numpy backend: every rollout of the batch advanced together, one time step per loop turn.
 
-A readable vectorised reference for the numba kernels; the SPEC 2 step numbers are in the comments.
+A readable vectorised reference for the numba kernel; the SPEC 2 step numbers are in the comments.
 Finished rollouts are masked out (their state is frozen), so the result equals running each rollout alone.
+It uses the same elementary functions (``tshc.engine.fastmath``) and the same order of floating-point operations
+as the numba kernel, so both give identical bits: closed loops with large weights are chaotic (a 1-ulp
+difference grows ~10x every 5 steps), and only identical arithmetic keeps the two backends' selections, and so
+theta*, equal. The plain-Python backend (libm) is the independent check.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import numpy as np
 
 from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.engine import EvalResult
+from tshc.engine.fastmath import np_sincos, np_tanh
 from tshc.models import bicycle as B
 from tshc.problem import Problem
 
@@ -33,7 +38,7 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
     start, goal, tol = pk.start[task], pk.goal[task], pk.tol[task]
     t_max, t_goal, ws = pk.t_max[task], pk.t_goal[task], pk.workspace[task]
     xg, yg, psig, vg = goal.T
-    sc = pk.fscale
+    isc = 1.0 / pk.fscale
     x, y, psi, v = (start[:, i].copy() for i in range(4))
     R = n * T
     d_prev = np.zeros(R)
@@ -45,6 +50,7 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
     P = np.zeros(R)
     J = np.zeros(R)
     ts, L = mp[B.P_TS], mp[B.P_L]
+    ts_over_L = ts / L
     vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
     vvc = int(mp[B.P_VVC])
     for t in range(int(t_max.max())):
@@ -52,20 +58,24 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
         if not active.any():
             break
         # 1. features
-        cols = [(xg - x) / sc[0], (yg - y) / sc[1], (psig - psi) / sc[2], (vg - v) / sc[3]]
+        cols = [(xg - x) * isc[0], (yg - y) * isc[1], (psig - psi) * isc[2], (vg - v) * isc[3]]
         if problem.features.name == "goal_delta_steer":
             cols.append(u_prev)
         h = np.stack(cols, axis=1)
         # 2. network
         for W, b in weights:
-            h = np.tanh(np.einsum("roi,ri->ro", W, h) + b)
+            acc = b.copy()
+            for i in range(W.shape[2]):  # bias first, then inputs in order: the kernel's summation order
+                acc = acc + W[:, :, i] * h[:, i, None]
+            h = np_tanh(acc)
         # 3. windows (VVC on speed, measured before the step)
         if vvc == VVC_NONE:
             vlo, vhi = np.full(R, vmin_abs), np.full(R, vmax_abs)
         elif vvc == VVC_CONSTANT_MARGIN:
             vlo, vhi = vg - mp[B.P_MARGIN], vg + mp[B.P_MARGIN]
         else:
-            e_d = np.hypot(x - xg, y - yg)
+            ex, ey = x - xg, y - yg
+            e_d = np.sqrt(ex * ex + ey * ey)
             f = e_d / mp[B.P_RADIUS]
             inside = e_d < mp[B.P_RADIUS]
             vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
@@ -77,10 +87,12 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
         v_t = lo_v + (h[:, 0] + 1.0) * 0.5 * (hi_v - lo_v)
         d_t = lo_d + (h[:, 1] + 1.0) * 0.5 * (hi_d - lo_d)
         # 5. Euler step
-        dx = ts * v_t * np.cos(psi)
-        dy = ts * v_t * np.sin(psi)
+        sp, cp = np_sincos(psi)
+        sd, cd = np_sincos(d_t)
+        dx = ts * v_t * cp
+        dy = ts * v_t * sp
         xn, yn = x + dx, y + dy
-        psin = psi + ts * v_t / L * np.tan(d_t)
+        psin = psi + ts_over_L * v_t * (sd / cd)
         # 6. path increment
         dp = -np.sqrt(dx * dx + dy * dy)
         # 7. crash
@@ -90,8 +102,8 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
         # 8. goal flag, eq. (1), heading error wrapped
         dpsi = psin - psig
         dpsi = dpsi - TWO_PI * np.floor((dpsi + np.pi) / TWO_PI)
-        flag = ((np.hypot(xn - xg, yn - yg) <= tol[:, 0]) & (np.abs(dpsi) <= tol[:, 1])
-                & (np.abs(v_t - vg) <= tol[:, 2]))
+        gx, gy = xn - xg, yn - yg
+        flag = (np.sqrt(gx * gx + gy * gy) <= tol[:, 0]) & (np.abs(dpsi) <= tol[:, 1]) & (np.abs(v_t - vg) <= tol[:, 2])
         # 9. F with t_goal
         run_n = np.where(flag & ~crash, run + 1, 0)
         done_goal = (run_n >= t_goal) & ~crash
@@ -107,5 +119,10 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
         solved |= a & done_goal
         active = a & ~crash & ~done_goal
     shape = (n, T)
-    return EvalResult(solved=solved.reshape(shape), steps=steps.reshape(shape), path=P.reshape(shape),
-                      ret=J.reshape(shape), final_state=np.stack([x, y, psi, v], axis=1).reshape(n, T, 4))
+    return EvalResult(
+        solved=solved.reshape(shape),
+        steps=steps.reshape(shape),
+        path=P.reshape(shape),
+        ret=J.reshape(shape),
+        final_state=np.stack([x, y, psi, v], axis=1).reshape(n, T, 4),
+    )

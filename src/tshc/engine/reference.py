@@ -41,8 +41,13 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
         if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):  # steps 8-9
             solved = True
             break
-    out = {"solved": solved, "steps": steps, "path_length": P, "ret": J if not math.isnan(J) else -math.inf,
-           "final_state": list(z)}
+    out = {
+        "solved": solved,
+        "steps": steps,
+        "path_length": P,
+        "ret": J if not math.isnan(J) else -math.inf,
+        "final_state": list(z),
+    }
     if record:
         out["states"] = np.array(states)
         out["controls"] = np.array(controls)

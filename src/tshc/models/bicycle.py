@@ -40,11 +40,14 @@ class BicycleParams:
             raise ValueError(f"model.params.ts: {self.ts} must be > 0 s")
         if self.wheelbase <= 0:
             raise ValueError(f"model.params.wheelbase: {self.wheelbase} must be > 0 m")
-        for lo, hi in (("v_min", "v_max"), ("dv_min", "dv_max"), ("delta_min", "delta_max"),
-                       ("ddelta_min", "ddelta_max")):
+        for lo, hi in (
+            ("v_min", "v_max"),
+            ("dv_min", "dv_max"),
+            ("delta_min", "delta_max"),
+            ("ddelta_min", "ddelta_max"),
+        ):
             if not getattr(self, lo) < getattr(self, hi):
-                raise ValueError(f"model.params.{lo} must be < {hi} (got {getattr(self, lo)} >= "
-                                 f"{getattr(self, hi)})")
+                raise ValueError(f"model.params.{lo} must be < {hi} (got {getattr(self, lo)} >= {getattr(self, hi)})")
         for name in ("dv_min", "ddelta_min"):
             if getattr(self, name) > 0:
                 raise ValueError(f"model.params.{name}: {getattr(self, name)} must be <= 0")
@@ -79,9 +82,24 @@ P_TS, P_L, P_VMIN, P_VMAX, P_DVMIN, P_DVMAX, P_DMIN, P_DMAX, P_DDMIN, P_DDMAX, P
 
 def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
     """Model and VVC parameters as one float64 vector for the kernels (layout: the ``P_*`` indices)."""
-    return np.array([params.ts, params.wheelbase, params.v_min, params.v_max, params.dv_min, params.dv_max,
-                     params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max,
-                     float(vvc.code), vvc.margin, vvc.radius], dtype=np.float64)
+    return np.array(
+        [
+            params.ts,
+            params.wheelbase,
+            params.v_min,
+            params.v_max,
+            params.dv_min,
+            params.dv_max,
+            params.delta_min,
+            params.delta_max,
+            params.ddelta_min,
+            params.ddelta_max,
+            float(vvc.code),
+            vvc.margin,
+            vvc.radius,
+        ],
+        dtype=np.float64,
+    )
 
 
 def windows(z, delta_prev: float, goal, params: BicycleParams, vvc: VVC) -> tuple[float, float, float, float]:
@@ -91,8 +109,9 @@ def windows(z, delta_prev: float, goal, params: BicycleParams, vvc: VVC) -> tupl
     vmin_t, vmax_t = vvc_bounds(vvc, params.v_min, params.v_max, goal[3], e_d)
     vmin_t, vmax_t = max(vmin_t, params.v_min), min(vmax_t, params.v_max)
     lo_v, hi_v = rate_window(v, vmin_t, vmax_t, params.dv_min, params.dv_max, params.ts)
-    lo_d, hi_d = rate_window(delta_prev, params.delta_min, params.delta_max, params.ddelta_min,
-                             params.ddelta_max, params.ts)
+    lo_d, hi_d = rate_window(
+        delta_prev, params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max, params.ts
+    )
     return lo_v, hi_v, lo_d, hi_d
 
 

@@ -1,0 +1,130 @@
+"""Command line: ``tshc reproduce exp4 ...`` and ``tshc bench ...`` (also ``python -m tshc``).
+
+Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
+verify); 2 bad command-line input (click names the option).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import click
+
+from tshc import __version__
+
+
+@click.group()
+@click.version_option(__version__, prog_name="tshc")
+def cli() -> None:
+    """tshc: Task Separation with Hill Climbing (Plessen 2017)."""
+
+
+@cli.group()
+def reproduce() -> None:
+    """Reproduce an experiment of the paper."""
+
+
+@reproduce.command("exp4")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing) for controller.json, log.jsonl, summary.json.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--n",
+    "n",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Candidates per iteration (default: CONFIG['ours']['n'] in tshc.experiments.exp4).",
+)
+@click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final summary line.")
+def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: bool) -> None:
+    """Experiment 4: one 180 deg turn encoded in an MLP-[5,8,2] (paper Sect. IV-C)."""
+    from tshc.experiments import exp4
+
+    if (out / "controller.json").exists() and not overwrite:
+        raise click.BadParameter(
+            f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+        )
+    summary = exp4.reproduce(out, seed=seed, n=n, quiet=True, overwrite=overwrite)
+    solved = summary["restarts_solved"]
+    tr = summary["task_result"]
+    click.echo(
+        f"exp4 seed {seed}: {solved}/{summary['n_restarts']} restarts solved in "
+        f"{summary['wall_time_s']:.1f} s (n {summary['n']}, t_max {summary['t_max']}, "
+        f"{summary['rollout_steps_per_s'] or 0:.3g} rollout-steps/s)"
+    )
+    if not quiet:
+        for r in summary["restarts"]:
+            p = "-" if r["best_path"] is None else f"{r['best_path']:.2f} m"
+            click.echo(f"  restart {r['restart']}: solved={r['solved']} P*={p}")
+    click.echo(
+        f"theta*: solved={tr['solved']} steps={tr['steps']} path={tr['path_length']:.2f} m; "
+        f"verify {'ok' if summary['verify_ok'] else 'FAILED'}; wrote {out}"
+    )
+    if not summary["verify_ok"]:
+        for f in summary["verify_failures"]:
+            click.echo(f"  verify: {f}", err=True)
+    if solved == 0 or not summary["verify_ok"]:
+        raise SystemExit(1)
+
+
+@cli.command()
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a report.")
+@click.option(
+    "--candidates",
+    type=click.IntRange(min=1),
+    default=1000,
+    show_default=True,
+    help="Candidates (parameter vectors) evaluated by numba.",
+)
+@click.option(
+    "--tasks",
+    type=click.IntRange(min=1),
+    default=181,
+    show_default=True,
+    help="Headings evenly spaced over [0, 180] deg.",
+)
+@click.option(
+    "--t-max",
+    "t_max",
+    type=click.IntRange(min=1, max=10_000_000),
+    default=1000,
+    show_default=True,
+    help="Horizon per task (steps).",
+)
+@click.option(
+    "--repeat",
+    type=click.IntRange(min=1),
+    default=3,
+    show_default=True,
+    help="Timed calls per backend; the best counts.",
+)
+@click.option(
+    "--numpy-candidates",
+    type=click.IntRange(min=1),
+    default=20,
+    show_default=True,
+    help="Candidates evaluated by numpy (a subset; it is much slower).",
+)
+def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, numpy_candidates: int) -> None:
+    """Rollout throughput (rollout-steps/s) of the numba and numpy backends."""
+    from tshc.bench import format_report, run_bench
+
+    r = run_bench(candidates=candidates, tasks=tasks, t_max=t_max, repeat=repeat, numpy_candidates=numpy_candidates)
+    click.echo(json.dumps(r) if as_json else format_report(r))
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Console entry point (``tshc``)."""
+    cli.main(args=list(argv) if argv is not None else None, prog_name="tshc")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

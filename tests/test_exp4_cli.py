@@ -1,0 +1,157 @@
+"""Experiment 4 reproduction (library and CLI) and the ``tshc bench`` command."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from tshc.cli import cli
+from tshc.controller_file import read_controller, verify
+from tshc.deploy import Controller
+from tshc.experiments import exp4
+from tshc.rewards import bicycle_goal_flag
+
+SUMMARY_KEYS = {
+    "wall_time_s",
+    "restarts_solved",
+    "restarts",
+    "rollout_steps",
+    "rollout_steps_per_s",
+    "n",
+    "t_max",
+    "scale",
+    "seed",
+    "task_result",
+    "verify_ok",
+}
+BENCH_KEYS = {
+    "numba_rollout_steps_per_s",
+    "numpy_rollout_steps_per_s",
+    "ratio",
+    "candidates",
+    "tasks",
+    "t_max",
+    "machine",
+}
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tshc", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_bench_json() -> None:
+    p = _run("bench", "--json", "--candidates", "20", "--tasks", "19", "--t-max", "200", "--repeat", "1")
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    r = json.loads(lines[0])
+    assert BENCH_KEYS <= set(r)
+    for k in ("numba_rollout_steps_per_s", "numpy_rollout_steps_per_s", "ratio"):
+        assert math.isfinite(r[k]) and r[k] > 0
+    assert (r["candidates"], r["tasks"], r["t_max"]) == (20, 19, 200)
+    assert r["machine"]["cpu_count"] >= 1 and r["machine"]["platform"]
+
+
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (["bench", "--candidates", "0"], "--candidates"),
+        (["bench", "--t-max", "abc"], "--t-max"),
+        (["bench", "--repeat", "-1"], "--repeat"),
+        (["reproduce", "exp4", "--out", "x", "--seed", "-3"], "--seed"),
+        (["reproduce", "exp4", "--out", "x", "--n", "0"], "--n"),
+        (["reproduce", "exp4"], "--out"),
+    ],
+)
+def test_bad_option_exit_2(args: list[str], option: str, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2
+    assert option in res.output
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_option_subprocess() -> None:
+    p = _run("bench", "--tasks", "zero")
+    assert p.returncode == 2
+    assert "--tasks" in p.stderr
+
+
+def test_reproduce_refuses_overwrite(tmp_path: Path) -> None:
+    ctrl = tmp_path / "controller.json"
+    ctrl.write_bytes(b'{"mine": true}\n')
+    before = ctrl.read_bytes()
+    res = CliRunner().invoke(cli, ["reproduce", "exp4", "--out", str(tmp_path), "--quiet"])
+    assert res.exit_code != 0
+    assert "--overwrite" in res.output
+    assert ctrl.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.json"]
+    with pytest.raises(FileExistsError):
+        exp4.reproduce(tmp_path, seed=0, n=2, n_restarts=1, n_iter=1, t_max=10, quiet=True)
+    assert ctrl.read_bytes() == before
+
+
+def test_config_separates_paper_and_ours() -> None:
+    assert set(exp4.CONFIG) == {"paper", "ours"}
+    assert set(exp4.CONFIG["ours"]) == {"n", "t_max", "scale"}
+    assert exp4.CONFIG["ours"]["t_max"] <= 4000
+    c = exp4.build_config()
+    assert (c.n_restarts, c.n_iter, c.early_break) == (10, 20, True)
+    assert (c.sigma.mode, c.sigma.lo, c.sigma.hi, c.sigma.per) == ("random", 10.0, 1000.0, "iteration")
+    p = exp4.build_problem()
+    t = p.tasks[0]
+    assert t.start == (0, 0, 0, 0) and t.goal == pytest.approx((0, 0, math.pi, 0))
+    assert t.tolerance == pytest.approx({"distance": 0.25, "heading": math.pi / 180, "speed": 5 / 3.6})
+    assert p.model.ts == 0.01 and p.network.layers == (5, 8, 2) and p.features.name == "goal_delta_steer"
+    assert p.vvc.kind == "constant_margin" and p.vvc.margin == pytest.approx(5 / 3.6)
+
+
+def test_tiny_reproduce(tmp_path: Path) -> None:
+    out = tmp_path / "new" / "dir"
+    s = exp4.reproduce(out, seed=0, n=50, n_restarts=1, n_iter=2, t_max=300, quiet=True)
+    assert SUMMARY_KEYS <= set(s)
+    assert {p.name for p in out.iterdir()} == {"controller.json", "log.jsonl", "summary.json"}
+    lines = (out / "log.jsonl").read_text().splitlines()
+    assert len(lines) == s["iterations"] and 1 <= len(lines) <= 2
+    rows = [json.loads(ln) for ln in lines]
+    assert [r["iteration"] for r in rows] == list(range(len(rows)))
+    assert all(r["rollout_steps"] > 0 for r in rows)
+    assert sum(r["rollout_steps"] for r in rows) == s["rollout_steps"]
+    assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(s))
+    assert (s["n"], s["t_max"], s["seed"], len(s["restarts"])) == (50, 300, 0, 1)
+    doc = read_controller(out / "controller.json")
+    assert verify(doc) == [] and s["verify_ok"]
+    assert doc["training"]["seed"] == 0 and doc["training"]["history"] == "log.jsonl"
+    assert doc["training"]["config"]["ours"]["n"] == 50
+    ctrl = Controller.load(out / "controller.json")
+    sim = ctrl.simulate(0)
+    assert sim["steps"] == doc["tasks"][0]["result"]["steps"] == s["task_result"]["steps"]
+    assert sim["solved"] == s["task_result"]["solved"]
+    # a second run into the same dir is refused, then allowed with overwrite=True
+    with pytest.raises(FileExistsError):
+        exp4.reproduce(out, seed=1, n=2, n_restarts=1, n_iter=1, t_max=10, quiet=True)
+    s2 = exp4.reproduce(out, seed=1, n=2, n_restarts=1, n_iter=1, t_max=10, quiet=True, overwrite=True)
+    assert s2["seed"] == 1 and read_controller(out / "controller.json")["training"]["seed"] == 1
+    assert len((out / "log.jsonl").read_text().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_exp4_seed0(tmp_path: Path) -> None:
+    s = exp4.reproduce(tmp_path, seed=0, quiet=True)
+    assert s["restarts_solved"] >= 1
+    assert s["verify_ok"] and s["task_result"]["solved"]
+    ctrl = Controller.load(tmp_path / "controller.json")
+    sim = ctrl.simulate(0)
+    task = ctrl.problem.tasks[0]
+    assert sim["solved"]
+    assert bicycle_goal_flag(sim["final_state"], task.goal, task.tolerance)
+    x, y, psi, v = sim["final_state"]
+    assert math.hypot(x, y) <= 0.25
+    assert abs(math.remainder(psi - math.pi, 2 * math.pi)) <= math.pi / 180
+    assert abs(v) <= 5 / 3.6 + 1e-12
