@@ -330,6 +330,8 @@ def get_kernel(fast: bool = True):
 
 
 def evaluate_numba(problem: Problem, thetas: np.ndarray, fast: bool = True, block: int = BLOCK) -> EvalResult:
+    if not (isinstance(block, (int, np.integer)) and 1 <= block <= 65536):
+        raise ValueError(f"block: {block!r} must be an integer in [1, 65536]")
     pk = problem.pack()
     n, T = thetas.shape[0], problem.n_tasks
     R = n * T
