@@ -16,7 +16,7 @@ import numpy as np
 from tshc.constraints import clip, scale_output
 from tshc.controller_file import problem_from_dict, read_controller
 from tshc.models import bicycle
-from tshc.models.bicycle import BicycleParams
+from tshc.models.bicycle import euler_step
 from tshc.problem import Problem
 from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
 
@@ -24,17 +24,8 @@ from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
 HEADING_WEIGHT = 1.0
 
 
-def apply_controls(z: Sequence[float], v_t: float, delta_t: float, params: BicycleParams):
-    """Kinematic-bicycle Euler step with given applied controls (SPEC 2 steps 5-6).
-
-    Returns ``(z_next, dp)``; cos/sin use the heading before the update; ``dp`` is the negative path
-    increment.
-    """
-    x, y, psi, _ = z
-    dx = params.ts * v_t * math.cos(psi)
-    dy = params.ts * v_t * math.sin(psi)
-    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
-    return (x + dx, y + dy, psi_n, v_t), -math.sqrt(dx * dx + dy * dy)
+#: The model's Euler step with given applied controls (SPEC 2 steps 5-6), re-exported for online use.
+apply_controls = euler_step
 
 
 class Controller:

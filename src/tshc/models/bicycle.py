@@ -115,6 +115,18 @@ def windows(z, delta_prev: float, goal, params: BicycleParams, vvc: VVC) -> tupl
     return lo_v, hi_v, lo_d, hi_d
 
 
+def euler_step(z, v_t: float, delta_t: float, params: BicycleParams):
+    """SPEC 2 steps 5-6 with the applied controls: returns ``(z_next, dp)``.
+
+    cos/sin use the heading before the update; ``dp`` is the (negative) path increment of the paper.
+    """
+    x, y, psi, _ = z
+    dx = params.ts * v_t * math.cos(psi)
+    dy = params.ts * v_t * math.sin(psi)
+    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
+    return (x + dx, y + dy, psi_n, v_t), -math.sqrt(dx * dx + dy * dy)
+
+
 def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VVC):
     """One SPEC 2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
 
@@ -123,9 +135,5 @@ def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VV
     lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc)
     v_t = scale_output(clip(u[0], -1.0, 1.0), lo_v, hi_v)
     delta_t = scale_output(clip(u[1], -1.0, 1.0), lo_d, hi_d)
-    x, y, psi, _ = z
-    dx = params.ts * v_t * math.cos(psi)
-    dy = params.ts * v_t * math.sin(psi)
-    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
-    dp = -math.sqrt(dx * dx + dy * dy)
-    return (x + dx, y + dy, psi_n, v_t), delta_t, v_t, dp
+    z_next, dp = euler_step(z, v_t, delta_t, params)
+    return z_next, delta_t, v_t, dp
