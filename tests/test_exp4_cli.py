@@ -155,3 +155,15 @@ def test_exp4_seed0(tmp_path: Path) -> None:
     assert math.hypot(x, y) <= 0.25
     assert abs(math.remainder(psi - math.pi, 2 * math.pi)) <= math.pi / 180
     assert abs(v) <= 5 / 3.6 + 1e-12
+
+
+def test_float32_search_is_deterministic_and_certified_in_float64(tmp_path: Path) -> None:
+    """The float32 search mode: same seed -> same theta*; the file it writes is re-simulated in float64."""
+    a = exp4.reproduce(tmp_path / "a", seed=3, n=60, n_restarts=2, n_iter=2, t_max=300, quiet=True, precision="float32")
+    b = exp4.reproduce(tmp_path / "b", seed=3, n=60, n_restarts=2, n_iter=2, t_max=300, quiet=True, precision="float32")
+    da = json.loads((tmp_path / "a" / "controller.json").read_text())
+    db = json.loads((tmp_path / "b" / "controller.json").read_text())
+    assert da["network"]["theta"] == db["network"]["theta"]
+    assert da["training"]["config"]["precision"] == "float32"
+    assert a["verify_ok"] and b["verify_ok"]
+    assert verify(da) == []

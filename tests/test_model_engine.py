@@ -499,18 +499,70 @@ def test_numba_agrees_with_numpy_large_weights(short_tasks, seed: int, kind: str
     _agreement(short_tasks, 200 + seed, kind, feat, layers, (10.0, 1000.0))
 
 
+@pytest.mark.parametrize("precision", ["float64", "float32"])
 @pytest.mark.parametrize(("seed", "kind", "feat", "layers"), AGREEMENT_PARAMS)
 def test_numba_equals_numpy_large_weights_long_horizon(
-    agreement_tasks, seed: int, kind: str, feat: str, layers
+    agreement_tasks, seed: int, kind: str, feat: str, layers, precision: str
 ) -> None:
-    """Bang-bang controllers (sigma 10 and 1000) over 400 steps: the regime TSHC searches in."""
+    """Bang-bang controllers (sigma 10 and 1000) over 400 steps: the regime TSHC searches in. Both precisions."""
     features = Features(feat)
     net = MLP(layers or (features.n_inputs, 8, 2))
     prob = Problem(tasks=agreement_tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
     thetas = random_thetas(net.n_params, 300 + seed, (10.0, 1000.0))
-    ref = evaluate(prob, thetas, "numpy")
+    ref = evaluate(prob, thetas, "numpy", precision)
     assert (ref.steps == agreement_tasks.t_max).any() and np.isinf(ref.ret).any()
-    assert_bitwise(evaluate(prob, thetas, "numba"), ref)
+    assert_bitwise(evaluate(prob, thetas, "numba", precision), ref)
+
+
+@pytest.mark.parametrize("case", [0, 1, 2])
+def test_golden_float32_search_mode_close_to_float64(golden_doc: dict, case: int) -> None:
+    """float32 lanes: same solved/steps on the golden controllers, paths within 1e-5 (measured ~3.6e-6)."""
+    problem, theta = problem_from_dict(golden_doc["cases"][case])
+    r32 = evaluate(problem, theta[None], "numba", "float32")
+    r64 = evaluate(problem, theta[None], "numba")
+    assert np.array_equal(r32.solved, r64.solved) and np.array_equal(r32.steps, r64.steps)
+    assert np.all(np.abs(r32.path - r64.path) <= 1e-5 * np.maximum(1.0, np.abs(r64.path)))
+    assert r32.path.dtype == np.float64
+
+
+def test_precision_refused_where_unsupported() -> None:
+    prob = Problem(tasks=heading_grid(step_deg=90.0, t_max=5))
+    th = np.zeros((1, prob.n_params))
+    for call, field in [
+        (lambda: evaluate(prob, th, "numba", "float16"), "precision"),
+        (lambda: evaluate(prob, th, "numpy", "half"), "precision"),
+        (lambda: evaluate(prob, th, "python", "float32"), "precision"),
+        (lambda: evaluate_numba(prob, th, fast=False, precision="float32"), "precision"),
+        (lambda: evaluate_numba(prob, th, block=0), "block"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            call()
+
+
+def test_fastmath32_accuracy_and_numpy_twins() -> None:
+    from tshc.engine import fastmath32 as f3
+
+    @numba.njit
+    def both(xs):
+        t = np.empty_like(xs)
+        s = np.empty_like(xs)
+        c = np.empty_like(xs)
+        for i in range(xs.size):
+            t[i] = f3.tanh(xs[i])
+            s[i], c[i] = f3.sincos(xs[i])
+        return t, s, c
+
+    x = np.concatenate([np.random.default_rng(9).normal(0, s, 20000) for s in (1e-3, 0.5, 3.0, 30.0)])
+    x32 = x.astype(np.float32)
+    t, s, c = both(x32)
+    assert t.dtype == np.float32
+    xd = x32.astype(np.float64)
+    assert np.max(np.abs(t - np.tanh(xd))) < 1.5e-7
+    assert np.max(np.abs(s - np.sin(xd))) < 2e-7 and np.max(np.abs(c - np.cos(xd))) < 2e-7
+    assert np.array_equal(f3.np_tanh(x32), t)
+    s_np, c_np = f3.np_sincos(x32)
+    assert np.array_equal(s_np, s) and np.array_equal(c_np, c)
+    assert np.isnan(both(np.array([np.nan], dtype=np.float32))[0][0])
 
 
 def test_numpy_twins_of_fastmath_are_bitwise() -> None:

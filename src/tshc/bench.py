@@ -1,4 +1,5 @@
-"""Rollout throughput of the engine backends (``tshc bench``).
+"""Rollout throughput of the engine backends (``tshc bench``): numba float64 (the default), numba float32
+(search mode) and numpy float64.
 
 Workload: an MLP-[5,8,2] with ``goal_delta_steer`` features and the constant-margin VVC (5 km/h) on the
 Experiment 3 heading grid ((0,0,0,0) -> (0,0,psi,0), ``tasks`` headings evenly spaced over [0, 180] deg),
@@ -38,12 +39,14 @@ def bench_problem(tasks: int = 181, t_max: int = 1000) -> Problem:
     )
 
 
-def _best_rate(problem: Problem, thetas: np.ndarray, backend: str, repeat: int) -> tuple[float, int, float]:
+def _best_rate(
+    problem: Problem, thetas: np.ndarray, backend: str, repeat: int, precision: str = "float64"
+) -> tuple[float, int, float]:
     """(best rollout-steps/s, rollout steps per call, best wall seconds) over ``repeat`` calls."""
     best_s, steps = float("inf"), 0
     for _ in range(repeat):
         t0 = time.perf_counter()
-        res = evaluate(problem, thetas, backend)
+        res = evaluate(problem, thetas, backend, precision)
         dt = time.perf_counter() - t0
         steps = res.rollout_steps
         best_s = min(best_s, dt)
@@ -77,6 +80,8 @@ def run_bench(
     evaluate(problem, thetas[:1], "numba")  # warm-up: compiles the kernel
     compile_s = time.perf_counter() - t0
     nb_rate, nb_steps, nb_s = _best_rate(problem, thetas, "numba", repeat)
+    evaluate(problem, thetas[:1], "numba", "float32")  # compiles the float32 kernel
+    f32_rate, _, f32_s = _best_rate(problem, thetas, "numba", repeat, "float32")
     np_rate, np_steps, np_s = _best_rate(problem, sub, "numpy", repeat)
     try:
         import numba
@@ -89,6 +94,9 @@ def run_bench(
         "numba_rollout_steps_per_s": nb_rate,
         "numpy_rollout_steps_per_s": np_rate,
         "ratio": nb_rate / np_rate if np_rate > 0 else None,
+        "numba_float32_rollout_steps_per_s": f32_rate,
+        "float32_over_float64": f32_rate / nb_rate,
+        "numba_float32_best_s": f32_s,
         "candidates": int(candidates),
         "numpy_candidates": int(sub.shape[0]),
         "tasks": int(tasks),
@@ -126,6 +134,8 @@ def format_report(r: dict[str, Any]) -> str:
             f"numpy: {r['numpy_rollout_steps_per_s']:.3g} rollout-steps/s ({r['numpy_candidates']} candidates, "
             f"{r['numpy_rollout_steps']} steps in {r['numpy_best_s']:.3f} s)",
             f"ratio numba/numpy: {r['ratio']:.1f}x",
+            f"numba float32 search mode: {r['numba_float32_rollout_steps_per_s']:.3g} rollout-steps/s "
+            f"({r['float32_over_float64']:.2f}x float64)",
             f"machine: {m['platform']}, {m['cpu_count']} CPUs, numba threads {m['numba_threads']}",
         ]
     )

@@ -44,7 +44,14 @@ def reproduce() -> None:
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
-def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: bool) -> None:
+@click.option(
+    "--precision",
+    type=click.Choice(["float64", "float32"]),
+    default="float64",
+    show_default=True,
+    help="Rollout precision of the search; the controller file is always re-simulated in float64.",
+)
+def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: bool, precision: str) -> None:
     """Experiment 4: one 180 deg turn encoded in an MLP-[5,8,2] (paper Sect. IV-C)."""
     from tshc.experiments import exp4
 
@@ -52,7 +59,7 @@ def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: 
         raise click.BadParameter(
             f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
         )
-    summary = exp4.reproduce(out, seed=seed, n=n, quiet=True, overwrite=overwrite)
+    summary = exp4.reproduce(out, seed=seed, n=n, quiet=True, overwrite=overwrite, precision=precision)
     solved = summary["restarts_solved"]
     tr = summary["task_result"]
     click.echo(

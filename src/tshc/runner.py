@@ -37,11 +37,13 @@ def run_tshc(
     seed: int,
     evaluate: Callable[[np.ndarray], Any] | None = None,
     backend: str = "numba",
+    precision: str = "float64",
     callback: Callable[[dict], None] | None = None,
 ) -> TSHCResult:
     """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed.
 
-    ``evaluate(thetas) -> EvalResult`` defaults to ``tshc.engine.evaluate(problem, thetas, backend)``.
+    ``evaluate(thetas) -> EvalResult`` defaults to ``tshc.engine.evaluate(problem, thetas, backend, precision)``;
+    with ``precision="float32"`` the search runs on float32 lanes and theta* must be re-simulated in float64.
     ``callback(record)`` is called after every iteration with a dict: restart, iteration (0-based), sigma,
     n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
     rollout_steps (this iteration's).
@@ -50,7 +52,7 @@ def run_tshc(
         from tshc import engine
 
         def evaluate(th: np.ndarray) -> Any:
-            return engine.evaluate(problem, th, backend)
+            return engine.evaluate(problem, th, backend, precision)
 
     t0 = time.perf_counter()
     state: TSHCState = init(config, problem.n_params, problem.n_tasks, seed)

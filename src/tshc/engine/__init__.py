@@ -45,9 +45,13 @@ class EvalResult:
         return int(self.steps.sum())
 
 
-def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba") -> EvalResult:
-    """Simulate every candidate ``thetas[i]`` on every task; float64 throughout, results identical in meaning
-    across backends (tests hold them to 1e-9)."""
+def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", precision: str = "float64") -> EvalResult:
+    """Simulate every candidate ``thetas[i]`` on every task.
+
+    The numba and numpy backends give identical bits at either precision. ``float64`` (default) is what
+    certificates use; ``float32`` is a faster search mode whose winners must be re-simulated in float64 (the
+    controller file always is). The ``python`` backend (libm, float64 only) is the independent reference.
+    """
     thetas = np.ascontiguousarray(np.atleast_2d(np.asarray(thetas, dtype=np.float64)))
     if thetas.shape[1] != problem.n_params:
         raise ValueError(
@@ -57,12 +61,14 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba") -> Ev
     if backend == "numba":
         from tshc.engine.numba_cpu import evaluate_numba
 
-        return evaluate_numba(problem, thetas)
+        return evaluate_numba(problem, thetas, precision=precision)
     if backend == "numpy":
         from tshc.engine.numpy_ref import evaluate_numpy
 
-        return evaluate_numpy(problem, thetas)
+        return evaluate_numpy(problem, thetas, precision=precision)
     if backend == "python":
+        if precision != "float64":
+            raise ValueError("precision: the python backend is float64 only")
         from tshc.engine.reference import rollout
 
         rows = [[rollout(problem, th, k) for k in range(problem.n_tasks)] for th in thetas]

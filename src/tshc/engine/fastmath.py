@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
+
 INV_LN2 = 1.4426950408889634
 LN2_HI = 6.93147180369123816490e-01  # upper bits of ln 2 (fdlibm), k * LN2_HI exact for |k| < 2^11
 LN2_LO = 1.90821492927058770002e-10

@@ -22,6 +22,8 @@ from numba import njit, prange
 
 from tshc.engine import EvalResult
 from tshc.engine import fastmath as fm
+from tshc.engine import fastmath32 as fm32
+from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
 from tshc.problem import Problem
 
 BLOCK = 128
@@ -43,9 +45,23 @@ def _libm_tanh(x: float) -> float:
     return math.tanh(x)
 
 
-def _make_kernel(fast: bool):
-    tanh_ = fm.tanh if fast else _libm_tanh
-    sincos_ = fm.sincos if fast else _libm_sincos
+def _make_kernel(fast: bool, single: bool):
+    """Compile the kernel for one (elementary functions, precision) pair.
+
+    Every constant below has the lane type, so no operation is widened (float32 lanes stay float32).
+    """
+    if single and not fast:
+        raise ValueError("precision: float32 is only available with the vectorised elementary functions")
+    FT = np.float32 if single else np.float64
+    IT = np.int32 if single else np.int64
+    if single:
+        tanh_, sincos_ = fm32.tanh, fm32.sincos
+    else:
+        tanh_ = fm.tanh if fast else _libm_tanh
+        sincos_ = fm.sincos if fast else _libm_sincos
+    ONE, HALF, PI, TWO_PI = FT(1.0), FT(0.5), FT(np.pi), FT(2.0 * np.pi)
+    INF, NEG_INF = FT(np.inf), FT(-np.inf)
+    I0, I1 = IT(0), IT(1)
 
     @njit(error_model="numpy", nogil=True)
     def run_block(
@@ -91,9 +107,10 @@ def _make_kernel(fast: bool):
         dmin, dmax, ddmin, ddmax = mp[6], mp[7], mp[8], mp[9]
         vvc, margin, radius = int(mp[10]), mp[11], mp[12]
         is_cm, is_spatial = vvc == 1, vvc == 2
-        isx, isy, ispsi, isv = 1.0 / fscale[0], 1.0 / fscale[1], 1.0 / fscale[2], 1.0 / fscale[3]
+        isx, isy, ispsi, isv = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2], ONE / fscale[3]
         ts_over_L = ts / L
         for t in range(t_end):
+            t1 = IT(t + 1)
             # SPEC 2 step 1: features
             for j in range(B):
                 h0[0, j] = (xg[j] - x[j]) * isx
@@ -153,8 +170,8 @@ def _make_kernel(fast: bool):
                 d_lo = max(dmin, dp_ + ddmin * ts)
                 d_hi = min(dmax, dp_ + ddmax * ts)
                 # step 4: affine scaling
-                v_t = lo + (u0[j] + 1.0) * 0.5 * (hi - lo)
-                d_t = d_lo + (u1[j] + 1.0) * 0.5 * (d_hi - d_lo)
+                v_t = lo + (u0[j] + ONE) * HALF * (hi - lo)
+                d_t = d_lo + (u1[j] + ONE) * HALF * (d_hi - d_lo)
                 # step 5: Euler
                 sp, cp = sincos_(pj)
                 sd, cd = sincos_(d_t)
@@ -166,17 +183,17 @@ def _make_kernel(fast: bool):
                 # step 6: path increment
                 dpath = -math.sqrt(dx * dx + dy * dy)
                 # step 7: crash on non-finite state or leaving the workspace
-                ok = (abs(xn) < np.inf) & (abs(yn) < np.inf) & (abs(pn_) < np.inf) & (abs(v_t) < np.inf)
+                ok = (abs(xn) < INF) & (abs(yn) < INF) & (abs(pn_) < INF) & (abs(v_t) < INF)
                 ok = ok & (xn >= wx0[j]) & (xn <= wx1[j]) & (yn >= wy0[j]) & (yn <= wy1[j])
                 # step 8: goal flag, eq. (1), wrapped heading error
                 gx, gy = xn - xg[j], yn - yg[j]
                 e = pn_ - pg[j]
-                e = e - 2.0 * np.pi * np.floor((e + np.pi) / (2.0 * np.pi))
+                e = e - TWO_PI * np.floor((e + PI) / TWO_PI)
                 flag = (math.sqrt(gx * gx + gy * gy) <= td[j]) & (abs(e) <= tp[j]) & (abs(v_t - vg[j]) <= tv[j])
                 # step 9: F with t_goal
-                rn = run[j] + 1 if (flag & ok) else 0
+                rn = run[j] + I1 if (flag & ok) else I0
                 reached = ok & (rn >= tgl[j])
-                a = alive[j] != 0
+                a = alive[j] != I0
                 x[j] = xn if a else xj
                 y[j] = yn if a else yj
                 psi[j] = pn_ if a else pj
@@ -184,12 +201,12 @@ def _make_kernel(fast: bool):
                 dprev[j] = d_t if a else dp_
                 uprev[j] = u1[j] if a else uprev[j]
                 P[j] = P[j] + dpath if a else P[j]
-                J[j] = (J[j] - 1.0 if ok else -np.inf) if a else J[j]
+                J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
                 run[j] = rn if a else run[j]
-                steps[j] += 1 if a else 0
-                solved[j] = 1 if (a & reached) else solved[j]
-                still = a & ok & (not reached) & (t + 1 < tm[j])
-                alive[j] = 1 if still else 0
+                steps[j] += I1 if a else I0
+                solved[j] = I1 if (a & reached) else solved[j]
+                still = a & ok & (not reached) & (t1 < tm[j])
+                alive[j] = I1 if still else I0
                 n_alive += 1 if still else 0
             if n_alive == 0:
                 break
@@ -224,34 +241,34 @@ def _make_kernel(fast: bool):
         for blk in prange(n_blk):
             B = block
             r0 = blk * B
-            W = np.empty((n_par, B))
-            xg = np.empty(B)
-            yg = np.empty(B)
-            pg = np.empty(B)
-            vg = np.empty(B)
-            td = np.empty(B)
-            tp = np.empty(B)
-            tv = np.empty(B)
-            tm = np.empty(B, dtype=np.int64)
-            tgl = np.empty(B, dtype=np.int64)
-            wx0 = np.empty(B)
-            wx1 = np.empty(B)
-            wy0 = np.empty(B)
-            wy1 = np.empty(B)
-            x = np.empty(B)
-            y = np.empty(B)
-            psi = np.empty(B)
-            v = np.empty(B)
-            dprev = np.zeros(B)
-            uprev = np.zeros(B)
-            P = np.zeros(B)
-            J = np.zeros(B)
-            run = np.zeros(B, dtype=np.int64)
-            steps = np.zeros(B, dtype=np.int64)
-            alive = np.zeros(B, dtype=np.int64)
-            solved = np.zeros(B, dtype=np.int64)
-            h0 = np.empty((width, B))
-            h1 = np.empty((width, B))
+            W = np.empty((n_par, B), dtype=FT)
+            xg = np.empty(B, dtype=FT)
+            yg = np.empty(B, dtype=FT)
+            pg = np.empty(B, dtype=FT)
+            vg = np.empty(B, dtype=FT)
+            td = np.empty(B, dtype=FT)
+            tp = np.empty(B, dtype=FT)
+            tv = np.empty(B, dtype=FT)
+            tm = np.empty(B, dtype=IT)
+            tgl = np.empty(B, dtype=IT)
+            wx0 = np.empty(B, dtype=FT)
+            wx1 = np.empty(B, dtype=FT)
+            wy0 = np.empty(B, dtype=FT)
+            wy1 = np.empty(B, dtype=FT)
+            x = np.empty(B, dtype=FT)
+            y = np.empty(B, dtype=FT)
+            psi = np.empty(B, dtype=FT)
+            v = np.empty(B, dtype=FT)
+            dprev = np.zeros(B, dtype=FT)
+            uprev = np.zeros(B, dtype=FT)
+            P = np.zeros(B, dtype=FT)
+            J = np.zeros(B, dtype=FT)
+            run = np.zeros(B, dtype=IT)
+            steps = np.zeros(B, dtype=IT)
+            alive = np.zeros(B, dtype=IT)
+            solved = np.zeros(B, dtype=IT)
+            h0 = np.empty((width, B), dtype=FT)
+            h1 = np.empty((width, B), dtype=FT)
             t_end = 0
             for j in range(B):
                 r = r0 + j
@@ -267,7 +284,7 @@ def _make_kernel(fast: bool):
                 td[j], tp[j], tv[j] = tol[k, 0], tol[k, 1], tol[k, 2]
                 tm[j], tgl[j] = tmax[k], tgoal[k]
                 wx0[j], wx1[j], wy0[j], wy1[j] = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
-                alive[j] = 1 if live else 0
+                alive[j] = I1 if live else I0
                 if live:
                     t_end = max(t_end, tmax[k])
             run_block(
@@ -320,18 +337,28 @@ def _make_kernel(fast: bool):
     return kernel, run_block
 
 
-_KERNELS: dict[bool, object] = {}
+_KERNELS: dict[tuple[bool, bool], object] = {}
+PRECISIONS = ("float64", "float32")
 
 
-def get_kernel(fast: bool = True):
-    if fast not in _KERNELS:
-        _KERNELS[fast] = _make_kernel(fast)
-    return _KERNELS[fast][0]
+def get_kernel(fast: bool = True, precision: str = "float64"):
+    key = (fast, precision == "float32")
+    if key not in _KERNELS:
+        _KERNELS[key] = _make_kernel(*key)
+    return _KERNELS[key][0]
 
 
-def evaluate_numba(problem: Problem, thetas: np.ndarray, fast: bool = True, block: int = BLOCK) -> EvalResult:
+def evaluate_numba(
+    problem: Problem, thetas: np.ndarray, fast: bool = True, block: int = BLOCK, precision: str = "float64"
+) -> EvalResult:
+    """All candidates x tasks in one kernel call. ``precision="float32"`` runs float32 lanes (about twice the
+    throughput) for search; its results differ from float64 at the rounding level, so certificates are always
+    re-simulated in float64."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
     if not (isinstance(block, (int, np.integer)) and 1 <= block <= 65536):
         raise ValueError(f"block: {block!r} must be an integer in [1, 65536]")
+    FT = np.float32 if precision == "float32" else np.float64
     pk = problem.pack()
     n, T = thetas.shape[0], problem.n_tasks
     R = n * T
@@ -340,18 +367,19 @@ def evaluate_numba(problem: Problem, thetas: np.ndarray, fast: bool = True, bloc
     o_path = np.zeros(R)
     o_ret = np.zeros(R)
     o_final = np.zeros((R, 4))
-    get_kernel(fast)(
-        np.ascontiguousarray(thetas, dtype=np.float64),
+    IT = np.int32 if precision == "float32" else np.int64
+    get_kernel(fast, precision)(
+        np.ascontiguousarray(thetas, dtype=FT),
         pk.layers,
-        pk.mp,
+        pk.mp.astype(FT),
         problem.features.name == "goal_delta_steer",
-        pk.fscale,
-        pk.start,
-        pk.goal,
-        pk.tol,
-        pk.t_max,
-        pk.t_goal,
-        pk.workspace,
+        pk.fscale.astype(FT),
+        pk.start.astype(FT),
+        pk.goal.astype(FT),
+        pk.tol.astype(FT),
+        pk.t_max.astype(IT),
+        pk.t_goal.astype(IT),
+        pk.workspace.astype(FT),
         block,
         o_solved,
         o_steps,

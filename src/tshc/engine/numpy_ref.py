@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
-from tshc.engine import EvalResult
-from tshc.engine.fastmath import np_sincos, np_tanh
+from tshc.engine import EvalResult, fastmath, fastmath32
 from tshc.models import bicycle as B
 from tshc.problem import Problem
 
@@ -29,26 +28,34 @@ def _rate_window(prev, lo_abs, hi_abs, rate_lo, rate_hi, ts):
     return np.where(empty, p, lo), np.where(empty, p, hi)
 
 
-def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
+def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float64") -> EvalResult:
+    """``precision="float32"`` repeats the float32 numba kernel's arithmetic (``tshc.engine.fastmath32``)."""
+    if precision not in ("float64", "float32"):
+        raise ValueError(f"precision: {precision!r} is not one of float64, float32")
+    FT = np.float32 if precision == "float32" else np.float64
+    fm = fastmath32 if precision == "float32" else fastmath
+    np_tanh, np_sincos = fm.np_tanh, fm.np_sincos
     pk = problem.pack()
-    mp = pk.mp
+    mp = pk.mp.astype(FT)
+    thetas = thetas.astype(FT)
     n, T = thetas.shape[0], problem.n_tasks
     task = np.tile(np.arange(T), n)
     weights = problem.network.unflatten(np.repeat(thetas, T, axis=0))  # per-rollout (W, b)
-    start, goal, tol = pk.start[task], pk.goal[task], pk.tol[task]
-    t_max, t_goal, ws = pk.t_max[task], pk.t_goal[task], pk.workspace[task]
+    start, goal, tol = pk.start[task].astype(FT), pk.goal[task].astype(FT), pk.tol[task].astype(FT)
+    t_max, t_goal, ws = pk.t_max[task], pk.t_goal[task], pk.workspace[task].astype(FT)
     xg, yg, psig, vg = goal.T
-    isc = 1.0 / pk.fscale
+    isc = FT(1.0) / pk.fscale.astype(FT)
     x, y, psi, v = (start[:, i].copy() for i in range(4))
     R = n * T
-    d_prev = np.zeros(R)
-    u_prev = np.zeros(R)
+    d_prev = np.zeros(R, dtype=FT)
+    u_prev = np.zeros(R, dtype=FT)
     active = np.ones(R, dtype=bool)
     solved = np.zeros(R, dtype=bool)
     steps = np.zeros(R, dtype=np.int64)
     run = np.zeros(R, dtype=np.int64)
-    P = np.zeros(R)
-    J = np.zeros(R)
+    P = np.zeros(R, dtype=FT)
+    J = np.zeros(R, dtype=FT)
+    neg_inf = FT(-np.inf)
     ts, L = mp[B.P_TS], mp[B.P_L]
     ts_over_L = ts / L
     vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
@@ -113,7 +120,7 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
         d_prev = np.where(a, d_t, d_prev)
         u_prev = np.where(a, h[:, 1], u_prev)
         P = np.where(a, P + dp, P)
-        J = np.where(a, np.where(crash, -np.inf, J - 1.0), J)
+        J = np.where(a, np.where(crash, neg_inf, J - 1.0), J)
         run = np.where(a, run_n, run)
         steps += a
         solved |= a & done_goal
@@ -122,7 +129,7 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray) -> EvalResult:
     return EvalResult(
         solved=solved.reshape(shape),
         steps=steps.reshape(shape),
-        path=P.reshape(shape),
-        ret=J.reshape(shape),
-        final_state=np.stack([x, y, psi, v], axis=1).reshape(n, T, 4),
+        path=P.astype(np.float64).reshape(shape),
+        ret=J.astype(np.float64).reshape(shape),
+        final_state=np.stack([x, y, psi, v], axis=1).astype(np.float64).reshape(n, T, 4),
     )

@@ -106,13 +106,15 @@ def _finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _warm_up(problem: Problem, backend: str) -> float:
+def _warm_up(problem: Problem, backend: str, precision: str = "float64") -> float:
     """Compile the rollout kernel outside the timed run (one candidate, 2 steps); returns seconds spent."""
     from tshc.engine import evaluate
 
     t0 = time.perf_counter()
     tiny = build_problem(t_max=2, scale=problem.features.scale)
-    evaluate(tiny, np.zeros((1, tiny.n_params)), backend)
+    evaluate(tiny, np.zeros((1, tiny.n_params)), backend)  # float64: the certificate re-simulation
+    if precision != "float64":
+        evaluate(tiny, np.zeros((1, tiny.n_params)), backend, precision)
     return time.perf_counter() - t0
 
 
@@ -128,6 +130,7 @@ def reproduce(
     t_max: int | None = None,
     scale: tuple[float, ...] | list[float] | None = None,
     backend: str = "numba",
+    precision: str = "float64",
 ) -> dict:
     """Run Experiment 4 with ``seed`` and write controller.json, log.jsonl and summary.json to ``out_dir``.
 
@@ -143,7 +146,7 @@ def reproduce(
 
     problem = build_problem(t_max=t_max, scale=scale)
     config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter)
-    compile_s = _warm_up(problem, backend)
+    compile_s = _warm_up(problem, backend, precision)
 
     def say(msg: str) -> None:
         if not quiet:
@@ -166,7 +169,7 @@ def reproduce(
                     f"(P = {row['best_path']:.2f} m, {row['wall_time_s']:.1f} s)"
                 )
 
-        result = run_tshc(problem, config, seed, backend=backend, callback=callback)
+        result = run_tshc(problem, config, seed, backend=backend, precision=precision, callback=callback)
     os.replace(tmp_log, log_path)
 
     theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
@@ -175,6 +178,7 @@ def reproduce(
         "ours": {"n": config.n, "t_max": problem.tasks.t_max, "scale": list(problem.features.scale)},
         "tshc": config.to_dict(),
         "backend": backend,
+        "precision": precision,
     }
     training = {
         "seed": int(seed),
@@ -216,6 +220,7 @@ def reproduce(
         "verify_ok": not failures,
         "verify_failures": failures,
         "backend": backend,
+        "precision": precision,
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
     }
     sum_path.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")

@@ -1,0 +1,28 @@
+"""Numba target settings for the rollout kernels; imported before any ``@njit`` of tshc is created.
+
+numba creates its CPU target machine when the first jitted function is declared, so this must run first.
+"""
+
+from __future__ import annotations
+
+import os
+
+import llvmlite.binding as llvm
+import numba
+
+
+def _prefer_512_bit_vectors() -> bool:
+    """On AVX-512 hosts LLVM still prefers 256-bit vectors (the ``prefer-256-bit`` tuning); lifting it makes
+    the lane loops 16 (float32) or 8 (float64) wide: measured +26% / +12% throughput here, same bits (no fast-math
+    flags, so vector width changes no result). Applies to the process's numba target, only if the user has not set
+    ``NUMBA_CPU_FEATURES`` and only before numba's first compilation; ``TSHC_NUMBA_KEEP_256=1`` opts out."""
+    if numba.config.CPU_FEATURES is not None or os.environ.get("TSHC_NUMBA_KEEP_256") == "1":
+        return False
+    features = llvm.get_host_cpu_features()
+    if not features.get("avx512f", False):
+        return False
+    numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+    return True
+
+
+WIDE_VECTORS = _prefer_512_bit_vectors()
