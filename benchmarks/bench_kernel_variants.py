@@ -1,4 +1,5 @@
-"""Throughput of the numba kernel variants in one run: vectorised fastmath vs libm (scalar), and block sizes.
+"""Throughput of the numba kernel variants in one run: float32 and float64 lanes, own elementary functions vs libm
+(scalar), and block sizes.
 
 MLP-[5,8,2] on the 181-task heading grid, constant-margin VVC, thetas ~ N(0, 10^2).
 Usage: python benchmarks/bench_kernel_variants.py [--candidates 300] [--t-max 1000]
@@ -13,7 +14,7 @@ import time
 import numpy as np
 
 from tshc.constraints import VVC
-from tshc.engine.numba_cpu import evaluate_numba
+from tshc.engine.numba_cpu import WIDE_VECTORS, evaluate_numba
 from tshc.problem import Problem
 from tshc.tasks import heading_grid
 
@@ -28,6 +29,7 @@ def main() -> None:
     thetas = np.random.default_rng(0).normal(0.0, 10.0, (a.candidates, prob.n_params))
     out = {}
     for name, kw in [
+        ("float32_block128", {"fast": True, "block": 128, "precision": "float32"}),
         ("fast_block128", {"fast": True, "block": 128}),
         ("fast_block32", {"fast": True, "block": 32}),
         ("libm_block128", {"fast": False, "block": 128}),
@@ -40,6 +42,8 @@ def main() -> None:
             best = min(best, time.perf_counter() - t0)
         out[name] = res.rollout_steps / best
     out["fast_over_libm"] = out["fast_block128"] / out["libm_block128"]
+    out["float32_over_float64"] = out["float32_block128"] / out["fast_block128"]
+    out["wide_vectors"] = WIDE_VECTORS
     print(json.dumps(out))
 
 

@@ -132,11 +132,21 @@ def _make_kernel(fast: bool, single: bool):
                     bo = W[boff + o]
                     for j in range(B):
                         acc[j] = bo[j]
-                    for i in range(n_in):
-                        w = W[off + o * n_in + i]
+                    # inputs four at a time (fewer passes over acc), summed in the same order as one at a time
+                    wo = off + o * n_in
+                    i = 0
+                    while i + 4 <= n_in:
+                        wa, wb, wc, wd = W[wo + i], W[wo + i + 1], W[wo + i + 2], W[wo + i + 3]
+                        ha, hb, hc, hd = hin[i], hin[i + 1], hin[i + 2], hin[i + 3]
+                        for j in range(B):
+                            acc[j] = (((acc[j] + wa[j] * ha[j]) + wb[j] * hb[j]) + wc[j] * hc[j]) + wd[j] * hd[j]
+                        i += 4
+                    while i < n_in:
+                        w = W[wo + i]
                         hi = hin[i]
                         for j in range(B):
                             acc[j] += w[j] * hi[j]
+                        i += 1
                     for j in range(B):
                         acc[j] = tanh_(acc[j])
                 off = boff + n_out
