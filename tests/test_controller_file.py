@@ -24,9 +24,16 @@ from tshc.deploy import Controller, apply_controls
 from tshc.engine import evaluate
 from tshc.models.bicycle import reference_step
 
-GOLDEN = Path(__file__).resolve().parents[1] / "shared" / "reference" / "golden_results.json"
-if not GOLDEN.exists():
-    GOLDEN = Path("/work/shared/reference/golden_results.json")
+_REPO = Path(__file__).resolve().parents[1]
+# shared/ lies beside the repository (developer checkouts, CI) or inside it (device machine copies)
+GOLDEN = (
+    next(
+        (p for p in (_REPO.parent / "shared", _REPO / "shared") if (p / "reference" / "golden_results.json").exists()),
+        _REPO.parent / "shared",
+    )
+    / "reference"
+    / "golden_results.json"
+)
 CASES = json.loads(GOLDEN.read_text())["cases"]
 BICYCLE = [0, 1, 2]
 CARTPOLE = [3, 4]
@@ -80,9 +87,20 @@ def test_golden_reproduced(i: int, backend: str) -> None:
 
 
 @pytest.mark.parametrize("i", CARTPOLE)
-def test_cartpole_refused(i: int) -> None:
-    with pytest.raises(ValueError, match=r"model\.name.*cartpole.*kinematic_bicycle"):
-        problem_from_dict(golden(i))
+def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
+    problem, theta = problem_from_dict(golden(i))
+    assert problem.model_name == "cartpole"
+    doc = controller_dict(problem, theta, backend="numpy")
+    assert doc["model"]["name"] == "cartpole" and doc["vvc"] == {"kind": "none"}
+    path = write_controller(tmp_path / "c.json", doc)
+    back = read_controller(path)
+    assert verify(back) == []
+    for k, t in enumerate(golden(i)["tasks"]):
+        assert back["tasks"][k]["result"]["steps"] == t["expected"]["steps"]
+    back["tasks"][0]["result"]["steps"] += 1
+    assert any(s.startswith("tasks[0]:") for s in verify(back))
+    with pytest.raises(ValueError, match=r"model\.name.*kinematic_bicycle"):
+        Controller.from_dict(doc)
 
 
 def test_golden_doc_has_no_result_claims() -> None:

@@ -113,15 +113,38 @@ def test_golden_cases_cover_vvc_kinds_and_features(golden_doc: dict) -> None:
     assert {c["features"]["name"] for c in bikes} == {"goal_delta", "goal_delta_steer"}
 
 
-# CART-POLE (SPEC 7) IS NOT IMPLEMENTED YET: support arrives in a later issue. Until then its golden cases
-# (3 and 4) must be refused with a ValueError naming model.name; replace this test by a reproduction test
-# then.
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", [3, 4])
-def test_golden_cartpole_refused_until_supported(golden_doc: dict, case: int) -> None:
+def test_golden_cartpole_reproduced(golden_doc: dict, case: int, backend: str) -> None:
+    """SPEC 7 cart-pole cases: solved/steps exactly, final state to 1e-9 (the cart-pole has no path: P = 0)."""
     doc = golden_doc["cases"][case]
     assert doc["model"]["name"] == "cartpole"
-    with pytest.raises(ValueError, match=r"model\.name"):
-        problem_from_dict(doc)
+    problem, theta = problem_from_dict(doc)
+    res = run(backend, problem, theta)
+    for k, task in enumerate(doc["tasks"]):
+        exp = task["expected"]
+        assert bool(res.solved[0, k]) is exp["solved"], f"task {k}"
+        assert int(res.steps[0, k]) == exp["steps"], f"task {k}"
+        assert_close(res.final_state[0, k], exp["final_state"], what=f"task {k} final_state")
+        assert res.path[0, k] == 0.0
+        assert res.ret[0, k] == (-np.inf if abs(exp["final_state"][0]) > 2.4 else -exp["steps"])
+
+
+def test_cartpole_reference_step_by_hand() -> None:
+    """SPEC 7 at theta = 0.1 rad, at rest, F = +5 N (u = 0.5), computed here term by term."""
+    from tshc.models.cartpole import CartPoleParams, reference_step
+
+    p = CartPoleParams()
+    th, F = 0.1, 5.0
+    m, l, mp = 1.1, 0.5, 0.1
+    s, c = math.sin(th), math.cos(th)
+    thdd = (9.8 * s + c * (-F) / m) / (l * (4.0 / 3.0 - mp * c * c / m))
+    xdd = (F + mp * l * (-thdd * c)) / m
+    z, force = reference_step((0.0, 0.0, th, 0.0), (0.5,), p)
+    assert force == 5.0
+    assert z == pytest.approx((0.0, 0.02 * xdd, th, 0.02 * thdd), abs=1e-15)
+    # by hand: (0.978367 - 4.522746) / 0.621665 = -5.70143;  (5 + 0.05 * 5.67295) / 1.1 = 4.80332
+    assert thdd == pytest.approx(-5.70143, abs=1e-4) and xdd == pytest.approx(4.80332, abs=1e-4)
 
 
 # ---------------------------------------------------------------------------- 2. one step and windows by hand

@@ -23,10 +23,9 @@ import numpy as np
 
 from tshc.constraints import VVC, VVC_KINDS
 from tshc.features import FEATURES, Features
-from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import MODELS, Problem
-from tshc.rewards import bicycle_goal_flag
+from tshc.rewards import goal_flag
 from tshc.tasks import TOLERANCE_KEYS, Task
 
 FORMAT = "tshc-controller/1"
@@ -97,7 +96,7 @@ def _integer(v: Any, where: str, lo: int, hi: int | None = None) -> int:
     return int(v)
 
 
-def _model(doc: dict) -> BicycleParams:
+def _model(doc: dict):
     m = _obj(doc["model"], "model")
     _keys(m, "model", ("name", "params"), ("name", "params"))
     name = m["name"]
@@ -106,9 +105,10 @@ def _model(doc: dict) -> BicycleParams:
             f"model.name: {name!r} is not supported by this version of tshc (supported: {', '.join(MODELS)})"
         )
     p = _obj(m["params"], "model.params")
-    known = [f for f in BicycleParams.__dataclass_fields__]
+    params_cls = MODELS[name][0]
+    known = [f for f in params_cls.__dataclass_fields__]
     _keys(p, "model.params", known, known)
-    return BicycleParams.from_dict({k: _number(v, f"model.params.{k}") for k, v in p.items()})
+    return params_cls.from_dict({k: _number(v, f"model.params.{k}") for k, v in p.items()})
 
 
 def _vvc(doc: dict) -> VVC:
@@ -132,7 +132,7 @@ def _features(doc: dict) -> Features:
     return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale")))
 
 
-def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
+def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP, np.ndarray]:
     n = _obj(doc["network"], "network")
     _keys(
         n,
@@ -156,8 +156,12 @@ def _network(doc: dict, features: Features) -> tuple[MLP, np.ndarray]:
             f"network.layers: the first layer must have {features.n_inputs} inputs for features "
             f"{features.name}, got {net.n_in}"
         )
-    if net.n_out != 2:  # kinematic_bicycle, the only model so far: speed and steering
-        raise ValueError(f"network.layers: kinematic_bicycle needs 2 outputs (speed, steering), got {net.n_out}")
+    if net.n_out != n_outputs:
+        raise ValueError(
+            f"network.layers: {doc['model']['name']} needs {n_outputs} output{'s' if n_outputs > 1 else ''}, "
+            f"got {net.n_out} "
+            "(bicycle: speed and steering; cart-pole: force)"
+        )
     theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
     if theta.size != net.n_params:
         raise ValueError(f"network.theta: network {layers} needs {net.n_params} parameters, got {theta.size}")
@@ -259,7 +263,7 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
     model_name = doc["model"]["name"]
     vvc = _vvc(doc)
     features = _features(doc)
-    net, theta = _network(doc, features)
+    net, theta = _network(doc, features, MODELS[model_name][1])
     tasks = doc["tasks"]
     if not isinstance(tasks, list) or not tasks:
         raise ValueError("tasks: must be a non-empty list of task objects")
@@ -464,7 +468,7 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
             )
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
-            if not (all(math.isfinite(c) for c in fs) and bicycle_goal_flag(fs, task.goal, task.tolerance)):
+            if not (all(math.isfinite(c) for c in fs) and goal_flag(problem.model_name, fs, task.goal, task.tolerance)):
                 issues.append(
                     f"{w}: claims solved but its final_state {fs} is not within the tolerances "
                     f"{task.tolerance} of the goal {list(task.goal)}"

@@ -53,6 +53,10 @@ class Controller:
     def from_dict(cls, doc: dict) -> Controller:
         """From a ``tshc-controller/1`` document (SPEC 8)."""
         problem, theta = problem_from_dict(doc)
+        if problem.model_name != "kinematic_bicycle":
+            raise ValueError(
+                f"model.name: the online Controller supports kinematic_bicycle so far, not {problem.model_name!r}"
+            )
         return cls(problem, theta, doc.get("goal_tuples") or ())
 
     @classmethod

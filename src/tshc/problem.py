@@ -13,25 +13,32 @@ import numpy as np
 
 from tshc.constraints import VVC
 from tshc.features import Features
-from tshc.models import bicycle
+from tshc.models import bicycle, cartpole
 from tshc.models.bicycle import BicycleParams
+from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
 from tshc.rewards import REWARD_KINDS
 from tshc.tasks import TaskSet
 
-MODELS = ("kinematic_bicycle",)
+#: model name -> (parameter record, network outputs, feature vectors that fit it)
+MODELS = {
+    "kinematic_bicycle": (BicycleParams, 2, ("goal_delta", "goal_delta_steer")),
+    "cartpole": (CartPoleParams, 1, ("cartpole_sincos",)),
+}
+MODEL_BICYCLE, MODEL_CARTPOLE = 0, 1
 
 
 class Packed(NamedTuple):
     """Kernel view of a problem: model vector, feature code and scale, layer sizes, task arrays."""
 
-    mp: np.ndarray  # float64 [13], layout tshc.models.bicycle.P_*
+    model: int  # MODEL_BICYCLE or MODEL_CARTPOLE
+    mp: np.ndarray  # float64: tshc.models.bicycle.P_* or tshc.models.cartpole.C_* layout
     fcode: int
     fscale: np.ndarray  # float64 [n_scale]
     layers: np.ndarray  # int64 [n_layers]
     start: np.ndarray  # float64 [T, 4]
     goal: np.ndarray  # float64 [T, 4]
-    tol: np.ndarray  # float64 [T, 3]: distance, heading, speed
+    tol: np.ndarray  # float64 [T, 3]: distance, heading, speed (bicycle) or angle, 0, 0 (cart-pole)
     t_max: np.ndarray  # int64 [T]
     t_goal: np.ndarray  # int64 [T]
     workspace: np.ndarray  # float64 [T, 4]: x_min, x_max, y_min, y_max (+-inf when absent)
@@ -45,7 +52,7 @@ class Problem:
     tasks: TaskSet
     network: MLP = field(default_factory=lambda: MLP((5, 8, 2)))
     features: Features = field(default_factory=Features)
-    model: BicycleParams = field(default_factory=BicycleParams)
+    model: BicycleParams | CartPoleParams = field(default_factory=BicycleParams)
     vvc: VVC = field(default_factory=VVC)
     reward: str = "sparse"
     model_name: str = "kinematic_bicycle"
@@ -55,25 +62,36 @@ class Problem:
             object.__setattr__(self, "tasks", TaskSet(self.tasks))
         if self.model_name not in MODELS:
             raise ValueError(f"model.name: {self.model_name!r} is not one of {', '.join(MODELS)}")
+        params_cls, n_out, feature_names = MODELS[self.model_name]
+        if not isinstance(self.model, params_cls):
+            raise ValueError(
+                f"model.name: {self.model_name!r} needs {params_cls.__name__} parameters, "
+                f"got {type(self.model).__name__}"
+            )
         if self.reward not in REWARD_KINDS:
             raise ValueError(f"reward: {self.reward!r} is not one of {', '.join(REWARD_KINDS)}")
-        if self.features.name not in ("goal_delta", "goal_delta_steer"):
+        if self.features.name not in feature_names:
             raise ValueError(
                 f"features.name: {self.features.name!r} does not fit {self.model_name}; "
-                "use goal_delta or goal_delta_steer"
+                f"use {' or '.join(feature_names)}"
             )
         if self.network.n_in != self.features.n_inputs:
             raise ValueError(
                 f"network.layers: the first layer must have {self.features.n_inputs} inputs for "
                 f"features {self.features.name}, got {self.network.n_in}"
             )
-        if self.network.n_out != 2:
+        if self.network.n_out != n_out:
             raise ValueError(
-                f"network.layers: {self.model_name} needs 2 outputs (speed, steering), got {self.network.n_out}"
+                f"network.layers: {self.model_name} needs {n_out} output{'s' if n_out > 1 else ''}, "
+                f"got {self.network.n_out}"
             )
+        if self.model_name == "cartpole" and self.vvc.kind != "none":
+            raise ValueError(f"vvc.kind: {self.vvc.kind!r} does not apply to cartpole; use none")
         m = self.model
         for k, t in enumerate(self.tasks):
             t.check_for(self.model_name)
+            if self.model_name != "kinematic_bicycle":
+                continue
             for what, z in (("start", t.start), ("goal", t.goal)):
                 if not m.v_min <= z[3] <= m.v_max:
                     raise ValueError(
@@ -94,9 +112,15 @@ class Problem:
         ws = np.array(
             [t.workspace if t.workspace is not None else (-inf, inf, -inf, inf) for t in ts], dtype=np.float64
         )
-        tol = np.array([[t.tolerance["distance"], t.tolerance["heading"], t.tolerance["speed"]] for t in ts])
+        if self.model_name == "cartpole":
+            tol = np.array([[t.tolerance["angle"], 0.0, 0.0] for t in ts])
+            model_code, mp = MODEL_CARTPOLE, cartpole.pack(self.model)
+        else:
+            tol = np.array([[t.tolerance["distance"], t.tolerance["heading"], t.tolerance["speed"]] for t in ts])
+            model_code, mp = MODEL_BICYCLE, bicycle.pack(self.model, self.vvc)
         return Packed(
-            mp=bicycle.pack(self.model, self.vvc),
+            model=model_code,
+            mp=mp,
             fcode=self.features.code,
             fscale=np.array(self.features.scale, dtype=np.float64),
             layers=np.array(self.network.layers, dtype=np.int64),

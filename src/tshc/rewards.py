@@ -26,6 +26,21 @@ def bicycle_goal_flag(z, goal, tol: dict) -> bool:
     return e_d <= tol["distance"] and e_psi <= tol["heading"] and e_v <= tol["speed"]
 
 
+def cartpole_goal_flag(z, tol: dict) -> bool:
+    """Pole upright: ``|wrap(theta)| <= angle`` (SPEC 7), non-strict like eq. (1) in SPEC 2."""
+    return abs(wrap_angle(z[2])) <= tol["angle"]
+
+
+def cartpole_crash_flag(z, track_limit: float) -> bool:
+    """Crash on a non-finite state or on the cart leaving the track ``|x| <= track_limit``."""
+    return not all(math.isfinite(c) for c in z) or abs(z[0]) > track_limit
+
+
+def goal_flag(model_name: str, z, goal, tol: dict) -> bool:
+    """The model's goal flag: eq. (1) for the bicycle, the upright pole for the cart-pole."""
+    return cartpole_goal_flag(z, tol) if model_name == "cartpole" else bicycle_goal_flag(z, goal, tol)
+
+
 def crash_flag(z, workspace=None) -> bool:
     """Crash on a non-finite state or on leaving the optional rectangle ``(x_min, x_max, y_min, y_max)``."""
     if not all(math.isfinite(c) for c in z):

@@ -24,7 +24,7 @@ from tshc.engine import EvalResult
 from tshc.engine import fastmath as fm
 from tshc.engine import fastmath32 as fm32
 from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
-from tshc.problem import Problem
+from tshc.problem import MODEL_BICYCLE, MODEL_CARTPOLE, Problem
 
 BLOCK = 128
 
@@ -45,7 +45,7 @@ def _libm_tanh(x: float) -> float:
     return math.tanh(x)
 
 
-def _make_kernel(fast: bool, single: bool):
+def _make_kernel(fast: bool, single: bool, cartpole: bool):
     """Compile the kernel for one (elementary functions, precision) pair.
 
     Every constant below has the lane type, so no operation is widened (float32 lanes stay float32).
@@ -61,7 +61,44 @@ def _make_kernel(fast: bool, single: bool):
         sincos_ = fm.sincos if fast else _libm_sincos
     ONE, HALF, PI, TWO_PI = FT(1.0), FT(0.5), FT(np.pi), FT(2.0 * np.pi)
     INF, NEG_INF = FT(np.inf), FT(-np.inf)
+    ZERO, FOUR_THIRDS = FT(0.0), FT(4.0 / 3.0)
     I0, I1 = IT(0), IT(1)
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def mlp_forward(W, layers, h0, h1):
+        """Alg. 1 step 14 for a block: tanh MLP of the inputs in ``h0``; returns the buffer holding the outputs."""
+        B = h0.shape[1]
+        n_layers = layers.shape[0] - 1
+        off = 0
+        for li in range(n_layers):
+            n_in, n_out = layers[li], layers[li + 1]
+            hin = h0 if li % 2 == 0 else h1
+            hout = h1 if li % 2 == 0 else h0
+            boff = off + n_in * n_out
+            for o in range(n_out):
+                acc = hout[o]
+                bo = W[boff + o]
+                for j in range(B):
+                    acc[j] = bo[j]
+                # inputs four at a time (fewer passes over acc), summed in the same order as one at a time
+                wo = off + o * n_in
+                i = 0
+                while i + 4 <= n_in:
+                    wa, wb, wc, wd = W[wo + i], W[wo + i + 1], W[wo + i + 2], W[wo + i + 3]
+                    ha, hb, hc, hd = hin[i], hin[i + 1], hin[i + 2], hin[i + 3]
+                    for j in range(B):
+                        acc[j] = (((acc[j] + wa[j] * ha[j]) + wb[j] * hb[j]) + wc[j] * hc[j]) + wd[j] * hd[j]
+                    i += 4
+                while i < n_in:
+                    w = W[wo + i]
+                    hi = hin[i]
+                    for j in range(B):
+                        acc[j] += w[j] * hi[j]
+                    i += 1
+                for j in range(B):
+                    acc[j] = tanh_(acc[j])
+            off = boff + n_out
+        return h1 if n_layers % 2 == 1 else h0
 
     @njit(error_model="numpy", nogil=True)
     def run_block(
@@ -101,7 +138,6 @@ def _make_kernel(fast: bool, single: bool):
     ):
         """Advance one block of lanes until every lane has ended (SPEC 2 steps 1-9 per time step)."""
         B = x.shape[0]
-        n_layers = layers.shape[0] - 1
         ts, L = mp[0], mp[1]
         vmin_abs, vmax_abs, dvmin, dvmax = mp[2], mp[3], mp[4], mp[5]
         dmin, dmax, ddmin, ddmax = mp[6], mp[7], mp[8], mp[9]
@@ -121,36 +157,7 @@ def _make_kernel(fast: bool, single: bool):
                 for j in range(B):
                     h0[4, j] = uprev[j]
             # step 2: tanh MLP, every layer
-            off = 0
-            for li in range(n_layers):
-                n_in, n_out = layers[li], layers[li + 1]
-                hin = h0 if li % 2 == 0 else h1
-                hout = h1 if li % 2 == 0 else h0
-                boff = off + n_in * n_out
-                for o in range(n_out):
-                    acc = hout[o]
-                    bo = W[boff + o]
-                    for j in range(B):
-                        acc[j] = bo[j]
-                    # inputs four at a time (fewer passes over acc), summed in the same order as one at a time
-                    wo = off + o * n_in
-                    i = 0
-                    while i + 4 <= n_in:
-                        wa, wb, wc, wd = W[wo + i], W[wo + i + 1], W[wo + i + 2], W[wo + i + 3]
-                        ha, hb, hc, hd = hin[i], hin[i + 1], hin[i + 2], hin[i + 3]
-                        for j in range(B):
-                            acc[j] = (((acc[j] + wa[j] * ha[j]) + wb[j] * hb[j]) + wc[j] * hc[j]) + wd[j] * hd[j]
-                        i += 4
-                    while i < n_in:
-                        w = W[wo + i]
-                        hi = hin[i]
-                        for j in range(B):
-                            acc[j] += w[j] * hi[j]
-                        i += 1
-                    for j in range(B):
-                        acc[j] = tanh_(acc[j])
-                off = boff + n_out
-            hout = h1 if n_layers % 2 == 1 else h0
+            hout = mlp_forward(W, layers, h0, h1)
             u0 = hout[0]
             u1 = hout[1]
             n_alive = 0
@@ -220,6 +227,97 @@ def _make_kernel(fast: bool, single: bool):
                 n_alive += 1 if still else 0
             if n_alive == 0:
                 break
+
+    @njit(error_model="numpy", nogil=True)
+    def run_block_cartpole(
+        W,
+        layers,
+        mp,
+        steer_feature,
+        fscale,
+        xg,
+        yg,
+        pg,
+        vg,
+        td,
+        tp,
+        tv,
+        tm,
+        tgl,
+        wx0,
+        wx1,
+        wy0,
+        wy1,
+        x,
+        y,
+        psi,
+        v,
+        dprev,
+        uprev,
+        P,
+        J,
+        run,
+        steps,
+        alive,
+        solved,
+        h0,
+        h1,
+        t_end,
+    ):
+        """Cart-pole block (SPEC 7): lanes ``x, y, psi, v`` hold ``x, x_dot, theta, theta_dot``; P stays 0."""
+        B = x.shape[0]
+        ts, g, mc, mpole, hl = mp[0], mp[1], mp[2], mp[3], mp[4]
+        muc, mup, fmax, fmin, track = mp[5], mp[6], mp[7], mp[8], mp[9]
+        m = mc + mpole
+        mpl = mpole * hl
+        df = fmax - fmin
+        is0, is1, is2 = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2]
+        is3, is4 = ONE / fscale[3], ONE / fscale[4]
+        for t in range(t_end):
+            t1 = IT(t + 1)
+            for j in range(B):  # features cartpole_sincos
+                sth, cth = sincos_(psi[j])
+                h0[0, j] = x[j] * is0
+                h0[1, j] = y[j] * is1
+                h0[2, j] = sth * is2
+                h0[3, j] = cth * is3
+                h0[4, j] = v[j] * is4
+            u0 = mlp_forward(W, layers, h0, h1)[0]
+            n_alive = 0
+            for j in range(B):
+                xj, xdj, thj, thdj = x[j], y[j], psi[j], v[j]
+                force = fmin + (u0[j] + ONE) * HALF * df
+                sth, cth = sincos_(thj)
+                sgn = ONE if xdj > ZERO else (-ONE if xdj < ZERO else ZERO)
+                thdd = (g * sth + cth * (-force - mpl * thdj * thdj * sth + muc * sgn) / m - mup * thdj / mpl) / (
+                    hl * (FOUR_THIRDS - mpole * cth * cth / m)
+                )
+                xdd = (force + mpl * (thdj * thdj * sth - thdd * cth) - muc * sgn) / m
+                xn = xj + ts * xdj
+                xdn = xdj + ts * xdd
+                thn = thj + ts * thdj
+                thdn = thdj + ts * thdd
+                ok = (abs(xn) < INF) & (abs(xdn) < INF) & (abs(thn) < INF) & (abs(thdn) < INF) & (abs(xn) <= track)
+                e = thn - TWO_PI * np.floor((thn + PI) / TWO_PI)
+                flag = abs(e) <= td[j]
+                rn = run[j] + I1 if (flag & ok) else I0
+                reached = ok & (rn >= tgl[j])
+                a = alive[j] != I0
+                x[j] = xn if a else xj
+                y[j] = xdn if a else xdj
+                psi[j] = thn if a else thj
+                v[j] = thdn if a else thdj
+                J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
+                run[j] = rn if a else run[j]
+                steps[j] += I1 if a else I0
+                solved[j] = I1 if (a & reached) else solved[j]
+                still = a & ok & (not reached) & (t1 < tm[j])
+                alive[j] = I1 if still else I0
+                n_alive += 1 if still else 0
+            if n_alive == 0:
+                break
+
+    step_block = run_block_cartpole if cartpole else run_block
 
     @njit(parallel=True, error_model="numpy", nogil=True)
     def kernel(
@@ -297,7 +395,7 @@ def _make_kernel(fast: bool, single: bool):
                 alive[j] = I1 if live else I0
                 if live:
                     t_end = max(t_end, tmax[k])
-            run_block(
+            step_block(
                 W,
                 layers,
                 mp,
@@ -344,15 +442,15 @@ def _make_kernel(fast: bool, single: bool):
                     o_final[r, 2] = psi[j]
                     o_final[r, 3] = v[j]
 
-    return kernel, run_block
+    return kernel, step_block
 
 
-_KERNELS: dict[tuple[bool, bool], object] = {}
+_KERNELS: dict[tuple[bool, bool, bool], object] = {}
 PRECISIONS = ("float64", "float32")
 
 
-def get_kernel(fast: bool = True, precision: str = "float64"):
-    key = (fast, precision == "float32")
+def get_kernel(fast: bool = True, precision: str = "float64", model: int = MODEL_BICYCLE):
+    key = (fast, precision == "float32", model == MODEL_CARTPOLE)
     if key not in _KERNELS:
         _KERNELS[key] = _make_kernel(*key)
     return _KERNELS[key][0]
@@ -378,7 +476,7 @@ def evaluate_numba(
     o_ret = np.zeros(R)
     o_final = np.zeros((R, 4))
     IT = np.int32 if precision == "float32" else np.int64
-    get_kernel(fast, precision)(
+    get_kernel(fast, precision, pk.model)(
         np.ascontiguousarray(thetas, dtype=FT),
         pk.layers,
         pk.mp.astype(FT),

@@ -15,7 +15,8 @@ import numpy as np
 from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.engine import EvalResult, fastmath, fastmath32
 from tshc.models import bicycle as B
-from tshc.problem import Problem
+from tshc.models import cartpole
+from tshc.problem import MODEL_CARTPOLE, Problem
 
 TWO_PI = 2.0 * np.pi
 
@@ -26,6 +27,74 @@ def _rate_window(prev, lo_abs, hi_abs, rate_lo, rate_hi, ts):
     empty = lo > hi
     p = np.minimum(np.maximum(np.minimum(np.maximum(prev, lo_abs), hi_abs), r_lo), r_hi)
     return np.where(empty, p, lo), np.where(empty, p, hi)
+
+
+def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_sincos):
+    """SPEC 2 steps 3-8 for all rollouts: next state, applied steering, dp, crash and goal flags."""
+    xg, yg, psig, vg = goal_t
+    R = x.shape[0]
+    ts = mp[B.P_TS]
+    vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
+    vvc = int(mp[B.P_VVC])
+    # 3. windows (VVC on speed, measured before the step)
+    if vvc == VVC_NONE:
+        vlo, vhi = np.full(R, vmin_abs), np.full(R, vmax_abs)
+    elif vvc == VVC_CONSTANT_MARGIN:
+        vlo, vhi = vg - mp[B.P_MARGIN], vg + mp[B.P_MARGIN]
+    else:
+        ex, ey = x - xg, y - yg
+        e_d = np.sqrt(ex * ex + ey * ey)
+        f = e_d / mp[B.P_RADIUS]
+        inside = e_d < mp[B.P_RADIUS]
+        vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
+        vhi = np.where(inside, vg + (vmax_abs - vg) * f, vmax_abs)
+    vlo, vhi = np.maximum(vlo, vmin_abs), np.minimum(vhi, vmax_abs)
+    lo_v, hi_v = _rate_window(v, vlo, vhi, mp[B.P_DVMIN], mp[B.P_DVMAX], ts)
+    lo_d, hi_d = _rate_window(d_prev, mp[B.P_DMIN], mp[B.P_DMAX], mp[B.P_DDMIN], mp[B.P_DDMAX], ts)
+    # 4. affine scaling
+    v_t = lo_v + (h[:, 0] + 1.0) * 0.5 * (hi_v - lo_v)
+    d_t = lo_d + (h[:, 1] + 1.0) * 0.5 * (hi_d - lo_d)
+    # 5. Euler step
+    sp, cp = np_sincos(psi)
+    sd, cd = np_sincos(d_t)
+    dx = ts * v_t * cp
+    dy = ts * v_t * sp
+    xn, yn = x + dx, y + dy
+    psin = psi + ts_over_L * v_t * (sd / cd)
+    # 6. path increment
+    dp = -np.sqrt(dx * dx + dy * dy)
+    # 7. crash
+    finite = np.isfinite(xn) & np.isfinite(yn) & np.isfinite(psin) & np.isfinite(v_t)
+    inside_ws = (xn >= ws[:, 0]) & (xn <= ws[:, 1]) & (yn >= ws[:, 2]) & (yn <= ws[:, 3])
+    crash = ~(finite & inside_ws)
+    # 8. goal flag, eq. (1), heading error wrapped
+    dpsi = psin - psig
+    dpsi = dpsi - TWO_PI * np.floor((dpsi + np.pi) / TWO_PI)
+    gx, gy = xn - xg, yn - yg
+    flag = (np.sqrt(gx * gx + gy * gy) <= tol[:, 0]) & (np.abs(dpsi) <= tol[:, 1]) & (np.abs(v_t - vg) <= tol[:, 2])
+    return xn, yn, psin, v_t, d_t, dp, crash, flag
+
+
+def _cartpole_step(x, xd, th, thd, u0, mp, tol, np_sincos):
+    """SPEC 7 for all rollouts, in the numba kernel's operation order; the cart-pole has no path (dp = 0)."""
+    C = cartpole
+    ts, g, mc, mpole, hl = mp[C.C_TS], mp[C.C_G], mp[C.C_MC], mp[C.C_MP], mp[C.C_L]
+    muc, mup, fmax, fmin, track = mp[C.C_MUC], mp[C.C_MUP], mp[C.C_FMAX], mp[C.C_FMIN], mp[C.C_TRACK]
+    m = mc + mpole
+    mpl = mpole * hl
+    force = fmin + (u0 + 1.0) * 0.5 * (fmax - fmin)
+    sth, cth = np_sincos(th)
+    sgn = np.where(xd > 0, 1.0, np.where(xd < 0, -1.0, 0.0)).astype(x.dtype)
+    thdd = (g * sth + cth * (-force - mpl * thd * thd * sth + muc * sgn) / m - mup * thd / mpl) / (
+        hl * (4.0 / 3.0 - mpole * cth * cth / m)
+    )
+    xdd = (force + mpl * (thd * thd * sth - thdd * cth) - muc * sgn) / m
+    xn, xdn, thn, thdn = x + ts * xd, xd + ts * xdd, th + ts * thd, thd + ts * thdd
+    finite = np.isfinite(xn) & np.isfinite(xdn) & np.isfinite(thn) & np.isfinite(thdn)
+    crash = ~(finite & (np.abs(xn) <= track))
+    e = thn - TWO_PI * np.floor((thn + np.pi) / TWO_PI)
+    flag = np.abs(e) <= tol[:, 0]
+    return xn, xdn, thn, thdn, np.zeros_like(x), np.zeros_like(x), crash, flag
 
 
 def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float64") -> EvalResult:
@@ -56,18 +125,20 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float
     P = np.zeros(R, dtype=FT)
     J = np.zeros(R, dtype=FT)
     neg_inf = FT(-np.inf)
-    ts, L = mp[B.P_TS], mp[B.P_L]
-    ts_over_L = ts / L
-    vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
-    vvc = int(mp[B.P_VVC])
+    cart = pk.model == MODEL_CARTPOLE
+    ts_over_L = None if cart else mp[B.P_TS] / mp[B.P_L]
     for t in range(int(t_max.max())):
         active &= t < t_max
         if not active.any():
             break
         # 1. features
-        cols = [(xg - x) * isc[0], (yg - y) * isc[1], (psig - psi) * isc[2], (vg - v) * isc[3]]
-        if problem.features.name == "goal_delta_steer":
-            cols.append(u_prev)
+        if cart:  # cartpole_sincos; the state slots x, y, psi, v hold x, x_dot, theta, theta_dot
+            sth, cth = np_sincos(psi)
+            cols = [x * isc[0], y * isc[1], sth * isc[2], cth * isc[3], v * isc[4]]
+        else:
+            cols = [(xg - x) * isc[0], (yg - y) * isc[1], (psig - psi) * isc[2], (vg - v) * isc[3]]
+            if problem.features.name == "goal_delta_steer":
+                cols.append(u_prev)
         h = np.stack(cols, axis=1)
         # 2. network
         for W, b in weights:
@@ -75,42 +146,14 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float
             for i in range(W.shape[2]):  # bias first, then inputs in order: the kernel's summation order
                 acc = acc + W[:, :, i] * h[:, i, None]
             h = np_tanh(acc)
-        # 3. windows (VVC on speed, measured before the step)
-        if vvc == VVC_NONE:
-            vlo, vhi = np.full(R, vmin_abs), np.full(R, vmax_abs)
-        elif vvc == VVC_CONSTANT_MARGIN:
-            vlo, vhi = vg - mp[B.P_MARGIN], vg + mp[B.P_MARGIN]
+        if cart:
+            xn, yn, psin, v_t, d_t, dp, crash, flag = _cartpole_step(x, y, psi, v, h[:, 0], mp, tol, np_sincos)
+            u_steer = u_prev
         else:
-            ex, ey = x - xg, y - yg
-            e_d = np.sqrt(ex * ex + ey * ey)
-            f = e_d / mp[B.P_RADIUS]
-            inside = e_d < mp[B.P_RADIUS]
-            vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
-            vhi = np.where(inside, vg + (vmax_abs - vg) * f, vmax_abs)
-        vlo, vhi = np.maximum(vlo, vmin_abs), np.minimum(vhi, vmax_abs)
-        lo_v, hi_v = _rate_window(v, vlo, vhi, mp[B.P_DVMIN], mp[B.P_DVMAX], ts)
-        lo_d, hi_d = _rate_window(d_prev, mp[B.P_DMIN], mp[B.P_DMAX], mp[B.P_DDMIN], mp[B.P_DDMAX], ts)
-        # 4. affine scaling
-        v_t = lo_v + (h[:, 0] + 1.0) * 0.5 * (hi_v - lo_v)
-        d_t = lo_d + (h[:, 1] + 1.0) * 0.5 * (hi_d - lo_d)
-        # 5. Euler step
-        sp, cp = np_sincos(psi)
-        sd, cd = np_sincos(d_t)
-        dx = ts * v_t * cp
-        dy = ts * v_t * sp
-        xn, yn = x + dx, y + dy
-        psin = psi + ts_over_L * v_t * (sd / cd)
-        # 6. path increment
-        dp = -np.sqrt(dx * dx + dy * dy)
-        # 7. crash
-        finite = np.isfinite(xn) & np.isfinite(yn) & np.isfinite(psin) & np.isfinite(v_t)
-        inside_ws = (xn >= ws[:, 0]) & (xn <= ws[:, 1]) & (yn >= ws[:, 2]) & (yn <= ws[:, 3])
-        crash = ~(finite & inside_ws)
-        # 8. goal flag, eq. (1), heading error wrapped
-        dpsi = psin - psig
-        dpsi = dpsi - TWO_PI * np.floor((dpsi + np.pi) / TWO_PI)
-        gx, gy = xn - xg, yn - yg
-        flag = (np.sqrt(gx * gx + gy * gy) <= tol[:, 0]) & (np.abs(dpsi) <= tol[:, 1]) & (np.abs(v_t - vg) <= tol[:, 2])
+            u_steer = h[:, 1]
+            xn, yn, psin, v_t, d_t, dp, crash, flag = _bicycle_step(
+                x, y, psi, v, d_prev, h, mp, goal.T, tol, ws, ts_over_L, np_sincos
+            )
         # 9. F with t_goal
         run_n = np.where(flag & ~crash, run + 1, 0)
         done_goal = (run_n >= t_goal) & ~crash
@@ -118,7 +161,7 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float
         a = active
         x, y, psi, v = np.where(a, xn, x), np.where(a, yn, y), np.where(a, psin, psi), np.where(a, v_t, v)
         d_prev = np.where(a, d_t, d_prev)
-        u_prev = np.where(a, h[:, 1], u_prev)
+        u_prev = np.where(a, u_steer, u_prev)
         P = np.where(a, P + dp, P)
         J = np.where(a, np.where(crash, neg_inf, J - 1.0), J)
         run = np.where(a, run_n, run)

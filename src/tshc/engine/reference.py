@@ -6,15 +6,24 @@ import math
 
 import numpy as np
 
+from tshc.models import cartpole
 from tshc.models.bicycle import reference_step
 from tshc.problem import Problem
-from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, sparse_reward
+from tshc.rewards import (
+    GoalCounter,
+    bicycle_goal_flag,
+    cartpole_crash_flag,
+    cartpole_goal_flag,
+    crash_flag,
+    sparse_reward,
+)
 
 
 def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
     """Simulate task ``task_index`` with parameters ``theta``; returns solved, steps, P, J, final state.
 
-    With ``record`` the dict also holds ``states`` [steps+1, 4] and ``controls`` [steps, 2] (applied v, delta).
+    With ``record`` the dict also holds ``states`` [steps+1, 4] and ``controls`` [steps, 2] (applied v, delta;
+    for the cart-pole [steps, 1], the force). The cart-pole has no path length: P stays 0.
     """
     task = problem.tasks[task_index]
     net, feats = problem.network, problem.features
@@ -27,18 +36,26 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     for _t in range(task.t_max):
         s = feats(z, task.goal, u_prev_steer)  # step 1
         u = net.forward(theta, s)  # step 2
-        z, delta_prev, v_t, dp = reference_step(z, delta_prev, u, task.goal, problem.model, problem.vvc)
-        u_prev_steer = float(u[1])
+        if problem.model_name == "cartpole":
+            z, force = cartpole.reference_step(z, u, problem.model)
+            dp, control = 0.0, (force,)
+            crashed = cartpole_crash_flag(z, problem.model.track_limit)
+            goal_flag = None if crashed else cartpole_goal_flag(z, task.tolerance)
+        else:
+            z, delta_prev, v_t, dp = reference_step(z, delta_prev, u, task.goal, problem.model, problem.vvc)
+            u_prev_steer = float(u[1])
+            control = (v_t, delta_prev)
+            crashed = crash_flag(z, task.workspace)  # step 7
+            goal_flag = None if crashed else bicycle_goal_flag(z, task.goal, task.tolerance)
         steps += 1
         P += dp  # step 6
-        crashed = crash_flag(z, task.workspace)  # step 7
         J += sparse_reward(crashed)
         if record:
             states.append(z)
-            controls.append((v_t, delta_prev))
+            controls.append(control)
         if crashed:
             break
-        if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):  # steps 8-9
+        if counter.update(goal_flag):  # steps 8-9
             solved = True
             break
     out = {

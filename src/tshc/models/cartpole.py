@@ -1,0 +1,101 @@
+"""Inverted pendulum on a cart (paper Sect. IV-B, SPEC 7): Barto, Sutton & Anderson's model with friction, as used
+by Anderson 1989, with a continuous force. State ``[x, x_dot, theta, theta_dot]``, theta = 0 upright.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from tshc.constraints import clip, scale_output
+
+
+@dataclass(frozen=True)
+class CartPoleParams:
+    """Cart-pole parameters with SPEC 7 defaults (SI units)."""
+
+    ts: float = 0.02
+    gravity: float = 9.8
+    mass_cart: float = 1.0
+    mass_pole: float = 0.1
+    half_length: float = 0.5
+    friction_cart: float = 0.0005
+    friction_pole: float = 0.000002
+    force_max: float = 10.0
+    force_min: float = -10.0
+    track_limit: float = 2.4
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            val = getattr(self, f.name)
+            if not isinstance(val, (int, float)) or not math.isfinite(val):
+                raise ValueError(f"model.params.{f.name}: {val!r} must be a finite number")
+        for name in ("ts", "mass_cart", "mass_pole", "half_length", "track_limit"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"model.params.{name}: {getattr(self, name)} must be > 0")
+        for name in ("friction_cart", "friction_pole", "gravity"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"model.params.{name}: {getattr(self, name)} must be >= 0")
+        if not self.force_min < self.force_max:
+            raise ValueError(f"model.params.force_min must be < force_max (got {self.force_min} >= {self.force_max})")
+
+    def to_dict(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CartPoleParams:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+
+# Index layout of the packed parameter vector the kernels read.
+(C_TS, C_G, C_MC, C_MP, C_L, C_MUC, C_MUP, C_FMAX, C_FMIN, C_TRACK) = range(10)
+
+
+def pack(params: CartPoleParams) -> np.ndarray:
+    return np.array(
+        [
+            params.ts,
+            params.gravity,
+            params.mass_cart,
+            params.mass_pole,
+            params.half_length,
+            params.friction_cart,
+            params.friction_pole,
+            params.force_max,
+            params.force_min,
+            params.track_limit,
+        ],
+        dtype=np.float64,
+    )
+
+
+def _sgn(a: float) -> float:
+    return 1.0 if a > 0 else (-1.0 if a < 0 else 0.0)
+
+
+def accelerations(z, force: float, p: CartPoleParams) -> tuple[float, float]:
+    """``(x_ddot, theta_ddot)`` of SPEC 7 (sgn(0) = 0)."""
+    _, xd, th, thd = z
+    m = p.mass_cart + p.mass_pole
+    s, c = math.sin(th), math.cos(th)
+    thdd = (
+        p.gravity * s
+        + c * (-force - p.mass_pole * p.half_length * thd * thd * s + p.friction_cart * _sgn(xd)) / m
+        - p.friction_pole * thd / (p.mass_pole * p.half_length)
+    ) / (p.half_length * (4.0 / 3.0 - p.mass_pole * c * c / m))
+    xdd = (force + p.mass_pole * p.half_length * (thd * thd * s - thdd * c) - p.friction_cart * _sgn(xd)) / m
+    return xdd, thdd
+
+
+def reference_step(z, u, p: CartPoleParams):
+    """One SPEC 7 step in plain Python: returns ``(z_next, force)``; explicit Euler on the old values."""
+    force = scale_output(clip(float(u[0]), -1.0, 1.0), p.force_min, p.force_max)
+    x, xd, th, thd = (float(c) for c in z)
+    xdd, thdd = accelerations(z, force, p)
+    return (x + p.ts * xd, xd + p.ts * xdd, th + p.ts * thd, thd + p.ts * thdd), force
