@@ -100,6 +100,20 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
             off = boff + n_out
         return h1 if n_layers % 2 == 1 else h0
 
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm):
+        """Steps 7-9 bookkeeping of one lane (reward, F with t_goal, counters); returns 1 if the lane goes on."""
+        rn = run[j] + I1 if (flag & ok) else I0
+        reached = ok & (rn >= tgl[j])
+        a = alive[j] != I0
+        J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
+        run[j] = rn if a else run[j]
+        steps[j] += I1 if a else I0
+        solved[j] = I1 if (a & reached) else solved[j]
+        still = a & ok & (not reached) & (t1 < tm[j])
+        alive[j] = I1 if still else I0
+        return 1 if still else 0
+
     @njit(error_model="numpy", nogil=True)
     def run_block(
         W,
@@ -208,8 +222,6 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 e = e - TWO_PI * np.floor((e + PI) / TWO_PI)
                 flag = (math.sqrt(gx * gx + gy * gy) <= td[j]) & (abs(e) <= tp[j]) & (abs(v_t - vg[j]) <= tv[j])
                 # step 9: F with t_goal
-                rn = run[j] + I1 if (flag & ok) else I0
-                reached = ok & (rn >= tgl[j])
                 a = alive[j] != I0
                 x[j] = xn if a else xj
                 y[j] = yn if a else yj
@@ -218,13 +230,7 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 dprev[j] = d_t if a else dp_
                 uprev[j] = u1[j] if a else uprev[j]
                 P[j] = P[j] + dpath if a else P[j]
-                J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
-                run[j] = rn if a else run[j]
-                steps[j] += I1 if a else I0
-                solved[j] = I1 if (a & reached) else solved[j]
-                still = a & ok & (not reached) & (t1 < tm[j])
-                alive[j] = I1 if still else I0
-                n_alive += 1 if still else 0
+                n_alive += end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm)
             if n_alive == 0:
                 break
 
@@ -300,20 +306,12 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 ok = (abs(xn) < INF) & (abs(xdn) < INF) & (abs(thn) < INF) & (abs(thdn) < INF) & (abs(xn) <= track)
                 e = thn - TWO_PI * np.floor((thn + PI) / TWO_PI)
                 flag = abs(e) <= td[j]
-                rn = run[j] + I1 if (flag & ok) else I0
-                reached = ok & (rn >= tgl[j])
                 a = alive[j] != I0
                 x[j] = xn if a else xj
                 y[j] = xdn if a else xdj
                 psi[j] = thn if a else thj
                 v[j] = thdn if a else thdj
-                J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
-                run[j] = rn if a else run[j]
-                steps[j] += I1 if a else I0
-                solved[j] = I1 if (a & reached) else solved[j]
-                still = a & ok & (not reached) & (t1 < tm[j])
-                alive[j] = I1 if still else I0
-                n_alive += 1 if still else 0
+                n_alive += end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm)
             if n_alive == 0:
                 break
 
