@@ -16,6 +16,24 @@ GOLDEN_CANDIDATES = (
 )
 
 
+def _reference_file(name: str) -> Path:
+    for root in (REPO_ROOT.parent / "shared" / "reference", REPO_ROOT / "shared" / "reference"):
+        if (root / name).is_file():
+            return root / name
+    pytest.skip(f"reference data missing: {name} is in neither ../shared/reference nor shared/reference")
+
+
+@pytest.fixture(scope="session")
+def reeds_shepp_exp3() -> list[tuple[float, float]]:
+    """SPEC 9: (psi_goal_deg, shortest Reeds-Shepp length [m]) for each Experiment 3 task."""
+    rows = []
+    for line in _reference_file("reeds_shepp_exp3_delta35.csv").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            a, b = line.split(",")
+            rows.append((float(a), float(b)))
+    return rows
+
+
 @pytest.fixture(scope="session")
 def golden_path() -> Path:
     """Path of ``golden_results.json`` (SPEC 9); skips the test when the reference data is not available."""

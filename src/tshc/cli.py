@@ -1,4 +1,4 @@
-"""Command line: ``tshc reproduce exp4 ...`` and ``tshc bench ...`` (also ``python -m tshc``).
+"""Command line: ``tshc reproduce exp3|exp4 ...`` and ``tshc bench ...`` (also ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
 verify); 2 bad command-line input (click names the option).
@@ -79,6 +79,86 @@ def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: 
         for f in summary["verify_failures"]:
             click.echo(f"  verify: {f}", err=True)
     if solved == 0 or not summary["verify_ok"]:
+        raise SystemExit(1)
+
+
+@reproduce.command("exp3")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing) for controller.json, log.jsonl, summary.json and figures.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--tasks",
+    "tasks_step",
+    type=click.FloatRange(min=0.01, max=180.0),
+    default=1.0,
+    show_default=True,
+    help="Heading grid step in degrees: 1 gives the paper's 181 tasks, 10 gives 19.",
+)
+@click.option(
+    "--n",
+    "n",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Candidates per iteration (default: CONFIG['ours']['n'] in tshc.experiments.exp3).",
+)
+@click.option(
+    "--t-max",
+    "t_max",
+    type=click.IntRange(min=1, max=4000),
+    default=None,
+    help="Steps per task (default: CONFIG['ours']['t_max']; at most 4000).",
+)
+@click.option(
+    "--precision",
+    type=click.Choice(["float64", "float32"]),
+    default=None,
+    help="Rollout precision of the search (default float32); the controller file is always re-simulated in float64.",
+)
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final summary line.")
+def reproduce_exp3(
+    out: Path,
+    seed: int,
+    tasks_step: float,
+    n: int | None,
+    t_max: int | None,
+    precision: str | None,
+    no_figures: bool,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Experiment 3: 181 heading changes encoded in one MLP-[5,8,2] (paper Sect. IV-C, Fig. 5)."""
+    from tshc.experiments import exp3
+
+    if (out / "controller.json").exists() and not overwrite:
+        raise click.BadParameter(
+            f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+        )
+    s = exp3.reproduce(
+        out,
+        seed=seed,
+        n=n,
+        tasks_step=tasks_step,
+        quiet=quiet,
+        overwrite=overwrite,
+        t_max=t_max,
+        precision=precision,
+        figures=not no_figures,
+    )
+    if quiet:
+        click.echo(
+            f"exp3 seed {seed}: {s['tasks_solved']}/{s['n_tasks']} tasks in {s['wall_time_s']:.1f} s; "
+            f"verify {'ok' if s['verify_ok'] else 'FAILED'}; wrote {out}"
+        )
+    if not s["verify_ok"]:
+        for f in s["verify_failures"]:
+            click.echo(f"  verify: {f}", err=True)
         raise SystemExit(1)
 
 

@@ -24,6 +24,14 @@ from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
 HEADING_WEIGHT = 1.0
 
 
+def mirror_state(z: Sequence[float]) -> list[float]:
+    """Reflect a vehicle state or goal about the x axis: (x, y, psi, v) -> (x, -y, -psi, v) (paper Sect. IV-C).
+
+    The bicycle model is symmetric under this reflection with the steering negated, so a controller trained on
+    psi_goal in [0, 180] deg serves (180, 360) deg by mirroring."""
+    return [float(z[0]), -float(z[1]), -float(z[2]), *(float(c) for c in z[3:])]
+
+
 #: The model's Euler step with given applied controls (SPEC 2 steps 5-6), re-exported for online use.
 apply_controls = euler_step
 
@@ -47,6 +55,7 @@ class Controller:
         self.delta_prev = 0.0
         self.v_prev = 0.0
         self.u_prev_steer = 0.0
+        self.mirror = False
         self._ready = False
 
     @classmethod
@@ -69,21 +78,29 @@ class Controller:
         """Sampling time: call ``act`` once every ``ts`` seconds."""
         return self.problem.model.ts
 
-    def reset(self, start_state: Sequence[float]) -> None:
-        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``."""
+    def reset(self, start_state: Sequence[float], mirror: bool = False) -> None:
+        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``.
+
+        ``mirror`` serves the episode by control mirroring (paper Sect. IV-C): ``act`` reflects state and goal
+        (y -> -y, psi -> -psi) before the network and negates the steering it returns.
+        """
         self.delta_prev = 0.0
         self.u_prev_steer = 0.0
         self.v_prev = float(start_state[3])
+        self.mirror = bool(mirror)
         self._ready = True
 
     def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
         """Controls ``[v_t, delta_t]`` for ``state = [x, y, psi, v]`` and ``goal`` (SPEC 2 steps 1-4).
 
         Features use the measured state; the speed rate window uses the actuator memory ``v_prev`` (the last
-        commanded speed), which equals the state's speed in simulation. The memory then advances.
+        commanded speed), which equals the state's speed in simulation. The memory then advances. In a mirrored
+        episode the memory lives in the network's (reflected) frame.
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
+        if self.mirror:
+            state, goal = mirror_state(state), mirror_state(goal)
         p = self.problem
         s = p.features(state, goal, self.u_prev_steer)  # step 1
         u = p.network.forward(self.theta, s)  # step 2
@@ -92,30 +109,74 @@ class Controller:
         v_t = scale_output(clip(float(u[0]), -1.0, 1.0), lo_v, hi_v)  # step 4
         delta_t = scale_output(clip(float(u[1]), -1.0, 1.0), lo_d, hi_d)
         self.v_prev, self.delta_prev, self.u_prev_steer = v_t, delta_t, float(u[1])
-        return np.array([v_t, delta_t])
+        return np.array([v_t, -delta_t if self.mirror else delta_t])
 
-    def simulate(self, task_index: int) -> dict:
+    def plan(self, setpoint: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> tuple[np.ndarray, bool]:
+        """``(goal, mirror)`` for an arbitrary setpoint ``[x, y, psi, v]`` given relative to the start pose.
+
+        Setpoints with psi in (180, 360) deg (i.e. wrap(psi) < 0) are mirrored into the trained half (paper
+        Sect. IV-C); the nearest reached goal of a goal tuple (:meth:`for_setpoint`) picks the intended goal,
+        returned in the real frame. Pass ``goal`` to :meth:`act` after ``reset(start, mirror=mirror)``.
+        """
+        mirror = wrap_angle(float(setpoint[2])) < 0.0
+        z = mirror_state(setpoint) if mirror else list(setpoint)
+        goal = self.for_setpoint(z, heading_weight)
+        return (np.array(mirror_state(goal)) if mirror else goal), mirror
+
+    def drive(
+        self,
+        setpoint: Sequence[float],
+        start: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+        t_max: int | None = None,
+        heading_weight: float = HEADING_WEIGHT,
+    ) -> dict:
+        """Drive from ``start`` towards ``setpoint`` through :meth:`plan`, :meth:`act` and the bicycle model.
+
+        Stops when the intended goal is reached within the tolerances of the task whose goal tuple was chosen,
+        on a crash, or after ``t_max`` steps (default: that task's). Returns :meth:`simulate`'s dict plus
+        ``goal`` (the intended goal fed to the network, real frame), ``mirror`` and ``task``.
+        """
+        goal, mirror = self.plan(setpoint, heading_weight)
+        g_net = mirror_state(goal) if mirror else list(goal)
+        k = next(i for i, t in enumerate(self.problem.tasks) if np.array_equal(np.array(t.goal), np.array(g_net)))
+        task = self.problem.tasks[k]
+        out = self._closed_loop(start, goal, task, mirror, task.t_max if t_max is None else int(t_max))
+        out.update({"goal": list(map(float, goal)), "mirror": mirror, "task": k})
+        return out
+
+    def simulate(self, task_index: int, mirror: bool = False) -> dict:
         """Run stored task ``task_index`` closed-loop through ``act`` and the bicycle model (SPEC 2).
 
-        Returns ``solved``, ``steps``, ``path_length``, ``final_state``, ``states`` [steps+1, 4] and
-        ``controls`` [steps, 2].
+        With ``mirror`` the task's start and goal are reflected and the episode is served by mirroring; its
+        trajectory is the reflection of the unmirrored one. Returns ``solved``, ``steps``, ``path_length``,
+        ``final_state``, ``states`` [steps+1, 4] and ``controls`` [steps, 2].
         """
         task = self.problem.tasks[task_index]
-        z = task.start
-        self.reset(z)
+        start, goal = task.start, task.goal
+        if mirror:
+            start, goal = mirror_state(start), mirror_state(goal)
+        return self._closed_loop(start, goal, task, mirror, task.t_max)
+
+    def _closed_loop(self, start: Sequence[float], goal: Sequence[float], task, mirror: bool, t_max: int) -> dict:
+        z = tuple(float(c) for c in start)
+        goal = tuple(float(c) for c in goal)
+        self.reset(z, mirror=mirror)
         counter = GoalCounter(task.t_goal)
         P, solved, steps = 0.0, False, 0
         states, controls = [z], []
-        for _t in range(task.t_max):
-            v_t, delta_t = self.act(z, task.goal)
+        ws = task.workspace
+        if mirror and ws is not None:
+            ws = (ws[0], ws[1], -ws[3], -ws[2])
+        for _t in range(t_max):
+            v_t, delta_t = self.act(z, goal)
             z, dp = apply_controls(z, float(v_t), float(delta_t), self.problem.model)
             steps += 1
             P += dp
             states.append(z)
             controls.append((v_t, delta_t))
-            if crash_flag(z, task.workspace):
+            if crash_flag(z, ws):
                 break
-            if counter.update(bicycle_goal_flag(z, task.goal, task.tolerance)):
+            if counter.update(bicycle_goal_flag(z, goal, task.tolerance)):
                 solved = True
                 break
         return {

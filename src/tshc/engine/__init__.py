@@ -80,3 +80,33 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
             final_state=np.array([[r["final_state"] for r in row] for row in rows]),
         )
     raise ValueError(f"backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+
+
+def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64") -> list[dict]:
+    """The closed-loop trajectory of ``theta`` on every task, with the engine's own arithmetic (numpy backend,
+    bit-identical to numba), for figures and analysis.
+
+    One dict per task: ``states`` [steps+1, 4] (start first), ``controls`` [steps, 2] (applied v_t, delta_t;
+    the cart-pole's force in column 0), ``solved``, ``steps``, ``path_length``.
+    """
+    from tshc.engine.numpy_ref import evaluate_numpy
+
+    theta = np.asarray(theta, dtype=np.float64).reshape(1, -1)
+    trace: list = []
+    res = evaluate_numpy(problem, theta, precision=precision, trace=trace)
+    start = problem.pack().start
+    tr = np.asarray(trace, dtype=np.float64)  # [steps, 6, n_tasks]
+    out = []
+    for k in range(problem.n_tasks):
+        n_k = int(res.steps[0, k])
+        states = np.concatenate([start[k][None, :], tr[:n_k, 0:4, k]], axis=0)
+        out.append(
+            {
+                "states": states,
+                "controls": tr[:n_k, 4:6, k].copy(),
+                "solved": bool(res.solved[0, k]),
+                "steps": n_k,
+                "path_length": float(res.path[0, k]),
+            }
+        )
+    return out

@@ -97,8 +97,14 @@ def _cartpole_step(x, xd, th, thd, u0, mp, tol, np_sincos):
     return xn, xdn, thn, thdn, np.zeros_like(x), np.zeros_like(x), crash, flag
 
 
-def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float64") -> EvalResult:
-    """``precision="float32"`` repeats the float32 numba kernel's arithmetic (``tshc.engine.fastmath32``)."""
+def evaluate_numpy(
+    problem: Problem, thetas: np.ndarray, precision: str = "float64", trace: list | None = None
+) -> EvalResult:
+    """``precision="float32"`` repeats the float32 numba kernel's arithmetic (``tshc.engine.fastmath32``).
+
+    ``trace``: a list that receives, per time step, the arrays ``(x, y, psi, v, u0, u1)`` of every rollout after
+    the step (u0, u1: the applied controls ``v_t, delta_t``, or the force and 0 for the cart-pole); rollouts that
+    have ended repeat their last state. ``tshc.engine.trajectories`` turns it into per-task paths."""
     if precision not in ("float64", "float32"):
         raise ValueError(f"precision: {precision!r} is not one of float64, float32")
     FT = np.float32 if precision == "float32" else np.float64
@@ -166,6 +172,8 @@ def evaluate_numpy(problem: Problem, thetas: np.ndarray, precision: str = "float
         J = np.where(a, np.where(crash, neg_inf, J - 1.0), J)
         run = np.where(a, run_n, run)
         steps += a
+        if trace is not None:
+            trace.append((x, y, psi, v, np.where(a, v_t, 0.0), np.where(a, d_t, 0.0)))
         solved |= a & done_goal
         active = a & ~crash & ~done_goal
     shape = (n, T)

@@ -1,0 +1,337 @@
+"""Experiment 3 (paper Sect. IV-C, Fig. 5): 181 heading-change primitives in ONE MLP-[5,8,2].
+
+Tasks ``(0, 0, 0, 0) -> (0, 0, psi_goal, 0)`` for psi_goal = 0, 1, ..., 180 deg with eps_d = 0.25 m,
+eps_psi = 1 deg, eps_v = 5 km/h, ts = 0.01 s, constant-margin VVC of 5 km/h, features ``goal_delta_steer``;
+TSHC with 10 restarts x 20 iterations, sigma ~ U[10, 1000] per iteration. The paper reports 31.1 min on a GPU.
+
+Step 41 is dismissed (refinement): once every task is solved, the restart keeps iterating and the full branch of
+Algorithm 1 keeps the candidate with the shortest total path (largest P).
+
+:func:`reproduce` writes ``controller.json`` (SPEC 8, with goal tuples), ``log.jsonl`` (one line per iteration),
+``summary.json`` (wall time, tasks solved, path-length ratios to the lower bound R_min * |psi|, interpolation
+fraction, verify result) and the figures ``fig5_trajectories.png``, ``fig5_hardest.png``,
+``fig6_forward_reverse.png`` and ``tasks_vs_iteration.png``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tshc.algorithm import SigmaRule, TSHCConfig
+from tshc.constraints import VVC
+from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.experiments._common import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.features import Features
+from tshc.models.bicycle import BicycleParams
+from tshc.networks import MLP
+from tshc.problem import Problem
+from tshc.runner import run_tshc
+from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
+
+CONFIG: dict[str, dict[str, Any]] = {
+    # ---- fixed by the paper (Sect. IV-C) ---------------------------------------------------------------
+    "paper": {
+        "start": [0.0, 0.0, 0.0, 0.0],
+        "psi_goal_deg": {"lo": 0.0, "hi": 180.0, "step": 1.0},  # 181 tasks
+        "eps_d_m": 0.25,
+        "eps_psi_deg": 1.0,
+        "eps_v_kmh": 5.0,
+        "ts_s": 0.01,
+        "vvc": {"kind": "constant_margin", "margin_kmh": 5.0},
+        "layers": [5, 8, 2],
+        "features": "goal_delta_steer",
+        "n_restarts": 10,
+        "n_iter": 20,
+        "sigma": {"mode": "random", "lo": 10.0, "hi": 1000.0, "per": "iteration"},
+        "early_break": False,  # step 41 dismissed: refinement
+    },
+    # ---- our choices (the paper does not give them; see docs/experiments.md for the tuning runs) -----------
+    "ours": {
+        "n": 500,
+        "t_max": 3000,
+        "scale": [1.0, 1.0, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
+        "precision": "float32",  # search only; every reported figure is a float64 re-simulation
+    },
+}
+
+
+def build_problem(
+    step_deg: float | None = None,
+    t_max: int | None = None,
+    scale: tuple[float, ...] | list[float] | None = None,
+    psi_goal_deg: list[float] | None = None,
+) -> Problem:
+    """The Experiment 3 problem on a ``step_deg`` heading grid (default 1 deg: 181 tasks), or on explicit
+    ``psi_goal_deg`` headings (used for the interpolation check)."""
+    pp, ours = CONFIG["paper"], CONFIG["ours"]
+    grid = pp["psi_goal_deg"]
+    t_max = int(ours["t_max"] if t_max is None else t_max)
+    scale = tuple(float(s) for s in (ours["scale"] if scale is None else scale))
+    step = float(grid["step"] if step_deg is None else step_deg)
+    tasks = heading_grid(
+        psi_goal_deg=psi_goal_deg,
+        step_deg=step,
+        lo_deg=grid["lo"],
+        hi_deg=grid["hi"],
+        tolerance=bicycle_tolerance(pp["eps_d_m"], pp["eps_psi_deg"], pp["eps_v_kmh"]),
+        t_max=t_max,
+    )
+    return Problem(
+        tasks=tasks,
+        network=MLP(tuple(pp["layers"])),
+        features=Features(name=pp["features"], scale=scale),
+        model=BicycleParams(ts=pp["ts_s"]),
+        vvc=VVC(pp["vvc"]["kind"], margin=pp["vvc"]["margin_kmh"] * KMH),
+    )
+
+
+def build_config(
+    n: int | None = None,
+    n_restarts: int | None = None,
+    n_iter: int | None = None,
+    early_break: bool | None = None,
+) -> TSHCConfig:
+    """The TSHC settings of Experiment 3 (``n`` ours; the rest overridable only for quick tests)."""
+    pp, s = CONFIG["paper"], CONFIG["paper"]["sigma"]
+    return TSHCConfig(
+        n_restarts=int(pp["n_restarts"] if n_restarts is None else n_restarts),
+        n_iter=int(pp["n_iter"] if n_iter is None else n_iter),
+        n=int(CONFIG["ours"]["n"] if n is None else n),
+        sigma=SigmaRule(mode=s["mode"], lo=s["lo"], hi=s["hi"], per=s["per"]),
+        early_break=bool(pp["early_break"] if early_break is None else early_break),
+    )
+
+
+def heading_lower_bound(psi_goal: float, params: BicycleParams) -> float:
+    """Shortest path [m] for a turn on the spot by ``psi_goal`` rad, (0,0,0) -> (0,0,psi_goal): R_min * |psi|
+    with R_min = wheelbase / tan(delta_max) (Reeds-Shepp attains it with no obstacles; shared/reference)."""
+    return params.r_min * abs(psi_goal)
+
+
+def path_ratios(problem: Problem, path: np.ndarray, solved: np.ndarray) -> dict:
+    """Per-task driven path length against :func:`heading_lower_bound`, and the totals over solved tasks."""
+    rows, tot_len, tot_lb = [], 0.0, 0.0
+    for k, task in enumerate(problem.tasks):
+        length = -float(path[k])  # P is the negative path length
+        lb = heading_lower_bound(task.goal[2], problem.model)
+        ok = bool(solved[k])
+        rows.append(
+            {
+                "psi_goal_deg": round(task.goal[2] / DEG, 9),
+                "solved": ok,
+                "path_length_m": length,
+                "lower_bound_m": lb,
+                "ratio": length / lb if (ok and lb > 0) else None,
+            }
+        )
+        if ok:
+            tot_len, tot_lb = tot_len + length, tot_lb + lb
+    ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
+    return {
+        "per_task": rows,
+        "total_path_m": tot_len,
+        "total_lower_bound_m": tot_lb,
+        "total_ratio": tot_len / tot_lb if tot_lb > 0 else None,
+        "median_ratio": float(np.median(ratios)) if ratios else None,
+        "max_ratio": max(ratios) if ratios else None,
+    }
+
+
+def interpolation(problem: Problem, theta: np.ndarray, backend: str = "numba", offset_deg: float = 0.5) -> dict:
+    """Feed goal headings that were not trained on (the grid shifted by ``offset_deg``) straight to the network
+    and count how many are reached within the same tolerances (float64), the paper's "natural interpolation"."""
+    from tshc.controller_file import evaluate_float64
+
+    grid = sorted({round(t.goal[2] / DEG, 9) for t in problem.tasks})
+    step = grid[1] - grid[0] if len(grid) > 1 else 1.0
+    lo, hi = CONFIG["paper"]["psi_goal_deg"]["lo"], CONFIG["paper"]["psi_goal_deg"]["hi"]
+    heads = [g + offset_deg for g in grid if lo <= g + offset_deg <= hi]
+    probe = build_problem(t_max=problem.tasks.t_max, scale=problem.features.scale, psi_goal_deg=heads)
+    res = evaluate_float64(probe, np.asarray(theta)[None], backend)
+    solved = res.solved[0]
+    return {
+        "offset_deg": offset_deg,
+        "grid_step_deg": step,
+        "n_setpoints": len(heads),
+        "n_reached": int(solved.sum()),
+        "fraction": float(solved.mean()) if heads else None,
+        "unreached_deg": [h for h, s in zip(heads, solved, strict=True) if not s],
+    }
+
+
+def _restart_table(history: list[dict], n_tasks: int) -> list[dict]:
+    out: dict[int, dict] = {}
+    for row in history:
+        e = out.setdefault(
+            row["restart"], {"restart": row["restart"], "max_tasks": 0, "first_full_iteration": None, "best_path": None}
+        )
+        e["max_tasks"] = max(e["max_tasks"], row["n_tasks_star"])
+        if row["n_tasks_star"] == n_tasks:
+            if e["first_full_iteration"] is None:
+                e["first_full_iteration"] = row["iteration"]
+            p = row["best_path"]
+            if math.isfinite(p) and (e["best_path"] is None or p > e["best_path"]):
+                e["best_path"] = p
+    return [out[k] for k in sorted(out)]
+
+
+def write_figures(out: Path, problem: Problem, theta: np.ndarray, history: list[dict]) -> dict[str, str]:
+    """The four figures of the issue from a float64 re-simulation of ``theta`` (engine arithmetic)."""
+    from tshc import plots
+    from tshc.engine import trajectories
+
+    trajs = trajectories(problem, theta)
+    heads = [t.goal[2] / DEG for t in problem.tasks]
+    files = {"trajectories": "fig5_trajectories.png", "hardest": "fig5_hardest.png"}
+    files.update({"forward_reverse": "fig6_forward_reverse.png", "learning_curve": "tasks_vs_iteration.png"})
+    n_ok = sum(t["solved"] for t in trajs)
+    plots.plot_trajectories(trajs, heads, out / files["trajectories"], f"{n_ok}/{len(trajs)} tasks solved")
+    solved = [k for k, t in enumerate(trajs) if t["solved"]] or list(range(len(trajs)))
+    hard = max(solved, key=lambda k: (-trajs[k]["path_length"], trajs[k]["steps"]))
+    t_h = trajs[hard]
+    plots.plot_task(
+        t_h,
+        out / files["hardest"],
+        f"longest path: psi_goal = {heads[hard]:g} deg, {-t_h['path_length']:.1f} m, {t_h['steps']} steps",
+    )
+
+    # Fig. 6: the solved task with the most direction changes
+    def n_switch(tr: dict) -> int:
+        sgn = np.sign(tr["controls"][:, 0])
+        sgn = sgn[sgn != 0]
+        return int(np.count_nonzero(np.diff(sgn)))
+
+    fr = max(solved, key=lambda k: (n_switch(trajs[k]), -k))
+    plots.plot_task(
+        trajs[fr],
+        out / files["forward_reverse"],
+        f"psi_goal = {heads[fr]:g} deg: {n_switch(trajs[fr])} direction changes",
+        direction=True,
+    )
+    plots.plot_learning_curve(history, problem.n_tasks, out / files["learning_curve"])
+    return files
+
+
+def reproduce(
+    out_dir: str | os.PathLike,
+    seed: int = 0,
+    n: int | None = None,
+    tasks_step: float | None = None,
+    quiet: bool = False,
+    overwrite: bool = False,
+    *,
+    n_restarts: int | None = None,
+    n_iter: int | None = None,
+    t_max: int | None = None,
+    scale: tuple[float, ...] | list[float] | None = None,
+    early_break: bool | None = None,
+    backend: str = "numba",
+    precision: str | None = None,
+    figures: bool = True,
+) -> dict:
+    """Run Experiment 3 with ``seed`` and write controller.json, log.jsonl, summary.json and the figures.
+
+    ``tasks_step``: the heading grid in degrees (default 1: the paper's 181 tasks; 10 gives 19). Refuses
+    (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. Returns the summary.
+    """
+    out = prepare_out(out_dir, overwrite)
+    precision = CONFIG["ours"]["precision"] if precision is None else precision
+    problem = build_problem(step_deg=tasks_step, t_max=t_max, scale=scale)
+    config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter, early_break=early_break)
+    compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), backend, precision)
+    T = problem.n_tasks
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, flush=True)
+
+    say(
+        f"exp3: {T} tasks, seed {seed}, n {config.n}, t_max {problem.tasks.t_max}, scale "
+        f"{[round(s, 4) for s in problem.features.scale]}, {config.n_restarts} restarts x {config.n_iter} "
+        f"iterations, {precision} search (kernel compiled in {compile_s:.1f} s)"
+    )
+    t_start = time.perf_counter()
+    with jsonl_log(out / "log.jsonl") as log:
+
+        def callback(row: dict) -> None:
+            log(row)
+            say(
+                f"  restart {row['restart']} iter {row['iteration']:2d}: sigma {row['sigma']:6.1f}  "
+                f"i* solves {row['n_tasks_star']:3d}/{T}  best {row['best_so_far']:3d}  "
+                f"P {row['best_path']:9.1f}  {row['wall_time_s']:6.1f} s"
+            )
+
+        result = run_tshc(problem, config, seed, backend=backend, precision=precision, callback=callback)
+
+    theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
+    t_cert = time.perf_counter()
+    config_doc = {
+        "paper": copy.deepcopy(CONFIG["paper"]),
+        "ours": {"n": config.n, "t_max": problem.tasks.t_max, "scale": list(problem.features.scale)},
+        "tasks_step_deg": tasks_step if tasks_step is not None else CONFIG["paper"]["psi_goal_deg"]["step"],
+        "tshc": config.to_dict(),
+        "backend": backend,
+        "precision": precision,
+    }
+    training = {"seed": int(seed), "config": config_doc, "wall_time_s": result.wall_time_s, "history": "log.jsonl"}
+    doc = controller_dict(problem, theta, training=training, backend=backend)  # float64 re-simulation
+    write_controller(out / "controller.json", doc)
+    failures = verify(doc, backend=backend)
+    solved = np.array([t["result"]["solved"] for t in doc["tasks"]])
+    path = np.array([t["result"]["path_length"] for t in doc["tasks"]])  # P (<= 0), SPEC 8
+    ratios = path_ratios(problem, path, solved)
+    interp = interpolation(problem, theta, backend)
+    fig_files = write_figures(out, problem, theta, result.history) if figures else {}
+    post_s = time.perf_counter() - t_cert
+    restarts = _restart_table(result.history, T)
+    summary = {
+        "experiment": "exp3",
+        "seed": int(seed),
+        "n_tasks": T,
+        "tasks_step_deg": config_doc["tasks_step_deg"],
+        "n": config.n,
+        "t_max": problem.tasks.t_max,
+        "scale": list(problem.features.scale),
+        "n_restarts": config.n_restarts,
+        "n_iter": config.n_iter,
+        "early_break": config.early_break,
+        "iterations": len(result.history),
+        "wall_time_s": result.wall_time_s,
+        "compile_s": compile_s,
+        "post_processing_s": post_s,
+        "total_s": time.perf_counter() - t_start + compile_s,
+        "tasks_solved": int(solved.sum()),
+        "tasks_solved_search": int(result.n_solved),
+        "all_solved": bool(solved.all()),
+        "unsolved_deg": [r["psi_goal_deg"] for r in ratios["per_task"] if not r["solved"]],
+        "restarts_all_solved": sum(1 for r in restarts if r["first_full_iteration"] is not None),
+        "restarts": restarts,
+        "path": {k: v for k, v in ratios.items() if k != "per_task"},
+        "path_per_task": ratios["per_task"],
+        "interpolation": interp,
+        "rollout_steps": int(result.rollout_steps),
+        "rollout_steps_per_s": result.rollout_steps / result.wall_time_s if result.wall_time_s > 0 else None,
+        "verify_ok": not failures,
+        "verify_failures": failures,
+        "figures": fig_files,
+        "backend": backend,
+        "precision": precision,
+        "machine": machine_info(),
+    }
+    summary["path"] = {k: finite_or_none(v) if isinstance(v, float) else v for k, v in summary["path"].items()}
+    write_json(out / "summary.json", summary)
+    tr = ratios["total_ratio"]
+    say(
+        f"exp3: theta* solves {summary['tasks_solved']}/{T} tasks (float64) after {result.wall_time_s:.1f} s "
+        f"({summary['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); path/lower bound "
+        f"{'-' if tr is None else f'{tr:.2f}'} in total; interpolation {interp['n_reached']}/"
+        f"{interp['n_setpoints']}; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
+    )
+    return summary

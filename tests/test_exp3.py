@@ -1,0 +1,230 @@
+"""Experiment 3 pieces: path-length lower bound, path ratios, goal tuples, control mirroring, interpolation, the
+trajectory recorder and ``reproduce exp3`` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tshc.cli import cli
+from tshc.controller_file import controller_dict, read_controller, verify
+from tshc.deploy import Controller, mirror_state
+from tshc.engine import evaluate, trajectories
+from tshc.experiments import exp3
+from tshc.models.bicycle import BicycleParams
+from tshc.runner import run_tshc
+from tshc.tasks import DEG
+
+# ---------------------------------------------------------------------------------------------- lower bound
+
+
+def test_lower_bound_is_r_min_times_heading_and_matches_reeds_shepp(reeds_shepp_exp3):
+    params = BicycleParams()
+    r_min = 3.5 / math.tan(35 * DEG)  # wheelbase / tan(delta_max), by hand
+    assert r_min == pytest.approx(4.99852, abs=1e-5)
+    assert exp3.heading_lower_bound(math.pi, params) == pytest.approx(r_min * math.pi, rel=1e-15)
+    assert exp3.heading_lower_bound(math.pi, params) == pytest.approx(15.70, abs=0.01)  # the issue's 15.7 m
+    assert len(reeds_shepp_exp3) == 181
+    for deg, length in reeds_shepp_exp3:
+        assert exp3.heading_lower_bound(deg * DEG, params) == pytest.approx(length, abs=6e-5)  # csv has 4 decimals
+        assert exp3.heading_lower_bound(-deg * DEG, params) == exp3.heading_lower_bound(deg * DEG, params)
+
+
+def test_path_ratios_by_hand():
+    prob = exp3.build_problem(psi_goal_deg=[0.0, 90.0, 180.0], t_max=10)
+    r_min = prob.model.r_min
+    P = np.array([-0.5, -2.0 * r_min * math.pi / 2, -30.0])
+    solved = np.array([True, True, False])
+    out = exp3.path_ratios(prob, P, solved)
+    rows = out["per_task"]
+    assert [r["psi_goal_deg"] for r in rows] == [0.0, 90.0, 180.0]
+    assert rows[0]["ratio"] is None  # lower bound 0
+    assert rows[1]["ratio"] == pytest.approx(2.0, rel=1e-12)
+    assert rows[2]["ratio"] is None and rows[2]["path_length_m"] == 30.0  # unsolved: no ratio
+    assert out["total_path_m"] == pytest.approx(0.5 + r_min * math.pi, rel=1e-12)  # solved tasks only
+    assert out["total_lower_bound_m"] == pytest.approx(r_min * math.pi / 2, rel=1e-12)
+    assert out["total_ratio"] == pytest.approx((0.5 + r_min * math.pi) / (r_min * math.pi / 2), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------- recorder
+
+
+def test_trajectories_match_the_engine_bitwise():
+    prob = exp3.build_problem(step_deg=45.0, t_max=400)
+    thetas = np.random.default_rng(3).normal(0.0, 30.0, (1, prob.n_params))
+    res = evaluate(prob, thetas, "numba")
+    for k, tr in enumerate(trajectories(prob, thetas[0])):
+        assert tr["steps"] == res.steps[0, k] and tr["solved"] == res.solved[0, k]
+        assert tr["states"].shape == (tr["steps"] + 1, 4) and tr["controls"].shape == (tr["steps"], 2)
+        assert np.array_equal(tr["states"][0], prob.tasks[k].start)
+        assert np.array_equal(tr["states"][-1], res.final_state[0, k])
+        assert tr["path_length"] == res.path[0, k]
+        seg = np.hypot(np.diff(tr["states"][:, 0]), np.diff(tr["states"][:, 1]))
+        assert -seg.sum() == pytest.approx(tr["path_length"], rel=1e-12, abs=1e-12)
+        assert np.all(np.abs(tr["controls"][:, 0]) <= 5 / 3.6 + 1e-12)  # constant-margin VVC around v_goal = 0
+
+
+# ---------------------------------------------------------------------------------------------- goal tuples
+
+
+def _controller_with_tuples(tuples: list[dict]) -> Controller:
+    prob = exp3.build_problem(psi_goal_deg=[t["intended"][2] / DEG for t in tuples], t_max=10)
+    return Controller(prob, np.zeros(prob.n_params), tuples)
+
+
+def test_for_setpoint_picks_the_nearest_reached_goal():
+    tuples = [
+        {"task": 0, "intended": [0.0, 0.0, 0.0, 0.0], "reached": [0.1, 0.0, 0.005, 0.0]},
+        {"task": 1, "intended": [0.0, 0.0, 90 * DEG, 0.0], "reached": [0.0, 0.2, 89.5 * DEG, 0.0]},
+        {"task": 2, "intended": [0.0, 0.0, 180 * DEG, 0.0], "reached": [-0.1, 0.1, 179.2 * DEG, 0.0]},
+    ]
+    c = _controller_with_tuples(tuples)
+    # cost = distance [m] + 1 m/rad * |wrapped heading difference|, computed by hand for each setpoint
+    assert c.for_setpoint([0, 0, 40 * DEG, 0]).tolist() == tuples[0]["intended"]  # 0.79 vs 0.2+0.86
+    assert c.for_setpoint([0, 0, 50 * DEG, 0]).tolist() == tuples[1]["intended"]  # 0.97 vs 0.2+0.69
+    assert c.for_setpoint([0, 0, -179 * DEG, 0]).tolist() == tuples[2]["intended"]  # wraps: 1.8 deg away
+    assert c.for_setpoint([3.0, 0.0, 0.0, 0.0]).tolist() == tuples[0]["intended"]
+    bare = Controller(exp3.build_problem(psi_goal_deg=[0.0], t_max=10), np.zeros(66))
+    with pytest.raises(ValueError, match="goal_tuples"):
+        bare.for_setpoint([0, 0, 0, 0])
+
+
+def test_plan_mirrors_setpoints_beyond_180_degrees():
+    tuples = [
+        {"task": 0, "intended": [0.0, 0.0, 0.0, 0.0], "reached": [0.0, 0.0, 0.0, 0.0]},
+        {"task": 1, "intended": [0.0, 0.0, 150 * DEG, 0.0], "reached": [0.05, -0.1, 150.4 * DEG, 0.0]},
+    ]
+    c = _controller_with_tuples(tuples)
+    goal, mirror = c.plan([0, 0, 150 * DEG, 0])
+    assert not mirror and goal.tolist() == tuples[1]["intended"]
+    goal, mirror = c.plan([0, 0, 210 * DEG, 0])  # = -150 deg: the reflection of 150 deg
+    assert mirror and goal.tolist() == [0.0, -0.0, -150 * DEG, 0.0]
+    goal, mirror = c.plan([0, 0, 180 * DEG, 0])  # 180 deg itself is served unmirrored
+    assert not mirror
+    assert mirror_state([1.0, 2.0, 0.5, -1.0]) == [1.0, -2.0, -0.5, -1.0]
+
+
+def test_mirrored_episode_is_the_reflection_of_the_original():
+    prob = exp3.build_problem(psi_goal_deg=[30.0, 120.0, 170.0], t_max=600)
+    theta = np.random.default_rng(5).normal(0.0, 3.0, prob.n_params)
+    c = Controller(prob, theta)
+    for k in range(prob.n_tasks):
+        a, b = c.simulate(k), c.simulate(k, mirror=True)
+        assert a["steps"] == b["steps"] and a["solved"] == b["solved"]
+        ref = np.array([mirror_state(z) for z in a["states"]])
+        assert np.max(np.abs(ref - b["states"])) <= 1e-12
+        assert np.max(np.abs(a["controls"][:, 0] - b["controls"][:, 0])) <= 1e-12
+        assert np.max(np.abs(a["controls"][:, 1] + b["controls"][:, 1])) <= 1e-12  # steering negated
+        assert a["path_length"] == pytest.approx(b["path_length"], abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------- trained fixture
+
+
+@pytest.fixture(scope="module")
+def trained() -> Controller:
+    """A controller trained here on four headings (0, 30, 60, 90 deg) with TSHC (float64 search)."""
+    prob = exp3.build_problem(psi_goal_deg=[0.0, 30.0, 60.0, 90.0], t_max=2000)
+    cfg = exp3.build_config(n=100, n_restarts=1, n_iter=20, early_break=True)
+    res = run_tshc(prob, cfg, seed=0)
+    assert res.n_solved == 4, "the fixture's training run no longer solves its 4 tasks"
+    doc = controller_dict(prob, res.theta)
+    assert verify(doc) == []
+    return Controller.from_dict(doc)
+
+
+def test_drive_all_360_headings(trained):
+    c = trained
+    reached = {g["task"]: g["reached"] for g in c.goal_tuples}
+    assert sorted(reached) == [0, 1, 2, 3]
+    drives = {}
+    for h in range(360):
+        z = [0.0, 0.0, h * DEG, 0.0]
+        d = c.drive(z)
+        drives[h] = d
+        assert d["mirror"] == (180 < h < 360)
+        assert d["solved"], f"setpoint {h} deg not reached"
+        # the goal tuple chosen is the nearest reached goal (brute force over the tuples, in the served frame)
+        served = mirror_state(z) if d["mirror"] else z
+        costs = {
+            k: math.hypot(r[0] - served[0], r[1] - served[1])
+            + abs(math.remainder(float(r[2]) - served[2], 2 * math.pi))
+            for k, r in reached.items()
+        }
+        assert d["task"] == min(costs, key=lambda k: (costs[k], k))
+        # the car ends where the chosen task's certificate says, reflected when mirrored
+        want = mirror_state(reached[d["task"]]) if d["mirror"] else reached[d["task"]]
+        assert np.allclose(d["final_state"], want, atol=1e-9)
+        # it ends within tolerance of the intended goal it was given
+        assert math.hypot(d["final_state"][0], d["final_state"][1]) <= 0.25
+        assert abs(math.remainder(d["final_state"][2] - d["goal"][2], 2 * math.pi)) <= 1 * DEG
+    for h in range(1, 180):
+        a, b = drives[h], drives[360 - h]
+        if b["mirror"]:
+            ref = np.array([mirror_state(s) for s in a["states"]])
+            assert ref.shape == b["states"].shape and np.max(np.abs(ref - b["states"])) <= 1e-12
+
+
+def test_interpolation_evaluates_untrained_offsets(trained):
+    prob = trained.problem
+    out = exp3.interpolation(prob, trained.theta, offset_deg=0.5)
+    assert out["grid_step_deg"] == 30.0 and out["n_setpoints"] == 4
+    heads = [0.5, 30.5, 60.5, 90.5]
+    probe = exp3.build_problem(psi_goal_deg=heads, t_max=prob.tasks.t_max, scale=prob.features.scale)
+    res = evaluate(probe, trained.theta[None], "python")  # the independent libm reference
+    assert out["n_reached"] == int(res.solved.sum())
+    assert out["fraction"] == out["n_reached"] / 4
+    assert out["unreached_deg"] == [h for h, s in zip(heads, res.solved[0], strict=True) if not s]
+
+
+# ---------------------------------------------------------------------------------------------- end to end
+
+
+def test_reproduce_exp3_small_writes_everything(tmp_path):
+    out = tmp_path / "run"
+    s = exp3.reproduce(out, seed=1, n=40, tasks_step=45.0, n_restarts=2, n_iter=2, t_max=1500, quiet=True)
+    for f in ("controller.json", "log.jsonl", "summary.json", *s["figures"].values()):
+        assert (out / f).is_file(), f
+    assert set(s["figures"]) == {"trajectories", "hardest", "forward_reverse", "learning_curve"}
+    doc = read_controller(out / "controller.json")
+    assert verify(doc) == [] and s["verify_ok"]
+    assert len(doc["tasks"]) == 5 and [t["goal"][2] for t in doc["tasks"]] == [k * 45 * DEG for k in range(5)]
+    assert s["tasks_solved"] == sum(t["result"]["solved"] for t in doc["tasks"])
+    assert len(doc["goal_tuples"]) == s["tasks_solved"]
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert len(rows) == s["iterations"] == 4
+    assert [(r["restart"], r["iteration"]) for r in rows] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert all(10.0 <= r["sigma"] <= 1000.0 for r in rows)  # U[10, 1000] per iteration
+    for key in ("n_tasks_star", "best_path", "best_ret", "wall_time_s"):
+        assert key in rows[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_tasks"] == 5 and summary["early_break"] is False  # refinement is the default
+    assert summary["interpolation"]["n_setpoints"] == 4  # 0.5, 45.5, 90.5, 135.5 (180.5 is outside)
+    assert len(summary["path_per_task"]) == 5
+    with pytest.raises(FileExistsError):
+        exp3.reproduce(out, n=2, tasks_step=90.0, n_restarts=1, n_iter=1, quiet=True)
+    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(out), "--tasks", "90"])
+    assert res.exit_code == 2 and "already exists" in res.output
+    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(tmp_path / "x"), "--t-max", "5000"])
+    assert res.exit_code == 2 and "t-max" in res.output
+
+
+@pytest.mark.slow
+def test_reproduce_exp3_ten_degree_grid(tmp_path):
+    """``reproduce exp3 --tasks 10`` with the paper's budget (10 restarts x 20 iterations), 19 tasks."""
+    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(tmp_path), "--tasks", "10", "--quiet"])
+    assert res.exit_code == 0, res.output
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["n_tasks"] == 19 and s["verify_ok"]
+    doc = read_controller(tmp_path / "controller.json")
+    assert verify(doc) == []
+    c = Controller.from_dict(doc)
+    for k, t in enumerate(doc["tasks"]):  # the online controller re-drives the certified tasks
+        if t["result"]["solved"]:
+            sim = c.simulate(k)
+            assert sim["solved"] and sim["steps"] == t["result"]["steps"]
+    assert s["tasks_solved"] >= 15
