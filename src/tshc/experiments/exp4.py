@@ -12,12 +12,8 @@ sigma ~ U[10, 1000] drawn per iteration and the early break (each restart stops 
 from __future__ import annotations
 
 import copy
-import json
 import math
 import os
-import platform
-import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +21,7 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.experiments._common import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
@@ -102,20 +99,9 @@ def build_config(n: int | None = None, n_restarts: int | None = None, n_iter: in
     )
 
 
-def _finite_or_none(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
 def _warm_up(problem: Problem, backend: str, precision: str = "float64") -> float:
     """Compile the rollout kernel outside the timed run (one candidate, 2 steps); returns seconds spent."""
-    from tshc.engine import evaluate
-
-    t0 = time.perf_counter()
-    tiny = build_problem(t_max=2, scale=problem.features.scale)
-    evaluate(tiny, np.zeros((1, tiny.n_params)), backend)  # float64: the certificate re-simulation
-    if precision != "float64":
-        evaluate(tiny, np.zeros((1, tiny.n_params)), backend, precision)
-    return time.perf_counter() - t0
+    return warm_up(build_problem(t_max=2, scale=problem.features.scale), backend, precision)
 
 
 def reproduce(
@@ -138,11 +124,8 @@ def reproduce(
     ``n``, ``t_max`` and ``scale`` default to ``CONFIG["ours"]``; ``n_restarts`` / ``n_iter`` to the paper's
     values (override only for quick tests). Returns the summary dict.
     """
-    out = Path(out_dir)
+    out = prepare_out(out_dir, overwrite)
     ctrl_path, log_path, sum_path = out / "controller.json", out / "log.jsonl", out / "summary.json"
-    if ctrl_path.exists() and not overwrite:
-        raise FileExistsError(f"{ctrl_path} already exists; pass overwrite=True (--overwrite) to replace it")
-    out.mkdir(parents=True, exist_ok=True)
 
     problem = build_problem(t_max=t_max, scale=scale)
     config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter)
@@ -157,12 +140,11 @@ def reproduce(
         f"scale {list(problem.features.scale)}, {config.n_restarts} restarts x <= {config.n_iter} iterations "
         f"(kernel compiled in {compile_s:.1f} s)"
     )
-    # Write the log to a temp file first: an existing log.jsonl is only replaced by a complete new one.
-    tmp_log = out / ".log.jsonl.tmp"
-    with open(tmp_log, "w", encoding="utf-8") as log:
+    # an existing log.jsonl is only replaced by a complete new one
+    with jsonl_log(log_path) as log:
 
         def callback(row: dict) -> None:
-            log.write(json.dumps({k: _finite_or_none(v) if isinstance(v, float) else v for k, v in row.items()}) + "\n")
+            log(row)
             if not quiet and row["n_tasks_star"] == problem.n_tasks:
                 say(
                     f"  restart {row['restart']}: solved at iteration {row['iteration']} "
@@ -170,7 +152,6 @@ def reproduce(
                 )
 
         result = run_tshc(problem, config, seed, backend=backend, precision=precision, callback=callback)
-    os.replace(tmp_log, log_path)
 
     theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
     config_doc = {
@@ -208,22 +189,22 @@ def reproduce(
             {
                 "restart": r["restart"],
                 "solved": bool(r["solved"]),
-                "best_path": _finite_or_none(r["best_path"]),
+                "best_path": finite_or_none(r["best_path"]),
             }
             for r in result.restarts_solved
         ],
         "rollout_steps": int(result.rollout_steps),
         "rollout_steps_per_s": result.rollout_steps / result.wall_time_s if result.wall_time_s > 0 else None,
         "n_solved": int(result.n_solved),
-        "path": _finite_or_none(result.path),
+        "path": finite_or_none(result.path),
         "task_result": task_result,
         "verify_ok": not failures,
         "verify_failures": failures,
         "backend": backend,
         "precision": precision,
-        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
+        "machine": machine_info(),
     }
-    sum_path.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    write_json(sum_path, summary)
     say(
         f"exp4: {n_solved_restarts}/{config.n_restarts} restarts solved in {result.wall_time_s:.1f} s "
         f"({summary['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); "
