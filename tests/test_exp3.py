@@ -205,6 +205,8 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
     assert summary["n_tasks"] == 5 and summary["early_break"] is False  # refinement is the default
     assert summary["interpolation"]["n_setpoints"] == 4  # 0.5, 45.5, 90.5, 135.5 (180.5 is outside)
     assert len(summary["path_per_task"]) == 5
+    libm = summary["libm_agreement"]
+    assert 0 <= libm["tasks_identical"] <= 5 and libm["tasks_solved_libm"] <= 5
     with pytest.raises(FileExistsError):
         exp3.reproduce(out, n=2, tasks_step=90.0, n_restarts=1, n_iter=1, quiet=True)
     res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(out), "--tasks", "90"])

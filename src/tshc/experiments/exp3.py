@@ -166,6 +166,23 @@ def interpolation(problem: Problem, theta: np.ndarray, backend: str = "numba", o
     }
 
 
+def libm_agreement(problem: Problem, theta: np.ndarray, doc: dict) -> dict:
+    """Re-simulate with the independent plain-Python backend (libm tanh/sin/cos instead of the kernel's own) and
+    count the tasks whose certified result it reproduces: bang-bang closed loops are chaotic, so this measures
+    how robust each certified task is to rounding-level differences, e.g. on the deployment target."""
+    from tshc.engine import evaluate
+
+    res = evaluate(problem, np.asarray(theta)[None], "python")
+    claims = [t["result"] for t in doc["tasks"]]
+    same = [bool(res.solved[0, k]) == c["solved"] and int(res.steps[0, k]) == c["steps"] for k, c in enumerate(claims)]
+    lost = [k for k, c in enumerate(claims) if c["solved"] and not res.solved[0, k]]
+    return {
+        "tasks_solved_libm": int(res.solved.sum()),
+        "tasks_identical": int(sum(same)),
+        "certified_but_not_solved_libm": [round(problem.tasks[k].goal[2] / DEG, 9) for k in lost],
+    }
+
+
 def _restart_table(history: list[dict], n_tasks: int) -> list[dict]:
     out: dict[int, dict] = {}
     for row in history:
@@ -288,6 +305,7 @@ def reproduce(
     path = np.array([t["result"]["path_length"] for t in doc["tasks"]])  # P (<= 0), SPEC 8
     ratios = path_ratios(problem, path, solved)
     interp = interpolation(problem, theta, backend)
+    libm = libm_agreement(problem, theta, doc)
     fig_files = write_figures(out, problem, theta, result.history) if figures else {}
     post_s = time.perf_counter() - t_cert
     restarts = _restart_table(result.history, T)
@@ -316,6 +334,7 @@ def reproduce(
         "path": {k: v for k, v in ratios.items() if k != "per_task"},
         "path_per_task": ratios["per_task"],
         "interpolation": interp,
+        "libm_agreement": libm,
         "rollout_steps": int(result.rollout_steps),
         "rollout_steps_per_s": result.rollout_steps / result.wall_time_s if result.wall_time_s > 0 else None,
         "verify_ok": not failures,
