@@ -199,6 +199,7 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
     assert len(rows) == s["iterations"] == 4
     assert [(r["restart"], r["iteration"]) for r in rows] == [(0, 0), (0, 1), (1, 0), (1, 1)]
     assert all(10.0 <= r["sigma"] <= 1000.0 for r in rows)  # U[10, 1000] per iteration
+    assert s["max_tasks_any_iteration"] == max(r["n_tasks_star"] for r in rows) >= s["tasks_solved_search"]
     for key in ("n_tasks_star", "best_path", "best_ret", "wall_time_s"):
         assert key in rows[0]
     summary = json.loads((out / "summary.json").read_text())

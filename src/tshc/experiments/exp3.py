@@ -329,6 +329,7 @@ def reproduce(
         "tasks_solved_search": int(result.n_solved),
         "all_solved": bool(solved.all()),
         "unsolved_deg": [r["psi_goal_deg"] for r in ratios["per_task"] if not r["solved"]],
+        "max_tasks_any_iteration": max((r["n_tasks_star"] for r in result.history), default=0),
         "restarts_all_solved": sum(1 for r in restarts if r["first_full_iteration"] is not None),
         "restarts": restarts,
         "path": {k: v for k, v in ratios.items() if k != "per_task"},
