@@ -131,3 +131,42 @@ def heading_grid(
     return TaskSet(
         Task(start=(0, 0, 0, 0), goal=(0, 0, p * DEG, 0), tolerance=tol, t_max=t_max, t_goal=1) for p in psi_goal_deg
     )
+
+
+# ---------------------------------------------------------------------------------------------- cart-pole tasks
+def cartpole_tolerance(angle_deg: float = 12.0) -> dict:
+    """The cart-pole goal tolerance (SPEC 7, key ``angle``, radians) from degrees; the paper uses +-12 deg."""
+    if not (math.isfinite(angle_deg) and 0.0 < angle_deg < 180.0):
+        raise ValueError(f"angle_deg: {angle_deg!r} must be a number in (0, 180) degrees")
+    return {"angle": angle_deg * DEG}
+
+
+def stabilise(theta0_deg: float = 2.0, t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0) -> Task:
+    """Paper Sect. IV-B, first basic problem: keep the pole upright, starting at rest near the top.
+
+    Start ``[0, 0, theta0, 0]`` with a small offset ``theta0`` (default 2 deg, so that doing nothing is not a
+    solution); solved when ``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps (eq. 2, SPEC 7).
+    """
+    if not (math.isfinite(theta0_deg) and abs(theta0_deg) < angle_deg):
+        raise ValueError(
+            f"theta0_deg: {theta0_deg!r} must lie strictly inside the goal band (-{angle_deg}, {angle_deg}) degrees"
+        )
+    return Task(
+        start=(0.0, 0.0, theta0_deg * DEG, 0.0),
+        goal=(0.0, 0.0, 0.0, 0.0),
+        tolerance=cartpole_tolerance(angle_deg),
+        t_max=t_max,
+        t_goal=t_goal,
+    )
+
+
+def swing_up(t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0) -> Task:
+    """Paper Sect. IV-B, second basic problem: swing the pole up from hanging at rest (theta = pi, SPEC 7) and
+    hold it within ``angle`` of upright for ``t_goal`` consecutive steps (eq. 2)."""
+    return Task(
+        start=(0.0, 0.0, math.pi, 0.0),
+        goal=(0.0, 0.0, 0.0, 0.0),
+        tolerance=cartpole_tolerance(angle_deg),
+        t_max=t_max,
+        t_goal=t_goal,
+    )
