@@ -1,0 +1,485 @@
+"""Export a controller file (SPEC 8) as one dependency-free C99 header (issue 5: ``tshc export --format c``).
+
+The header holds the weights as ``static const double`` arrays (``%.17g``, so every weight round-trips bit for
+bit), the tanh MLP ``<prefix>_act`` with the float interface ``void tshc_act(const float s[], float u[])`` and
+its double twin ``<prefix>_act_d``, the feature vector of the file (SPEC 4), and the scaling of SPEC 2 steps 3-4
+(speed/steering windows with VVC and rate limits, affine scaling) for the bicycle or the force scaling of SPEC 7
+for the cart-pole. ``<prefix>_step`` keeps the actuator memory like :meth:`tshc.deploy.Controller.act`, and for
+the bicycle ``<prefix>_plan`` does the goal-tuple lookup and mirroring of :meth:`tshc.deploy.Controller.plan`.
+Only ``<math.h>`` is included; link with ``-lm``. Everything is computed in double.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from tshc.controller_file import check_format, problem_from_dict, read_controller, tshc_version
+from tshc.networks import MLP
+
+#: Formats ``main_export`` writes.
+EXPORT_FORMATS = ("c",)
+#: Network kinds and models the C exporter can write.
+EXPORT_NETWORK_KINDS = ("mlp",)
+EXPORT_MODELS = ("kinematic_bicycle", "cartpole")
+#: Feature vectors per model that the exporter can write.
+EXPORT_FEATURES = {"kinematic_bicycle": ("goal_delta", "goal_delta_steer"), "cartpole": ("cartpole_sincos",)}
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
+
+
+def c_double(x: float) -> str:
+    """A C double literal for ``x`` that reads back bit for bit (``%.17g``; HUGE_VAL / NAN for non-finite)."""
+    x = float(x)
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "HUGE_VAL" if x > 0 else "(-HUGE_VAL)"
+    s = f"{x:.17g}"
+    if not any(c in s for c in ".en"):
+        s += ".0"
+    return s
+
+
+def _array_1d(values: Sequence[float], indent: str = "    ", per_line: int = 4) -> str:
+    items = [c_double(v) for v in values]
+    rows = [", ".join(items[k : k + per_line]) for k in range(0, len(items), per_line)]
+    return "{\n" + ",\n".join(indent + r for r in rows) + "\n}"
+
+
+def _array_2d(rows: np.ndarray) -> str:
+    inner = [_array_1d(r, indent="        ").replace("\n}", "\n    }") for r in rows]
+    return "{\n" + ",\n".join("    " + r for r in inner) + "\n}"
+
+
+def _check_doc(doc: dict, name_prefix: str):
+    """Validate the document for export; returns ``(problem, theta)``."""
+    if not (isinstance(name_prefix, str) and _IDENT.fullmatch(name_prefix)):
+        raise ValueError(
+            f"name_prefix: {name_prefix!r} must be a C identifier of 1-32 characters ([A-Za-z_][A-Za-z0-9_]*)"
+        )
+    doc = check_format(doc)
+    net = doc.get("network")
+    kind = net.get("kind") if isinstance(net, dict) else None
+    if kind not in EXPORT_NETWORK_KINDS:
+        raise ValueError(
+            f"network.kind: {kind!r} cannot be exported to C by this version of tshc "
+            f"(supported: {', '.join(EXPORT_NETWORK_KINDS)})"
+        )
+    model = doc.get("model")
+    model_name = model.get("name") if isinstance(model, dict) else None
+    if model_name not in EXPORT_MODELS:
+        raise ValueError(
+            f"model.name: {model_name!r} cannot be exported to C by this version of tshc "
+            f"(supported: {', '.join(EXPORT_MODELS)})"
+        )
+    problem, theta = problem_from_dict(doc)
+    if not isinstance(problem.network, MLP):
+        raise ValueError(f"network.kind: {kind!r} did not build an MLP; only tanh MLPs can be exported")
+    if problem.features.name not in EXPORT_FEATURES[model_name]:
+        raise ValueError(
+            f"features.name: {problem.features.name!r} cannot be exported for {model_name} "
+            f"(supported: {', '.join(EXPORT_FEATURES[model_name])})"
+        )
+    return problem, theta
+
+
+def _network_code(p: str, P: str, net: MLP, theta: np.ndarray) -> str:
+    params = net.unflatten(np.asarray(theta, dtype=np.float64))
+    out = []
+    for k, (W, b) in enumerate(params):
+        o, i = W.shape
+        out.append(f"/* layer {k}: {i} -> {o}, W[out][in] row-major, then b (SPEC 5) */")
+        out.append(f"static const double {p}__W{k}[{o}][{i}] = {_array_2d(W)};")
+        out.append(f"static const double {p}__b{k}[{o}] = {_array_1d(b)};")
+    width = max(net.layers[1:-1], default=1)
+    body = [f"{P}_API void {p}_act_d(const double s[{P}_N_IN], double u[{P}_N_OUT])", "{"]
+    body.append(f"    double h0[{width}], h1[{width}];")
+    body.append("    double acc;")
+    body.append("    int i, o;")
+    body.append("    (void)h0;")
+    body.append("    (void)h1;")
+    n_layers = len(params)
+    for k, (W, _) in enumerate(params):
+        o, i = W.shape
+        src = "s" if k == 0 else f"h{(k - 1) % 2}"
+        dst = "u" if k == n_layers - 1 else f"h{k % 2}"
+        body.append(f"    for (o = 0; o < {o}; ++o) {{")
+        body.append("        acc = 0.0;")
+        body.append(f"        for (i = 0; i < {i}; ++i) acc += {p}__W{k}[o][i] * {src}[i];")
+        body.append(f"        {dst}[o] = tanh(acc + {p}__b{k}[o]);")
+        body.append("    }")
+    body.append("}")
+    out.append("\n".join(body))
+    out.append(
+        f"""{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
+{{
+    double sd[{P}_N_IN], ud[{P}_N_OUT];
+    int k;
+    for (k = 0; k < {P}_N_IN; ++k) sd[k] = (double)s[k];
+    {p}_act_d(sd, ud);
+    for (k = 0; k < {P}_N_OUT; ++k) u[k] = (float)ud[k];
+}}"""
+    )
+    return "\n\n".join(out)
+
+
+def _helpers(p: str) -> str:
+    return f"""/* Python's max/min/clip, NaN behaviour included (tshc.constraints) */
+static inline double {p}__max(double a, double b) {{ return b > a ? b : a; }}
+static inline double {p}__min(double a, double b) {{ return b < a ? b : a; }}
+static inline double {p}__clip(double a, double lo, double hi) {{ return {p}__min({p}__max(a, lo), hi); }}
+/* affine map of a network output in [-1, 1] onto [lo, hi] (SPEC 2 step 4) */
+static inline double {p}__scale(double u, double lo, double hi) {{ return lo + (u + 1.0) * 0.5 * (hi - lo); }}"""
+
+
+def _bicycle_code(p: str, P: str, problem, goal_tuples: list[dict]) -> str:
+    m, vvc, f = problem.model, problem.vvc, problem.features
+    sc = f.scale
+    steer = f.name == "goal_delta_steer"
+    feat = f"""{P}_API void {p}_features(const double z[4], const double goal[4], double u_prev_steer,
+{" " * (len(P) + len(p) + 20)}double s[{P}_N_IN])
+{{
+    s[0] = (goal[0] - z[0]) / {c_double(sc[0])};
+    s[1] = (goal[1] - z[1]) / {c_double(sc[1])};
+    s[2] = (goal[2] - z[2]) / {c_double(sc[2])};
+    s[3] = (goal[3] - z[3]) / {c_double(sc[3])};
+    {"s[4] = u_prev_steer;" if steer else "(void)u_prev_steer;"}
+}}"""
+    if vvc.kind == "none":
+        bounds = f"    vmin_t = {P}_V_MIN;\n    vmax_t = {P}_V_MAX;\n    (void)goal;"
+    elif vvc.kind == "constant_margin":
+        bounds = f"    vmin_t = goal[3] - {c_double(vvc.margin)};\n    vmax_t = goal[3] + {c_double(vvc.margin)};"
+    else:
+        r = c_double(vvc.radius)
+        bounds = f"""    double e_d = hypot(z[0] - goal[0], z[1] - goal[1]);
+    if (e_d >= {r}) {{
+        vmin_t = {P}_V_MIN;
+        vmax_t = {P}_V_MAX;
+    }} else {{
+        double fr = e_d / {r};
+        vmin_t = goal[3] + ({P}_V_MIN - goal[3]) * fr;
+        vmax_t = goal[3] + ({P}_V_MAX - goal[3]) * fr;
+    }}"""
+    windows = f"""/* rate window of SPEC 2 step 3; when the absolute window is out of reach the rate limit wins */
+static inline void {p}__rate_window(double prev, double lo_abs, double hi_abs, double rate_lo, double rate_hi,
+{" " * (len(p) + 33)}double w[2])
+{{
+    double r_lo = prev + rate_lo * {P}_TS;
+    double r_hi = prev + rate_hi * {P}_TS;
+    double lo = {p}__max(lo_abs, r_lo);
+    double hi = {p}__min(hi_abs, r_hi);
+    if (lo > hi) {{
+        double q = {p}__clip({p}__clip(prev, lo_abs, hi_abs), r_lo, r_hi);
+        lo = q;
+        hi = q;
+    }}
+    w[0] = lo;
+    w[1] = hi;
+}}
+
+{P}_API void {p}_windows(const double z[4], double delta_prev, const double goal[4], double w[4])
+{{
+    double vmin_t, vmax_t;
+{bounds}
+    vmin_t = {p}__max(vmin_t, {P}_V_MIN);
+    vmax_t = {p}__min(vmax_t, {P}_V_MAX);
+    {p}__rate_window(z[3], vmin_t, vmax_t, {c_double(m.dv_min)}, {c_double(m.dv_max)}, w);
+    {p}__rate_window(delta_prev, {c_double(m.delta_min)}, {c_double(m.delta_max)}, {c_double(m.ddelta_min)},
+{" " * (len(p) + 18)}{c_double(m.ddelta_max)}, w + 2);
+}}"""
+    step = f"""{P}_API void {p}_reset({p}_memory *m, const double start[4], int mirror)
+{{
+    m->v_prev = start[3];
+    m->delta_prev = 0.0;
+    m->u_prev_steer = 0.0;
+    m->mirror = mirror != 0;
+}}
+
+{P}_API void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2])
+{{
+    double zs[4], gs[4], zm[4], s[{P}_N_IN], u[{P}_N_OUT], w[4], v_t, delta_t;
+    int k;
+    for (k = 0; k < 4; ++k) {{
+        zs[k] = z[k];
+        gs[k] = goal[k];
+    }}
+    if (m->mirror) {{
+        zs[1] = -zs[1];
+        zs[2] = -zs[2];
+        gs[1] = -gs[1];
+        gs[2] = -gs[2];
+    }}
+    {p}_features(zs, gs, m->u_prev_steer, s);
+    {p}_act_d(s, u);
+    zm[0] = zs[0];
+    zm[1] = zs[1];
+    zm[2] = zs[2];
+    zm[3] = m->v_prev;
+    {p}_windows(zm, m->delta_prev, gs, w);
+    v_t = {p}__scale({p}__clip(u[0], -1.0, 1.0), w[0], w[1]);
+    delta_t = {p}__scale({p}__clip(u[1], -1.0, 1.0), w[2], w[3]);
+    m->v_prev = v_t;
+    m->delta_prev = delta_t;
+    m->u_prev_steer = u[1];
+    a[0] = v_t;
+    a[1] = m->mirror ? -delta_t : delta_t;
+}}"""
+    n = len(goal_tuples)
+    wrap = f"""/* wrap to (-pi, pi] (tshc.rewards.wrap_angle) */
+static inline double {p}__wrap(double a)
+{{
+    double w = remainder(a, {c_double(2.0 * math.pi)});
+    return w > {c_double(-math.pi)} ? w : w + {c_double(2.0 * math.pi)};
+}}"""
+    if not n:
+        plan = f"""{wrap}
+
+/* no goal tuples: no task of the file was solved */
+
+{P}_API int {p}_plan(const double setpoint[4], double heading_weight, double goal[4])
+{{
+    (void)setpoint;
+    (void)heading_weight;
+    (void)goal;
+    return -1;
+}}"""
+        return "\n\n".join([feat, windows, step, plan])
+    intended = np.array([g["intended"] for g in goal_tuples], dtype=np.float64)
+    reached = np.array([g["reached"] for g in goal_tuples], dtype=np.float64)
+    tables = (
+        f"static const double {p}__gt_intended[{n}][4] = {_array_2d(intended)};\n"
+        f"static const double {p}__gt_reached[{n}][4] = {_array_2d(reached)};"
+    )
+    lookup = f"""    best = -1;
+    cbest = 0.0;
+    for (k = 0; k < {P}_N_GOAL_TUPLES; ++k) {{
+        double c = hypot({p}__gt_reached[k][0] - zz[0], {p}__gt_reached[k][1] - zz[1])
+                   + heading_weight * fabs({p}__wrap({p}__gt_reached[k][2] - zz[2]));
+        if (c != c) {{ /* NaN: numpy's argmin picks the first NaN */
+            best = k;
+            break;
+        }}
+        if (best < 0 || c < cbest) {{
+            best = k;
+            cbest = c;
+        }}
+    }}
+    for (k = 0; k < 4; ++k) goal[k] = {p}__gt_intended[best][k];"""
+    plan = f"""{wrap}
+
+{tables}
+
+{P}_API int {p}_plan(const double setpoint[4], double heading_weight, double goal[4])
+{{
+    int mirror = {p}__wrap(setpoint[2]) < 0.0;
+    double zz[4], cbest;
+    int k, best;
+    for (k = 0; k < 4; ++k) zz[k] = setpoint[k];
+    if (mirror) {{
+        zz[1] = -zz[1];
+        zz[2] = -zz[2];
+    }}
+{lookup}
+    if (mirror) {{
+        goal[1] = -goal[1];
+        goal[2] = -goal[2];
+    }}
+    return mirror;
+}}"""
+    return "\n\n".join([feat, windows, step, plan])
+
+
+def _cartpole_code(p: str, P: str, problem) -> str:
+    sc = problem.features.scale
+    m = problem.model
+    return f"""{P}_API void {p}_features(const double z[4], const double goal[4], double u_prev_steer,
+{" " * (len(P) + len(p) + 20)}double s[{P}_N_IN])
+{{
+    (void)goal;
+    (void)u_prev_steer;
+    s[0] = z[0] / {c_double(sc[0])};
+    s[1] = z[1] / {c_double(sc[1])};
+    s[2] = sin(z[2]) / {c_double(sc[2])};
+    s[3] = cos(z[2]) / {c_double(sc[3])};
+    s[4] = z[3] / {c_double(sc[4])};
+}}
+
+{P}_API void {p}_reset({p}_memory *m, const double start[4], int mirror)
+{{
+    (void)start;
+    (void)mirror;
+    m->force_prev = 0.0;
+}}
+
+{P}_API void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[1])
+{{
+    double s[{P}_N_IN], u[{P}_N_OUT];
+    {p}_features(z, goal, 0.0, s);
+    {p}_act_d(s, u);
+    a[0] = {p}__scale({p}__clip(u[0], -1.0, 1.0), {c_double(m.force_min)}, {c_double(m.force_max)});
+    m->force_prev = a[0];
+}}"""
+
+
+def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
+    net, f, m = problem.network, problem.features, problem.model
+    bicycle = problem.model_name == "kinematic_bicycle"
+    scale = ", ".join(f"{s:.17g}" for s in f.scale)
+    vvc = problem.vvc.to_dict()
+    lines = [
+        f"{P} controller: generated by tshc {tshc_version()} (tshc export --format c) from a tshc-controller/1",
+        "file. Self-contained C99; only <math.h> is used (link with -lm). Do not edit: re-export instead.",
+        "",
+        f"model {problem.model_name}, sampling time {P}_TS = {m.ts:.17g} s (call {p}_step once per {P}_TS)",
+        f"features {f.name}, scale [{scale}] (SPEC 4)",
+        f"network tanh MLP {list(net.layers)}, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)",
+    ]
+    if bicycle:
+        lines.append(f"vvc {vvc} (SPEC 3); {n_tuples} goal tuple(s)")
+    lines += [
+        "",
+        f"All functions are declared {P}_API (default: static inline; #define {P}_API before including this",
+        "header for other linkage, e.g. to build a shared library). Everything is computed in double.",
+        "",
+        f"  void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT]);",
+        "      The network alone: feature vector s -> outputs u in [-1, 1] (float interface).",
+        f"  void {p}_act_d(const double s[{P}_N_IN], double u[{P}_N_OUT]);",
+        "      The same in double.",
+        f"  void {p}_features(const double z[4], const double goal[4], double u_prev_steer, double s[{P}_N_IN]);",
+    ]
+    if bicycle:
+        lines += [
+            "      SPEC 4 feature vector of state z = [x, y, psi, v] and goal [x, y, psi, v]"
+            + ("; s[4] = u_prev_steer." if f.name == "goal_delta_steer" else "; u_prev_steer is unused."),
+            f"  void {p}_windows(const double z[4], double delta_prev, const double goal[4], double w[4]);",
+            "      SPEC 2 step 3: w = [lo_v, hi_v, lo_delta, hi_delta] from the VVC, the absolute limits and the",
+            "      rate limits; z[3] must be the previous commanded speed v_prev.",
+            f"  void {p}_reset({p}_memory *m, const double start[4], int mirror);",
+            "      Start an episode: v_prev = start[3], delta_prev = 0, previous steering output 0; a non-zero",
+            "      mirror serves it by control mirroring (y -> -y, psi -> -psi, steering negated).",
+            f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2]);",
+            "      One sampling step (SPEC 2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
+            "      (real frame) -> controls a = [v_t (m/s), delta_t (rad)] to apply; the memory advances.",
+            f"  int {p}_plan(const double setpoint[4], double heading_weight, double goal[4]);",
+            "      Goal-tuple lookup with mirroring (tshc.deploy.Controller.plan; heading_weight in m/rad, 1.0",
+            "      by default there): writes the intended goal (real frame) to feed to step and returns the mirror",
+            f"      flag for reset (0 or 1), or -1 when the file has no goal tuples ({P}_N_GOAL_TUPLES == 0).",
+        ]
+    else:
+        lines += [
+            "      SPEC 4 cartpole_sincos of state z = [x, x_dot, theta, theta_dot]; goal and u_prev_steer unused.",
+            f"  void {p}_reset({p}_memory *m, const double start[4], int mirror);",
+            "      Start an episode (the cart-pole has no actuator memory; start and mirror are unused).",
+            f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[1]);",
+            "      One sampling step (SPEC 7): state z -> force a[0] in [force_min, force_max] N (goal unused,",
+            "      may be NULL).",
+        ]
+    return "/*\n" + "\n".join((" * " + s).rstrip() for s in lines) + "\n */"
+
+
+def export_c(doc: dict, name_prefix: str = "tshc") -> str:
+    """One self-contained C99 header implementing the controller of ``doc`` (a ``tshc-controller/1`` document).
+
+    ``name_prefix`` prefixes every C name (functions ``<prefix>_*``, macros ``<PREFIX>_*``), so several
+    controllers can live in one program. Raises ValueError naming the field for a document that is invalid or
+    cannot be exported (network kinds other than ``mlp``, models other than the bicycle and the cart-pole).
+    """
+    problem, theta = _check_doc(doc, name_prefix)
+    p, P = name_prefix, name_prefix.upper()
+    net = problem.network
+    bicycle = problem.model_name == "kinematic_bicycle"
+    goal_tuples = list(doc.get("goal_tuples") or []) if bicycle else []
+    guard = f"{P}_CONTROLLER_H"
+    m = problem.model
+    defines = [
+        f"#define {P}_N_IN {net.n_in}",
+        f"#define {P}_N_OUT {net.n_out}",
+        f"#define {P}_N_STATE 4",
+        f"#define {P}_TS ({c_double(m.ts)})",
+    ]
+    if bicycle:
+        defines += [
+            f"#define {P}_V_MIN ({c_double(m.v_min)})",
+            f"#define {P}_V_MAX ({c_double(m.v_max)})",
+            f"#define {P}_N_GOAL_TUPLES {len(goal_tuples)}",
+        ]
+        memory = (
+            "/* actuator memory of tshc.deploy.Controller: last commanded speed and steering, previous steering\n"
+            " * output of the network (in the network's, possibly mirrored, frame), mirror flag */\n"
+            f"typedef struct {{\n    double v_prev;\n    double delta_prev;\n    double u_prev_steer;\n"
+            f"    int mirror;\n}} {p}_memory;"
+        )
+        model_code = _bicycle_code(p, P, problem, goal_tuples)
+    else:
+        memory = (
+            "/* the cart-pole has no actuator memory; force_prev records the last force */\n"
+            f"typedef struct {{\n    double force_prev;\n}} {p}_memory;"
+        )
+        model_code = _cartpole_code(p, P, problem)
+    parts = [
+        _header_comment(p, P, problem, len(goal_tuples)),
+        f"#ifndef {guard}\n#define {guard}\n\n#include <math.h>",
+        f"#ifndef {P}_API\n#define {P}_API static inline\n#endif",
+        "\n".join(defines),
+        memory,
+        _helpers(p),
+        _network_code(p, P, net, theta),
+        model_code,
+        f"#endif /* {guard} */\n",
+    ]
+    return "\n\n".join(parts)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            fd = -1
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def main_export(
+    controller_path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    fmt: str = "c",
+    force: bool = False,
+    name_prefix: str = "tshc",
+) -> Path:
+    """Read a controller file, export it in ``fmt`` and write ``out_path`` atomically (temp file + os.replace).
+
+    An existing ``out_path`` with different content is never replaced unless ``force``; one with identical
+    content is left as it is. Raises ValueError for an unknown format or an invalid/unexportable controller
+    file (the message names the field), FileExistsError for a refused overwrite.
+    """
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
+    text = export_c(read_controller(controller_path), name_prefix=name_prefix)
+    out = Path(out_path)
+    if out.is_dir():
+        raise IsADirectoryError(f"out: {out} is a directory; give a file name such as controller.h")
+    if out.exists():
+        if out.read_text(encoding="utf-8") == text:
+            return out
+        if not force:
+            raise FileExistsError(f"out: {out} already exists with different content; pass force=True to replace it")
+    _write_atomic(out, text)
+    return out

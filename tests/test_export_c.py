@@ -1,0 +1,465 @@
+"""C export (issue 5): the generated C99 header, compiled with gcc, against the Python controller.
+
+The network ``<prefix>_act`` is held against ``MLP.forward`` on 10,000 random float32 feature vectors (max abs
+difference < 1e-5, the issue's bound); ``<prefix>_step`` against ``Controller.act`` along closed-loop
+trajectories (to 1e-9), ``<prefix>_plan`` against ``Controller.plan``, and the cart-pole step against
+features + ``MLP.forward`` + the SPEC 7 force scaling.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tshc.constraints import VVC, clip, scale_output
+from tshc.controller_file import controller_dict, problem_from_dict, write_controller
+from tshc.deploy import Controller, mirror_state
+from tshc.export_c import c_double, export_c, main_export
+from tshc.features import Features
+from tshc.models import cartpole
+from tshc.models.bicycle import BicycleParams
+from tshc.models.cartpole import CartPoleParams
+from tshc.networks import MLP
+from tshc.problem import Problem
+from tshc.tasks import DEG, Task, heading_grid
+
+GCC = shutil.which("gcc")
+pytestmark = pytest.mark.skipif(GCC is None, reason="gcc not installed")
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+N_RANDOM = 10_000
+
+# A harness that feeds binary records through the generated header: act (float32), act_d, step, plan.
+HARNESS = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "controller.h"
+
+static void rd(void *p, size_t size, size_t n, FILE *f)
+{
+    if (fread(p, size, n, f) != n) {
+        fprintf(stderr, "short read\n");
+        exit(3);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    FILE *fi, *fo;
+    long long n, k;
+    if (argc != 4) return 2;
+    fi = fopen(argv[2], "rb");
+    fo = fopen(argv[3], "wb");
+    if (!fi || !fo) return 2;
+    rd(&n, sizeof n, 1, fi);
+    if (strcmp(argv[1], "act") == 0) {
+        for (k = 0; k < n; ++k) {
+            float s[TSHC_N_IN], u[TSHC_N_OUT];
+            rd(s, sizeof(float), TSHC_N_IN, fi);
+            tshc_act(s, u);
+            fwrite(u, sizeof(float), TSHC_N_OUT, fo);
+        }
+    } else if (strcmp(argv[1], "act_d") == 0) {
+        for (k = 0; k < n; ++k) {
+            double s[TSHC_N_IN], u[TSHC_N_OUT];
+            rd(s, sizeof(double), TSHC_N_IN, fi);
+            tshc_act_d(s, u);
+            fwrite(u, sizeof(double), TSHC_N_OUT, fo);
+        }
+    } else if (strcmp(argv[1], "step") == 0) {
+        double start[4], mirror;
+        tshc_memory m;
+        rd(start, sizeof(double), 4, fi);
+        rd(&mirror, sizeof(double), 1, fi);
+        tshc_reset(&m, start, mirror != 0.0);
+        for (k = 0; k < n; ++k) {
+            double zg[8], a[TSHC_N_OUT];
+            rd(zg, sizeof(double), 8, fi);
+            tshc_step(&m, zg, zg + 4, a);
+            fwrite(a, sizeof(double), TSHC_N_OUT, fo);
+        }
+#ifdef TSHC_N_GOAL_TUPLES
+    } else if (strcmp(argv[1], "plan") == 0) {
+        double hw;
+        rd(&hw, sizeof(double), 1, fi);
+        for (k = 0; k < n; ++k) {
+            double sp[4], out[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+            rd(sp, sizeof(double), 4, fi);
+            out[0] = (double)tshc_plan(sp, hw, out + 1);
+            fwrite(out, sizeof(double), 5, fo);
+        }
+#endif
+    } else {
+        return 2;
+    }
+    fclose(fo);
+    fclose(fi);
+    return 0;
+}
+"""
+
+
+class CController:
+    """The exported header compiled into the harness; each call runs it once over a batch of records."""
+
+    def __init__(self, doc: dict, workdir: Path) -> None:
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.dir = workdir
+        (workdir / "controller.h").write_text(export_c(doc))
+        (workdir / "harness.c").write_text(HARNESS)
+        self.exe = workdir / "harness"
+        cmd = [GCC, *CFLAGS, "-o", str(self.exe), str(workdir / "harness.c"), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        assert res.returncode == 0, f"gcc failed:\n{res.stderr}"
+        problem, _ = problem_from_dict(doc)
+        self.n_out = problem.network.n_out
+
+    def _run(self, mode: str, payload: bytes, dtype: type, width: int) -> np.ndarray:
+        fin, fout = self.dir / f"{mode}.in", self.dir / f"{mode}.out"
+        fin.write_bytes(payload)
+        res = subprocess.run([str(self.exe), mode, str(fin), str(fout)], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        return np.fromfile(fout, dtype=dtype).reshape(-1, width)
+
+    def act(self, s: np.ndarray) -> np.ndarray:
+        s = np.ascontiguousarray(s, dtype=np.float32)
+        return self._run("act", np.int64(len(s)).tobytes() + s.tobytes(), np.float32, self.n_out)
+
+    def act_d(self, s: np.ndarray) -> np.ndarray:
+        s = np.ascontiguousarray(s, dtype=np.float64)
+        return self._run("act_d", np.int64(len(s)).tobytes() + s.tobytes(), np.float64, self.n_out)
+
+    def steps(self, start, mirror: bool, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Reset at ``start``, then one step per row of ``states`` with the goal of that row."""
+        zg = np.ascontiguousarray(np.hstack([states, goals]), dtype=np.float64)
+        head = np.int64(len(zg)).tobytes() + np.array([*start, float(mirror)], dtype=np.float64).tobytes()
+        return self._run("step", head + zg.tobytes(), np.float64, self.n_out)
+
+    def plan(self, setpoints: np.ndarray, heading_weight: float) -> tuple[np.ndarray, np.ndarray]:
+        sp = np.ascontiguousarray(setpoints, dtype=np.float64)
+        head = np.int64(len(sp)).tobytes() + np.float64(heading_weight).tobytes()
+        out = self._run("plan", head + sp.tobytes(), np.float64, 5)
+        return out[:, 0].astype(int), out[:, 1:]
+
+
+# ---------------------------------------------------------------------------------------------- controllers
+def bicycle_problem(
+    features: str = "goal_delta_steer",
+    layers: tuple[int, ...] = (5, 8, 2),
+    vvc: VVC | None = None,
+    headings: tuple[float, ...] = (30.0, 120.0, 170.0),
+    t_max: int = 300,
+) -> Problem:
+    """Exp. 3-like tasks (0,0,0,0) -> (0,0,psi,0); constant-margin VVC unless given."""
+    return Problem(
+        tasks=heading_grid(psi_goal_deg=list(headings), t_max=t_max),
+        network=MLP(layers),
+        features=Features(features),
+        model=BicycleParams(),
+        vvc=VVC("constant_margin") if vvc is None else vvc,
+    )
+
+
+def cartpole_problem(layers: tuple[int, ...] = (5, 64, 64, 1), t_max: int = 300) -> Problem:
+    tasks = [
+        Task(start=(0.0, 0.0, th, 0.0), goal=(0.0,) * 4, tolerance={"angle": 12 * DEG}, t_max=t_max, t_goal=25)
+        for th in (math.pi, 0.3, -0.2)
+    ]
+    return Problem(
+        tasks=tasks,
+        network=MLP(layers),
+        features=Features("cartpole_sincos"),
+        model=CartPoleParams(),
+        model_name="cartpole",
+    )
+
+
+def make_doc(problem: Problem, sd: float, seed: int) -> dict:
+    theta = np.random.default_rng(seed).normal(0.0, sd, problem.n_params)
+    return controller_dict(problem, theta, backend="numpy")
+
+
+CONTROLLERS = {
+    # name: (problem builder, weight standard deviation); sd 300 is the scale of trained weights (sigma up to 1000)
+    "bicycle-5-8-2-sd300": (lambda: bicycle_problem(), 300.0),
+    "bicycle-5-8-2-sd1": (lambda: bicycle_problem(), 1.0),
+    "bicycle-5-8-2-init": (lambda: bicycle_problem(), 0.001),
+    "bicycle-4-16-16-2-spatial-sd3": (
+        lambda: bicycle_problem("goal_delta", (4, 16, 16, 2), VVC("spatial", radius=5.0)),
+        3.0,
+    ),
+    "bicycle-5-8-2-novvc-sd30": (lambda: bicycle_problem(vvc=VVC("none")), 30.0),
+    "cartpole-5-64-64-1-sd300": (lambda: cartpole_problem(), 300.0),
+    "cartpole-5-64-64-1-sd0.3": (lambda: cartpole_problem(), 0.3),
+    "cartpole-5-16-1-sd2": (lambda: cartpole_problem((5, 16, 1)), 2.0),
+}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> dict[str, tuple[dict, CController]]:
+    out = {}
+    for k, (name, (build, sd)) in enumerate(CONTROLLERS.items()):
+        doc = make_doc(build(), sd, seed=100 + k)
+        out[name] = (doc, CController(doc, tmp_path_factory.mktemp(name)))
+    return out
+
+
+def random_features(rng: np.random.Generator, n: int, n_in: int) -> np.ndarray:
+    """Feature vectors in float32: mostly O(1) (normalised features), some far out, some exact zeros and +-1."""
+    s = rng.normal(0.0, 1.5, (n, n_in))
+    far = rng.random(n) < 0.1
+    s[far] = rng.uniform(-50.0, 50.0, (int(far.sum()), n_in))
+    s[:10] = 0.0
+    s[10:20] = rng.choice([-1.0, 1.0], (10, n_in))
+    return s.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------- network
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_act_matches_python_forward(built, name: str) -> None:
+    doc, cc = built[name]
+    problem, theta = problem_from_dict(doc)
+    rng = np.random.default_rng(7)
+    s = random_features(rng, N_RANDOM, problem.network.n_in)
+    ref = problem.network.forward(theta, s.astype(np.float64))
+    u = cc.act(s)
+    assert u.shape == (N_RANDOM, problem.network.n_out)
+    err = float(np.max(np.abs(u.astype(np.float64) - ref)))
+    print(f"{name}: max |C tshc_act (float) - MLP.forward| = {err:.3g}")
+    assert err < 1e-5
+    # the double interface agrees up to the summation order of the pre-activations (|W h| up to ~1e5 here);
+    # the float one is within float32 rounding of |u| <= 1
+    err_d = float(np.max(np.abs(cc.act_d(s.astype(np.float64)) - ref)))
+    print(f"{name}: max |C tshc_act_d - MLP.forward| = {err_d:.3g}")
+    assert err_d < 1e-9
+    assert err <= 2.0**-24
+    if name.endswith("sd1"):  # not a saturated network: the comparison exercises tanh away from +-1
+        assert np.mean(np.abs(ref) < 0.9) > 0.2
+
+
+def test_literals_round_trip() -> None:
+    xs = [0.1, -0.0, 1e300, -2.5e-308, 5e-324, math.pi, 1.0, 300.123456789012345, -7.0]
+    for x in xs:
+        lit = c_double(x)
+        assert float(lit) == x and math.copysign(1.0, float(lit)) == math.copysign(1.0, x), lit
+        assert any(c in lit for c in ".e"), lit  # a double literal, never an int
+    assert c_double(math.inf) == "HUGE_VAL" and c_double(-math.inf) == "(-HUGE_VAL)" and c_double(math.nan) == "NAN"
+
+
+# ---------------------------------------------------------------------------------------------- closed loop
+BICYCLES = [n for n in CONTROLLERS if n.startswith("bicycle")]
+
+
+def assert_controls_close(c: np.ndarray, py: np.ndarray, what: str) -> float:
+    assert c.shape == py.shape, what
+    err = float(np.max(np.abs(c - py) / np.maximum(1.0, np.abs(py))))
+    assert err <= 1e-9, f"{what}: max relative difference {err:.3g}"
+    return err
+
+
+@pytest.mark.parametrize("name", BICYCLES)
+@pytest.mark.parametrize("mirror", [False, True])
+def test_step_matches_controller_simulate(built, name: str, mirror: bool) -> None:
+    """C step over the states of ``Controller.simulate`` gives the same controls."""
+    doc, cc = built[name]
+    ctl = Controller.from_dict(doc)
+    total = 0
+    for k, task in enumerate(ctl.problem.tasks):
+        sim = ctl.simulate(k, mirror=mirror)
+        start, goal = task.start, task.goal
+        if mirror:
+            start, goal = mirror_state(start), mirror_state(goal)
+        states = sim["states"][:-1]
+        a = cc.steps(start, mirror, states, np.tile(goal, (len(states), 1)))
+        err = assert_controls_close(a, sim["controls"], f"{name} task {k} mirror={mirror}")
+        print(f"{name} task {k} mirror={mirror}: {len(states)} steps, max rel |C step - act| = {err:.3g}")
+        total += len(states)
+    assert total >= 300
+
+
+@pytest.mark.parametrize("name", BICYCLES)
+def test_step_matches_controller_act_with_measurement_noise(built, name: str) -> None:
+    """Online use: measured states off the model (noisy speed and pose), goals changing mid-episode."""
+    doc, cc = built[name]
+    ctl = Controller.from_dict(doc)
+    rng = np.random.default_rng(3)
+    for mirror in (False, True):
+        sim = ctl.simulate(0, mirror=mirror)
+        states = sim["states"][:-1] + rng.normal(0.0, [0.05, 0.05, 0.02, 0.3], (len(sim["states"]) - 1, 4))
+        goals = np.tile(ctl.problem.tasks[0].goal, (len(states), 1))
+        goals[len(goals) // 2 :] = [1.0, -2.0, 2.5, 0.5]  # a new goal half way
+        start = states[0]
+        ctl.reset(start, mirror=mirror)
+        py = np.array([ctl.act(z, g) for z, g in zip(states, goals, strict=True)])
+        a = cc.steps(start, mirror, states, goals)
+        err = assert_controls_close(a, py, f"{name} mirror={mirror}")
+        print(f"{name} noisy mirror={mirror}: {len(states)} steps, max rel |C step - act| = {err:.3g}")
+
+
+CARTPOLES = [n for n in CONTROLLERS if n.startswith("cartpole")]
+
+
+def python_cartpole_force(problem: Problem, theta: np.ndarray, z) -> float:
+    """SPEC 7 force from the Python pieces: features, MLP.forward, clip and affine scaling."""
+    u = problem.network.forward(theta, problem.features(z, None))
+    return scale_output(clip(float(u[0]), -1.0, 1.0), problem.model.force_min, problem.model.force_max)
+
+
+@pytest.mark.parametrize("name", CARTPOLES)
+def test_cartpole_step_matches_python(built, name: str) -> None:
+    doc, cc = built[name]
+    problem, theta = problem_from_dict(doc)
+    p = problem.model
+    states = []
+    for task in problem.tasks:  # closed loop through the SPEC 7 reference step
+        z = task.start
+        for _ in range(200):
+            states.append(z)
+            z, _force = cartpole.reference_step(z, problem.network.forward(theta, problem.features(z, None)), p)
+            if not all(math.isfinite(c) for c in z):
+                break
+    rng = np.random.default_rng(11)
+    rand = rng.uniform([-3.0, -5.0, -4 * math.pi, -10.0], [3.0, 5.0, 4 * math.pi, 10.0], (2000, 4))
+    states = np.vstack([np.array(states), rand])
+    py = np.array([[python_cartpole_force(problem, theta, z)] for z in states])
+    a = cc.steps(states[0], False, states, np.zeros_like(states))
+    err = assert_controls_close(a, py, name)
+    print(f"{name}: {len(states)} states, max rel |C step - Python force| = {err:.3g}")
+    assert np.all((a >= p.force_min) & (a <= p.force_max))
+
+
+# ---------------------------------------------------------------------------------------------- goal tuples
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory) -> tuple[Controller, CController]:
+    """Seven goals off the origin; tuples for five tasks plus one whose reached state ties with task 3's."""
+    rng = np.random.default_rng(2)
+    goals = [
+        (float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2)), h * DEG, float(rng.uniform(-0.5, 1.0)))
+        for h in (0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
+    ]
+    tol = {"distance": 0.25, "heading": 1 * DEG, "speed": 5 / 3.6}
+    problem = Problem(
+        tasks=[Task(start=(0.0,) * 4, goal=g, tolerance=tol, t_max=5) for g in goals],
+        network=MLP((5, 8, 2)),
+        vvc=VVC("constant_margin"),
+    )
+    doc = make_doc(problem, 1.0, seed=1)
+    tuples = []
+    for k in (0, 2, 3, 5, 6):
+        goal = np.array(problem.tasks[k].goal)
+        reached = goal + rng.normal(0.0, [0.15, 0.15, 1.5 * DEG, 0.2])
+        tuples.append({"task": k, "intended": goal.tolist(), "reached": reached.tolist()})
+    tie = dict(tuples[2])  # task 3's reached state, task 4's intended goal: the first tuple must win
+    tuples.append({"task": 4, "intended": list(problem.tasks[4].goal), "reached": tie["reached"]})
+    doc["goal_tuples"] = tuples
+    return Controller.from_dict(doc), CController(doc, tmp_path_factory.mktemp("plan"))
+
+
+@pytest.mark.parametrize("heading_weight", [1.0, 0.2, 5.0])
+def test_plan_matches_controller_plan(planned, heading_weight: float) -> None:
+    ctl, cc = planned
+    rng = np.random.default_rng(int(heading_weight * 10))
+    sp = np.column_stack(
+        [
+            rng.uniform(-3, 3, 3000),
+            rng.uniform(-3, 3, 3000),
+            rng.uniform(-3 * math.pi, 3 * math.pi, 3000),
+            rng.uniform(-2, 2, 3000),
+        ]
+    )
+    special = [0.0, math.pi, -math.pi, 2 * math.pi, 15 * DEG, 195 * DEG, -1e-12, 1e-12]
+    sp[: len(special), 2] = special
+    sp[: len(special), :2] = 0.0
+    mirror, goal = cc.plan(sp, heading_weight)
+    for k, z in enumerate(sp):
+        g_py, m_py = ctl.plan(z, heading_weight)
+        assert mirror[k] == int(m_py), (k, z)
+        assert np.array_equal(goal[k], g_py), (k, z, goal[k], g_py)
+    assert 0 < mirror.sum() < len(sp)  # both halves exercised
+    assert len({tuple(g) for g in goal}) == 10  # all five distinct intended goals picked, in both frames
+
+
+def test_plan_without_goal_tuples_returns_minus_one(built) -> None:
+    doc, cc = built["bicycle-5-8-2-sd1"]
+    assert doc["goal_tuples"] == []  # random weights solve nothing
+    mirror, _ = cc.plan(np.zeros((3, 4)), 1.0)
+    assert mirror.tolist() == [-1, -1, -1]
+
+
+# ---------------------------------------------------------------------------------------------- API, errors
+def test_two_prefixes_in_one_program(built, tmp_path) -> None:
+    doc_a, _ = built["bicycle-5-8-2-sd1"]
+    doc_b, _ = built["cartpole-5-16-1-sd2"]
+    (tmp_path / "a.h").write_text(export_c(doc_a, "ctl_a"))
+    (tmp_path / "b.h").write_text(export_c(doc_b, "ctl_b"))
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "a.h"\n#include "b.h"\n'
+        "int main(void) {\n"
+        "    float s[CTL_A_N_IN] = {0.5f, -0.25f, 1.0f, 0.0f, 0.125f}, u[CTL_A_N_OUT], t[CTL_B_N_OUT];\n"
+        "    ctl_a_act(s, u);\n    ctl_b_act(s, t);\n"
+        '    printf("%.9g %.9g %.9g\\n", u[0], u[1], t[0]);\n    return 0;\n}\n'
+    )
+    exe = tmp_path / "main"
+    cmd = [GCC, *CFLAGS, "-o", str(exe), str(tmp_path / "main.c"), "-lm"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    got = [float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()]
+    s = np.array([0.5, -0.25, 1.0, 0.0, 0.125])
+    pa, ta = problem_from_dict(doc_a)
+    pb, tb = problem_from_dict(doc_b)
+    ref = [*pa.network.forward(ta, s), *pb.network.forward(tb, s)]
+    assert np.max(np.abs(np.array(got) - ref)) < 1e-7
+
+
+def test_refuses_what_it_cannot_export(built) -> None:
+    doc, _ = built["bicycle-5-8-2-sd1"]
+    bad = copy.deepcopy(doc)
+    bad["network"]["kind"] = "lstm"
+    with pytest.raises(ValueError, match=r"network\.kind: 'lstm' cannot be exported.*supported: mlp"):
+        export_c(bad)
+    bad = copy.deepcopy(doc)
+    bad["model"]["name"] = "quadrotor"
+    with pytest.raises(ValueError, match=r"model\.name: 'quadrotor' cannot be exported"):
+        export_c(bad)
+    bad = copy.deepcopy(doc)
+    bad["network"]["theta"] = bad["network"]["theta"][:-1]
+    del bad["network"]["params"]
+    with pytest.raises(ValueError, match=r"network\.theta"):
+        export_c(bad)
+    with pytest.raises(ValueError, match="format"):
+        export_c({"format": "tshc-controller/0"})
+    for prefix in ("1abc", "a-b", "", "x" * 33):
+        with pytest.raises(ValueError, match="name_prefix"):
+            export_c(doc, prefix)
+
+
+def test_main_export_writes_atomically_and_never_clobbers(built, tmp_path) -> None:
+    doc, _ = built["bicycle-5-8-2-sd1"]
+    src = write_controller(tmp_path / "controller.json", doc)
+    out = tmp_path / "controller.h"
+    assert main_export(src, out) == out
+    text = out.read_text()
+    assert text == export_c(doc) and text.startswith("/*") and "void tshc_act(const float s[" in text
+    assert "#include" in text and [ln for ln in text.splitlines() if ln.startswith("#include")] == ["#include <math.h>"]
+    mtime = os.stat(out).st_mtime_ns
+    assert main_export(src, out) == out and os.stat(out).st_mtime_ns == mtime  # identical: left alone
+    changed = json.loads(src.read_text())
+    changed["network"]["theta"][0] += 1.0
+    del changed["network"]["params"]
+    write_controller(src, changed)
+    with pytest.raises(FileExistsError, match="force"):
+        main_export(src, out)
+    assert out.read_text() == text
+    main_export(src, out, force=True)
+    assert out.read_text() == export_c(changed) != text
+    with pytest.raises(ValueError, match=r"format: 'rust' is not supported \(allowed: c\)"):
+        main_export(src, tmp_path / "x.rs", fmt="rust")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.h", "controller.json"]  # no temp files
