@@ -231,3 +231,37 @@ def test_reproduce_exp3_ten_degree_grid(tmp_path):
             sim = c.simulate(k)
             assert sim["solved"] and sim["steps"] == t["result"]["steps"]
     assert s["tasks_solved"] >= 15
+
+
+def test_cli_verify_and_export(trained, tmp_path):
+    doc = controller_dict(trained.problem, trained.theta)
+    good = tmp_path / "c.json"
+    good.write_text(json.dumps(doc))
+    res = CliRunner().invoke(cli, ["verify", str(good)])
+    assert res.exit_code == 0 and "ok, 4 tasks" in res.output
+    bad = json.loads(json.dumps(doc))
+    bad["network"]["theta"][0] *= -1.0  # tampered weights: the first hidden unit reacts the other way round
+    bad["network"]["theta"][1] *= -1.0
+    bad["network"].pop("params", None)
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    res = CliRunner().invoke(cli, ["verify", str(tmp_path / "bad.json")])
+    assert res.exit_code == 1 and "FAIL tasks[" in res.output
+    tol = json.loads(json.dumps(doc))
+    tol["tasks"][2]["tolerance"]["heading"] = 1e-9  # a tampered tolerance: the claimed solve no longer holds
+    (tmp_path / "tol.json").write_text(json.dumps(tol))
+    res = CliRunner().invoke(cli, ["verify", str(tmp_path / "tol.json")])
+    assert res.exit_code == 1 and "tasks[2]" in res.output
+    (tmp_path / "junk.json").write_text('{"format": "tshc-controller/9"}')
+    res = CliRunner().invoke(cli, ["verify", str(tmp_path / "junk.json")])
+    assert res.exit_code == 2
+    h = tmp_path / "controller.h"
+    res = CliRunner().invoke(cli, ["export", str(good), "--format", "c", "--out", str(h)])
+    assert res.exit_code == 0 and "tshc_act" in h.read_text()
+    other = json.loads(json.dumps(doc))
+    other["network"]["theta"][0] += 0.5
+    other["network"].pop("params", None)
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h)])
+    assert res.exit_code == 2  # a different existing header is not overwritten without --force
+    res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h), "--force"])
+    assert res.exit_code == 0

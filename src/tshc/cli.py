@@ -1,4 +1,4 @@
-"""Command line: ``tshc reproduce exp3|exp4 ...`` and ``tshc bench ...`` (also ``python -m tshc``).
+"""Command line: ``tshc reproduce exp3|exp4``, ``tshc verify``, ``tshc export``, ``tshc bench`` (or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
 verify); 2 bad command-line input (click names the option).
@@ -206,6 +206,64 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
 
     r = run_bench(candidates=candidates, tasks=tasks, t_max=t_max, repeat=repeat, numpy_candidates=numpy_candidates)
     click.echo(json.dumps(r) if as_json else format_report(r))
+
+
+@cli.command("verify")
+@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--backend",
+    type=click.Choice(["numba", "numpy", "python"]),
+    default="numba",
+    show_default=True,
+    help="Engine for the float64 re-simulation (python: the plain libm reference, slow).",
+)
+def verify_cmd(controller: Path, backend: str) -> None:
+    """Re-simulate every task of CONTROLLER in float64 and check each claim (SPEC 8).
+
+    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
+    """
+    from tshc.controller_file import read_controller, verify
+
+    try:
+        doc = read_controller(controller)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    failures = verify(doc, backend=backend)
+    if failures and failures[0].startswith("invalid controller file"):
+        raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
+    n = len(doc.get("tasks") or [])
+    n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
+    if failures:
+        for f in failures:
+            click.echo(f"FAIL {f}", err=True)
+        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({n} tasks)")
+        raise SystemExit(1)
+    click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+
+
+@cli.command("export")
+@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["c"]), default="c", show_default=True, help="Output language.")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Header file to write, e.g. controller.h.",
+)
+@click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")
+@click.option("--force", is_flag=True, help="Replace an existing, different --out file.")
+def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool) -> None:
+    """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan)."""
+    from tshc.export_c import main_export
+
+    try:
+        path = main_export(controller, out, fmt=fmt, force=force, name_prefix=prefix)
+    except FileExistsError as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    click.echo(f"wrote {path}")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
