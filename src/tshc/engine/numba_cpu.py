@@ -3,9 +3,17 @@
 Layout for SIMD (numba has no SVML here, so the vectoriser needs plain arithmetic): rollouts are processed in
 blocks of ``BLOCK`` lanes, every per-rollout quantity is an array over the lanes, and each loop over lanes is
 innermost, so LLVM turns it into AVX vector code. Each lane carries its own copy of its candidate's parameters
-(a [n_params, BLOCK] tile), so one block may mix candidates and tasks freely. ``prange`` spreads blocks over
-the cores. A block stops as soon as all of its lanes have ended (goal, crash or t_max); ended lanes are frozen by
-selects, so every rollout's result equals running it alone (SPEC 2).
+(a [n_params, BLOCK] tile), so one block may mix candidates and tasks freely. Ended lanes (goal, crash or t_max)
+are frozen by selects and time is each lane's own step counter, so every rollout's result equals running it alone
+(SPEC 2), whatever its lane and whenever it was loaded.
+
+Lane refill (default): ``prange`` runs one work item per numba thread; item g owns the queue of rollouts
+g, g + G, g + 2G, ... (G items; strided, so each item gets a fair share of every candidate and task and the static
+schedule stays balanced). It steps its lanes until fewer than a fraction ``REFILL_BELOW`` of them are alive,
+stores the ended lanes' results, loads the next rollouts of its queue into them, and goes on until the queue is
+empty and every lane has ended. Refilling in batches keeps the number of returns from the step loop small.
+``refill=False`` is the plain block kernel (each block of ``BLOCK`` consecutive rollouts runs until its slowest
+lane ends), kept for A/B benchmarks; both are the same compiled kernel with different schedule arguments.
 
 Two variants are compiled from the same source: ``fast=True`` (default) uses the vectorisable elementary
 functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
@@ -17,6 +25,7 @@ from __future__ import annotations
 import math
 
 import llvmlite.binding as llvm
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -101,14 +110,17 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         return h1 if n_layers % 2 == 1 else h0
 
     @njit(inline="always", error_model="numpy", nogil=True)
-    def end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm):
-        """Steps 7-9 bookkeeping of one lane (reward, F with t_goal, counters); returns 1 if the lane goes on."""
+    def end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm):
+        """Steps 7-9 bookkeeping of one lane (reward, F with t_goal, counters); returns 1 if the lane goes on.
+
+        Time is the lane's own step counter (``steps``), not the block's, so a lane may start at any step."""
         rn = run[j] + I1 if (flag & ok) else I0
         reached = ok & (rn >= tgl[j])
         a = alive[j] != I0
         J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
         run[j] = rn if a else run[j]
-        steps[j] += I1 if a else I0
+        t1 = steps[j] + (I1 if a else I0)
+        steps[j] = t1
         solved[j] = I1 if (a & reached) else solved[j]
         still = a & ok & (not reached) & (t1 < tm[j])
         alive[j] = I1 if still else I0
@@ -148,9 +160,10 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         solved,
         h0,
         h1,
-        t_end,
+        low,
     ):
-        """Advance one block of lanes until every lane has ended (SPEC 2 steps 1-9 per time step)."""
+        """Advance the lanes (SPEC 2 steps 1-9 per time step) until fewer than ``low`` are alive (``low=1``: until
+        every lane has ended); returns the number of steps taken (at least one)."""
         B = x.shape[0]
         ts, L = mp[0], mp[1]
         vmin_abs, vmax_abs, dvmin, dvmax = mp[2], mp[3], mp[4], mp[5]
@@ -159,8 +172,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         is_cm, is_spatial = vvc == 1, vvc == 2
         isx, isy, ispsi, isv = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2], ONE / fscale[3]
         ts_over_L = ts / L
-        for t in range(t_end):
-            t1 = IT(t + 1)
+        n_steps = 0
+        while True:
             # SPEC 2 step 1: features
             for j in range(B):
                 h0[0, j] = (xg[j] - x[j]) * isx
@@ -230,9 +243,10 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 dprev[j] = d_t if a else dp_
                 uprev[j] = u1[j] if a else uprev[j]
                 P[j] = P[j] + dpath if a else P[j]
-                n_alive += end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm)
-            if n_alive == 0:
-                break
+                n_alive += end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm)
+            n_steps += 1
+            if n_alive < low:
+                return n_steps
 
     @njit(error_model="numpy", nogil=True)
     def run_block_cartpole(
@@ -268,7 +282,7 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         solved,
         h0,
         h1,
-        t_end,
+        low,
     ):
         """Cart-pole block (SPEC 7): lanes ``x, y, psi, v`` hold ``x, x_dot, theta, theta_dot``; P stays 0."""
         B = x.shape[0]
@@ -279,8 +293,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         df = fmax - fmin
         is0, is1, is2 = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2]
         is3, is4 = ONE / fscale[3], ONE / fscale[4]
-        for t in range(t_end):
-            t1 = IT(t + 1)
+        n_steps = 0
+        while True:
             for j in range(B):  # features cartpole_sincos
                 sth, cth = sincos_(psi[j])
                 h0[0, j] = x[j] * is0
@@ -311,9 +325,10 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 y[j] = xdn if a else xdj
                 psi[j] = thn if a else thj
                 v[j] = thdn if a else thdj
-                n_alive += end_step(j, ok, flag, t1, J, run, steps, solved, alive, tgl, tm)
-            if n_alive == 0:
-                break
+                n_alive += end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm)
+            n_steps += 1
+            if n_alive < low:
+                return n_steps
 
     step_block = run_block_cartpole if cartpole else run_block
 
@@ -330,41 +345,56 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         tmax,
         tgoal,
         ws,
-        block,
+        lanes,
+        chunk,
+        stride,
+        qmax,
+        low,
         o_solved,
         o_steps,
         o_path,
         o_ret,
         o_final,
+        o_lane_steps,
     ):
+        """Work item g (of ``o_lane_steps.shape[0]``) owns the queue of rollouts ``g * chunk + i * stride`` < R,
+        i = 0, 1, ..., qmax - 1, r = c * n_tasks + k being candidate c on task k. It runs them on ``lanes`` lanes:
+        whenever fewer than ``low`` lanes are alive it stores the ended lanes' results and loads the next rollouts
+        of its queue into those lanes, until the queue is empty and every lane has ended (refill). ``lanes = chunk =
+        qmax = block``, ``stride = 1``, ``low = 1`` is the plain block kernel: one fill, run until all lanes ended.
+        ``o_lane_steps[g]``: lane-steps executed (lanes x steps), for lane efficiency."""
         n_cand, n_par = thetas.shape
         n_tasks = start.shape[0]
         R = n_cand * n_tasks
-        n_blk = (R + block - 1) // block
+        n_items = o_lane_steps.shape[0]
         width = 0
         for li in range(layers.shape[0]):
             width = max(width, layers[li])
-        for blk in prange(n_blk):
-            B = block
-            r0 = blk * B
-            W = np.empty((n_par, B), dtype=FT)
-            xg = np.empty(B, dtype=FT)
-            yg = np.empty(B, dtype=FT)
-            pg = np.empty(B, dtype=FT)
-            vg = np.empty(B, dtype=FT)
-            td = np.empty(B, dtype=FT)
-            tp = np.empty(B, dtype=FT)
-            tv = np.empty(B, dtype=FT)
-            tm = np.empty(B, dtype=IT)
-            tgl = np.empty(B, dtype=IT)
-            wx0 = np.empty(B, dtype=FT)
-            wx1 = np.empty(B, dtype=FT)
-            wy0 = np.empty(B, dtype=FT)
-            wy1 = np.empty(B, dtype=FT)
-            x = np.empty(B, dtype=FT)
-            y = np.empty(B, dtype=FT)
-            psi = np.empty(B, dtype=FT)
-            v = np.empty(B, dtype=FT)
+        for g in prange(n_items):
+            B = lanes
+            r0 = g * chunk
+            n_q = 0
+            if r0 < R:
+                n_q = min((R - 1 - r0) // stride + 1, qmax)
+            # zeros: lanes that never get a rollout compute on harmless values
+            W = np.zeros((n_par, B), dtype=FT)
+            xg = np.zeros(B, dtype=FT)
+            yg = np.zeros(B, dtype=FT)
+            pg = np.zeros(B, dtype=FT)
+            vg = np.zeros(B, dtype=FT)
+            td = np.zeros(B, dtype=FT)
+            tp = np.zeros(B, dtype=FT)
+            tv = np.zeros(B, dtype=FT)
+            tm = np.zeros(B, dtype=IT)
+            tgl = np.zeros(B, dtype=IT)
+            wx0 = np.zeros(B, dtype=FT)
+            wx1 = np.zeros(B, dtype=FT)
+            wy0 = np.zeros(B, dtype=FT)
+            wy1 = np.zeros(B, dtype=FT)
+            x = np.zeros(B, dtype=FT)
+            y = np.zeros(B, dtype=FT)
+            psi = np.zeros(B, dtype=FT)
+            v = np.zeros(B, dtype=FT)
             dprev = np.zeros(B, dtype=FT)
             uprev = np.zeros(B, dtype=FT)
             P = np.zeros(B, dtype=FT)
@@ -373,72 +403,90 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
             steps = np.zeros(B, dtype=IT)
             alive = np.zeros(B, dtype=IT)
             solved = np.zeros(B, dtype=IT)
-            h0 = np.empty((width, B), dtype=FT)
-            h1 = np.empty((width, B), dtype=FT)
-            t_end = 0
-            for j in range(B):
-                r = r0 + j
-                live = r < R
-                if not live:
-                    r = R - 1  # padding lane: a copy of the last rollout, never alive
-                c = r // n_tasks
-                k = r - c * n_tasks
-                for p in range(n_par):
-                    W[p, j] = thetas[c, p]
-                x[j], y[j], psi[j], v[j] = start[k, 0], start[k, 1], start[k, 2], start[k, 3]
-                xg[j], yg[j], pg[j], vg[j] = goal[k, 0], goal[k, 1], goal[k, 2], goal[k, 3]
-                td[j], tp[j], tv[j] = tol[k, 0], tol[k, 1], tol[k, 2]
-                tm[j], tgl[j] = tmax[k], tgoal[k]
-                wx0[j], wx1[j], wy0[j], wy1[j] = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
-                alive[j] = I1 if live else I0
-                if live:
-                    t_end = max(t_end, tmax[k])
-            step_block(
-                W,
-                layers,
-                mp,
-                steer_feature,
-                fscale,
-                xg,
-                yg,
-                pg,
-                vg,
-                td,
-                tp,
-                tv,
-                tm,
-                tgl,
-                wx0,
-                wx1,
-                wy0,
-                wy1,
-                x,
-                y,
-                psi,
-                v,
-                dprev,
-                uprev,
-                P,
-                J,
-                run,
-                steps,
-                alive,
-                solved,
-                h0,
-                h1,
-                t_end,
-            )
-            for j in range(B):
-                r = r0 + j
-                if r < R:
-                    o_solved[r] = solved[j] != 0
-                    o_steps[r] = steps[j]
-                    o_path[r] = P[j]
-                    o_ret[r] = J[j]
-                    o_final[r, 0] = x[j]
-                    o_final[r, 1] = y[j]
-                    o_final[r, 2] = psi[j]
-                    o_final[r, 3] = v[j]
+            h0 = np.zeros((width, B), dtype=FT)
+            h1 = np.zeros((width, B), dtype=FT)
+            slot = np.full(B, -1, dtype=np.int64)  # the rollout a lane holds, -1: none
+            nxt = 0  # next queue position
+            busy = 0  # lanes holding a rollout whose result is not stored yet
+            work = 0
+            while True:
+                for j in range(B):
+                    if alive[j] != I0:
+                        continue
+                    r = slot[j]
+                    if r >= 0:  # the lane's rollout has ended: store its result
+                        o_solved[r] = solved[j] != 0
+                        o_steps[r] = steps[j]
+                        o_path[r] = P[j]
+                        o_ret[r] = J[j]
+                        o_final[r, 0] = x[j]
+                        o_final[r, 1] = y[j]
+                        o_final[r, 2] = psi[j]
+                        o_final[r, 3] = v[j]
+                        slot[j] = -1
+                        busy -= 1
+                    if nxt < n_q:  # load the next rollout of the queue, from its initial state
+                        r = r0 + nxt * stride
+                        nxt += 1
+                        c = r // n_tasks
+                        k = r - c * n_tasks
+                        for p in range(n_par):
+                            W[p, j] = thetas[c, p]
+                        x[j], y[j], psi[j], v[j] = start[k, 0], start[k, 1], start[k, 2], start[k, 3]
+                        xg[j], yg[j], pg[j], vg[j] = goal[k, 0], goal[k, 1], goal[k, 2], goal[k, 3]
+                        td[j], tp[j], tv[j] = tol[k, 0], tol[k, 1], tol[k, 2]
+                        tm[j], tgl[j] = tmax[k], tgoal[k]
+                        wx0[j], wx1[j], wy0[j], wy1[j] = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
+                        dprev[j] = ZERO
+                        uprev[j] = ZERO
+                        P[j] = ZERO
+                        J[j] = ZERO
+                        run[j] = I0
+                        steps[j] = I0
+                        solved[j] = I0
+                        alive[j] = I1
+                        slot[j] = r
+                        busy += 1
+                if busy == 0:
+                    break
+                low_now = low if nxt < n_q else 1  # queue empty: drain
+                n_steps = step_block(
+                    W,
+                    layers,
+                    mp,
+                    steer_feature,
+                    fscale,
+                    xg,
+                    yg,
+                    pg,
+                    vg,
+                    td,
+                    tp,
+                    tv,
+                    tm,
+                    tgl,
+                    wx0,
+                    wx1,
+                    wy0,
+                    wy1,
+                    x,
+                    y,
+                    psi,
+                    v,
+                    dprev,
+                    uprev,
+                    P,
+                    J,
+                    run,
+                    steps,
+                    alive,
+                    solved,
+                    h0,
+                    h1,
+                    low_now,
+                )
+                work += B * n_steps
+            o_lane_steps[g] = work
 
     return kernel, step_block
 
@@ -454,12 +502,73 @@ def get_kernel(fast: bool = True, precision: str = "float64", model: int = MODEL
     return _KERNELS[key][0]
 
 
+#: refill when fewer than this fraction of a work item's lanes are alive. benchmarks/bench_refill.py --sweep: 0.9-0.98
+#: are equally good; 1.0 (refill as soon as one lane ends) returns from the step loop too often, <= 0.75 wastes lanes
+REFILL_BELOW = 0.95
+#: prange work items per numba thread with refill: each item drains its last lanes alone, so more items cost lane
+#: efficiency; prange's static schedule gives every thread the same number of items either way
+ITEMS_PER_THREAD = 1
+
+
+def schedule(
+    n_rollouts: int,
+    block: int = BLOCK,
+    refill: bool = True,
+    n_threads: int | None = None,
+    items_per_thread: int = ITEMS_PER_THREAD,
+    refill_below: float = REFILL_BELOW,
+    strided: bool = True,
+) -> tuple[int, int, int, int, int, int]:
+    """How the kernel splits ``n_rollouts`` rollouts: ``(n_items, lanes, chunk, stride, qmax, low)``, item g
+    owning rollouts ``g * chunk + i * stride``, ``0 <= i < qmax``.
+
+    ``refill=False`` is the block kernel without refill: one item per ``block`` consecutive rollouts, run until all
+    of its lanes have ended. ``refill=True``: ``items_per_thread`` items per numba thread, each with
+    ``min(block, queue length)`` lanes, refilled whenever fewer than ``refill_below * lanes`` of them are alive.
+    ``strided`` queues take every ``n_items``-th rollout (each item sees every candidate and task, so the items'
+    total work is balanced under prange's static schedule); otherwise each item takes one contiguous range.
+    """
+    R = int(n_rollouts)
+    if not refill:
+        return -(-R // block), block, block, 1, block, 1
+    if n_threads is None:
+        n_threads = numba.get_num_threads()
+    n_items = min(R, max(1, int(n_threads) * int(items_per_thread)))
+    per = -(-R // n_items) if n_items else 1
+    lanes = min(block, per)
+    low = min(lanes, max(1, math.ceil(refill_below * lanes)))
+    if strided:
+        return n_items, lanes, 1, n_items, per, low
+    return -(-R // per) if R else 0, lanes, per, 1, per, low
+
+
 def evaluate_numba(
-    problem: Problem, thetas: np.ndarray, fast: bool = True, block: int = BLOCK, precision: str = "float64"
+    problem: Problem,
+    thetas: np.ndarray,
+    fast: bool = True,
+    block: int = BLOCK,
+    precision: str = "float64",
+    refill: bool = True,
 ) -> EvalResult:
     """All candidates x tasks in one kernel call. ``precision="float32"`` runs float32 lanes (about twice the
     throughput) for search; its results differ from float64 at the rounding level, so certificates are always
-    re-simulated in float64."""
+    re-simulated in float64. ``block``: lanes per work item (at most). ``refill=False`` runs the plain block kernel
+    (each block until its slowest lane ends), for comparison; results are bitwise the same either way."""
+    return evaluate_numba_stats(problem, thetas, fast=fast, block=block, precision=precision, refill=refill)[0]
+
+
+def evaluate_numba_stats(
+    problem: Problem,
+    thetas: np.ndarray,
+    fast: bool = True,
+    block: int = BLOCK,
+    precision: str = "float64",
+    refill: bool = True,
+    **schedule_kw,
+) -> tuple[EvalResult, np.ndarray]:
+    """:func:`evaluate_numba` plus the lane-steps (lanes x steps) each work item executed: lane efficiency is
+    ``rollout_steps / lane_steps.sum()``, and ``lane_steps.max() / lane_steps.mean()`` the items' imbalance.
+    ``schedule_kw`` go to :func:`schedule` (for benchmarks)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
     if not (isinstance(block, (int, np.integer)) and 1 <= block <= 65536):
@@ -468,11 +577,13 @@ def evaluate_numba(
     pk = problem.pack()
     n, T = thetas.shape[0], problem.n_tasks
     R = n * T
+    n_items, lanes, chunk, stride, qmax, low = schedule(R, int(block), refill, **schedule_kw)
     o_solved = np.zeros(R, dtype=np.bool_)
     o_steps = np.zeros(R, dtype=np.int64)
     o_path = np.zeros(R)
     o_ret = np.zeros(R)
     o_final = np.zeros((R, 4))
+    o_lane_steps = np.zeros(n_items, dtype=np.int64)
     IT = np.int32 if precision == "float32" else np.int64
     get_kernel(fast, precision, pk.model)(
         np.ascontiguousarray(thetas, dtype=FT),
@@ -486,17 +597,23 @@ def evaluate_numba(
         pk.t_max.astype(IT),
         pk.t_goal.astype(IT),
         pk.workspace.astype(FT),
-        block,
+        lanes,
+        chunk,
+        stride,
+        qmax,
+        low,
         o_solved,
         o_steps,
         o_path,
         o_ret,
         o_final,
+        o_lane_steps,
     )
-    return EvalResult(
+    res = EvalResult(
         solved=o_solved.reshape(n, T),
         steps=o_steps.reshape(n, T),
         path=o_path.reshape(n, T),
         ret=o_ret.reshape(n, T),
         final_state=o_final.reshape(n, T, 4),
     )
+    return res, o_lane_steps
