@@ -780,3 +780,29 @@ def _problem(**kw) -> Problem:
 def test_validation_names_field(field: str, make) -> None:
     with pytest.raises(ValueError, match=re.escape(field)):
         make()
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_kernel_schedule_does_not_change_any_bit(precision):
+    """Refill or not, 1 or 3 threads, contiguous or strided queues, odd lane counts: the same bits per rollout."""
+    from tshc.engine.numba_cpu import evaluate_numba, evaluate_numba_stats
+    from tshc.experiments.exp3 import build_problem
+
+    prob = build_problem(step_deg=20.0, t_max=300)
+    rng = np.random.default_rng(11)
+    thetas = np.concatenate([rng.normal(0, 300, (6, prob.n_params)), rng.normal(0, 0.5, (6, prob.n_params))])
+    ref = evaluate_numba(prob, thetas, precision=precision, refill=False)
+    variants = [
+        {},
+        {"n_threads": 1},
+        {"n_threads": 3, "items_per_thread": 2},
+        {"strided": False},
+        {"refill_below": 0.5},
+        {"refill_below": 1.0},
+    ]
+    for kw in variants:
+        for block in (128, 7):
+            got, lane_steps = evaluate_numba_stats(prob, thetas, block=block, precision=precision, **kw)
+            for name in ("solved", "steps", "path", "ret", "final_state"):
+                assert np.array_equal(getattr(got, name), getattr(ref, name)), (kw, block, name)
+            assert lane_steps.sum() >= got.rollout_steps  # lane-steps executed cover the steps simulated
