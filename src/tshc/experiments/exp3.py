@@ -53,9 +53,13 @@ CONFIG: dict[str, dict[str, Any]] = {
         "early_break": False,  # step 41 dismissed: refinement
     },
     # ---- our choices (the paper does not give them; see docs/experiments.md for the tuning runs) -----------
+    # t_max = 4000 (the maximum) rather than 3000: step 29 picks argmax J, and J ~ -(t_max x unsolved +
+    # steps of the solved), so a short horizon lets faster solutions of fewer tasks win; the paper notes the
+    # J / N equivalence holds "especially for large T_max". Seed 0, n = 500: t_max 3000 -> theta* 141/181 (best
+    # i* of any iteration 157); t_max 4000 -> 147/181 (166).
     "ours": {
         "n": 500,
-        "t_max": 3000,
+        "t_max": 4000,
         "scale": [1.0, 1.0, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
         "precision": "float32",  # search only; every reported figure is a float64 re-simulation
     },
