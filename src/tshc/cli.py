@@ -82,6 +82,87 @@ def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: 
         raise SystemExit(1)
 
 
+@reproduce.command("exp2")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing): <study>/controller.json, <study>/log.jsonl, fig_<study>.png, "
+    "summary.json.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--studies",
+    default="abc",
+    show_default=True,
+    help="Which studies to run: a (swing-up), b (both tasks at once), c (ablation: one task drawn per iteration).",
+)
+@click.option(
+    "--n-iter",
+    "n_iter",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Iterations per restart, for quick checks only (default: the paper's 100).",
+)
+@click.option(
+    "--precision",
+    type=click.Choice(["float64", "float32"]),
+    default=None,
+    help="Rollout precision of the search (default float64); every reported figure is a float64 re-simulation.",
+)
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace existing controller files in --out.")
+@click.option("--quiet", is_flag=True, help="Print only one line per study.")
+def reproduce_exp2(
+    out: Path,
+    seed: int,
+    studies: str,
+    n_iter: int | None,
+    precision: str | None,
+    no_figures: bool,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Experiment 2: cart-pole swing-up and stabilisation in one MLP-[5,64,64,1] (paper Sect. IV-B)."""
+    from tshc.experiments import exp2
+
+    chosen = tuple(dict.fromkeys(studies))
+    if not chosen or any(s not in exp2.STUDIES for s in chosen):
+        raise click.BadParameter(
+            f"{studies!r}: use letters from {''.join(exp2.STUDIES)}, e.g. abc or b", param_hint="'--studies'"
+        )
+    for s in chosen:
+        if (out / s / "controller.json").exists() and not overwrite:
+            raise click.BadParameter(
+                f"{out / s / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+            )
+    summary = exp2.reproduce(
+        out,
+        seed=seed,
+        quiet=quiet,
+        overwrite=overwrite,
+        studies=chosen,
+        n_iter=n_iter,
+        precision=precision,
+        figures=not no_figures,
+    )
+    failed = False
+    for s, st in summary["studies"].items():
+        if quiet:
+            click.echo(
+                f"exp2 ({s}): {st['restarts_valid']}/{st['n_restarts']} restarts valid in {st['wall_time_s']:.1f} s; "
+                f"controller solves {st['controller']['solved']}; verify {'ok' if st['verify_ok'] else 'FAILED'}"
+            )
+        for f in st["verify_failures"]:
+            click.echo(f"  verify ({s}): {f}", err=True)
+        # (c) is an ablation expected to fail; (a) and (b) fail when no restart is valid
+        failed = failed or not st["verify_ok"] or (s != "c" and st["restarts_valid"] == 0)
+    click.echo(f"wrote {out}")
+    if failed:
+        raise SystemExit(1)
+
+
 @reproduce.command("exp3")
 @click.option(
     "--out",
