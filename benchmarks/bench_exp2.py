@@ -33,6 +33,8 @@ def _row(seed: int, st: dict) -> dict:
         "upright_from_s": {n: p["upright_from_s"] for n, p in prof.items()},
         "saturated": {n: p["saturated_fraction_episode"] for n, p in prof.items()},
         "agrees": all(p["agrees_with_file"] for p in prof.values()),
+        "libm_same_goal": all(p["libm"]["goal_step"] == p["goal_step"] for p in prof.values()),
+        "libm_same_outcome": all(p["libm"]["same_outcome"] for p in prof.values()),
         "verify_ok": st["verify_ok"],
         **{k: st[k] for k in ("algorithm_output_solves", "literal_step41_stop", "iterates_solving") if k in st},
     }
@@ -43,7 +45,7 @@ def table(study: str, rows: list[dict]) -> str:
     names = exp2.STUDIES[study][0]
     head = ["seed", "restarts valid", "wall time", "load (1 min)", "theta written solves"]
     head += [f"{exp2.TASK_LABELS[n]}: held (s), upright to 10 s from" for n in names]
-    head += ["force saturated", "verify"]
+    head += ["force saturated", "verify", "libm: same F = 1 step, same 10 s outcome"]
     if study == "c":
         head += ["Alg. 1 output solves", "literal step 41 stop solves both"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -62,6 +64,7 @@ def table(study: str, rows: list[dict]) -> str:
         sat = [v for v in r["saturated"].values() if v is not None]
         cells.append(", ".join(f"{100 * v:.0f}%" for v in sat))
         cells.append("ok" if r["verify_ok"] and r["agrees"] else "FAILED")
+        cells.append(f"{'yes' if r['libm_same_goal'] else 'no'}, {'yes' if r['libm_same_outcome'] else 'no'}")
         if study == "c":
             a = r.get("algorithm_output_solves")
             cells.append("-" if a is None else ", ".join("yes" if s else "no" for s in a))

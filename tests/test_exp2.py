@@ -118,6 +118,10 @@ def test_kernel_equals_reference_saturated_full_horizon() -> None:
     problem = _random_problem(exp2.CONFIG["ours"]["scale"], t_max=500, t_goal=25)
     thetas = np.random.default_rng(11).normal(0.0, 30.0, (6, problem.n_params))
     _agree(problem, thetas, 1e-8)
+    # exp2's numba block size changes the schedule only, not a bit of the results
+    a, b = exp2.make_evaluate(problem)(thetas), evaluate(problem, thetas, "numba")
+    for f in ("solved", "steps", "ret", "final_state"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
 
 
 # ---------------------------------------------------------------------------- 3. energy: free cart, no friction
@@ -213,6 +217,10 @@ def test_profile_of_zero_network() -> None:
     assert np.max(math.pi - np.abs(sw["theta"])) < 1e-5 and np.max(np.abs(sw["x"])) < 1e-5  # wrapped: +-pi
     st = exp2.profile(problem, theta, 1)
     assert st["goal_step"] is None and st["upright_from_s"] is None
+    lm = exp2.profile(problem, theta, 1, arithmetic="libm")  # a smooth fall: both arithmetics agree closely
+    assert np.max(np.abs(lm["theta"][:40] - st["theta"][:40])) < 1e-12
+    with pytest.raises(ValueError, match="arithmetic"):
+        exp2.profile(problem, theta, 1, arithmetic="exact")
     # theta(t) = 2 deg grows monotonically; the first step above 12 deg ends the upright stretch
     first_out = int(np.flatnonzero(np.abs(st["theta"]) > 12 * DEG)[0])
     assert 10 < first_out < 60 and np.all(np.abs(st["theta"][:first_out]) <= 12 * DEG)
@@ -231,7 +239,7 @@ def test_stabilise_learnt_within_a_small_budget() -> None:
         for seed in range(10):
             r = exp2.search(q, cfg, seed, exp2.make_evaluate(q))["restarts"][0]
             if r["solved"]:  # the solution holds in a plain-Python float64 re-simulation too
-                assert exp2.profile(q, r["theta"], 0)["goal_step"] == 250
+                assert exp2.profile(q, r["theta"], 0, arithmetic="libm")["goal_step"] == 250
             out.append(r["solved"])
         return out
 
@@ -257,7 +265,7 @@ def test_reproduce_exp2_small_writes_files_that_verify(tmp_path: Path) -> None:
         assert 0 <= st["restarts_valid"] <= 3 and st["wall_time_s"] > 0
         assert st["controller"]["solved"] == [t["result"]["solved"] for t in doc["tasks"]]
         for pr in st["profiles"].values():
-            assert pr["agrees_with_file"]
+            assert pr["agrees_with_file"] and isinstance(pr["libm"]["same_outcome"], bool)
         if any(st["controller"]["solved"]):
             assert (out / f"fig_{name}.png").stat().st_size > 10_000
     assert sum(s["studies"]["c"]["draws"].values()) == s["studies"]["c"]["iterations"] == 6

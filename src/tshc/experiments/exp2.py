@@ -21,9 +21,11 @@ iteration (0 = swing-up, 1 = stabilise), so the TSHC generator sees exactly the 
 as valid when some iterate solves both, and the first such iterate is the controller written (else the iterate
 that solves the most tasks, the earliest).
 
-For every controller, :func:`profile` re-simulates each task in float64 (``tshc.engine.reference``, plain Python)
-over the whole horizon (the episode is not stopped at F = 1) and reports from when the pole stays upright to the
-end, whether the cart leaves the track after the training episode ended, and how often the force is saturated.
+For every controller, :func:`profile` re-simulates each task in float64 over the whole horizon (the episode is not
+stopped at F = 1) with the engine's arithmetic (``tshc.engine.trajectories``, bit-identical to the kernel that
+wrote the file) and again with libm (``tshc.engine.reference``, plain Python), and reports from when the pole
+stays upright to the end, whether the cart leaves the track after the training episode ended, how often the force
+is saturated, and whether the libm re-simulation gives the same outcome (the bang-bang loop is chaotic).
 
 :func:`reproduce` writes ``DIR/<study>/controller.json`` (SPEC 8) and ``DIR/<study>/log.jsonl`` (one line per
 iteration), the figures ``DIR/fig_<study>.png`` (angle, cart position and force against time) and
@@ -34,7 +36,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -80,9 +81,10 @@ CONFIG: dict[str, dict[str, Any]] = {
         # in 33 of 40 restarts within 30 iterations, against 1 of 10 within 100 with the SPEC defaults).
         "scale": [2.4, 2.0, 0.005, 1.0, 0.05],
         "sigma_min": 0.01,  # not in the paper; never reached in 100 iterations from sigma_max = 10 with beta = 2
-        # numba rollouts per block: 50 gives both cores work for n = 100 candidates on one task, and a
-        # [4609 parameters x 50 lanes] float64 tile (1.8 MB) fits the 2 MB L2 cache; results do not depend on it.
-        "block": 50,
+        # numba lanes per work item (at most). Most candidates crash within ~100 steps and a few run all 500, so
+        # an item's last long rollouts dominate; with 32 lanes they drain cheaply and a [4609 x 32] float64 weight
+        # tile (1.2 MB) stays in L2. 1.1-3x faster than 128 (docs/benchmarks.md); results do not depend on it.
+        "block": 32,
         "precision": "float64",  # search precision; every reported figure is a float64 re-simulation
         "saturation": 0.99,  # a force counts as saturated when |u| >= 0.99, u the network output in [-1, 1]
     },
@@ -285,30 +287,49 @@ def search(
 
 
 # --------------------------------------------------------------------------------------------- measuring
-def profile(problem: Problem, theta: np.ndarray, k: int, saturation: float | None = None) -> dict:
-    """Float64 re-simulation (plain Python, ``tshc.engine.reference``) of task ``k`` over its whole horizon.
+def profile(
+    problem: Problem, theta: np.ndarray, k: int, saturation: float | None = None, arithmetic: str = "engine"
+) -> dict:
+    """Float64 re-simulation of task ``k`` over its whole horizon, states recorded.
 
-    The episode is NOT stopped at F = 1 (t_goal is set to t_max), so it shows what the pole does after the
-    training episode would have ended. Returns time ``t`` [s], ``theta`` wrapped to (-pi, pi], cart ``x`` and
-    ``force`` arrays, and the figures: ``upright_from_s`` (earliest time from which |theta| <= tolerance at every
-    step to the end of the horizon; None when the pole is down at the end or the cart left the track),
-    ``goal_step`` (the step at which eq. 2 gives F = 1 with the task's own t_goal, None if never),
-    ``goal_stretch_s`` (first and last time of the upright stretch that gave F = 1, followed past F = 1 to
-    where the pole leaves the band, the cart crashes or the horizon ends), ``crash_step``, and the saturated
-    fraction of the force (``|u| >= saturation``) during the training episode and over the whole horizon.
+    ``arithmetic="engine"``: ``tshc.engine.trajectories``, bit-identical to the kernel that wrote and verifies the
+    controller file; ``"libm"``: the plain-Python reference ``tshc.engine.reference`` (libm sin/tanh), an
+    independent check. The episode is NOT stopped at F = 1 (t_goal is set to t_max), so it shows what the pole
+    does after the training episode would have ended. Returns time ``t`` [s], ``theta`` wrapped to (-pi, pi], cart
+    ``x``, ``state_end`` (the state at the step where F = 1, else the last) and the ``force`` of each step, and the
+    figures: ``upright_from_s`` (earliest time from which |theta| <= tolerance at every step to the end of the
+    horizon; None when the pole is down at the end or the cart left the track), ``goal_step`` (the step at which
+    eq. 2 gives F = 1 with the task's own t_goal, None if never), ``goal_stretch_s`` (first and last time of the
+    upright stretch that gave F = 1, followed past F = 1 to where the pole leaves the band, the cart crashes or the
+    horizon ends), ``crash_step``, and the saturated fraction of the force (``|u| >= saturation``) during the
+    training episode and over the whole horizon.
     """
-    from tshc.engine.reference import rollout
-
     sat = float(CONFIG["ours"]["saturation"] if saturation is None else saturation)
     task = problem.tasks[k]
     p = problem.model
+    theta = np.asarray(theta, dtype=np.float64)
     ext = dataclasses.replace(problem, tasks=TaskSet([dataclasses.replace(task, t_goal=task.t_max)]))
-    r = rollout(ext, np.asarray(theta, dtype=np.float64), 0, record=True)
-    states, force = r["states"], r["controls"][:, 0]
+    if arithmetic == "engine":
+        from tshc.engine import trajectories
+
+        states = trajectories(ext, theta)[0]["states"]
+        # the force of each step from the network on the recorded states (the trace's control slots carry no
+        # force for the cart-pole); |u| >= 0.99 is insensitive to rounding-level differences
+        feats = np.array([problem.features(z, task.goal) for z in states[:-1]]).reshape(-1, problem.network.n_in)
+        u_net = problem.network.forward(theta[None, :], feats)[:, 0] if len(feats) else np.zeros(0)
+        force = p.force_min + (np.clip(u_net, -1.0, 1.0) + 1.0) * 0.5 * (p.force_max - p.force_min)
+    elif arithmetic == "libm":
+        from tshc.engine.reference import rollout
+
+        r = rollout(ext, theta, 0, record=True)
+        states, force = r["states"], r["controls"][:, 0]
+    else:
+        raise ValueError(f"arithmetic: {arithmetic!r} is not one of engine, libm")
     th = np.array([wrap_angle(a) for a in states[:, 2]])
     up = np.abs(th) <= task.tolerance["angle"]
-    crashed = r["ret"] == -math.inf
-    n_steps = len(force)
+    last = states[-1]
+    crashed = not np.all(np.isfinite(last)) or abs(last[0]) > p.track_limit  # SPEC 7 on the last new state
+    n_steps = len(states) - 1
     # eq. 2 with the task's t_goal on the flags of steps 1..n
     goal_step, run = None, 0
     for t in range(1, n_steps + 1):
@@ -318,10 +339,10 @@ def profile(problem: Problem, theta: np.ndarray, k: int, saturation: float | Non
             break
     held = None  # [first, last] time of the upright stretch that gave F = 1, followed to its end
     if goal_step is not None:
-        last = goal_step
-        while last + 1 <= n_steps and up[last + 1] and not (crashed and last + 1 == n_steps):
-            last += 1
-        held = [round((goal_step - task.t_goal + 1) * p.ts, 9), round(last * p.ts, 9)]
+        end = goal_step
+        while end + 1 <= n_steps and up[end + 1] and not (crashed and end + 1 == n_steps):
+            end += 1
+        held = [round((goal_step - task.t_goal + 1) * p.ts, 9), round(end * p.ts, 9)]
     upright_from = None
     if not crashed and n_steps == task.t_max and up[-1]:
         down = np.flatnonzero(~up)
@@ -334,6 +355,7 @@ def profile(problem: Problem, theta: np.ndarray, k: int, saturation: float | Non
         "theta": th,
         "x": states[:, 0],
         "force": force,
+        "state_end": [float(c) for c in states[episode]],
         "goal_step": goal_step,
         "goal_time_s": None if goal_step is None else round(goal_step * p.ts, 9),
         "upright_from_s": upright_from,
@@ -348,8 +370,16 @@ def profile(problem: Problem, theta: np.ndarray, k: int, saturation: float | Non
     }
 
 
+def _divergence(a: dict, b: dict, upto: int) -> float:
+    """Largest difference in cart position [m] or (wrapped) angle [rad] between two profiles up to step ``upto``."""
+    n = min(len(a["x"]), len(b["x"]), upto + 1)
+    dx = np.abs(a["x"][:n] - b["x"][:n])
+    dth = np.abs(np.array([wrap_angle(v) for v in a["theta"][:n] - b["theta"][:n]]))
+    return float(max(dx.max(initial=0.0), dth.max(initial=0.0)))
+
+
 def _profile_summary(pr: dict) -> dict:
-    return {k: v for k, v in pr.items() if k not in ("t", "theta", "x", "force")}
+    return {k: v for k, v in pr.items() if k not in ("t", "theta", "x", "force", "state_end")}
 
 
 def _plt():
@@ -486,18 +516,23 @@ def run_study(
     failures = verify(doc, backend=backend)
 
     profiles = {name: profile(problem, theta, k) for k, name in enumerate(names)}
-    for k, name in enumerate(names):  # the plain-Python re-simulation must agree with the file
-        tr = doc["tasks"][k]["result"]
-        pr = profiles[name]
+    for k, name in enumerate(names):
+        tr, pr = doc["tasks"][k]["result"], profiles[name]
+        # the engine's re-simulation ends where the file says, in the same state, bit for bit
         pr["agrees_with_file"] = (pr["goal_step"] is not None) == tr["solved"] and (
-            not tr["solved"] or pr["goal_step"] == tr["steps"]
+            not tr["solved"]
+            or (pr["goal_step"] == tr["steps"] and pr["state_end"] == [float(c) for c in tr["final_state"]])
         )
-        if tr["steps"] < len(pr["t"]):  # libm (plain Python) against the kernel's final state in the file
-            zs = np.array([pr["x"][tr["steps"]], np.nan, pr["theta"][tr["steps"]], np.nan])
-            zf = np.array(tr["final_state"], dtype=np.float64)
-            zf[2] = wrap_angle(zf[2])
-            d = np.abs(zs - zf)[[0, 2]] / np.maximum(1.0, np.abs(zf[[0, 2]]))
-            pr["file_state_rel_diff"] = float(d.max())
+        # independent check with libm (plain Python): chaotic bang-bang loops may part at the rounding level
+        lm = profile(problem, theta, k, arithmetic="libm")
+        pr["libm"] = {
+            "goal_step": lm["goal_step"],
+            "upright_from_s": lm["upright_from_s"],
+            "crash_step": lm["crash_step"],
+            "same_outcome": (lm["goal_step"], lm["upright_from_s"], lm["crash_step"])
+            == (pr["goal_step"], pr["upright_from_s"], pr["crash_step"]),
+            "max_state_diff_to_goal": _divergence(pr, lm, pr["goal_step"] or pr["steps_simulated"]),
+        }
     fig = None
     if figures and any(doc["tasks"][k]["result"]["solved"] for k in range(len(names))):
         solved_profiles = {n: profiles[n] for k, n in enumerate(names) if doc["tasks"][k]["result"]["solved"]}
