@@ -60,7 +60,12 @@ CONFIG: dict[str, dict[str, Any]] = {
     "ours": {
         "n": 500,
         "t_max": 4000,
-        "scale": [1.0, 1.0, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
+        # sx = sy = 0.05 m: position errors saturate the first layer from a few cm on. Paired study (seed 0, the
+        # first 2 restarts, n 500, t_max 4000; theta* / best i* per restart): sx = sy = 4: 137 / 133, 157;
+        # 1: (145 / 144, 146 in the full run); 0.5: 150 / 157, 164; 0.25: 157 / 160, 162; 0.1: 159 / 173, 159;
+        # 0.05: 160 / 169, 171; 0.02: 164 / 169, 167. spsi = pi/4 (with sx = 1): 126 / 131, 128; sv = 1 km/h
+        # (with sx = 0.25): 151 / 151, 145.
+        "scale": [0.05, 0.05, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
         "precision": "float32",  # search only; every reported figure is a float64 re-simulation
     },
 }
