@@ -286,3 +286,14 @@ def test_cli_reproduce_exp2(tmp_path: Path) -> None:
     assert again.exit_code == 2 and "--overwrite" in again.output
     bad = CliRunner().invoke(cli, ["reproduce", "exp2", "--out", str(out), "--studies", "bx"])
     assert bad.exit_code == 2 and "--studies" in bad.output
+
+
+@pytest.mark.slow
+def test_reproduce_exp2_paper_settings_seed_1(tmp_path: Path) -> None:
+    """The acceptance run (docs/benchmarks.md): paper settings, seed 1. (a) 3/3 restarts valid, (b) >= 2/3, every
+    file verifies; (c)'s Algorithm 1 output does not solve both tasks. Wall times are machine-dependent and
+    reported, not asserted."""
+    s = exp2.reproduce(tmp_path / "exp2", seed=1, quiet=True, figures=False)["studies"]
+    assert s["a"]["restarts_valid"] == 3 and s["b"]["restarts_valid"] >= 2
+    assert all(st["verify_ok"] for st in s.values())
+    assert s["c"]["algorithm_output_solves"] != [True, True]
