@@ -265,3 +265,26 @@ def test_cli_verify_and_export(trained, tmp_path):
     assert res.exit_code == 2  # a different existing header is not overwritten without --force
     res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h), "--force"])
     assert res.exit_code == 0
+
+
+def test_trajectories_record_the_cartpole_force():
+    from tshc.engine.reference import rollout
+    from tshc.features import Features
+    from tshc.models.cartpole import CartPoleParams
+    from tshc.networks import MLP
+    from tshc.problem import Problem
+    from tshc.tasks import swing_up
+
+    prob = Problem(
+        tasks=[swing_up(t_max=60, t_goal=10)],
+        network=MLP((5, 8, 1)),
+        features=Features(name="cartpole_sincos"),
+        model=CartPoleParams(),
+        model_name="cartpole",
+    )
+    theta = np.random.default_rng(2).normal(0.0, 0.3, prob.n_params)  # smooth: libm and kernel agree closely
+    tr = trajectories(prob, theta)[0]
+    ref = rollout(prob, theta, 0, record=True)
+    assert tr["steps"] == ref["steps"]
+    assert np.allclose(tr["controls"][:, 0], ref["controls"][:, 0], rtol=0, atol=1e-9)
+    assert np.all(np.abs(tr["controls"][:, 0]) <= 10.0) and np.all(tr["controls"][:, 1] == 0.0)

@@ -94,7 +94,8 @@ def _cartpole_step(x, xd, th, thd, u0, mp, tol, np_sincos):
     crash = ~(finite & (np.abs(xn) <= track))
     e = thn - TWO_PI * np.floor((thn + np.pi) / TWO_PI)
     flag = np.abs(e) <= tol[:, 0]
-    return xn, xdn, thn, thdn, np.zeros_like(x), np.zeros_like(x), crash, flag
+    # the applied force goes where the bicycle returns the steering (d_prev is unused for the cart-pole)
+    return xn, xdn, thn, thdn, force, np.zeros_like(x), crash, flag
 
 
 def evaluate_numpy(
@@ -173,7 +174,8 @@ def evaluate_numpy(
         run = np.where(a, run_n, run)
         steps += a
         if trace is not None:
-            trace.append((x, y, psi, v, np.where(a, v_t, 0.0), np.where(a, d_t, 0.0)))
+            u0, u1 = (d_t, 0.0) if cart else (v_t, d_t)  # applied controls: force, or speed and steering
+            trace.append((x, y, psi, v, np.where(a, u0, 0.0), np.where(a, u1, 0.0)))
         solved |= a & done_goal
         active = a & ~crash & ~done_goal
     shape = (n, T)
