@@ -1,0 +1,441 @@
+"""Training configuration files for ``tshc train`` (TOML, read with :mod:`tomllib`).
+
+A config describes the problem (model and parameters, tasks, tolerances, VVC, features, network, reward), the
+TSHC hyper-parameters and the run settings. Everything is validated before any training starts; every error is a
+:class:`ConfigError` whose message starts with the dotted field name and says what is allowed.
+
+Units: ``model.params`` are SI (as :class:`tshc.models.bicycle.BicycleParams` and
+:class:`tshc.models.cartpole.CartPoleParams`); tolerances and the VVC margin use the paper's units
+(``distance`` m, ``heading_deg`` deg, ``speed_kmh`` km/h, ``angle_deg`` deg, ``margin_kmh`` km/h, ``radius`` m);
+explicit task lists give ``start`` / ``goal`` as SI state vectors (bicycle ``[x m, y m, psi rad, v m/s]``,
+cart-pole ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``). See ``docs/usage.md`` for every key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tshc.algorithm import TSHCConfig
+from tshc.constraints import KMH, VVC, VVC_KINDS
+from tshc.features import FEATURES, Features
+from tshc.models.bicycle import BicycleParams
+from tshc.models.cartpole import CartPoleParams
+from tshc.networks import MLP
+from tshc.problem import MODELS, Problem
+from tshc.rewards import REWARD_KINDS
+from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+
+BACKENDS = ("numba", "numpy")
+PRECISIONS = ("float32", "float64")
+TASK_KINDS = ("heading_grid", "list", "cartpole")
+CARTPOLE_TASKS = ("swing_up", "stabilise")
+T_MAX_RANGE = (1, 10_000_000)
+
+TOP_KEYS = ("reward", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
+SECTION_KEYS = {
+    "model": ("name", "params"),
+    "vvc": ("kind", "margin_kmh", "radius"),
+    "features": ("name", "scale"),
+    "network": ("layers",),
+    "run": ("seed", "backend", "precision"),
+}
+TASK_KEYS = {
+    "heading_grid": ("kind", "t_max", "t_goal", "step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
+    "list": ("kind", "t_max", "t_goal", "task"),
+    "cartpole": ("kind", "t_max", "t_goal", "names", "theta0_deg"),
+}
+LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace")
+TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading_deg", "speed_kmh"), "cartpole": ("angle_deg",)}
+TOLERANCE_UNITS = {"distance": "m", "heading_deg": "deg", "speed_kmh": "km/h", "angle_deg": "deg"}
+DEFAULT_TOLERANCE = {"distance": 0.25, "heading_deg": 1.0, "speed_kmh": 5.0, "angle_deg": 12.0}
+PARAM_PAIRS = {
+    "kinematic_bicycle": (
+        ("v_min", "v_max"),
+        ("dv_min", "dv_max"),
+        ("delta_min", "delta_max"),
+        ("ddelta_min", "ddelta_max"),
+    ),
+    "cartpole": (("force_min", "force_max"),),
+}
+
+#: The embedded default of ``tshc train`` without a config: Experiment 3 on its 10 deg grid (19 tasks), the paper's
+#: sigma rule and refinement, with a budget (3 restarts x 20 iterations, n = 200) that finishes in about a minute on
+#: two cores. ``tshc.experiments.exp3.build_problem(step_deg=10)`` builds the same problem (tested).
+DEFAULT_CONFIG_TOML = """\
+# tshc train default: Experiment 3 (paper Sect. IV-C) on a 10 deg heading grid, 19 tasks, small budget.
+reward = "sparse"
+
+[model]
+name = "kinematic_bicycle"
+params = { ts = 0.01 }
+
+[vvc]
+kind = "constant_margin"
+margin_kmh = 5.0
+
+[features]
+name = "goal_delta_steer"
+scale = [0.05, 0.05, 3.141592653589793, 1.3888888888888888]  # sx, sy [m], spsi [rad], sv [m/s]
+
+[network]
+layers = [5, 8, 2]
+
+[tasks]
+kind = "heading_grid"
+step_deg = 10.0
+lo_deg = 0.0
+hi_deg = 180.0
+t_max = 4000
+
+[tolerance]
+distance = 0.25
+heading_deg = 1.0
+speed_kmh = 5.0
+
+[tshc]
+n_restarts = 3
+n_iter = 20
+n = 200
+early_break = false
+
+[tshc.sigma]
+mode = "random"
+lo = 10.0
+hi = 1000.0
+per = "iteration"
+
+[run]
+seed = 0
+backend = "numba"
+precision = "float32"
+"""
+
+
+class ConfigError(ValueError):
+    """A config value that is not allowed; the message starts with the dotted field name."""
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """A validated training run: the problem, Algorithm 1's settings and how to run it."""
+
+    problem: Problem
+    tshc: TSHCConfig
+    seed: int
+    backend: str
+    precision: str
+    raw: dict
+    source: str
+
+    def fingerprint(self) -> dict:
+        """What a resumed run must agree on (JSON): the parsed config and the resolved run settings."""
+        return {"config": self.raw, "seed": self.seed, "backend": self.backend, "precision": self.precision}
+
+
+# ----------------------------------------------------------------------------------------------------- helpers
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_finite(v: Any, path: str) -> None:
+    """Refuse NaN / infinite numbers anywhere (TOML allows ``nan`` and ``inf`` literals)."""
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _check_finite(x, f"{path}.{k}" if path else str(k))
+    elif isinstance(v, list):
+        for k, x in enumerate(v):
+            _check_finite(x, f"{path}[{k}]")
+    elif isinstance(v, float) and not math.isfinite(v):
+        raise ConfigError(f"{path}: {v!r} is not allowed; every number must be finite")
+    elif not isinstance(v, (str, int, float, bool, dict, list)):
+        raise ConfigError(f"{path}: {v!r} ({type(v).__name__}) is not allowed; use numbers, strings, booleans")
+
+
+def _section(d: dict, key: str, allowed: tuple[str, ...], path: str | None = None) -> dict:
+    path = key if path is None else path
+    v = d.get(key, {})
+    if not isinstance(v, dict):
+        raise ConfigError(f"{path}: expected a table, got {type(v).__name__}")
+    _keys(v, path, allowed)
+    return v
+
+
+def _keys(d: dict, path: str, allowed: tuple[str, ...]) -> None:
+    extra = [k for k in d if k not in allowed]
+    if extra:
+        raise ConfigError(f"{path}: unknown key(s) {extra}; allowed are {list(allowed)}")
+
+
+def _num(d: dict, key: str, path: str, default: float, lo: float | None = None, lo_open: bool = False) -> float:
+    v = d.get(key, default)
+    where = f"{path}.{key}"
+    if not _is_num(v):
+        raise ConfigError(f"{where}: {v!r} must be a number")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ConfigError(f"{where}: {v!r} must be a finite number {'>' if lo_open else '>='} {lo}")
+    return float(v)
+
+
+def _int(d: dict, key: str, path: str, default: int, lo: int, hi: int | None = None) -> int:
+    v = d.get(key, default)
+    where = f"{path}.{key}"
+    if not (isinstance(v, int) and not isinstance(v, bool)) or v < lo or (hi is not None and v > hi):
+        rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ConfigError(f"{where}: {v!r} must be an integer {rng}")
+    return int(v)
+
+
+def _choice(d: dict, key: str, path: str, default: str, choices: tuple[str, ...]) -> str:
+    v = d.get(key, default)
+    if v not in choices:
+        raise ConfigError(f"{path}.{key}: {v!r} is not one of {', '.join(choices)}")
+    return str(v)
+
+
+def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
+    if not isinstance(v, list) or not all(_is_num(x) for x in v) or (n is not None and len(v) != n):
+        size = f"{n} " if n is not None else ""
+        raise ConfigError(f"{where}: {v!r} must be a list of {size}numbers")
+    return [float(x) for x in v]
+
+
+# ----------------------------------------------------------------------------------------------------- parts
+def _model(doc: dict) -> tuple[str, BicycleParams | CartPoleParams]:
+    sec = _section(doc, "model", SECTION_KEYS["model"])
+    name = _choice(sec, "name", "model", "kinematic_bicycle", tuple(MODELS))
+    cls = MODELS[name][0]
+    params = sec.get("params", {})
+    if not isinstance(params, dict):
+        raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
+    known = tuple(f.name for f in dataclasses.fields(cls))
+    _keys(params, "model.params", known)
+    for k, v in params.items():
+        if not _is_num(v):
+            raise ConfigError(f"model.params.{k}: {v!r} must be a number")
+    merged = {f.name: f.default for f in dataclasses.fields(cls)} | {k: float(v) for k, v in params.items()}
+    for lo, hi in PARAM_PAIRS[name]:
+        if not merged[lo] < merged[hi]:
+            raise ConfigError(
+                f"model.params.{lo}: {merged[lo]!r} must be < model.params.{hi} = {merged[hi]!r} (allowed: {lo} < {hi})"
+            )
+    try:
+        return name, cls(**{k: float(v) for k, v in params.items()})
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _vvc(doc: dict, model_name: str) -> VVC:
+    sec = _section(doc, "vvc", SECTION_KEYS["vvc"])
+    default_kind = "constant_margin" if model_name == "kinematic_bicycle" else "none"
+    kind = _choice(sec, "kind", "vvc", default_kind, VVC_KINDS)
+    margin = _num(sec, "margin_kmh", "vvc", 5.0, lo=0.0, lo_open=True)
+    radius = _num(sec, "radius", "vvc", 5.0, lo=0.0, lo_open=True)
+    return VVC(kind, margin=margin * KMH, radius=radius)
+
+
+def _features(doc: dict, model_name: str) -> Features:
+    sec = _section(doc, "features", SECTION_KEYS["features"])
+    fitting = MODELS[model_name][2]
+    name = _choice(
+        sec, "name", "features", fitting[-1] if model_name == "kinematic_bicycle" else fitting[0], tuple(FEATURES)
+    )
+    scale = sec.get("scale")
+    if scale is not None:
+        n = FEATURES[name][1]
+        scale = _numbers(scale, "features.scale", n)
+        bad = [s for s in scale if not s > 0]
+        if bad:
+            raise ConfigError(f"features.scale: {scale} entries must be > 0")
+    try:
+        return Features(name=name, scale=None if scale is None else tuple(scale))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _network(doc: dict, features: Features, model_name: str) -> MLP:
+    sec = _section(doc, "network", SECTION_KEYS["network"])
+    n_in, n_out = features.n_inputs, MODELS[model_name][1]
+    default = [n_in, 64, 64, n_out] if model_name == "cartpole" else [n_in, 8, n_out]
+    layers = sec.get("layers", default)
+    if (
+        not isinstance(layers, list)
+        or len(layers) < 2
+        or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers)
+    ):
+        raise ConfigError(f"network.layers: {layers!r} must list >= 2 integer layer sizes, each >= 1")
+    if layers[0] != n_in:
+        raise ConfigError(
+            f"network.layers: the first size must be {n_in}, the length of the {features.name} feature vector "
+            f"(got {layers[0]})"
+        )
+    if layers[-1] != n_out:
+        raise ConfigError(
+            f"network.layers: the last size must be {n_out}, the {model_name} controls (got {layers[-1]})"
+        )
+    return MLP(tuple(layers))
+
+
+def _tolerance(doc: dict, model_name: str) -> dict:
+    keys = TOLERANCE_KEYS[model_name]
+    sec = _section(doc, "tolerance", keys)
+    vals = {}
+    for k in keys:
+        v = sec.get(k, DEFAULT_TOLERANCE[k])
+        if not _is_num(v) or v < 0:
+            raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 ({TOLERANCE_UNITS[k]})")
+        vals[k] = float(v)
+    if model_name == "cartpole":
+        if not 0 < vals["angle_deg"] < 180:
+            raise ConfigError(f"tolerance.angle_deg: {vals['angle_deg']!r} must lie in (0, 180) deg")
+        return cartpole_tolerance(vals["angle_deg"])
+    return bicycle_tolerance(vals["distance"], vals["heading_deg"], vals["speed_kmh"])
+
+
+def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
+    sec = doc.get("tasks", {})
+    if not isinstance(sec, dict):
+        raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
+    default_kind = "heading_grid" if model_name == "kinematic_bicycle" else "cartpole"
+    kind = _choice(sec, "kind", "tasks", default_kind, TASK_KINDS)
+    _keys(sec, "tasks", TASK_KEYS[kind])
+    if (kind == "cartpole") != (model_name == "cartpole") and kind != "list":
+        fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
+        raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
+    cp = model_name == "cartpole"
+    t_max = _int(sec, "t_max", "tasks", 500 if cp else 3000, *T_MAX_RANGE)
+    t_goal = _int(sec, "t_goal", "tasks", 250 if cp else 1, 1, t_max)
+    if kind == "heading_grid":
+        step = _num(sec, "step_deg", "tasks", 1.0, lo=0.0, lo_open=True)
+        lo = _num(sec, "lo_deg", "tasks", 0.0)
+        hi = _num(sec, "hi_deg", "tasks", 180.0)
+        if hi < lo:
+            raise ConfigError(f"tasks.hi_deg: {hi!r} must be >= tasks.lo_deg = {lo!r}")
+        psi = sec.get("psi_goal_deg")
+        if psi is not None:
+            psi = _numbers(psi, "tasks.psi_goal_deg")
+            if not psi:
+                raise ConfigError("tasks.psi_goal_deg: must list at least one heading (deg)")
+        ts = heading_grid(psi_goal_deg=psi, step_deg=step, lo_deg=lo, hi_deg=hi, tolerance=tol, t_max=t_max)
+        return [t if t_goal == 1 else dataclasses.replace(t, t_goal=t_goal) for t in ts]
+    if kind == "cartpole":
+        names = sec.get("names", list(CARTPOLE_TASKS))
+        if not isinstance(names, list) or not names or any(n not in CARTPOLE_TASKS for n in names):
+            raise ConfigError(f"tasks.names: {names!r} must be a non-empty list of {', '.join(CARTPOLE_TASKS)}")
+        angle = tol["angle"] * 180.0 / math.pi
+        theta0 = _num(sec, "theta0_deg", "tasks", 2.0)
+        if not abs(theta0) < angle:
+            raise ConfigError(f"tasks.theta0_deg: {theta0!r} must lie in (-{angle:g}, {angle:g}) deg (the goal band)")
+        out = []
+        for name in names:
+            if name == "swing_up":
+                out.append(swing_up(t_max=t_max, t_goal=t_goal, angle_deg=angle))
+            else:
+                out.append(stabilise(theta0_deg=theta0, t_max=t_max, t_goal=t_goal, angle_deg=angle))
+        # the helpers recompute the tolerance from degrees; keep exactly the one given
+        return [dataclasses.replace(t, tolerance=dict(tol)) for t in out]
+    rows = sec.get("task")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError("tasks.task: kind 'list' needs at least one [[tasks.task]] table")
+    out = []
+    for k, row in enumerate(rows):
+        where = f"tasks.task[{k}]"
+        if not isinstance(row, dict):
+            raise ConfigError(f"{where}: expected a table, got {type(row).__name__}")
+        _keys(row, where, LIST_TASK_KEYS)
+        for req in ("start", "goal"):
+            if req not in row:
+                raise ConfigError(f"{where}.{req}: missing; give 4 numbers (SI state)")
+        start = _numbers(row["start"], f"{where}.start", 4)
+        goal = _numbers(row["goal"], f"{where}.goal", 4)
+        tm = _int(row, "t_max", where, t_max, *T_MAX_RANGE)
+        tg = _int(row, "t_goal", where, min(t_goal, tm), 1, tm)
+        ws = row.get("workspace")
+        if ws is not None:
+            ws = _numbers(ws, f"{where}.workspace", 4)
+            if not (ws[0] < ws[1] and ws[2] < ws[3]):
+                raise ConfigError(f"{where}.workspace: {ws} must be [x_min, x_max, y_min, y_max] with min < max")
+        try:
+            out.append(Task(start=start, goal=goal, tolerance=dict(tol), t_max=tm, t_goal=tg, workspace=ws))
+        except ValueError as e:
+            raise ConfigError(f"{where}: {e}") from None
+    return out
+
+
+def _tshc(doc: dict) -> TSHCConfig:
+    sec = doc.get("tshc", {})
+    if not isinstance(sec, dict):
+        raise ConfigError(f"tshc: expected a table, got {type(sec).__name__}")
+    try:
+        return TSHCConfig.from_dict(sec)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e)) from None
+
+
+# ----------------------------------------------------------------------------------------------------- entry
+def parse_config(
+    doc: dict,
+    source: str = "<dict>",
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+) -> TrainSpec:
+    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config: expected a table, got {type(doc).__name__}")
+    _check_finite(doc, "")
+    _keys(doc, "config", TOP_KEYS)
+    model_name, params = _model(doc)
+    reward = doc.get("reward", "sparse")
+    if reward not in REWARD_KINDS:
+        raise ConfigError(f"reward: {reward!r} is not one of {', '.join(REWARD_KINDS)}")
+    vvc = _vvc(doc, model_name)
+    features = _features(doc, model_name)
+    network = _network(doc, features, model_name)
+    tol = _tolerance(doc, model_name)
+    tasks = _tasks(doc, model_name, tol)
+    tshc = _tshc(doc)
+    run = _section(doc, "run", SECTION_KEYS["run"])
+    run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed
+    if not (isinstance(run_seed, int) and run_seed >= 0):
+        raise ConfigError(f"seed: {run_seed!r} must be an integer >= 0")
+    be = _choice(run, "backend", "run", "numba", BACKENDS) if backend is None else backend
+    pr = _choice(run, "precision", "run", "float64", PRECISIONS) if precision is None else precision
+    if be not in BACKENDS:
+        raise ConfigError(f"backend: {be!r} is not one of {', '.join(BACKENDS)}")
+    if pr not in PRECISIONS:
+        raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
+    try:
+        problem = Problem(
+            tasks=tasks, network=network, features=features, model=params, vvc=vvc, reward=reward, model_name=model_name
+        )
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    raw = json.loads(json.dumps(doc))
+    return TrainSpec(problem=problem, tshc=tshc, seed=int(run_seed), backend=be, precision=pr, raw=raw, source=source)
+
+
+def load_config(
+    path: str | Path | None = None,
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+) -> TrainSpec:
+    """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`)."""
+    if path is None:
+        text, source = DEFAULT_CONFIG_TOML, "<default>"
+    else:
+        try:
+            text, source = Path(path).read_text(encoding="utf-8"), str(path)
+        except OSError as e:
+            raise ConfigError(f"config: cannot read {path}: {e.strerror}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config: {source} is not valid TOML: {e}") from None
+    return parse_config(doc, source=source, seed=seed, backend=backend, precision=precision)
