@@ -1,4 +1,5 @@
-"""Command line: ``tshc reproduce exp3|exp4``, ``tshc verify``, ``tshc export``, ``tshc bench`` (or ``python -m tshc``).
+"""Command line: ``tshc train``, ``tshc reproduce exp2|exp3|exp4``, ``tshc verify``, ``tshc export``, ``tshc bench``
+(or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
 verify); 2 bad command-line input (click names the option).
@@ -237,6 +238,81 @@ def reproduce_exp3(
             f"exp3 seed {seed}: {s['tasks_solved']}/{s['n_tasks']} tasks in {s['wall_time_s']:.1f} s; "
             f"verify {'ok' if s['verify_ok'] else 'FAILED'}; wrote {out}"
         )
+    if not s["verify_ok"]:
+        for f in s["verify_failures"]:
+            click.echo(f"  verify: {f}", err=True)
+        raise SystemExit(1)
+
+
+@cli.command("train")
+@click.argument("config", required=False, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Run directory (created if missing): controller.json, log.jsonl, summary.json, checkpoint.json.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Random seed (default: [run] seed, else 0).")
+@click.option(
+    "--backend", type=click.Choice(["numba", "numpy"]), default=None, help="Rollout engine (default: [run] backend)."
+)
+@click.option(
+    "--precision",
+    type=click.Choice(["float32", "float64"]),
+    default=None,
+    help="Search precision (default: [run] precision); controller.json is always re-simulated in float64.",
+)
+@click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
+@click.option("--force", is_flag=True, help="Replace an existing run in --out.")
+@click.option("--quiet", is_flag=True, help="No progress display; print only the final summary line.")
+def train_cmd(
+    config: Path | None,
+    out: Path,
+    seed: int | None,
+    backend: str | None,
+    precision: str | None,
+    resume: bool,
+    force: bool,
+    quiet: bool,
+) -> None:
+    """Train the controller CONFIG (TOML) describes; without CONFIG, Experiment 3 on a 10 deg grid (19 tasks).
+
+    Exit code 0: trained and controller.json verifies; 1: controller.json does not verify; 2: bad config or
+    options (nothing trained); 130: interrupted (Ctrl-C; the anytime best is in controller.json, continue with
+    --resume).
+    """
+    from tshc.config import ConfigError, load_config
+    from tshc.train import TrainError, progress_printer, train
+
+    try:
+        spec = load_config(config, seed=seed, backend=backend, precision=precision)
+    except ConfigError as e:
+        raise click.UsageError(str(e)) from None
+    show = progress_printer(quiet)
+    if not quiet:
+        cfg = spec.tshc
+        click.echo(
+            f"tshc train: {spec.source}, {spec.problem.model_name}, {spec.problem.n_tasks} tasks, network "
+            f"{list(spec.problem.network.layers)}, {cfg.n_restarts} restarts x {cfg.n_iter} iterations x n {cfg.n}, "
+            f"seed {spec.seed}, {spec.backend}/{spec.precision}{', resuming' if resume else ''}"
+        )
+    try:
+        outcome = train(spec, out, resume=resume, force=force, progress=show)
+    except TrainError as e:
+        raise click.UsageError(str(e)) from None
+    if outcome.interrupted:
+        what = "anytime best written to controller.json" if outcome.controller_written else "nothing to write yet"
+        click.echo(f"interrupted: {what}; continue with --resume", err=True)
+        raise SystemExit(130)
+    s = outcome.summary
+    assert s is not None
+    click.echo(
+        f"{'already complete: ' if outcome.already_done else ''}theta* solves {s['tasks_solved']}/{s['n_tasks']} "
+        f"tasks (float64) after {s['iterations']} iterations in {s['wall_time_s']:.1f} s "
+        f"({s['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); verify {'ok' if s['verify_ok'] else 'FAILED'}; "
+        f"wrote {out}"
+    )
     if not s["verify_ok"]:
         for f in s["verify_failures"]:
             click.echo(f"  verify: {f}", err=True)

@@ -1,0 +1,367 @@
+"""``tshc train``: a resumable Algorithm 1 loop with checkpoints, a progress display and the run's outputs.
+
+The loop is :func:`tshc.runner.run_tshc`'s (``init`` / ``ask`` / evaluate / ``tell``), with, after every iteration:
+one line appended to ``DIR/log.jsonl`` and ``DIR/checkpoint.json`` replaced atomically (temp file + ``os.replace``)
+with ``TSHCState.state_dict()`` plus the runner's bookkeeping. A run killed at any point (SIGKILL included) resumes
+from its last checkpoint; the log is cut back to the lines the checkpoint counts, and since the optimiser's state
+(generator included) continues bit-identically and the evaluation is deterministic, the resumed run ends with the
+theta* and log of an uninterrupted run with the same seed. Ctrl-C writes the anytime best as ``controller.json``
+(``training.interrupted = true``) and leaves the checkpoint for ``--resume``.
+
+Outputs, as ``tshc reproduce exp3`` writes them: ``controller.json`` (SPEC 8, float64 re-simulation),
+``log.jsonl`` (one line per iteration) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from tshc.algorithm import TSHCState, init
+from tshc.config import TrainSpec
+from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.experiments._common import finite_or_none, machine_info, write_json
+from tshc.problem import Problem
+
+CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
+#: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
+RUN_FILES = ("controller.json", "log.jsonl", "summary.json", "checkpoint.json")
+
+
+class TrainError(ValueError):
+    """A refused request (existing results, a checkpoint that does not match); names the option or field."""
+
+
+@dataclasses.dataclass
+class TrainOutcome:
+    """What :func:`train` did: the summary (None when interrupted), whether it was interrupted or already done."""
+
+    summary: dict | None
+    interrupted: bool = False
+    already_done: bool = False
+    controller_written: bool = False
+
+
+# ------------------------------------------------------------------------------------------------ directory
+def prepare_dir(out: Path, resume: bool, force: bool) -> None:
+    """Create ``out``; refuse (TrainError) an existing run unless ``resume`` or ``force`` (which removes it)."""
+    if resume and force:
+        raise TrainError("--resume and --force: pass one of them (resume continues a run, force starts afresh)")
+    if out.exists() and not out.is_dir():
+        raise TrainError(f"--out: {out} exists and is not a directory")
+    present = [f for f in RUN_FILES if (out / f).exists()]
+    if resume:
+        if not (out / "checkpoint.json").is_file():
+            raise TrainError(f"--resume: {out / 'checkpoint.json'} does not exist; nothing to resume")
+        return
+    if present and not force:
+        raise TrainError(
+            f"--out: {out} already holds a run ({', '.join(present)}); pass --resume to continue it "
+            "or --force to replace it"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    for f in present:
+        (out / f).unlink()
+
+
+def _atomic_json(path: Path, doc: dict) -> None:
+    """Write JSON via a temp file in the same directory and ``os.replace`` (a reader never sees half a file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(doc, f)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_checkpoint(path: Path) -> dict:
+    """Load a checkpoint and check its format."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise TrainError(f"--resume: {path} is not a readable checkpoint ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        fmt = doc.get("format") if isinstance(doc, dict) else None
+        raise TrainError(f"checkpoint.format: {fmt!r} is not {CHECKPOINT_FORMAT!r}")
+    return doc
+
+
+def _check_resume(ck: dict, spec: TrainSpec) -> None:
+    """Refuse to resume with settings other than the checkpoint's (the result would not be the same run)."""
+    have, want = ck["run"], spec.fingerprint()
+    for key in ("seed", "backend", "precision"):
+        if have[key] != want[key]:
+            raise TrainError(
+                f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with the same"
+            )
+    if have["config"] != want["config"]:
+        raise TrainError("CONFIG: differs from the config the checkpoint was started with; resume with the same file")
+
+
+# ------------------------------------------------------------------------------------------------ progress
+def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
+    """One progress line: restart/iteration, sigma, tasks solved by i* and by theta*, best P, steps/s, ETA."""
+    p = row["best_path"]
+    p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
+    return (
+        f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
+        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3})  "
+        f"P {p_txt}  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
+    )
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s) or s < 0:
+        return "--:--"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+def iterations_left(state: TSHCState) -> int:
+    """Upper bound on the iterations still to run (the early break can end a restart sooner)."""
+    if state.done:
+        return 0
+    cfg = state.config
+    return (cfg.n_iter - state.iteration) + (cfg.n_restarts - state.restart - 1) * cfg.n_iter
+
+
+# ------------------------------------------------------------------------------------------------ the loop
+def tiny_problem(problem: Problem) -> Problem:
+    """One task of ``problem`` cut to 2 steps: compiles the kernels in well under a second of rollouts."""
+    t = dataclasses.replace(problem.tasks[0], t_max=2, t_goal=1)
+    return dataclasses.replace(problem, tasks=[t])
+
+
+def _warm_up(spec: TrainSpec) -> float:
+    t0 = time.perf_counter()
+    if spec.backend == "numba":
+        from tshc.engine import evaluate
+
+        tiny = tiny_problem(spec.problem)
+        zeros = np.zeros((1, tiny.n_params))
+        evaluate(tiny, zeros, "numba")  # float64: the certificate
+        if spec.precision != "float64":
+            evaluate(tiny, zeros, "numba", spec.precision)
+    return time.perf_counter() - t0
+
+
+def _read_log(path: Path, n: int) -> list[dict]:
+    """The first ``n`` rows of ``log.jsonl``; the file is cut back to exactly those rows."""
+    rows: list[dict] = []
+    if not path.exists():
+        if n:
+            raise TrainError(f"--resume: {path} is missing but the checkpoint counts {n} rows")
+        return rows
+    with open(path, "rb") as f:
+        lines = f.read().split(b"\n")
+    good = [ln for ln in lines if ln.strip()][:n]
+    if len(good) < n:
+        raise TrainError(f"--resume: {path} has {len(good)} complete rows, the checkpoint counts {n}")
+    rows = [json.loads(ln) for ln in good]
+    with open(path, "wb") as f:
+        f.write(b"".join(ln + b"\n" for ln in good))
+    return rows
+
+
+def _row_json(row: dict) -> str:
+    return json.dumps({k: finite_or_none(v) if isinstance(v, float) else v for k, v in row.items()})
+
+
+def train(
+    spec: TrainSpec,
+    out: str | os.PathLike,
+    resume: bool = False,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> TrainOutcome:
+    """Run (or with ``resume`` continue) the training ``spec`` into ``out``; see the module doc.
+
+    ``progress(line)`` gets one line per iteration. Raises TrainError (nothing trained) for a refused directory or
+    a checkpoint that does not match ``spec``. Ctrl-C returns ``TrainOutcome(interrupted=True)`` after writing the
+    anytime best as controller.json.
+    """
+    out = Path(out)
+    prepare_dir(out, resume, force)
+    problem, T = spec.problem, spec.problem.n_tasks
+    ck_path, log_path = out / "checkpoint.json", out / "log.jsonl"
+    if resume:
+        ck = read_checkpoint(ck_path)
+        _check_resume(ck, spec)
+        try:
+            state = TSHCState.from_state_dict(ck["state"])
+        except (KeyError, ValueError, TypeError) as e:
+            raise TrainError(f"checkpoint.state: not a valid TSHC state ({e})") from None
+        book = ck["book"]
+        history = _read_log(log_path, int(book["n_log"]))
+        book["resumes"] = int(book.get("resumes", 0)) + 1
+        if state.done and (out / "controller.json").exists() and (out / "summary.json").exists():
+            with open(out / "summary.json", encoding="utf-8") as f:
+                return TrainOutcome(summary=json.load(f), already_done=True)
+    else:
+        state = init(spec.tshc, problem.n_params, T, spec.seed)
+        book = {"n_log": 0, "rollout_steps": 0, "wall_time_s": 0.0, "per_restart": {}, "resumes": 0}
+        history = []
+        log_path.write_text("", encoding="utf-8")
+
+    def checkpoint() -> None:
+        _atomic_json(
+            ck_path,
+            {"format": CHECKPOINT_FORMAT, "run": spec.fingerprint(), "state": state.state_dict(), "book": book},
+        )
+
+    checkpoint()
+    compile_s = _warm_up(spec)
+    from tshc import engine
+
+    t0 = time.perf_counter()
+    wall0 = float(book["wall_time_s"])
+    steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
+    try:
+        with open(log_path, "a", encoding="utf-8") as log:
+            while not state.done:
+                thetas = state.ask()
+                result = engine.evaluate(problem, thetas, spec.backend, spec.precision)
+                rec = state.tell(result)
+                steps = int(np.asarray(result.steps).sum())
+                entry = book["per_restart"].setdefault(
+                    str(rec.restart), {"restart": rec.restart, "solved": False, "best_path": None}
+                )
+                if rec.n_tasks_star == T:
+                    entry["solved"] = True
+                    if rec.best_path > -math.inf and (entry["best_path"] is None or rec.best_path > entry["best_path"]):
+                        entry["best_path"] = rec.best_path
+                wall = wall0 + time.perf_counter() - t0
+                row = {
+                    "restart": rec.restart,
+                    "iteration": rec.iteration,
+                    "sigma": rec.sigma,
+                    "n_tasks_star": rec.n_tasks_star,
+                    "best_path": rec.best_path,
+                    "best_ret": rec.best_ret,
+                    "best_so_far": state.n_star,
+                    "improved_best": rec.improved_best,
+                    "wall_time_s": wall,
+                    "rollout_steps": steps,
+                }
+                log.write(_row_json(row) + "\n")
+                log.flush()
+                history.append(row)
+                book["n_log"] += 1
+                book["rollout_steps"] += steps
+                book["wall_time_s"] = wall
+                checkpoint()
+                if progress is not None:
+                    run_s = time.perf_counter() - t0
+                    rate = (book["rollout_steps"] - steps0) / run_s if run_s > 0 else 0.0
+                    per_iter = run_s / max(1, book["n_log"] - n_log0)
+                    progress(
+                        format_progress(
+                            row,
+                            T,
+                            state.config.n_restarts,
+                            state.config.n_iter,
+                            rate,
+                            per_iter * iterations_left(state),
+                        )
+                    )
+    except KeyboardInterrupt:
+        written = False
+        theta = state.best[0]
+        if theta is not None:
+            training = _training_doc(spec, book, interrupted=True)
+            write_controller(
+                out / "controller.json", controller_dict(problem, theta, training=training, backend=spec.backend)
+            )
+            written = True
+        return TrainOutcome(summary=None, interrupted=True, controller_written=written)
+    summary = _finish(spec, out, state, book, history, compile_s)
+    return TrainOutcome(summary=summary, controller_written=True)
+
+
+def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dict:
+    """The controller file's ``training`` object (SPEC 8)."""
+    doc = {
+        "seed": spec.seed,
+        "config": {
+            "source": spec.source,
+            "file": spec.raw,
+            "tshc": spec.tshc.to_dict(),
+            "backend": spec.backend,
+            "precision": spec.precision,
+        },
+        "wall_time_s": float(book["wall_time_s"]),
+        "iterations": int(book["n_log"]),
+        "history": "log.jsonl",
+    }
+    if interrupted:
+        doc["interrupted"] = True
+    return doc
+
+
+def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
+    """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
+    problem, T = spec.problem, spec.problem.n_tasks
+    theta, n_star, p_star, _ = state.best
+    if theta is None:
+        theta = np.zeros(problem.n_params)
+    t_post = time.perf_counter()
+    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=spec.backend)
+    write_controller(out / "controller.json", doc)
+    failures = verify(doc, backend=spec.backend)
+    solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
+    wall = float(book["wall_time_s"])
+    restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
+    summary = {
+        "experiment": "train",
+        "config_source": spec.source,
+        "seed": spec.seed,
+        "model": problem.model_name,
+        "n_tasks": T,
+        "n_params": problem.n_params,
+        "layers": list(problem.network.layers),
+        "tshc": spec.tshc.to_dict(),
+        "iterations": int(book["n_log"]),
+        "resumes": int(book.get("resumes", 0)),
+        "wall_time_s": wall,
+        "compile_s": compile_s,
+        "post_processing_s": time.perf_counter() - t_post,
+        "tasks_solved": int(sum(solved)),
+        "tasks_solved_search": int(n_star),
+        "all_solved": all(solved),
+        "unsolved_tasks": [k for k, s in enumerate(solved) if not s],
+        "best_path_search": finite_or_none(p_star),
+        "max_tasks_any_iteration": max((r["n_tasks_star"] for r in history), default=0),
+        "restarts_solved": sum(1 for r in restarts if r["solved"]),
+        "restarts": restarts,
+        "rollout_steps": int(book["rollout_steps"]),
+        "rollout_steps_per_s": book["rollout_steps"] / wall if wall > 0 else None,
+        "theta_star": [float(v) for v in theta],
+        "verify_ok": not failures,
+        "verify_failures": failures,
+        "backend": spec.backend,
+        "precision": spec.precision,
+        "machine": machine_info(),
+    }
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def progress_printer(quiet: bool) -> Callable[[str], None] | None:
+    """Print progress lines when stdout is a terminal and not ``quiet``; otherwise no display."""
+    if quiet or not sys.stdout.isatty():
+        return None
+
+    def show(line: str) -> None:
+        print(line, flush=True)
+
+    return show
