@@ -265,6 +265,13 @@ def reproduce_exp3(
 )
 @click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
 @click.option("--force", is_flag=True, help="Replace an existing run in --out.")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a config value, e.g. --set tshc.n=50 --set tasks.step_deg=45 (repeatable).",
+)
 @click.option("--quiet", is_flag=True, help="No progress display; print only the final summary line.")
 def train_cmd(
     config: Path | None,
@@ -274,6 +281,7 @@ def train_cmd(
     precision: str | None,
     resume: bool,
     force: bool,
+    overrides: tuple[str, ...],
     quiet: bool,
 ) -> None:
     """Train the controller CONFIG (TOML) describes; without CONFIG, Experiment 3 on a 10 deg grid (19 tasks).
@@ -286,7 +294,7 @@ def train_cmd(
     from tshc.train import TrainError, progress_printer, train
 
     try:
-        spec = load_config(config, seed=seed, backend=backend, precision=precision)
+        spec = load_config(config, seed=seed, backend=backend, precision=precision, overrides=overrides)
     except ConfigError as e:
         raise click.UsageError(str(e)) from None
     show = progress_printer(quiet)

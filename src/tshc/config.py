@@ -420,13 +420,39 @@ def parse_config(
     return TrainSpec(problem=problem, tshc=tshc, seed=int(run_seed), backend=be, precision=pr, raw=raw, source=source)
 
 
+def apply_overrides(doc: dict, overrides: list[str] | tuple[str, ...]) -> dict:
+    """``doc`` with ``KEY=VALUE`` overrides applied (``tshc.n=50``, ``tasks.step_deg=45``); VALUE is read as a
+    TOML value (``10``, ``1e-3``, ``false``, ``[5, 8, 2]``, ``"numpy"``), a bare word as a string. The result is
+    validated like any config, so an unknown KEY is refused there."""
+    doc = json.loads(json.dumps(doc))
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or not key or any(not p for p in parts):
+            raise ConfigError(f"--set: {item!r} must be KEY=VALUE with a dotted KEY, e.g. tshc.n=50")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        node = doc
+        for k, p in enumerate(parts[:-1]):
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set: {'.'.join(parts[: k + 1])} is not a table; cannot set {key}")
+        node[parts[-1]] = value
+    return doc
+
+
 def load_config(
     path: str | Path | None = None,
     seed: int | None = None,
     backend: str | None = None,
     precision: str | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
 ) -> TrainSpec:
-    """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`)."""
+    """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`), with ``--set``
+    style ``overrides`` (:func:`apply_overrides`)."""
     if path is None:
         text, source = DEFAULT_CONFIG_TOML, "<default>"
     else:
@@ -438,4 +464,6 @@ def load_config(
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config: {source} is not valid TOML: {e}") from None
+    if overrides:
+        doc = apply_overrides(doc, overrides)
     return parse_config(doc, source=source, seed=seed, backend=backend, precision=precision)
