@@ -303,10 +303,10 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
         raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
     default_kind = "heading_grid" if model_name == "kinematic_bicycle" else "cartpole"
     kind = _choice(sec, "kind", "tasks", default_kind, TASK_KINDS)
-    _keys(sec, "tasks", TASK_KEYS[kind])
     if (kind == "cartpole") != (model_name == "cartpole") and kind != "list":
         fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
         raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
+    _keys(sec, "tasks", TASK_KEYS[kind])
     cp = model_name == "cartpole"
     t_max = _int(sec, "t_max", "tasks", 500 if cp else 3000, *T_MAX_RANGE)
     t_goal = _int(sec, "t_goal", "tasks", 250 if cp else 1, 1, t_max)

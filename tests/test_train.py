@@ -1,0 +1,344 @@
+"""``tshc train``: config validation, example configs, the resumable loop, checkpoints, SIGKILL / Ctrl-C resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tshc.cli import cli
+from tshc.config import ConfigError, apply_overrides, load_config, parse_config
+from tshc.runner import run_tshc
+from tshc.train import CHECKPOINT_FORMAT, format_progress, read_checkpoint, train
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
+
+#: 3 headings x 300 steps, numpy backend (no kernel compile in subprocesses), ~0.1 s per iteration.
+TINY = """\
+[model]
+name = "kinematic_bicycle"
+[tasks]
+kind = "heading_grid"
+step_deg = 90.0
+t_max = 300
+[features]
+scale = [1.0, 1.0, 3.141592653589793, 1.3888888888888888]
+[tshc]
+n_restarts = 2
+n_iter = {n_iter}
+n = 20
+early_break = false
+[tshc.sigma]
+mode = "random"
+lo = 10.0
+hi = 1000.0
+[run]
+seed = 3
+backend = "numpy"
+"""
+
+
+def _tiny(tmp_path: Path, n_iter: int = 4) -> Path:
+    p = tmp_path / "tiny.toml"
+    p.write_text(TINY.replace("{n_iter}", str(n_iter)), encoding="utf-8")
+    return p
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _theta(run_dir: Path) -> np.ndarray:
+    doc = json.loads((run_dir / "controller.json").read_text())
+    return np.array(doc["network"]["theta"], dtype=np.float64)
+
+
+def _log(run_dir: Path) -> list[dict]:
+    rows = [json.loads(ln) for ln in (run_dir / "log.jsonl").read_text().splitlines() if ln.strip()]
+    for r in rows:
+        r.pop("wall_time_s")
+    return rows
+
+
+# --------------------------------------------------------------------------------------------- validation
+BASE = {"model": {"name": "kinematic_bicycle"}, "tasks": {"kind": "heading_grid", "step_deg": 90.0, "t_max": 100}}
+
+
+def _with(path: str, value) -> dict:
+    return apply_overrides(BASE, [f"{path}={value}"])
+
+
+@pytest.mark.parametrize(
+    ("doc", "field", "allowed"),
+    [
+        ({**BASE, "colour": "red"}, "config: unknown key(s) ['colour']", "allowed are"),
+        (_with("model.params.wheelbse", 3.0), "model.params: unknown key(s) ['wheelbse']", "wheelbase"),
+        (_with("tshc.n_restart", 3), "tshc: unknown keys ['n_restart']", "n_restarts"),
+        (_with("tasks.stepdeg", 3), "tasks: unknown key(s) ['stepdeg']", "step_deg"),
+        (_with("tolerance.distance", -0.1), "tolerance.distance: -0.1", ">= 0 (m)"),
+        (_with("tolerance.heading_deg", -1), "tolerance.heading_deg: -1", ">= 0 (deg)"),
+        (_with("tasks.t_max", 0), "tasks.t_max: 0", "integer in [1, 10000000]"),
+        (_with("tasks.t_max", -5), "tasks.t_max: -5", "integer in [1, 10000000]"),
+        (_with("tshc.sigma.lo", "nan"), "tshc.sigma.lo: nan", "must be finite"),
+        (_with("vvc.margin_kmh", "inf"), "vvc.margin_kmh: inf", "must be finite"),
+        (_with("features.scale", "[1.0, -inf, 1.0, 1.0]"), "features.scale[1]: -inf", "must be finite"),
+        (_with("model.params.v_max", -5.0), "model.params.v_min: -2.77", "must be < model.params.v_max = -5.0"),
+        (_with("network.layers", "[4, 8, 2]"), "network.layers: the first size must be 5", "goal_delta_steer"),
+        (_with("network.layers", "[5, 8, 1]"), "network.layers: the last size must be 2", "kinematic_bicycle"),
+        (_with("tshc.n", 0), "tshc.n: 0", "integer >= 1"),
+        (_with("tasks.kind", "cartpole"), "tasks.kind: 'cartpole' does not fit", "heading_grid or list"),
+    ],
+)
+def test_validation_names_field_and_range(doc: dict, field: str, allowed: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        parse_config(doc)
+    msg = str(e.value)
+    assert msg.startswith(field), msg
+    assert allowed in msg, msg
+
+
+def test_cartpole_layers_must_match_feature_vector() -> None:
+    doc = {"model": {"name": "cartpole"}, "network": {"layers": [4, 16, 1]}}
+    with pytest.raises(ConfigError, match=r"^network.layers: the first size must be 5, the length of the cartpole"):
+        parse_config(doc)
+    spec = parse_config({"model": {"name": "cartpole"}})
+    assert spec.problem.network.layers == (5, 64, 64, 1)
+    assert [t.start[2] for t in spec.problem.tasks] == [np.pi, 2.0 * np.pi / 180]  # swing_up, stabilise
+
+
+def test_cli_refuses_bad_config_with_exit_2_before_training(tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[tasks]\nkind = "heading_grid"\nt_max = 0\n', encoding="utf-8")
+    out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["train", str(cfg), "--out", str(out)])
+    assert r.exit_code == 2
+    assert "tasks.t_max: 0 must be an integer in [1, 10000000]" in r.output
+    assert not out.exists()  # nothing started
+    cfg.write_text("[tolerance]\ndistance = nan\n", encoding="utf-8")
+    r = CliRunner().invoke(cli, ["train", str(cfg), "--out", str(out)])
+    assert r.exit_code == 2 and "tolerance.distance: nan is not allowed; every number must be finite" in r.output
+    r = CliRunner().invoke(cli, ["train", "--out", str(out), "--set", "tshc.sigma.mode=greedy"])
+    assert r.exit_code == 2 and "tshc.sigma.mode: 'greedy' is not one of constant, random, adaptive" in r.output
+    cfg.write_text("[tasks\n", encoding="utf-8")
+    r = CliRunner().invoke(cli, ["train", str(cfg), "--out", str(out)])
+    assert r.exit_code == 2 and "is not valid TOML" in r.output
+    assert not out.exists()
+
+
+def test_overrides() -> None:
+    d = apply_overrides({"tshc": {"n": 5}}, ["tshc.n=7", "tshc.sigma.mode=random", "network.layers=[5, 4, 2]"])
+    assert d == {"tshc": {"n": 7, "sigma": {"mode": "random"}}, "network": {"layers": [5, 4, 2]}}
+    with pytest.raises(ConfigError, match=r"^--set: 'tshc' must be KEY=VALUE"):
+        apply_overrides({}, ["tshc"])
+    with pytest.raises(ConfigError, match=r"^--set: tshc.n is not a table"):
+        apply_overrides({"tshc": {"n": 5}}, ["tshc.n.x=1"])
+
+
+# --------------------------------------------------------------------------------------------- configs
+def test_default_is_exp3_on_the_10_deg_grid() -> None:
+    from tshc.experiments import exp3
+
+    spec = load_config()
+    assert spec.problem == exp3.build_problem(step_deg=10)
+    assert spec.problem.n_tasks == 19
+    assert spec.tshc.sigma == exp3.build_config().sigma  # the paper's U[10, 1000] per iteration
+    assert not spec.tshc.early_break
+    assert (spec.seed, spec.backend, spec.precision) == (0, "numba", "float32")
+
+
+@pytest.mark.parametrize("name", ["exp2", "exp3", "exp4"])
+def test_example_configs_parse_to_the_experiments(name: str) -> None:
+    from tshc.experiments import exp2, exp3, exp4
+
+    spec = load_config(EXAMPLES / f"{name}.toml")
+    mod = {"exp2": exp2, "exp3": exp3, "exp4": exp4}[name]
+    problem = mod.build_problem("b") if name == "exp2" else mod.build_problem()
+    assert spec.problem == problem
+    assert spec.tshc == mod.build_config()
+    assert spec.source.endswith(f"{name}.toml")
+
+
+def test_every_example_parses() -> None:
+    files = sorted(EXAMPLES.glob("*.toml"))
+    assert len(files) >= 3
+    for f in files:
+        assert load_config(f).problem.n_tasks >= 1
+
+
+# --------------------------------------------------------------------------------------------- the loop
+def test_train_loop_equals_run_tshc_and_writes_outputs(tmp_path: Path) -> None:
+    spec = load_config(_tiny(tmp_path))
+    outcome = train(spec, tmp_path / "run")
+    s = outcome.summary
+    ref = run_tshc(spec.problem, spec.tshc, spec.seed, backend="numpy")
+    assert np.array_equal(_theta(tmp_path / "run"), ref.theta)
+    assert np.array_equal(np.array(s["theta_star"]), ref.theta)
+    assert s["iterations"] == len(ref.history) == 8
+    assert s["tasks_solved_search"] == ref.n_solved
+    assert s["rollout_steps"] == ref.rollout_steps
+    assert s["verify_ok"] and s["verify_failures"] == []
+    rows = _log(tmp_path / "run")
+    for a, b in zip(rows, ref.history, strict=True):
+        for k in ("restart", "iteration", "sigma", "n_tasks_star", "best_so_far", "rollout_steps"):
+            assert a[k] == b[k]
+    ck = read_checkpoint(tmp_path / "run" / "checkpoint.json")
+    assert ck["format"] == CHECKPOINT_FORMAT and ck["state"]["done"] and ck["book"]["n_log"] == 8
+    doc = json.loads((tmp_path / "run" / "controller.json").read_text())
+    assert doc["training"]["seed"] == 3 and doc["training"]["history"] == "log.jsonl"
+    assert "interrupted" not in doc["training"]
+
+
+def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
+    cfg, out = _tiny(tmp_path, n_iter=2), tmp_path / "run"
+    runner = CliRunner()
+    assert runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--quiet"]).exit_code == 0
+    before = {f: (out / f).read_bytes() for f in ("controller.json", "log.jsonl", "summary.json")}
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4"])
+    assert r.exit_code == 2
+    assert "already holds a run" in r.output and "--resume" in r.output and "--force" in r.output
+    assert {f: (out / f).read_bytes() for f in before} == before
+    # a directory holding only a log still counts as a run
+    out2 = tmp_path / "run2"
+    out2.mkdir()
+    (out2 / "log.jsonl").write_text("{}\n")
+    assert runner.invoke(cli, ["train", str(cfg), "--out", str(out2)]).exit_code == 2
+    # --resume of a finished run changes nothing
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume"])
+    assert r.exit_code == 0 and "already complete" in r.output
+    assert {f: (out / f).read_bytes() for f in before} == before
+    # resuming with another seed is refused
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--seed", "4"])
+    assert r.exit_code == 2 and "--seed: 4 differs from the checkpoint's 3" in r.output
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--force"])
+    assert r.exit_code == 2
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(tmp_path / "none"), "--resume"])
+    assert r.exit_code == 2 and "nothing to resume" in r.output
+    # --force replaces the run
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4", "--force", "--quiet"])
+    assert r.exit_code == 0
+    assert json.loads((out / "summary.json").read_text())["seed"] == 4
+
+
+def test_progress_line() -> None:
+    row = {"restart": 1, "iteration": 4, "sigma": 123.4, "n_tasks_star": 17, "best_so_far": 18, "best_path": -52.25}
+    line = format_progress(row, 19, 3, 20, 4.1e7, 75.0)
+    assert line == (
+        "restart 2/3 iter   5/20  sigma      123  solved  17/19 (best  18)  P    -52.25   4.1e+07 steps/s  ETA 01:15"
+    )
+    assert "P         -" in format_progress({**row, "best_path": float("-inf")}, 19, 3, 20, 0.0, float("nan"))
+
+
+def test_quiet_when_not_a_terminal(tmp_path: Path) -> None:
+    r = CliRunner().invoke(cli, ["train", str(_tiny(tmp_path, n_iter=2)), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 0
+    assert "steps/s  ETA" not in r.output  # CliRunner's stdout is not a terminal: no progress lines
+    assert r.output.count("\n") == 2  # header + final line
+
+
+# --------------------------------------------------------------------------------------------- kill and resume
+def _start(cfg: Path, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tshc", "train", str(cfg), "--out", str(out), *extra],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for_iterations(proc: subprocess.Popen, ck: Path, k: int, timeout: float = 120.0) -> int:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        assert proc.poll() is None, f"the run ended before {k} iterations: {proc.communicate()}"
+        try:
+            n = json.loads(ck.read_text())["book"]["n_log"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            n = 0  # not there yet; os.replace means never half a file, but be tolerant of the first write
+        if n >= k:
+            return n
+        time.sleep(0.005)
+    raise AssertionError(f"no {k} iterations within {timeout} s")
+
+
+def test_resume_after_sigkill_is_bit_identical(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path, n_iter=20)  # 40 iterations
+    ref_dir, out = tmp_path / "ref", tmp_path / "killed"
+    ref = train(load_config(cfg), ref_dir).summary
+    proc = _start(cfg, out, "--quiet")
+    _wait_for_iterations(proc, out / "checkpoint.json", 3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    ck = read_checkpoint(out / "checkpoint.json")  # still readable
+    assert 3 <= ck["book"]["n_log"] < 40 and not ck["state"]["done"]
+    assert not (out / "controller.json").exists()
+    r = subprocess.run(
+        [sys.executable, "-m", "tshc", "train", str(cfg), "--out", str(out), "--resume", "--quiet"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(_theta(out), _theta(ref_dir))
+    assert _theta(out).tobytes() == np.array(ref["theta_star"]).tobytes()
+    assert _log(out) == _log(ref_dir)  # every iteration exactly once, same values
+    s = json.loads((out / "summary.json").read_text())
+    assert s["resumes"] == 1 and s["iterations"] == 40 and s["rollout_steps"] == ref["rollout_steps"]
+
+
+def test_ctrl_c_writes_anytime_best_then_resume(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path, n_iter=20)
+    ref_dir, out = tmp_path / "ref", tmp_path / "run"
+    train(load_config(cfg), ref_dir)
+    proc = _start(cfg, out, "--quiet")
+    _wait_for_iterations(proc, out / "checkpoint.json", 2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted: anytime best written to controller.json" in err
+    doc = json.loads((out / "controller.json").read_text())
+    assert doc["training"]["interrupted"] is True
+    assert len(doc["network"]["theta"]) == load_config(cfg).problem.n_params
+    assert CliRunner().invoke(cli, ["verify", str(out / "controller.json"), "--backend", "numpy"]).exit_code == 0
+    r = subprocess.run(
+        [sys.executable, "-m", "tshc", "train", str(cfg), "--out", str(out), "--resume", "--quiet"],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert _theta(out).tobytes() == _theta(ref_dir).tobytes()
+    assert _log(out) == _log(ref_dir)
+
+
+def test_no_config_default_runs_in_a_subprocess(tmp_path: Path) -> None:
+    out = tmp_path / "default"
+    budget = ["--set", "tshc.n_restarts=1", "--set", "tshc.n_iter=2", "--set", "tshc.n=8", "--set", "tasks.t_max=200"]
+    r = subprocess.run(
+        [sys.executable, "-m", "tshc", "train", "--out", str(out), *budget],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "tshc train: <default>, kinematic_bicycle, 19 tasks, network [5, 8, 2]" in r.stdout
+    assert "verify ok" in r.stdout
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_tasks"] == 19 and s["iterations"] == 2 and s["precision"] == "float32" and s["backend"] == "numba"
+    doc = json.loads((out / "controller.json").read_text())
+    assert len(doc["tasks"]) == 19 and doc["training"]["config"]["source"] == "<default>"
+    assert len(_log(out)) == 2
