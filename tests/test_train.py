@@ -231,12 +231,14 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
 
 
 def test_progress_line() -> None:
-    row = {"restart": 1, "iteration": 4, "sigma": 123.4, "n_tasks_star": 17, "best_so_far": 18, "best_path": -52.25}
+    row = {"restart": 1, "iteration": 4, "sigma": 123.4, "n_tasks_star": 17, "best_so_far": 18, "p_star": -52.25}
     line = format_progress(row, 19, 3, 20, 4.1e7, 75.0)
     assert line == (
-        "restart 2/3 iter   5/20  sigma      123  solved  17/19 (best  18)  P    -52.25   4.1e+07 steps/s  ETA 01:15"
+        "restart 2/3 iter   5/20  sigma      123  solved  17/19 (best  18, P*    -52.25)   4.1e+07 steps/s  ETA 01:15"
     )
-    assert "P         -" in format_progress({**row, "best_path": float("-inf")}, 19, 3, 20, 0.0, float("nan"))
+    line = format_progress({**row, "p_star": float("-inf")}, 19, 3, 20, 0.0, float("nan"))
+    assert "P*         -)" in line and line.endswith("ETA --:--")
+    assert format_progress(row, 19, 3, 20, 1.0, 3725.0).endswith("ETA 1:02:05")
 
 
 def test_quiet_when_not_a_terminal(tmp_path: Path) -> None:

@@ -110,13 +110,14 @@ def _check_resume(ck: dict, spec: TrainSpec) -> None:
 
 # ------------------------------------------------------------------------------------------------ progress
 def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
-    """One progress line: restart/iteration, sigma, tasks solved by i* and by theta*, best P, steps/s, ETA."""
-    p = row["best_path"]
+    """One progress line: restart/iteration, sigma, tasks solved by i* and by the anytime best theta* with its
+    P*, rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
+    p = row.get("p_star")
     p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
     return (
         f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
-        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3})  "
-        f"P {p_txt}  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
+        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3}, "
+        f"P* {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
     )
 
 
@@ -249,6 +250,7 @@ def train(
                     "best_path": rec.best_path,
                     "best_ret": rec.best_ret,
                     "best_so_far": state.n_star,
+                    "p_star": state.p_star,
                     "improved_best": rec.improved_best,
                     "wall_time_s": wall,
                     "rollout_steps": steps,
