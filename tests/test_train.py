@@ -344,3 +344,40 @@ def test_no_config_default_runs_in_a_subprocess(tmp_path: Path) -> None:
     doc = json.loads((out / "controller.json").read_text())
     assert len(doc["tasks"]) == 19 and doc["training"]["config"]["source"] == "<default>"
     assert len(_log(out)) == 2
+
+
+# --------------------------------------------------------------------------------------------- plot
+def test_plot_bicycle_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    train(load_config(_tiny(tmp_path, n_iter=2)), out)
+    r = CliRunner().invoke(cli, ["plot", str(out), "--out", str(tmp_path / "figs")])
+    assert r.exit_code == 0, r.output
+    for name in ("trajectories.png", "longest_task.png", "learning_curve.png"):
+        data = (tmp_path / "figs" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert r.output.count("wrote ") == 3
+
+
+def test_plot_cartpole_run(tmp_path: Path) -> None:
+    doc = {
+        "model": {"name": "cartpole"},
+        "network": {"layers": [5, 4, 1]},
+        "tasks": {"kind": "cartpole", "t_max": 60, "t_goal": 20},
+        "tshc": {"n_restarts": 1, "n_iter": 2, "n": 4},
+        "run": {"backend": "numpy"},
+    }
+    out = tmp_path / "run"
+    train(parse_config(doc), out)
+    r = CliRunner().invoke(cli, ["plot", str(out)])
+    assert r.exit_code == 0, r.output
+    assert (out / "cartpole.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "learning_curve.png").is_file()
+    assert not (out / "trajectories.png").exists()
+
+
+def test_plot_refuses_a_directory_without_controller(tmp_path: Path) -> None:
+    r = CliRunner().invoke(cli, ["plot", str(tmp_path)])
+    assert r.exit_code == 2 and "controller.json does not exist" in r.output
+    (tmp_path / "controller.json").write_text('{"format": "tshc-controller/9"}')
+    r = CliRunner().invoke(cli, ["plot", str(tmp_path)])
+    assert r.exit_code == 2 and "format" in r.output

@@ -1,5 +1,5 @@
-"""Command line: ``tshc train``, ``tshc reproduce exp2|exp3|exp4``, ``tshc verify``, ``tshc export``, ``tshc bench``
-(or ``python -m tshc``).
+"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp2|exp3|exp4``, ``tshc verify``, ``tshc export``,
+``tshc bench`` (or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
 verify); 2 bad command-line input (click names the option).
@@ -325,6 +325,35 @@ def train_cmd(
         for f in s["verify_failures"]:
             click.echo(f"  verify: {f}", err=True)
         raise SystemExit(1)
+
+
+@cli.command("plot")
+@click.argument("run_dir", metavar="DIR", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    default=None,
+    help="Where to write the PNG figures (default: DIR).",
+)
+def plot_cmd(run_dir: Path, out: Path | None) -> None:
+    """Figures of the run in DIR from its controller.json (float64 re-simulation) and log.jsonl.
+
+    Bicycle: trajectories.png, longest_task.png; cart-pole: cartpole.png (angle, position, force against time);
+    both: learning_curve.png. Exit code 2: DIR holds no valid controller.json; 1: matplotlib is missing.
+    """
+    from tshc.plot_run import plot_run
+
+    try:
+        files = plot_run(run_dir, out)
+    except FileNotFoundError as e:
+        raise click.BadParameter(str(e), param_hint="'DIR'") from None
+    except ImportError as e:
+        raise click.ClickException(str(e)) from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'DIR'") from None
+    for name, path in files.items():
+        click.echo(f"wrote {path} ({name})")
 
 
 @cli.command()

@@ -65,8 +65,9 @@ PARAM_PAIRS = {
 }
 
 #: The embedded default of ``tshc train`` without a config: Experiment 3 on its 10 deg grid (19 tasks), the paper's
-#: sigma rule and refinement, with a budget (3 restarts x 20 iterations, n = 200) that finishes in about a minute on
-#: two cores. ``tshc.experiments.exp3.build_problem(step_deg=10)`` builds the same problem (tested).
+#: sigma rule and refinement, with a budget (3 restarts x 20 iterations, n = 400) that finishes in about a minute on
+#: two cores (kernel compile included). ``tshc.experiments.exp3.build_problem(step_deg=10)`` builds the same
+#: problem (tested).
 DEFAULT_CONFIG_TOML = """\
 # tshc train default: Experiment 3 (paper Sect. IV-C) on a 10 deg heading grid, 19 tasks, small budget.
 reward = "sparse"
@@ -101,7 +102,7 @@ speed_kmh = 5.0
 [tshc]
 n_restarts = 3
 n_iter = 20
-n = 200
+n = 400
 early_break = false
 
 [tshc.sigma]

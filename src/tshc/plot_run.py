@@ -1,0 +1,116 @@
+"""``tshc plot DIR``: the figures of a run from its ``controller.json`` and ``log.jsonl``.
+
+Every figure comes from a float64 re-simulation of the controller file's theta with the engine's own arithmetic
+(``tshc.engine.trajectories``). Kinematic bicycle: all tasks' paths (``trajectories.png``, paper Fig. 5 left) and
+the solved task with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6).
+Cart-pole: pole angle, cart position and force against time for every task (``cartpole.png``). Both:
+``learning_curve.png`` (tasks solved by i* per iteration) when ``log.jsonl`` is there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from tshc.controller_file import problem_from_dict, read_controller
+from tshc.problem import Problem
+from tshc.rewards import wrap_angle
+from tshc.tasks import DEG
+
+
+def read_log(path: Path) -> list[dict]:
+    """The rows of a ``log.jsonl`` (blank lines skipped); ValueError naming the line when one is not JSON."""
+    rows = []
+    for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}:{k}: not a JSON line ({e.msg})") from None
+        if not isinstance(row, dict) or not {"restart", "iteration", "n_tasks_star"} <= set(row):
+            raise ValueError(f"{path}:{k}: a log row needs restart, iteration and n_tasks_star")
+        rows.append(row)
+    return rows
+
+
+def plot_cartpole(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
+    """Pole angle [deg] (wrapped, with the goal band), cart position [m] (with the track limits) and applied
+    force [N] against time [s], one line per task."""
+    from tshc.plots import _plt
+
+    plt = _plt()
+    ts = problem.model.ts
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    for k, tr in enumerate(trajs):
+        st = tr["states"]
+        t = np.arange(len(st)) * ts
+        ang = np.array([wrap_angle(a) for a in st[:, 2]]) / DEG
+        label = f"task {k}: start {st[0, 2] / DEG:g} deg, {'solved' if tr['solved'] else 'not solved'}"
+        axes[0].plot(t, ang, lw=1, label=label)
+        axes[1].plot(t, st[:, 0], lw=1)
+        axes[2].plot(t[1:], tr["controls"][:, 0], lw=0.8)
+    band = problem.tasks[0].tolerance["angle"] / DEG
+    for s in (-band, band):
+        axes[0].axhline(s, color="k", ls=":", lw=0.8)
+    for s in (-problem.model.track_limit, problem.model.track_limit):
+        axes[1].axhline(s, color="r", ls=":", lw=0.8)
+    axes[0].set_ylabel("pole angle [deg]")
+    axes[1].set_ylabel("cart position [m]")
+    axes[2].set_ylabel("force [N]")
+    axes[2].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, loc="best")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+    """Write the figures of the run in ``run_dir`` into ``out_dir`` (default ``run_dir``); returns name -> path.
+
+    Raises FileNotFoundError without ``controller.json``, ValueError for an invalid controller file or log, and
+    ImportError without matplotlib.
+    """
+    from tshc import plots
+    from tshc.engine import trajectories
+
+    run_dir = Path(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir
+    ctrl = run_dir / "controller.json"
+    if not ctrl.is_file():
+        raise FileNotFoundError(f"{ctrl} does not exist; DIR must be the --out of tshc train or reproduce")
+    problem, theta = problem_from_dict(read_controller(ctrl))
+    rows = read_log(run_dir / "log.jsonl") if (run_dir / "log.jsonl").is_file() else []
+    plots._plt()  # fail early (ImportError) before any simulation
+    out.mkdir(parents=True, exist_ok=True)
+    trajs = trajectories(problem, theta)
+    files: dict[str, Path] = {}
+    n_ok = sum(t["solved"] for t in trajs)
+    if problem.model_name == "cartpole":
+        files["cartpole"] = plot_cartpole(trajs, problem, out / "cartpole.png")
+    else:
+        heads = [t.goal[2] / DEG for t in problem.tasks]
+        files["trajectories"] = plots.plot_trajectories(
+            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved"
+        )
+        solved = [k for k, t in enumerate(trajs) if t["solved"]] or list(range(len(trajs)))
+        k = max(solved, key=lambda i: (-trajs[i]["path_length"], trajs[i]["steps"]))
+        tr = trajs[k]
+        length = -tr["path_length"] if math.isfinite(tr["path_length"]) else math.nan
+        files["longest_task"] = plots.plot_task(
+            tr,
+            out / "longest_task.png",
+            f"task {k} (goal heading {heads[k]:g} deg): {length:.1f} m, {tr['steps']} steps"
+            f"{'' if tr['solved'] else ', not solved'}",
+            direction=True,
+        )
+    if rows:
+        files["learning_curve"] = plots.plot_learning_curve(rows, problem.n_tasks, out / "learning_curve.png")
+    return files
