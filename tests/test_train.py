@@ -206,6 +206,7 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     before = {f: (out / f).read_bytes() for f in ("controller.json", "log.jsonl", "summary.json")}
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4"])
     assert r.exit_code == 2
+    assert "tshc train:" not in r.output  # refused before anything starts
     assert "already holds a run" in r.output and "--resume" in r.output and "--force" in r.output
     assert {f: (out / f).read_bytes() for f in before} == before
     # a directory holding only a log still counts as a run
@@ -220,6 +221,10 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     # resuming with another seed is refused
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--seed", "4"])
     assert r.exit_code == 2 and "--seed: 4 differs from the checkpoint's 3" in r.output
+    r = runner.invoke(cli, ["train", "--out", str(out), "--resume", "--set", "tshc.n=21"])
+    assert r.exit_code == 2 and "CONFIG: differs from the config the checkpoint was started with" in r.output
+    r = runner.invoke(cli, ["train", "--out", str(out), "--resume"])
+    assert r.exit_code == 0 and "already complete" in r.output
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--force"])
     assert r.exit_code == 2
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(tmp_path / "none"), "--resume"])
@@ -314,8 +319,9 @@ def test_ctrl_c_writes_anytime_best_then_resume(tmp_path: Path) -> None:
     assert doc["training"]["interrupted"] is True
     assert len(doc["network"]["theta"]) == load_config(cfg).problem.n_params
     assert CliRunner().invoke(cli, ["verify", str(out / "controller.json"), "--backend", "numpy"]).exit_code == 0
-    r = subprocess.run(
-        [sys.executable, "-m", "tshc", "train", str(cfg), "--out", str(out), "--resume", "--quiet"],
+    (out / ".checkpoint.json.999.tmp").write_text("{")  # as a kill during a checkpoint write leaves it
+    r = subprocess.run(  # without CONFIG: --resume takes the checkpoint's
+        [sys.executable, "-m", "tshc", "train", "--out", str(out), "--resume", "--quiet"],
         env=_env(),
         capture_output=True,
         text=True,
@@ -324,6 +330,8 @@ def test_ctrl_c_writes_anytime_best_then_resume(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert _theta(out).tobytes() == _theta(ref_dir).tobytes()
     assert _log(out) == _log(ref_dir)
+    assert not (out / ".checkpoint.json.999.tmp").exists()
+    assert json.loads((out / "controller.json").read_text())["training"]["config"]["source"] == str(cfg)
 
 
 def test_no_config_default_runs_in_a_subprocess(tmp_path: Path) -> None:

@@ -284,18 +284,23 @@ def train_cmd(
     overrides: tuple[str, ...],
     quiet: bool,
 ) -> None:
-    """Train the controller CONFIG (TOML) describes; without CONFIG, Experiment 3 on a 10 deg grid (19 tasks).
+    """Train the controller CONFIG (TOML) describes; without CONFIG, Experiment 3 on a 10 deg grid (19 tasks)
+    (with --resume: the config the run in --out was started with).
 
     Exit code 0: trained and controller.json verifies; 1: controller.json does not verify; 2: bad config or
     options (nothing trained); 130: interrupted (Ctrl-C; the anytime best is in controller.json, continue with
     --resume).
     """
     from tshc.config import ConfigError, load_config
-    from tshc.train import TrainError, progress_printer, train
+    from tshc.train import TrainError, check_dir, progress_printer, spec_from_checkpoint, train
 
     try:
-        spec = load_config(config, seed=seed, backend=backend, precision=precision, overrides=overrides)
-    except ConfigError as e:
+        check_dir(out, resume, force)
+        if resume and config is None:  # the config the run was started with
+            spec = spec_from_checkpoint(out, seed=seed, backend=backend, precision=precision, overrides=overrides)
+        else:
+            spec = load_config(config, seed=seed, backend=backend, precision=precision, overrides=overrides)
+    except (ConfigError, TrainError) as e:
         raise click.UsageError(str(e)) from None
     show = progress_printer(quiet)
     if not quiet:

@@ -51,8 +51,9 @@ class TrainOutcome:
 
 
 # ------------------------------------------------------------------------------------------------ directory
-def prepare_dir(out: Path, resume: bool, force: bool) -> None:
-    """Create ``out``; refuse (TrainError) an existing run unless ``resume`` or ``force`` (which removes it)."""
+def check_dir(out: Path, resume: bool, force: bool) -> list[str]:
+    """Refuse (TrainError) an existing run in ``out`` unless ``resume`` or ``force``; returns the run files there.
+    Touches nothing."""
     if resume and force:
         raise TrainError("--resume and --force: pass one of them (resume continues a run, force starts afresh)")
     if out.exists() and not out.is_dir():
@@ -61,15 +62,50 @@ def prepare_dir(out: Path, resume: bool, force: bool) -> None:
     if resume:
         if not (out / "checkpoint.json").is_file():
             raise TrainError(f"--resume: {out / 'checkpoint.json'} does not exist; nothing to resume")
-        return
-    if present and not force:
+    elif present and not force:
         raise TrainError(
             f"--out: {out} already holds a run ({', '.join(present)}); pass --resume to continue it "
             "or --force to replace it"
         )
+    return present
+
+
+def prepare_dir(out: Path, resume: bool, force: bool) -> None:
+    """Create ``out``; refuse (TrainError) an existing run unless ``resume`` or ``force`` (which removes it).
+    Temp files left by a killed run are removed."""
+    present = check_dir(out, resume, force)
     out.mkdir(parents=True, exist_ok=True)
-    for f in present:
-        (out / f).unlink()
+    for tmp in out.glob(".checkpoint.json.*.tmp"):
+        tmp.unlink()
+    if not resume:
+        for f in present:
+            (out / f).unlink()
+
+
+def spec_from_checkpoint(
+    out: Path,
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+) -> TrainSpec:
+    """The run stored in ``out/checkpoint.json`` (for ``--resume`` without CONFIG); options override it as they
+    would a config file, so a different value is then refused by :func:`train`."""
+    from tshc.config import ConfigError, apply_overrides, parse_config
+
+    ck = read_checkpoint(out / "checkpoint.json")
+    run = ck["run"]
+    doc = apply_overrides(run["config"], overrides) if overrides else run["config"]
+    try:
+        return parse_config(
+            doc,
+            source=ck.get("source", str(out / "checkpoint.json")),
+            seed=run["seed"] if seed is None else seed,
+            backend=run["backend"] if backend is None else backend,
+            precision=run["precision"] if precision is None else precision,
+        )
+    except ConfigError as e:
+        raise TrainError(f"checkpoint.run: {e}") from None
 
 
 def _atomic_json(path: Path, doc: dict) -> None:
@@ -217,7 +253,13 @@ def train(
     def checkpoint() -> None:
         _atomic_json(
             ck_path,
-            {"format": CHECKPOINT_FORMAT, "run": spec.fingerprint(), "state": state.state_dict(), "book": book},
+            {
+                "format": CHECKPOINT_FORMAT,
+                "source": spec.source,
+                "run": spec.fingerprint(),
+                "state": state.state_dict(),
+                "book": book,
+            },
         )
 
     checkpoint()
