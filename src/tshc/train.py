@@ -263,13 +263,13 @@ def train(
         )
 
     checkpoint()
-    compile_s = _warm_up(spec)
     from tshc import engine
 
-    t0 = time.perf_counter()
     wall0 = float(book["wall_time_s"])
     steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
     try:
+        compile_s = _warm_up(spec)  # inside: Ctrl-C while compiling still writes a resumed run's anytime best
+        t0 = time.perf_counter()
         with open(log_path, "a", encoding="utf-8") as log:
             while not state.done:
                 thetas = state.ask()
