@@ -334,6 +334,29 @@ def test_ctrl_c_writes_anytime_best_then_resume(tmp_path: Path) -> None:
     assert json.loads((out / "controller.json").read_text())["training"]["config"]["source"] == str(cfg)
 
 
+def test_interrupt_and_resume_in_process_numba(tmp_path: Path) -> None:
+    """The numba kernel resumes bit-identically too; the interruption comes from the progress callback (called
+    after the checkpoint), which is where Ctrl-C lands between two iterations."""
+    spec = load_config(_tiny(tmp_path, n_iter=4), backend="numba")
+    ref = train(spec, tmp_path / "ref").summary
+    seen: list[str] = []
+
+    def stop_after_3(line: str) -> None:
+        seen.append(line)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "run"
+    first = train(spec, out, progress=stop_after_3)
+    assert first.interrupted and first.controller_written and first.summary is None
+    assert read_checkpoint(out / "checkpoint.json")["book"]["n_log"] == 3
+    assert seen[0].startswith("restart 1/2 iter   1/4  sigma")
+    second = train(spec, out, resume=True)
+    assert not second.interrupted and second.summary["resumes"] == 1
+    assert np.array(second.summary["theta_star"]).tobytes() == np.array(ref["theta_star"]).tobytes()
+    assert _log(out) == _log(tmp_path / "ref")
+
+
 def test_no_config_default_runs_in_a_subprocess(tmp_path: Path) -> None:
     out = tmp_path / "default"
     budget = ["--set", "tshc.n_restarts=1", "--set", "tshc.n_iter=2", "--set", "tshc.n=8", "--set", "tasks.t_max=200"]
