@@ -288,3 +288,35 @@ def test_trajectories_record_the_cartpole_force():
     assert tr["steps"] == ref["steps"]
     assert np.allclose(tr["controls"][:, 0], ref["controls"][:, 0], rtol=0, atol=1e-9)
     assert np.all(np.abs(tr["controls"][:, 0]) <= 10.0) and np.all(tr["controls"][:, 1] == 0.0)
+
+
+def test_act_with_a_setpoint_equals_drive(trained):
+    """``act_setpoint`` (goal tuples + mirroring inside the step) reproduces ``drive`` for a mirrored setpoint, and
+    a setpoint change mid-episode keeps the applied steering continuous across the mirror switch."""
+    from tshc.deploy import apply_controls
+
+    c = trained
+    sp = [0.0, 0.0, 320 * DEG, 0.0]  # -40 deg: mirrored, nearest tuple 30 deg
+    d = c.drive(sp)
+    z = (0.0, 0.0, 0.0, 0.0)
+    c.reset(z)
+    states = [z]
+    for _ in range(d["steps"]):
+        v, delta = c.act_setpoint(z, sp)
+        z, _ = apply_controls(z, float(v), float(delta), c.problem.model)
+        states.append(z)
+    assert c.mirror and np.max(np.abs(np.array(states) - d["states"])) <= 1e-12
+    # switch to an unmirrored setpoint: the memory moves frames, the steering rate limit still holds
+    before = c.delta_prev
+    v, delta = c.act_setpoint(z, [0.0, 0.0, 40 * DEG, 0.0])
+    assert not c.mirror
+    assert abs(delta - (-before)) <= c.problem.model.ddelta_max * c.ts + 1e-12  # real-frame steering was -before
+
+
+def test_controller_is_exported_at_the_top_level(tmp_path, trained):
+    import tshc
+
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(controller_dict(trained.problem, trained.theta)))
+    c = tshc.Controller.load(path)
+    assert isinstance(c, Controller) and c.drive([0.0, 0.0, 30 * DEG, 0.0])["solved"]

@@ -56,6 +56,8 @@ class Controller:
         self.v_prev = 0.0
         self.u_prev_steer = 0.0
         self.mirror = False
+        self._setpoint: tuple[float, ...] | None = None
+        self._goal: np.ndarray | None = None
         self._ready = False
 
     @classmethod
@@ -88,6 +90,8 @@ class Controller:
         self.u_prev_steer = 0.0
         self.v_prev = float(start_state[3])
         self.mirror = bool(mirror)
+        self._setpoint: tuple[float, ...] | None = None
+        self._goal: np.ndarray | None = None
         self._ready = True
 
     def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
@@ -122,6 +126,24 @@ class Controller:
         z = mirror_state(setpoint) if mirror else list(setpoint)
         goal = self.for_setpoint(z, heading_weight)
         return (np.array(mirror_state(goal)) if mirror else goal), mirror
+
+    def act_setpoint(
+        self, state: Sequence[float], setpoint: Sequence[float], heading_weight: float = HEADING_WEIGHT
+    ) -> np.ndarray:
+        """Controls ``[v_t, delta_t]`` that drive towards an arbitrary ``setpoint`` (goal tuples and mirroring).
+
+        The goal fed to the network comes from :meth:`plan`, recomputed only when the setpoint changes; if that
+        switches the mirror, the actuator memory is carried into the new frame (steering memory negated), so a
+        setpoint change mid-episode stays continuous in the applied controls. Call ``reset(start)`` first.
+        """
+        key = tuple(float(c) for c in setpoint)
+        if key != self._setpoint:
+            goal, mirror = self.plan(setpoint, heading_weight)
+            if mirror != self.mirror:
+                self.delta_prev, self.u_prev_steer = -self.delta_prev, -self.u_prev_steer
+                self.mirror = mirror
+            self._setpoint, self._goal = key, goal
+        return self.act(state, self._goal)
 
     def drive(
         self,
