@@ -320,3 +320,15 @@ def test_controller_is_exported_at_the_top_level(tmp_path, trained):
     path.write_text(json.dumps(controller_dict(trained.problem, trained.theta)))
     c = tshc.Controller.load(path)
     assert isinstance(c, Controller) and c.drive([0.0, 0.0, 30 * DEG, 0.0])["solved"]
+
+
+def test_cli_refuses_a_theta_of_the_wrong_length(trained, tmp_path):
+    doc = controller_dict(trained.problem, trained.theta)
+    doc["network"]["theta"] = doc["network"]["theta"][:-1]
+    doc["network"].pop("params", None)
+    p = tmp_path / "short.json"
+    p.write_text(json.dumps(doc))
+    for args in (["verify", str(p)], ["export", str(p), "--out", str(tmp_path / "c.h")]):
+        res = CliRunner().invoke(cli, args)
+        assert res.exit_code == 2 and "theta" in res.output, (args, res.output)
+    assert not (tmp_path / "c.h").exists()
