@@ -254,6 +254,12 @@ def test_quiet_when_not_a_terminal(tmp_path: Path) -> None:
 
 
 # --------------------------------------------------------------------------------------------- kill and resume
+def _sigint_default() -> None:
+    """A shell's background job (``cmd &``) starts with SIGINT ignored, and Python then installs no handler for
+    it; give the child the default disposition so it sees Ctrl-C as KeyboardInterrupt wherever pytest runs."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(cfg: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "tshc", "train", str(cfg), "--out", str(out), *extra],
@@ -261,6 +267,7 @@ def _start(cfg: Path, out: Path, *extra: str) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_sigint_default,
     )
 
 
