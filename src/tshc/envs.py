@@ -1,0 +1,343 @@
+"""Gymnasium environments with exactly the SPEC 2 / SPEC 7 semantics (issue 6, part 1).
+
+* ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`, default: the Experiment 1 task.
+* ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.tasks.swing_up`).
+* ``tshc/KinematicBicycleGoal-v0`` -- :class:`KinematicBicycleGoalEnv`, the goal-conditioned variant for HER.
+
+Each env simulates one task of a :class:`tshc.problem.Problem` with the plain-Python reference step
+(``tshc.models.bicycle.reference_step`` / ``tshc.models.cartpole.reference_step``), so an episode driven by
+``problem.network.forward(theta, obs)`` is the trajectory of ``tshc.engine.reference.rollout``.
+
+Spaces are float64: the observation is the problem's feature vector (SPEC 4), the action is the network output
+``u`` in ``[-1, 1]^n`` (n = 2 for the bicycle, 1 for the cart-pole), clipped, then scaled into the
+actuator / VVC window (SPEC 2 steps 3-4, SPEC 7).
+
+Reward: -1 per step (eq. 3). SPEC's crash reward is ``-inf``; RL libraries need finite rewards, so the env gives
+``crash_reward`` instead, by default ``-(t_max + 1)``: a crashed episode's return is then below that of every
+episode without a crash, the ordering ``-inf`` expresses. ``info`` always carries the SPEC values
+(``spec_reward``, ``spec_return``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from tshc.constraints import VVC
+from tshc.features import Features
+from tshc.models import bicycle, cartpole
+from tshc.models.bicycle import BicycleParams
+from tshc.models.cartpole import CartPoleParams
+from tshc.networks import MLP
+from tshc.problem import Problem
+from tshc.rewards import (
+    GoalCounter,
+    bicycle_goal_flag,
+    cartpole_crash_flag,
+    cartpole_goal_flag,
+    crash_flag,
+    sparse_reward,
+    wrap_angle,
+)
+from tshc.tasks import Task, bicycle_tolerance, swing_up
+
+__all__ = [
+    "CartPoleEnv",
+    "KinematicBicycleEnv",
+    "KinematicBicycleGoalEnv",
+    "cartpole_swing_up_problem",
+    "exp1_problem",
+]
+
+#: Experiment 1 (paper Sect. IV-A): start, goal, horizon.
+EXP1_START = (0.0, 0.0, 0.0, 0.0)
+EXP1_GOAL = (20.0, 0.0, math.pi / 4, 0.0)
+EXP1_T_MAX = 100
+
+
+def exp1_problem(tolerance: dict | None = None, layers: tuple[int, ...] = (4, 64, 64, 2)) -> Problem:
+    """Experiment 1: z0 = (0, 0, 0, 0) -> (20 m, 0, pi/4, 0), ts = 0.1 s, spatial VVC, at most 100 steps.
+
+    ``goal_delta`` features and an MLP-[4, 64, 64, 2] (4610 parameters, Table I). ``tolerance`` defaults to
+    :func:`tshc.tasks.bicycle_tolerance` (0.25 m, 1 deg, 5 km/h).
+    """
+    tol = bicycle_tolerance() if tolerance is None else tolerance
+    return Problem(
+        tasks=[Task(start=EXP1_START, goal=EXP1_GOAL, tolerance=tol, t_max=EXP1_T_MAX, t_goal=1)],
+        network=MLP(layers),
+        features=Features(name="goal_delta"),
+        model=BicycleParams(ts=0.1),
+        vvc=VVC(kind="spatial"),
+    )
+
+
+def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
+    """The swing-up task (SPEC 7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
+    return Problem(
+        tasks=[swing_up()],
+        network=MLP(layers),
+        features=Features(name="cartpole_sincos"),
+        model=CartPoleParams(),
+        model_name="cartpole",
+    )
+
+
+def _box(n: int, low: float = -math.inf, high: float = math.inf) -> spaces.Box:
+    return spaces.Box(low=low, high=high, shape=(n,), dtype=np.float64)
+
+
+class _TshcEnv(gym.Env):
+    """Shared episode logic: one task of a problem, SPEC rewards, goal counter, finite crash penalty."""
+
+    metadata: dict[str, Any] = {"render_modes": []}
+    _model_name = ""
+
+    def __init__(self, problem: Problem, task_index: int = 0, crash_reward: float | None = None) -> None:
+        if not isinstance(problem, Problem):
+            raise TypeError(f"problem: expected a tshc.problem.Problem, got {type(problem).__name__}")
+        if problem.model_name != self._model_name:
+            raise ValueError(
+                f"problem.model_name: {type(self).__name__} needs {self._model_name!r}, got {problem.model_name!r}"
+            )
+        if not (isinstance(task_index, (int, np.integer)) and 0 <= task_index < problem.n_tasks):
+            raise ValueError(f"task_index: {task_index!r} must be an integer in [0, {problem.n_tasks - 1}]")
+        self.problem = problem
+        self.task_index = int(task_index)
+        self.task = problem.tasks[self.task_index]
+        if crash_reward is None:
+            crash_reward = -(self.task.t_max + 1.0)
+        if not (isinstance(crash_reward, (int, float)) and math.isfinite(crash_reward) and crash_reward <= 0):
+            raise ValueError(f"crash_reward: {crash_reward!r} must be a finite number <= 0")
+        self.crash_reward = float(crash_reward)
+        self.n_actions = problem.network.n_out
+        self.action_space = _box(self.n_actions, -1.0, 1.0)
+        self._z: tuple[float, ...] = self.task.start
+        self._done = True
+
+    # -- model-specific hooks -------------------------------------------------------------------------------
+    def _reset_memory(self) -> None:
+        """Reset the actuator memory of the model."""
+
+    def _advance(self, u: np.ndarray) -> tuple[tuple[float, ...], float, tuple[float, ...]]:
+        """Apply the clipped output ``u``; return ``(z_next, path increment, applied controls)``."""
+        raise NotImplementedError
+
+    def _crashed(self, z) -> bool:
+        raise NotImplementedError
+
+    def _goal(self, z) -> bool:
+        raise NotImplementedError
+
+    def _obs(self):
+        raise NotImplementedError
+
+    # -- Gymnasium API --------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start the task (deterministic: ``seed`` only seeds ``np_random``; no options are understood)."""
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"options: {sorted(options)} not understood; this env takes no reset options")
+        self._z = self.task.start
+        self._reset_memory()
+        self._counter = GoalCounter(self.task.t_goal)
+        self._steps = 0
+        self._path = 0.0
+        self._ret = 0.0
+        self._done = False
+        return self._obs(), {"state": np.array(self._z), "steps": 0}
+
+    def _clip_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (self.n_actions,):
+            raise ValueError(f"action: needs shape ({self.n_actions},), got {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: {a.tolist()} entries must be finite (then clipped to [-1, 1])")
+        return np.clip(a, -1.0, 1.0)
+
+    def _transition(self, action) -> tuple[bool, bool, bool, dict]:
+        """SPEC 2 steps 2-9 for one action: returns ``(crashed, goal_flag, solved, info)``."""
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        u = self._clip_action(action)
+        z, dp, control = self._advance(u)
+        self._z = z
+        crashed = self._crashed(z)
+        flag = False if crashed else self._goal(z)
+        solved = False if crashed else self._counter.update(flag)
+        self._steps += 1
+        self._path += dp
+        r_spec = sparse_reward(crashed)
+        self._ret += r_spec
+        truncated = not (crashed or solved) and self._steps >= self.task.t_max
+        self._done = crashed or solved or truncated
+        info = {
+            "state": np.array(z),
+            "control": np.array(control),
+            "action_clipped": u,
+            "path_increment": dp,
+            "path_length": self._path,
+            "goal_flag": bool(flag),
+            "crashed": bool(crashed),
+            "solved": bool(solved),
+            "steps": self._steps,
+            "spec_reward": r_spec,
+            "spec_return": self._ret,
+            "truncated": bool(truncated),
+        }
+        return crashed, flag, solved, info
+
+    def step(self, action):
+        """One SPEC time step with network output ``action``; reward -1, or ``crash_reward`` on a crash."""
+        crashed, _flag, solved, info = self._transition(action)
+        reward = self.crash_reward if crashed else -1.0
+        return self._obs(), reward, crashed or solved, info["truncated"], info
+
+
+class KinematicBicycleEnv(_TshcEnv):
+    """One task of a kinematic-bicycle problem (SPEC 1-4); default: the Experiment 1 task (:func:`exp1_problem`).
+
+    Observation: ``problem.features(z, goal, u_prev_steer)`` (float64, 4 or 5 entries); action ``[u_v, u_delta]``.
+    """
+
+    _model_name = "kinematic_bicycle"
+
+    def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
+        super().__init__(exp1_problem() if problem is None else problem, task_index, crash_reward)
+        n = self.problem.features.n_inputs
+        low = np.full(n, -np.inf)
+        high = np.full(n, np.inf)
+        if self.problem.features.name == "goal_delta_steer":
+            low[4], high[4] = -1.0, 1.0
+        self.observation_space = spaces.Box(low=low, high=high, dtype=np.float64)
+
+    def _reset_memory(self) -> None:
+        self._delta_prev = 0.0
+        self._u_prev_steer = 0.0
+
+    def _advance(self, u):
+        p = self.problem
+        z, self._delta_prev, v_t, dp = bicycle.reference_step(
+            self._z, self._delta_prev, u, self.task.goal, p.model, p.vvc
+        )
+        self._u_prev_steer = float(u[1])
+        return z, dp, (v_t, self._delta_prev)
+
+    def _crashed(self, z) -> bool:
+        return crash_flag(z, self.task.workspace)
+
+    def _goal(self, z) -> bool:
+        return bicycle_goal_flag(z, self.task.goal, self.task.tolerance)
+
+    def _obs(self) -> np.ndarray:
+        # a non-finite state only occurs on a crash (the terminal observation); keep the observation in the space
+        s = self.problem.features(self._z, self.task.goal, self._u_prev_steer)
+        return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
+
+
+class CartPoleEnv(_TshcEnv):
+    """One task of a cart-pole problem (SPEC 7); default: swing-up (:func:`cartpole_swing_up_problem`).
+
+    Observation: the ``cartpole_sincos`` features (float64, 5 entries); action ``[u_force]``. No path length:
+    ``path_increment`` is 0 (as in the engine).
+    """
+
+    _model_name = "cartpole"
+
+    def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
+        super().__init__(cartpole_swing_up_problem() if problem is None else problem, task_index, crash_reward)
+        sc = self.problem.features.scale
+        high = np.array([np.inf, np.inf, 1.0 / sc[2], 1.0 / sc[3], np.inf])
+        self.observation_space = spaces.Box(low=-high, high=high, dtype=np.float64)
+
+    def _advance(self, u):
+        z, force = cartpole.reference_step(self._z, u, self.problem.model)
+        return z, 0.0, (force,)
+
+    def _crashed(self, z) -> bool:
+        return cartpole_crash_flag(z, self.problem.model.track_limit)
+
+    def _goal(self, z) -> bool:
+        return cartpole_goal_flag(z, self.task.tolerance)
+
+    def _obs(self) -> np.ndarray:
+        s = self.problem.features(self._z, self.task.goal)
+        return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
+
+
+_wrap = np.frompyfunc(wrap_angle, 1, 1)
+
+
+class KinematicBicycleGoalEnv(KinematicBicycleEnv):
+    """Goal-conditioned bicycle for hindsight experience replay (``gymnasium.GoalEnv`` convention).
+
+    Dict observation: ``observation`` = the goal-free state ``[x, y, psi, v, delta_prev]`` (a goal-relative
+    feature vector would be wrong after HER relabels the goal), ``achieved_goal`` = ``[x, y, psi, v]``,
+    ``desired_goal`` = the task goal. Reward = ``compute_reward``: 0 on a step whose goal flag is 1 (eq. 1,
+    heading wrapped), -1 otherwise, ``crash_reward`` on a crash. Episodes end as in the plain env (F = 1 for the
+    task's own goal, crash, t_max). Caveat: with a VVC the speed window depends on the goal, so a relabelled
+    transition is exact only with ``vvc.kind == "none"``.
+    """
+
+    def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
+        super().__init__(problem, task_index, crash_reward)
+        self.observation_space = spaces.Dict(
+            {"observation": _box(5), "achieved_goal": _box(4), "desired_goal": _box(4)}
+        )
+        tol = self.task.tolerance
+        self._tol = (tol["distance"], tol["heading"], tol["speed"])
+
+    def _obs(self) -> dict:
+        z = np.nan_to_num(np.array(self._z, dtype=np.float64), nan=0.0, posinf=1e300, neginf=-1e300)
+        return {
+            "observation": np.append(z, self._delta_prev),
+            "achieved_goal": z,
+            "desired_goal": np.array(self.task.goal, dtype=np.float64),
+        }
+
+    def goal_flags(self, achieved_goal, desired_goal) -> np.ndarray:
+        """Eq. (1) per sample over arrays ``[..., 4]`` (the exact ``bicycle_goal_flag`` arithmetic)."""
+        ag = np.asarray(achieved_goal, dtype=np.float64)
+        dg = np.asarray(desired_goal, dtype=np.float64)
+        if ag.shape[-1:] != (4,) or dg.shape[-1:] != (4,):
+            raise ValueError(f"achieved_goal/desired_goal: need a last axis of 4, got {ag.shape} and {dg.shape}")
+        e_d = np.hypot(ag[..., 0] - dg[..., 0], ag[..., 1] - dg[..., 1])
+        e_psi = np.abs(np.asarray(_wrap(ag[..., 2] - dg[..., 2]), dtype=np.float64))
+        e_v = np.abs(ag[..., 3] - dg[..., 3])
+        d, h, s = self._tol
+        return (e_d <= d) & (e_psi <= h) & (e_v <= s)
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
+        """0 where the goal flag holds, else -1; ``crash_reward`` where ``info['crashed']`` (dict or array of dicts)."""
+        r = np.where(self.goal_flags(achieved_goal, desired_goal), 0.0, -1.0)
+        if isinstance(info, dict):
+            crashed = bool(info.get("crashed", False))
+        elif info is not None:
+            infos = np.asarray(info, dtype=object)
+            crashed = np.array([bool(i.get("crashed", False)) for i in infos.ravel()]).reshape(infos.shape)
+        else:
+            crashed = False
+        r = np.where(crashed, self.crash_reward, r)
+        return float(r) if np.ndim(r) == 0 else r
+
+    def step(self, action):
+        crashed, _flag, solved, info = self._transition(action)
+        obs = self._obs()
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        return obs, reward, crashed or solved, info["truncated"], info
+
+
+def _register() -> None:
+    for env_id, cls in (
+        ("tshc/KinematicBicycle-v0", "KinematicBicycleEnv"),
+        ("tshc/CartPole-v0", "CartPoleEnv"),
+        ("tshc/KinematicBicycleGoal-v0", "KinematicBicycleGoalEnv"),
+    ):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=f"tshc.envs:{cls}")
+
+
+_register()
