@@ -378,6 +378,8 @@ def test_sigma_rule_validation_names_field(kwargs, field):
         (dict(sigma={"mode": "constant"}), "tshc.sigma"),
         (dict(early_break="yes"), "tshc.early_break"),
         (dict(init_std=-1.0), "tshc.init_std"),
+        (dict(selection="best"), "tshc.selection"),
+        (dict(elitism=1), "tshc.elitism"),
     ],
 )
 def test_config_validation_names_field(kwargs, field):
@@ -441,3 +443,65 @@ def test_real_engine_learns_a_short_forward_drive():
     # the returned theta* solves the task when re-simulated on its own
     again = evaluate(prob, res.theta[None, :], "python")
     assert bool(again.solved[0, 0]) and again.total_path[0] == pytest.approx(res.path, rel=1e-9)
+
+
+# ---- variants beyond the paper (issue 9), off by default ---------------------------------------------------
+
+
+def test_selection_tasks_ranks_by_tasks_then_return():
+    ret = init(cfg(n=3), 3, 3, seed=0)  # the paper: argmax J
+    tsk = init(
+        TSHCConfig(**{**cfg(n=3).to_dict(), "sigma": SigmaRule("constant", value=1.0), "selection": "tasks"}),
+        3,
+        3,
+        seed=0,
+    )
+    for st, want in ((ret, 1), (tsk, 2)):
+        th, rec = step(st, [2, 1, 2], [0.0, 0.0, 0.0], [-500.0, -100.0, -400.0])
+        assert rec.i_star == want and st.theta_star.tobytes() == th[want].tobytes()
+    # "tasks" keeps its 2-task best against a faster 1-task candidate; "return" stores the faster one
+    step(ret, [1, 0, 0], [0.0] * 3, [-50.0, -900.0, -900.0])
+    step(tsk, [1, 0, 0], [0.0] * 3, [-50.0, -900.0, -900.0])
+    assert (ret.n_star, ret.j_star) == (1, -50.0)
+    assert (tsk.n_star, tsk.j_star) == (2, -400.0)
+
+
+def test_elitism_keeps_the_incumbent_unless_i_star_is_as_good():
+    c = cfg(n=2)
+    plain = init(c, 3, 2, seed=0)
+    elite = init(TSHCConfig(**{**c.to_dict(), "sigma": c.sigma, "elitism": True}), 3, 2, seed=0)
+    for st in (plain, elite):
+        th1, _ = step(st, [1, 0], [0.0, 0.0], [-100.0, -300.0])
+        assert st.theta.tobytes() == th1[0].tobytes()
+    th2p, _ = step(plain, [0, 0], [0.0, 0.0], [-250.0, -200.0])  # worse than the incumbent's J = -100
+    th2e, _ = step(elite, [0, 0], [0.0, 0.0], [-250.0, -200.0])
+    assert plain.theta.tobytes() == th2p[1].tobytes()  # the paper: theta <- theta_{i*} even when worse
+    assert elite.theta.tobytes() == th1[0].tobytes()  # elitism: unchanged
+    th3e, _ = step(elite, [1, 0], [0.0, 0.0], [-100.0, -300.0])  # as good: replaced (ties move on)
+    assert elite.theta.tobytes() == th3e[0].tobytes()
+    th4e, _ = step(elite, [2, 0], [-90.0, 0.0], [-900.0, -300.0])  # a full solver beats any partial score
+    assert elite.theta.tobytes() == th4e[0].tobytes()
+    th5e, _ = step(elite, [2, 2], [-95.0, -99.0], [-1.0, -1.0])  # full but longer paths: kept
+    assert elite.theta.tobytes() == th4e[0].tobytes()
+
+
+def test_variants_round_trip_through_state_dict():
+    c = TSHCConfig(
+        **{
+            **graded_config(n_iter=6, n_restarts=2).to_dict(),
+            "selection": "tasks",
+            "elitism": True,
+            "sigma": graded_config().sigma,
+        }
+    )
+    ref = init(c, 8, 3, seed=4)
+    ref_recs = []
+    while not ref.done:
+        ref_recs.append(ref.tell(graded(ref.ask())))
+    st = init(c, 8, 3, seed=4)
+    recs = [st.tell(graded(st.ask())) for _ in range(4)]
+    st2 = TSHCState.from_state_dict(json.loads(json.dumps(st.state_dict(), allow_nan=False)))
+    while not st2.done:
+        recs.append(st2.tell(graded(st2.ask())))
+    assert recs == ref_recs and st2.theta_star.tobytes() == ref.theta_star.tobytes()
+    assert TSHCConfig.from_dict(c.to_dict()) == c

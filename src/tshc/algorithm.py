@@ -32,6 +32,7 @@ import numpy as np
 
 SIGMA_MODES = ("constant", "random", "adaptive")
 SIGMA_PER = ("restart", "iteration")
+SELECTIONS = ("return", "tasks")
 STATE_FORMAT = "tshc-state/1"
 
 
@@ -121,6 +122,15 @@ class TSHCConfig:
 
     ``early_break`` is the optional step 41 (stop a restart once all tasks are solved); ``False`` keeps
     iterating up to ``n_iter`` (the paper's refinement). ``init_std``: restart init N(0, init_std^2) (SPEC 5).
+
+    Variants beyond the paper (issue 9), off by default:
+
+    - ``selection="tasks"``: steps 29-31 rank partial solutions by tasks solved N first and J second (the paper's
+      alternative criterion for step 29, with J breaking ties), so the anytime best never trades a solved task
+      for speed. ``"return"`` (default) is step 29 as written: argmax J.
+    - ``elitism=True``: step 38 keeps the current theta unless i* scores at least as well as it did (its score
+      from the iteration that selected it; rollouts are deterministic). Scores: full solvers by P, others by the
+      selection criterion; a full solver beats any partial one.
     """
 
     n_restarts: int = 3
@@ -129,6 +139,8 @@ class TSHCConfig:
     sigma: SigmaRule = field(default_factory=SigmaRule)
     early_break: bool = True
     init_std: float = 0.001
+    selection: str = "return"
+    elitism: bool = False
 
     def __post_init__(self) -> None:
         _check_int("tshc.n_restarts", self.n_restarts, 1)
@@ -139,6 +151,11 @@ class TSHCConfig:
         if not isinstance(self.early_break, (bool, np.bool_)):
             raise ValueError(f"tshc.early_break: {self.early_break!r} must be true or false")
         _check_positive_float("tshc.init_std", self.init_std, allow_zero=True)
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"tshc.selection: {self.selection!r} is not one of {', '.join(SELECTIONS)}")
+        if not isinstance(self.elitism, (bool, np.bool_)):
+            raise ValueError(f"tshc.elitism: {self.elitism!r} must be true or false")
+        object.__setattr__(self, "elitism", bool(self.elitism))
         for k in ("n_restarts", "n_iter", "n"):
             object.__setattr__(self, k, int(getattr(self, k)))
         object.__setattr__(self, "early_break", bool(self.early_break))
@@ -152,6 +169,8 @@ class TSHCConfig:
             "sigma": self.sigma.to_dict(),
             "early_break": self.early_break,
             "init_std": self.init_std,
+            "selection": self.selection,
+            "elitism": self.elitism,
         }
 
     @classmethod
@@ -289,6 +308,7 @@ class TSHCState:
         else:
             self.sigma = rule.sigma_max  # step 4: sigma <- sigma_max
         self.n_old = 0  # step 4: N_old <- 0
+        self.theta_score: tuple = (-math.inf,)  # elitism: the fresh theta has no score yet
         self.iteration = 0
 
     # ---- steps 5-8 ------------------------------------------------------------------------------------
@@ -330,6 +350,11 @@ class TSHCState:
             if P[i_star] > self.best_full_path:  # step 26 (against the best FULL solution, see class doc)
                 self._store(thetas[i_star], self.n_tasks, P[i_star], J[i_star])  # step 27
                 improved = True
+        elif self.config.selection == "tasks":  # variant: N first, J breaks ties
+            i_star = int(np.lexsort((-J, -N))[0])  # first index among the maxima of (N, J)
+            if (int(N[i_star]), J[i_star]) > (self.n_star, self.j_star) and not self.full_found:
+                self._store(thetas[i_star], int(N[i_star]), P[i_star], J[i_star])
+                improved = True
         else:  # step 28
             i_star = int(np.argmax(J))  # step 29
             if J[i_star] > self.j_star and not self.full_found:  # step 30 (intent: no full solution yet)
@@ -343,7 +368,10 @@ class TSHCState:
                 self.sigma = max(self.sigma / rule.beta, rule.sigma_min)  # step 35
             elif n_tasks_star < self.n_old:
                 self.sigma = min(rule.beta * self.sigma, rule.sigma_max)  # step 37
-        self.theta = thetas[i_star].copy()  # step 38: no elitism
+        score = self._score(int(N[i_star]), float(P[i_star]), float(J[i_star]))
+        if not self.config.elitism or score >= self.theta_score:
+            self.theta = thetas[i_star].copy()  # step 38 (the paper: always, no elitism)
+            self.theta_score = score
         self.n_old = n_tasks_star  # step 38
         brk = self.config.early_break and n_tasks_star == self.n_tasks  # steps 39-41
         rec_restart, rec_iter = self.restart, self.iteration
@@ -368,6 +396,13 @@ class TSHCState:
             early_break=bool(brk),
             restart_ended=ended,
         )
+
+    def _score(self, n: int, p: float, j: float) -> tuple:
+        """Comparable score of a selected candidate for elitism: full solvers by P above every partial one;
+        partial ones by J (``selection="return"``) or by (N, J) (``"tasks"``)."""
+        if n == self.n_tasks:
+            return (1, p, 0.0)
+        return (0, float(n), j) if self.config.selection == "tasks" else (0, j, 0.0)
 
     def _store(self, theta: np.ndarray, n: int, p: float, j: float) -> None:
         self.theta_star = np.array(theta, dtype=np.float64, copy=True)
@@ -394,6 +429,7 @@ class TSHCState:
             "theta": _enc_arr(self.theta),
             "sigma": _enc(sigma),
             "n_old": self.n_old,
+            "theta_score": [_enc(x) for x in self.theta_score],
             "theta_star": _enc_arr(self.theta_star),
             "n_star": self.n_star,
             "p_star": _enc(self.p_star),
@@ -415,6 +451,7 @@ class TSHCState:
         self.theta = _dec_arr(d["theta"])
         self.sigma = _dec(d["sigma"])
         self.n_old = int(d["n_old"])
+        self.theta_score = tuple(_dec(x) for x in d.get("theta_score", [_enc(-math.inf)]))
         self.theta_star = _dec_arr(d["theta_star"])
         self.n_star, self.p_star, self.j_star = int(d["n_star"]), _dec(d["p_star"]), _dec(d["j_star"])
         self._pending, self._pre_ask = None, None
