@@ -251,3 +251,28 @@ def test_constructor_errors():
     with pytest.raises(ValueError, match="options"):
         env.reset(options={"task_index": 0})
     assert cartpole_tolerance()["angle"] == env.task.tolerance["angle"]
+
+
+def test_goal_env_trains_with_sb3_her():
+    """SAC with SB3's HerReplayBuffer runs on the goal env; relabelled rewards come from compute_reward (0 / -1)."""
+    pytest.importorskip("stable_baselines3", reason="stable-baselines3 not installed (pip install tshc[rl])")
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    torch.set_num_threads(1)
+    env = KinematicBicycleGoalEnv()
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+        learning_starts=150,
+        batch_size=32,
+        policy_kwargs={"net_arch": [8, 8]},
+        seed=0,
+    )
+    model.learn(total_timesteps=300)
+    assert model.replay_buffer.size() == 300
+    rewards = model.replay_buffer.sample(512).rewards.numpy().ravel()
+    assert set(np.unique(rewards)) <= {0.0, -1.0}
+    assert (rewards == 0.0).any() and (rewards == -1.0).any()  # relabelled goals reached, original goal not
