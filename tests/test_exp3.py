@@ -204,6 +204,7 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
         assert key in rows[0]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_tasks"] == 5 and summary["early_break"] is False  # refinement is the default
+    assert summary["selection"] == "return" and summary["elitism"] is False  # the paper's TSHC by default
     assert summary["interpolation"]["n_setpoints"] == 4  # 0.5, 45.5, 90.5, 135.5 (180.5 is outside)
     assert len(summary["path_per_task"]) == 5
     libm = summary["libm_agreement"]
@@ -332,3 +333,14 @@ def test_cli_refuses_a_theta_of_the_wrong_length(trained, tmp_path):
         res = CliRunner().invoke(cli, args)
         assert res.exit_code == 2 and "theta" in res.output, (args, res.output)
     assert not (tmp_path / "c.h").exists()
+
+
+def test_cli_exp3_variant_flags_reach_the_run(tmp_path):
+    out = tmp_path / "v"
+    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "90", "--n", "4", "--t-max", "50"]
+    res = CliRunner().invoke(cli, [*args, "--selection", "tasks", "--elitism", "--no-figures", "--quiet"])
+    assert res.exit_code == 0, res.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["selection"] == "tasks" and s["elitism"] is True
+    doc = read_controller(out / "controller.json")
+    assert doc["training"]["config"]["tshc"]["selection"] == "tasks" and doc["training"]["config"]["tshc"]["elitism"]

@@ -202,6 +202,14 @@ def reproduce_exp2(
     help="Rollout precision of the search (default float32); the controller file is always re-simulated in float64.",
 )
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
+@click.option(
+    "--selection",
+    type=click.Choice(["return", "tasks"]),
+    default="return",
+    show_default=True,
+    help="Step 29: argmax J (the paper) or tasks solved first, J second (a variant, issue 9).",
+)
+@click.option("--elitism", is_flag=True, help="Variant (issue 9): keep theta unless i* is as good. Off in the paper.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 def reproduce_exp3(
@@ -212,6 +220,8 @@ def reproduce_exp3(
     t_max: int | None,
     precision: str | None,
     no_figures: bool,
+    selection: str,
+    elitism: bool,
     overwrite: bool,
     quiet: bool,
 ) -> None:
@@ -232,6 +242,8 @@ def reproduce_exp3(
         t_max=t_max,
         precision=precision,
         figures=not no_figures,
+        selection=selection,
+        elitism=elitism,
     )
     if quiet:
         click.echo(

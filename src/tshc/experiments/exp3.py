@@ -106,8 +106,11 @@ def build_config(
     n_restarts: int | None = None,
     n_iter: int | None = None,
     early_break: bool | None = None,
+    selection: str = "return",
+    elitism: bool = False,
 ) -> TSHCConfig:
-    """The TSHC settings of Experiment 3 (``n`` ours; the rest overridable only for quick tests)."""
+    """The TSHC settings of Experiment 3 (``n`` ours; the rest overridable only for quick tests). ``selection``
+    and ``elitism`` switch on the search variants of issue 9 (the paper: ``"return"``, ``False``)."""
     pp, s = CONFIG["paper"], CONFIG["paper"]["sigma"]
     return TSHCConfig(
         n_restarts=int(pp["n_restarts"] if n_restarts is None else n_restarts),
@@ -115,6 +118,8 @@ def build_config(
         n=int(CONFIG["ours"]["n"] if n is None else n),
         sigma=SigmaRule(mode=s["mode"], lo=s["lo"], hi=s["hi"], per=s["per"]),
         early_break=bool(pp["early_break"] if early_break is None else early_break),
+        selection=selection,
+        elitism=elitism,
     )
 
 
@@ -261,6 +266,8 @@ def reproduce(
     backend: str = "numba",
     precision: str | None = None,
     figures: bool = True,
+    selection: str = "return",
+    elitism: bool = False,
 ) -> dict:
     """Run Experiment 3 with ``seed`` and write controller.json, log.jsonl, summary.json and the figures.
 
@@ -270,7 +277,9 @@ def reproduce(
     out = prepare_out(out_dir, overwrite)
     precision = CONFIG["ours"]["precision"] if precision is None else precision
     problem = build_problem(step_deg=tasks_step, t_max=t_max, scale=scale)
-    config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter, early_break=early_break)
+    config = build_config(
+        n=n, n_restarts=n_restarts, n_iter=n_iter, early_break=early_break, selection=selection, elitism=elitism
+    )
     compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), backend, precision)
     T = problem.n_tasks
 
@@ -329,6 +338,8 @@ def reproduce(
         "n_restarts": config.n_restarts,
         "n_iter": config.n_iter,
         "early_break": config.early_break,
+        "selection": config.selection,
+        "elitism": config.elitism,
         "iterations": len(result.history),
         "wall_time_s": result.wall_time_s,
         "compile_s": compile_s,
