@@ -371,25 +371,25 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
 
 
-def write_controller(path: str | os.PathLike, doc: dict) -> Path:
-    """Write ``doc`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
+def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = None) -> Path:
+    """Write ``text`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
 
-    On any failure the temp file is removed and an existing file at ``path`` is left untouched. Floats are
-    written with ``repr`` and read back bit for bit.
+    On any failure the temp file is removed and an existing file at ``path`` is left untouched. ``mode``: the
+    file's permissions; by default those of the file it replaces, else 0o644.
     """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        try:
-            mode = os.stat(path).st_mode & 0o777
-        except FileNotFoundError:
-            mode = 0o644
+        if mode is None:
+            try:
+                mode = os.stat(path).st_mode & 0o777
+            except FileNotFoundError:
+                mode = 0o644
         os.fchmod(fd, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             fd = -1
-            json.dump(doc, f, indent=1, default=_json_default)
-            f.write("\n")
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -410,6 +410,12 @@ def write_controller(path: str | os.PathLike, doc: dict) -> Path:
     except OSError:
         pass
     return path
+
+
+def write_controller(path: str | os.PathLike, doc: dict) -> Path:
+    """Write ``doc`` to ``path`` atomically (:func:`write_text_atomic`): a failed write leaves an existing file
+    untouched. Floats are written with ``repr`` and read back bit for bit."""
+    return write_text_atomic(path, json.dumps(doc, indent=1, default=_json_default) + "\n")
 
 
 def read_controller(path: str | os.PathLike) -> dict:

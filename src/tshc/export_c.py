@@ -14,13 +14,12 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from tshc.controller_file import check_format, problem_from_dict, read_controller, tshc_version
+from tshc.controller_file import check_format, problem_from_dict, read_controller, tshc_version, write_text_atomic
 from tshc.networks import MLP
 
 #: Formats ``main_export`` writes.
@@ -436,27 +435,6 @@ def export_c(doc: dict, name_prefix: str = "tshc") -> str:
     return "\n\n".join(parts)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            fd = -1
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if fd >= 0:
-            os.close(fd)
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def main_export(
     controller_path: str | os.PathLike,
     out_path: str | os.PathLike,
@@ -481,5 +459,5 @@ def main_export(
             return out
         if not force:
             raise FileExistsError(f"out: {out} already exists with different content; pass force=True to replace it")
-    _write_atomic(out, text)
+    write_text_atomic(out, text, mode=0o644)
     return out
