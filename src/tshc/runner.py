@@ -31,6 +31,35 @@ class TSHCResult:
     rollout_steps: int = 0
 
 
+def new_restart_entry(restart: int) -> dict:
+    """The per-restart record of ``TSHCResult.restarts_solved``, before any iteration."""
+    return {"restart": restart, "solved": False, "best_path": None}
+
+
+def update_restart_entry(entry: dict, rec: Any, n_tasks: int) -> None:
+    """Mark the restart solved when i* solves every task and keep the best (largest) P of such a solution."""
+    if rec.n_tasks_star == n_tasks:
+        entry["solved"] = True
+        if rec.best_path > -math.inf and (entry["best_path"] is None or rec.best_path > entry["best_path"]):
+            entry["best_path"] = rec.best_path
+
+
+def iteration_row(rec: Any, state: TSHCState, wall_time_s: float, steps: int, **extra: Any) -> dict:
+    """One log row for an ``IterationRecord`` (see :func:`run_tshc`); ``extra`` keys go before the timing."""
+    return {
+        "restart": rec.restart,
+        "iteration": rec.iteration,
+        "sigma": rec.sigma,
+        "n_tasks_star": rec.n_tasks_star,
+        "best_path": rec.best_path,
+        "best_ret": rec.best_ret,
+        "best_so_far": state.n_star,
+        **extra,
+        "wall_time_s": wall_time_s,
+        "rollout_steps": steps,
+    }
+
+
 def run_tshc(
     problem: Any,
     config: TSHCConfig,
@@ -65,22 +94,9 @@ def run_tshc(
         rec = state.tell(result)
         steps = int(np.asarray(result.steps).sum())
         total_steps += steps
-        entry = per_restart.setdefault(rec.restart, {"restart": rec.restart, "solved": False, "best_path": None})
-        if rec.n_tasks_star == state.n_tasks:
-            entry["solved"] = True
-            if rec.best_path > -math.inf and (entry["best_path"] is None or rec.best_path > entry["best_path"]):
-                entry["best_path"] = rec.best_path
-        row = {
-            "restart": rec.restart,
-            "iteration": rec.iteration,
-            "sigma": rec.sigma,
-            "n_tasks_star": rec.n_tasks_star,
-            "best_path": rec.best_path,
-            "best_ret": rec.best_ret,
-            "best_so_far": state.n_star,
-            "wall_time_s": time.perf_counter() - t0,
-            "rollout_steps": steps,
-        }
+        entry = per_restart.setdefault(rec.restart, new_restart_entry(rec.restart))
+        update_restart_entry(entry, rec, state.n_tasks)
+        row = iteration_row(rec, state, time.perf_counter() - t0, steps)
         history.append(row)
         if callback is not None:
             callback(dict(row))

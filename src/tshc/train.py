@@ -30,6 +30,7 @@ from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments._common import finite_or_none, machine_info, write_json
 from tshc.problem import Problem
+from tshc.runner import iteration_row, new_restart_entry, update_restart_entry
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
@@ -276,27 +277,10 @@ def train(
                 result = engine.evaluate(problem, thetas, spec.backend, spec.precision)
                 rec = state.tell(result)
                 steps = int(np.asarray(result.steps).sum())
-                entry = book["per_restart"].setdefault(
-                    str(rec.restart), {"restart": rec.restart, "solved": False, "best_path": None}
-                )
-                if rec.n_tasks_star == T:
-                    entry["solved"] = True
-                    if rec.best_path > -math.inf and (entry["best_path"] is None or rec.best_path > entry["best_path"]):
-                        entry["best_path"] = rec.best_path
+                entry = book["per_restart"].setdefault(str(rec.restart), new_restart_entry(rec.restart))
+                update_restart_entry(entry, rec, T)
                 wall = wall0 + time.perf_counter() - t0
-                row = {
-                    "restart": rec.restart,
-                    "iteration": rec.iteration,
-                    "sigma": rec.sigma,
-                    "n_tasks_star": rec.n_tasks_star,
-                    "best_path": rec.best_path,
-                    "best_ret": rec.best_ret,
-                    "best_so_far": state.n_star,
-                    "p_star": state.p_star,
-                    "improved_best": rec.improved_best,
-                    "wall_time_s": wall,
-                    "rollout_steps": steps,
-                }
+                row = iteration_row(rec, state, wall, steps, p_star=state.p_star, improved_best=rec.improved_best)
                 log.write(_row_json(row) + "\n")
                 log.flush()
                 history.append(row)
