@@ -123,10 +123,12 @@ def test_default_problems():
     assert p.n_params == 4610  # Table I
     t = p.tasks[0]
     assert (t.start, t.goal, t.t_max, t.t_goal) == ((0, 0, 0, 0), (20.0, 0.0, math.pi / 4, 0.0), 100, 1)
-    assert (p.model.ts, p.vvc.kind, p.features.name) == (0.1, "spatial", "goal_delta")
+    assert (p.model.ts, p.vvc.kind, p.vvc.radius, p.features.name) == (0.1, "spatial", 20.0, "goal_delta")
+    assert t.tolerance == bicycle_tolerance(2.0, 20.0, 5.0)  # tshc.experiments.exp1.CONFIG["ours"]
     env = KinematicBicycleEnv()
     obs, _ = env.reset()
-    np.testing.assert_array_equal(obs, [20.0, 0.0, 0.25, 0.0])  # goal_delta at z0: (20, 0, (pi/4)/pi, 0)
+    # goal_delta at z0 with scales (20 m, 20 m, pi/8, 10 km/h): (20/20, 0, (pi/4)/(pi/8), 0)
+    np.testing.assert_array_equal(obs, [1.0, 0.0, 2.0, 0.0])
     cp = CartPoleEnv()
     assert cp.task == swing_up() and cp.problem == cartpole_swing_up_problem()
     obs, _ = cp.reset()

@@ -20,6 +20,18 @@ Randomness: ONE ``numpy.random.Generator(PCG64(seed))``, consumed in this fixed 
 
 Nothing else draws from it, so the same seed and config give bit-identical candidates, theta* and history,
 whatever evaluates the candidates. Restart and iteration indices are 0-based here (the paper counts from 1).
+
+That is ``TSHCConfig(noise="pcg")``, the default. ``noise="counter"`` (opt-in, for distributed evaluation) draws
+the perturbations zeta from a counter-based stream instead, so that any process can regenerate any rows alone:
+row j of iteration (restart r, iteration i) is ``Generator(Philox(key=K, counter=[0, j, 0, 0]))
+.standard_normal(n_params)`` with the Philox4x64 key ``K = SeedSequence(seed, spawn_key=(r, i))
+.generate_state(2, uint64)`` (counter word 1 = j: each row owns 2^64 blocks, so rows never overlap). The PCG64
+generator above then draws only the restart theta and the sigmas (items 1 and 2 without zeta), in the same order.
+:meth:`TSHCState.ask_spec` hands out the compact :class:`CandidateSpec` (theta, sigma, key, n) instead of the
+n x n_params matrix, and :func:`candidate_rows` (``spec.rows(j0, j1)``) materialises rows j0..j1-1; the rows are
+bit-identical whatever the split (``theta + sigma * zeta`` is the same elementwise arithmetic), so theta* does
+not depend on how many workers evaluate the candidates or how the batch is chunked. ``ask`` returns the same
+candidates, materialised whole.
 """
 
 from __future__ import annotations
@@ -33,6 +45,7 @@ import numpy as np
 SIGMA_MODES = ("constant", "random", "adaptive")
 SIGMA_PER = ("restart", "iteration")
 SELECTIONS = ("return", "tasks")
+NOISES = ("pcg", "counter")
 STATE_FORMAT = "tshc-state/1"
 
 
@@ -131,6 +144,9 @@ class TSHCConfig:
     - ``elitism=True``: step 38 keeps the current theta unless i* scores at least as well as it did (its score
       from the iteration that selected it; rollouts are deterministic). Scores: full solvers by P, others by the
       selection criterion; a full solver beats any partial one.
+
+    ``noise``: the stream of the perturbations zeta (module doc): ``"pcg"`` (default, the one PCG64 generator) or
+    ``"counter"`` (Philox keyed by (seed, restart, iteration), any rows regenerable alone; for the ray backend).
     """
 
     n_restarts: int = 3
@@ -141,6 +157,7 @@ class TSHCConfig:
     init_std: float = 0.001
     selection: str = "return"
     elitism: bool = False
+    noise: str = "pcg"
 
     def __post_init__(self) -> None:
         _check_int("tshc.n_restarts", self.n_restarts, 1)
@@ -156,6 +173,8 @@ class TSHCConfig:
         if not isinstance(self.elitism, (bool, np.bool_)):
             raise ValueError(f"tshc.elitism: {self.elitism!r} must be true or false")
         object.__setattr__(self, "elitism", bool(self.elitism))
+        if self.noise not in NOISES:
+            raise ValueError(f"tshc.noise: {self.noise!r} is not one of {', '.join(NOISES)}")
         for k in ("n_restarts", "n_iter", "n"):
             object.__setattr__(self, k, int(getattr(self, k)))
         object.__setattr__(self, "early_break", bool(self.early_break))
@@ -171,6 +190,7 @@ class TSHCConfig:
             "init_std": self.init_std,
             "selection": self.selection,
             "elitism": self.elitism,
+            "noise": self.noise,
         }
 
     @classmethod
@@ -201,6 +221,40 @@ class IterationRecord:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def noise_key(seed: int, restart: int, iteration: int) -> tuple[int, int]:
+    """The Philox4x64 key of the counter stream of iteration (``restart``, ``iteration``) (module doc)."""
+    k = np.random.SeedSequence(int(seed), spawn_key=(int(restart), int(iteration))).generate_state(2, np.uint64)
+    return int(k[0]), int(k[1])
+
+
+@dataclass(frozen=True)
+class CandidateSpec:
+    """The n candidates of one iteration without the n x n_params matrix (``noise="counter"``): candidate j is
+    ``theta + sigma * zeta_j``, zeta_j the Philox row j of ``key`` (module doc). A few hundred bytes to ship."""
+
+    theta: np.ndarray
+    sigma: float
+    key: tuple[int, int]
+    n: int
+
+    def rows(self, j0: int = 0, j1: int | None = None) -> np.ndarray:
+        """Candidates j0..j1-1 (default: all), float64 [j1 - j0, n_params]; see :func:`candidate_rows`."""
+        return candidate_rows(self, j0, self.n if j1 is None else j1)
+
+
+def candidate_rows(spec: CandidateSpec, j0: int, j1: int) -> np.ndarray:
+    """Materialise candidates ``j0 <= j < j1`` of ``spec``: bit-identical to the same rows of ``spec.rows()``."""
+    if not (isinstance(j0, (int, np.integer)) and isinstance(j1, (int, np.integer)) and 0 <= j0 <= j1 <= spec.n):
+        raise ValueError(f"rows: [{j0!r}, {j1!r}) must be integers with 0 <= j0 <= j1 <= n = {spec.n}")
+    theta = np.asarray(spec.theta, dtype=np.float64)
+    key = np.array(spec.key, dtype=np.uint64)
+    zeta = np.empty((int(j1) - int(j0), theta.size))
+    for r, j in enumerate(range(int(j0), int(j1))):
+        bg = np.random.Philox(key=key, counter=np.array([0, j, 0, 0], dtype=np.uint64))
+        zeta[r] = np.random.Generator(bg).standard_normal(theta.size)
+    return theta[None, :] + spec.sigma * zeta  # step 8
 
 
 def _enc(x: float) -> float | str:
@@ -276,6 +330,7 @@ class TSHCState:
         self.sigma = math.nan
         self.n_old = 0
         self._pending: np.ndarray | None = None
+        self._spec: CandidateSpec | None = None
         self._pre_ask: tuple[dict, float] | None = None
         self._begin_restart()
 
@@ -312,28 +367,56 @@ class TSHCState:
         self.iteration = 0
 
     # ---- steps 5-8 ------------------------------------------------------------------------------------
+    def _draw(self) -> None:
+        """Steps 6 and 8 once per iteration: sigma, then zeta (pcg) or the candidate spec (counter)."""
+        if self.done:
+            raise RuntimeError("tshc: the run is done (all restarts used); nothing to ask")
+        if self._pending is not None or self._spec is not None:
+            return
+        self._pre_ask = (self.rng.bit_generator.state, self.sigma)
+        rule = self.config.sigma
+        if rule.mode == "random" and rule.per == "iteration":
+            self.sigma = float(self.rng.uniform(rule.lo, rule.hi))  # step 6
+        if self.config.noise == "counter":
+            key = noise_key(self.seed, self.restart, self.iteration)
+            self._spec = CandidateSpec(theta=self.theta.copy(), sigma=float(self.sigma), key=key, n=self.config.n)
+        else:
+            zeta = self.rng.standard_normal((self.config.n, self.n_params))
+            self._pending = self.theta[None, :] + self.sigma * zeta  # step 8
+
     def ask(self) -> np.ndarray:
         """The n candidates theta + sigma * zeta, float64 [n, n_params] (step 8). Calling it again before
         ``tell`` returns the same candidates without drawing."""
-        if self.done:
-            raise RuntimeError("tshc: the run is done (all restarts used); nothing to ask")
+        self._draw()
         if self._pending is None:
-            self._pre_ask = (self.rng.bit_generator.state, self.sigma)
-            rule = self.config.sigma
-            if rule.mode == "random" and rule.per == "iteration":
-                self.sigma = float(self.rng.uniform(rule.lo, rule.hi))  # step 6
-            zeta = self.rng.standard_normal((self.config.n, self.n_params))
-            self._pending = self.theta[None, :] + self.sigma * zeta  # step 8
+            assert self._spec is not None
+            self._pending = self._spec.rows()
         return self._pending.copy()
+
+    def ask_spec(self) -> CandidateSpec:
+        """The candidates of this iteration as a :class:`CandidateSpec` (``noise="counter"`` only): the same
+        candidates ``ask`` returns, for an evaluator that materialises its own rows (``spec.rows(j0, j1)``)."""
+        if self.config.noise != "counter":
+            raise ValueError(
+                f"tshc.noise: {self.config.noise!r} has no candidate spec (zeta comes from one sequential stream); "
+                "use noise = 'counter'"
+            )
+        self._draw()
+        assert self._spec is not None
+        return self._spec
 
     # ---- steps 23-41 ----------------------------------------------------------------------------------
     def tell(self, result: Any) -> IterationRecord:
         """Select i* from the evaluation of the last ``ask`` (an ``EvalResult``, or anything with
         ``solved``, ``path`` and ``ret`` arrays [n, n_tasks]), update (theta*, N*, P*, J*), sigma and theta,
         and move on."""
-        if self._pending is None:
+        if self._pending is None and self._spec is None:
             raise RuntimeError("tshc: tell() needs the candidates of a previous ask()")
-        thetas = self._pending
+        pending, spec = self._pending, self._spec
+
+        def candidate(i: int) -> np.ndarray:
+            return pending[i] if pending is not None else spec.rows(i, i + 1)[0]
+
         want = (self.config.n, self.n_tasks)
         solved = np.asarray(result.solved, dtype=bool)
         path, ret = np.asarray(result.path, dtype=np.float64), np.asarray(result.ret, dtype=np.float64)
@@ -348,17 +431,17 @@ class TSHCState:
             full = np.flatnonzero(N == self.n_tasks)
             i_star = int(full[np.argmax(P[full])])  # step 25 (argmax: first maximum = lowest index)
             if P[i_star] > self.best_full_path:  # step 26 (against the best FULL solution, see class doc)
-                self._store(thetas[i_star], self.n_tasks, P[i_star], J[i_star])  # step 27
+                self._store(candidate(i_star), self.n_tasks, P[i_star], J[i_star])  # step 27
                 improved = True
         elif self.config.selection == "tasks":  # variant: N first, J breaks ties
             i_star = int(np.lexsort((-J, -N))[0])  # first index among the maxima of (N, J)
             if (int(N[i_star]), J[i_star]) > (self.n_star, self.j_star) and not self.full_found:
-                self._store(thetas[i_star], int(N[i_star]), P[i_star], J[i_star])
+                self._store(candidate(i_star), int(N[i_star]), P[i_star], J[i_star])
                 improved = True
         else:  # step 28
             i_star = int(np.argmax(J))  # step 29
             if J[i_star] > self.j_star and not self.full_found:  # step 30 (intent: no full solution yet)
-                self._store(thetas[i_star], int(N[i_star]), P[i_star], J[i_star])  # step 31
+                self._store(candidate(i_star), int(N[i_star]), P[i_star], J[i_star])  # step 31
                 improved = True
         n_tasks_star = int(N[i_star])  # step 32
         sigma_used = float(self.sigma)
@@ -370,12 +453,12 @@ class TSHCState:
                 self.sigma = min(rule.beta * self.sigma, rule.sigma_max)  # step 37
         score = self._score(int(N[i_star]), float(P[i_star]), float(J[i_star]))
         if not self.config.elitism or score >= self.theta_score:
-            self.theta = thetas[i_star].copy()  # step 38 (the paper: always, no elitism)
+            self.theta = candidate(i_star).copy()  # step 38 (the paper: always, no elitism)
             self.theta_score = score
         self.n_old = n_tasks_star  # step 38
         brk = self.config.early_break and n_tasks_star == self.n_tasks  # steps 39-41
         rec_restart, rec_iter = self.restart, self.iteration
-        self._pending, self._pre_ask = None, None
+        self._pending, self._spec, self._pre_ask = None, None, None
         self.iteration += 1
         ended = brk or self.iteration >= self.config.n_iter
         if ended:
@@ -434,7 +517,7 @@ class TSHCState:
             "n_star": self.n_star,
             "p_star": _enc(self.p_star),
             "j_star": _enc(self.j_star),
-            "pending": self._pending is not None,
+            "pending": self._pending is not None or self._spec is not None,
         }
 
     @classmethod
@@ -454,7 +537,7 @@ class TSHCState:
         self.theta_score = tuple(_dec(x) for x in d.get("theta_score", [_enc(-math.inf)]))
         self.theta_star = _dec_arr(d["theta_star"])
         self.n_star, self.p_star, self.j_star = int(d["n_star"]), _dec(d["p_star"]), _dec(d["j_star"])
-        self._pending, self._pre_ask = None, None
+        self._pending, self._spec, self._pre_ask = None, None, None
         if d.get("pending"):
             self.ask()
         return self

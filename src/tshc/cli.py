@@ -256,6 +256,84 @@ def reproduce_exp3(
         raise SystemExit(1)
 
 
+def _csv_choice(value: str, allowed: tuple[str, ...], name: str) -> list[str]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in allowed]
+    if bad or not items:
+        raise click.BadParameter(f"{bad or value!r} not understood; allowed are {', '.join(allowed)}", param_hint=name)
+    return items
+
+
+def _csv_ints(value: str, name: str) -> list[int]:
+    try:
+        items = [int(v) for v in value.split(",") if v.strip()]
+    except ValueError:
+        items = []
+    if not items or any(v < 0 for v in items):
+        raise click.BadParameter(f"{value!r} must be a comma-separated list of integers >= 0", param_hint=name)
+    return items
+
+
+@reproduce.command("exp1")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing) for summary.json, tshc/controller.json and fig4_trajectories.png.",
+)
+@click.option("--seeds", default="0,1,2", show_default=True, help="Comma-separated seeds.")
+@click.option(
+    "--methods",
+    default="tshc,ppo,ddpg,sac_her,openai_es",
+    show_default=True,
+    help="Comma-separated methods; ppo, ddpg and sac_her need the baselines extra (pip install 'tshc[baselines]').",
+)
+@click.option(
+    "--budget",
+    type=click.IntRange(min=1),
+    default=1000,
+    show_default=True,
+    help="Full rollouts per method and seed (the paper: 1000).",
+)
+@click.option("--no-figures", is_flag=True, help="Skip Fig. 4 (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final table.")
+def reproduce_exp1(
+    out: Path, seeds: str, methods: str, budget: int, no_figures: bool, overwrite: bool, quiet: bool
+) -> None:
+    """Experiment 1: TSHC against PPO, DDPG, SAC+HER and OpenAI-ES on one sparse task (paper Sect. IV-A)."""
+    from tshc.experiments import exp1
+
+    method_list = _csv_choice(methods, exp1.METHODS, "'--methods'")
+    seed_list = _csv_ints(seeds, "'--seeds'")
+    if (out / "summary.json").exists() and not overwrite:
+        raise click.BadParameter(
+            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+        )
+    try:
+        s = exp1.reproduce(
+            out,
+            seeds=seed_list,
+            methods=method_list,
+            budget=budget,
+            figures=not no_figures,
+            overwrite=overwrite,
+            quiet=quiet,
+        )
+    except RuntimeError as e:
+        raise click.UsageError(str(e)) from e
+    click.echo("method     seed  solved  rollouts  to-solve  wall [s]  params")
+    for r in s["records"]:
+        click.echo(
+            f"{r['method']:10s} {r['seed']:4d}  {'yes' if r['solved'] else 'no':6s}  {r['rollouts']:8d}  "
+            f"{r['rollouts_to_solve'] if r['rollouts_to_solve'] is not None else '-':>8}  "
+            f"{r['wall_time_s']:8.2f}  {r['n_params']}"
+        )
+    if s["tshc_controller_verify_ok"] is False:
+        raise SystemExit(1)
+
+
 @cli.command("train")
 @click.argument("config", required=False, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(

@@ -31,7 +31,7 @@ from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
 from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
 
-BACKENDS = ("numba", "numpy")
+BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
 TASK_KINDS = ("heading_grid", "list", "cartpole")
 CARTPOLE_TASKS = ("swing_up", "stabilise")

@@ -27,10 +27,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tshc.constraints import VVC
 from tshc.features import Features
 from tshc.models import bicycle, cartpole
-from tshc.models.bicycle import BicycleParams
 from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
@@ -43,7 +41,7 @@ from tshc.rewards import (
     sparse_reward,
     wrap_angle,
 )
-from tshc.tasks import Task, bicycle_tolerance, swing_up
+from tshc.tasks import Task, swing_up
 
 __all__ = [
     "CartPoleEnv",
@@ -62,17 +60,19 @@ EXP1_T_MAX = 100
 def exp1_problem(tolerance: dict | None = None, layers: tuple[int, ...] = (4, 64, 64, 2)) -> Problem:
     """Experiment 1: z0 = (0, 0, 0, 0) -> (20 m, 0, pi/4, 0), ts = 0.1 s, spatial VVC, at most 100 steps.
 
-    ``goal_delta`` features and an MLP-[4, 64, 64, 2] (4610 parameters, Table I). ``tolerance`` defaults to
-    :func:`tshc.tasks.bicycle_tolerance` (0.25 m, 1 deg, 5 km/h).
+    ``goal_delta`` features and an MLP-[4, 64, 64, 2] (4610 parameters, Table I); tolerances, VVC radius and
+    feature scales as in ``tshc.experiments.exp1.CONFIG["ours"]`` (2 m, 20 deg, 5 km/h; R_v = 20 m), so the
+    env is the task the Experiment 1 baselines train on. ``tolerance`` overrides the tolerances.
     """
-    tol = bicycle_tolerance() if tolerance is None else tolerance
-    return Problem(
-        tasks=[Task(start=EXP1_START, goal=EXP1_GOAL, tolerance=tol, t_max=EXP1_T_MAX, t_goal=1)],
-        network=MLP(layers),
-        features=Features(name="goal_delta"),
-        model=BicycleParams(ts=0.1),
-        vvc=VVC(kind="spatial"),
-    )
+    from tshc.experiments.exp1 import build_problem
+
+    p = build_problem()
+    if tolerance is None and tuple(layers) == tuple(p.network.layers):
+        return p
+    task = p.tasks[0]
+    tol = task.tolerance if tolerance is None else tolerance
+    new_task = Task(start=task.start, goal=task.goal, tolerance=tol, t_max=task.t_max, t_goal=task.t_goal)
+    return Problem(tasks=[new_task], network=MLP(tuple(layers)), features=p.features, model=p.model, vvc=p.vvc)
 
 
 def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:

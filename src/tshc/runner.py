@@ -60,6 +60,58 @@ def iteration_row(rec: Any, state: TSHCState, wall_time_s: float, steps: int, **
     }
 
 
+class StateEvaluator:
+    """Evaluates the pending candidates of a :class:`TSHCState` (``ev(state) -> EvalResult``).
+
+    ``backend="ray"`` keeps one :class:`tshc.engine.ray_backend.RayEvaluator` (``ray_options``: workers, chunk,
+    cpus_per_worker, max_retries) and, with ``noise="counter"``, ships only ``state.ask_spec()``; other backends
+    evaluate ``state.ask()`` with ``tshc.engine.evaluate``. ``warm_up()`` compiles the kernels; returns seconds.
+    """
+
+    def __init__(
+        self, problem: Any, backend: str = "numba", precision: str = "float64", ray_options: dict | None = None
+    ) -> None:
+        self.problem, self.backend, self.precision = problem, backend, precision
+        self.ray: Any = None
+        if ray_options and backend != "ray":
+            raise ValueError(f"ray_options: {sorted(ray_options)} apply to backend 'ray' only, not {backend!r}")
+        if backend == "ray":
+            try:
+                from tshc.engine.ray_backend import RayEvaluator
+            except ImportError as e:
+                raise ValueError(f"backend: 'ray' needs the ray extra (pip install 'tshc[ray]'): {e}") from None
+            self.ray = RayEvaluator(problem, precision=precision, **(ray_options or {}))
+
+    def warm_up(self) -> float:
+        t0 = time.perf_counter()
+        if self.ray is not None:
+            self.ray.warm_up()
+        elif self.backend == "numba":
+            from tshc.engine import evaluate
+
+            tiny = tiny_problem(self.problem)
+            zeros = np.zeros((1, tiny.n_params))
+            evaluate(tiny, zeros, "numba")  # float64: the certificate
+            if self.precision != "float64":
+                evaluate(tiny, zeros, "numba", self.precision)
+        return time.perf_counter() - t0
+
+    def __call__(self, state: TSHCState) -> Any:
+        if self.ray is not None:
+            return self.ray(state.ask_spec() if state.config.noise == "counter" else state.ask())
+        from tshc import engine
+
+        return engine.evaluate(self.problem, state.ask(), self.backend, self.precision)
+
+
+def tiny_problem(problem: Any) -> Any:
+    """One task of ``problem`` cut to 2 steps: compiles the kernels in well under a second of rollouts."""
+    import dataclasses
+
+    t = dataclasses.replace(problem.tasks[0], t_max=2, t_goal=1)
+    return dataclasses.replace(problem, tasks=[t])
+
+
 def run_tshc(
     problem: Any,
     config: TSHCConfig,
@@ -68,20 +120,24 @@ def run_tshc(
     backend: str = "numba",
     precision: str = "float64",
     callback: Callable[[dict], None] | None = None,
+    ray_options: dict | None = None,
 ) -> TSHCResult:
     """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed.
 
-    ``evaluate(thetas) -> EvalResult`` defaults to ``tshc.engine.evaluate(problem, thetas, backend, precision)``;
+    ``evaluate(thetas) -> EvalResult`` defaults to ``tshc.engine.evaluate(problem, thetas, backend, precision)``
+    (:class:`StateEvaluator`; ``backend="ray"`` with ``ray_options``, bitwise equal to ``numba``);
     with ``precision="float32"`` the search runs on float32 lanes and theta* must be re-simulated in float64.
     ``callback(record)`` is called after every iteration with a dict: restart, iteration (0-based), sigma,
     n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
     rollout_steps (this iteration's).
     """
     if evaluate is None:
-        from tshc import engine
+        evaluate_state: Callable[[TSHCState], Any] = StateEvaluator(problem, backend, precision, ray_options)
+    else:
+        custom = evaluate
 
-        def evaluate(th: np.ndarray) -> Any:
-            return engine.evaluate(problem, th, backend, precision)
+        def evaluate_state(st: TSHCState) -> Any:
+            return custom(st.ask())
 
     t0 = time.perf_counter()
     state: TSHCState = init(config, problem.n_params, problem.n_tasks, seed)
@@ -89,8 +145,7 @@ def run_tshc(
     per_restart: dict[int, dict] = {}
     total_steps = 0
     while not state.done:
-        thetas = state.ask()
-        result = evaluate(thetas)
+        result = evaluate_state(state)
         rec = state.tell(result)
         steps = int(np.asarray(result.steps).sum())
         total_steps += steps

@@ -8,6 +8,9 @@ from its last checkpoint; the log is cut back to the lines the checkpoint counts
 theta* and log of an uninterrupted run with the same seed. Ctrl-C writes the anytime best as ``controller.json``
 (``training.interrupted = true``) and leaves the checkpoint for ``--resume``.
 
+With ``backend = "ray"`` the candidates are evaluated on Ray workers (:mod:`tshc.engine.ray_backend`), bitwise as
+with ``numba``; a numba run may be resumed on ray and back. The controller file is re-simulated locally (numba).
+
 Outputs, as ``tshc reproduce exp3`` writes them: ``controller.json`` (SPEC 8, float64 re-simulation),
 ``log.jsonl`` (one line per iteration) and ``summary.json``.
 """
@@ -29,12 +32,13 @@ from tshc.algorithm import TSHCState, init
 from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments._common import finite_or_none, machine_info, write_json
-from tshc.problem import Problem
-from tshc.runner import iteration_row, new_restart_entry, update_restart_entry
+from tshc.runner import StateEvaluator, iteration_row, new_restart_entry, update_restart_entry
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
 RUN_FILES = ("controller.json", "log.jsonl", "summary.json", "checkpoint.json")
+#: Backends that give the same bits (ray runs the numba kernel), so a run may be resumed on the other one.
+BITWISE_BACKENDS = ("numba", "ray")
 
 
 class TrainError(ValueError):
@@ -137,6 +141,8 @@ def _check_resume(ck: dict, spec: TrainSpec) -> None:
     """Refuse to resume with settings other than the checkpoint's (the result would not be the same run)."""
     have, want = ck["run"], spec.fingerprint()
     for key in ("seed", "backend", "precision"):
+        if key == "backend" and {have[key], want[key]} <= set(BITWISE_BACKENDS):
+            continue  # the same bits: a numba run may continue on ray and back
         if have[key] != want[key]:
             raise TrainError(
                 f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with the same"
@@ -174,25 +180,6 @@ def iterations_left(state: TSHCState) -> int:
 
 
 # ------------------------------------------------------------------------------------------------ the loop
-def tiny_problem(problem: Problem) -> Problem:
-    """One task of ``problem`` cut to 2 steps: compiles the kernels in well under a second of rollouts."""
-    t = dataclasses.replace(problem.tasks[0], t_max=2, t_goal=1)
-    return dataclasses.replace(problem, tasks=[t])
-
-
-def _warm_up(spec: TrainSpec) -> float:
-    t0 = time.perf_counter()
-    if spec.backend == "numba":
-        from tshc.engine import evaluate
-
-        tiny = tiny_problem(spec.problem)
-        zeros = np.zeros((1, tiny.n_params))
-        evaluate(tiny, zeros, "numba")  # float64: the certificate
-        if spec.precision != "float64":
-            evaluate(tiny, zeros, "numba", spec.precision)
-    return time.perf_counter() - t0
-
-
 def _read_log(path: Path, n: int) -> list[dict]:
     """The first ``n`` rows of ``log.jsonl``; the file is cut back to exactly those rows."""
     rows: list[dict] = []
@@ -221,10 +208,14 @@ def train(
     resume: bool = False,
     force: bool = False,
     progress: Callable[[str], None] | None = None,
+    ray_options: dict | None = None,
 ) -> TrainOutcome:
     """Run (or with ``resume`` continue) the training ``spec`` into ``out``; see the module doc.
 
-    ``progress(line)`` gets one line per iteration. Raises TrainError (nothing trained) for a refused directory or
+    ``progress(line)`` gets one line per iteration. With ``spec.backend == "ray"``, ``ray_options`` (workers, chunk,
+    cpus_per_worker, max_retries) go to :class:`tshc.engine.ray_backend.RayEvaluator` (connect Ray first, e.g. with
+    ``tshc.engine.ray_backend.connect``; else a local one is started); they do not change the result, so they are
+    not part of the checkpoint. Raises TrainError (nothing trained) for a refused directory or
     a checkpoint that does not match ``spec``. Ctrl-C returns ``TrainOutcome(interrupted=True)`` after writing the
     anytime best as controller.json.
     """
@@ -264,17 +255,16 @@ def train(
         )
 
     checkpoint()
-    from tshc import engine
+    evaluate_state = StateEvaluator(problem, spec.backend, spec.precision, ray_options)
 
     wall0 = float(book["wall_time_s"])
     steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
     try:
-        compile_s = _warm_up(spec)  # inside: Ctrl-C while compiling still writes a resumed run's anytime best
+        compile_s = evaluate_state.warm_up()  # inside: Ctrl-C while compiling still writes a resumed run's anytime best
         t0 = time.perf_counter()
         with open(log_path, "a", encoding="utf-8") as log:
             while not state.done:
-                thetas = state.ask()
-                result = engine.evaluate(problem, thetas, spec.backend, spec.precision)
+                result = evaluate_state(state)
                 rec = state.tell(result)
                 steps = int(np.asarray(result.steps).sum())
                 entry = book["per_restart"].setdefault(str(rec.restart), new_restart_entry(rec.restart))
@@ -308,12 +298,17 @@ def train(
         if theta is not None:
             training = _training_doc(spec, book, interrupted=True)
             write_controller(
-                out / "controller.json", controller_dict(problem, theta, training=training, backend=spec.backend)
+                out / "controller.json", controller_dict(problem, theta, training=training, backend=_post(spec))
             )
             written = True
         return TrainOutcome(summary=None, interrupted=True, controller_written=written)
     summary = _finish(spec, out, state, book, history, compile_s)
     return TrainOutcome(summary=summary, controller_written=True)
+
+
+def _post(spec: TrainSpec) -> str:
+    """The backend of the float64 re-simulation: ray's own kernel (numba) runs one candidate locally."""
+    return "numba" if spec.backend == "ray" else spec.backend
 
 
 def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dict:
@@ -343,9 +338,9 @@ def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: l
     if theta is None:
         theta = np.zeros(problem.n_params)
     t_post = time.perf_counter()
-    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=spec.backend)
+    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=_post(spec))
     write_controller(out / "controller.json", doc)
-    failures = verify(doc, backend=spec.backend)
+    failures = verify(doc, backend=_post(spec))
     solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
     wall = float(book["wall_time_s"])
     restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]

@@ -12,7 +12,7 @@ import numpy as np
 
 from tshc.problem import Problem
 
-BACKENDS = ("numba", "numpy", "python")
+BACKENDS = ("numba", "numpy", "python", "ray")
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,9 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
 
     The numba and numpy backends give identical bits at either precision. ``float64`` (default) is what
     certificates use; ``float32`` is a faster search mode whose winners must be re-simulated in float64 (the
-    controller file always is). The ``python`` backend (libm, float64 only) is the independent reference.
+    controller file always is). The ``python`` backend (libm, float64 only) is the independent reference. The
+    ``ray`` backend (extra ``tshc[ray]``) splits the batch over Ray workers running the numba kernel, bitwise equal
+    to ``numba`` (``tshc.engine.ray_backend``; a local Ray is started when none is initialised).
     """
     thetas = np.ascontiguousarray(np.atleast_2d(np.asarray(thetas, dtype=np.float64)))
     if thetas.shape[1] != problem.n_params:
@@ -66,6 +68,12 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
         from tshc.engine.numpy_ref import evaluate_numpy
 
         return evaluate_numpy(problem, thetas, precision=precision)
+    if backend == "ray":
+        try:
+            from tshc.engine.ray_backend import evaluate_ray
+        except ImportError as e:
+            raise ValueError(f"backend: 'ray' needs the ray extra (pip install 'tshc[ray]'): {e}") from None
+        return evaluate_ray(problem, thetas, precision=precision)
     if backend == "python":
         if precision != "float64":
             raise ValueError("precision: the python backend is float64 only")

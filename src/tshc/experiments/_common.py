@@ -20,10 +20,10 @@ def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def prepare_out(out_dir: str | os.PathLike, overwrite: bool) -> Path:
-    """Create ``out_dir``; refuse (FileExistsError) when it already holds a controller.json, unless ``overwrite``."""
+def prepare_out(out_dir: str | os.PathLike, overwrite: bool, marker: str = "controller.json") -> Path:
+    """Create ``out_dir``; refuse (FileExistsError) when it already holds ``marker``, unless ``overwrite``."""
     out = Path(out_dir)
-    ctrl = out / "controller.json"
+    ctrl = out / marker
     if ctrl.exists() and not overwrite:
         raise FileExistsError(f"{ctrl} already exists; pass overwrite=True (--overwrite) to replace it")
     out.mkdir(parents=True, exist_ok=True)
