@@ -344,3 +344,25 @@ def test_cli_exp3_variant_flags_reach_the_run(tmp_path):
     assert s["selection"] == "tasks" and s["elitism"] is True
     doc = read_controller(out / "controller.json")
     assert doc["training"]["config"]["tshc"]["selection"] == "tasks" and doc["training"]["config"]["tshc"]["elitism"]
+    assert s["variant"] == "tasks-elitism"  # the flags name a known variant
+
+
+def test_cli_exp3_named_variant(tmp_path):
+    from tshc.experiments import exp3
+
+    out = tmp_path / "best"
+    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "90", "--n", "4", "--t-max", "50", "--no-figures"]
+    res = CliRunner().invoke(cli, [*args, "--variant", "best", "--quiet"])
+    assert res.exit_code == 0, res.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["variant"] == "best" and (s["selection"], s["elitism"]) == ("tasks", True)
+    assert exp3.VARIANTS["best"] == {"selection": s["selection"], "elitism": s["elitism"]}
+    res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "paper", "--quiet"])
+    s = json.loads((out / "summary.json").read_text())
+    assert res.exit_code == 0 and s["variant"] == "paper" and (s["selection"], s["elitism"]) == ("return", False)
+    res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "paper", "--elitism"])
+    assert res.exit_code == 2 and "not both" in res.output
+    res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "greedy"])
+    assert res.exit_code == 2 and "greedy" in res.output
+    with pytest.raises(ValueError, match="variant: 'greedy' is not one of paper"):
+        exp3.variant_options("greedy")

@@ -210,6 +210,13 @@ def reproduce_exp2(
     help="Step 29: argmax J (the paper) or tasks solved first, J second (a variant, issue 9).",
 )
 @click.option("--elitism", is_flag=True, help="Variant (issue 9): keep theta unless i* is as good. Off in the paper.")
+@click.option(
+    "--variant",
+    type=click.Choice(["paper", "elitism", "tasks", "tasks-elitism", "best"]),
+    default=None,
+    help="A named search variant (issue 9; sets --selection and --elitism); 'best': the ablation's best. "
+    "Default: the paper's algorithm, or what --selection/--elitism say.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 def reproduce_exp3(
@@ -222,12 +229,15 @@ def reproduce_exp3(
     no_figures: bool,
     selection: str,
     elitism: bool,
+    variant: str | None,
     overwrite: bool,
     quiet: bool,
 ) -> None:
     """Experiment 3: 181 heading changes encoded in one MLP-[5,8,2] (paper Sect. IV-C, Fig. 5)."""
     from tshc.experiments import exp3
 
+    if variant is not None and (selection != "return" or elitism):
+        raise click.BadParameter("give either --variant or --selection/--elitism, not both", param_hint="'--variant'")
     if (out / "controller.json").exists() and not overwrite:
         raise click.BadParameter(
             f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
@@ -244,10 +254,11 @@ def reproduce_exp3(
         figures=not no_figures,
         selection=selection,
         elitism=elitism,
+        variant=variant,
     )
     if quiet:
         click.echo(
-            f"exp3 seed {seed}: {s['tasks_solved']}/{s['n_tasks']} tasks in {s['wall_time_s']:.1f} s; "
+            f"exp3 seed {seed} ({s['variant']}): {s['tasks_solved']}/{s['n_tasks']} tasks in {s['wall_time_s']:.1f} s; "
             f"verify {'ok' if s['verify_ok'] else 'FAILED'}; wrote {out}"
         )
     if not s["verify_ok"]:
@@ -345,13 +356,35 @@ def reproduce_exp1(
 )
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Random seed (default: [run] seed, else 0).")
 @click.option(
-    "--backend", type=click.Choice(["numba", "numpy"]), default=None, help="Rollout engine (default: [run] backend)."
+    "--backend",
+    type=click.Choice(["numba", "numpy", "ray"]),
+    default=None,
+    help="Rollout engine (default: [run] backend); ray: the numba kernel on Ray workers, same result.",
 )
 @click.option(
     "--precision",
     type=click.Choice(["float32", "float64"]),
     default=None,
     help="Search precision (default: [run] precision); controller.json is always re-simulated in float64.",
+)
+@click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="ray: join the cluster at ADDR (host:port printed by `ray start --head`, or auto); default: start a "
+    "local one.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="ray: worker processes (default: every CPU of the cluster; a local cluster gets this many CPUs).",
+)
+@click.option(
+    "--chunk",
+    type=click.IntRange(min=1),
+    default=None,
+    help="ray: candidates per Ray call (default: n / (2 workers), rounded up).",
 )
 @click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
 @click.option("--force", is_flag=True, help="Replace an existing run in --out.")
@@ -369,6 +402,9 @@ def train_cmd(
     seed: int | None,
     backend: str | None,
     precision: str | None,
+    address: str | None,
+    workers: int | None,
+    chunk: int | None,
     resume: bool,
     force: bool,
     overrides: tuple[str, ...],
@@ -392,6 +428,15 @@ def train_cmd(
             spec = load_config(config, seed=seed, backend=backend, precision=precision, overrides=overrides)
     except (ConfigError, TrainError) as e:
         raise click.UsageError(str(e)) from None
+    ray_options: dict | None = None
+    if spec.backend == "ray":
+        ray_options = _connect_ray(address, workers, chunk, quiet)
+        if spec.tshc.noise != "counter" and not quiet:
+            click.echo("note: tshc.noise = 'pcg' ships every candidate; tshc.noise = 'counter' ships only the spec")
+    else:
+        for name, v in (("--address", address), ("--workers", workers), ("--chunk", chunk)):
+            if v is not None:
+                raise click.UsageError(f"{name}: applies to --backend ray only (the backend is {spec.backend})")
     show = progress_printer(quiet)
     if not quiet:
         cfg = spec.tshc
@@ -401,8 +446,8 @@ def train_cmd(
             f"seed {spec.seed}, {spec.backend}/{spec.precision}{', resuming' if resume else ''}"
         )
     try:
-        outcome = train(spec, out, resume=resume, force=force, progress=show)
-    except TrainError as e:
+        outcome = train(spec, out, resume=resume, force=force, progress=show, ray_options=ray_options)
+    except (TrainError, ValueError) as e:
         raise click.UsageError(str(e)) from None
     if outcome.interrupted:
         what = "anytime best written to controller.json" if outcome.controller_written else "nothing to write yet"
@@ -420,6 +465,21 @@ def train_cmd(
         for f in s["verify_failures"]:
             click.echo(f"  verify: {f}", err=True)
         raise SystemExit(1)
+
+
+def _connect_ray(address: str | None, workers: int | None, chunk: int | None, quiet: bool) -> dict:
+    """Connect (or start) Ray for ``tshc train --backend ray``; the RayEvaluator options."""
+    try:
+        from tshc.engine.ray_backend import connect
+    except ImportError as e:
+        raise click.UsageError(f"--backend: ray needs the ray extra (pip install 'tshc[ray]'): {e}") from None
+    try:
+        info = connect(address=address, workers=workers)
+    except ConnectionError as e:
+        raise click.UsageError(f"--address: cannot connect to the Ray cluster at {address!r}: {e}") from None
+    if not quiet:
+        click.echo(f"ray: cluster {info['address']}, {info['cpus']} CPUs")
+    return {"workers": workers, "chunk": chunk}
 
 
 @cli.command("plot")

@@ -59,8 +59,8 @@ CONFIG: dict[str, dict[str, Any]] = {
     # task's 20 m, the heading over pi/8, the speed over 10 km/h. Chosen on a calibration of 8000 random
     # candidates (sigma 10 around N(0, 0.001^2), generator seeds 100-107, not the run seeds), as the tightest
     # setting where one candidate in 1000 solves with probability > 0.99: the fraction that solves was
-    # 4.9e-3 here, 0.6e-3 for (1 m, 10 deg), 1.4e-3 at (2 m, 20 deg) with R_v = 5 m and default scales, 0 for
-    # the Exp. 3/4 tolerances (0.25 m, 1 deg). The table is in docs/experiments.md.
+    # 4.9e-3 here, 0.6e-3 for (1 m, 10 deg), 1.0e-3 at (2 m, 20 deg, 10 km/h) with R_v = 5 m and the SPEC
+    # scales, 0 for the Exp. 3/4 tolerances (0.25 m, 1 deg). The table is in docs/experiments.md.
     "ours": {
         "eps_d_m": 2.0,
         "eps_psi_deg": 20.0,

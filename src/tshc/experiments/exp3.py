@@ -101,6 +101,32 @@ def build_problem(
     )
 
 
+#: Named search variants (issue 9): the TSHCConfig options each sets. "paper" is Algorithm 1 as published;
+#: "best" is the variant the ablation in docs/benchmarks.md found best.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "paper": {"selection": "return", "elitism": False},
+    "elitism": {"selection": "return", "elitism": True},
+    "tasks": {"selection": "tasks", "elitism": False},
+    "tasks-elitism": {"selection": "tasks", "elitism": True},
+}
+VARIANTS["best"] = dict(VARIANTS["tasks-elitism"])
+
+
+def variant_options(variant: str) -> dict[str, Any]:
+    """The TSHCConfig options of a named variant (ValueError naming the allowed names otherwise)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant: {variant!r} is not one of {', '.join(VARIANTS)}")
+    return dict(VARIANTS[variant])
+
+
+def variant_name(selection: str, elitism: bool) -> str:
+    """The name of the variant with these options (``best`` is reported by its own name only when asked for)."""
+    for name, opts in VARIANTS.items():
+        if name != "best" and opts == {"selection": selection, "elitism": bool(elitism)}:
+            return name
+    return "custom"
+
+
 def build_config(
     n: int | None = None,
     n_restarts: int | None = None,
@@ -268,12 +294,21 @@ def reproduce(
     figures: bool = True,
     selection: str = "return",
     elitism: bool = False,
+    variant: str | None = None,
 ) -> dict:
     """Run Experiment 3 with ``seed`` and write controller.json, log.jsonl, summary.json and the figures.
+
+    ``variant`` (a name of :data:`VARIANTS`) sets ``selection`` and ``elitism`` together; without it they are
+    taken as given (the paper's algorithm by default). The summary records the variant that ran.
 
     ``tasks_step``: the heading grid in degrees (default 1: the paper's 181 tasks; 10 gives 19). Refuses
     (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. Returns the summary.
     """
+    if variant is not None:
+        opts = variant_options(variant)
+        selection, elitism = opts["selection"], opts["elitism"]
+    else:
+        variant = variant_name(selection, elitism)
     out = prepare_out(out_dir, overwrite)
     precision = CONFIG["ours"]["precision"] if precision is None else precision
     problem = build_problem(step_deg=tasks_step, t_max=t_max, scale=scale)
@@ -338,6 +373,7 @@ def reproduce(
         "n_restarts": config.n_restarts,
         "n_iter": config.n_iter,
         "early_break": config.early_break,
+        "variant": variant,
         "selection": config.selection,
         "elitism": config.elitism,
         "iterations": len(result.history),
