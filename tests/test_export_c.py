@@ -422,8 +422,8 @@ def test_two_prefixes_in_one_program(built, tmp_path) -> None:
 def test_refuses_what_it_cannot_export(built) -> None:
     doc, _ = built["bicycle-5-8-2-sd1"]
     bad = copy.deepcopy(doc)
-    bad["network"]["kind"] = "lstm"
-    with pytest.raises(ValueError, match=r"network\.kind: 'lstm' cannot be exported.*supported: mlp"):
+    bad["network"]["kind"] = "rnn"
+    with pytest.raises(ValueError, match=r"network\.kind: 'rnn' cannot be exported.*supported: mlp, lstm, gru"):
         export_c(bad)
     bad = copy.deepcopy(doc)
     bad["model"]["name"] = "quadrotor"

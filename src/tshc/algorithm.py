@@ -307,7 +307,9 @@ class TSHCState:
     No elitism: theta <- theta_{i*} every iteration even when worse (step 38).
     """
 
-    def __init__(self, config: TSHCConfig, n_params: int, n_tasks: int, seed: int) -> None:
+    def __init__(
+        self, config: TSHCConfig, n_params: int, n_tasks: int, seed: int, init_mean: np.ndarray | None = None
+    ) -> None:
         if not isinstance(config, TSHCConfig):
             raise ValueError(f"tshc: expected a TSHCConfig, got {type(config).__name__}")
         _check_int("n_params", n_params, 1)
@@ -317,6 +319,7 @@ class TSHCState:
         self.n_params = int(n_params)
         self.n_tasks = int(n_tasks)
         self.seed = int(seed)
+        self.init_mean = _init_mean(init_mean, self.n_params)  # LSTM: forget-gate biases at mean 1
         self.rng = np.random.Generator(np.random.PCG64(self.seed))
         # step 2 (with J* = -inf, SPEC 6)
         self.theta_star: np.ndarray | None = None
@@ -355,6 +358,8 @@ class TSHCState:
     def _begin_restart(self) -> None:
         cfg, rule = self.config, self.config.sigma
         self.theta = self.rng.normal(0.0, cfg.init_std, self.n_params)  # step 4: theta at random (MLP.init)
+        if self.init_mean is not None:  # RecurrentNet.init: LSTM forget-gate biases at mean 1
+            self.theta = self.theta + self.init_mean
         if rule.mode == "constant":
             self.sigma = rule.value
         elif rule.mode == "random":
@@ -518,6 +523,7 @@ class TSHCState:
             "p_star": _enc(self.p_star),
             "j_star": _enc(self.j_star),
             "pending": self._pending is not None or self._spec is not None,
+            **({} if self.init_mean is None else {"init_mean": _enc_arr(self.init_mean)}),
         }
 
     @classmethod
@@ -528,6 +534,7 @@ class TSHCState:
         self = cls.__new__(cls)
         self.config = TSHCConfig.from_dict(d["config"])
         self.n_params, self.n_tasks, self.seed = int(d["n_params"]), int(d["n_tasks"]), int(d["seed"])
+        self.init_mean = _init_mean(_dec_arr(d["init_mean"]) if "init_mean" in d else None, self.n_params)
         self.rng = np.random.Generator(np.random.PCG64())
         self.rng.bit_generator.state = d["rng"]
         self.restart, self.iteration, self.done = int(d["restart"]), int(d["iteration"]), bool(d["done"])
@@ -543,6 +550,17 @@ class TSHCState:
         return self
 
 
-def init(config: TSHCConfig, n_params: int, n_tasks: int, seed: int) -> TSHCState:
-    """Steps 1-4: a fresh state for ``n_params`` parameters and ``n_tasks`` tasks, first restart begun."""
-    return TSHCState(config, n_params, n_tasks, seed)
+def _init_mean(mean: np.ndarray | None, n_params: int) -> np.ndarray | None:
+    """The mean of step 4's initialisation (``network.init_mean()``), checked; None: zero mean."""
+    if mean is None:
+        return None
+    mean = np.array(mean, dtype=np.float64).reshape(-1)
+    if mean.shape != (n_params,) or not np.all(np.isfinite(mean)):
+        raise ValueError(f"init_mean: needs {n_params} finite numbers, got shape {list(mean.shape)}")
+    return mean
+
+
+def init(config: TSHCConfig, n_params: int, n_tasks: int, seed: int, init_mean: np.ndarray | None = None) -> TSHCState:
+    """Steps 1-4: a fresh state for ``n_params`` parameters and ``n_tasks`` tasks, first restart begun.
+    ``init_mean``: the mean of step 4's initialisation (``problem.network.init_mean()``; None: zero)."""
+    return TSHCState(config, n_params, n_tasks, seed, init_mean)

@@ -23,7 +23,7 @@ import numpy as np
 
 from tshc.constraints import VVC, VVC_KINDS
 from tshc.features import FEATURES, Features
-from tshc.networks import MLP
+from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.problem import MODELS, Problem
 from tshc.rewards import goal_flag
 from tshc.tasks import TOLERANCE_KEYS, Task
@@ -45,7 +45,6 @@ TOP_KEYS = (
     "training",
     "docs",
 )
-NETWORK_KINDS = ("mlp",)  # SPEC 8 also names lstm and gru; not implemented yet
 ACTIVATIONS = ("tanh",)
 TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
 RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
@@ -132,12 +131,12 @@ def _features(doc: dict) -> Features:
     return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale")))
 
 
-def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP, np.ndarray]:
+def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP | RecurrentNet, np.ndarray]:
     n = _obj(doc["network"], "network")
     _keys(
         n,
         "network",
-        ("kind", "layers", "activation", "params", "theta"),
+        ("kind", "layers", "activation", "gates", "params", "theta"),
         ("kind", "layers", "activation", "theta"),
     )
     if n["kind"] not in NETWORK_KINDS:
@@ -147,10 +146,20 @@ def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP, np.nda
         )
     if n["activation"] not in ACTIVATIONS:
         raise ValueError(f"network.activation: {n['activation']!r} is not one of {', '.join(ACTIVATIONS)}")
+    kind = n["kind"]
     layers = n["layers"]
-    if not (isinstance(layers, list) and len(layers) >= 2 and all(_is_int(k) and k >= 1 for k in layers)):
-        raise ValueError(f"network.layers: {layers!r} must be a list of >= 2 integers, each >= 1")
-    net = MLP(tuple(layers))
+    n_min = 2 if kind == "mlp" else 3
+    if not (isinstance(layers, list) and len(layers) >= n_min and all(_is_int(k) and k >= 1 for k in layers)):
+        what = "" if kind == "mlp" else " (inputs, >= 1 recurrent layer, outputs)"
+        raise ValueError(f"network.layers: {layers!r} must be a list of >= {n_min} integers{what}, each >= 1")
+    if kind == "mlp":
+        if "gates" in n:
+            raise ValueError("network.gates: only for network.kind lstm or gru")
+    elif "gates" in n and n["gates"] != list(GATES[kind]):
+        raise ValueError(
+            f"network.gates: {n['gates']!r} must be {list(GATES[kind])} (the {kind} gate order of docs/format.md)"
+        )
+    net = make_network(kind, layers)
     if net.n_in != features.n_inputs:
         raise ValueError(
             f"network.layers: the first layer must have {features.n_inputs} inputs for features "
@@ -164,27 +173,32 @@ def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP, np.nda
         )
     theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
     if theta.size != net.n_params:
-        raise ValueError(f"network.theta: network {layers} needs {net.n_params} parameters, got {theta.size}")
+        raise ValueError(f"network.theta: network {kind} {layers} needs {net.n_params} parameters, got {theta.size}")
     if "params" in n:
         p = _obj(n["params"], "network.params")
-        names = [f"{c}{k}" for k in range(len(layers) - 1) for c in "Wb"]
+        if kind == "mlp":
+            names = [f"{c}{k}" for k in range(len(layers) - 1) for c in "Wb"]
+            views = [(f"{c}{k}", a) for k, (W, b) in enumerate(net.unflatten(theta)) for c, a in (("W", W), ("b", b))]
+        else:
+            names = net.param_names()
+            views = [
+                (f"{c}{k}", layer[c]) for k, layer in enumerate(net.unflatten(theta)) for c in "WUbp" if c in layer
+            ]
         _keys(p, "network.params", names, names)
-        for k, (W, b) in enumerate(net.unflatten(theta)):
-            for name, ref in ((f"W{k}", W), (f"b{k}", b)):
-                try:
-                    arr = np.array(p[name], dtype=np.float64)
-                except (TypeError, ValueError) as e:
-                    raise ValueError(f"network.params.{name}: not a numeric array ({e})") from None
-                if arr.shape != ref.shape:
-                    raise ValueError(
-                        f"network.params.{name}: shape {list(arr.shape)} should be "
-                        f"{list(ref.shape)} for layers {layers}"
-                    )
-                if not np.array_equal(arr.view(np.uint64), ref.view(np.uint64)):
-                    raise ValueError(
-                        f"network.params.{name}: disagrees with network.theta (theta is "
-                        "authoritative; remove params or rewrite them from theta)"
-                    )
+        for name, ref in views:
+            try:
+                arr = np.array(p[name], dtype=np.float64)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"network.params.{name}: not a numeric array ({e})") from None
+            if arr.shape != ref.shape:
+                raise ValueError(
+                    f"network.params.{name}: shape {list(arr.shape)} should be {list(ref.shape)} for layers {layers}"
+                )
+            if not np.array_equal(arr.view(np.uint64), ref.view(np.uint64)):
+                raise ValueError(
+                    f"network.params.{name}: disagrees with network.theta (theta is "
+                    "authoritative; remove params or rewrite them from theta)"
+                )
     return net, theta
 
 
@@ -348,19 +362,23 @@ def controller_dict(
         "model": {"name": problem.model_name, "params": problem.model.to_dict()},
         "vvc": problem.vvc.to_dict(),
         "features": problem.features.to_dict(),
-        "network": {
-            "kind": "mlp",
-            "layers": list(problem.network.layers),
-            "activation": "tanh",
-            "params": problem.network.named_params(theta),
-            "theta": theta.tolist(),
-        },
+        "network": _network_dict(problem.network, theta),
         "tasks": tasks,
         "goal_tuples": tuples,
     }
     if training is not None:
         doc["training"] = dict(training)
     return doc
+
+
+def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
+    """``network`` of SPEC 8: kind, layers, output activation, (recurrent: the gate order), params, theta."""
+    d: dict = {"kind": net.kind, "layers": list(net.layers), "activation": "tanh"}
+    if net.kind in GATES:
+        d["gates"] = list(GATES[net.kind])
+    d["params"] = net.named_params(theta)
+    d["theta"] = theta.tolist()
+    return d
 
 
 def _json_default(o: Any) -> Any:

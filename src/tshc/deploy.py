@@ -1,7 +1,8 @@
 """Online use of a trained controller (SPEC 2 steps 1-4) and its goal tuples (SPEC 8).
 
 ``Controller.act`` turns a measured state and a goal into the controls ``[v_t, delta_t]`` to apply, keeping
-the actuator memory itself; ``Controller.simulate`` drives a stored task closed-loop through ``act`` and the
+the actuator memory (and a recurrent controller's state, reset by ``reset``: Alg. 1 step 11) itself;
+``Controller.simulate`` drives a stored task closed-loop through ``act`` and the
 kinematic bicycle (SPEC 2 step 5), which reproduces the engine's trajectory.
 """
 
@@ -56,6 +57,7 @@ class Controller:
         self.v_prev = 0.0
         self.u_prev_steer = 0.0
         self.mirror = False
+        self.net_state = problem.network.initial_state()
         self._setpoint: tuple[float, ...] | None = None
         self._goal: np.ndarray | None = None
         self._ready = False
@@ -81,13 +83,15 @@ class Controller:
         return self.problem.model.ts
 
     def reset(self, start_state: Sequence[float], mirror: bool = False) -> None:
-        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``.
+        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``, and
+        a recurrent network's state (c, h) zero (Alg. 1 step 11).
 
         ``mirror`` serves the episode by control mirroring (paper Sect. IV-C): ``act`` reflects state and goal
         (y -> -y, psi -> -psi) before the network and negates the steering it returns.
         """
         self.delta_prev = 0.0
         self.u_prev_steer = 0.0
+        self.net_state = self.problem.network.initial_state()
         self.v_prev = float(start_state[3])
         self.mirror = bool(mirror)
         self._setpoint: tuple[float, ...] | None = None
@@ -98,8 +102,9 @@ class Controller:
         """Controls ``[v_t, delta_t]`` for ``state = [x, y, psi, v]`` and ``goal`` (SPEC 2 steps 1-4).
 
         Features use the measured state; the speed rate window uses the actuator memory ``v_prev`` (the last
-        commanded speed), which equals the state's speed in simulation. The memory then advances. In a mirrored
-        episode the memory lives in the network's (reflected) frame.
+        commanded speed), which equals the state's speed in simulation. The memory (and a recurrent network's
+        state) then advances. In a mirrored episode the memory lives in the network's (reflected) frame; a
+        recurrent state is carried unchanged across a mirror switch in :meth:`act_setpoint` (it has no reflection).
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
@@ -107,7 +112,7 @@ class Controller:
             state, goal = mirror_state(state), mirror_state(goal)
         p = self.problem
         s = p.features(state, goal, self.u_prev_steer)  # step 1
-        u = p.network.forward(self.theta, s)  # step 2
+        u, self.net_state = p.network.step(self.theta, s, self.net_state)  # step 2 (recurrent state carried)
         z_mem = (state[0], state[1], state[2], self.v_prev)
         lo_v, hi_v, lo_d, hi_d = bicycle.windows(z_mem, self.delta_prev, goal, p.model, p.vvc)  # step 3
         v_t = scale_output(clip(float(u[0]), -1.0, 1.0), lo_v, hi_v)  # step 4

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from tshc.controller_file import check_format, problem_from_dict, read_controller, tshc_version, write_text_atomic
-from tshc.networks import MLP
+from tshc.networks import GATES, MLP, RecurrentNet
 
 #: Formats ``main_export`` writes.
 EXPORT_FORMATS = ("c",)
 #: Network kinds and models the C exporter can write.
-EXPORT_NETWORK_KINDS = ("mlp",)
+EXPORT_NETWORK_KINDS = ("mlp", "lstm", "gru")
 EXPORT_MODELS = ("kinematic_bicycle", "cartpole")
 #: Feature vectors per model that the exporter can write.
 EXPORT_FEATURES = {"kinematic_bicycle": ("goal_delta", "goal_delta_steer"), "cartpole": ("cartpole_sincos",)}
@@ -78,8 +78,8 @@ def _check_doc(doc: dict, name_prefix: str):
             f"(supported: {', '.join(EXPORT_MODELS)})"
         )
     problem, theta = problem_from_dict(doc)
-    if not isinstance(problem.network, MLP):
-        raise ValueError(f"network.kind: {kind!r} did not build an MLP; only tanh MLPs can be exported")
+    if not isinstance(problem.network, (MLP, RecurrentNet)):
+        raise ValueError(f"network.kind: {kind!r} did not build an MLP, LSTM or GRU controller")
     if problem.features.name not in EXPORT_FEATURES[model_name]:
         raise ValueError(
             f"features.name: {problem.features.name!r} cannot be exported for {model_name} "
@@ -117,6 +117,128 @@ def _network_code(p: str, P: str, net: MLP, theta: np.ndarray) -> str:
     out.append("\n".join(body))
     out.append(
         f"""{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
+{{
+    double sd[{P}_N_IN], ud[{P}_N_OUT];
+    int k;
+    for (k = 0; k < {P}_N_IN; ++k) sd[k] = (double)s[k];
+    {p}_act_d(sd, ud);
+    for (k = 0; k < {P}_N_OUT; ++k) u[k] = (float)ud[k];
+}}"""
+    )
+    return "\n\n".join(out)
+
+
+def _recurrent_code(p: str, P: str, net: RecurrentNet, theta: np.ndarray) -> str:
+    """The LSTM / GRU controller of ``tshc.networks.RecurrentNet`` in C: weights, the state struct
+    ``<prefix>_net_state`` with ``<prefix>_net_reset_state``, ``<prefix>_net_step_d`` (one time step), and the
+    stateful ``<prefix>_act`` / ``<prefix>_act_d`` on a static state reset by ``<prefix>_net_reset``."""
+    layers = net.unflatten(np.asarray(theta, dtype=np.float64))
+    lstm = net.kind == "lstm"
+    K = len(net.hidden)
+    out = []
+    fields = []
+    for k, (layer, H) in enumerate(zip(layers[:-1], net.hidden, strict=True)):
+        GH, i = layer["W"].shape
+        gates = ", ".join(GATES[net.kind])
+        out.append(
+            f"/* {net.kind} layer {k}: {i} -> {H}, gates {gates} (rows q*H + k), W[GH][in], U[GH][H], b[GH]"
+            + (", peepholes p_i, p_f, p_o" if lstm else "")
+            + " */"
+        )
+        out.append(f"static const double {p}__W{k}[{GH}][{i}] = {_array_2d(layer['W'])};")
+        out.append(f"static const double {p}__U{k}[{GH}][{H}] = {_array_2d(layer['U'])};")
+        out.append(f"static const double {p}__b{k}[{GH}] = {_array_1d(layer['b'])};")
+        if lstm:
+            out.append(f"static const double {p}__p{k}[{3 * H}] = {_array_1d(layer['p'])};")
+            fields.append(f"    double c{k}[{H}];")
+        fields.append(f"    double h{k}[{H}];")
+    Wo, bo = layers[-1]["W"], layers[-1]["b"]
+    o, i = Wo.shape
+    out.append(f"/* dense output layer: {i} -> {o}, tanh (SPEC 5) */")
+    out.append(f"static const double {p}__W{K}[{o}][{i}] = {_array_2d(Wo)};")
+    out.append(f"static const double {p}__b{K}[{o}] = {_array_1d(bo)};")
+    what = "c and h of every LSTM layer" if lstm else "h of every GRU layer"
+    out.append(
+        f"/* recurrent state ({what}); zero at every task start (Alg. 1 step 11) */\n"
+        f"typedef struct {{\n" + "\n".join(fields) + f"\n}} {p}_net_state;"
+    )
+    out.append(f"static inline double {p}__sigmoid(double a) {{ return 1.0 / (1.0 + exp(-a)); }}")
+    reset = [f"{P}_API void {p}_net_reset_state({p}_net_state *st)", "{", "    int k;"]
+    for k, H in enumerate(net.hidden):
+        if lstm:
+            reset.append(f"    for (k = 0; k < {H}; ++k) st->c{k}[k] = 0.0;")
+        reset.append(f"    for (k = 0; k < {H}; ++k) st->h{k}[k] = 0.0;")
+    reset.append("}")
+    out.append("\n".join(reset))
+    width = max(net.hidden)
+    body = [f"{P}_API void {p}_net_step_d({p}_net_state *st, const double s[{P}_N_IN], double u[{P}_N_OUT])", "{"]
+    body.append(f"    double a[{4 * width}], x[{width}], acc;")
+    body.append("    int i, q, k;")
+    src, n_src = "s", net.n_in
+    for k, H in enumerate(net.hidden):
+        G = net.n_gates * H
+        body.append(f"    /* layer {k} */")
+        body.append(f"    for (k = 0; k < {n_src}; ++k) x[k] = {src}[k];" if src != "s" else "    (void)x;")
+        xin = "x" if src != "s" else "s"
+        if lstm:
+            body += [
+                f"    for (q = 0; q < {G}; ++q) {{",
+                f"        acc = {p}__b{k}[q];",
+                f"        for (i = 0; i < {n_src}; ++i) acc += {p}__W{k}[q][i] * {xin}[i];",
+                f"        for (i = 0; i < {H}; ++i) acc += {p}__U{k}[q][i] * st->h{k}[i];",
+                "        a[q] = acc;",
+                "    }",
+                f"    for (k = 0; k < {H}; ++k) {{",
+                f"        double c = st->c{k}[k];",
+                f"        double ig = {p}__sigmoid(a[k] + {p}__p{k}[k] * c);",
+                f"        double fg = {p}__sigmoid(a[{H} + k] + {p}__p{k}[{H} + k] * c);",
+                f"        double gg = tanh(a[{2 * H} + k]);",
+                "        double og;",
+                "        c = fg * c + ig * gg;",
+                f"        og = {p}__sigmoid(a[{3 * H} + k] + {p}__p{k}[{2 * H} + k] * c);",
+                f"        st->c{k}[k] = c;",
+                f"        st->h{k}[k] = og * tanh(c);",
+                "    }",
+            ]
+        else:
+            body += [
+                f"    for (q = 0; q < {2 * H}; ++q) {{",
+                f"        acc = {p}__b{k}[q];",
+                f"        for (i = 0; i < {n_src}; ++i) acc += {p}__W{k}[q][i] * {xin}[i];",
+                f"        for (i = 0; i < {H}; ++i) acc += {p}__U{k}[q][i] * st->h{k}[i];",
+                "        a[q] = acc;",
+                "    }",
+                f"    for (k = 0; k < {H}; ++k) a[{3 * H} + k] = {p}__sigmoid(a[k]) * st->h{k}[k]; /* r * h */",
+                f"    for (q = {2 * H}; q < {3 * H}; ++q) {{",
+                f"        acc = {p}__b{k}[q];",
+                f"        for (i = 0; i < {n_src}; ++i) acc += {p}__W{k}[q][i] * {xin}[i];",
+                f"        for (i = 0; i < {H}; ++i) acc += {p}__U{k}[q][i] * a[{3 * H} + i];",
+                "        a[q] = acc;",
+                "    }",
+                f"    for (k = 0; k < {H}; ++k) {{",
+                f"        double z = {p}__sigmoid(a[{H} + k]);",
+                f"        st->h{k}[k] = z * st->h{k}[k] + (1.0 - z) * tanh(a[{2 * H} + k]);",
+                "    }",
+            ]
+        src, n_src = f"st->h{k}", H
+    body += [
+        f"    for (q = 0; q < {o}; ++q) {{",
+        f"        acc = {p}__b{K}[q];",
+        f"        for (i = 0; i < {n_src}; ++i) acc += {p}__W{K}[q][i] * {src}[i];",
+        "        u[q] = tanh(acc);",
+        "    }",
+        "}",
+    ]
+    out.append("\n".join(body))
+    out.append(
+        f"""/* the state of {p}_act / {p}_act_d (one controller per program; {p}_step keeps its own in the memory) */
+static {p}_net_state {p}__net;
+
+{P}_API void {p}_net_reset(void) {{ {p}_net_reset_state(&{p}__net); }}
+
+{P}_API void {p}_act_d(const double s[{P}_N_IN], double u[{P}_N_OUT]) {{ {p}_net_step_d(&{p}__net, s, u); }}
+
+{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
 {{
     double sd[{P}_N_IN], ud[{P}_N_OUT];
     int k;
@@ -337,7 +459,12 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         "",
         f"model {problem.model_name}, sampling time {P}_TS = {m.ts:.17g} s (call {p}_step once per {P}_TS)",
         f"features {f.name}, scale [{scale}] (SPEC 4)",
-        f"network tanh MLP {list(net.layers)}, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)",
+        (
+            f"network tanh MLP {list(net.layers)}, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)"
+            if net.kind == "mlp"
+            else f"network {net.kind} {list(net.layers)} (gates {', '.join(GATES[net.kind])}; docs/format.md) with a "
+            f"tanh dense output, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)"
+        ),
     ]
     if bicycle:
         lines.append(f"vvc {vvc} (SPEC 3); {n_tuples} goal tuple(s)")
@@ -347,9 +474,20 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         "header for other linkage, e.g. to build a shared library). Everything is computed in double.",
         "",
         f"  void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT]);",
-        "      The network alone: feature vector s -> outputs u in [-1, 1] (float interface).",
+        "      The network alone: feature vector s -> outputs u in [-1, 1] (float interface)."
+        + ("" if net.kind == "mlp" else f" Recurrent: one time step on a static state; {p}_net_reset() zeroes it."),
         f"  void {p}_act_d(const double s[{P}_N_IN], double u[{P}_N_OUT]);",
         "      The same in double.",
+    ]
+    if net.kind != "mlp":
+        lines += [
+            f"  void {p}_net_reset(void);",
+            f"      Zero the recurrent state of {p}_act / {p}_act_d (call at every task start, Alg. 1 step 11).",
+            f"  void {p}_net_reset_state({p}_net_state *st);  void {p}_net_step_d({p}_net_state *st, const double s[],"
+            " double u[]);",
+            f"      The same on an explicit state; {p}_memory holds one ({p}_reset zeroes it, {p}_step advances it).",
+        ]
+    lines += [
         f"  void {p}_features(const double z[4], const double goal[4], double u_prev_steer, double s[{P}_N_IN]);",
     ]
     if bicycle:
@@ -421,14 +559,25 @@ def export_c(doc: dict, name_prefix: str = "tshc") -> str:
             f"typedef struct {{\n    double force_prev;\n}} {p}_memory;"
         )
         model_code = _cartpole_code(p, P, problem)
+    recurrent = isinstance(net, RecurrentNet)
+    if recurrent:  # the memory carries the network state; reset zeroes it and step advances it
+        net_code = _recurrent_code(p, P, net, theta)
+        memory = memory.replace(f"}} {p}_memory;", f"    {p}_net_state net;\n}} {p}_memory;")
+        call = f"    {p}_act_d(s, u);\n"
+        assert model_code.count(call) == 1
+        model_code = model_code.replace(call, f"    {p}_net_step_d(&m->net, s, u);\n")
+        anchor = "m->mirror = mirror != 0;" if bicycle else "m->force_prev = 0.0;"
+        model_code = model_code.replace(anchor, anchor + f"\n    {p}_net_reset_state(&m->net);")
+    else:
+        net_code = _network_code(p, P, net, theta)
     parts = [
         _header_comment(p, P, problem, len(goal_tuples)),
         f"#ifndef {guard}\n#define {guard}\n\n#include <math.h>",
         f"#ifndef {P}_API\n#define {P}_API static inline\n#endif",
         "\n".join(defines),
-        memory,
+        *([net_code, memory] if recurrent else [memory]),
         _helpers(p),
-        _network_code(p, P, net, theta),
+        *([] if recurrent else [net_code]),
         model_code,
         f"#endif /* {guard} */\n",
     ]

@@ -16,8 +16,8 @@ from tshc.features import Features
 from tshc.models import bicycle, cartpole
 from tshc.models.bicycle import BicycleParams
 from tshc.models.cartpole import CartPoleParams
-from tshc.networks import MLP
-from tshc.rewards import REWARD_KINDS
+from tshc.networks import MLP, RecurrentNet
+from tshc.rewards import REWARD_KINDS, RICH_WEIGHTS_DEFAULT
 from tshc.tasks import TaskSet
 
 #: model name -> (parameter record, network outputs, feature vectors that fit it)
@@ -26,6 +26,9 @@ MODELS = {
     "cartpole": (CartPoleParams, 1, ("cartpole_sincos",)),
 }
 MODEL_BICYCLE, MODEL_CARTPOLE = 0, 1
+#: network codes the kernels switch on (compile-time: one kernel per code)
+NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
+NET_CODES = {"mlp": NET_MLP, "lstm": NET_LSTM, "gru": NET_GRU}
 
 
 class Packed(NamedTuple):
@@ -43,6 +46,10 @@ class Packed(NamedTuple):
     t_goal: np.ndarray  # int64 [T]
     workspace: np.ndarray  # float64 [T, 4]: x_min, x_max, y_min, y_max (+-inf when absent)
     reward: int
+    net: int = NET_MLP  # NET_MLP, NET_LSTM or NET_GRU
+    n_state: int = 0  # recurrent state numbers per rollout (c and h, or h, of every layer)
+    n_scratch: int = 0  # gate buffer rows per rollout (4 x the widest recurrent layer)
+    rich: np.ndarray = np.zeros(4)  # float64 [4]: alpha of eq. (rt_rich) (zeros for sparse)
 
 
 @dataclass(frozen=True)
@@ -50,12 +57,14 @@ class Problem:
     """Everything Algorithm 1 takes as input except its own hyper-parameters (Alg. 1 step 1)."""
 
     tasks: TaskSet
-    network: MLP = field(default_factory=lambda: MLP((5, 8, 2)))
+    network: MLP | RecurrentNet = field(default_factory=lambda: MLP((5, 8, 2)))
     features: Features = field(default_factory=Features)
     model: BicycleParams | CartPoleParams = field(default_factory=BicycleParams)
     vvc: VVC = field(default_factory=VVC)
     reward: str = "sparse"
     model_name: str = "kinematic_bicycle"
+    #: alpha of eq. (rt_rich), one weight >= 0 per state component; only with ``reward="rich"`` (default 1, 1, 1, 1)
+    rich_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.tasks, TaskSet):
@@ -70,6 +79,19 @@ class Problem:
             )
         if self.reward not in REWARD_KINDS:
             raise ValueError(f"reward: {self.reward!r} is not one of {', '.join(REWARD_KINDS)}")
+        if self.reward != "rich" and self.rich_weights is not None:
+            raise ValueError(f"rich_weights: only used with reward 'rich', got reward {self.reward!r}")
+        if self.reward == "rich":
+            w = RICH_WEIGHTS_DEFAULT if self.rich_weights is None else self.rich_weights
+            try:
+                w = tuple(float(a) for a in w)
+            except (TypeError, ValueError):
+                raise ValueError(f"rich_weights: {self.rich_weights!r} must be 4 numbers >= 0") from None
+            if len(w) != 4 or not all(math.isfinite(a) and a >= 0 for a in w):
+                raise ValueError(f"rich_weights: {list(w)} must be 4 finite numbers >= 0 (one per state component)")
+            object.__setattr__(self, "rich_weights", w)
+        if not isinstance(self.network, (MLP, RecurrentNet)):
+            raise ValueError(f"network: expected an MLP or a RecurrentNet, got {type(self.network).__name__}")
         if self.features.name not in feature_names:
             raise ValueError(
                 f"features.name: {self.features.name!r} does not fit {self.model_name}; "
@@ -131,4 +153,8 @@ class Problem:
             t_goal=np.array([t.t_goal for t in ts], dtype=np.int64),
             workspace=ws,
             reward=REWARD_KINDS.index(self.reward),
+            net=NET_CODES[self.network.kind],
+            n_state=getattr(self.network, "n_state", 0),
+            n_scratch=4 * max(self.network.hidden) if isinstance(self.network, RecurrentNet) else 0,
+            rich=np.array(self.rich_weights if self.reward == "rich" else (0.0,) * 4, dtype=np.float64),
         )

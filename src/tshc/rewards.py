@@ -1,15 +1,21 @@
 """Sparse rewards, goal flags and the task-solved indicator F (paper eqs. 1-3, SPEC 2 steps 6-9).
 
 The reward is a replaceable piece: a reward kind has a code the kernels switch on. ``sparse`` is the paper's
-preferred eq. (3): -1 per step, -inf on a crash.
+preferred eq. (3): -1 per step, -inf on a crash. ``rich`` is eq. (rt_rich) of Sect. III-D (steps 29-31): minus a
+weighted sum of squared errors between the state after the step and a reference, -inf on a crash. The reference is
+the task's goal state (constant over the episode: tshc has no reference trajectory), the heading (cart-pole: pole
+angle) error is wrapped to (-pi, pi] as in eq. (1), and the weights ``alpha`` (one per state component, SI units:
+1/m^2, 1/m^2, 1/rad^2, s^2/m^2 for the bicycle) default to 1.
 """
 
 from __future__ import annotations
 
 import math
 
-REWARD_KINDS = ("sparse",)
-REWARD_SPARSE = 0
+REWARD_KINDS = ("sparse", "rich")
+REWARD_SPARSE, REWARD_RICH = 0, 1
+#: default alpha of eq. (rt_rich), one weight per state component
+RICH_WEIGHTS_DEFAULT = (1.0, 1.0, 1.0, 1.0)
 
 
 def wrap_angle(a: float) -> float:
@@ -54,6 +60,18 @@ def crash_flag(z, workspace=None) -> bool:
 def sparse_reward(crashed: bool) -> float:
     """Eq. (3): ``-inf`` on a crash, else ``-1``."""
     return -math.inf if crashed else -1.0
+
+
+def rich_reward(crashed: bool, z, z_ref, weights) -> float:
+    """Eq. (rt_rich): ``-inf`` on a crash, else ``-sum_l alpha_l (z(l) - z_ref(l))^2`` with the angle (index 2)
+    error wrapped to (-pi, pi]; summed in index order (the kernels' order)."""
+    if crashed:
+        return -math.inf
+    e = [z[0] - z_ref[0], z[1] - z_ref[1], wrap_angle(z[2] - z_ref[2]), z[3] - z_ref[3]]
+    acc = 0.0
+    for a, el in zip(weights, e, strict=True):
+        acc += a * (el * el)
+    return -acc
 
 
 class GoalCounter:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from tshc.algorithm import TSHCConfig, TSHCState, init
+from tshc.networks import init_mean_of
 
 
 @dataclass
@@ -140,7 +141,7 @@ def run_tshc(
             return custom(st.ask())
 
     t0 = time.perf_counter()
-    state: TSHCState = init(config, problem.n_params, problem.n_tasks, seed)
+    state: TSHCState = init(config, problem.n_params, problem.n_tasks, seed, init_mean_of(problem))
     history: list[dict] = []
     per_restart: dict[int, dict] = {}
     total_steps = 0

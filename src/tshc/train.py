@@ -237,7 +237,7 @@ def train(
             with open(out / "summary.json", encoding="utf-8") as f:
                 return TrainOutcome(summary=json.load(f), already_done=True)
     else:
-        state = init(spec.tshc, problem.n_params, T, spec.seed)
+        state = init(spec.tshc, problem.n_params, T, spec.seed, problem.network.init_mean())
         book = {"n_log": 0, "rollout_steps": 0, "wall_time_s": 0.0, "per_restart": {}, "resumes": 0}
         history = []
         log_path.write_text("", encoding="utf-8")

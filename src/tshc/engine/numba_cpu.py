@@ -33,7 +33,8 @@ from tshc.engine import EvalResult
 from tshc.engine import fastmath as fm
 from tshc.engine import fastmath32 as fm32
 from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
-from tshc.problem import MODEL_BICYCLE, MODEL_CARTPOLE, Problem
+from tshc.problem import MODEL_BICYCLE, MODEL_CARTPOLE, NET_GRU, NET_LSTM, NET_MLP, Problem
+from tshc.rewards import REWARD_RICH
 
 BLOCK = 128
 
@@ -54,10 +55,14 @@ def _libm_tanh(x: float) -> float:
     return math.tanh(x)
 
 
-def _make_kernel(fast: bool, single: bool, cartpole: bool):
-    """Compile the kernel for one (elementary functions, precision) pair.
+def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, rich: bool | None = False):
+    """Compile the kernel for one (elementary functions, precision, model, network kind, reward) combination.
 
-    Every constant below has the lane type, so no operation is widened (float32 lanes stay float32).
+    Every constant below has the lane type, so no operation is widened (float32 lanes stay float32). The network
+    kind and the reward are compile-time choices: the MLP / sparse kernel is the same code as before recurrent
+    networks and rich rewards existed (``net_forward`` inlines ``mlp_forward``, the unused state buffers have no
+    rows, and the rich-reward branch is a constant ``False``). ``rich=None`` decides the reward at run time
+    (``rw[4] != 0``), by a select: recurrent kernels use it, which halves their compilations.
     """
     if single and not fast:
         raise ValueError("precision: float32 is only available with the vectorised elementary functions")
@@ -71,7 +76,10 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
     ONE, HALF, PI, TWO_PI = FT(1.0), FT(0.5), FT(np.pi), FT(2.0 * np.pi)
     INF, NEG_INF = FT(np.inf), FT(-np.inf)
     ZERO, FOUR_THIRDS = FT(0.0), FT(4.0 / 3.0)
+    MINUS_ONE = FT(-1.0)
     I0, I1 = IT(0), IT(1)
+    RICH_AT_RUN = rich is None
+    RICH = bool(rich)
 
     @njit(inline="always", error_model="numpy", nogil=True)
     def mlp_forward(W, layers, h0, h1):
@@ -110,14 +118,144 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         return h1 if n_layers % 2 == 1 else h0
 
     @njit(inline="always", error_model="numpy", nogil=True)
-    def end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm):
-        """Steps 7-9 bookkeeping of one lane (reward, F with t_goal, counters); returns 1 if the lane goes on.
+    def sigmoid(a):
+        """The logistic function as ``1/2 + tanh(a/2)/2`` (an identity; vectorisable through ``tanh_``)."""
+        return HALF + HALF * tanh_(HALF * a)
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def accumulate(acc, W, wrow, X, xoff, n, B):
+        """``acc += W[wrow + i] * X[xoff + i]`` for i = 0 .. n-1, in order (the numpy twin's order)."""
+        for i in range(n):
+            w = W[wrow + i]
+            xi = X[xoff + i]
+            for j in range(B):
+                acc[j] += w[j] * xi[j]
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def dense_out(W, off, X, xoff, n_in, n_out, hout):
+        """The tanh dense output layer of a recurrent controller: ``hout[o] = tanh(b + W x)``."""
+        B = hout.shape[1]
+        boff = off + n_in * n_out
+        for o in range(n_out):
+            acc = hout[o]
+            bo = W[boff + o]
+            for j in range(B):
+                acc[j] = bo[j]
+            accumulate(acc, W, off + o * n_in, X, xoff, n_in, B)
+            for j in range(B):
+                acc[j] = tanh_(acc[j])
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def lstm_forward(W, layers, h0, h1, hs, gs):
+        """LSTM with peepholes (Gers et al. 2002), gates i, f, g, o (``tshc.networks.RecurrentNet``), then the tanh
+        dense layer into ``h1``. ``hs``: per layer the rows c (H) then h (H); ``gs``: gate pre-activations."""
+        B = h0.shape[1]
+        n_rec = layers.shape[0] - 2
+        off = 0
+        so = 0
+        X = h0
+        xoff = 0
+        for li in range(n_rec):
+            n_in, H = layers[li], layers[li + 1]
+            G = 4 * H
+            uo = off + G * n_in
+            bo = uo + G * H
+            po = bo + G
+            for q in range(G):
+                acc = gs[q]
+                bq = W[bo + q]
+                for j in range(B):
+                    acc[j] = bq[j]
+                accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
+                accumulate(acc, W, uo + q * H, hs, so + H, H, B)
+            for k in range(H):
+                c = hs[so + k]
+                h = hs[so + H + k]
+                ai, af, ag, ao = gs[k], gs[H + k], gs[2 * H + k], gs[3 * H + k]
+                pi, pf, pO = W[po + k], W[po + H + k], W[po + 2 * H + k]
+                for j in range(B):
+                    cp = c[j]
+                    ig = sigmoid(ai[j] + pi[j] * cp)
+                    fg = sigmoid(af[j] + pf[j] * cp)
+                    gg = tanh_(ag[j])
+                    cn = fg * cp + ig * gg
+                    og = sigmoid(ao[j] + pO[j] * cn)
+                    c[j] = cn
+                    h[j] = og * tanh_(cn)
+            off = po + 3 * H
+            X = hs
+            xoff = so + H
+            so += 2 * H
+        dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
+        return h1
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def gru_forward(W, layers, h0, h1, hs, gs):
+        """GRU (Cho et al. 2014), gates r, z, n (``tshc.networks.RecurrentNet``), then the tanh dense layer into
+        ``h1``. ``hs``: per layer the rows h (H); ``gs``: pre-activations (3H) and r * h (H)."""
+        B = h0.shape[1]
+        n_rec = layers.shape[0] - 2
+        off = 0
+        so = 0
+        X = h0
+        xoff = 0
+        for li in range(n_rec):
+            n_in, H = layers[li], layers[li + 1]
+            G = 3 * H
+            uo = off + G * n_in
+            bo = uo + G * H
+            for q in range(2 * H):  # r and z
+                acc = gs[q]
+                bq = W[bo + q]
+                for j in range(B):
+                    acc[j] = bq[j]
+                accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
+                accumulate(acc, W, uo + q * H, hs, so, H, B)
+            for k in range(H):  # r * h
+                rh = gs[3 * H + k]
+                ar = gs[k]
+                h = hs[so + k]
+                for j in range(B):
+                    rh[j] = sigmoid(ar[j]) * h[j]
+            for q in range(2 * H, 3 * H):  # n's pre-activation with U (r * h)
+                acc = gs[q]
+                bq = W[bo + q]
+                for j in range(B):
+                    acc[j] = bq[j]
+                accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
+                accumulate(acc, W, uo + q * H, gs, 3 * H, H, B)
+            for k in range(H):
+                h = hs[so + k]
+                az, an = gs[H + k], gs[2 * H + k]
+                for j in range(B):
+                    z = sigmoid(az[j])
+                    h[j] = z * h[j] + (ONE - z) * tanh_(an[j])
+            off = bo + G
+            X = hs
+            xoff = so
+            so += H
+        dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
+        return h1
+
+    if net == NET_LSTM:
+        net_forward = lstm_forward
+    elif net == NET_GRU:
+        net_forward = gru_forward
+    else:
+
+        @njit(inline="always", error_model="numpy", nogil=True)
+        def net_forward(W, layers, h0, h1, hs, gs):
+            return mlp_forward(W, layers, h0, h1)
+
+    @njit(inline="always", error_model="numpy", nogil=True)
+    def end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm):
+        """Steps 7-9 bookkeeping of one lane (reward r, F with t_goal, counters); returns 1 if the lane goes on.
 
         Time is the lane's own step counter (``steps``), not the block's, so a lane may start at any step."""
         rn = run[j] + I1 if (flag & ok) else I0
         reached = ok & (rn >= tgl[j])
         a = alive[j] != I0
-        J[j] = (J[j] - ONE if ok else NEG_INF) if a else J[j]
+        J[j] = (J[j] + r if ok else NEG_INF) if a else J[j]
         run[j] = rn if a else run[j]
         t1 = steps[j] + (I1 if a else I0)
         steps[j] = t1
@@ -160,6 +298,9 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         solved,
         h0,
         h1,
+        hs,
+        gs,
+        rw,
         low,
     ):
         """Advance the lanes (SPEC 2 steps 1-9 per time step) until fewer than ``low`` are alive (``low=1``: until
@@ -172,6 +313,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         is_cm, is_spatial = vvc == 1, vvc == 2
         isx, isy, ispsi, isv = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2], ONE / fscale[3]
         ts_over_L = ts / L
+        rw0, rw1, rw2, rw3 = rw[0], rw[1], rw[2], rw[3]
+        use_rich = rw[4] != ZERO
         n_steps = 0
         while True:
             # SPEC 2 step 1: features
@@ -183,8 +326,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
             if steer_feature:
                 for j in range(B):
                     h0[4, j] = uprev[j]
-            # step 2: tanh MLP, every layer
-            hout = mlp_forward(W, layers, h0, h1)
+            # step 2: tanh MLP, every layer (or the recurrent controller)
+            hout = net_forward(W, layers, h0, h1, hs, gs)
             u0 = hout[0]
             u1 = hout[1]
             n_alive = 0
@@ -243,7 +386,14 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 dprev[j] = d_t if a else dp_
                 uprev[j] = u1[j] if a else uprev[j]
                 P[j] = P[j] + dpath if a else P[j]
-                n_alive += end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm)
+                if RICH or RICH_AT_RUN:  # eq. (rt_rich): weighted squared error to the goal state, heading wrapped
+                    ev = v_t - vg[j]
+                    r = -(((rw0 * (gx * gx) + rw1 * (gy * gy)) + rw2 * (e * e)) + rw3 * (ev * ev))
+                    if RICH_AT_RUN:
+                        r = r if use_rich else MINUS_ONE
+                else:
+                    r = MINUS_ONE
+                n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)
             n_steps += 1
             if n_alive < low:
                 return n_steps
@@ -282,6 +432,9 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         solved,
         h0,
         h1,
+        hs,
+        gs,
+        rw,
         low,
     ):
         """Cart-pole block (SPEC 7): lanes ``x, y, psi, v`` hold ``x, x_dot, theta, theta_dot``; P stays 0."""
@@ -293,6 +446,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         df = fmax - fmin
         is0, is1, is2 = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2]
         is3, is4 = ONE / fscale[3], ONE / fscale[4]
+        rw0, rw1, rw2, rw3 = rw[0], rw[1], rw[2], rw[3]
+        use_rich = rw[4] != ZERO
         n_steps = 0
         while True:
             for j in range(B):  # features cartpole_sincos
@@ -302,7 +457,7 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 h0[2, j] = sth * is2
                 h0[3, j] = cth * is3
                 h0[4, j] = v[j] * is4
-            u0 = mlp_forward(W, layers, h0, h1)[0]
+            u0 = net_forward(W, layers, h0, h1, hs, gs)[0]
             n_alive = 0
             for j in range(B):
                 xj, xdj, thj, thdj = x[j], y[j], psi[j], v[j]
@@ -325,7 +480,16 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                 y[j] = xdn if a else xdj
                 psi[j] = thn if a else thj
                 v[j] = thdn if a else thdj
-                n_alive += end_step(j, ok, flag, J, run, steps, solved, alive, tgl, tm)
+                if RICH or RICH_AT_RUN:  # eq. (rt_rich) to the goal state, pole angle error wrapped
+                    ep = thn - pg[j]
+                    ep = ep - TWO_PI * np.floor((ep + PI) / TWO_PI)
+                    ex, ey, ev = xn - xg[j], xdn - yg[j], thdn - vg[j]
+                    r = -(((rw0 * (ex * ex) + rw1 * (ey * ey)) + rw2 * (ep * ep)) + rw3 * (ev * ev))
+                    if RICH_AT_RUN:
+                        r = r if use_rich else MINUS_ONE
+                else:
+                    r = MINUS_ONE
+                n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)
             n_steps += 1
             if n_alive < low:
                 return n_steps
@@ -345,6 +509,9 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
         tmax,
         tgoal,
         ws,
+        n_state,
+        n_scratch,
+        rw,
         lanes,
         chunk,
         stride,
@@ -405,6 +572,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
             solved = np.zeros(B, dtype=IT)
             h0 = np.zeros((width, B), dtype=FT)
             h1 = np.zeros((width, B), dtype=FT)
+            hs = np.zeros((n_state, B), dtype=FT)  # recurrent state (no rows for an MLP)
+            gs = np.zeros((n_scratch, B), dtype=FT)
             slot = np.full(B, -1, dtype=np.int64)  # the rollout a lane holds, -1: none
             nxt = 0  # next queue position
             busy = 0  # lanes holding a rollout whose result is not stored yet
@@ -437,6 +606,8 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                         td[j], tp[j], tv[j] = tol[k, 0], tol[k, 1], tol[k, 2]
                         tm[j], tgl[j] = tmax[k], tgoal[k]
                         wx0[j], wx1[j], wy0[j], wy1[j] = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
+                        for q in range(n_state):  # Alg. 1 step 11: recurrent state zero at the task start
+                            hs[q, j] = ZERO
                         dprev[j] = ZERO
                         uprev[j] = ZERO
                         P[j] = ZERO
@@ -483,6 +654,9 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
                     solved,
                     h0,
                     h1,
+                    hs,
+                    gs,
+                    rw,
                     low_now,
                 )
                 work += B * n_steps
@@ -491,12 +665,16 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool):
     return kernel, step_block
 
 
-_KERNELS: dict[tuple[bool, bool, bool], object] = {}
+_KERNELS: dict[tuple[bool, bool, bool, int, bool | None], object] = {}
 PRECISIONS = ("float64", "float32")
 
 
-def get_kernel(fast: bool = True, precision: str = "float64", model: int = MODEL_BICYCLE):
-    key = (fast, precision == "float32", model == MODEL_CARTPOLE)
+def get_kernel(
+    fast: bool = True, precision: str = "float64", model: int = MODEL_BICYCLE, net: int = NET_MLP, rich: bool = False
+):
+    """The compiled kernel for this combination (compiled on first use, then cached for the process). MLPs get
+    one kernel per reward; recurrent networks one kernel for both (the reward chosen at run time)."""
+    key = (fast, precision == "float32", model == MODEL_CARTPOLE, int(net), bool(rich) if net == NET_MLP else None)
     if key not in _KERNELS:
         _KERNELS[key] = _make_kernel(*key)
     return _KERNELS[key][0]
@@ -585,7 +763,7 @@ def evaluate_numba_stats(
     o_final = np.zeros((R, 4))
     o_lane_steps = np.zeros(n_items, dtype=np.int64)
     IT = np.int32 if precision == "float32" else np.int64
-    get_kernel(fast, precision, pk.model)(
+    get_kernel(fast, precision, pk.model, pk.net, pk.reward == REWARD_RICH)(
         np.ascontiguousarray(thetas, dtype=FT),
         pk.layers,
         pk.mp.astype(FT),
@@ -597,6 +775,9 @@ def evaluate_numba_stats(
         pk.t_max.astype(IT),
         pk.t_goal.astype(IT),
         pk.workspace.astype(FT),
+        pk.n_state,
+        pk.n_scratch,
+        np.append(pk.rich, 1.0 if pk.reward == REWARD_RICH else 0.0).astype(FT),
         lanes,
         chunk,
         stride,

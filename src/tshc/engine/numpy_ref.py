@@ -16,9 +16,61 @@ from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.engine import EvalResult, fastmath, fastmath32
 from tshc.models import bicycle as B
 from tshc.models import cartpole
-from tshc.problem import MODEL_CARTPOLE, Problem
+from tshc.problem import MODEL_CARTPOLE, NET_LSTM, NET_MLP, Problem
+from tshc.rewards import REWARD_RICH
 
 TWO_PI = 2.0 * np.pi
+
+
+def _recurrent_forward(kind: int, layers_p: list[dict], x: np.ndarray, state: list, np_tanh, FT) -> np.ndarray:
+    """The kernel's recurrent stack and dense output, in its operation order (sigma(a) = 1/2 + tanh(a/2)/2).
+
+    ``state``: per layer ``[c, h]`` (LSTM) or ``[h]`` (GRU), arrays [R, H], updated in place of the list."""
+    half, one = FT(0.5), FT(1.0)
+
+    def sig(a):
+        return half + half * np_tanh(half * a)
+
+    for li, p in enumerate(layers_p[:-1]):
+        W, U, b = p["W"], p["U"], p["b"]
+        H = U.shape[2]
+        h = state[li][-1]
+        if kind == NET_LSTM:
+            c = state[li][0]
+            acc = b.copy()
+            for i in range(W.shape[2]):  # bias, then inputs, then the previous h, each in order
+                acc = acc + W[:, :, i] * x[:, i, None]
+            for k in range(H):
+                acc = acc + U[:, :, k] * h[:, k, None]
+            pp = p["p"]
+            ig = sig(acc[:, 0:H] + pp[:, 0:H] * c)
+            fg = sig(acc[:, H : 2 * H] + pp[:, H : 2 * H] * c)
+            gg = np_tanh(acc[:, 2 * H : 3 * H])
+            c = fg * c + ig * gg
+            og = sig(acc[:, 3 * H : 4 * H] + pp[:, 2 * H : 3 * H] * c)
+            h = og * np_tanh(c)
+            state[li] = [c, h]
+        else:
+            acc = b[:, : 2 * H].copy()
+            for i in range(W.shape[2]):
+                acc = acc + W[:, : 2 * H, i] * x[:, i, None]
+            for k in range(H):
+                acc = acc + U[:, : 2 * H, k] * h[:, k, None]
+            rh = sig(acc[:, 0:H]) * h
+            an = b[:, 2 * H :].copy()
+            for i in range(W.shape[2]):
+                an = an + W[:, 2 * H :, i] * x[:, i, None]
+            for k in range(H):
+                an = an + U[:, 2 * H :, k] * rh[:, k, None]
+            z = sig(acc[:, H : 2 * H])
+            h = z * h + (one - z) * np_tanh(an)
+            state[li] = [h]
+        x = h
+    out = layers_p[-1]
+    acc = out["b"].copy()
+    for i in range(out["W"].shape[2]):
+        acc = acc + out["W"][:, :, i] * x[:, i, None]
+    return np_tanh(acc)
 
 
 def _rate_window(prev, lo_abs, hi_abs, rate_lo, rate_hi, ts):
@@ -134,6 +186,11 @@ def evaluate_numpy(
     neg_inf = FT(-np.inf)
     cart = pk.model == MODEL_CARTPOLE
     ts_over_L = None if cart else mp[B.P_TS] / mp[B.P_L]
+    # Alg. 1 step 11: recurrent state zero at every task start
+    rows = 2 if pk.net == NET_LSTM else 1
+    net_state = [[np.zeros((R, H), dtype=FT)] * rows for H in getattr(problem.network, "hidden", ())]
+    rich = pk.reward == REWARD_RICH
+    rw = pk.rich.astype(FT)
     for t in range(int(t_max.max())):
         active &= t < t_max
         if not active.any():
@@ -148,11 +205,14 @@ def evaluate_numpy(
                 cols.append(u_prev)
         h = np.stack(cols, axis=1)
         # 2. network
-        for W, b in weights:
-            acc = b.copy()
-            for i in range(W.shape[2]):  # bias first, then inputs in order: the kernel's summation order
-                acc = acc + W[:, :, i] * h[:, i, None]
-            h = np_tanh(acc)
+        if pk.net == NET_MLP:
+            for W, b in weights:
+                acc = b.copy()
+                for i in range(W.shape[2]):  # bias first, then inputs in order: the kernel's summation order
+                    acc = acc + W[:, :, i] * h[:, i, None]
+                h = np_tanh(acc)
+        else:
+            h = _recurrent_forward(pk.net, weights, h, net_state, np_tanh, FT)
         if cart:
             xn, yn, psin, v_t, d_t, dp, crash, flag = _cartpole_step(x, y, psi, v, h[:, 0], mp, tol, np_sincos)
             u_steer = u_prev
@@ -170,7 +230,14 @@ def evaluate_numpy(
         d_prev = np.where(a, d_t, d_prev)
         u_prev = np.where(a, u_steer, u_prev)
         P = np.where(a, P + dp, P)
-        J = np.where(a, np.where(crash, neg_inf, J - 1.0), J)
+        if rich:  # eq. (rt_rich) on the state after the step (the cart-pole's theta_dot comes back as v_t)
+            ep = psin - psig
+            ep = ep - TWO_PI * np.floor((ep + np.pi) / TWO_PI)
+            ex, ey, ev = xn - xg, yn - yg, v_t - vg
+            r = -(((rw[0] * (ex * ex) + rw[1] * (ey * ey)) + rw[2] * (ep * ep)) + rw[3] * (ev * ev))
+            J = np.where(a, np.where(crash, neg_inf, J + r), J)
+        else:
+            J = np.where(a, np.where(crash, neg_inf, J - 1.0), J)
         run = np.where(a, run_n, run)
         steps += a
         if trace is not None:

@@ -15,6 +15,7 @@ from tshc.rewards import (
     cartpole_crash_flag,
     cartpole_goal_flag,
     crash_flag,
+    rich_reward,
     sparse_reward,
 )
 
@@ -33,9 +34,11 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     P = J = 0.0
     solved, steps = False, 0
     states, controls = [z], []
+    net_state = net.initial_state()  # Alg. 1 step 11: recurrent state reset at the task start
+    rich = problem.reward == "rich"
     for _t in range(task.t_max):
         s = feats(z, task.goal, u_prev_steer)  # step 1
-        u = net.forward(theta, s)  # step 2
+        u, net_state = net.step(theta, s, net_state)  # step 2
         if problem.model_name == "cartpole":
             z, force = cartpole.reference_step(z, u, problem.model)
             dp, control = 0.0, (force,)
@@ -49,7 +52,7 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
             goal_flag = None if crashed else bicycle_goal_flag(z, task.goal, task.tolerance)
         steps += 1
         P += dp  # step 6
-        J += sparse_reward(crashed)
+        J += rich_reward(crashed, z, task.goal, problem.rich_weights) if rich else sparse_reward(crashed)
         if record:
             states.append(z)
             controls.append(control)
