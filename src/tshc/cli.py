@@ -476,7 +476,10 @@ def _connect_ray(address: str | None, workers: int | None, chunk: int | None, qu
     try:
         info = connect(address=address, workers=workers)
     except ConnectionError as e:
-        raise click.UsageError(f"--address: cannot connect to the Ray cluster at {address!r}: {e}") from None
+        raise click.UsageError(
+            f"--address: cannot connect to the Ray cluster at {address!r}: {e} (a cluster with token authentication, "
+            "Ray's default, needs RAY_AUTH_MODE=token and its token in ~/.ray/auth_token or RAY_AUTH_TOKEN)"
+        ) from None
     if not quiet:
         click.echo(f"ray: cluster {info['address']}, {info['cpus']} CPUs")
     return {"workers": workers, "chunk": chunk}
