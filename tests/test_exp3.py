@@ -355,11 +355,13 @@ def test_cli_exp3_named_variant(tmp_path):
     res = CliRunner().invoke(cli, [*args, "--variant", "best", "--quiet"])
     assert res.exit_code == 0, res.output
     s = json.loads((out / "summary.json").read_text())
-    assert s["variant"] == "best" and (s["selection"], s["elitism"]) == ("tasks", True)
-    assert exp3.VARIANTS["best"] == {"selection": s["selection"], "elitism": s["elitism"]}
+    assert s["variant"] == "best" and (s["selection"], s["elitism"], s["prune"]) == ("tasks", True, True)
+    assert exp3.VARIANTS["best"] == {"selection": s["selection"], "elitism": s["elitism"], "prune": s["prune"]}
+    assert s["pruning"]["candidates"] == 4 * s["iterations"]
     res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "paper", "--quiet"])
     s = json.loads((out / "summary.json").read_text())
     assert res.exit_code == 0 and s["variant"] == "paper" and (s["selection"], s["elitism"]) == ("return", False)
+    assert s["prune"] is False and s["pruning"] is None
     res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "paper", "--elitism"])
     assert res.exit_code == 2 and "not both" in res.output
     res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "greedy"])

@@ -32,6 +32,7 @@ from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
+from tshc.pruning import PrunedEvaluator
 from tshc.runner import run_tshc
 from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 
@@ -103,13 +104,16 @@ def build_problem(
 
 #: Named search variants (issue 9): the TSHCConfig options each sets. "paper" is Algorithm 1 as published;
 #: "best" is the variant the ablation in docs/benchmarks.md found best.
+#: ``prune`` evaluates with :class:`tshc.pruning.PrunedEvaluator`: the same run, bit for bit, with less work.
 VARIANTS: dict[str, dict[str, Any]] = {
-    "paper": {"selection": "return", "elitism": False},
-    "elitism": {"selection": "return", "elitism": True},
-    "tasks": {"selection": "tasks", "elitism": False},
-    "tasks-elitism": {"selection": "tasks", "elitism": True},
+    "paper": {"selection": "return", "elitism": False, "prune": False},
+    "pruned": {"selection": "return", "elitism": False, "prune": True},
+    "elitism": {"selection": "return", "elitism": True, "prune": False},
+    "tasks": {"selection": "tasks", "elitism": False, "prune": False},
+    "tasks-elitism": {"selection": "tasks", "elitism": True, "prune": False},
+    "tasks-elitism-pruned": {"selection": "tasks", "elitism": True, "prune": True},
 }
-VARIANTS["best"] = dict(VARIANTS["tasks-elitism"])
+VARIANTS["best"] = dict(VARIANTS["tasks-elitism-pruned"])
 
 
 def variant_options(variant: str) -> dict[str, Any]:
@@ -119,10 +123,10 @@ def variant_options(variant: str) -> dict[str, Any]:
     return dict(VARIANTS[variant])
 
 
-def variant_name(selection: str, elitism: bool) -> str:
+def variant_name(selection: str, elitism: bool, prune: bool = False) -> str:
     """The name of the variant with these options (``best`` is reported by its own name only when asked for)."""
     for name, opts in VARIANTS.items():
-        if name != "best" and opts == {"selection": selection, "elitism": bool(elitism)}:
+        if name != "best" and opts == {"selection": selection, "elitism": bool(elitism), "prune": bool(prune)}:
             return name
     return "custom"
 
@@ -295,20 +299,21 @@ def reproduce(
     selection: str = "return",
     elitism: bool = False,
     variant: str | None = None,
+    prune: bool = False,
 ) -> dict:
     """Run Experiment 3 with ``seed`` and write controller.json, log.jsonl, summary.json and the figures.
 
-    ``variant`` (a name of :data:`VARIANTS`) sets ``selection`` and ``elitism`` together; without it they are
-    taken as given (the paper's algorithm by default). The summary records the variant that ran.
+    ``variant`` (a name of :data:`VARIANTS`) sets ``selection``, ``elitism`` and ``prune`` together; without it
+    they are taken as given (the paper's algorithm by default). The summary records the variant that ran.
 
     ``tasks_step``: the heading grid in degrees (default 1: the paper's 181 tasks; 10 gives 19). Refuses
     (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. Returns the summary.
     """
     if variant is not None:
         opts = variant_options(variant)
-        selection, elitism = opts["selection"], opts["elitism"]
+        selection, elitism, prune = opts["selection"], opts["elitism"], opts["prune"]
     else:
-        variant = variant_name(selection, elitism)
+        variant = variant_name(selection, elitism, prune)
     out = prepare_out(out_dir, overwrite)
     precision = CONFIG["ours"]["precision"] if precision is None else precision
     problem = build_problem(step_deg=tasks_step, t_max=t_max, scale=scale)
@@ -338,7 +343,12 @@ def reproduce(
                 f"P {row['best_path']:9.1f}  {row['wall_time_s']:6.1f} s"
             )
 
-        result = run_tshc(problem, config, seed, backend=backend, precision=precision, callback=callback)
+        evaluator = None
+        if prune:
+            evaluator = PrunedEvaluator(problem, selection=config.selection, backend=backend, precision=precision)
+        result = run_tshc(
+            problem, config, seed, evaluate=evaluator, backend=backend, precision=precision, callback=callback
+        )
 
     theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
     t_cert = time.perf_counter()
@@ -376,6 +386,8 @@ def reproduce(
         "variant": variant,
         "selection": config.selection,
         "elitism": config.elitism,
+        "prune": bool(prune),
+        "pruning": None if evaluator is None else dict(evaluator.stats),
         "iterations": len(result.history),
         "wall_time_s": result.wall_time_s,
         "compile_s": compile_s,
