@@ -1,11 +1,12 @@
 """Distributed evaluation (issue 8): strong scaling of the ray backend and its per-iteration overhead.
 
-Usage: ``python benchmarks/bench_ray.py [--json] [--n 400] [--step-deg 1] [--t-max 1000] [--repeat 3]
+Usage: ``python benchmarks/bench_ray.py [--json] [--n 400] [--step-deg 1] [--t-max 1000] [--repeat 5]
 [--workers 2] [--sweep 10,40,160,640]``. Starts a local Ray with ``--workers`` CPUs (no dashboard) and compares,
 in one run, on the same candidates (an Experiment 3 iteration with ``noise="counter"``: sigma ~ U[10, 1000]):
 
 - large batch: plain numba in this process (all cores) against ray with 1, 2, ... workers (one numba thread each,
-  each shipping only the candidate spec); best of ``--repeat``, compile excluded; results checked bitwise;
+  each shipping only the candidate spec); best of ``--repeat`` rounds that run every engine once in turn, compile
+  excluded; results checked bitwise;
 - overhead: one candidate, one task, one step (nothing to simulate) through ray, against the same through numba;
 - sweep: n candidates x 19 tasks (10 deg grid) at ``--t-max``, ray with all workers against numba, to see where
   Ray stops paying (best of max(5, 3 x ``--repeat``)).
@@ -59,7 +60,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=400, help="candidates of the large batch")
     ap.add_argument("--step-deg", type=float, default=1.0, help="heading grid of the large batch (1: 181 tasks)")
     ap.add_argument("--t-max", type=int, default=1000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--sweep", default="10,40,160,640", help="candidate counts for the 19-task sweep")
     ap.add_argument("--json", action="store_true")
@@ -78,19 +79,23 @@ def main() -> None:
         },
         "large": {"n": args.n, "tasks": big.n_tasks, "t_max": args.t_max, "repeat": args.repeat},
     }
-    t_numba, ref = _best(lambda: evaluate(big, thetas, "numba"), args.repeat)
+    ref = evaluate(big, thetas, "numba")
     steps = ref.rollout_steps
-    rows = [{"engine": "numba (in process, all cores)", "s": t_numba, "steps_per_s": steps / t_numba}]
-    evs = {}
+    engines = {"numba (in process, all cores)": lambda: evaluate(big, thetas, "numba")}
+    warm = {}
     for w in range(1, args.workers + 1):
         ev = RayEvaluator(big, workers=w)
-        t0 = time.perf_counter()
-        ev.warm_up()
-        compile_s = time.perf_counter() - t0
-        t, res = _best(lambda ev=ev: ev.evaluate_spec(spec), args.repeat)
-        assert _same(res, ref), f"ray with {w} workers differs from numba"
-        rows.append({"engine": f"ray, {w} worker(s)", "s": t, "steps_per_s": steps / t, "warm_up_s": compile_s})
-        evs[w] = ev
+        warm[w] = ev.warm_up()
+        assert _same(ev.evaluate_spec(spec), ref), f"ray with {w} workers differs from numba"
+        engines[f"ray, {w} worker(s)"] = lambda ev=ev: ev.evaluate_spec(spec)
+    best = dict.fromkeys(engines, float("inf"))
+    for _ in range(args.repeat):  # interleaved, so a change of the machine's load hits every engine alike
+        for name, fn in engines.items():
+            best[name] = min(best[name], _best(fn, 1)[0])
+    rows = [{"engine": k, "s": t, "steps_per_s": steps / t} for k, t in best.items()]
+    for w, r in zip(warm, rows[1:], strict=True):
+        r["warm_up_s"] = warm[w]
+    t_numba = rows[0]["s"]
     out["large"]["rollout_steps"] = steps
     out["large"]["rows"] = rows
     t1 = next(r["s"] for r in rows if r["engine"].startswith("ray, 1 "))

@@ -202,6 +202,8 @@ def test_ray_evaluator_validation(cluster: dict) -> None:
         rb.RayEvaluator(problem, precision="float16")
     with pytest.raises(ValueError, match="thetas: each candidate needs"):
         rb.RayEvaluator(problem).evaluate(np.zeros((2, problem.n_params + 1)))
+    empty = rb.RayEvaluator(problem).evaluate(np.zeros((0, problem.n_params)))
+    assert empty.solved.shape == (0, problem.n_tasks) and empty.final_state.shape == (0, problem.n_tasks, 4)
     bad = CandidateSpec(theta=np.zeros(problem.n_params - 1), sigma=1.0, key=(1, 2), n=3)
     with pytest.raises(ValueError, match="spec.theta: needs"):
         rb.RayEvaluator(problem).evaluate_spec(bad)

@@ -12,10 +12,11 @@ Needs the optional extra (``pip install 'tshc[ray]'``); nothing else in tshc imp
 - **Determinism**: every rollout's result is the kernel's for that rollout alone (SPEC 2; ``numba_cpu`` module
   doc) and the rows are regenerated bit for bit, so the assembled :class:`EvalResult` equals
   ``evaluate(problem, thetas, "numba")`` bitwise whatever the number of workers and the chunking.
-- **Faults**: a chunk whose actor dies (process killed, node lost) is resubmitted to the next actor of the pool,
-  up to ``max_retries`` times per chunk; Ray restarts the dead actor (``max_restarts=-1``). Errors raised by the
-  evaluation itself (bad input) are not retried. Test hook: with ``TSHC_RAY_FAULT_FILE=PATH`` in the workers'
-  environment, the first chunk call that finds PATH removes it and kills its own process (``os._exit``).
+- **Faults**: a chunk whose actor dies (process killed, node lost) or whose result is lost is resubmitted to the
+  next actor of the pool, up to ``max_retries`` times per chunk; Ray restarts the dead actor (``max_restarts=-1``).
+  Errors raised by the evaluation itself (bad input) are not retried. Test hook: with ``TSHC_RAY_FAULT_FILE=PATH``
+  in the workers' environment, the first chunk call that finds PATH removes it and kills its own process
+  (``os._exit``).
 """
 
 from __future__ import annotations
@@ -214,9 +215,13 @@ class RayEvaluator:
         return self._run(spec.n, lambda j0, j1: spec)
 
     def _run(self, n: int, payload: Any) -> EvalResult:
+        if n == 0:
+            T = self.problem.n_tasks
+            z = np.zeros((0, T))
+            return EvalResult(z.astype(bool), z.astype(np.int64), z, z.copy(), np.zeros((0, T, 4)))
         chunk = self.chunk or math.ceil(n / (2 * self.workers))
         bounds = chunk_bounds(n, chunk)
-        retryable = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError)
+        retryable = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError, ray.exceptions.ObjectLostError)
         results: list[tuple | None] = [None] * len(bounds)
         pending: dict[Any, tuple[int, int, int]] = {}  # ref -> (chunk, actor, attempt)
         load = [0] * len(self.actors)
