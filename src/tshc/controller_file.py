@@ -106,8 +106,15 @@ def _model(doc: dict):
     p = _obj(m["params"], "model.params")
     params_cls = MODELS[name][0]
     known = [f for f in params_cls.__dataclass_fields__]
-    _keys(p, "model.params", known, known)
-    return params_cls.from_dict({k: _number(v, f"model.params.{k}") for k, v in p.items()})
+    optional = ("gears",)  # the bicycle's gear channel (issue 7): absent = none
+    _keys(p, "model.params", known, [k for k in known if k not in optional])
+    vals = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
+    if "gears" in p:
+        g = p["gears"]
+        if not isinstance(g, list):
+            raise ValueError(f"model.params.gears: must be a list of [v_lo, v_hi] pairs, got {type(g).__name__}")
+        vals["gears"] = [_numbers(pair, f"model.params.gears[{i}]", 2) for i, pair in enumerate(g)]
+    return params_cls.from_dict(vals)
 
 
 def _vvc(doc: dict) -> VVC:
@@ -169,7 +176,7 @@ def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP | Recur
         raise ValueError(
             f"network.layers: {doc['model']['name']} needs {n_outputs} output{'s' if n_outputs > 1 else ''}, "
             f"got {net.n_out} "
-            "(bicycle: speed and steering; cart-pole: force)"
+            "(bicycle: speed and steering, then one per gear of model.params.gears; cart-pole: force)"
         )
     theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
     if theta.size != net.n_params:
@@ -277,7 +284,7 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
     model_name = doc["model"]["name"]
     vvc = _vvc(doc)
     features = _features(doc)
-    net, theta = _network(doc, features, MODELS[model_name][1])
+    net, theta = _network(doc, features, MODELS[model_name][1] + getattr(model, "n_gears", 0))
     tasks = doc["tasks"]
     if not isinstance(tasks, list) or not tasks:
         raise ValueError("tasks: must be a non-empty list of task objects")

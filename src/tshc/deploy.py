@@ -58,6 +58,7 @@ class Controller:
         self.u_prev_steer = 0.0
         self.mirror = False
         self.net_state = problem.network.initial_state()
+        self.gear: int | None = None  # the gear the last act selected (None: no gear channel)
         self._setpoint: tuple[float, ...] | None = None
         self._goal: np.ndarray | None = None
         self._ready = False
@@ -114,7 +115,8 @@ class Controller:
         s = p.features(state, goal, self.u_prev_steer)  # step 1
         u, self.net_state = p.network.step(self.theta, s, self.net_state)  # step 2 (recurrent state carried)
         z_mem = (state[0], state[1], state[2], self.v_prev)
-        lo_v, hi_v, lo_d, hi_d = bicycle.windows(z_mem, self.delta_prev, goal, p.model, p.vvc)  # step 3
+        self.gear = p.model.gear_of(u) if p.model.gears else None  # the gear channel's argmax (issue 7)
+        lo_v, hi_v, lo_d, hi_d = bicycle.windows(z_mem, self.delta_prev, goal, p.model, p.vvc, self.gear)  # step 3
         v_t = scale_output(clip(float(u[0]), -1.0, 1.0), lo_v, hi_v)  # step 4
         delta_t = scale_output(clip(float(u[1]), -1.0, 1.0), lo_d, hi_d)
         self.v_prev, self.delta_prev, self.u_prev_steer = v_t, delta_t, float(u[1])

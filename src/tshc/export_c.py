@@ -78,6 +78,8 @@ def _check_doc(doc: dict, name_prefix: str):
             f"(supported: {', '.join(EXPORT_MODELS)})"
         )
     problem, theta = problem_from_dict(doc)
+    if getattr(problem.model, "gears", ()):
+        raise ValueError("model.params.gears: the gear channel cannot be exported to C by this version of tshc")
     if not isinstance(problem.network, (MLP, RecurrentNet)):
         raise ValueError(f"network.kind: {kind!r} did not build an MLP, LSTM or GRU controller")
     if problem.features.name not in EXPORT_FEATURES[model_name]:

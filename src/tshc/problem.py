@@ -72,6 +72,7 @@ class Problem:
         if self.model_name not in MODELS:
             raise ValueError(f"model.name: {self.model_name!r} is not one of {', '.join(MODELS)}")
         params_cls, n_out, feature_names = MODELS[self.model_name]
+        n_out += getattr(self.model, "n_gears", 0)  # the gear channel's outputs follow speed and steering
         if not isinstance(self.model, params_cls):
             raise ValueError(
                 f"model.name: {self.model_name!r} needs {params_cls.__name__} parameters, "
@@ -104,7 +105,8 @@ class Problem:
             )
         if self.network.n_out != n_out:
             raise ValueError(
-                f"network.layers: {self.model_name} needs {n_out} output{'s' if n_out > 1 else ''}, "
+                f"network.layers: {self.model_name} needs {n_out} output{'s' if n_out > 1 else ''}"
+                f"{' (speed, steering and one per gear)' if getattr(self.model, 'n_gears', 0) else ''}, "
                 f"got {self.network.n_out}"
             )
         if self.model_name == "cartpole" and self.vvc.kind != "none":

@@ -55,7 +55,9 @@ def _libm_tanh(x: float) -> float:
     return math.tanh(x)
 
 
-def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, rich: bool | None = False):
+def _make_kernel(
+    fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, rich: bool | None = False, gears: bool = False
+):
     """Compile the kernel for one (elementary functions, precision, model, network kind, reward) combination.
 
     Every constant below has the lane type, so no operation is widened (float32 lanes stay float32). The network
@@ -79,6 +81,7 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, r
     MINUS_ONE = FT(-1.0)
     I0, I1 = IT(0), IT(1)
     RICH_AT_RUN = rich is None
+    GEARS = bool(gears)  # the bicycle's gear channel (mp[13] gears, ranges from mp[14])
     RICH = bool(rich)
 
     @njit(inline="always", error_model="numpy", nogil=True)
@@ -310,6 +313,7 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, r
         vmin_abs, vmax_abs, dvmin, dvmax = mp[2], mp[3], mp[4], mp[5]
         dmin, dmax, ddmin, ddmax = mp[6], mp[7], mp[8], mp[9]
         vvc, margin, radius = int(mp[10]), mp[11], mp[12]
+        n_gears = int(mp[13]) if GEARS else 0
         is_cm, is_spatial = vvc == 1, vvc == 2
         isx, isy, ispsi, isv = ONE / fscale[0], ONE / fscale[1], ONE / fscale[2], ONE / fscale[3]
         ts_over_L = ts / L
@@ -346,6 +350,19 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, r
                 hi_a = hi_sp if is_spatial else (hi_cm if is_cm else vmax_abs)
                 lo_a = max(lo_a, vmin_abs)
                 hi_a = min(hi_a, vmax_abs)
+                if GEARS:  # argmax of the gear outputs (= of their softmax), lowest index on ties
+                    g = 0
+                    best = hout[2, j]
+                    for q in range(1, n_gears):
+                        uq = hout[2 + q, j]
+                        if uq > best:
+                            best = uq
+                            g = q
+                    g_lo, g_hi = mp[14 + 2 * g], mp[15 + 2 * g]
+                    lo_g, hi_g = max(lo_a, g_lo), min(hi_a, g_hi)
+                    disjoint = lo_g > hi_g  # the gear range wins over a disjoint VVC window
+                    lo_a = g_lo if disjoint else lo_g
+                    hi_a = g_hi if disjoint else hi_g
                 r_lo, r_hi = vj + dvmin * ts, vj + dvmax * ts
                 lo = max(lo_a, r_lo)
                 hi = min(hi_a, r_hi)
@@ -665,16 +682,24 @@ def _make_kernel(fast: bool, single: bool, cartpole: bool, net: int = NET_MLP, r
     return kernel, step_block
 
 
-_KERNELS: dict[tuple[bool, bool, bool, int, bool | None], object] = {}
+_KERNELS: dict[tuple[bool, bool, bool, int, bool | None, bool], object] = {}
 PRECISIONS = ("float64", "float32")
 
 
 def get_kernel(
-    fast: bool = True, precision: str = "float64", model: int = MODEL_BICYCLE, net: int = NET_MLP, rich: bool = False
+    fast: bool = True,
+    precision: str = "float64",
+    model: int = MODEL_BICYCLE,
+    net: int = NET_MLP,
+    rich: bool = False,
+    gears: bool = False,
 ):
     """The compiled kernel for this combination (compiled on first use, then cached for the process). MLPs get
-    one kernel per reward; recurrent networks one kernel for both (the reward chosen at run time)."""
-    key = (fast, precision == "float32", model == MODEL_CARTPOLE, int(net), bool(rich) if net == NET_MLP else None)
+    one kernel per reward; recurrent networks one kernel for both (the reward chosen at run time). ``gears``: the
+    bicycle's gear channel (a separate kernel)."""
+    cart = model == MODEL_CARTPOLE
+    rich_key = bool(rich) if net == NET_MLP else None
+    key = (fast, precision == "float32", cart, int(net), rich_key, bool(gears) and not cart)
     if key not in _KERNELS:
         _KERNELS[key] = _make_kernel(*key)
     return _KERNELS[key][0]
@@ -763,7 +788,8 @@ def evaluate_numba_stats(
     o_final = np.zeros((R, 4))
     o_lane_steps = np.zeros(n_items, dtype=np.int64)
     IT = np.int32 if precision == "float32" else np.int64
-    get_kernel(fast, precision, pk.model, pk.net, pk.reward == REWARD_RICH)(
+    gears = pk.model == MODEL_BICYCLE and pk.mp.shape[0] > 13
+    get_kernel(fast, precision, pk.model, pk.net, pk.reward == REWARD_RICH, gears)(
         np.ascontiguousarray(thetas, dtype=FT),
         pk.layers,
         pk.mp.astype(FT),

@@ -101,6 +101,18 @@ def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_si
         vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
         vhi = np.where(inside, vg + (vmax_abs - vg) * f, vmax_abs)
     vlo, vhi = np.maximum(vlo, vmin_abs), np.minimum(vhi, vmax_abs)
+    if mp.shape[0] > B.P_NGEARS:  # gear channel: argmax of the gear outputs (strict >, lowest index on ties)
+        n_g = int(mp[B.P_NGEARS])
+        g = np.zeros(R, dtype=np.int64)
+        best = h[:, 2]
+        for q in range(1, n_g):
+            up = h[:, 2 + q] > best
+            best = np.where(up, h[:, 2 + q], best)
+            g = np.where(up, q, g)
+        g_lo, g_hi = mp[B.P_GEAR0 + 2 * g], mp[B.P_GEAR0 + 2 * g + 1]
+        lo_g, hi_g = np.maximum(vlo, g_lo), np.minimum(vhi, g_hi)
+        disjoint = lo_g > hi_g
+        vlo, vhi = np.where(disjoint, g_lo, lo_g), np.where(disjoint, g_hi, hi_g)
     lo_v, hi_v = _rate_window(v, vlo, vhi, mp[B.P_DVMIN], mp[B.P_DVMAX], ts)
     lo_d, hi_d = _rate_window(d_prev, mp[B.P_DMIN], mp[B.P_DMAX], mp[B.P_DDMIN], mp[B.P_DDMAX], ts)
     # 4. affine scaling

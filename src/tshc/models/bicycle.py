@@ -2,6 +2,13 @@
 
 State ``z = [x, y, psi, v]`` plus the actuator memory ``delta_prev``; control ``a = [v, delta]`` commanded
 directly, its rate limits make speed acceleration-limited and steering rate-limited.
+
+Gear channel (issue 7, optional): ``BicycleParams(gears=((lo_0, hi_0), ..., (lo_{n-1}, hi_{n-1})))`` adds n extra
+network outputs after speed and steering. Their softmax picks the gear with the largest probability, i.e. the
+argmax of the outputs (softmax is monotone; ties go to the lowest gear), and that gear's speed range [lo_g, hi_g]
+is intersected with the absolute/VVC speed bounds before the rate window (SPEC 2 step 3); where the two are
+disjoint the gear range wins. The rate limits still hold: when the gear range is out of reach this step, the
+speed moves towards it as fast as the rate limit allows (SPEC 2's empty-window rule).
 """
 
 from __future__ import annotations
@@ -30,9 +37,13 @@ class BicycleParams:
     delta_max: float = 35.0 * DEG
     ddelta_min: float = -60.0 * DEG
     ddelta_max: float = 60.0 * DEG
+    #: speed range [v_lo, v_hi] (m/s) per gear, e.g. reverse, low, high; empty: no gear channel (module doc)
+    gears: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):
+            if f.name == "gears":
+                continue
             val = getattr(self, f.name)
             if not isinstance(val, (int, float)) or not math.isfinite(val):
                 raise ValueError(f"model.params.{f.name}: {val!r} must be a finite number")
@@ -58,6 +69,21 @@ class BicycleParams:
             raise ValueError("model.params.delta_min/delta_max must lie in (-90, 90) deg")
         if self.delta_min > 0 or self.delta_max < 0:
             raise ValueError("model.params: the steering range [delta_min, delta_max] must contain 0")
+        object.__setattr__(self, "gears", _check_gears(self.gears, self.v_min, self.v_max))
+
+    @property
+    def n_gears(self) -> int:
+        """Extra network outputs of the gear channel (0: none)."""
+        return len(self.gears)
+
+    def gear_of(self, u) -> int:
+        """The gear the outputs ``u`` select: argmax of ``u[2:2 + n_gears]`` (= argmax of their softmax), the
+        lowest index on ties; 0 when there is no gear channel."""
+        g, best = 0, u[2] if self.gears else 0.0
+        for q in range(1, len(self.gears)):
+            if u[2 + q] > best:
+                g, best = q, u[2 + q]
+        return g
 
     @property
     def r_min(self) -> float:
@@ -65,7 +91,11 @@ class BicycleParams:
         return self.wheelbase / math.tan(min(self.delta_max, -self.delta_min))
 
     def to_dict(self) -> dict:
-        return {k: float(v) for k, v in asdict(self).items()}
+        """Every parameter as a float; ``gears`` (a list of [v_lo, v_hi]) only when there is a gear channel."""
+        d = {k: float(v) for k, v in asdict(self).items() if k != "gears"}
+        if self.gears:
+            d["gears"] = [[lo, hi] for lo, hi in self.gears]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> BicycleParams:
@@ -73,11 +103,39 @@ class BicycleParams:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
-        return cls(**{k: float(v) for k, v in d.items()})
+        kw = {k: float(v) for k, v in d.items() if k != "gears"}
+        if "gears" in d:
+            kw["gears"] = d["gears"]
+        return cls(**kw)
 
 
-# Index layout of the packed parameter vector the kernels read (see pack()).
+#: most gears a gear channel may have
+MAX_GEARS = 8
+
+
+def _check_gears(gears, v_min: float, v_max: float) -> tuple[tuple[float, float], ...]:
+    """Validate ``gears``: 0 or 2 .. MAX_GEARS pairs with v_min <= v_lo < v_hi <= v_max, finite."""
+    try:
+        out = tuple((float(lo), float(hi)) for lo, hi in gears)
+    except (TypeError, ValueError):
+        raise ValueError(f"model.params.gears: {gears!r} must be a list of [v_lo, v_hi] pairs (m/s)") from None
+    if len(out) == 1 or len(out) > MAX_GEARS:
+        raise ValueError(
+            f"model.params.gears: {len(out)} gear(s); a gear channel needs 2 to {MAX_GEARS} gears (or none)"
+        )
+    for g, (lo, hi) in enumerate(out):
+        if not (math.isfinite(lo) and math.isfinite(hi) and v_min <= lo < hi <= v_max):
+            raise ValueError(
+                f"model.params.gears[{g}]: [{lo}, {hi}] must satisfy v_min <= v_lo < v_hi <= v_max "
+                f"(v_min, v_max = {v_min}, {v_max} m/s)"
+            )
+    return out
+
+
+# Index layout of the packed parameter vector the kernels read (see pack()); with a gear channel it goes on with
+# P_NGEARS (n) and the ranges lo_0, hi_0, lo_1, hi_1, ... from P_GEAR0.
 P_TS, P_L, P_VMIN, P_VMAX, P_DVMIN, P_DVMAX, P_DMIN, P_DMAX, P_DDMIN, P_DDMAX, P_VVC, P_MARGIN, P_RADIUS = range(13)
+P_NGEARS, P_GEAR0 = 13, 14
 
 
 def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
@@ -97,17 +155,25 @@ def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
             float(vvc.code),
             vvc.margin,
             vvc.radius,
+            *([float(params.n_gears)] + [x for g in params.gears for x in g] if params.gears else []),
         ],
         dtype=np.float64,
     )
 
 
-def windows(z, delta_prev: float, goal, params: BicycleParams, vvc: VVC) -> tuple[float, float, float, float]:
-    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (SPEC 2 step 3)."""
+def windows(
+    z, delta_prev: float, goal, params: BicycleParams, vvc: VVC, gear: int | None = None
+) -> tuple[float, float, float, float]:
+    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (SPEC 2 step 3); ``gear``: the
+    selected gear's speed range is intersected in (the gear range wins where they are disjoint; module doc)."""
     x, y, _, v = z
     e_d = math.hypot(x - goal[0], y - goal[1])
     vmin_t, vmax_t = vvc_bounds(vvc, params.v_min, params.v_max, goal[3], e_d)
     vmin_t, vmax_t = max(vmin_t, params.v_min), min(vmax_t, params.v_max)
+    if gear is not None and params.gears:
+        g_lo, g_hi = params.gears[gear]
+        lo_g, hi_g = max(vmin_t, g_lo), min(vmax_t, g_hi)
+        vmin_t, vmax_t = (g_lo, g_hi) if lo_g > hi_g else (lo_g, hi_g)
     lo_v, hi_v = rate_window(v, vmin_t, vmax_t, params.dv_min, params.dv_max, params.ts)
     lo_d, hi_d = rate_window(
         delta_prev, params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max, params.ts
@@ -130,9 +196,10 @@ def euler_step(z, v_t: float, delta_t: float, params: BicycleParams):
 def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VVC):
     """One SPEC 2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
 
-    ``u`` is the network output in [-1, 1]^2, ``dp`` the (negative) path increment of the paper.
+    ``u`` is the network output in [-1, 1]^2 (then the gear outputs, if any), ``dp`` the (negative) path increment.
     """
-    lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc)
+    gear = params.gear_of(u) if params.gears else None
+    lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc, gear)
     v_t = scale_output(clip(u[0], -1.0, 1.0), lo_v, hi_v)
     delta_t = scale_output(clip(u[1], -1.0, 1.0), lo_d, hi_d)
     z_next, dp = euler_step(z, v_t, delta_t, params)
