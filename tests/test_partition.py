@@ -1,0 +1,191 @@
+"""Task partitioning (issue 9): k networks and a dispatcher; the file round-trips and re-verifies."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from tshc.algorithm import SigmaRule, TSHCConfig
+from tshc.constraints import VVC
+from tshc.features import Features
+from tshc.networks import MLP
+from tshc.partition import (
+    PartitionedController,
+    auto_partition,
+    check_partition,
+    export_partition_c,
+    load_any,
+    partition_doc,
+    read_partition,
+    split_by_heading,
+    train_partition,
+    verify_partition,
+    write_partition,
+)
+from tshc.problem import Problem
+from tshc.tasks import bicycle_tolerance, heading_grid
+
+
+def _problem() -> Problem:
+    # wide tolerances and short horizons: every member trains in a second
+    tol = bicycle_tolerance(eps_d=2.0, eps_psi_deg=45.0, eps_v_kmh=10.0)
+    return Problem(
+        tasks=heading_grid(step_deg=30.0, t_max=150, tolerance=tol),
+        network=MLP((5, 6, 2)),
+        features=Features(name="goal_delta_steer", scale=(0.05, 0.05, math.pi, 5 / 3.6)),
+        vvc=VVC("constant_margin"),
+    )
+
+
+CONFIG = TSHCConfig(n_restarts=2, n_iter=4, n=40, sigma=SigmaRule("random", lo=1.0, hi=50.0, per="iteration"))
+
+
+@pytest.fixture(scope="module")
+def trained():
+    p = _problem()
+    groups = split_by_heading(p, 2)
+    members = train_partition(p, groups, CONFIG, seed=0)
+    return p, groups, members, partition_doc(members, p, training={"k": 2})
+
+
+def test_split_by_heading():
+    p = _problem()  # 7 tasks: 0, 30, ..., 180 deg
+    assert split_by_heading(p, 1) == [list(range(7))]
+    assert split_by_heading(p, 2) == [[0, 1, 2, 3], [4, 5, 6]]
+    assert split_by_heading(p, 7) == [[k] for k in range(7)]
+    with pytest.raises(ValueError, match=r"k: 8 must be an integer in \[1, 7\]"):
+        split_by_heading(p, 8)
+
+
+def test_members_are_trained_on_their_tasks(trained):
+    p, groups, members, doc = trained
+    assert len(doc["members"]) == 2
+    for g, m in zip(groups, doc["members"], strict=True):
+        assert [tuple(t["goal"]) for t in m["tasks"]] == [p.tasks[k].goal for k in g]
+        assert m["training"]["tasks"] == g
+    solved = {
+        g[j]
+        for g, m in zip(groups, doc["members"], strict=True)
+        for j, t in enumerate(m["tasks"])
+        if t["result"]["solved"]
+    }
+    assert doc["tasks_solved"] == sorted(solved) and len(solved) >= 3  # the case exercises dispatch
+
+
+def test_file_round_trips_and_reverifies(trained, tmp_path):
+    _p, _g, _m, doc = trained
+    path = tmp_path / "part.json"
+    write_partition(path, doc)
+    back = read_partition(path)
+    assert back == json.loads(json.dumps(doc))
+    assert verify_partition(back) == []
+    assert isinstance(load_any(path), PartitionedController)
+    bad = copy.deepcopy(back)
+    bad["members"][1]["network"]["theta"] = [1.0]
+    with pytest.raises(ValueError, match=r"members\[1\]\.network"):
+        check_partition(bad)
+    bad = copy.deepcopy(back)
+    bad["members"][0].pop("goal_tuples")
+    with pytest.raises(ValueError, match=r"members\[0\]\.goal_tuples"):
+        check_partition(bad)
+    tampered = copy.deepcopy(back)
+    k = next(k for k, t in enumerate(tampered["members"][0]["tasks"]) if t["result"]["solved"])
+    tampered["members"][0]["tasks"][k]["result"]["steps"] += 1  # a claim the weights do not make
+    fails = verify_partition(tampered)
+    assert fails and all(f.startswith("members[0]") for f in fails)
+    with pytest.raises(ValueError, match="dispatch.rule"):
+        check_partition({**back, "dispatch": {"rule": "round_robin"}})
+
+
+def test_dispatch_picks_the_member_with_the_nearest_reached_goal(trained):
+    _p, _g, _m, doc = trained
+    pc = PartitionedController(doc)
+    tuples = [(m, g) for m, member in enumerate(doc["members"]) for g in member["goal_tuples"]]
+    reached = np.array([g["reached"] for _m, g in tuples])
+    for _m, g in tuples:
+        # independent reference: the first tuple (member order, then tuple order) of least cost
+        dpsi = np.remainder(reached[:, 2] - g["reached"][2] + math.pi, 2 * math.pi) - math.pi
+        cost = np.hypot(reached[:, 0] - g["reached"][0], reached[:, 1] - g["reached"][1]) + 1.0 * np.abs(dpsi)
+        m_ref, g_ref = tuples[int(np.argmin(cost))]
+        member_idx, goal = pc.select(g["reached"])
+        assert member_idx == m_ref and goal.tolist() == g_ref["intended"]
+        out = pc.drive(g["reached"][:3] + [0.0])
+        assert out["member"] == m_ref and out["goal"] == g_ref["intended"]
+    # mirroring: a setpoint at -psi is served by the same member, reflected
+    g = doc["members"][0]["goal_tuples"][-1]
+    sp = [g["reached"][0], -g["reached"][1], -g["reached"][2], 0.0]
+    goal, mirror, member = pc.plan(sp)
+    assert mirror is True and member == 0
+    np.testing.assert_array_equal(goal, [g["intended"][0], -g["intended"][1], -g["intended"][2], g["intended"][3]])
+    pc.reset([0, 0, 0, 0], mirror=False, member=member)
+    a = pc.act([0, 0, 0, 0], g["intended"])
+    assert a.shape == (2,)
+    with pytest.raises(ValueError, match="member"):
+        pc.reset([0, 0, 0, 0], member=5)
+
+
+def test_auto_partition_peels_solved_subsets():
+    p = _problem()
+    members = auto_partition(p, CONFIG, seed=1, max_members=4)
+    doc = partition_doc(members, p)
+    seen: set[int] = set()
+    for m in doc["members"]:
+        tasks = m["training"]["tasks"]
+        assert all(t["result"]["solved"] for t in m["tasks"])  # a member holds exactly what it encodes
+        assert not seen & set(tasks)
+        seen |= set(tasks)
+    assert doc["tasks_solved"] == sorted(seen) and len(seen) >= 3
+    assert verify_partition(doc) == []
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_c_export_dispatches_like_python(trained, tmp_path):
+    _p, _g, _m, doc = trained
+    header = tmp_path / "part.h"
+    header.write_text(export_partition_c(doc, name_prefix="pc"))
+    main = tmp_path / "main.c"
+    main.write_text(
+        """#include <stdio.h>
+#include <math.h>
+#include "part.h"
+int main(void) {
+    double sp[4], goal[4], z[4], a[2];
+    int mirror, member, k;
+    pc_memory mem;
+    while (scanf("%lf %lf %lf %lf", &sp[0], &sp[1], &sp[2], &sp[3]) == 4) {
+        member = pc_plan(sp, PC_HEADING_WEIGHT, goal, &mirror);
+        z[0] = 0; z[1] = 0; z[2] = 0; z[3] = 0;
+        pc_reset(&mem, member, z, mirror);
+        printf("%d %d %.17g %.17g %.17g %.17g", member, mirror, goal[0], goal[1], goal[2], goal[3]);
+        for (k = 0; k < 3; ++k) { pc_step(&mem, z, goal, a); printf(" %.17g %.17g", a[0], a[1]); }
+        printf("\\n");
+    }
+    return 0;
+}
+"""
+    )
+    exe = tmp_path / "main"
+    res = subprocess.run(["gcc", "-std=c99", "-O2", "-o", str(exe), str(main), "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    rng = np.random.default_rng(0)
+    sps = np.column_stack(
+        [rng.uniform(-3, 3, 200), rng.uniform(-3, 3, 200), rng.uniform(-math.pi, math.pi, 200), np.zeros(200)]
+    )
+    text = "\n".join(" ".join(repr(float(v)) for v in sp) for sp in sps)
+    out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True).stdout.splitlines()
+    pc = PartitionedController(doc)
+    for sp, line in zip(sps, out, strict=True):
+        vals = line.split()
+        goal, mirror, member = pc.plan(sp)
+        assert int(vals[0]) == member and int(vals[1]) == int(mirror)
+        np.testing.assert_array_equal([float(v) for v in vals[2:6]], goal)
+        pc.reset([0, 0, 0, 0], mirror=mirror, member=member)
+        for k in range(3):
+            a = pc.act([0, 0, 0, 0], goal)
+            np.testing.assert_allclose([float(vals[6 + 2 * k]), float(vals[7 + 2 * k])], a, rtol=0, atol=1e-12)
