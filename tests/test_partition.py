@@ -189,3 +189,37 @@ int main(void) {
         for k in range(3):
             a = pc.act([0, 0, 0, 0], goal)
             np.testing.assert_allclose([float(vals[6 + 2 * k]), float(vals[7 + 2 * k])], a, rtol=0, atol=1e-12)
+
+
+def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+    from tshc.deploy import Controller
+
+    out = tmp_path / "p"
+    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "30", "--n", "40", "--t-max", "150"]
+    args += ["--restarts", "1", "--iterations", "2", "--partition", "2", "--quiet"]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["k"] == 2 and s["members"] == 2 and s["variant"] == "best" and s["verify_ok"]
+    assert [r["tasks"] for r in s["per_member"]] == [4, 3]
+    doc = read_partition(out / "partition.json")
+    assert s["tasks_solved"] == len(doc["tasks_solved"])
+    res = CliRunner().invoke(cli, ["verify", str(out / "partition.json")])
+    assert res.exit_code == 0 and "2 members" in res.output, res.output
+    res = CliRunner().invoke(cli, ["export", str(out / "partition.json"), "--out", str(tmp_path / "p.h")])
+    assert res.exit_code == 0 and "#define TSHC_N_MEMBERS 2" in (tmp_path / "p.h").read_text()
+    assert isinstance(Controller.load(out / "partition.json"), PartitionedController)
+    # a refused rerun keeps the file; a bad --partition names the option
+    before = (out / "partition.json").read_bytes()
+    res = CliRunner().invoke(cli, args[:-1])
+    assert res.exit_code == 2 and (out / "partition.json").read_bytes() == before
+    res = CliRunner().invoke(cli, [*args[:-3], "--partition", "two", "--overwrite"])
+    assert res.exit_code == 2 and "--partition" in res.output
+    # tampered claim: verify exits 1 and names the member
+    doc["members"][1]["tasks"][0]["result"]["steps"] += 1
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    res = CliRunner().invoke(cli, ["verify", str(tmp_path / "bad.json")])
+    assert res.exit_code == 1 and "members[1]" in res.output

@@ -217,6 +217,15 @@ def reproduce_exp2(
     help="A named search variant (issue 9; sets --selection and --elitism); 'best': the ablation's best. "
     "Default: the paper's algorithm, or what --selection/--elitism say.",
 )
+@click.option(
+    "--partition",
+    default=None,
+    help="Issue 9: train K networks on K heading ranges (an integer) or 'auto' (peel off what one network "
+    "encodes); writes partition.json. Uses --variant (default best).",
+)
+@click.option("--restarts", type=click.IntRange(min=1), default=None, help="Restarts (default: the paper's 10).")
+@click.option("--iterations", type=click.IntRange(min=1), default=None, help="Iterations per restart (default 20).")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Processes for --partition.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 def reproduce_exp3(
@@ -230,11 +239,46 @@ def reproduce_exp3(
     selection: str,
     elitism: bool,
     variant: str | None,
+    partition: str | None,
+    restarts: int | None,
+    iterations: int | None,
+    workers: int,
     overwrite: bool,
     quiet: bool,
 ) -> None:
     """Experiment 3: 181 heading changes encoded in one MLP-[5,8,2] (paper Sect. IV-C, Fig. 5)."""
     from tshc.experiments import exp3
+
+    if partition is not None:
+        if partition != "auto" and not (partition.isdigit() and int(partition) >= 1):
+            raise click.BadParameter(f"{partition!r} must be an integer >= 1 or 'auto'", param_hint="'--partition'")
+        if (out / "partition.json").exists() and not overwrite:
+            raise click.BadParameter(
+                f"{out / 'partition.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+            )
+        try:
+            s = exp3.reproduce_partitioned(
+                out,
+                partition if partition == "auto" else int(partition),
+                seed=seed,
+                variant=variant or "best",
+                tasks_step=tasks_step,
+                n=n,
+                n_restarts=restarts,
+                n_iter=iterations,
+                t_max=t_max,
+                workers=workers,
+                precision=precision,
+                quiet=quiet,
+                overwrite=overwrite,
+            )
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="'--partition'") from None
+        if quiet:
+            click.echo(f"exp3 partition {partition}: {s['tasks_solved']}/{s['n_tasks']} in {s['wall_time_s']:.1f} s")
+        if not s["verify_ok"]:
+            raise SystemExit(1)
+        return
 
     if variant is not None and (selection != "return" or elitism):
         raise click.BadParameter("give either --variant or --selection/--elitism, not both", param_hint="'--variant'")
@@ -255,6 +299,8 @@ def reproduce_exp3(
         selection=selection,
         elitism=elitism,
         variant=variant,
+        n_restarts=restarts,
+        n_iter=iterations,
     )
     if quiet:
         click.echo(
@@ -574,8 +620,31 @@ def verify_cmd(controller: Path, backend: str) -> None:
 
     Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
     """
-    from tshc.controller_file import read_controller, verify
+    import json
 
+    from tshc.controller_file import read_controller, verify
+    from tshc.partition import is_partition, verify_partition
+
+    try:
+        raw = json.loads(controller.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
+    if is_partition(raw):  # issue 9: every member re-simulated
+        try:
+            failures = verify_partition(raw, backend=backend)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+        n = sum(len(m["tasks"]) for m in raw["members"])
+        if failures:
+            for f in failures:
+                click.echo(f"FAIL {f}", err=True)
+            click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({len(raw['members'])} members)")
+            raise SystemExit(1)
+        click.echo(
+            f"{controller}: ok, {len(raw['members'])} members, {n} tasks re-simulated in float64, "
+            f"{len(raw.get('tasks_solved', []))} tasks solved as claimed"
+        )
+        return
     try:
         doc = read_controller(controller)
     except ValueError as e:

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from tshc.constraints import clip, scale_output
-from tshc.controller_file import problem_from_dict, read_controller
+from tshc.controller_file import problem_from_dict
 from tshc.models import bicycle
 from tshc.models.bicycle import euler_step
 from tshc.problem import Problem
@@ -75,8 +75,11 @@ class Controller:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Controller:
-        """From a controller file (SPEC 8)."""
-        return cls.from_dict(read_controller(path))
+        """From a controller file (SPEC 8). A partitioned file (``tshc-partition/1``, issue 9) gives a
+        :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher."""
+        from tshc.partition import load_any
+
+        return load_any(path)  # type: ignore[return-value]
 
     @property
     def ts(self) -> float:

@@ -601,7 +601,24 @@ def main_export(
     """
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
-    text = export_c(read_controller(controller_path), name_prefix=name_prefix)
+    import json
+
+    from tshc.partition import export_partition_c, is_partition
+
+    with open(controller_path, encoding="utf-8") as f:
+        try:
+            raw = json.load(f)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"document: not valid JSON ({e})") from None
+    if is_partition(raw):  # a partitioned controller (issue 9): every member and the dispatcher
+        text = export_partition_c(raw, name_prefix=name_prefix)
+    else:
+        text = export_c(read_controller(controller_path), name_prefix=name_prefix)
+    return write_export(text, out_path, force)
+
+
+def write_export(text: str, out_path: str | os.PathLike, force: bool = False) -> Path:
+    """Write exported source ``text`` atomically; an existing different file is kept unless ``force``."""
     out = Path(out_path)
     if out.is_dir():
         raise IsADirectoryError(f"out: {out} is a directory; give a file name such as controller.h")

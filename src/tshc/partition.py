@@ -376,4 +376,4 @@ def load_any(path: str | os.PathLike) -> Controller | PartitionedController:
         doc = json.load(f)
     if is_partition(doc):
         return PartitionedController(doc)
-    return Controller.from_dict(read_controller(path))
+    return Controller.from_dict(read_controller(path))  # the SPEC 8 checks and messages

@@ -423,3 +423,115 @@ def reproduce(
         f"{interp['n_setpoints']}; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
     )
     return summary
+
+
+def reproduce_partitioned(
+    out_dir: str | os.PathLike,
+    k: int | str,
+    seed: int = 0,
+    variant: str = "best",
+    tasks_step: float | None = None,
+    n: int | None = None,
+    n_restarts: int | None = None,
+    n_iter: int | None = None,
+    t_max: int | None = None,
+    early_break: bool | None = None,
+    workers: int = 1,
+    precision: str | None = None,
+    quiet: bool = False,
+    overwrite: bool = False,
+) -> dict:
+    """Issue 9's task partitioning on Experiment 3: ``k`` heading ranges (or ``"auto"``: peel off what one
+    network encodes, at most 8 members), one network each, trained with ``variant``; writes partition.json
+    (``tshc-partition/1``) and summary.json. Member m uses seed ``seed + m``."""
+    from tshc.partition import (
+        auto_partition,
+        partition_doc,
+        split_by_heading,
+        train_partition,
+        verify_partition,
+        write_partition,
+    )
+
+    opts = variant_options(variant)
+    out = prepare_out(out_dir, overwrite, marker="partition.json")
+    precision = CONFIG["ours"]["precision"] if precision is None else precision
+    problem = build_problem(step_deg=tasks_step, t_max=t_max)
+    config = build_config(
+        n=n,
+        n_restarts=n_restarts,
+        n_iter=n_iter,
+        early_break=early_break,
+        selection=opts["selection"],
+        elitism=opts["elitism"],
+    )
+    compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), "numba", precision)
+    t0 = time.perf_counter()
+    if k == "auto":
+        members = auto_partition(problem, config, seed, max_members=8, precision=precision, prune=opts["prune"])
+    else:
+        groups = split_by_heading(problem, int(k))
+        members = train_partition(
+            problem, groups, config, seed, precision=precision, prune=opts["prune"], workers=workers
+        )
+    wall = time.perf_counter() - t0
+    training = {"k": k, "seed": int(seed), "variant": variant, "config": config.to_dict(), "wall_time_s": wall}
+    doc = partition_doc(members, problem, training=training)
+    write_partition(out / "partition.json", doc)
+    failures = verify_partition(doc)
+    # path ratios over all tasks, each from the member that encodes it
+    path = np.zeros(problem.n_tasks)
+    solved = np.zeros(problem.n_tasks, dtype=bool)
+    rows = []
+    for m, mem in enumerate(doc["members"]):
+        idx = mem["training"]["tasks"]
+        n_ok = 0
+        for j, t in zip(idx, mem["tasks"], strict=True):
+            if t["result"]["solved"] and not solved[j]:
+                solved[j], path[j] = True, t["result"]["path_length"]
+                n_ok += 1
+        rows.append(
+            {
+                "member": m,
+                "tasks": len(idx),
+                "solved": n_ok,
+                "psi_deg": [round(problem.tasks[j].goal[2] / DEG, 6) for j in (idx[0], idx[-1])],
+                "wall_time_s": members[m]["wall_time_s"],
+                "rollout_steps": members[m]["rollout_steps"],
+            }
+        )
+    ratios = path_ratios(problem, path, solved)
+    summary = {
+        "experiment": "exp3-partitioned",
+        "k": k,
+        "members": len(doc["members"]),
+        "seed": int(seed),
+        "variant": variant,
+        "n_tasks": problem.n_tasks,
+        "tasks_solved": int(solved.sum()),
+        "all_solved": bool(solved.all()),
+        "wall_time_s": wall,
+        "compile_s": compile_s,
+        "workers": workers,
+        "precision": precision,
+        "n": config.n,
+        "n_restarts": config.n_restarts,
+        "n_iter": config.n_iter,
+        "early_break": config.early_break,
+        "t_max": problem.tasks.t_max,
+        "per_member": rows,
+        "path": {k_: v for k_, v in ratios.items() if k_ != "per_task"},
+        "verify_ok": not failures,
+        "verify_failures": failures,
+        "machine": machine_info(),
+    }
+    write_json(out / "summary.json", summary)
+    if not quiet:
+        tr = summary["path"]["total_ratio"]
+        print(
+            f"exp3 partitioned (k={k}, {len(doc['members'])} members, {variant}): {summary['tasks_solved']}/"
+            f"{problem.n_tasks} tasks in {wall:.1f} s; path {tr if tr is None else round(tr, 3)}x the lower "
+            f"bound; verify {'ok' if not failures else 'FAILED'}; wrote {out}",
+            flush=True,
+        )
+    return summary
