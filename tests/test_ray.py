@@ -270,22 +270,23 @@ def test_resume_numba_run_on_ray(cluster: dict, tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------------------------------- faults (last)
 def test_killed_worker_chunk_is_rerun(cluster: dict) -> None:
-    """A worker process that dies mid-iteration: its chunk runs elsewhere and the result is unchanged."""
+    """The only worker dies mid-iteration: its chunks wait for the restarted worker; the result is unchanged."""
     problem, rb, flag = cluster["problem"], cluster["ray_backend"], cluster["flag"]
     spec = init(_config(n=20), problem.n_params, problem.n_tasks, seed=3).ask_spec()
     ref = evaluate(problem, spec.rows(), "numba")
-    ev = rb.RayEvaluator(problem, workers=2, chunk=3)
-    before = set(ev.pids())
+    ev = rb.RayEvaluator(problem, workers=1, chunk=3)
+    (before,) = ev.pids()
     flag.write_text("kill one worker\n")
     got = ev.evaluate_spec(spec)
-    assert not flag.exists()  # a worker took the flag and exited
+    assert not flag.exists()  # the worker took the flag and exited
     assert ev.resubmitted >= 1
     _same(got, ref)
-    after = set(ev.pids())  # Ray restarted the dead actor in a new process
-    assert len(after) == 2 and after != before
+    (after,) = ev.pids()  # Ray restarted the dead actor in a new process
+    assert after != before
 
 
 def test_killed_worker_during_training(cluster: dict) -> None:
+    """One of 2 workers dies during a training: its chunk runs on the other one; theta* and history unchanged."""
     problem, flag = cluster["problem"], cluster["flag"]
     cfg = _config(n_restarts=1)
     ref = run_tshc(problem, cfg, seed=8, backend="numba")

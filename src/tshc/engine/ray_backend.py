@@ -13,7 +13,9 @@ Needs the optional extra (``pip install 'tshc[ray]'``); nothing else in tshc imp
   doc) and the rows are regenerated bit for bit, so the assembled :class:`EvalResult` equals
   ``evaluate(problem, thetas, "numba")`` bitwise whatever the number of workers and the chunking.
 - **Faults**: a chunk whose actor dies (process killed, node lost) or whose result is lost is resubmitted to the
-  next actor of the pool, up to ``max_retries`` times per chunk; Ray restarts the dead actor (``max_restarts=-1``).
+  least busy other actor of the pool (with one actor: to it, once Ray has restarted it), up to ``max_retries``
+  times per chunk; Ray restarts the dead actor (``max_restarts=-1``), and a call that finds an actor still
+  restarting (``ActorUnavailableError``) counts as a failure of that attempt.
   Errors raised by the evaluation itself (bad input) are not retried. Test hook: with ``TSHC_RAY_FAULT_FILE=PATH``
   in the workers' environment, the first chunk call that finds PATH removes it and kills its own process
   (``os._exit``).
@@ -39,6 +41,8 @@ FAULT_ENV = "TSHC_RAY_FAULT_FILE"
 PRECISIONS = ("float64", "float32")
 #: chunks in flight per actor: the next one waits in the actor's queue while the current one runs
 INFLIGHT = 2
+#: how long to wait for a restarting actor when it is the only one
+UNAVAILABLE_TIMEOUT_S = 120.0
 
 _POOL: dict[str, Any] = {"session": None, "cpus": None, "actors": []}
 
@@ -189,8 +193,19 @@ class RayEvaluator:
         return time.perf_counter() - t0
 
     def pids(self) -> list[int]:
-        """The worker process ids of the actors (for tests and fault injection)."""
-        return ray.get([a.pid.remote() for a in self.actors])
+        """The worker process ids of the actors (for tests), waiting for restarting ones."""
+        return [self._wait_available(a) for a in range(len(self.actors))]
+
+    def _wait_available(self, a: int, timeout_s: float = UNAVAILABLE_TIMEOUT_S) -> int:
+        """Block until actor ``a`` answers (Ray restarts a dead one); returns its pid."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return ray.get(self.actors[a].pid.remote())
+            except (ray.exceptions.ActorUnavailableError, ray.exceptions.ActorDiedError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
 
     def __call__(self, batch: np.ndarray | CandidateSpec) -> EvalResult:
         return self.evaluate_spec(batch) if isinstance(batch, CandidateSpec) else self.evaluate(batch)
@@ -246,7 +261,13 @@ class RayEvaluator:
                     j0, j1 = bounds[c]
                     raise RuntimeError(f"ray: rows [{j0}, {j1}) failed {attempt + 1} times; last error: {e}") from e
                 self.resubmitted += 1
-                submit(c, (a + 1) % len(self.actors), attempt + 1)
+                others = [b for b in range(len(self.actors)) if b != a]
+                if others:
+                    target = min(others, key=lambda b: load[b])
+                else:  # the only worker: wait until Ray has restarted it
+                    target = a
+                    self._wait_available(a)
+                submit(c, target, attempt + 1)
                 continue
             if queue:
                 submit(queue.popleft(), a, 0)
