@@ -453,3 +453,68 @@ int main(int argc, char **argv)
         assert subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")]).returncode == 0
         a = np.fromfile(tmp_path / "out.bin", dtype=np.float64).reshape(-1, 2)
         np.testing.assert_allclose(a, sim["controls"], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["lstm", "gru"])
+def test_float32_and_libm_recurrent_kernels(tasks, kind: str) -> None:
+    """The float32 search kernel equals the float32 numpy twin bit for bit; the libm kernel (fast=False) agrees
+    with the Python reference to 1e-9 for small weights."""
+    net = RecurrentNet(kind, (5, 4, 2))
+    prob = Problem(tasks=tasks, network=net, reward="rich")
+    thetas = random_thetas(net, 40, n=9)
+    assert_bitwise(evaluate_numba(prob, thetas, precision="float32"), evaluate(prob, thetas, "numpy", "float32"))
+    sel = np.array([0, 1, 3, 4, 6, 7])
+    libm, py = evaluate_numba(prob, thetas[sel], fast=False), evaluate(prob, thetas[sel], "python")
+    assert np.array_equal(libm.steps, py.steps)
+    np.testing.assert_allclose(libm.final_state, py.final_state, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.skipif(GCC is None, reason="gcc not installed")
+def test_c_export_cartpole_gru_compiles_and_steps(tmp_path: Path) -> None:
+    """The cart-pole step of a GRU controller: the header compiles warning-free and tshc_step's force equals the
+    Python controller's (features, GRU step, SPEC 7 force scaling) over a random state sequence."""
+    net = RecurrentNet("gru", (5, 3, 1))
+    tasks = [Task(start=(0.0, 0.0, math.pi, 0.0), goal=(0.0,) * 4, tolerance={"angle": 12 * DEG}, t_max=50)]
+    prob = Problem(
+        tasks=tasks, network=net, features=Features("cartpole_sincos"), model=CartPoleParams(), model_name="cartpole"
+    )
+    theta = random_thetas(net, 8, n=1)[0] * 2.0
+    (tmp_path / "controller.h").write_text(export_c(controller_dict(prob, theta, backend="numpy")))
+    src = r"""
+#include <stdio.h>
+#include "controller.h"
+int main(int argc, char **argv)
+{
+    FILE *fi = fopen(argv[1], "rb"), *fo = fopen(argv[2], "wb");
+    long long n, k;
+    double z[4], a[1];
+    tshc_memory m;
+    (void)argc;
+    if (!fi || !fo || fread(&n, sizeof n, 1, fi) != 1) return 2;
+    tshc_reset(&m, z, 0);
+    for (k = 0; k < n; ++k) {
+        if (fread(z, sizeof(double), 4, fi) != 4) return 3;
+        tshc_step(&m, z, NULL, a);
+        fwrite(a, sizeof(double), 1, fo);
+    }
+    fclose(fo);
+    fclose(fi);
+    return 0;
+}
+"""
+    (tmp_path / "h.c").write_text(src)
+    exe = tmp_path / "h"
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+    res = subprocess.run([GCC, *flags, "-o", str(exe), str(tmp_path / "h.c"), "-lm"], capture_output=True)
+    assert res.returncode == 0, res.stderr.decode()
+    Z = np.random.default_rng(9).normal(0.0, 1.0, (200, 4))
+    (tmp_path / "in.bin").write_bytes(np.int64(len(Z)).tobytes() + Z.tobytes())
+    assert subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")]).returncode == 0
+    got = np.fromfile(tmp_path / "out.bin", dtype=np.float64)
+    state, want = net.initial_state(), []
+    m = prob.model
+    for z in Z:
+        u, state = net.step(theta, prob.features(z, (0.0,) * 4), state)
+        want.append(m.force_min + (min(max(u[0], -1.0), 1.0) + 1.0) * 0.5 * (m.force_max - m.force_min))
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
