@@ -31,6 +31,33 @@ def run(cmd: list[str], summary: Path) -> dict:
     return {"command": " ".join(cmd[2:]), "load_1min": load, "process_s": wall, "summary": s}
 
 
+def first_full(command: str) -> str:
+    """Restart, iteration and search time of the first i* that solved every task (from the run's log.jsonl)."""
+    parts = command.split()
+    log = Path(parts[parts.index("--out") + 1]) / "log.jsonl"
+    if not log.exists():
+        return "-"
+    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    n = max((r["best_so_far"] for r in rows), default=0)
+    for r in rows:
+        if r["n_tasks_star"] == n:
+            return f"{n} tasks at r{r['restart']} i{r['iteration']}, {r['wall_time_s']:.0f} s"
+    return "-"
+
+
+def print_table(rows: list[dict]) -> None:
+    print("| command | tasks encoded | wall time [s] | first best i* | path / lower bound | load |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        s = r["summary"]
+        ratio = (s.get("path") or {}).get("total_ratio")
+        print(
+            f"| `{r['command']}` | {s['tasks_solved']}/{s['n_tasks']} | {s['wall_time_s']:.1f} | "
+            f"{first_full(r['command']) if 'partition' not in r['command'] else '-'} | "
+            f"{ratio if ratio is None else f'{ratio:.2f}x'} | {r['load_1min']:.1f} |"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, type=Path)
@@ -40,7 +67,11 @@ def main() -> None:
     ap.add_argument("--partitions", default="", help="comma-separated k (or auto) for partitioned runs")
     ap.add_argument("--restarts", default=None)
     ap.add_argument("--iterations", default=None)
+    ap.add_argument("--table-only", action="store_true", help="print the table of an existing DIR/ablation.json")
     args = ap.parse_args()
+    if args.table_only:
+        print_table(json.loads((args.out / "ablation.json").read_text()))
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     base = [sys.executable, "-m", "tshc", "reproduce", "exp3", "--tasks", args.tasks, "--no-figures", "--overwrite"]
@@ -63,15 +94,7 @@ def main() -> None:
             s = rows[-1]["summary"]
             print(f"partition {k} seed {seed}: {s['tasks_solved']}/{s['n_tasks']} in {s['wall_time_s']:.1f} s")
             (args.out / "ablation.json").write_text(json.dumps(rows, indent=1))
-    print("| command | tasks encoded | wall time [s] | path / lower bound | load |")
-    print("|---|---|---|---|---|")
-    for r in rows:
-        s = r["summary"]
-        ratio = (s.get("path") or {}).get("total_ratio")
-        print(
-            f"| `{r['command']}` | {s['tasks_solved']}/{s['n_tasks']} | {s['wall_time_s']:.1f} | "
-            f"{ratio if ratio is None else f'{ratio:.2f}x'} | {r['load_1min']:.1f} |"
-        )
+    print_table(rows)
 
 
 if __name__ == "__main__":
