@@ -212,7 +212,9 @@ def reproduce_exp2(
 @click.option("--elitism", is_flag=True, help="Variant (issue 9): keep theta unless i* is as good. Off in the paper.")
 @click.option(
     "--variant",
-    type=click.Choice(["paper", "pruned", "elitism", "tasks", "tasks-elitism", "tasks-elitism-pruned", "best"]),
+    type=click.Choice(
+        ["paper", "pruned", "elitism", "tasks", "tasks-pruned", "tasks-elitism", "tasks-elitism-pruned", "best"]
+    ),
     default=None,
     help="A named search variant (issue 9; sets --selection and --elitism); 'best': the ablation's best. "
     "Default: the paper's algorithm, or what --selection/--elitism say.",

@@ -110,6 +110,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "pruned": {"selection": "return", "elitism": False, "prune": True},
     "elitism": {"selection": "return", "elitism": True, "prune": False},
     "tasks": {"selection": "tasks", "elitism": False, "prune": False},
+    "tasks-pruned": {"selection": "tasks", "elitism": False, "prune": True},
     "tasks-elitism": {"selection": "tasks", "elitism": True, "prune": False},
     "tasks-elitism-pruned": {"selection": "tasks", "elitism": True, "prune": True},
 }
