@@ -355,7 +355,7 @@ def test_cli_exp3_named_variant(tmp_path):
     res = CliRunner().invoke(cli, [*args, "--variant", "best", "--quiet"])
     assert res.exit_code == 0, res.output
     s = json.loads((out / "summary.json").read_text())
-    assert s["variant"] == "best" and (s["selection"], s["elitism"], s["prune"]) == ("tasks", True, True)
+    assert s["variant"] == "best" and (s["selection"], s["elitism"], s["prune"]) == ("tasks", False, True)
     assert exp3.VARIANTS["best"] == {"selection": s["selection"], "elitism": s["elitism"], "prune": s["prune"]}
     assert s["pruning"]["candidates"] == 4 * s["iterations"]
     res = CliRunner().invoke(cli, [*args, "--overwrite", "--variant", "paper", "--quiet"])

@@ -114,7 +114,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "tasks-elitism": {"selection": "tasks", "elitism": True, "prune": False},
     "tasks-elitism-pruned": {"selection": "tasks", "elitism": True, "prune": True},
 }
-VARIANTS["best"] = dict(VARIANTS["tasks-elitism-pruned"])
+VARIANTS["best"] = dict(VARIANTS["tasks-pruned"])
 
 
 def variant_options(variant: str) -> dict[str, Any]:
