@@ -223,3 +223,27 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     res = CliRunner().invoke(cli, ["verify", str(tmp_path / "bad.json")])
     assert res.exit_code == 1 and "members[1]" in res.output
+
+
+def test_repair_members_take_only_the_leftovers(tmp_path):
+    from tshc.experiments import exp3
+
+    kw = {"tasks_step": 30.0, "n": 40, "n_restarts": 1, "n_iter": 2, "t_max": 150, "quiet": True}
+    plain = exp3.reproduce_partitioned(tmp_path / "a", 2, **kw)
+    fixed = exp3.reproduce_partitioned(tmp_path / "b", 2, repair=3, **kw)
+    assert plain["repair"] == 0 and fixed["repair"] == 3 and fixed["verify_ok"]
+    doc = read_partition(tmp_path / "b" / "partition.json")
+    first = [m["training"]["tasks"] for m in doc["members"][:2]]
+    assert first == split_by_heading(exp3.build_problem(step_deg=30.0, t_max=150), 2)  # the ranges come first
+    solved_first = {
+        k
+        for tasks, m in zip(first, doc["members"][:2], strict=True)
+        for k, t in zip(tasks, m["tasks"], strict=True)
+        if t["result"]["solved"]
+    }
+    assert plain["tasks_solved"] == len(solved_first)  # same seeds: the same two range members
+    for m in doc["members"][2:]:  # repair members: only tasks no range encoded, all of them solved
+        assert not set(m["training"]["tasks"]) & solved_first
+        assert all(t["result"]["solved"] for t in m["tasks"])
+    assert fixed["tasks_solved"] == len(doc["tasks_solved"]) >= plain["tasks_solved"]
+    assert len(doc["members"]) <= 2 + 3

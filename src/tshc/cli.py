@@ -228,6 +228,13 @@ def reproduce_exp2(
 @click.option("--restarts", type=click.IntRange(min=1), default=None, help="Restarts (default: the paper's 10).")
 @click.option("--iterations", type=click.IntRange(min=1), default=None, help="Iterations per restart (default 20).")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Processes for --partition.")
+@click.option(
+    "--repair",
+    type=click.IntRange(min=0, max=8),
+    default=0,
+    show_default=True,
+    help="With --partition K: up to this many extra members for the tasks no range encoded.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 def reproduce_exp3(
@@ -245,6 +252,7 @@ def reproduce_exp3(
     restarts: int | None,
     iterations: int | None,
     workers: int,
+    repair: int,
     overwrite: bool,
     quiet: bool,
 ) -> None:
@@ -273,6 +281,7 @@ def reproduce_exp3(
                 precision=precision,
                 quiet=quiet,
                 overwrite=overwrite,
+                repair=repair,
             )
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="'--partition'") from None

@@ -108,18 +108,21 @@ def auto_partition(
     backend: str = "numba",
     precision: str = "float64",
     prune: bool = False,
+    task_indices: Sequence[int] | None = None,
+    first_seed_offset: int = 0,
 ) -> list[dict]:
     """Peel: train on all remaining tasks, keep what the network certifiably solves as a member, repeat.
 
     Stops when every task is encoded or after ``max_members`` members (the remaining tasks are then left out;
-    the file lists which tasks no member solves).
+    the file lists which tasks no member solves). ``task_indices`` limits it to those tasks (for repairing the
+    leftovers of a hand partition); member m trains with seed ``seed + first_seed_offset + m``.
     """
     if not (isinstance(max_members, int) and max_members >= 1):
         raise ValueError(f"max_members: {max_members!r} must be an integer >= 1")
-    remaining = list(range(problem.n_tasks))
+    remaining = list(range(problem.n_tasks)) if task_indices is None else [int(k) for k in task_indices]
     members: list[dict] = []
     while remaining and len(members) < max_members:
-        m = len(members)
+        m = len(members) + first_seed_offset
         out = _train_member((problem, remaining, config, seed + m, backend, precision, prune))
         solved = [remaining[j] for j, t in enumerate(out["doc"]["tasks"]) if t["result"]["solved"]]
         if not solved:

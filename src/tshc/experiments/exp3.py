@@ -441,10 +441,12 @@ def reproduce_partitioned(
     precision: str | None = None,
     quiet: bool = False,
     overwrite: bool = False,
+    repair: int = 0,
 ) -> dict:
     """Issue 9's task partitioning on Experiment 3: ``k`` heading ranges (or ``"auto"``: peel off what one
     network encodes, at most 8 members), one network each, trained with ``variant``; writes partition.json
-    (``tshc-partition/1``) and summary.json. Member m uses seed ``seed + m``."""
+    (``tshc-partition/1``) and summary.json. Member m uses seed ``seed + m``. ``repair``: after the k ranges,
+    up to that many extra members peel the tasks no range encoded (:func:`tshc.partition.auto_partition`)."""
     from tshc.partition import (
         auto_partition,
         partition_doc,
@@ -475,8 +477,28 @@ def reproduce_partitioned(
         members = train_partition(
             problem, groups, config, seed, precision=precision, prune=opts["prune"], workers=workers
         )
+        if repair:
+            solved_any = {
+                g[j]
+                for g, mem in zip(groups, members, strict=True)
+                for j, t in enumerate(mem["doc"]["tasks"])
+                if t["result"]["solved"]
+            }
+            left = [j for j in range(problem.n_tasks) if j not in solved_any]
+            if left:
+                members += auto_partition(
+                    problem,
+                    config,
+                    seed,
+                    max_members=int(repair),
+                    precision=precision,
+                    prune=opts["prune"],
+                    task_indices=left,
+                    first_seed_offset=len(members),
+                )
     wall = time.perf_counter() - t0
-    training = {"k": k, "seed": int(seed), "variant": variant, "config": config.to_dict(), "wall_time_s": wall}
+    training = {"k": k, "repair": int(repair), "seed": int(seed), "variant": variant, "config": config.to_dict()}
+    training["wall_time_s"] = wall
     doc = partition_doc(members, problem, training=training)
     write_partition(out / "partition.json", doc)
     failures = verify_partition(doc)
@@ -505,6 +527,7 @@ def reproduce_partitioned(
     summary = {
         "experiment": "exp3-partitioned",
         "k": k,
+        "repair": int(repair),
         "members": len(doc["members"]),
         "seed": int(seed),
         "variant": variant,
