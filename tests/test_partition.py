@@ -251,14 +251,14 @@ def test_repair_members_take_only_the_leftovers(tmp_path):
 
 def test_auto_partition_on_a_subset_with_seed_offset():
     p = _problem()
-    members = auto_partition(p, CONFIG, seed=1, max_members=3, task_indices=[3, 4, 5, 6], first_seed_offset=2)
+    members = auto_partition(p, CONFIG, seed=1, max_members=3, task_indices=[0, 1, 2, 3], first_seed_offset=2)
     assert members, "the wide-tolerance case encodes something"
     seen: set[int] = set()
     for m, mem in enumerate(members):
         doc = mem["doc"]
         assert doc["training"]["seed"] == 1 + 2 + m
         tasks = set(doc["training"]["tasks"])
-        assert tasks <= {3, 4, 5, 6} and not tasks & seen
+        assert tasks <= {0, 1, 2, 3} and not tasks & seen
         assert all(t["result"]["solved"] for t in doc["tasks"])
         seen |= tasks
     assert verify_partition(partition_doc(members, p)) == []
