@@ -128,10 +128,7 @@ def test_training_with_pruning_is_bit_identical():
 
 
 def test_rich_reward_bound_uses_zero_per_task():
-    p = _problem(reward="rich") if "rich" in getattr(__import__("tshc.rewards").rewards, "REWARD_KINDS", ()) else None
-    if p is None:
-        pytest.skip("no rich reward in this build")
-    assert PrunedEvaluator(p).per_task_cap == 0.0
+    assert PrunedEvaluator(_problem(reward="rich")).per_task_cap == 0.0
     assert PrunedEvaluator(_problem()).per_task_cap == -1.0
 
 

@@ -90,6 +90,18 @@ def _check_doc(doc: dict, name_prefix: str):
     return problem, theta
 
 
+def _float_act(p: str, P: str) -> str:
+    """The float interface ``<prefix>_act`` over the double ``<prefix>_act_d`` (MLP and recurrent alike)."""
+    return f"""{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
+{{
+    double sd[{P}_N_IN], ud[{P}_N_OUT];
+    int k;
+    for (k = 0; k < {P}_N_IN; ++k) sd[k] = (double)s[k];
+    {p}_act_d(sd, ud);
+    for (k = 0; k < {P}_N_OUT; ++k) u[k] = (float)ud[k];
+}}"""
+
+
 def _network_code(p: str, P: str, net: MLP, theta: np.ndarray) -> str:
     params = net.unflatten(np.asarray(theta, dtype=np.float64))
     out = []
@@ -117,16 +129,7 @@ def _network_code(p: str, P: str, net: MLP, theta: np.ndarray) -> str:
         body.append("    }")
     body.append("}")
     out.append("\n".join(body))
-    out.append(
-        f"""{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
-{{
-    double sd[{P}_N_IN], ud[{P}_N_OUT];
-    int k;
-    for (k = 0; k < {P}_N_IN; ++k) sd[k] = (double)s[k];
-    {p}_act_d(sd, ud);
-    for (k = 0; k < {P}_N_OUT; ++k) u[k] = (float)ud[k];
-}}"""
-    )
+    out.append(_float_act(p, P))
     return "\n\n".join(out)
 
 
@@ -240,14 +243,8 @@ static {p}_net_state {p}__net;
 
 {P}_API void {p}_act_d(const double s[{P}_N_IN], double u[{P}_N_OUT]) {{ {p}_net_step_d(&{p}__net, s, u); }}
 
-{P}_API void {p}_act(const float s[{P}_N_IN], float u[{P}_N_OUT])
-{{
-    double sd[{P}_N_IN], ud[{P}_N_OUT];
-    int k;
-    for (k = 0; k < {P}_N_IN; ++k) sd[k] = (double)s[k];
-    {p}_act_d(sd, ud);
-    for (k = 0; k < {P}_N_OUT; ++k) u[k] = (float)ud[k];
-}}"""
+"""
+        + _float_act(p, P)
     )
     return "\n\n".join(out)
 

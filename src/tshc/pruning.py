@@ -117,17 +117,12 @@ class PrunedEvaluator:
             full_rows = np.flatnonzero(done[c0 : c0 + self.chunk].all(axis=1)) + c0
             if full_rows.size:
                 N = solved[full_rows].sum(axis=1)
-                J = np.where(np.isnan(ret[full_rows].sum(axis=1)), -math.inf, ret[full_rows].sum(axis=1))
+                J = ret[full_rows].sum(axis=1)
+                J = np.where(np.isnan(J), -math.inf, J)
                 any_full = any_full or bool((N == T).any())
-                if self.selection == "tasks":
-                    k = int(np.lexsort((-J, -N))[0])
-                    cand = (float(N[k]), float(J[k]))
-                else:
-                    k = int(np.argmax(J))
-                    cand = (float(N[k]), float(J[k]))
-                if self.selection == "tasks":
-                    best = max(best, cand)
-                elif cand[1] > best[1]:
+                k = self._best_row(N, J)
+                cand = (float(N[k]), float(J[k]))
+                if (cand > best) if self.selection == "tasks" else (cand[1] > best[1]):
                     best = cand
         # pruned candidates: J = -inf on an unsimulated task (they cannot be i*), unsolved elsewhere
         for i in np.flatnonzero(pruned):
@@ -146,9 +141,12 @@ class PrunedEvaluator:
         full = np.flatnonzero(~pruned & (steps > 0).all(axis=1))
         if not full.size:
             return
-        N, J = solved[full].sum(axis=1), ret[full].sum(axis=1)
-        k = full[int(np.lexsort((-J, -N))[0])] if self.selection == "tasks" else full[int(np.argmax(J))]
+        k = full[self._best_row(solved[full].sum(axis=1), ret[full].sum(axis=1))]
         self.order = np.argsort(-steps[k], kind="stable")
+
+    def _best_row(self, N: np.ndarray, J: np.ndarray) -> int:
+        """Step 29 (or the ``tasks`` variant's (N, J) order) among complete candidates; first index on ties."""
+        return int(np.lexsort((-J, -N))[0]) if self.selection == "tasks" else int(np.argmax(J))
 
 
 def pruned_evaluator(problem: Problem, config: Any, backend: str = "numba", precision: str = "float64", **kw):
