@@ -452,6 +452,13 @@ def reproduce_exp1(
     metavar="KEY=VALUE",
     help="Override a config value, e.g. --set tshc.n=50 --set tasks.step_deg=45 (repeatable).",
 )
+@click.option(
+    "--allow-import",
+    "allow_import",
+    multiple=True,
+    metavar="MODULE:QUALNAME",
+    help="[gym] configs: allow importing this success predicate (repeatable; docs/gym.md).",
+)
 @click.option("--quiet", is_flag=True, help="No progress display; print only the final summary line.")
 def train_cmd(
     config: Path | None,
@@ -465,6 +472,7 @@ def train_cmd(
     resume: bool,
     force: bool,
     overrides: tuple[str, ...],
+    allow_import: tuple[str, ...],
     quiet: bool,
 ) -> None:
     """Train the controller CONFIG (TOML) describes; without CONFIG, Experiment 3 on a 10 deg grid (19 tasks)
@@ -480,9 +488,13 @@ def train_cmd(
     try:
         check_dir(out, resume, force)
         if resume and config is None:  # the config the run was started with
-            spec = spec_from_checkpoint(out, seed=seed, backend=backend, precision=precision, overrides=overrides)
+            spec = spec_from_checkpoint(
+                out, seed=seed, backend=backend, precision=precision, overrides=overrides, allow_import=allow_import
+            )
         else:
-            spec = load_config(config, seed=seed, backend=backend, precision=precision, overrides=overrides)
+            spec = load_config(
+                config, seed=seed, backend=backend, precision=precision, overrides=overrides, allow_import=allow_import
+            )
     except (ConfigError, TrainError) as e:
         raise click.UsageError(str(e)) from None
     ray_options: dict | None = None
@@ -626,7 +638,14 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
     show_default=True,
     help="Engine for the float64 re-simulation (python: the plain libm reference, slow).",
 )
-def verify_cmd(controller: Path, backend: str) -> None:
+@click.option(
+    "--allow-import",
+    "allow_import",
+    multiple=True,
+    metavar="MODULE:QUALNAME",
+    help="Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).",
+)
+def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) -> None:
     """Re-simulate every task of CONTROLLER in float64 and check each claim (SPEC 8).
 
     Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
@@ -640,6 +659,9 @@ def verify_cmd(controller: Path, backend: str) -> None:
         raw = json.loads(controller.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as e:
         raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
+    if isinstance(raw, dict) and raw.get("format") == "tshc-gym-controller/1":  # a Gymnasium plant (docs/gym.md)
+        _verify_gym(controller, raw, allow_import)
+        return
     if is_partition(raw):  # issue 9: every member re-simulated
         try:
             failures = verify_partition(raw, backend=backend)
@@ -671,6 +693,26 @@ def verify_cmd(controller: Path, backend: str) -> None:
         click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({n} tasks)")
         raise SystemExit(1)
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+
+
+def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> None:
+    """``tshc verify`` of a gym controller file: re-simulate every task through the env."""
+    from tshc.gym_plant import GymnasiumMissingError, verify_gym_dict
+
+    try:
+        failures = verify_gym_dict(doc, allow_import=allow_import)
+    except GymnasiumMissingError as e:
+        raise click.ClickException(str(e)) from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    n = len(doc["tasks"])
+    n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved") is True)
+    if failures:
+        for f in failures:
+            click.echo(f"FAIL {f}", err=True)
+        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({n} tasks)")
+        raise SystemExit(1)
+    click.echo(f"{controller}: ok, {n} tasks re-simulated through {doc['env']['id']}, {n_solved} solved as claimed")
 
 
 @cli.command("export")

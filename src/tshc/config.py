@@ -385,10 +385,22 @@ def parse_config(
     seed: int | None = None,
     backend: str | None = None,
     precision: str | None = None,
+    allow_import: tuple[str, ...] | list[str] = (),
 ) -> TrainSpec:
-    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``."""
+    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``.
+
+    A config with a ``[gym]`` section is a Gymnasium plant, parsed by :func:`tshc.gym_plant.parse_gym_config`
+    (``allow_import``: the success predicates it may import, docs/gym.md)."""
     if not isinstance(doc, dict):
         raise ConfigError(f"config: expected a table, got {type(doc).__name__}")
+    if "gym" in doc:  # Gymnasium plant (docs/gym.md)
+        from tshc.gym_plant import parse_gym_config
+
+        return parse_gym_config(
+            doc, source=source, seed=seed, backend=backend, precision=precision, allow_import=allow_import
+        )
+    if allow_import:
+        raise ConfigError("--allow-import: applies to configs with a [gym] section only")
     _check_finite(doc, "")
     _keys(doc, "config", TOP_KEYS)
     model_name, params = _model(doc)
@@ -451,9 +463,10 @@ def load_config(
     backend: str | None = None,
     precision: str | None = None,
     overrides: list[str] | tuple[str, ...] = (),
+    allow_import: tuple[str, ...] | list[str] = (),
 ) -> TrainSpec:
     """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`), with ``--set``
-    style ``overrides`` (:func:`apply_overrides`)."""
+    style ``overrides`` (:func:`apply_overrides`); ``allow_import`` goes to :func:`parse_config`."""
     if path is None:
         text, source = DEFAULT_CONFIG_TOML, "<default>"
     else:
@@ -467,4 +480,4 @@ def load_config(
         raise ConfigError(f"config: {source} is not valid TOML: {e}") from None
     if overrides:
         doc = apply_overrides(doc, overrides)
-    return parse_config(doc, source=source, seed=seed, backend=backend, precision=precision)
+    return parse_config(doc, source=source, seed=seed, backend=backend, precision=precision, allow_import=allow_import)

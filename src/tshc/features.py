@@ -24,8 +24,13 @@ class Features:
     scale: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.name not in FEATURES:
-            raise ValueError(f"features.name: {self.name!r} is not one of {', '.join(FEATURES)}")
+        if self.name not in FEATURES:  # a user plant's feature vector: checked against its plant by Problem
+            if self.scale is not None:
+                scale = tuple(float(s) for s in self.scale)
+                if not all(math.isfinite(s) and s > 0 for s in scale):
+                    raise ValueError(f"features.scale: {list(scale)} entries must be finite and > 0")
+                object.__setattr__(self, "scale", scale)
+            return
         _, n_scale, default = FEATURES[self.name]
         scale = default if self.scale is None else tuple(float(s) for s in self.scale)
         if len(scale) != n_scale:
@@ -40,10 +45,10 @@ class Features:
 
     @property
     def code(self) -> int:
-        return FEATURE_CODES[self.name]
+        return FEATURE_CODES.get(self.name, -1)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "scale": list(self.scale)}
+        return {"name": self.name, "scale": list(self.scale or ())}
 
     @classmethod
     def from_dict(cls, d: dict) -> Features:

@@ -7,49 +7,49 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from tshc.constraints import VVC
 from tshc.features import Features
-from tshc.models import bicycle, cartpole
 from tshc.models.bicycle import BicycleParams
 from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP, RecurrentNet
+from tshc.plant import Plant, get_plant
 from tshc.rewards import REWARD_KINDS, RICH_WEIGHTS_DEFAULT
 from tshc.tasks import TaskSet
 
-#: model name -> (parameter record, network outputs, feature vectors that fit it)
+#: model name -> (parameter record, network outputs, feature vectors that fit it), for the built-in plants
 MODELS = {
     "kinematic_bicycle": (BicycleParams, 2, ("goal_delta", "goal_delta_steer")),
     "cartpole": (CartPoleParams, 1, ("cartpole_sincos",)),
 }
-MODEL_BICYCLE, MODEL_CARTPOLE = 0, 1
 #: network codes the kernels switch on (compile-time: one kernel per code)
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 NET_CODES = {"mlp": NET_MLP, "lstm": NET_LSTM, "gru": NET_GRU}
 
 
 class Packed(NamedTuple):
-    """Kernel view of a problem: model vector, feature code and scale, layer sizes, task arrays."""
+    """Kernel view of a problem: parameter vector, feature scale, layer sizes, task arrays (sizes from the plant)."""
 
-    model: int  # MODEL_BICYCLE or MODEL_CARTPOLE
-    mp: np.ndarray  # float64: tshc.models.bicycle.P_* or tshc.models.cartpole.C_* layout
-    fcode: int
+    plant: str  # the plant's name
+    mp: np.ndarray  # float64: the plant's kernel_param_names, then the gear ranges when present
+    feature: str
     fscale: np.ndarray  # float64 [n_scale]
     layers: np.ndarray  # int64 [n_layers]
-    start: np.ndarray  # float64 [T, 4]
-    goal: np.ndarray  # float64 [T, 4]
-    tol: np.ndarray  # float64 [T, 3]: distance, heading, speed (bicycle) or angle, 0, 0 (cart-pole)
+    start: np.ndarray  # float64 [T, n_state]
+    goal: np.ndarray  # float64 [T, n_state]
+    tol: np.ndarray  # float64 [T, n_tol]: the plant's tolerance keys in order
     t_max: np.ndarray  # int64 [T]
     t_goal: np.ndarray  # int64 [T]
-    workspace: np.ndarray  # float64 [T, 4]: x_min, x_max, y_min, y_max (+-inf when absent)
+    workspace: np.ndarray  # float64 [T, 4]: x_min, x_max, y_min, y_max (+-inf when absent); [T, 0] without
     reward: int
     net: int = NET_MLP  # NET_MLP, NET_LSTM or NET_GRU
     n_state: int = 0  # recurrent state numbers per rollout (c and h, or h, of every layer)
     n_scratch: int = 0  # gate buffer rows per rollout (4 x the widest recurrent layer)
-    rich: np.ndarray = np.zeros(4)  # float64 [4]: alpha of eq. (rt_rich) (zeros for sparse)
+    rich: np.ndarray = np.zeros(4)  # float64 [n_state]: alpha of eq. (rt_rich) (zeros for sparse)
+    gears: bool = False
 
 
 @dataclass(frozen=True)
@@ -59,20 +59,19 @@ class Problem:
     tasks: TaskSet
     network: MLP | RecurrentNet = field(default_factory=lambda: MLP((5, 8, 2)))
     features: Features = field(default_factory=Features)
-    model: BicycleParams | CartPoleParams = field(default_factory=BicycleParams)
+    model: Any = field(default_factory=BicycleParams)  # the plant's parameter record
     vvc: VVC = field(default_factory=VVC)
     reward: str = "sparse"
     model_name: str = "kinematic_bicycle"
-    #: alpha of eq. (rt_rich), one weight >= 0 per state component; only with ``reward="rich"`` (default 1, 1, 1, 1)
+    #: alpha of eq. (rt_rich), one weight >= 0 per state component; only with ``reward="rich"`` (default all 1)
     rich_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.tasks, TaskSet):
             object.__setattr__(self, "tasks", TaskSet(self.tasks))
-        if self.model_name not in MODELS:
-            raise ValueError(f"model.name: {self.model_name!r} is not one of {', '.join(MODELS)}")
-        params_cls, n_out, feature_names = MODELS[self.model_name]
-        n_out += getattr(self.model, "n_gears", 0)  # the gear channel's outputs follow speed and steering
+        plant = self.plant
+        params_cls, feature_names = plant.params, tuple(plant.features)
+        n_out = plant.n_control + getattr(self.model, "n_gears", 0)  # gear outputs follow the channels
         if not isinstance(self.model, params_cls):
             raise ValueError(
                 f"model.name: {self.model_name!r} needs {params_cls.__name__} parameters, "
@@ -84,12 +83,17 @@ class Problem:
             raise ValueError(f"rich_weights: only used with reward 'rich', got reward {self.reward!r}")
         if self.reward == "rich":
             w = RICH_WEIGHTS_DEFAULT if self.rich_weights is None else self.rich_weights
+            if self.rich_weights is None:
+                w = (1.0,) * plant.n_state
+            ns = plant.n_state
             try:
                 w = tuple(float(a) for a in w)
             except (TypeError, ValueError):
-                raise ValueError(f"rich_weights: {self.rich_weights!r} must be 4 numbers >= 0") from None
-            if len(w) != 4 or not all(math.isfinite(a) and a >= 0 for a in w):
-                raise ValueError(f"rich_weights: {list(w)} must be 4 finite numbers >= 0 (one per state component)")
+                raise ValueError(f"rich_weights: {self.rich_weights!r} must be {ns} numbers >= 0") from None
+            if len(w) != ns or not all(math.isfinite(a) and a >= 0 for a in w):
+                raise ValueError(
+                    f"rich_weights: {list(w)} must be {ns} finite numbers >= 0 (one per state: {', '.join(plant.states)})"
+                )
             object.__setattr__(self, "rich_weights", w)
         if not isinstance(self.network, (MLP, RecurrentNet)):
             raise ValueError(f"network: expected an MLP or a RecurrentNet, got {type(self.network).__name__}")
@@ -98,9 +102,16 @@ class Problem:
                 f"features.name: {self.features.name!r} does not fit {self.model_name}; "
                 f"use {' or '.join(feature_names)}"
             )
-        if self.network.n_in != self.features.n_inputs:
+        feat = plant.features[self.features.name]
+        if self.features.scale is None:
+            object.__setattr__(self, "features", Features(self.features.name, feat.scale))
+        if len(self.features.scale) != feat.n_scaled:
             raise ValueError(
-                f"network.layers: the first layer must have {self.features.n_inputs} inputs for "
+                f"features.scale: {self.features.name} needs {feat.n_scaled} entries, got {len(self.features.scale)}"
+            )
+        if self.network.n_in != feat.n:
+            raise ValueError(
+                f"network.layers: the first layer must have {feat.n} inputs for "
                 f"features {self.features.name}, got {self.network.n_in}"
             )
         if self.network.n_out != n_out:
@@ -109,18 +120,28 @@ class Problem:
                 f"{' (speed, steering and one per gear)' if getattr(self.model, 'n_gears', 0) else ''}, "
                 f"got {self.network.n_out}"
             )
-        if self.model_name == "cartpole" and self.vvc.kind != "none":
-            raise ValueError(f"vvc.kind: {self.vvc.kind!r} does not apply to cartpole; use none")
+        if "vvc_kind" not in plant.extra_params and self.vvc.kind != "none":
+            raise ValueError(f"vvc.kind: {self.vvc.kind!r} does not apply to {self.model_name}; use none")
+        if getattr(self.model, "n_gears", 0) and not any(c.gears for c in plant.controls):
+            raise ValueError(f"model.params.gears: plant {self.model_name} has no channel that takes gears")
         m = self.model
         for k, t in enumerate(self.tasks):
-            t.check_for(self.model_name)
-            if self.model_name != "kinematic_bicycle":
-                continue
-            for what, z in (("start", t.start), ("goal", t.goal)):
-                if not m.v_min <= z[3] <= m.v_max:
-                    raise ValueError(
-                        f"tasks[{k}].{what}[3]: speed {z[3]} m/s must lie in [v_min, v_max] = [{m.v_min}, {m.v_max}]"
-                    )
+            t.check_for(plant, k)
+            for c in plant.controls:  # a channel that sets a state: start and goal inside its absolute limits
+                if c.prev_state is None:
+                    continue
+                i = plant.states.index(c.prev_state)
+                lo, hi = getattr(m, c.lo), getattr(m, c.hi)
+                for what, z in (("start", t.start), ("goal", t.goal)):
+                    if not lo <= z[i] <= hi:
+                        raise ValueError(
+                            f"tasks[{k}].{what}[{i}]: {c.prev_state} {z[i]} must lie in [{c.lo}, {c.hi}] = [{lo}, {hi}]"
+                        )
+
+    @property
+    def plant(self) -> Plant:
+        """The plant this problem trains a controller for (``model_name``: a built-in or a registered plant)."""
+        return get_plant(self.model_name)
 
     @property
     def n_params(self) -> int:
@@ -132,25 +153,25 @@ class Problem:
 
     def pack(self) -> Packed:
         ts = self.tasks
+        plant = self.plant
         inf = math.inf
-        ws = np.array(
-            [t.workspace if t.workspace is not None else (-inf, inf, -inf, inf) for t in ts], dtype=np.float64
-        )
-        if self.model_name == "cartpole":
-            tol = np.array([[t.tolerance["angle"], 0.0, 0.0] for t in ts])
-            model_code, mp = MODEL_CARTPOLE, cartpole.pack(self.model)
+        if plant.workspace_states is not None:
+            ws = np.array(
+                [t.workspace if t.workspace is not None else (-inf, inf, -inf, inf) for t in ts], dtype=np.float64
+            )
         else:
-            tol = np.array([[t.tolerance["distance"], t.tolerance["heading"], t.tolerance["speed"]] for t in ts])
-            model_code, mp = MODEL_BICYCLE, bicycle.pack(self.model, self.vvc)
+            ws = np.zeros((len(ts), 0))
+        keys = plant.tolerance_keys
+        tol = np.array([[t.tolerance[k] for k in keys] for t in ts], dtype=np.float64).reshape(len(ts), len(keys))
         return Packed(
-            model=model_code,
-            mp=mp,
-            fcode=self.features.code,
+            plant=plant.name,
+            mp=np.array(plant.pack(self.model, self), dtype=np.float64),
+            feature=self.features.name,
             fscale=np.array(self.features.scale, dtype=np.float64),
             layers=np.array(self.network.layers, dtype=np.int64),
             start=np.array([t.start for t in ts], dtype=np.float64),
             goal=np.array([t.goal for t in ts], dtype=np.float64),
-            tol=tol.astype(np.float64),
+            tol=tol,
             t_max=np.array([t.t_max for t in ts], dtype=np.int64),
             t_goal=np.array([t.t_goal for t in ts], dtype=np.int64),
             workspace=ws,
@@ -158,5 +179,6 @@ class Problem:
             net=NET_CODES[self.network.kind],
             n_state=getattr(self.network, "n_state", 0),
             n_scratch=4 * max(self.network.hidden) if isinstance(self.network, RecurrentNet) else 0,
-            rich=np.array(self.rich_weights if self.reward == "rich" else (0.0,) * 4, dtype=np.float64),
+            rich=np.array(self.rich_weights if self.reward == "rich" else (0.0,) * plant.n_state, dtype=np.float64),
+            gears=bool(getattr(self.model, "n_gears", 0)),
         )

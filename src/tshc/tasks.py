@@ -33,8 +33,10 @@ class Task:
         object.__setattr__(self, "start", tuple(float(v) for v in self.start))
         object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
         object.__setattr__(self, "tolerance", {k: float(v) for k, v in self.tolerance.items()})
-        if len(self.start) != 4 or len(self.goal) != 4:
-            raise ValueError(f"task.start/goal: need 4 entries each, got {len(self.start)} and {len(self.goal)}")
+        if not self.start or len(self.start) != len(self.goal):
+            raise ValueError(
+                f"task.start/goal: need one entry per state, as many in each, got {len(self.start)} and {len(self.goal)}"
+            )
         if not all(math.isfinite(v) for v in self.start + self.goal):
             raise ValueError("task.start/goal: entries must be finite numbers")
         for k, v in self.tolerance.items():
@@ -55,15 +57,28 @@ class Task:
                 )
             object.__setattr__(self, "workspace", ws)
 
-    def check_for(self, model_name: str) -> None:
-        """Refuse tolerances that the model does not know or misses."""
-        keys = TOLERANCE_KEYS[model_name]
+    def check_for(self, plant, index: int | None = None) -> None:
+        """Refuse a task that does not fit the plant: state sizes, tolerance keys, a workspace it cannot bound.
+        ``plant``: a :class:`tshc.plant.Plant` or a plant name."""
+        if isinstance(plant, str):
+            from tshc.plant import get_plant
+
+            plant = get_plant(plant)
+        where = "task" if index is None else f"tasks[{index}]"
+        if len(self.start) != plant.n_state:
+            raise ValueError(
+                f"{where}.start/goal: {plant.name} has {plant.n_state} states ({', '.join(plant.states)}), "
+                f"got {len(self.start)} entries"
+            )
+        keys = plant.tolerance_keys
         missing = [k for k in keys if k not in self.tolerance]
         extra = [k for k in self.tolerance if k not in keys]
         if missing or extra:
             raise ValueError(
-                f"task.tolerance: {model_name} needs exactly the keys {list(keys)} (missing {missing}, unknown {extra})"
+                f"task.tolerance: {plant.name} needs exactly the keys {list(keys)} (missing {missing}, unknown {extra})"
             )
+        if self.workspace is not None and plant.workspace_states is None:
+            raise ValueError(f"{where}.workspace: {plant.name} has no workspace states; leave it out")
 
     def to_dict(self) -> dict:
         d = {

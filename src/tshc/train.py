@@ -93,9 +93,11 @@ def spec_from_checkpoint(
     backend: str | None = None,
     precision: str | None = None,
     overrides: list[str] | tuple[str, ...] = (),
+    allow_import: tuple[str, ...] | list[str] = (),
 ) -> TrainSpec:
     """The run stored in ``out/checkpoint.json`` (for ``--resume`` without CONFIG); options override it as they
-    would a config file, so a different value is then refused by :func:`train`."""
+    would a config file, so a different value is then refused by :func:`train`. ``allow_import``: a gym
+    config's success predicate (:mod:`tshc.gym_plant`)."""
     from tshc.config import ConfigError, apply_overrides, parse_config
 
     ck = read_checkpoint(out / "checkpoint.json")
@@ -108,6 +110,7 @@ def spec_from_checkpoint(
             seed=run["seed"] if seed is None else seed,
             backend=run["backend"] if backend is None else backend,
             precision=run["precision"] if precision is None else precision,
+            allow_import=allow_import,
         )
     except ConfigError as e:
         raise TrainError(f"checkpoint.run: {e}") from None
@@ -255,7 +258,11 @@ def train(
         )
 
     checkpoint()
-    evaluate_state = StateEvaluator(problem, spec.backend, spec.precision, ray_options)
+    gym = getattr(spec, "is_gym", False)  # a Gymnasium plant (tshc.gym_plant.GymTrainSpec): its own evaluator
+    if gym:
+        evaluate_state = spec.make_evaluator()
+    else:
+        evaluate_state = StateEvaluator(problem, spec.backend, spec.precision, ray_options)
 
     wall0 = float(book["wall_time_s"])
     steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
@@ -297,11 +304,17 @@ def train(
         theta = state.best[0]
         if theta is not None:
             training = _training_doc(spec, book, interrupted=True)
-            write_controller(
-                out / "controller.json", controller_dict(problem, theta, training=training, backend=_post(spec))
-            )
+            if gym:
+                spec.write_controller(out / "controller.json", theta, training)
+            else:
+                write_controller(
+                    out / "controller.json", controller_dict(problem, theta, training=training, backend=_post(spec))
+                )
             written = True
         return TrainOutcome(summary=None, interrupted=True, controller_written=written)
+    finally:
+        if gym:
+            evaluate_state.close()
     summary = _finish(spec, out, state, book, history, compile_s)
     return TrainOutcome(summary=summary, controller_written=True)
 
@@ -333,6 +346,8 @@ def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dic
 
 def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
     """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
+    if getattr(spec, "is_gym", False):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
+        return spec.finish(out, state, book, history, compile_s)
     problem, T = spec.problem, spec.problem.n_tasks
     theta, n_star, p_star, _ = state.best
     if theta is None:

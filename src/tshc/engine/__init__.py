@@ -23,7 +23,7 @@ class EvalResult:
     steps: np.ndarray  # int64: time steps simulated
     path: np.ndarray  # float64: P, sum of the (negative) path increments dp_t
     ret: np.ndarray  # float64: J, sum of rewards (-inf after a crash)
-    final_state: np.ndarray  # float64 [n, T, 4]: state after the last step
+    final_state: np.ndarray  # float64 [n, T, n_state]: state after the last step
 
     @property
     def n_solved(self) -> np.ndarray:
@@ -91,30 +91,25 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
 
 
 def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64") -> list[dict]:
-    """The closed-loop trajectory of ``theta`` on every task, with the engine's own arithmetic (numpy backend,
-    bit-identical to numba), for figures and analysis.
+    """The closed-loop trajectory of ``theta`` on every task, with the numba kernel's own arithmetic (bit for bit
+    the rollouts :func:`evaluate` scores), for figures and analysis; works for every plant.
 
-    One dict per task: ``states`` [steps+1, 4] (start first), ``controls`` [steps, 2] (applied v_t, delta_t;
-    the cart-pole's force in column 0), ``solved``, ``steps``, ``path_length``.
+    One dict per task: ``states`` [steps+1, n_state] (start first), ``controls`` [steps, n_control] (the applied
+    controls, in the plant's channel order), ``solved``, ``steps``, ``path_length``.
     """
-    from tshc.engine.numpy_ref import evaluate_numpy
+    from tshc.engine.numba_cpu import trace_numba
 
-    theta = np.asarray(theta, dtype=np.float64).reshape(1, -1)
-    trace: list = []
-    res = evaluate_numpy(problem, theta, precision=precision, trace=trace)
-    start = problem.pack().start
-    tr = np.asarray(trace, dtype=np.float64)  # [steps, 6, n_tasks]
+    states, controls, steps, solved, path = trace_numba(problem, theta, precision)
     out = []
     for k in range(problem.n_tasks):
-        n_k = int(res.steps[0, k])
-        states = np.concatenate([start[k][None, :], tr[:n_k, 0:4, k]], axis=0)
+        n_k = int(steps[k])
         out.append(
             {
-                "states": states,
-                "controls": tr[:n_k, 4:6, k].copy(),
-                "solved": bool(res.solved[0, k]),
+                "states": states[: n_k + 1, :, k].astype(np.float64),
+                "controls": controls[:n_k, :, k].astype(np.float64),
+                "solved": bool(solved[k]),
                 "steps": n_k,
-                "path_length": float(res.path[0, k]),
+                "path_length": float(path[k]),
             }
         )
     return out

@@ -26,3 +26,10 @@ def _prefer_512_bit_vectors() -> bool:
 
 
 WIDE_VECTORS = _prefer_512_bit_vectors()
+
+
+# The step loop touches ~30 lane arrays; LLVM's default limits on runtime alias checks (8, or 128 with a pragma)
+# make it give up vectorising that loop ("too many memory checks needed"). Raising them only allows more loop
+# versioning; it changes no result.
+llvm.set_option("", "-vectorize-memory-check-threshold=4096")
+llvm.set_option("", "-runtime-memory-check-threshold=4096")

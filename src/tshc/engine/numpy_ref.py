@@ -16,7 +16,7 @@ from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.engine import EvalResult, fastmath, fastmath32
 from tshc.models import bicycle as B
 from tshc.models import cartpole
-from tshc.problem import MODEL_CARTPOLE, NET_LSTM, NET_MLP, Problem
+from tshc.problem import NET_LSTM, NET_MLP, Problem
 from tshc.rewards import REWARD_RICH
 
 TWO_PI = 2.0 * np.pi
@@ -176,6 +176,10 @@ def evaluate_numpy(
     fm = fastmath32 if precision == "float32" else fastmath
     np_tanh, np_sincos = fm.np_tanh, fm.np_sincos
     pk = problem.pack()
+    if pk.plant not in ("kinematic_bicycle", "cartpole"):
+        raise ValueError(
+            f"backend: 'numpy' has hand-written twins of the built-in plants only, not {pk.plant!r}; use 'numba'"
+        )
     mp = pk.mp.astype(FT)
     thetas = thetas.astype(FT)
     n, T = thetas.shape[0], problem.n_tasks
@@ -196,7 +200,7 @@ def evaluate_numpy(
     P = np.zeros(R, dtype=FT)
     J = np.zeros(R, dtype=FT)
     neg_inf = FT(-np.inf)
-    cart = pk.model == MODEL_CARTPOLE
+    cart = pk.plant == "cartpole"
     ts_over_L = None if cart else mp[B.P_TS] / mp[B.P_L]
     # Alg. 1 step 11: recurrent state zero at every task start
     rows = 2 if pk.net == NET_LSTM else 1

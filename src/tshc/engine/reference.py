@@ -1,64 +1,164 @@
-"""Plain-Python rollout of one controller on one task, straight from SPEC 2 (slow, readable, for tests)."""
+"""Plain-Python rollout of one controller on one task: the plant's own functions called with libm, step by step
+(slow, readable, for tests and the online controller). Any plant works; no numba, no numpy in the loop."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from tshc.models import cartpole
-from tshc.models.bicycle import reference_step
+from tshc.constraints import clip, rate_window, scale_output
 from tshc.problem import Problem
-from tshc.rewards import (
-    GoalCounter,
-    bicycle_goal_flag,
-    cartpole_crash_flag,
-    cartpole_goal_flag,
-    crash_flag,
-    rich_reward,
-    sparse_reward,
-)
+
+
+def plant_context(problem: Problem) -> dict[str, Any]:
+    """What a step needs besides the state: the plant, its parameter record ``p``, ``ts``, the feature function
+    and scale, the gear channel."""
+    plant = problem.plant
+    feat = plant.features[problem.features.name]
+    gears = tuple(getattr(problem.model, "gears", ()) or ())
+    gear_ch = next((k for k, c in enumerate(plant.controls) if c.gears), None) if gears else None
+    return {
+        "plant": plant,
+        "p": plant.record(problem.model, problem),
+        "params": problem.model,
+        "ts": float(problem.model.ts),
+        "feat": feat,
+        "scale": tuple(problem.features.scale),
+        "gears": gears,
+        "gear_ch": gear_ch,
+        "angles": set(plant.angle_index()),
+    }
+
+
+def features(ctx: dict, z, goal, a_prev) -> np.ndarray:
+    """The network input: the plant's feature vector, its first ``n_scale`` entries divided by the scale."""
+    f = ctx["feat"].fn(tuple(z), tuple(goal), tuple(a_prev), ctx["p"])
+    n_sc = ctx["feat"].n_scaled
+    return np.array([f[i] / ctx["scale"][i] if i < n_sc else f[i] for i in range(len(f))], dtype=np.float64)
+
+
+def gear_of(ctx: dict, u) -> int:
+    """argmax of the gear outputs (after the channels' outputs), the lowest index on ties."""
+    nc = ctx["plant"].n_control
+    g, best = 0, u[nc]
+    for q in range(1, len(ctx["gears"])):
+        if u[nc + q] > best:
+            g, best = q, u[nc + q]
+    return g
+
+
+def windows(ctx: dict, z, goal, u_prev, u_raw=None) -> list[tuple[float, float]]:
+    """Each channel's window at this step (docs/semantics.md): absolute limits, window hook, gear range, rate
+    limits with the empty-window rule. ``u_prev``: the previously applied controls (0 at the start)."""
+    plant, p, prm, ts = ctx["plant"], ctx["p"], ctx["params"], ctx["ts"]
+    out = []
+    for k, c in enumerate(plant.controls):
+        lo_abs, hi_abs = float(getattr(prm, c.lo)), float(getattr(prm, c.hi))
+        lo_a, hi_a = lo_abs, hi_abs
+        if c.window is not None:
+            wl, wh = c.window(tuple(z), tuple(goal), p)
+            lo_a, hi_a = max(wl, lo_abs), min(wh, hi_abs)
+        if k == ctx["gear_ch"] and u_raw is not None:
+            g_lo, g_hi = ctx["gears"][gear_of(ctx, u_raw)]
+            lo_g, hi_g = max(lo_a, g_lo), min(hi_a, g_hi)
+            lo_a, hi_a = (g_lo, g_hi) if lo_g > hi_g else (lo_g, hi_g)
+        if c.rate_limited:
+            prev = z[plant.states.index(c.prev_state)] if c.prev_state is not None else u_prev[k]
+            lo, hi = rate_window(
+                prev, lo_a, hi_a, float(getattr(prm, c.rate_lo)), float(getattr(prm, c.rate_hi)), ts
+            )
+        else:
+            lo, hi = lo_a, hi_a
+        out.append((lo, hi))
+    return out
+
+
+def apply(ctx: dict, z, goal, u_prev, u_raw) -> tuple[float, ...]:
+    """The applied controls: each network output clipped to [-1, 1] and mapped onto its channel's window."""
+    w = windows(ctx, z, goal, u_prev, u_raw)
+    return tuple(scale_output(clip(float(u_raw[k]), -1.0, 1.0), lo, hi) for k, (lo, hi) in enumerate(w))
+
+
+def crashed(ctx: dict, zn, workspace) -> bool:
+    """Non-finite state, leaving the task's workspace, or the plant's crash hook."""
+    plant = ctx["plant"]
+    if not all(math.isfinite(v) for v in zn):
+        return True
+    if workspace is not None and plant.workspace_states is not None:
+        ix, iy = (plant.states.index(s) for s in plant.workspace_states)
+        x0, x1, y0, y1 = workspace
+        if not (x0 <= zn[ix] <= x1 and y0 <= zn[iy] <= y1):
+            return True
+    return bool(plant.crash(tuple(zn), ctx["p"])) if plant.crash is not None else False
+
+
+def goal_flag(ctx: dict, zn, goal, tolerance: dict) -> bool:
+    """The plant's goal test (eq. 1), or every state within its tolerance (angles wrapped)."""
+    plant = ctx["plant"]
+    tol = tuple(float(tolerance[k]) for k in plant.tolerance_keys)
+    if plant.goal is not None:
+        return bool(plant.goal(tuple(zn), tuple(goal), tol, ctx["p"]))
+    for i in range(plant.n_state):
+        e = zn[i] - goal[i]
+        if i in ctx["angles"]:
+            e = e - 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
+        if not abs(e) <= tol[i]:
+            return False
+    return True
+
+
+def rich_reward(ctx: dict, zn, goal, weights) -> float:
+    """Eq. (rt_rich) to the goal state, angles wrapped."""
+    acc = 0.0
+    for i in range(len(zn)):
+        e = zn[i] - goal[i]
+        if i in ctx["angles"]:
+            e = e - 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
+        acc += weights[i] * (e * e)
+    return -acc
 
 
 def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
     """Simulate task ``task_index`` with parameters ``theta``; returns solved, steps, P, J, final state.
 
-    With ``record`` the dict also holds ``states`` [steps+1, 4] and ``controls`` [steps, 2] (applied v, delta;
-    for the cart-pole [steps, 1], the force). The cart-pole has no path length: P stays 0.
+    With ``record`` the dict also holds ``states`` [steps+1, n_state] and ``controls`` [steps, n_control] (the
+    applied controls). A plant without a path hook has P = 0.
     """
     task = problem.tasks[task_index]
-    net, feats = problem.network, problem.features
-    z = task.start
-    delta_prev, u_prev_steer = 0.0, 0.0
-    counter = GoalCounter(task.t_goal)
+    ctx = plant_context(problem)
+    plant = ctx["plant"]
+    net = problem.network
+    nc = plant.n_control
+    z = tuple(task.start)
+    u_prev = (0.0,) * nc
+    a_prev = (0.0,) * nc
+    run = 0
     P = J = 0.0
     solved, steps = False, 0
     states, controls = [z], []
     net_state = net.initial_state()  # Alg. 1 step 11: recurrent state reset at the task start
     rich = problem.reward == "rich"
     for _t in range(task.t_max):
-        s = feats(z, task.goal, u_prev_steer)  # step 1
-        u, net_state = net.step(theta, s, net_state)  # step 2
-        if problem.model_name == "cartpole":
-            z, force = cartpole.reference_step(z, u, problem.model)
-            dp, control = 0.0, (force,)
-            crashed = cartpole_crash_flag(z, problem.model.track_limit)
-            goal_flag = None if crashed else cartpole_goal_flag(z, task.tolerance)
-        else:
-            z, delta_prev, v_t, dp = reference_step(z, delta_prev, u, task.goal, problem.model, problem.vvc)
-            u_prev_steer = float(u[1])
-            control = (v_t, delta_prev)
-            crashed = crash_flag(z, task.workspace)  # step 7
-            goal_flag = None if crashed else bicycle_goal_flag(z, task.goal, task.tolerance)
+        s = features(ctx, z, task.goal, a_prev)  # step 1
+        u_raw, net_state = net.step(theta, s, net_state)  # step 2
+        u = apply(ctx, z, task.goal, u_prev, u_raw)  # steps 3-4
+        zn = tuple(float(v) for v in plant.step(z, u, ctx["p"], ctx["ts"]))  # step 5
+        dp = float(plant.path(z, u, zn, ctx["p"], ctx["ts"])) if plant.path is not None else 0.0  # step 6
+        crash = crashed(ctx, zn, task.workspace)  # step 7
+        flag = (not crash) and goal_flag(ctx, zn, task.goal, task.tolerance)  # step 8
         steps += 1
-        P += dp  # step 6
-        J += rich_reward(crashed, z, task.goal, problem.rich_weights) if rich else sparse_reward(crashed)
+        P += dp
+        J += -math.inf if crash else (rich_reward(ctx, zn, task.goal, problem.rich_weights) if rich else -1.0)
+        z, u_prev, a_prev = zn, u, tuple(float(v) for v in u_raw[:nc])
         if record:
             states.append(z)
-            controls.append(control)
-        if crashed:
+            controls.append(u)
+        if crash:
             break
-        if counter.update(goal_flag):  # steps 8-9
+        run = run + 1 if flag else 0  # step 9: F with t_goal consecutive steps
+        if run >= task.t_goal:
             solved = True
             break
     out = {

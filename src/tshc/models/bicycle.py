@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from tshc.constraints import KMH, VVC, clip, rate_window, scale_output, vvc_bounds
+from tshc.plant import Channel, Feature, Plant, sincos, sqrt, wrap
 
 DEG = math.pi / 180.0
 
@@ -204,3 +205,96 @@ def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VV
     delta_t = scale_output(clip(u[1], -1.0, 1.0), lo_d, hi_d)
     z_next, dp = euler_step(z, v_t, delta_t, params)
     return z_next, delta_t, v_t, dp
+
+
+# ------------------------------------------------------------------------------------------------ the plant
+# The functions below are what the engine compiles (tshc.plant): plain scalar arithmetic, ``p`` the packed
+# parameters (BicycleParams' fields, then the VVC's kind code, margin and radius).
+
+
+def vvc_window(z, g, p):
+    """Virtual velocity constraint on the speed channel (paper eq. 9): none, constant margin or spatial."""
+    ex, ey = z[0] - g[0], z[1] - g[1]
+    e_d = sqrt(ex * ex + ey * ey)
+    f = e_d / p.vvc_radius
+    inside = e_d < p.vvc_radius
+    lo_sp = g[3] + (p.v_min - g[3]) * f if inside else p.v_min
+    hi_sp = g[3] + (p.v_max - g[3]) * f if inside else p.v_max
+    lo_cm, hi_cm = g[3] - p.vvc_margin, g[3] + p.vvc_margin
+    is_cm, is_spatial = p.vvc_kind == 1, p.vvc_kind == 2
+    lo = lo_sp if is_spatial else (lo_cm if is_cm else p.v_min)
+    hi = hi_sp if is_spatial else (hi_cm if is_cm else p.v_max)
+    return lo, hi
+
+
+def step(z, u, p, ts):
+    """Explicit Euler on the kinematic bicycle (paper Sect. II-B) with the applied speed and steering."""
+    x, y, psi, _ = z
+    v, delta = u
+    sp, cp = sincos(psi)
+    sd, cd = sincos(delta)
+    return (x + ts * v * cp, y + ts * v * sp, psi + ts / p.wheelbase * v * (sd / cd), v)
+
+
+def path(z, u, zn, p, ts):
+    """Negative path increment of the step, from the Euler increments themselves."""
+    sp, cp = sincos(z[2])
+    dx = ts * u[0] * cp
+    dy = ts * u[0] * sp
+    return -sqrt(dx * dx + dy * dy)
+
+
+def goal(z, g, tol, p):
+    """Eq. (1): distance, wrapped heading error and speed error within the task's tolerances."""
+    gx, gy = z[0] - g[0], z[1] - g[1]
+    e = wrap(z[2] - g[2])
+    return (sqrt(gx * gx + gy * gy) <= tol[0]) & (abs(e) <= tol[1]) & (abs(z[3] - g[3]) <= tol[2])
+
+
+def goal_delta(z, g, a, p):
+    """Goal minus state (x, y, psi, v), to be divided by the feature scale (paper Sect. II-C)."""
+    return (g[0] - z[0], g[1] - z[1], g[2] - z[2], g[3] - z[3])
+
+
+def goal_delta_steer(z, g, a, p):
+    """``goal_delta`` and the previous raw steering output (paper Sect. IV-C)."""
+    return (g[0] - z[0], g[1] - z[1], g[2] - z[2], g[3] - z[3], a[1])
+
+
+def _vvc_values(problem) -> tuple[float, float, float]:
+    vvc = problem.vvc if problem is not None else VVC()
+    return float(vvc.code), vvc.margin, vvc.radius
+
+
+C_STEP = """\
+    double sp = sin(z[2]), cp = cos(z[2]);
+    double dx = ts * u[0] * cp, dy = ts * u[0] * sp;
+    zn[0] = z[0] + dx;
+    zn[1] = z[1] + dy;
+    zn[2] = z[2] + ts / p[P_WHEELBASE] * u[0] * (sin(u[1]) / cos(u[1]));
+    zn[3] = u[0];
+"""
+
+PLANT = Plant(
+    name="kinematic_bicycle",
+    states=("x", "y", "psi", "v"),
+    controls=(
+        Channel("v", "v_min", "v_max", "dv_min", "dv_max", prev_state="v", window=vvc_window, gears=True),
+        Channel("delta", "delta_min", "delta_max", "ddelta_min", "ddelta_max"),
+    ),
+    params=BicycleParams,
+    step=step,
+    path=path,
+    goal=goal,
+    tolerances=("distance", "heading", "speed"),
+    angles=("psi",),
+    workspace_states=("x", "y"),
+    features={
+        "goal_delta": Feature(goal_delta, 4, (1.0, 1.0, math.pi, 5.0 / 3.6)),
+        "goal_delta_steer": Feature(goal_delta_steer, 5, (1.0, 1.0, math.pi, 5.0 / 3.6), n_scale=4),
+    },
+    extra_params=("vvc_kind", "vvc_margin", "vvc_radius"),
+    pack_extra=_vvc_values,
+    c_source=C_STEP,
+    doc="Kinematic bicycle (paper Sect. II-B): x, y, heading, speed; commanded speed and steering angle.",
+)

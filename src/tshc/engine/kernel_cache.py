@@ -1,0 +1,111 @@
+"""Compile a plant's kernel once per machine: generated modules on disk, numba's machine-code cache beside them.
+
+The cache lives in ``$TSHC_CACHE_DIR`` (default: ``$XDG_CACHE_HOME/tshc`` or ``~/.cache/tshc``), under
+``kernels/``. A kernel module's file name is a hash of its generated source (which contains the plant's functions),
+the plant module's source hash, the numba version and the engine's own sources, so any change of the plant, the
+generator or numba gives a new module and the old one is never used again. numba keys its cached machine code on
+the CPU and its features too. The first compilation of a combination is announced on the ``tshc`` logger.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import logging
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numba
+
+from tshc.engine import codegen
+from tshc.plant import Plant
+
+log = logging.getLogger("tshc")
+_MODULES: dict[tuple, ModuleType] = {}
+#: seconds spent compiling or loading kernels in this process (first call of every kernel)
+COMPILE_S: list[float] = [0.0]
+
+
+def cache_dir() -> Path:
+    """Where generated kernels and numba's cache live (``TSHC_CACHE_DIR`` overrides)."""
+    env = os.environ.get("TSHC_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "tshc"
+
+
+def _engine_hash() -> str:
+    h = hashlib.sha256()
+    here = Path(__file__).parent
+    for name in ("codegen.py", "fastmath.py", "fastmath32.py", "_numba_setup.py", "kernel_cache.py"):
+        h.update((here / name).read_bytes())
+    h.update(numba.__version__.encode())
+    return h.hexdigest()
+
+
+_ENGINE = _engine_hash()
+
+
+def kernel_module(
+    plant: Plant, feature: str, net: int, rich: bool | None, gears: bool, precision: str, fast: bool, trace: bool
+) -> ModuleType:
+    """The generated kernel module of this combination, written and imported on first use (then kept)."""
+    key = (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace)
+    mod = _MODULES.get(key)
+    if mod is not None:
+        return mod
+    label = (
+        f"{plant.name}/{feature}/{('mlp', 'lstm', 'gru')[net]}/{precision}"
+        f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
+    )
+    src = codegen.generate(plant, feature, net, rich, gears, precision, fast, trace=trace, key=label)
+    digest = hashlib.sha256((src + plant.source_hash() + _ENGINE).encode()).hexdigest()[:24]
+    d = cache_dir() / "kernels"
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"k_{digest}.py"
+    if not path.exists() or path.read_text(encoding="utf-8") != src:
+        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(src)
+        os.replace(tmp, path)
+    name = f"tshc_kernel_{digest}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    mod.__dict__["_tshc_label"] = label
+    mod.__dict__["_tshc_marker"] = d / f"k_{digest}.compiled"
+    _MODULES[key] = mod
+    return mod
+
+
+def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
+    """Call a kernel function; the first call in a process is timed (compile or cache load) and, when the machine
+    has never compiled it, announced."""
+    fn = getattr(mod, fn_name)
+    seen = mod.__dict__.setdefault("_tshc_called", set())
+    if fn_name in seen:
+        return fn(*args)
+    marker: Path = mod.__dict__["_tshc_marker"].with_suffix(f".{fn_name}.compiled")
+    fresh = not marker.exists()
+    if fresh:
+        log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
+    t0 = time.perf_counter()
+    out = fn(*args)
+    dt = time.perf_counter() - t0
+    COMPILE_S[0] += dt
+    seen.add(fn_name)
+    if fresh:
+        log.info("compiled %s (%s) in %.1f s", mod.__dict__["_tshc_label"], fn_name, dt)
+        try:
+            marker.touch()
+        except OSError:
+            pass
+    return out

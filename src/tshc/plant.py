@@ -1,0 +1,346 @@
+"""The plant seam: one module per machine defines its states, controls, parameters and step.
+
+A plant author writes plain scalar Python (no numpy, no numba)::
+
+    from tshc.plant import Channel, Feature, Plant, sincos
+
+    @dataclass(frozen=True)
+    class Params:
+        ts: float = 0.01
+        ...
+
+    def step(z, u, p, ts):          # z: state tuple, u: applied controls, p: Params, ts: time step
+        x, v = z
+        return (x + ts * v, v + ts * u[0] / p.mass)
+
+    PLANT = Plant(name="cart", states=("x", "v"), controls=(Channel("force", "f_min", "f_max"),),
+                  params=Params, step=step, features={"state": Feature(state_features, 2, (1.0, 1.0))})
+
+From that one definition the engine derives the vectorised numba kernel (:mod:`tshc.engine.codegen` copies the
+functions' source into a generated module, turns ``p.field`` into reads of the packed parameter vector and binds
+the elementary functions below to vectorisable versions), the plain-Python reference (the same functions called
+with the record and libm), the online controller and the controller file. The functions may use arithmetic,
+comparisons, conditional expressions, ``abs``/``min``/``max``, tuple unpacking, local assignments and the
+elementary functions of this module; they must not call other functions of the plant's module.
+
+Every control channel has absolute limits and optionally rate limits (both named as fields of the parameter
+record); each step the engine forms the channel's window (docs/semantics.md, "actuator windows") and maps the
+network output in [-1, 1] affinely onto it. Optional hooks, each a function of the same kind as ``step``:
+
+- ``goal(z, g, tol, p) -> bool``: the goal test on the state after the step (default: every state within its
+  tolerance of the goal, angles wrapped; tolerances named after the states);
+- ``crash(z, p) -> bool``: an extra crash test (non-finite states and the task workspace always crash);
+- ``path(z, u, zn, p, ts) -> float``: the (negative) path increment of a step (default: none, P stays 0);
+- ``window(z, g, p) -> (lo, hi)`` on a channel: a state-dependent window intersected with the absolute limits
+  before the rate limits (the paper's virtual velocity constraints);
+- ``features``: named feature vectors ``f(z, g, a, p) -> tuple`` (``a``: the previous raw network outputs), the
+  first ``n_scale`` entries divided by the feature scale.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import math
+import sys
+import textwrap
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+# ----------------------------------------------------------------------------------------- elementary functions
+# Plain-Python (libm) versions: the reference and the online controller call the plant's functions with these. The
+# numba kernel binds the same names to vectorisable versions (tshc.engine.fastmath, float64 or float32).
+
+sqrt = math.sqrt
+floor = math.floor
+tanh = math.tanh
+sin = math.sin
+cos = math.cos
+
+
+def sincos(x: float) -> tuple[float, float]:
+    """``(sin x, cos x)``; one call in the kernel (shared argument reduction)."""
+    return math.sin(x), math.cos(x)
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped to [-pi, pi): ``a - 2 pi floor((a + pi) / 2 pi)`` (eq. (1)'s heading error)."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+ELEMENTARY = ("sqrt", "floor", "tanh", "sin", "cos", "sincos", "wrap")
+#: names a plant function may call besides the elementary functions
+BUILTINS = ("abs", "min", "max")
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One control channel: absolute limits ``[lo, hi]`` and optional rate limits ``[rate_lo, rate_hi]`` (per
+    second), each the name of a field of the parameter record.
+
+    ``prev_state``: the channel sets that state directly (the bicycle's commanded speed), so its previous value is
+    read from the state; otherwise the engine keeps the previously applied value, 0 at a task start.
+    ``window``: optional state-dependent window hook ``window(z, g, p) -> (lo, hi)``.
+    ``gears``: this channel takes the gear ranges of ``params.gears`` (one extra network output per gear).
+    """
+
+    name: str
+    lo: str
+    hi: str
+    rate_lo: str | None = None
+    rate_hi: str | None = None
+    prev_state: str | None = None
+    window: Callable | None = None
+    gears: bool = False
+
+    @property
+    def rate_limited(self) -> bool:
+        return self.rate_lo is not None
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A named feature vector ``fn(z, g, a, p) -> tuple`` of ``n`` entries; the first ``n_scale`` are divided by
+    the scale (default ``scale``), the rest enter the network as they are."""
+
+    fn: Callable
+    n: int
+    scale: tuple[float, ...]
+    n_scale: int | None = None
+
+    @property
+    def n_scaled(self) -> int:
+        return self.n if self.n_scale is None else self.n_scale
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A machine tshc can train controllers for (module doc). ``params`` is a frozen dataclass with a float field
+    ``ts`` (the time step) and float fields for every limit the channels name.
+
+    ``angles``: states that are angles (wrapped in the default goal test and the rich reward); ``tolerances``: the
+    task tolerance keys, in the order the goal hook receives them (default: the state names);
+    ``workspace_states``: the two states a task's workspace rectangle bounds (``None``: no workspace);
+    ``extra_params``: more names the hooks may read from ``p`` after the record's fields, filled by
+    ``pack_extra(problem)`` (the bicycle's VVC); ``c_source``: C99 body of the step for ``tshc export``.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    controls: tuple[Channel, ...]
+    params: type
+    step: Callable
+    features: dict[str, Feature]
+    goal: Callable | None = None
+    tolerances: tuple[str, ...] | None = None
+    crash: Callable | None = None
+    path: Callable | None = None
+    angles: tuple[str, ...] = ()
+    workspace_states: tuple[str, str] | None = None
+    extra_params: tuple[str, ...] = ()
+    pack_extra: Callable[[Any], tuple[float, ...]] | None = None
+    c_source: str | None = None
+    doc: str = ""
+    _hash: list = field(default_factory=list, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.name.replace("_", "").replace(".", "").replace(":", "").isalnum():
+            raise ValueError(f"plant.name: {self.name!r} must be letters, digits, '_', '.' or ':'")
+        if not self.states or len(set(self.states)) != len(self.states):
+            raise ValueError(f"plant.states: {self.states!r} must be distinct names, at least one")
+        if not self.controls:
+            raise ValueError("plant.controls: a plant needs at least one control channel")
+        if not (dataclasses.is_dataclass(self.params) and self.params.__dataclass_params__.frozen):
+            raise ValueError(f"plant.params: {self.params!r} must be a frozen dataclass")
+        names = self.param_names
+        if "ts" not in names:
+            raise ValueError(f"plant.params: {self.params.__name__} needs a field 'ts' (the time step, s)")
+        for c in self.controls:
+            for what in ("lo", "hi", "rate_lo", "rate_hi"):
+                f = getattr(c, what)
+                if f is not None and f not in names:
+                    raise ValueError(f"plant.controls[{c.name}].{what}: {f!r} is not a field of {self.params.__name__}")
+            if (c.rate_lo is None) != (c.rate_hi is None):
+                raise ValueError(f"plant.controls[{c.name}]: give both rate_lo and rate_hi, or neither")
+            if c.prev_state is not None and c.prev_state not in self.states:
+                raise ValueError(f"plant.controls[{c.name}].prev_state: {c.prev_state!r} is not a state")
+        if sum(c.gears for c in self.controls) > 1:
+            raise ValueError("plant.controls: at most one channel may take gears")
+        for a in self.angles:
+            if a not in self.states:
+                raise ValueError(f"plant.angles: {a!r} is not a state")
+        if self.workspace_states is not None and any(s not in self.states for s in self.workspace_states):
+            raise ValueError(f"plant.workspace_states: {self.workspace_states!r} must name two states")
+        if not self.features:
+            raise ValueError("plant.features: a plant needs at least one named feature vector")
+        if self.goal is not None and self.tolerances is None:
+            raise ValueError("plant.tolerances: a goal hook needs the names of the tolerances it reads")
+        if self.extra_params and self.pack_extra is None:
+            raise ValueError("plant.pack_extra: extra_params need a function that fills them")
+
+    # ------------------------------------------------------------------------------------------ sizes, names
+    @property
+    def n_state(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_control(self) -> int:
+        return len(self.controls)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """The record's float fields, in order (``gears`` and other non-float fields excluded)."""
+        return tuple(f.name for f in dataclasses.fields(self.params) if f.name != "gears")
+
+    @property
+    def kernel_param_names(self) -> tuple[str, ...]:
+        """Layout of the packed parameter vector: the record's float fields, then ``extra_params``."""
+        return self.param_names + tuple(self.extra_params)
+
+    @property
+    def tolerance_keys(self) -> tuple[str, ...]:
+        return self.tolerances if self.tolerances is not None else self.states
+
+    def angle_index(self) -> tuple[int, ...]:
+        return tuple(self.states.index(a) for a in self.angles)
+
+    # ------------------------------------------------------------------------------------------ packing
+    def pack(self, params: Any, problem: Any = None) -> list[float]:
+        """The packed parameter vector (``kernel_param_names`` order; the gear ranges follow when present)."""
+        vals = [float(getattr(params, n)) for n in self.param_names]
+        if self.extra_params:
+            extra = tuple(float(v) for v in self.pack_extra(problem))  # type: ignore[misc]
+            if len(extra) != len(self.extra_params):
+                raise ValueError(f"plant.pack_extra: returned {len(extra)} values for {list(self.extra_params)}")
+            vals += list(extra)
+        gears = tuple(getattr(params, "gears", ()) or ())
+        if gears:
+            vals += [float(len(gears))] + [float(x) for g in gears for x in g]
+        return vals
+
+    def record(self, params: Any, problem: Any = None) -> Any:
+        """A namespace with every kernel parameter as an attribute (the ``p`` the hooks see in Python)."""
+        ns = {n: float(getattr(params, n)) for n in self.param_names}
+        if self.extra_params:
+            ns.update(zip(self.extra_params, (float(v) for v in self.pack_extra(problem)), strict=True))  # type: ignore[misc]
+        return _Record(ns)
+
+    # ------------------------------------------------------------------------------------------ identity
+    def functions(self) -> dict[str, Callable]:
+        """Every user function of the plant by its role (what the engine compiles)."""
+        out: dict[str, Callable] = {"step": self.step}
+        for role in ("goal", "crash", "path"):
+            fn = getattr(self, role)
+            if fn is not None:
+                out[role] = fn
+        for c in self.controls:
+            if c.window is not None:
+                out[f"window_{c.name}"] = c.window
+        for name, feat in self.features.items():
+            out[f"feature_{name}"] = feat.fn
+        return out
+
+    def source_hash(self) -> str:
+        """sha256 of the source of the module that defines the plant's step (what the kernel cache and the
+        controller file record; any edit of the plant's module changes it)."""
+        if not self._hash:
+            mod = sys.modules.get(self.step.__module__)
+            src = inspect.getsource(mod) if mod is not None else inspect.getsource(self.step)
+            self._hash.append(hashlib.sha256(src.encode("utf-8")).hexdigest())
+        return self._hash[0]
+
+    @property
+    def module(self) -> str:
+        return self.step.__module__
+
+    @property
+    def builtin(self) -> bool:
+        return self.name in BUILTIN_PLANTS
+
+
+class _Record:
+    """Attribute access to a dict of parameters (the hooks' ``p`` in plain Python)."""
+
+    def __init__(self, ns: dict[str, float]) -> None:
+        self.__dict__.update(ns)
+
+
+# --------------------------------------------------------------------------------------------------- registry
+#: built-in plants: name -> module defining ``PLANT``
+BUILTIN_PLANTS = {"kinematic_bicycle": "tshc.models.bicycle", "cartpole": "tshc.models.cartpole"}
+_USER_PLANTS: dict[str, Plant] = {}
+
+
+class PlantError(ValueError):
+    """A plant that cannot be used: unknown, not allowed by the user, or changed since a file recorded it."""
+
+
+def register(plant: Plant) -> Plant:
+    """Make a user plant known by its name for this process (``Problem(model_name=plant.name)``)."""
+    if plant.name in BUILTIN_PLANTS:
+        raise PlantError(f"plant.name: {plant.name!r} is a built-in plant's name; choose another")
+    _USER_PLANTS[plant.name] = plant
+    return plant
+
+
+def load_plant_ref(ref: str) -> Plant:
+    """Import a plant named ``module:ATTR`` or ``path/to/file.py:ATTR`` (``ATTR`` defaults to ``PLANT``) and
+    register it. Only call this for a reference the user chose (command line or their own config)."""
+    mod_part, _, attr = ref.partition(":")
+    attr = attr or "PLANT"
+    if mod_part.endswith(".py"):
+        path = Path(mod_part).expanduser().resolve()
+        if not path.is_file():
+            raise PlantError(f"plant: no file {path}")
+        name = "tshc_user_plant_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    else:
+        try:
+            module = importlib.import_module(mod_part)
+        except ImportError as e:
+            raise PlantError(f"plant: cannot import {mod_part!r}: {e}") from None
+    plant = getattr(module, attr, None)
+    if not isinstance(plant, Plant):
+        raise PlantError(f"plant: {ref!r} does not name a tshc.plant.Plant (attribute {attr!r})")
+    if plant.name not in BUILTIN_PLANTS:
+        register(plant)
+    return plant
+
+
+def get_plant(name: str) -> Plant:
+    """The plant called ``name``: a built-in, or a user plant registered in this process."""
+    if name in BUILTIN_PLANTS:
+        return importlib.import_module(BUILTIN_PLANTS[name]).PLANT
+    if name in _USER_PLANTS:
+        return _USER_PLANTS[name]
+    known = list(BUILTIN_PLANTS) + list(_USER_PLANTS)
+    raise PlantError(
+        f"model.name: {name!r} is not a known plant ({', '.join(known)}); a user plant must be named on the "
+        "command line (--plant module:PLANT or file.py:PLANT) or registered with tshc.plant.register"
+    )
+
+
+def plant_names() -> tuple[str, ...]:
+    return tuple(BUILTIN_PLANTS) + tuple(_USER_PLANTS)
+
+
+# --------------------------------------------------------------------------------------------------- sources
+def function_ast(fn: Callable) -> ast.FunctionDef:
+    """The parsed definition of a plant function (decorators dropped)."""
+    src = textwrap.dedent(inspect.getsource(fn))
+    tree = ast.parse(src)
+    node = tree.body[0]
+    if not isinstance(node, ast.FunctionDef):
+        raise ValueError(f"plant: {fn.__qualname__} must be a plain 'def' function")
+    node.decorator_list = []
+    return node
