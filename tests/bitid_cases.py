@@ -1,7 +1,8 @@
 """Fixed problems x random thetas whose engine results are hashed to hold the built-in plants bit for bit.
 
-The hashes in ``test_plant_bitidentity.py`` were recorded from the hand-written kernels that preceded the plant
-plug-in; any change of a single bit in solved, steps, path, return or final state of any case changes them.
+The digests in ``data/bitid_hashes.json`` were recorded from the hand-written kernels that preceded the generated
+plant kernels; any change of a single bit in solved, steps, path, return or final state of any case changes them.
+``python tests/bitid_cases.py`` prints the digests of the current engine.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from tshc.constraints import KMH, VVC
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
+from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP, RecurrentNet
 from tshc.problem import Problem
 from tshc.tasks import Task, TaskSet, heading_grid, stabilise, swing_up
@@ -59,20 +61,33 @@ def cases() -> dict[str, Problem]:
         "bicycle-lstm": Problem(tasks=bt, network=RecurrentNet("lstm", (5, 4, 2)), vvc=cm),
         "bicycle-gru-rich": Problem(tasks=bt, network=RecurrentNet("gru", (5, 5, 2)), vvc=cm, reward="rich"),
         "cartpole-mlp": Problem(
-            tasks=ct, network=MLP((5, 8, 1)), features=Features("cartpole_sincos"), model_name="cartpole",
-            model=__import__("tshc.models.cartpole", fromlist=["x"]).CartPoleParams(),
+            tasks=ct,
+            network=MLP((5, 8, 1)),
+            features=Features("cartpole_sincos"),
+            model_name="cartpole",
+            model=CartPoleParams(),
         ),
         "cartpole-mlp-rich": Problem(
-            tasks=ct, network=MLP((5, 8, 1)), features=Features("cartpole_sincos"), model_name="cartpole",
-            model=__import__("tshc.models.cartpole", fromlist=["x"]).CartPoleParams(), reward="rich",
+            tasks=ct,
+            network=MLP((5, 8, 1)),
+            features=Features("cartpole_sincos"),
+            model_name="cartpole",
+            model=CartPoleParams(),
+            reward="rich",
         ),
         "cartpole-lstm": Problem(
-            tasks=ct, network=RecurrentNet("lstm", (5, 4, 1)), features=Features("cartpole_sincos"),
-            model_name="cartpole", model=__import__("tshc.models.cartpole", fromlist=["x"]).CartPoleParams(),
+            tasks=ct,
+            network=RecurrentNet("lstm", (5, 4, 1)),
+            features=Features("cartpole_sincos"),
+            model_name="cartpole",
+            model=CartPoleParams(),
         ),
         "cartpole-gru": Problem(
-            tasks=ct, network=RecurrentNet("gru", (5, 4, 1)), features=Features("cartpole_sincos"),
-            model_name="cartpole", model=__import__("tshc.models.cartpole", fromlist=["x"]).CartPoleParams(),
+            tasks=ct,
+            network=RecurrentNet("gru", (5, 4, 1)),
+            features=Features("cartpole_sincos"),
+            model_name="cartpole",
+            model=CartPoleParams(),
         ),
     }
     return out

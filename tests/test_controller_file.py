@@ -321,7 +321,7 @@ def _set(path: str, value):
 
 
 BAD = [
-    ("format", "tshc-controller/2", r"^format: .*tshc-controller/1"),
+    ("format", "tshc-controller/3", r"^format: .*tshc-controller/2"),
     ("model/name", "unicycle", r"^model\.name: .*kinematic_bicycle"),
     ("model/params/ts", KeyError, r"^model\.params: missing .*ts"),
     ("model/params/ts", -0.01, r"^model\.params\.ts"),

@@ -22,6 +22,31 @@ def cli() -> None:
     """tshc: Task Separation with Hill Climbing (Plessen 2017)."""
 
 
+def _load_plants(ctx: click.Context, param: click.Parameter, refs: tuple[str, ...]) -> tuple[str, ...]:
+    """``--plant REF``: import the user's plant module (the only way a user plant's code runs; docs/plants.md)."""
+    from tshc.plant import PlantError, load_plant_ref
+
+    for ref in refs:
+        try:
+            load_plant_ref(ref)
+        except (PlantError, ValueError, SyntaxError) as e:
+            raise click.BadParameter(str(e), ctx=ctx, param=param) from None
+    return refs
+
+
+plant_option = click.option(
+    "--plant",
+    "plants",
+    multiple=True,
+    metavar="MODULE:PLANT|FILE.py:PLANT",
+    callback=_load_plants,
+    expose_value=False,
+    is_eager=True,
+    help="Load a user plant (its module's PLANT, or the attribute named after ':'); repeatable. Files and configs "
+    "that name a user plant are honoured only for plants loaded this way (docs/plants.md).",
+)
+
+
 @cli.group()
 def reproduce() -> None:
     """Reproduce an experiment of the paper."""
@@ -403,6 +428,7 @@ def reproduce_exp1(
 
 
 @cli.command("train")
+@plant_option
 @click.argument("config", required=False, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(
     "--out",
@@ -555,6 +581,7 @@ def _connect_ray(address: str | None, workers: int | None, chunk: int | None, qu
 
 
 @cli.command("plot")
+@plant_option
 @click.argument("run_dir", metavar="DIR", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option(
     "--out",
@@ -630,6 +657,7 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
 
 
 @cli.command("verify")
+@plant_option
 @click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(
     "--backend",
@@ -682,7 +710,12 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-    failures = verify(doc, backend=backend)
+    from tshc.plant import PlantError
+
+    try:
+        failures = verify(doc, backend=backend)
+    except PlantError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     if failures and failures[0].startswith("invalid controller file"):
         raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
     n = len(doc.get("tasks") or [])
@@ -716,6 +749,7 @@ def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> N
 
 
 @cli.command("export")
+@plant_option
 @click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--format", "fmt", type=click.Choice(["c"]), default="c", show_default=True, help="Output language.")
 @click.option(
@@ -740,8 +774,22 @@ def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool) 
     click.echo(f"wrote {path}")
 
 
+def setup_logging() -> None:
+    """Messages of the ``tshc`` logger (kernel compilation) to stderr, once."""
+    import logging
+
+    log = logging.getLogger("tshc")
+    if not any(getattr(h, "_tshc_cli", False) for h in log.handlers):
+        h = logging.StreamHandler()
+        h.setFormatter(logging.Formatter("tshc: %(message)s"))
+        h._tshc_cli = True  # type: ignore[attr-defined]
+        log.addHandler(h)
+        log.setLevel(logging.INFO)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Console entry point (``tshc``)."""
+    setup_logging()
     cli.main(args=list(argv) if argv is not None else None, prog_name="tshc")
 
 

@@ -24,9 +24,8 @@ from typing import Any
 from tshc.algorithm import TSHCConfig
 from tshc.constraints import KMH, VVC, VVC_KINDS
 from tshc.features import FEATURES, Features
-from tshc.models.bicycle import BicycleParams
-from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
+from tshc.plant import BUILTIN_PLANTS, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
 from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
@@ -39,7 +38,7 @@ T_MAX_RANGE = (1, 10_000_000)
 
 TOP_KEYS = ("reward", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
 SECTION_KEYS = {
-    "model": ("name", "params"),
+    "model": ("name", "params", "plant"),
     "vvc": ("kind", "margin_kmh", "radius"),
     "features": ("name", "scale"),
     "network": ("layers",),
@@ -207,9 +206,44 @@ def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
 
 
 # ----------------------------------------------------------------------------------------------------- parts
-def _model(doc: dict) -> tuple[str, BicycleParams | CartPoleParams]:
+def _user_plant(sec: dict):
+    """The user plant a config names (``[model] name``; ``plant`` = its import path, for the reader): honoured
+    only when the user loaded it (``--plant`` on the command line, or an installed ``tshc.plants`` entry point)."""
+    name = sec.get("name")
+    ref = sec.get("plant")
+    if ref is not None and not isinstance(ref, str):
+        raise ConfigError(f"model.plant: {ref!r} must be a string 'module:PLANT' or 'file.py:PLANT'")
+    try:
+        plant = get_plant(name)
+    except PlantError:
+        hint = f" --plant {ref}" if ref else " --plant module:PLANT (or file.py:PLANT)"
+        raise ConfigError(
+            f"model.name: {name!r} is not a built-in plant (built-in: {', '.join(BUILTIN_PLANTS)}); tshc runs plant "
+            f"code only when you name it on the command line: add{hint}"
+        ) from None
+    return plant
+
+
+def _model(doc: dict):
     sec = _section(doc, "model", SECTION_KEYS["model"])
-    name = _choice(sec, "name", "model", "kinematic_bicycle", tuple(MODELS))
+    name = sec.get("name", "kinematic_bicycle")
+    if not isinstance(name, str):
+        raise ConfigError(f"model.name: {name!r} must be a plant name (built-in: {', '.join(BUILTIN_PLANTS)})")
+    if name not in MODELS:
+        plant = _user_plant(sec)
+        params = sec.get("params", {})
+        if not isinstance(params, dict):
+            raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
+        _keys(params, "model.params", plant.param_names)
+        for k, v in params.items():
+            if not _is_num(v):
+                raise ConfigError(f"model.params.{k}: {v!r} must be a number")
+        try:
+            return name, plant.params(**{k: float(v) for k, v in params.items()})
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"model.params: {e}") from None
+    if "plant" in sec:
+        raise ConfigError(f"model.plant: {name} is a built-in plant; leave plant out")
     cls = MODELS[name][0]
     params = sec.get("params", {})
     if not isinstance(params, dict):
@@ -242,6 +276,15 @@ def _vvc(doc: dict, model_name: str) -> VVC:
 
 def _features(doc: dict, model_name: str) -> Features:
     sec = _section(doc, "features", SECTION_KEYS["features"])
+    if model_name not in MODELS:
+        plant = get_plant(model_name)
+        name = _choice(sec, "name", "features", next(iter(plant.features)), tuple(plant.features))
+        scale = sec.get("scale")
+        if scale is not None:
+            scale = _numbers(scale, "features.scale", plant.features[name].n_scaled)
+            if not all(v > 0 for v in scale):
+                raise ConfigError(f"features.scale: {scale} entries must be > 0")
+        return Features(name=name, scale=tuple(scale) if scale is not None else plant.features[name].scale)
     fitting = MODELS[model_name][2]
     name = _choice(
         sec, "name", "features", fitting[-1] if model_name == "kinematic_bicycle" else fitting[0], tuple(FEATURES)
@@ -261,7 +304,11 @@ def _features(doc: dict, model_name: str) -> Features:
 
 def _network(doc: dict, features: Features, model_name: str) -> MLP:
     sec = _section(doc, "network", SECTION_KEYS["network"])
-    n_in, n_out = features.n_inputs, MODELS[model_name][1]
+    if model_name in MODELS:
+        n_in, n_out = features.n_inputs, MODELS[model_name][1]
+    else:
+        plant = get_plant(model_name)
+        n_in, n_out = plant.features[features.name].n, plant.n_control
     default = [n_in, 64, 64, n_out] if model_name == "cartpole" else [n_in, 8, n_out]
     layers = sec.get("layers", default)
     if (
@@ -283,6 +330,16 @@ def _network(doc: dict, features: Features, model_name: str) -> MLP:
 
 
 def _tolerance(doc: dict, model_name: str) -> dict:
+    if model_name not in MODELS:  # a user plant: its own keys, SI units, all required
+        keys = get_plant(model_name).tolerance_keys
+        sec = _section(doc, "tolerance", keys)
+        out = {}
+        for k in keys:
+            v = sec.get(k)
+            if not _is_num(v) or v < 0:
+                raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 (SI units of the plant)")
+            out[k] = float(v)
+        return out
     keys = TOLERANCE_KEYS[model_name]
     sec = _section(doc, "tolerance", keys)
     vals = {}
@@ -302,8 +359,11 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
     sec = doc.get("tasks", {})
     if not isinstance(sec, dict):
         raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
-    default_kind = "heading_grid" if model_name == "kinematic_bicycle" else "cartpole"
+    default_kind = {"kinematic_bicycle": "heading_grid", "cartpole": "cartpole"}.get(model_name, "list")
     kind = _choice(sec, "kind", "tasks", default_kind, TASK_KINDS)
+    if model_name not in MODELS and kind != "list":
+        raise ConfigError(f"tasks.kind: {kind!r} does not fit the user plant {model_name}; use list")
+    n_state = get_plant(model_name).n_state
     if (kind == "cartpole") != (model_name == "cartpole") and kind != "list":
         fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
         raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
@@ -351,9 +411,9 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
         _keys(row, where, LIST_TASK_KEYS)
         for req in ("start", "goal"):
             if req not in row:
-                raise ConfigError(f"{where}.{req}: missing; give 4 numbers (SI state)")
-        start = _numbers(row["start"], f"{where}.start", 4)
-        goal = _numbers(row["goal"], f"{where}.goal", 4)
+                raise ConfigError(f"{where}.{req}: missing; give {n_state} numbers (SI state)")
+        start = _numbers(row["start"], f"{where}.start", n_state)
+        goal = _numbers(row["goal"], f"{where}.goal", n_state)
         tm = _int(row, "t_max", where, t_max, *T_MAX_RANGE)
         tg = _int(row, "t_goal", where, min(t_goal, tm), 1, tm)
         ws = row.get("workspace")

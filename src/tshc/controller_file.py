@@ -10,9 +10,11 @@ Non-finite numbers (a crash on a non-finite state, SPEC 2 step 7) are written as
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Sequence
 from numbers import Integral, Real
@@ -22,13 +24,16 @@ from typing import Any
 import numpy as np
 
 from tshc.constraints import VVC, VVC_KINDS
-from tshc.features import FEATURES, Features
+from tshc.engine.reference import goal_flag, plant_context
+from tshc.features import Features
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
+from tshc.plant import Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
-from tshc.rewards import goal_flag
-from tshc.tasks import TOLERANCE_KEYS, Task
+from tshc.tasks import Task
 
-FORMAT = "tshc-controller/1"
+FORMAT = "tshc-controller/2"
+#: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
+FORMATS = ("tshc-controller/1", FORMAT)
 #: Relative tolerance of ``verify`` on path length and final state (SPEC 9: about 1e-9 relative);
 #: the error allowed is ``RTOL * max(1, |re-simulated value|)``.
 RTOL = 1e-9
@@ -95,16 +100,69 @@ def _integer(v: Any, where: str, lo: int, hi: int | None = None) -> int:
     return int(v)
 
 
+PLANT_KEYS = ("ref", "source_sha256", "states", "controls")
+
+
+def plant_record(plant: Plant) -> dict:
+    """``model.plant`` of a /2 file: where the plant's code lives, its source hash, its states and controls."""
+    ref = f"{plant.module}:PLANT" if plant.builtin or not plant.module.startswith("tshc_user_plant_") else None
+    if ref is None:
+        ref = f"{getattr(sys.modules.get(plant.module), '__file__', plant.module)}:PLANT"
+    return {
+        "ref": ref,
+        "source_sha256": plant.source_hash(),
+        "states": list(plant.states),
+        "controls": [c.name for c in plant.controls],
+    }
+
+
+def _plant(m: dict) -> Plant:
+    """The plant a file names: a built-in, or a user plant this process loaded (``--plant``) whose source hash
+    equals the recorded one. Never imports code on the file's word."""
+    name = m["name"]
+    if not isinstance(name, str):
+        raise ValueError(f"model.name: {name!r} must be a plant name")
+    rec = m.get("plant")
+    if rec is not None:
+        rec = _obj(rec, "model.plant")
+        _keys(rec, "model.plant", PLANT_KEYS, ("source_sha256",))
+    try:
+        plant = get_plant(name)
+    except PlantError:
+        ref = rec.get("ref") if rec else None
+        raise PlantError(
+            f"model.name: the file's plant {name!r} is not loaded; tshc runs plant code only when you name it: "
+            f"pass --plant {ref or 'module:PLANT'} (Python: tshc.plant.load_plant_ref)"
+        ) from None
+    if rec is not None and not plant.builtin and rec["source_sha256"] != plant.source_hash():
+        raise PlantError(
+            f"model.plant.source_sha256: the plant {name!r} loaded from {plant.module} has source hash "
+            f"{plant.source_hash()[:16]}..., the file was made with {str(rec['source_sha256'])[:16]}...; the plant's "
+            "code changed since the controller was certified, so its claims cannot be trusted"
+        )
+    if rec is not None and "states" in rec and list(rec["states"]) != list(plant.states):
+        raise PlantError(f"model.plant.states: {rec['states']} differ from the plant's {list(plant.states)}")
+    return plant
+
+
+def params_to_dict(params: Any) -> dict:
+    """A parameter record as a JSON object (the built-ins' own ``to_dict``; else every field as a float)."""
+    if hasattr(params, "to_dict"):
+        return params.to_dict()
+    return {f.name: float(getattr(params, f.name)) for f in dataclasses.fields(params)}
+
+
 def _model(doc: dict):
     m = _obj(doc["model"], "model")
-    _keys(m, "model", ("name", "params"), ("name", "params"))
-    name = m["name"]
-    if name not in MODELS:
-        raise ValueError(
-            f"model.name: {name!r} is not supported by this version of tshc (supported: {', '.join(MODELS)})"
-        )
+    _keys(m, "model", ("name", "params", "plant"), ("name", "params"))
+    plant = _plant(m)
+    name = plant.name
     p = _obj(m["params"], "model.params")
-    params_cls = MODELS[name][0]
+    params_cls = plant.params
+    if name not in MODELS:
+        known = list(plant.param_names)
+        _keys(p, "model.params", known, known)
+        return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
     known = [f for f in params_cls.__dataclass_fields__]
     optional = ("gears",)  # the bicycle's gear channel (issue 7): absent = none
     _keys(p, "model.params", known, [k for k in known if k not in optional])
@@ -130,15 +188,16 @@ def _vvc(doc: dict) -> VVC:
     return VVC(kind=kind, **kw)
 
 
-def _features(doc: dict) -> Features:
+def _features(doc: dict, plant: Plant) -> Features:
     f = _obj(doc["features"], "features")
     _keys(f, "features", ("name", "scale"), ("name", "scale"))
-    if f["name"] not in FEATURES:
-        raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(FEATURES)}")
-    return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale")))
+    if f["name"] not in plant.features:
+        raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(plant.features)}")
+    n = plant.features[f["name"]].n_scaled
+    return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale", n)))
 
 
-def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP | RecurrentNet, np.ndarray]:
+def _network(doc: dict, features: Features, n_outputs: int, n_inputs: int) -> tuple[MLP | RecurrentNet, np.ndarray]:
     n = _obj(doc["network"], "network")
     _keys(
         n,
@@ -167,16 +226,15 @@ def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP | Recur
             f"network.gates: {n['gates']!r} must be {list(GATES[kind])} (the {kind} gate order of docs/format.md)"
         )
     net = make_network(kind, layers)
-    if net.n_in != features.n_inputs:
+    if net.n_in != n_inputs:
         raise ValueError(
-            f"network.layers: the first layer must have {features.n_inputs} inputs for features "
-            f"{features.name}, got {net.n_in}"
+            f"network.layers: the first layer must have {n_inputs} inputs for features {features.name}, got {net.n_in}"
         )
     if net.n_out != n_outputs:
         raise ValueError(
             f"network.layers: {doc['model']['name']} needs {n_outputs} output{'s' if n_outputs > 1 else ''}, "
             f"got {net.n_out} "
-            "(bicycle: speed and steering, then one per gear of model.params.gears; cart-pole: force)"
+            "(one per control channel, then one per gear of model.params.gears)"
         )
     theta = np.array(_numbers(n["theta"], "network.theta"), dtype=np.float64)
     if theta.size != net.n_params:
@@ -209,24 +267,24 @@ def _network(doc: dict, features: Features, n_outputs: int) -> tuple[MLP | Recur
     return net, theta
 
 
-def _result(r: Any, where: str) -> None:
+def _result(r: Any, where: str, n_state: int) -> None:
     r = _obj(r, where)
     _keys(r, where, RESULT_KEYS, RESULT_KEYS)
     if not isinstance(r["solved"], bool):
         raise ValueError(f"{where}.solved: {r['solved']!r} must be true or false")
     _integer(r["steps"], f"{where}.steps", 0)
     _number(r["path_length"], f"{where}.path_length", finite=False)
-    _numbers(r["final_state"], f"{where}.final_state", 4, finite=False)
+    _numbers(r["final_state"], f"{where}.final_state", n_state, finite=False)
 
 
-def _task(t: Any, k: int, model_name: str) -> Task:
+def _task(t: Any, k: int, plant: Plant) -> Task:
     w = f"tasks[{k}]"
     t = _obj(t, w)
     _keys(t, w, TASK_KEYS, ("start", "goal", "tolerance", "t_max"))
-    start = _numbers(t["start"], f"{w}.start", 4)
-    goal = _numbers(t["goal"], f"{w}.goal", 4)
+    start = _numbers(t["start"], f"{w}.start", plant.n_state)
+    goal = _numbers(t["goal"], f"{w}.goal", plant.n_state)
     tol = _obj(t["tolerance"], f"{w}.tolerance")
-    allowed = TOLERANCE_KEYS[model_name]
+    allowed = plant.tolerance_keys
     _keys(tol, f"{w}.tolerance", allowed, allowed)
     tol = {key: _number(val, f"{w}.tolerance.{key}") for key, val in tol.items()}
     for key, val in tol.items():
@@ -241,14 +299,14 @@ def _task(t: Any, k: int, model_name: str) -> Task:
     if ws is not None:
         ws = _numbers(ws, f"{w}.workspace", 4, finite=False)
     if "result" in t:
-        _result(t["result"], f"{w}.result")
+        _result(t["result"], f"{w}.result", plant.n_state)
     try:
         return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
 
 
-def _goal_tuples(v: Any, n_tasks: int) -> None:
+def _goal_tuples(v: Any, n_tasks: int, n_state: int) -> None:
     if not isinstance(v, list):
         raise ValueError(f"goal_tuples: must be a list, got {type(v).__name__}")
     for i, g in enumerate(v):
@@ -257,16 +315,16 @@ def _goal_tuples(v: Any, n_tasks: int) -> None:
         _keys(g, w, ("task", "intended", "reached"), ("intended", "reached"))
         if "task" in g:
             _integer(g["task"], f"{w}.task", 0, n_tasks - 1)
-        _numbers(g["intended"], f"{w}.intended", 4)
-        _numbers(g["reached"], f"{w}.reached", 4, finite=False)
+        _numbers(g["intended"], f"{w}.intended", n_state)
+        _numbers(g["reached"], f"{w}.reached", n_state, finite=False)
 
 
 def check_format(doc: Any) -> dict:
-    """The document as a dict if its ``format`` is ``tshc-controller/1`` (SPEC 8), else ValueError."""
+    """The document as a dict if its ``format`` is one this version reads (:data:`FORMATS`), else ValueError."""
     doc = _obj(doc, "document")
     fmt = doc.get("format")
-    if fmt != FORMAT:
-        raise ValueError(f"format: {fmt!r} is not a tshc controller file; expected {FORMAT!r}")
+    if fmt not in FORMATS:
+        raise ValueError(f"format: {fmt!r} is not a tshc controller file; expected one of {', '.join(FORMATS)}")
     return doc
 
 
@@ -282,15 +340,18 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
         raise ValueError(f"tshc_version: {doc['tshc_version']!r} must be a string")
     model = _model(doc)
     model_name = doc["model"]["name"]
+    plant = get_plant(model_name)
     vvc = _vvc(doc)
-    features = _features(doc)
-    net, theta = _network(doc, features, MODELS[model_name][1] + getattr(model, "n_gears", 0))
+    features = _features(doc, plant)
+    net, theta = _network(
+        doc, features, plant.n_control + getattr(model, "n_gears", 0), plant.features[features.name].n
+    )
     tasks = doc["tasks"]
     if not isinstance(tasks, list) or not tasks:
         raise ValueError("tasks: must be a non-empty list of task objects")
-    task_list = [_task(t, k, model_name) for k, t in enumerate(tasks)]
+    task_list = [_task(t, k, plant) for k, t in enumerate(tasks)]
     if "goal_tuples" in doc:
-        _goal_tuples(doc["goal_tuples"], len(task_list))
+        _goal_tuples(doc["goal_tuples"], len(task_list), plant.n_state)
     if "training" in doc and doc["training"] is not None:
         _obj(doc["training"], "training")
     problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc, model_name=model_name)
@@ -366,7 +427,11 @@ def controller_dict(
     doc = {
         "format": FORMAT,
         "tshc_version": tshc_version(),
-        "model": {"name": problem.model_name, "params": problem.model.to_dict()},
+        "model": {
+            "name": problem.model_name,
+            "params": params_to_dict(problem.model),
+            "plant": plant_record(problem.plant),
+        },
         "vvc": problem.vvc.to_dict(),
         "features": problem.features.to_dict(),
         "network": _network_dict(problem.network, theta),
@@ -472,9 +537,12 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
     """
     try:
         problem, theta = problem_from_dict(doc)
+    except PlantError:
+        raise  # a plant that is not loaded or has changed: refused, not a failed claim
     except ValueError as e:
         return [f"invalid controller file: {e}"]
     res = evaluate_float64(problem, theta[None], backend)
+    ctx = plant_context(problem)
     issues: list[str] = []
     for k, (task, td) in enumerate(zip(problem.tasks, doc["tasks"], strict=True)):
         w = f"tasks[{k}]"
@@ -492,14 +560,14 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
             issues.append(f"{w}: claims steps={r['steps']}, re-simulation gives {s_steps}")
         if not _close(float(r["path_length"]), s_path):
             issues.append(f"{w}: claims path_length={r['path_length']!r}, re-simulation gives {s_path!r}")
-        bad = [i for i in range(4) if not _close(float(r["final_state"][i]), s_final[i])]
+        bad = [i for i in range(len(s_final)) if not _close(float(r["final_state"][i]), s_final[i])]
         if bad:
             issues.append(
                 f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} (components {bad} differ)"
             )
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
-            if not (all(math.isfinite(c) for c in fs) and goal_flag(problem.model_name, fs, task.goal, task.tolerance)):
+            if not (all(math.isfinite(c) for c in fs) and goal_flag(ctx, fs, task.goal, task.tolerance)):
                 issues.append(
                     f"{w}: claims solved but its final_state {fs} is not within the tolerances "
                     f"{task.tolerance} of the goal {list(task.goal)}"

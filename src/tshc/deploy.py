@@ -1,9 +1,10 @@
-"""Online use of a trained controller (SPEC 2 steps 1-4) and its goal tuples (SPEC 8).
+"""Online use of a trained controller (one step: features, network, windows, scaling) and its goal tuples.
 
-``Controller.act`` turns a measured state and a goal into the controls ``[v_t, delta_t]`` to apply, keeping
-the actuator memory (and a recurrent controller's state, reset by ``reset``: Alg. 1 step 11) itself;
-``Controller.simulate`` drives a stored task closed-loop through ``act`` and the
-kinematic bicycle (SPEC 2 step 5), which reproduces the engine's trajectory.
+``Controller.act`` turns a measured state and a goal into the controls to apply (one per channel of the plant),
+keeping the actuator memory (and a recurrent controller's state, reset by ``reset``: Alg. 1 step 11) itself;
+``Controller.simulate`` drives a stored task closed-loop through ``act`` and the plant's own step function,
+which reproduces the engine's trajectory. Any plant works; goal tuples with control mirroring (``plan``,
+``drive``) are the kinematic bicycle's (paper Sect. IV-C).
 """
 
 from __future__ import annotations
@@ -14,12 +15,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from tshc.constraints import clip, scale_output
 from tshc.controller_file import problem_from_dict
-from tshc.models import bicycle
+from tshc.engine import reference as ref
 from tshc.models.bicycle import euler_step
 from tshc.problem import Problem
-from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
+from tshc.rewards import wrap_angle
 
 #: Default weight of the wrapped heading difference in ``for_setpoint``: metres per radian.
 HEADING_WEIGHT = 1.0
@@ -53,9 +53,11 @@ class Controller:
             }
             for g in goal_tuples
         ]
-        self.delta_prev = 0.0
-        self.v_prev = 0.0
-        self.u_prev_steer = 0.0
+        self.ctx = ref.plant_context(problem)
+        self.plant = self.ctx["plant"]
+        nc = self.plant.n_control
+        self.u_prev = [0.0] * nc  # the last applied controls (network frame)
+        self.a_prev = [0.0] * nc  # the last raw network outputs
         self.mirror = False
         self.net_state = problem.network.initial_state()
         self.gear: int | None = None  # the gear the last act selected (None: no gear channel)
@@ -65,13 +67,22 @@ class Controller:
 
     @classmethod
     def from_dict(cls, doc: dict) -> Controller:
-        """From a ``tshc-controller/1`` document (SPEC 8)."""
+        """From a controller document (docs/format.md)."""
         problem, theta = problem_from_dict(doc)
-        if problem.model_name != "kinematic_bicycle":
-            raise ValueError(
-                f"model.name: the online Controller supports kinematic_bicycle so far, not {problem.model_name!r}"
-            )
         return cls(problem, theta, doc.get("goal_tuples") or ())
+
+    # the bicycle's actuator memory under its historical names
+    @property
+    def v_prev(self) -> float:
+        return self.u_prev[0]
+
+    @property
+    def delta_prev(self) -> float:
+        return self.u_prev[1]
+
+    @property
+    def u_prev_steer(self) -> float:
+        return self.a_prev[1]
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Controller:
@@ -87,46 +98,62 @@ class Controller:
         return self.problem.model.ts
 
     def reset(self, start_state: Sequence[float], mirror: bool = False) -> None:
-        """Start an episode (SPEC 1): ``delta_prev = 0``, previous steering output 0, ``v_prev = start v``, and
-        a recurrent network's state (c, h) zero (Alg. 1 step 11).
+        """Start an episode: previous controls 0 (a channel that sets a state: that state's start value), previous
+        network outputs 0, a recurrent network's state zero (Alg. 1 step 11).
 
-        ``mirror`` serves the episode by control mirroring (paper Sect. IV-C): ``act`` reflects state and goal
-        (y -> -y, psi -> -psi) before the network and negates the steering it returns.
+        ``mirror`` (kinematic bicycle) serves the episode by control mirroring (paper Sect. IV-C): ``act`` reflects
+        state and goal (y -> -y, psi -> -psi) before the network and negates the steering it returns.
         """
-        self.delta_prev = 0.0
-        self.u_prev_steer = 0.0
+        if mirror and self.plant.name != "kinematic_bicycle":
+            raise ValueError(f"mirror: control mirroring is defined for kinematic_bicycle, not {self.plant.name}")
+        if len(start_state) != self.plant.n_state:
+            raise ValueError(
+                f"start_state: {self.plant.name} has {self.plant.n_state} states ({', '.join(self.plant.states)}), "
+                f"got {len(start_state)} numbers"
+            )
+        nc = self.plant.n_control
+        self.u_prev = [
+            float(start_state[self.plant.states.index(c.prev_state)]) if c.prev_state is not None else 0.0
+            for c in self.plant.controls
+        ]
+        self.a_prev = [0.0] * nc
         self.net_state = self.problem.network.initial_state()
-        self.v_prev = float(start_state[3])
         self.mirror = bool(mirror)
         self._setpoint: tuple[float, ...] | None = None
         self._goal: np.ndarray | None = None
         self._ready = True
 
     def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
-        """Controls ``[v_t, delta_t]`` for ``state = [x, y, psi, v]`` and ``goal`` (SPEC 2 steps 1-4).
+        """The controls to apply (one per channel, e.g. ``[v_t, delta_t]``) for a measured ``state`` and ``goal``.
 
-        Features use the measured state; the speed rate window uses the actuator memory ``v_prev`` (the last
-        commanded speed), which equals the state's speed in simulation. The memory (and a recurrent network's
-        state) then advances. In a mirrored episode the memory lives in the network's (reflected) frame; a
-        recurrent state is carried unchanged across a mirror switch in :meth:`act_setpoint` (it has no reflection).
+        Features use the measured state; the window of a channel that sets a state (the bicycle's speed) uses the
+        actuator memory (the last commanded value), which equals the state in simulation. The memory (and a
+        recurrent network's state) then advances. In a mirrored episode the memory lives in the network's
+        (reflected) frame; a recurrent state is carried unchanged across a mirror switch in :meth:`act_setpoint`.
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
         if self.mirror:
             state, goal = mirror_state(state), mirror_state(goal)
-        p = self.problem
-        s = p.features(state, goal, self.u_prev_steer)  # step 1
-        u, self.net_state = p.network.step(self.theta, s, self.net_state)  # step 2 (recurrent state carried)
-        z_mem = (state[0], state[1], state[2], self.v_prev)
-        self.gear = p.model.gear_of(u) if p.model.gears else None  # the gear channel's argmax (issue 7)
-        lo_v, hi_v, lo_d, hi_d = bicycle.windows(z_mem, self.delta_prev, goal, p.model, p.vvc, self.gear)  # step 3
-        v_t = scale_output(clip(float(u[0]), -1.0, 1.0), lo_v, hi_v)  # step 4
-        delta_t = scale_output(clip(float(u[1]), -1.0, 1.0), lo_d, hi_d)
-        self.v_prev, self.delta_prev, self.u_prev_steer = v_t, delta_t, float(u[1])
-        return np.array([v_t, -delta_t if self.mirror else delta_t])
+        ctx, plant = self.ctx, self.plant
+        s = ref.features(ctx, state, goal, self.a_prev)  # step 1
+        u_raw, self.net_state = self.problem.network.step(self.theta, s, self.net_state)  # step 2
+        z_mem = [float(c) for c in state]
+        for k, c in enumerate(plant.controls):
+            if c.prev_state is not None:
+                z_mem[plant.states.index(c.prev_state)] = self.u_prev[k]
+        self.gear = ref.gear_of(ctx, u_raw) if ctx["gear_ch"] is not None else None
+        u = ref.apply(ctx, z_mem, goal, self.u_prev, u_raw)  # steps 3-4
+        self.u_prev = list(u)
+        self.a_prev = [float(a) for a in u_raw[: plant.n_control]]
+        out = np.array(u, dtype=np.float64)
+        if self.mirror:
+            out[1] = -out[1]
+        return out
 
     def plan(self, setpoint: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> tuple[np.ndarray, bool]:
-        """``(goal, mirror)`` for an arbitrary setpoint ``[x, y, psi, v]`` given relative to the start pose.
+        """``(goal, mirror)`` for an arbitrary setpoint ``[x, y, psi, v]`` given relative to the start pose
+        (kinematic bicycle).
 
         Setpoints with psi in (180, 360) deg (i.e. wrap(psi) < 0) are mirrored into the trained half (paper
         Sect. IV-C); the nearest reached goal of a goal tuple (:meth:`for_setpoint`) picks the intended goal,
@@ -150,7 +177,7 @@ class Controller:
         if key != self._setpoint:
             goal, mirror = self.plan(setpoint, heading_weight)
             if mirror != self.mirror:
-                self.delta_prev, self.u_prev_steer = -self.delta_prev, -self.u_prev_steer
+                self.u_prev[1], self.a_prev[1] = -self.u_prev[1], -self.a_prev[1]
                 self.mirror = mirror
             self._setpoint, self._goal = key, goal
         return self.act(state, self._goal)
@@ -193,22 +220,25 @@ class Controller:
         z = tuple(float(c) for c in start)
         goal = tuple(float(c) for c in goal)
         self.reset(z, mirror=mirror)
-        counter = GoalCounter(task.t_goal)
-        P, solved, steps = 0.0, False, 0
+        ctx, plant = self.ctx, self.plant
+        run, P, solved, steps = 0, 0.0, False, 0
         states, controls = [z], []
         ws = task.workspace
         if mirror and ws is not None:
             ws = (ws[0], ws[1], -ws[3], -ws[2])
         for _t in range(t_max):
-            v_t, delta_t = self.act(z, goal)
-            z, dp = apply_controls(z, float(v_t), float(delta_t), self.problem.model)
+            u = tuple(float(c) for c in self.act(z, goal))
+            zn = tuple(float(c) for c in plant.step(z, u, ctx["p"], ctx["ts"]))
+            if plant.path is not None:
+                P += float(plant.path(z, u, zn, ctx["p"], ctx["ts"]))
+            z = zn
             steps += 1
-            P += dp
             states.append(z)
-            controls.append((v_t, delta_t))
-            if crash_flag(z, ws):
+            controls.append(u)
+            if ref.crashed(ctx, z, ws):
                 break
-            if counter.update(bicycle_goal_flag(z, goal, task.tolerance)):
+            run = run + 1 if ref.goal_flag(ctx, z, goal, task.tolerance) else 0
+            if run >= task.t_goal:
                 solved = True
                 break
         return {

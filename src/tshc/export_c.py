@@ -74,8 +74,8 @@ def _check_doc(doc: dict, name_prefix: str):
     model_name = model.get("name") if isinstance(model, dict) else None
     if model_name not in EXPORT_MODELS:
         raise ValueError(
-            f"model.name: {model_name!r} cannot be exported to C by this version of tshc "
-            f"(supported: {', '.join(EXPORT_MODELS)})"
+            f"model.name: plant {model_name!r} has no C implementation; tshc export --format c covers the built-in "
+            f"plants ({', '.join(EXPORT_MODELS)})"
         )
     problem, theta = problem_from_dict(doc)
     if getattr(problem.model, "gears", ()):

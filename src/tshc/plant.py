@@ -128,7 +128,7 @@ class Plant:
     task tolerance keys, in the order the goal hook receives them (default: the state names);
     ``workspace_states``: the two states a task's workspace rectangle bounds (``None``: no workspace);
     ``extra_params``: more names the hooks may read from ``p`` after the record's fields, filled by
-    ``pack_extra(problem)`` (the bicycle's VVC); ``c_source``: C99 body of the step for ``tshc export``.
+    ``pack_extra(problem)`` (the bicycle's VVC). ``tshc export --format c`` covers the built-in plants.
     """
 
     name: str
@@ -145,7 +145,6 @@ class Plant:
     workspace_states: tuple[str, str] | None = None
     extra_params: tuple[str, ...] = ()
     pack_extra: Callable[[Any], tuple[float, ...]] | None = None
-    c_source: str | None = None
     doc: str = ""
     _hash: list = field(default_factory=list, compare=False, repr=False)
 

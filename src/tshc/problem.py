@@ -92,7 +92,8 @@ class Problem:
                 raise ValueError(f"rich_weights: {self.rich_weights!r} must be {ns} numbers >= 0") from None
             if len(w) != ns or not all(math.isfinite(a) and a >= 0 for a in w):
                 raise ValueError(
-                    f"rich_weights: {list(w)} must be {ns} finite numbers >= 0 (one per state: {', '.join(plant.states)})"
+                    f"rich_weights: {list(w)} must be {ns} finite numbers >= 0 "
+                    f"(one per state: {', '.join(plant.states)})"
                 )
             object.__setattr__(self, "rich_weights", w)
         if not isinstance(self.network, (MLP, RecurrentNet)):

@@ -35,7 +35,8 @@ class Task:
         object.__setattr__(self, "tolerance", {k: float(v) for k, v in self.tolerance.items()})
         if not self.start or len(self.start) != len(self.goal):
             raise ValueError(
-                f"task.start/goal: need one entry per state, as many in each, got {len(self.start)} and {len(self.goal)}"
+                f"task.start/goal: need one entry per state, as many in each, "
+                f"got {len(self.start)} and {len(self.goal)}"
             )
         if not all(math.isfinite(v) for v in self.start + self.goal):
             raise ValueError("task.start/goal: entries must be finite numbers")

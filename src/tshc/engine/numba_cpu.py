@@ -42,7 +42,6 @@ from tshc.rewards import REWARD_RICH
 BLOCK = 128
 
 
-
 PRECISIONS = ("float64", "float32")
 
 
@@ -152,8 +151,25 @@ def evaluate_numba_stats(
     o_lane_steps = np.zeros(n_items, dtype=np.int64)
     rich = pk.reward == REWARD_RICH
     mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast)
-    call_first(mod, "kernel", (np.ascontiguousarray(thetas, dtype=FT), *_task_args(pk, FT, rich), lanes, chunk,
-                               stride, qmax, low, o_solved, o_steps, o_path, o_ret, o_final, o_lane_steps))
+    call_first(
+        mod,
+        "kernel",
+        (
+            np.ascontiguousarray(thetas, dtype=FT),
+            *_task_args(pk, FT, rich),
+            lanes,
+            chunk,
+            stride,
+            qmax,
+            low,
+            o_solved,
+            o_steps,
+            o_path,
+            o_ret,
+            o_final,
+            o_lane_steps,
+        ),
+    )
     res = EvalResult(
         solved=o_solved.reshape(n, T),
         steps=o_steps.reshape(n, T),

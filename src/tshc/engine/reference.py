@@ -66,9 +66,7 @@ def windows(ctx: dict, z, goal, u_prev, u_raw=None) -> list[tuple[float, float]]
             lo_a, hi_a = (g_lo, g_hi) if lo_g > hi_g else (lo_g, hi_g)
         if c.rate_limited:
             prev = z[plant.states.index(c.prev_state)] if c.prev_state is not None else u_prev[k]
-            lo, hi = rate_window(
-                prev, lo_a, hi_a, float(getattr(prm, c.rate_lo)), float(getattr(prm, c.rate_hi)), ts
-            )
+            lo, hi = rate_window(prev, lo_a, hi_a, float(getattr(prm, c.rate_lo)), float(getattr(prm, c.rate_hi)), ts)
         else:
             lo, hi = lo_a, hi_a
         out.append((lo, hi))

@@ -266,15 +266,6 @@ def _vvc_values(problem) -> tuple[float, float, float]:
     return float(vvc.code), vvc.margin, vvc.radius
 
 
-C_STEP = """\
-    double sp = sin(z[2]), cp = cos(z[2]);
-    double dx = ts * u[0] * cp, dy = ts * u[0] * sp;
-    zn[0] = z[0] + dx;
-    zn[1] = z[1] + dy;
-    zn[2] = z[2] + ts / p[P_WHEELBASE] * u[0] * (sin(u[1]) / cos(u[1]));
-    zn[3] = u[0];
-"""
-
 PLANT = Plant(
     name="kinematic_bicycle",
     states=("x", "y", "psi", "v"),
@@ -295,6 +286,5 @@ PLANT = Plant(
     },
     extra_params=("vvc_kind", "vvc_margin", "vvc_radius"),
     pack_extra=_vvc_values,
-    c_source=C_STEP,
     doc="Kinematic bicycle (paper Sect. II-B): x, y, heading, speed; commanded speed and steering angle.",
 )

@@ -114,8 +114,11 @@ def step(z, u, p, ts):
     mpl = p.mass_pole * p.half_length
     sth, cth = sincos(th)
     sgn = 1.0 if xd > 0.0 else (-1.0 if xd < 0.0 else 0.0)
-    thdd = (p.gravity * sth + cth * (-force - mpl * thd * thd * sth + p.friction_cart * sgn) / m
-            - p.friction_pole * thd / mpl) / (p.half_length * (4.0 / 3.0 - p.mass_pole * cth * cth / m))
+    thdd = (
+        p.gravity * sth
+        + cth * (-force - mpl * thd * thd * sth + p.friction_cart * sgn) / m
+        - p.friction_pole * thd / mpl
+    ) / (p.half_length * (4.0 / 3.0 - p.mass_pole * cth * cth / m))
     xdd = (force + mpl * (thd * thd * sth - thdd * cth) - p.friction_cart * sgn) / m
     return (x + ts * xd, xd + ts * xdd, th + ts * thd, thd + ts * thdd)
 
@@ -136,22 +139,6 @@ def sincos_features(z, g, a, p):
     return (z[0], z[1], s, c, z[3])
 
 
-C_STEP = """\
-    double force = u[0];
-    double m = p[P_MASS_CART] + p[P_MASS_POLE];
-    double mpl = p[P_MASS_POLE] * p[P_HALF_LENGTH];
-    double sth = sin(z[2]), cth = cos(z[2]);
-    double sgn = z[1] > 0.0 ? 1.0 : (z[1] < 0.0 ? -1.0 : 0.0);
-    double thdd = (p[P_GRAVITY] * sth + cth * (-force - mpl * z[3] * z[3] * sth + p[P_FRICTION_CART] * sgn) / m
-                   - p[P_FRICTION_POLE] * z[3] / mpl)
-                  / (p[P_HALF_LENGTH] * (4.0 / 3.0 - p[P_MASS_POLE] * cth * cth / m));
-    double xdd = (force + mpl * (z[3] * z[3] * sth - thdd * cth) - p[P_FRICTION_CART] * sgn) / m;
-    zn[0] = z[0] + ts * z[1];
-    zn[1] = z[1] + ts * xdd;
-    zn[2] = z[2] + ts * z[3];
-    zn[3] = z[3] + ts * thdd;
-"""
-
 PLANT = Plant(
     name="cartpole",
     states=("x", "x_dot", "theta", "theta_dot"),
@@ -163,6 +150,5 @@ PLANT = Plant(
     tolerances=("angle",),
     angles=("theta",),
     features={"cartpole_sincos": Feature(sincos_features, 5, (2.4, 2.0, 1.0, 1.0, 4.0))},
-    c_source=C_STEP,
     doc="Cart-pole with friction (paper Sect. IV-B): x, x_dot, theta, theta_dot; force on the cart.",
 )

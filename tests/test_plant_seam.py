@@ -1,0 +1,217 @@
+"""The plant seam: a user plant outside the package through kernel, reference, controller file and cache.
+
+The point mass of ``tests/plants/point_mass.py`` (x'' = F / m, Euler) has hand-computable answers; the kernel is
+generated from its scalar step and must equal the plain-Python reference; a controller file records the plant's
+source hash and is refused when the plant's code changed; kernels are cached on disk per plant source.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tshc.controller_file import controller_dict, problem_from_dict, verify
+from tshc.engine import evaluate, trajectories
+from tshc.engine.codegen import PlantCodeError, plant_function_source
+from tshc.features import Features
+from tshc.networks import MLP
+from tshc.plant import PlantError, get_plant, load_plant_ref
+from tshc.problem import Problem
+from tshc.tasks import Task
+
+HERE = Path(__file__).parent
+PLANT_FILE = HERE / "plants" / "point_mass.py"
+
+
+@pytest.fixture()
+def plant_copy(tmp_path: Path) -> Path:
+    """A private copy of the point-mass module (tests edit it)."""
+    p = tmp_path / "point_mass.py"
+    shutil.copy(PLANT_FILE, p)
+    return p
+
+
+def problem(plant_ref: str, tasks=None) -> Problem:
+    plant = load_plant_ref(plant_ref)
+    tasks = tasks or [
+        Task(start=(0.0, 0.0), goal=(g, 0.0), tolerance={"x": 0.05, "v": 0.05}, t_max=200) for g in (0.5, -1.0, 2.0)
+    ]
+    return Problem(
+        tasks=tasks,
+        network=MLP((3, 6, 1)),
+        features=Features("delta"),
+        model=plant.params(),
+        model_name=plant.name,
+        vvc=__import__("tshc.constraints", fromlist=["VVC"]).VVC("none"),
+    )
+
+
+def test_zero_network_matches_hand_computation() -> None:
+    """theta = 0: output 0, force = middle of the window. From rest with window [-1, 1] and rate 4 N/s * 0.05 s
+    the first window is [-0.2, 0.2], so F = 0 every step: the mass stays at x = 0; the task at x = 0.5 fails."""
+    p = problem(f"{PLANT_FILE}:PLANT")
+    r = evaluate(p, np.zeros((1, p.n_params)), "numba")
+    assert not r.solved.any()
+    assert (r.steps == 200).all()
+    assert np.array_equal(r.final_state[0], np.zeros((3, 2)))
+    assert (r.path == 0).all()  # no path hook: P = 0
+
+
+def test_constant_force_follows_the_euler_recursion() -> None:
+    """A network whose output is tanh(b) = const: the force ramps at the rate limit to the scaled value; the
+    trajectory equals the hand-written Euler recursion of the windows."""
+    p = problem(
+        f"{PLANT_FILE}:PLANT", [Task(start=(0.0, 0.0), goal=(5.0, 0.0), tolerance={"x": 0.01, "v": 0.01}, t_max=40)]
+    )
+    theta = np.zeros(p.n_params)
+    theta[-1] = 0.5  # output bias
+    a = np.tanh(0.5)
+    tr = trajectories(p, theta)[0]
+    x = v = f_prev = 0.0
+    ts, m = 0.05, 2.0
+    for t in range(40):
+        lo, hi = max(-1.0, f_prev - 4.0 * ts), min(1.0, f_prev + 4.0 * ts)
+        f = lo + (a + 1.0) * 0.5 * (hi - lo)
+        x, v = x + ts * v, v + ts * f / m
+        f_prev = f
+        assert tr["controls"][t, 0] == pytest.approx(f, rel=1e-12, abs=1e-15)
+        assert tr["states"][t + 1] == pytest.approx([x, v], rel=1e-12, abs=1e-15)
+
+
+def test_kernel_equals_reference_for_random_thetas() -> None:
+    p = problem(f"{PLANT_FILE}:PLANT")
+    th = np.random.default_rng(3).standard_normal((16, p.n_params)) * 3.0
+    a, b = evaluate(p, th, "numba"), evaluate(p, th, "python")
+    assert (a.solved == b.solved).all() and (a.steps == b.steps).all()
+    np.testing.assert_allclose(a.final_state, b.final_state, rtol=1e-9, atol=1e-12)
+    f32 = evaluate(p, th, "numba", "float32")
+    assert f32.final_state.shape == (16, 3, 2)
+
+
+def test_controller_file_records_the_plant_and_refuses_a_changed_one(plant_copy: Path) -> None:
+    ref = f"{plant_copy}:PLANT"
+    p = problem(ref)
+    theta = np.random.default_rng(1).standard_normal(p.n_params)
+    doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
+    assert doc["format"] == "tshc-controller/2"
+    rec = doc["model"]["plant"]
+    assert rec["states"] == ["x", "v"] and rec["controls"] == ["force"] and len(rec["source_sha256"]) == 64
+    p2, th2 = problem_from_dict(doc)
+    assert p2.model_name == "point_mass" and np.array_equal(th2, theta)
+    assert verify(doc, backend="python") == []
+    # the plant's code changes: the same name now refers to other code
+    plant_copy.write_text(plant_copy.read_text().replace("u[0] / p.mass", "u[0] / p.mass * 1.01"))
+    load_plant_ref(ref)
+    with pytest.raises(PlantError, match=r"model\.plant\.source_sha256: .*code changed"):
+        problem_from_dict(doc)
+    with pytest.raises(PlantError):
+        verify(doc)
+
+
+def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
+    """A file naming an unknown plant is refused with the --plant hint; nothing is imported."""
+    p = problem(f"{PLANT_FILE}:PLANT")
+    theta = np.zeros(p.n_params)
+    doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
+    doc["model"]["name"] = "not_loaded_plant"
+    with pytest.raises(PlantError, match=r"not loaded.*--plant"):
+        problem_from_dict(doc)
+
+
+def test_cli_verify_needs_plant_option(tmp_path: Path, plant_copy: Path) -> None:
+    from tshc.controller_file import write_controller
+
+    ref = f"{plant_copy}:PLANT"
+    p = problem(ref)
+    theta = np.zeros(p.n_params)
+    path = write_controller(tmp_path / "c.json", controller_dict(p, theta, results=evaluate(p, theta[None], "python")))
+    env = dict(os.environ)
+    base = [sys.executable, "-m", "tshc", "verify", str(path), "--backend", "python"]
+    r = subprocess.run(base, capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "--plant" in r.stderr
+    r = subprocess.run(base + ["--plant", ref], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    plant_copy.write_text(plant_copy.read_text() + "\n# an edit\n")
+    r = subprocess.run(base + ["--plant", ref], capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "source_sha256" in r.stderr
+
+
+def test_plant_functions_are_checked() -> None:
+    plant = get_plant("kinematic_bicycle")
+
+    def bad(z, u, p, ts):
+        return (helper(z),)  # noqa: F821
+
+    with pytest.raises(PlantCodeError, match=r"calls helper\(\)"):
+        plant_function_source(plant, bad, "x", 2)
+
+    def bad_param(z, u, p, ts):
+        return (z[0] * p.no_such_field,)
+
+    with pytest.raises(PlantCodeError, match=r"p\.no_such_field is not a parameter"):
+        plant_function_source(plant, bad_param, "x", 2)
+
+
+def test_float32_literals_are_cast_and_folded() -> None:
+    plant = get_plant("cartpole")
+    src = plant_function_source(plant, plant.step, "p_step", 2)
+    assert "FT(1.3333333333333333)" in src  # 4.0 / 3.0 folded in float64, then cast
+    assert "mp[" in src and "p.mass_pole" not in src
+
+
+def test_unknown_plant_named() -> None:
+    with pytest.raises(PlantError, match=r"model\.name: 'nope' is not a known plant"):
+        get_plant("nope")
+
+
+CACHE_CHILD = """
+import sys, time
+import numpy as np
+from tshc.plant import load_plant_ref
+from tshc.engine import evaluate
+from tshc.engine import kernel_cache
+from tshc.features import Features
+from tshc.networks import MLP
+from tshc.problem import Problem
+from tshc.tasks import Task
+pl = load_plant_ref(sys.argv[1])
+p = Problem(tasks=[Task(start=(0.0, 0.0), goal=(1.0, 0.0), tolerance={"x": 0.1, "v": 0.1}, t_max=20)],
+            network=MLP((3, 2, 1)), features=Features("delta"), model=pl.params(), model_name=pl.name)
+evaluate(p, np.zeros((1, p.n_params)), "numba")
+print(kernel_cache.COMPILE_S[0])
+"""
+
+
+def test_compile_cache_hit_and_invalidation(tmp_path: Path, plant_copy: Path) -> None:
+    """First process compiles (announced), a second one loads from the disk cache; an edit of the plant's
+    source gives a new kernel module."""
+    env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
+    ref = f"{plant_copy}:PLANT"
+
+    def child() -> tuple[float, str]:
+        r = subprocess.run(
+            [sys.executable, "-c", "import logging; logging.basicConfig(level=logging.INFO)\n" + CACHE_CHILD, ref],
+            capture_output=True,
+            text=True,
+            env=env,
+            check=True,
+        )
+        return float(r.stdout.strip().splitlines()[-1]), r.stderr
+
+    first, err1 = child()
+    assert "once per machine" in err1
+    kernels = sorted((tmp_path / "cache" / "kernels").glob("k_*.py"))
+    assert len(kernels) == 1
+    second, err2 = child()
+    assert "once per machine" not in err2
+    assert second < first / 3
+    plant_copy.write_text(plant_copy.read_text() + "\n# an edit\n")
+    third, err3 = child()
+    assert "once per machine" in err3
+    assert len(sorted((tmp_path / "cache" / "kernels").glob("k_*.py"))) == 2
