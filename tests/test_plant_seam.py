@@ -162,7 +162,7 @@ def test_float32_literals_are_cast_and_folded() -> None:
     plant = get_plant("cartpole")
     src = plant_function_source(plant, plant.step, "p_step", 2)
     assert "FT(1.3333333333333333)" in src  # 4.0 / 3.0 folded in float64, then cast
-    assert "mp[" in src and "p.mass_pole" not in src
+    assert "p[3]" in src and "p.mass_pole" not in src  # mass_pole is the fourth field
 
 
 def test_unknown_plant_named() -> None:
