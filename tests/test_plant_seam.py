@@ -215,3 +215,28 @@ def test_compile_cache_hit_and_invalidation(tmp_path: Path, plant_copy: Path) ->
     third, err3 = child()
     assert "once per machine" in err3
     assert len(sorted((tmp_path / "cache" / "kernels").glob("k_*.py"))) == 2
+
+
+def test_plant_env_is_the_reference_rollout() -> None:
+    """tshc/Plant-v0 on the point mass: driving it with the network gives reference.rollout's trajectory."""
+    pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    from tshc.engine.reference import rollout
+    from tshc.envs import PlantEnv
+
+    p = problem(f"{PLANT_FILE}:PLANT")
+    theta = np.random.default_rng(5).standard_normal(p.n_params)
+    for k in range(p.n_tasks):
+        env = PlantEnv(p, k)
+        check_env(env, skip_render_check=True)
+        obs, _ = env.reset(seed=0)
+        done = trunc = False
+        info = {}
+        while not (done or trunc):
+            u, _ = p.network.step(theta, obs, None)
+            obs, _r, done, trunc, info = env.step(u)
+        want = rollout(p, theta, k)
+        assert info["steps"] == want["steps"] and info["solved"] == want["solved"]
+        np.testing.assert_allclose(info["state"], want["final_state"], rtol=1e-12, atol=1e-14)
+        assert info["state"].shape == (2,) and info["control"].shape == (1,)

@@ -3,6 +3,7 @@
 * ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`, default: the Experiment 1 task.
 * ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.tasks.swing_up`).
 * ``tshc/KinematicBicycleGoal-v0`` -- :class:`KinematicBicycleGoalEnv`, the goal-conditioned variant for HER.
+* ``tshc/Plant-v0`` -- :class:`PlantEnv`, one task of a problem on any plant (sizes from the plant).
 
 Each env simulates one task of a :class:`tshc.problem.Problem` with the plain-Python reference step
 (``tshc.models.bicycle.reference_step`` / ``tshc.models.cartpole.reference_step``), so an episode driven by
@@ -47,6 +48,7 @@ __all__ = [
     "CartPoleEnv",
     "KinematicBicycleEnv",
     "KinematicBicycleGoalEnv",
+    "PlantEnv",
     "cartpole_swing_up_problem",
     "exp1_problem",
 ]
@@ -99,7 +101,7 @@ class _TshcEnv(gym.Env):
     def __init__(self, problem: Problem, task_index: int = 0, crash_reward: float | None = None) -> None:
         if not isinstance(problem, Problem):
             raise TypeError(f"problem: expected a tshc.problem.Problem, got {type(problem).__name__}")
-        if problem.model_name != self._model_name:
+        if self._model_name and problem.model_name != self._model_name:
             raise ValueError(
                 f"problem.model_name: {type(self).__name__} needs {self._model_name!r}, got {problem.model_name!r}"
             )
@@ -268,6 +270,50 @@ class CartPoleEnv(_TshcEnv):
         return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
 
 
+class PlantEnv(_TshcEnv):
+    """One task of a problem on any plant (``tshc/Plant-v0``): the plant's own functions through the plain-Python
+    reference (``tshc.engine.reference``), so an episode driven by the network is ``reference.rollout``'s.
+
+    Observation: the problem's feature vector (``n`` entries of the plant's feature); action: one output in
+    [-1, 1] per network output (control channels, then gears). ``info["state"]`` has the plant's ``n_state``
+    entries, ``info["control"]`` its ``n_control`` applied controls.
+    """
+
+    _model_name = ""
+
+    def __init__(self, problem: Problem, task_index: int = 0, crash_reward: float | None = None) -> None:
+        from tshc.engine import reference
+
+        super().__init__(problem, task_index, crash_reward)
+        self._ref = reference
+        self._ctx = reference.plant_context(problem)
+        n = self._ctx["feat"].n
+        self.observation_space = _box(n)
+
+    def _reset_memory(self) -> None:
+        nc = self._ctx["plant"].n_control
+        self._u_prev = (0.0,) * nc
+        self._a_prev = (0.0,) * nc
+
+    def _advance(self, u):
+        ctx, plant = self._ctx, self._ctx["plant"]
+        applied = self._ref.apply(ctx, self._z, self.task.goal, self._u_prev, u)
+        zn = tuple(float(v) for v in plant.step(tuple(self._z), applied, ctx["p"], ctx["ts"]))
+        dp = float(plant.path(tuple(self._z), applied, zn, ctx["p"], ctx["ts"])) if plant.path is not None else 0.0
+        self._u_prev, self._a_prev = applied, tuple(float(a) for a in u[: plant.n_control])
+        return zn, dp, applied
+
+    def _crashed(self, z) -> bool:
+        return self._ref.crashed(self._ctx, z, self.task.workspace)
+
+    def _goal(self, z) -> bool:
+        return self._ref.goal_flag(self._ctx, z, self.task.goal, self.task.tolerance)
+
+    def _obs(self) -> np.ndarray:
+        s = self._ref.features(self._ctx, self._z, self.task.goal, self._a_prev)
+        return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
+
+
 _wrap = np.frompyfunc(wrap_angle, 1, 1)
 
 
@@ -335,6 +381,7 @@ def _register() -> None:
         ("tshc/KinematicBicycle-v0", "KinematicBicycleEnv"),
         ("tshc/CartPole-v0", "CartPoleEnv"),
         ("tshc/KinematicBicycleGoal-v0", "KinematicBicycleGoalEnv"),
+        ("tshc/Plant-v0", "PlantEnv"),
     ):
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=f"tshc.envs:{cls}")
