@@ -25,15 +25,7 @@ from tshc.engine import evaluate
 from tshc.models.bicycle import reference_step
 
 _REPO = Path(__file__).resolve().parents[1]
-# shared/ lies beside the repository (developer checkouts, CI) or inside it (device machine copies)
-GOLDEN = (
-    next(
-        (p for p in (_REPO.parent / "shared", _REPO / "shared") if (p / "reference" / "golden_results.json").exists()),
-        _REPO.parent / "shared",
-    )
-    / "reference"
-    / "golden_results.json"
-)
+GOLDEN = _REPO / "tests" / "data" / "golden_results.json"  # provenance: tests/data/README.md
 CASES = json.loads(GOLDEN.read_text())["cases"]
 BICYCLE = [0, 1, 2]
 CARTPOLE = [3, 4]
