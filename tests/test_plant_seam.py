@@ -240,3 +240,123 @@ def test_plant_env_is_the_reference_rollout() -> None:
         assert info["steps"] == want["steps"] and info["solved"] == want["solved"]
         np.testing.assert_allclose(info["state"], want["final_state"], rtol=1e-12, atol=1e-14)
         assert info["state"].shape == (2,) and info["control"].shape == (1,)
+
+
+C_MAIN = r"""
+#include <stdio.h>
+#include "ctl.h"
+int main(void) {
+    tshc_memory m;
+    double z[2], g[2], a[1];
+    int n, k;
+    if (scanf("%d", &n) != 1) return 1;
+    for (k = 0; k < n; ++k) {
+        if (scanf("%lf %lf %lf %lf", &z[0], &z[1], &g[0], &g[1]) != 4) return 1;
+        if (k == 0) tshc_reset(&m, z, 0);
+        tshc_step(&m, z, g, a);
+        printf("%.17g\n", a[0]);
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+@pytest.mark.parametrize("kind", ["mlp", "gru"])
+def test_c_export_of_a_user_plant_matches_the_controller(tmp_path: Path, kind: str) -> None:
+    """The plant's feature function translated to C: tshc_step equals deploy.Controller.act step by step."""
+    from tshc.deploy import Controller
+    from tshc.export_c import export_c
+    from tshc.networks import RecurrentNet
+
+    p = problem(f"{PLANT_FILE}:PLANT")
+    if kind == "gru":
+        import dataclasses
+
+        p = dataclasses.replace(p, network=RecurrentNet("gru", (3, 4, 1)))
+    theta = np.random.default_rng(9).standard_normal(p.n_params) * 2.0
+    doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
+    (tmp_path / "ctl.h").write_text(export_c(doc))
+    (tmp_path / "main.c").write_text(C_MAIN)
+    exe = tmp_path / "main"
+    subprocess.run(
+        ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c"), "-lm"],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    rng = np.random.default_rng(2)
+    states = rng.uniform(-2, 2, (60, 2))
+    goals = np.tile([1.0, 0.0], (60, 1))
+    ctl = Controller(p, theta)
+    ctl.reset(states[0])
+    want = [ctl.act(z, g)[0] for z, g in zip(states, goals, strict=True)]
+    inp = f"{len(states)}\n" + "\n".join(" ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals))
+    got = [float(v) for v in subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+C_MAIN4 = r"""
+#include <stdio.h>
+#include "ctl.h"
+int main(void) {
+    tshc_memory m;
+    double z[4], g[4], a[2];
+    int n, k;
+    if (scanf("%d", &n) != 1) return 1;
+    for (k = 0; k < n; ++k) {
+        if (scanf("%lf %lf %lf %lf %lf %lf %lf %lf", &z[0], &z[1], &z[2], &z[3], &g[0], &g[1], &g[2], &g[3]) != 8)
+            return 1;
+        if (k == 0) tshc_reset(&m, z, 0);
+        tshc_step(&m, z, g, a);
+        printf("%.17g %.17g\n", a[0], a[1]);
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+@pytest.mark.parametrize("vvc", ["spatial", "constant_margin"])
+def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
+    """The bicycle's functions under another name go through the generic C path (VVC window hook, a channel that
+    sets a state, the steering feature): tshc_step equals Controller.act."""
+    import dataclasses
+
+    from tshc.constraints import VVC
+    from tshc.deploy import Controller
+    from tshc.export_c import export_c
+    from tshc.models.bicycle import BicycleParams
+    from tshc.plant import register
+    from tshc.tasks import heading_grid
+
+    clone = register(dataclasses.replace(get_plant("kinematic_bicycle"), name="bicycle_clone", _hash=[]))
+    p = Problem(
+        tasks=heading_grid(step_deg=90.0, t_max=50),
+        network=MLP((5, 6, 2)),
+        model=BicycleParams(),
+        model_name=clone.name,
+        vvc=VVC(vvc, radius=3.0),
+    )
+    theta = np.random.default_rng(4).standard_normal(p.n_params) * 3.0
+    doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
+    (tmp_path / "ctl.h").write_text(export_c(doc))
+    (tmp_path / "main.c").write_text(C_MAIN4)
+    exe = tmp_path / "main"
+    subprocess.run(
+        ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c"), "-lm"],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    rng = np.random.default_rng(8)
+    states = np.column_stack([rng.uniform(-4, 4, (80, 2)), rng.uniform(-3, 3, 80), rng.uniform(-2, 10, 80)])
+    goals = np.tile([1.0, 2.0, 0.5, 1.0], (80, 1))
+    ctl = Controller(p, theta)
+    ctl.reset(states[0])
+    want = np.array([ctl.act(z, g) for z, g in zip(states, goals, strict=True)])
+    inp = f"{len(states)}\n" + "\n".join(" ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals))
+    out = subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()
+    np.testing.assert_allclose(np.array(out, dtype=float).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
