@@ -292,7 +292,9 @@ def test_c_export_of_a_user_plant_matches_the_controller(tmp_path: Path, kind: s
     ctl = Controller(p, theta)
     ctl.reset(states[0])
     want = [ctl.act(z, g)[0] for z, g in zip(states, goals, strict=True)]
-    inp = f"{len(states)}\n" + "\n".join(" ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals))
+    inp = f"{len(states)}\n" + "\n".join(
+        " ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals, strict=True)
+    )
     got = [float(v) for v in subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()]
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
 
@@ -357,6 +359,8 @@ def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
     ctl = Controller(p, theta)
     ctl.reset(states[0])
     want = np.array([ctl.act(z, g) for z, g in zip(states, goals, strict=True)])
-    inp = f"{len(states)}\n" + "\n".join(" ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals))
+    inp = f"{len(states)}\n" + "\n".join(
+        " ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals, strict=True)
+    )
     out = subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()
     np.testing.assert_allclose(np.array(out, dtype=float).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
