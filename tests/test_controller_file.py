@@ -91,8 +91,15 @@ def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
         assert back["tasks"][k]["result"]["steps"] == t["expected"]["steps"]
     back["tasks"][0]["result"]["steps"] += 1
     assert any(s.startswith("tasks[0]:") for s in verify(back))
-    with pytest.raises(ValueError, match=r"model\.name.*kinematic_bicycle"):
-        Controller.from_dict(doc)
+    # the online controller serves any plant: its closed loop reproduces the engine's claims
+    ctl = Controller.from_dict(doc)
+    for k, t in enumerate(doc["tasks"]):
+        sim = ctl.simulate(k)
+        assert sim["steps"] == t["result"]["steps"] and sim["solved"] == t["result"]["solved"]
+        assert sim["controls"].shape == (sim["steps"], 1)
+        assert np.allclose(sim["final_state"], t["result"]["final_state"], rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match=r"mirror: control mirroring is defined for kinematic_bicycle"):
+        ctl.reset(problem.tasks[0].start, mirror=True)
 
 
 def test_golden_doc_has_no_result_claims() -> None:

@@ -288,7 +288,8 @@ def test_trajectories_record_the_cartpole_force():
     ref = rollout(prob, theta, 0, record=True)
     assert tr["steps"] == ref["steps"]
     assert np.allclose(tr["controls"][:, 0], ref["controls"][:, 0], rtol=0, atol=1e-9)
-    assert np.all(np.abs(tr["controls"][:, 0]) <= 10.0) and np.all(tr["controls"][:, 1] == 0.0)
+    assert tr["controls"].shape == (tr["steps"], 1)  # one applied control per channel: the force
+    assert np.all(np.abs(tr["controls"][:, 0]) <= 10.0)
 
 
 def test_act_with_a_setpoint_equals_drive(trained):

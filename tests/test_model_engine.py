@@ -758,7 +758,7 @@ def _problem(**kw) -> Problem:
         ("vvc.kind", lambda: VVC("sometimes")),
         ("vvc.margin", lambda: VVC("constant_margin", margin=-1.0)),
         ("vvc.radius", lambda: VVC("spatial", radius=0.0)),
-        ("features.name", lambda: Features("pixels")),
+        ("features.name", lambda: _problem(features=Features("pixels"))),
         ("features.scale", lambda: Features("goal_delta", scale=(1.0, 1.0))),
         ("features.scale", lambda: Features("goal_delta", scale=(1.0, 1.0, 0.0, 1.0))),
         ("task.start", lambda: _task(start=(0, 0, 0))),

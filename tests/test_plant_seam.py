@@ -110,8 +110,8 @@ def test_controller_file_records_the_plant_and_refuses_a_changed_one(plant_copy:
     load_plant_ref(ref)
     with pytest.raises(PlantError, match=r"model\.plant\.source_sha256: .*code changed"):
         problem_from_dict(doc)
-    with pytest.raises(PlantError):
-        verify(doc)
+    issues = verify(doc)
+    assert len(issues) == 1 and issues[0].startswith("invalid controller file: model.plant.source_sha256")
 
 
 def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
@@ -120,7 +120,7 @@ def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
     theta = np.zeros(p.n_params)
     doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
     doc["model"]["name"] = "not_loaded_plant"
-    with pytest.raises(PlantError, match=r"not loaded.*--plant"):
+    with pytest.raises(PlantError, match=r"nor a loaded one.*--plant"):
         problem_from_dict(doc)
 
 

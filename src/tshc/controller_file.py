@@ -27,7 +27,7 @@ from tshc.constraints import VVC, VVC_KINDS
 from tshc.engine.reference import goal_flag, plant_context
 from tshc.features import Features
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
-from tshc.plant import Plant, PlantError, get_plant
+from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.tasks import Task
 
@@ -131,8 +131,9 @@ def _plant(m: dict) -> Plant:
     except PlantError:
         ref = rec.get("ref") if rec else None
         raise PlantError(
-            f"model.name: the file's plant {name!r} is not loaded; tshc runs plant code only when you name it: "
-            f"pass --plant {ref or 'module:PLANT'} (Python: tshc.plant.load_plant_ref)"
+            f"model.name: {name!r} is neither a built-in plant ({', '.join(BUILTIN_PLANTS)}) nor a loaded one; tshc "
+            f"runs plant code only when you name it: pass --plant {ref or 'module:PLANT'} "
+            "(Python: tshc.plant.load_plant_ref)"
         ) from None
     if rec is not None and not plant.builtin and rec["source_sha256"] != plant.source_hash():
         raise PlantError(
@@ -194,6 +195,9 @@ def _features(doc: dict, plant: Plant) -> Features:
     if f["name"] not in plant.features:
         raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(plant.features)}")
     n = plant.features[f["name"]].n_scaled
+    if not isinstance(f["scale"], list) or len(f["scale"]) != n:
+        got = len(f["scale"]) if isinstance(f["scale"], list) else type(f["scale"]).__name__
+        raise ValueError(f"features.scale: {f['name']} needs {n} entries, got {got}")
     return Features(name=f["name"], scale=tuple(_numbers(f["scale"], "features.scale", n)))
 
 
@@ -537,9 +541,7 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
     """
     try:
         problem, theta = problem_from_dict(doc)
-    except PlantError:
-        raise  # a plant that is not loaded or has changed: refused, not a failed claim
-    except ValueError as e:
+    except ValueError as e:  # PlantError included: a plant that is not loaded or whose code changed
         return [f"invalid controller file: {e}"]
     res = evaluate_float64(problem, theta[None], backend)
     ctx = plant_context(problem)
