@@ -364,3 +364,29 @@ def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
     )
     out = subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()
     np.testing.assert_allclose(np.array(out, dtype=float).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
+
+
+def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:
+    """SIGINT while a kernel compiles ends the process with KeyboardInterrupt once the compile returns (LLVM's
+    callbacks would otherwise swallow it and the run would go on)."""
+    import signal
+    import time
+
+    env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
+    code = CACHE_CHILD.replace("print(kernel_cache.COMPILE_S[0])", "print('went on')")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, f"{PLANT_FILE}:PLANT"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    kernels = tmp_path / "cache" / "kernels"
+    while time.time() < deadline and not (kernels.exists() and any(kernels.glob("k_*.py"))):
+        time.sleep(0.2)
+    time.sleep(1.0)  # inside the compilation
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    assert "KeyboardInterrupt" in err and "went on" not in out

@@ -13,8 +13,10 @@ import hashlib
 import importlib.util
 import logging
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from types import ModuleType
@@ -43,7 +45,7 @@ def cache_dir() -> Path:
 def _engine_hash() -> str:
     h = hashlib.sha256()
     here = Path(__file__).parent
-    for name in ("codegen.py", "fastmath.py", "fastmath32.py", "_numba_setup.py", "kernel_cache.py"):
+    for name in ("codegen.py", "fastmath.py", "fastmath32.py", "_numba_setup.py"):
         h.update((here / name).read_bytes())
     h.update(numba.__version__.encode())
     return h.hexdigest()
@@ -86,6 +88,23 @@ def kernel_module(
     return mod
 
 
+def _uninterrupted(fn: Any, args: tuple[Any, ...]) -> Any:
+    """Call ``fn`` with Ctrl-C deferred: LLVM's compile callbacks swallow a KeyboardInterrupt raised inside them
+    (the run would go on as if nothing happened), so SIGINT only sets a flag here and is raised once ``fn``
+    returns."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args)
+    hit: list[bool] = []
+    old = signal.signal(signal.SIGINT, lambda *_: hit.append(True))
+    try:
+        out = fn(*args)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if hit:
+        raise KeyboardInterrupt
+    return out
+
+
 def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
     """Call a kernel function; the first call in a process is timed (compile or cache load) and, when the machine
     has never compiled it, announced."""
@@ -98,7 +117,7 @@ def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
     if fresh:
         log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
     t0 = time.perf_counter()
-    out = fn(*args)
+    out = _uninterrupted(fn, args)
     dt = time.perf_counter() - t0
     COMPILE_S[0] += dt
     seen.add(fn_name)
