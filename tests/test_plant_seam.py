@@ -242,6 +242,23 @@ def test_plant_env_is_the_reference_rollout() -> None:
         assert info["state"].shape == (2,) and info["control"].shape == (1,)
 
 
+def build_c(tmp_path: Path, header: str, main: str) -> Path:
+    """Compile ``main`` against the exported ``header`` (ctl.h) with warnings as errors."""
+    (tmp_path / "ctl.h").write_text(header)
+    (tmp_path / "main.c").write_text(main)
+    exe = tmp_path / "main"
+    cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c"), "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=tmp_path)
+    return exe
+
+
+def run_c(exe: Path, states: np.ndarray, goals: np.ndarray) -> list[float]:
+    """Feed (state, goal) rows to the test program; its controls, flattened."""
+    rows = "\n".join(" ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals, strict=True))
+    out = subprocess.run([str(exe)], input=f"{len(states)}\n{rows}", capture_output=True, text=True, check=True)
+    return [float(v) for v in out.stdout.split()]
+
+
 C_MAIN = r"""
 #include <stdio.h>
 #include "ctl.h"
@@ -276,26 +293,14 @@ def test_c_export_of_a_user_plant_matches_the_controller(tmp_path: Path, kind: s
         p = dataclasses.replace(p, network=RecurrentNet("gru", (3, 4, 1)))
     theta = np.random.default_rng(9).standard_normal(p.n_params) * 2.0
     doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
-    (tmp_path / "ctl.h").write_text(export_c(doc))
-    (tmp_path / "main.c").write_text(C_MAIN)
-    exe = tmp_path / "main"
-    subprocess.run(
-        ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c"), "-lm"],
-        check=True,
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    exe = build_c(tmp_path, export_c(doc), C_MAIN)
     rng = np.random.default_rng(2)
     states = rng.uniform(-2, 2, (60, 2))
     goals = np.tile([1.0, 0.0], (60, 1))
     ctl = Controller(p, theta)
     ctl.reset(states[0])
     want = [ctl.act(z, g)[0] for z, g in zip(states, goals, strict=True)]
-    inp = f"{len(states)}\n" + "\n".join(
-        " ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals, strict=True)
-    )
-    got = [float(v) for v in subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()]
+    got = run_c(exe, states, goals)
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
 
 
@@ -343,27 +348,14 @@ def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
     )
     theta = np.random.default_rng(4).standard_normal(p.n_params) * 3.0
     doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
-    (tmp_path / "ctl.h").write_text(export_c(doc))
-    (tmp_path / "main.c").write_text(C_MAIN4)
-    exe = tmp_path / "main"
-    subprocess.run(
-        ["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c"), "-lm"],
-        check=True,
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    exe = build_c(tmp_path, export_c(doc), C_MAIN4)
     rng = np.random.default_rng(8)
     states = np.column_stack([rng.uniform(-4, 4, (80, 2)), rng.uniform(-3, 3, 80), rng.uniform(-2, 10, 80)])
     goals = np.tile([1.0, 2.0, 0.5, 1.0], (80, 1))
     ctl = Controller(p, theta)
     ctl.reset(states[0])
     want = np.array([ctl.act(z, g) for z, g in zip(states, goals, strict=True)])
-    inp = f"{len(states)}\n" + "\n".join(
-        " ".join(f"{v:.17g}" for v in (*z, *g)) for z, g in zip(states, goals, strict=True)
-    )
-    out = subprocess.run([str(exe)], input=inp, capture_output=True, text=True).stdout.split()
-    np.testing.assert_allclose(np.array(out, dtype=float).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.array(run_c(exe, states, goals)).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
 
 
 def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:

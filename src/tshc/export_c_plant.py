@@ -13,6 +13,7 @@ import ast
 import math
 from typing import Any
 
+from tshc.export_c import c_double
 from tshc.plant import Plant, function_ast
 
 _FUNCS = {"sqrt": "sqrt", "sin": "sin", "cos": "cos", "tanh": "tanh", "floor": "floor", "abs": "fabs"}
@@ -22,18 +23,6 @@ _CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
 
 class CTranslationError(ValueError):
     """A plant function this translator cannot write in C; names the function and the construct."""
-
-
-def c_double(x: float) -> str:
-    x = float(x)
-    if math.isnan(x):
-        return "NAN"
-    if math.isinf(x):
-        return "HUGE_VAL" if x > 0 else "(-HUGE_VAL)"
-    s = f"{x:.17g}"
-    if not any(c in s for c in ".en"):
-        s += ".0"
-    return s
 
 
 class _Fn:
