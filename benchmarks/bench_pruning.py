@@ -1,4 +1,4 @@
-"""Pruned against full evaluation on Experiment 3 candidates (issue 9): the same selection, less work.
+"""Pruned against full evaluation on Experiment 3 candidates: the same selection, less work.
 
     python benchmarks/bench_pruning.py [--step 1] [--warm 30] [--iters 3] [--selection return|tasks]
 

@@ -1,4 +1,4 @@
-"""Distributed evaluation (issue 8): strong scaling of the ray backend and its per-iteration overhead.
+"""Distributed evaluation: strong scaling of the ray backend and its per-iteration overhead.
 
 Usage: ``python benchmarks/bench_ray.py [--json] [--n 400] [--step-deg 1] [--t-max 1000] [--repeat 5]
 [--workers 2] [--sweep 10,40,160,640]``. Starts a local Ray with ``--workers`` CPUs (no dashboard) and compares,

@@ -1,4 +1,4 @@
-"""Lane refill in the numba kernel (issue 3): the block kernel without refill vs with refill, in one process.
+"""Lane refill in the numba kernel: the block kernel without refill vs with refill, in one process.
 
 Workloads (MLP-[5,8,2], goal_delta_steer with scales (1 m, 1 m, pi, 5 km/h), ts = 0.01 s, constant-margin VVC of
 5 km/h):

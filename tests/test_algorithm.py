@@ -445,7 +445,7 @@ def test_real_engine_learns_a_short_forward_drive():
     assert bool(again.solved[0, 0]) and again.total_path[0] == pytest.approx(res.path, rel=1e-9)
 
 
-# ---- variants beyond the paper (issue 9), off by default ---------------------------------------------------
+# ---- variants beyond the paper, off by default ---------------------------------------------------
 
 
 def test_selection_tasks_ranks_by_tasks_then_return():

@@ -1,4 +1,4 @@
-"""Gymnasium environments (issue 6 part 1): API checks and trajectories against the rollout engine."""
+"""Gymnasium environments: API checks and trajectories against the rollout engine."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Experiment 1 (issue 6): the TSHC run, OpenAI-ES, the SB3 baselines with tiny budgets, the command."""
+"""Experiment 1: the TSHC run, OpenAI-ES, the SB3 baselines with tiny budgets, the command."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Experiment 2 (issue 4): cart-pole step by hand, kernel against reference, energy, learning, reproduce exp2."""
+"""Experiment 2: cart-pole step by hand, kernel against reference, energy, learning, reproduce exp2."""
 
 from __future__ import annotations
 

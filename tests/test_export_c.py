@@ -1,4 +1,4 @@
-"""C export (issue 5): the generated C99 header, compiled with gcc, against the Python controller.
+"""C export: the generated C99 header, compiled with gcc, against the Python controller.
 
 The network ``<prefix>_act`` is held against ``MLP.forward`` on 10,000 random float32 feature vectors (max abs
 difference < 1e-5, the issue's bound); ``<prefix>_step`` against ``Controller.act`` along closed-loop

@@ -1,4 +1,4 @@
-"""The bicycle's gear channel (issue 7): n_gears extra network outputs, softmax / argmax gear, per-gear speed range.
+"""The bicycle's gear channel: n_gears extra network outputs, softmax / argmax gear, per-gear speed range.
 
 Validation with the field named; the argmax gear and its speed range in every applied control of the reference
 rollouts; numba == numpy bit for bit and both against the plain-Python reference; the controller file, verify and

@@ -1,4 +1,4 @@
-"""Task partitioning (issue 9): k networks and a dispatcher; the file round-trips and re-verifies."""
+"""Task partitioning: k networks and a dispatcher; the file round-trips and re-verifies."""
 
 from __future__ import annotations
 

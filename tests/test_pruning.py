@@ -1,4 +1,4 @@
-"""Pruned evaluation (issue 9): never changes the selected candidate, only the work done."""
+"""Pruned evaluation: never changes the selected candidate, only the work done."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Distributed evaluation (issue 8): the counter noise stream, and the ray backend against numba, bit for bit.
+"""Distributed evaluation: the counter noise stream, and the ray backend against numba, bit for bit.
 
 The noise-stream and config tests need no Ray; the others share one local Ray (2 CPUs, 2 workers) started once for
 the module by the ``cluster`` fixture (skipped when the ``ray`` extra is missing). The fault-injection tests run
@@ -75,7 +75,7 @@ def _history(res) -> list[dict]:
 
 # ------------------------------------------------------------------------------------------- noise streams
 def test_pcg_stream_is_unchanged() -> None:
-    """noise="pcg" (default) draws theta, then zeta, from the one PCG64 generator, as before issue 8."""
+    """noise="pcg" (default) draws theta, then zeta, from the one PCG64 generator, as without Ray."""
     cfg = TSHCConfig(n=5, sigma=SigmaRule("constant", value=3.0))
     assert cfg.noise == "pcg"
     st = init(cfg, 4, 2, seed=11)

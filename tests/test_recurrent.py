@@ -1,4 +1,4 @@
-"""Recurrent controllers (issue 7): LSTM with peepholes and GRU (paper Sect. III-A, SPEC 5).
+"""Recurrent controllers: LSTM with peepholes and GRU (paper Sect. III-A, SPEC 5).
 
 The cell equations against hand-written numpy of the published equations; the numba kernel bitwise against the
 numpy backend and against the plain-Python reference over random parameters and tasks; the state reset at every

@@ -1,4 +1,4 @@
-"""Rich rewards (issue 7, eq. rt_rich): J by hand on a tiny case, crash, validation, and step 29 ranking by it."""
+"""Rich rewards (eq. rt_rich): J by hand on a tiny case, crash, validation, and step 29 ranking by it."""
 
 from __future__ import annotations
 

@@ -136,7 +136,7 @@ class TSHCConfig:
     ``early_break`` is the optional step 41 (stop a restart once all tasks are solved); ``False`` keeps
     iterating up to ``n_iter`` (the paper's refinement). ``init_std``: restart init N(0, init_std^2) (SPEC 5).
 
-    Variants beyond the paper (issue 9), off by default:
+    Variants beyond the paper, off by default:
 
     - ``selection="tasks"``: steps 29-31 rank partial solutions by tasks solved N first and J second (the paper's
       alternative criterion for step 29, with J breaking ties), so the anytime best never trades a solved task

@@ -232,16 +232,16 @@ def reproduce_exp2(
     type=click.Choice(["return", "tasks"]),
     default="return",
     show_default=True,
-    help="Step 29: argmax J (the paper) or tasks solved first, J second (a variant, issue 9).",
+    help="Step 29: argmax J (the paper) or tasks solved first, J second (a variant).",
 )
-@click.option("--elitism", is_flag=True, help="Variant (issue 9): keep theta unless i* is as good. Off in the paper.")
+@click.option("--elitism", is_flag=True, help="Variant: keep theta unless i* is as good. Off in the paper.")
 @click.option(
     "--variant",
     type=click.Choice(
         ["paper", "pruned", "elitism", "tasks", "tasks-pruned", "tasks-elitism", "tasks-elitism-pruned", "best"]
     ),
     default=None,
-    help="A named search variant (issue 9; sets --selection and --elitism); 'best': the ablation's best. "
+    help="A named search variant (sets --selection and --elitism); 'best': the ablation's best. "
     "Default: the paper's algorithm, or what --selection/--elitism say.",
 )
 @click.option(
@@ -690,7 +690,7 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
     if isinstance(raw, dict) and raw.get("format") == "tshc-gym-controller/1":  # a Gymnasium plant (docs/gym.md)
         _verify_gym(controller, raw, allow_import)
         return
-    if is_partition(raw):  # issue 9: every member re-simulated
+    if is_partition(raw):  # every member re-simulated
         try:
             failures = verify_partition(raw, backend=backend)
         except ValueError as e:

@@ -165,7 +165,7 @@ def _model(doc: dict):
         _keys(p, "model.params", known, known)
         return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
     known = [f for f in params_cls.__dataclass_fields__]
-    optional = ("gears",)  # the bicycle's gear channel (issue 7): absent = none
+    optional = ("gears",)  # the bicycle's gear channel: absent = none
     _keys(p, "model.params", known, [k for k in known if k not in optional])
     vals = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
     if "gears" in p:

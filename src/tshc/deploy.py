@@ -86,7 +86,7 @@ class Controller:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Controller:
-        """From a controller file (SPEC 8). A partitioned file (``tshc-partition/1``, issue 9) gives a
+        """From a controller file (SPEC 8). A partitioned file (``tshc-partition/1``) gives a
         :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher."""
         from tshc.partition import load_any
 

@@ -1,4 +1,4 @@
-"""Gymnasium environments with exactly the SPEC 2 / SPEC 7 semantics (issue 6, part 1).
+"""Gymnasium environments with exactly the SPEC 2 / SPEC 7 semantics.
 
 * ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`, default: the Experiment 1 task.
 * ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.tasks.swing_up`).

@@ -1,4 +1,4 @@
-"""Export a controller file (SPEC 8) as one dependency-free C99 header (issue 5: ``tshc export --format c``).
+"""Export a controller file (SPEC 8) as one dependency-free C99 header (``tshc export --format c``).
 
 The header holds the weights as ``static const double`` arrays (``%.17g``, so every weight round-trips bit for
 bit), the tanh MLP ``<prefix>_act`` with the float interface ``void tshc_act(const float s[], float u[])`` and
@@ -650,7 +650,7 @@ def main_export(
             raw = json.load(f)
         except json.JSONDecodeError as e:
             raise ValueError(f"document: not valid JSON ({e})") from None
-    if is_partition(raw):  # a partitioned controller (issue 9): every member and the dispatcher
+    if is_partition(raw):  # a partitioned controller: every member and the dispatcher
         text = export_partition_c(raw, name_prefix=name_prefix)
     else:
         text = export_c(read_controller(controller_path), name_prefix=name_prefix)

@@ -1,4 +1,4 @@
-"""Task partitioning (issue 9; the paper's future work, Sect. IV-C): k networks, each trained on a subset of the
+"""Task partitioning (the paper's future work, Sect. IV-C): k networks, each trained on a subset of the
 tasks, served through one dispatcher.
 
 * :func:`split_by_heading` (by hand: contiguous heading ranges of equal task count) and :func:`train_partition`

@@ -1,4 +1,4 @@
-"""Pruned evaluation (issue 9): stop simulating a candidate once it can no longer be selected at step 25/29.
+"""Pruned evaluation: stop simulating a candidate once it can no longer be selected at step 25/29.
 
 Algorithm 1 selects i* from (N_i, P_i, J_i) only (steps 22-32). J only decreases as tasks are added (every task
 contributes at most -1 with the sparse reward, at most 0 with the rich one), and a candidate that has failed a

@@ -19,7 +19,7 @@ Two variants are compiled from the same source: ``fast=True`` (default) uses the
 functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
 Both are float64; tests hold them and the numpy reference together to 1e-9.
 
-Recurrent controllers (issue 7: LSTM with peepholes, GRU; ``tshc.networks.RecurrentNet``), the rich reward and the
+Recurrent controllers (LSTM with peepholes, GRU; ``tshc.networks.RecurrentNet``), the rich reward and the
 gear channel are compile-time variants of the same kernel (``get_kernel``'s key): the MLP / sparse / gear-free
 kernel is unchanged code. A recurrent lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when
 the lane is loaded with a rollout (Alg. 1 step 11); ``gs`` holds the gate pre-activations.

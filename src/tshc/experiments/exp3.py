@@ -102,7 +102,7 @@ def build_problem(
     )
 
 
-#: Named search variants (issue 9): the TSHCConfig options each sets. "paper" is Algorithm 1 as published;
+#: Named search variants: the TSHCConfig options each sets. "paper" is Algorithm 1 as published;
 #: "best" is the variant the ablation in docs/benchmarks.md found best.
 #: ``prune`` evaluates with :class:`tshc.pruning.PrunedEvaluator`: the same run, bit for bit, with less work.
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -141,7 +141,7 @@ def build_config(
     elitism: bool = False,
 ) -> TSHCConfig:
     """The TSHC settings of Experiment 3 (``n`` ours; the rest overridable only for quick tests). ``selection``
-    and ``elitism`` switch on the search variants of issue 9 (the paper: ``"return"``, ``False``)."""
+    and ``elitism`` switch on the search variants (the paper: ``"return"``, ``False``)."""
     pp, s = CONFIG["paper"], CONFIG["paper"]["sigma"]
     return TSHCConfig(
         n_restarts=int(pp["n_restarts"] if n_restarts is None else n_restarts),

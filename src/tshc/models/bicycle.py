@@ -3,7 +3,7 @@
 State ``z = [x, y, psi, v]`` plus the actuator memory ``delta_prev``; control ``a = [v, delta]`` commanded
 directly, its rate limits make speed acceleration-limited and steering rate-limited.
 
-Gear channel (issue 7, optional): ``BicycleParams(gears=((lo_0, hi_0), ..., (lo_{n-1}, hi_{n-1})))`` adds n extra
+Gear channel (optional): ``BicycleParams(gears=((lo_0, hi_0), ..., (lo_{n-1}, hi_{n-1})))`` adds n extra
 network outputs after speed and steering. Their softmax picks the gear with the largest probability, i.e. the
 argmax of the outputs (softmax is monotone; ties go to the lowest gear), and that gear's speed range [lo_g, hi_g]
 is intersected with the absolute/VVC speed bounds before the rate window (SPEC 2 step 3); where the two are
