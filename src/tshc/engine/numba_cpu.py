@@ -1,4 +1,7 @@
-"""numba backend: the whole time loop of every rollout inside one parallel kernel.
+"""numba backend: the whole time loop of every rollout inside one parallel kernel, generated per plant.
+
+The kernels themselves are generated from the plant's functions (:mod:`tshc.engine.codegen`) and cached on disk
+(:mod:`tshc.engine.kernel_cache`); this module chooses the kernel, splits the work and calls it.
 
 Layout for SIMD (numba has no SVML here, so the vectoriser needs plain arithmetic): rollouts are processed in
 blocks of ``BLOCK`` lanes, every per-rollout quantity is an array over the lanes, and each loop over lanes is
@@ -17,11 +20,10 @@ lane ends), kept for A/B benchmarks; both are the same compiled kernel with diff
 
 Two variants are compiled from the same source: ``fast=True`` (default) uses the vectorisable elementary
 functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
-Both are float64; tests hold them and the numpy reference together to 1e-9.
+Both are float64; tests hold them and the plain-Python reference together to 1e-9.
 
 Recurrent controllers (LSTM with peepholes, GRU; ``tshc.networks.RecurrentNet``), the rich reward and the
-gear channel are compile-time variants of the same kernel (``get_kernel``'s key): the MLP / sparse / gear-free
-kernel is unchanged code. A recurrent lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when
+gear channel are compile-time variants of the generated kernel (:func:`get_kernel_module`'s key). A recurrent lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when
 the lane is loaded with a rollout (Alg. 1 step 11); ``gs`` holds the gate pre-activations.
 """
 
