@@ -463,16 +463,24 @@ def generate(
     a("")
     a("")
     a('@njit(error_model="numpy", nogil=True)')
+    # every lane row is its own 1-D argument (as separate arrays LLVM checks them for overlap once per call)
+    rows = [
+        (nm, arr, q)
+        for names, arr in ((S, "S"), (G, "G"), (T, "TL"), (Wn, "WS"), (UP, "UP"), (AR, "AR"), (UA, "UA"))
+        for q, nm in enumerate(names)
+    ]
+    row_args = ", ".join(nm for nm, _, _ in rows)
+    bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
     a(
-        "def run_block(W, layers, mp, fscale, S, G, TL, WS, UP, AR, UA, tm, tgl, P, J, run, steps, alive, solved, "
+        f"def run_block(W, layers, mp, fscale, {row_args}, tm, tgl, P, J, run, steps, alive, solved, "
         "h0, h1, hs, gs, rw, low):"
     )
     a('    """Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."""')
-    a("    B = S.shape[1]")
-    for names, arr in ((S, "S"), (G, "G"), (T, "TL"), (Wn, "WS"), (UP, "UP"), (AR, "AR"), (UA, "UA")):
-        for q, nm in enumerate(names):
-            a(f"    {nm} = {arr}[{q}]")
-    a(f"    ts = mp[{pidx['ts']}]")
+    a(f"    B = {S[0]}.shape[0]")
+    # the parameters as a tuple of scalars read once: inside the lane loops they are registers, not loads that
+    # might alias the lane arrays (which would stop the vectoriser)
+    a(f"    mpt = {_tuple([f'mp[{i}]' for i in range(n_kp)])}")
+    a(f"    ts = mpt[{pidx['ts']}]")
     for i in range(feat.n_scaled):
         a(f"    isc{i} = ONE / fscale[{i}]")
     if rich is not False:
@@ -487,7 +495,7 @@ def generate(
     zt = _tuple([f"{s}[j]" for s in S])
     gt = _tuple([f"{g}[j]" for g in G])
     art = _tuple([f"{r}[j]" for r in AR]) if uses_a else _tuple(["ZERO"] * nc)
-    a(f"            f = p_features({zt}, {gt}, {art}, mp)")
+    a(f"            f = p_features({zt}, {gt}, {art}, mpt)")
     for i in range(feat.n):
         a(f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]")
     a("        hout = net_forward(W, layers, h0, h1, hs, gs)")
@@ -500,9 +508,9 @@ def generate(
     a(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
     a(f"            gt = {gt}")
     for k, c in enumerate(plant.controls):
-        lo_abs, hi_abs = f"mp[{pidx[c.lo]}]", f"mp[{pidx[c.hi]}]"
+        lo_abs, hi_abs = f"mpt[{pidx[c.lo]}]", f"mpt[{pidx[c.hi]}]"
         if c.window is not None:
-            a(f"            wl{k}, wh{k} = p_window_{k}(zt, gt, mp)")
+            a(f"            wl{k}, wh{k} = p_window_{k}(zt, gt, mpt)")
             a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
             a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
         else:
@@ -524,7 +532,9 @@ def generate(
         if c.rate_limited:
             prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
             a(f"            pv{k} = {prev}")
-            a(f"            r_lo{k}, r_hi{k} = pv{k} + mp[{pidx[c.rate_lo]}] * ts, pv{k} + mp[{pidx[c.rate_hi]}] * ts")  # type: ignore[index]
+            a(
+                f"            r_lo{k}, r_hi{k} = pv{k} + mpt[{pidx[c.rate_lo]}] * ts, pv{k} + mpt[{pidx[c.rate_hi]}] * ts"
+            )  # type: ignore[index]
             a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
             a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
             a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
@@ -536,22 +546,22 @@ def generate(
         a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
     ut = _tuple([f"u{k}" for k in range(nc)])
     a(f"            ut = {ut}")
-    a("            zn = p_step(zt, ut, mp, ts)")
+    a("            zn = p_step(zt, ut, mpt, ts)")
     for i in range(ns):
         a(f"            n{i} = zn[{i}]")
     znt = _tuple([f"n{i}" for i in range(ns)])
     if plant.path is not None:
-        a(f"            dpath = p_path(zt, ut, {znt}, mp, ts)")
+        a(f"            dpath = p_path(zt, ut, {znt}, mpt, ts)")
     ok = " & ".join(f"(abs(n{i}) < INF)" for i in range(ns))
     a(f"            ok = {ok}")
     if ws is not None:
         iw0, iw1 = plant.states.index(ws[0]), plant.states.index(ws[1])
         a(f"            ok = ok & (n{iw0} >= w0[j]) & (n{iw0} <= w1[j]) & (n{iw1} >= w2[j]) & (n{iw1} <= w3[j])")
     if plant.crash is not None:
-        a(f"            ok = ok & (not p_crash({znt}, mp))")
+        a(f"            ok = ok & (not p_crash({znt}, mpt))")
     tt = _tuple([f"{t}[j]" for t in T])
     if plant.goal is not None:
-        a(f"            flag = p_goal({znt}, gt, {tt}, mp)")
+        a(f"            flag = p_goal({znt}, gt, {tt}, mpt)")
     else:
         terms = []
         for i in range(ns):
@@ -592,9 +602,13 @@ def generate(
     a("        if n_alive < low:")
     a("            return n_steps")
     out.append("\n".join(L) + "\n")
-    out.append(_kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA)))
+    out.append(
+        _kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA))
+        .replace("{BIND}", bind.format(ind=" " * 8))
+        .replace("{ROWS}", row_args)
+    )
     if trace:
-        out.append(TRACE_SOURCE)
+        out.append(TRACE_SOURCE.replace("{BIND}", bind.format(ind=" " * 4)).replace("{ROWS}", row_args))
     del lane_2d
     return "".join(out).replace("@njit(", "@njit(cache=True, ")
 
@@ -641,7 +655,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
         hs = np.zeros((n_hs, B), dtype=FT)
         gs = np.zeros((n_scratch, B), dtype=FT)
         slot = np.full(B, -1, dtype=np.int64)
-        nxt = 0
+{{BIND}}        nxt = 0
         busy = 0
         work = 0
         while True:
@@ -692,7 +706,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
             if busy == 0:
                 break
             low_now = low if nxt < n_q else 1
-            n_steps = run_block(W, layers, mp, fscale, S, G, TL, WS, UP, AR, UA, tm, tgl, P, J, run, steps, alive,
+            n_steps = run_block(W, layers, mp, fscale, {{ROWS}}, tm, tgl, P, J, run, steps, alive,
                                 solved, h0, h1, hs, gs, rw, low_now)
             work += B * n_steps
         o_lane_steps[g] = work
@@ -732,7 +746,7 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
     h1 = np.zeros((width, B), dtype=FT)
     hs = np.zeros((n_hs, B), dtype=FT)
     gs = np.zeros((n_scratch, B), dtype=FT)
-    for j in range(B):
+{BIND}    for j in range(B):
         for p in range(n_par):
             W[p, j] = theta[p]
         for i in range(ns):
@@ -751,7 +765,7 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
             n += alive[j]
         if n == 0:
             break
-        run_block(W, layers, mp, fscale, S, G, TL, WS, UP, AR, UA, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
+        run_block(W, layers, mp, fscale, {ROWS}, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
                   hs, gs, rw, B + 1)
         t += 1
         for j in range(B):
