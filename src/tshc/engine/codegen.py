@@ -532,9 +532,8 @@ def generate(
         if c.rate_limited:
             prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
             a(f"            pv{k} = {prev}")
-            a(
-                f"            r_lo{k}, r_hi{k} = pv{k} + mpt[{pidx[c.rate_lo]}] * ts, pv{k} + mpt[{pidx[c.rate_hi]}] * ts"
-            )  # type: ignore[index]
+            rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]  # type: ignore[index]
+            a(f"            r_lo{k}, r_hi{k} = pv{k} + mpt[{rlo}] * ts, pv{k} + mpt[{rhi}] * ts")
             a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
             a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
             a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
