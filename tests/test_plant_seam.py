@@ -382,3 +382,30 @@ def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:
     out, err = proc.communicate(timeout=300)
     assert proc.returncode != 0
     assert "KeyboardInterrupt" in err and "went on" not in out
+
+
+def test_installed_plant_found_by_entry_point(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A plant offered by an installed distribution (entry point group tshc.plants) is found by its name."""
+    import importlib.metadata as md
+
+    src = PLANT_FILE.read_text().replace('name="point_mass"', 'name="ep_mass"')
+    (tmp_path / "ep_mass_mod.py").write_text(src)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ep = md.EntryPoint(name="ep_mass", value="ep_mass_mod:PLANT", group="tshc.plants")
+    real = md.entry_points
+    monkeypatch.setattr(md, "entry_points", lambda **kw: [ep] if kw.get("group") == "tshc.plants" else real(**kw))
+    plant = get_plant("ep_mass")
+    assert plant.name == "ep_mass" and plant.states == ("x", "v")
+
+
+def test_time_series_figure_of_a_user_plant(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tshc.plot_run import plot_time_series
+
+    p = problem(f"{PLANT_FILE}:PLANT")
+    trajs = trajectories(p, np.random.default_rng(0).standard_normal(p.n_params))
+    out = plot_time_series(trajs, p, tmp_path / "ts.png")
+    assert out.stat().st_size > 10_000

@@ -316,12 +316,35 @@ def load_plant_ref(ref: str) -> Plant:
     return plant
 
 
+#: entry-point group through which an installed package offers plants (name = the plant's name)
+ENTRY_POINT_GROUP = "tshc.plants"
+
+
+def _installed(name: str) -> Plant | None:
+    """The plant an installed distribution offers as entry point ``name`` in :data:`ENTRY_POINT_GROUP` (the user
+    chose that code by installing it), loaded and registered; None when there is none."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            plant = ep.load()
+            if not isinstance(plant, Plant) or plant.name != name:
+                raise PlantError(f"plant: entry point {ep.value!r} ({ENTRY_POINT_GROUP}) is not a Plant named {name!r}")
+            _USER_PLANTS[name] = plant
+            return plant
+    return None
+
+
 def get_plant(name: str) -> Plant:
-    """The plant called ``name``: a built-in, or a user plant registered in this process."""
+    """The plant called ``name``: a built-in, a user plant registered in this process, or an installed one
+    (entry point group ``tshc.plants``)."""
     if name in BUILTIN_PLANTS:
         return importlib.import_module(BUILTIN_PLANTS[name]).PLANT
     if name in _USER_PLANTS:
         return _USER_PLANTS[name]
+    plant = _installed(name) if isinstance(name, str) else None
+    if plant is not None:
+        return plant
     known = list(BUILTIN_PLANTS) + list(_USER_PLANTS)
     raise PlantError(
         f"model.name: {name!r} is not a known plant ({', '.join(known)}); a user plant must be named on the "

@@ -3,7 +3,8 @@
 Every figure comes from a float64 re-simulation of the controller file's theta with the engine's own arithmetic
 (``tshc.engine.trajectories``). Kinematic bicycle: all tasks' paths (``trajectories.png``, paper Fig. 5 left) and
 the solved task with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6).
-Cart-pole: pole angle, cart position and force against time for every task (``cartpole.png``). Both:
+Cart-pole: pole angle, cart position and force against time for every task (``cartpole.png``). Any other plant:
+every state and applied control against time (``time_series.png``). All:
 ``learning_curve.png`` (tasks solved by i* per iteration) when ``log.jsonl`` is there.
 """
 
@@ -36,6 +37,42 @@ def read_log(path: Path) -> list[dict]:
             raise ValueError(f"{path}:{k}: a log row needs restart, iteration and n_tasks_star")
         rows.append(row)
     return rows
+
+
+def plot_time_series(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
+    """Any plant: every state and every applied control against time [s], one panel each (named after the
+    plant's states and channels), one line per task, the goal of each task dotted."""
+    from tshc.plots import _plt
+
+    plt = _plt()
+    plant = problem.plant
+    ns, nc = plant.n_state, plant.n_control
+    ts = problem.model.ts
+    fig, axes = plt.subplots(ns + nc, 1, figsize=(8, 1.6 * (ns + nc) + 1), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for k, tr in enumerate(trajs):
+        st = tr["states"]
+        t = np.arange(len(st)) * ts
+        label = f"task {k}: {'solved' if tr['solved'] else 'not solved'}"
+        for i in range(ns):
+            line = axes[i].plot(t, st[:, i], lw=0.9, label=label if i == 0 else None)[0]
+            axes[i].axhline(problem.tasks[k].goal[i], color=line.get_color(), ls=":", lw=0.6)
+        for c in range(nc):
+            axes[ns + c].plot(t[1:], tr["controls"][:, c], lw=0.8)
+    for i, name in enumerate(plant.states):
+        axes[i].set_ylabel(name)
+    for c, ch in enumerate(plant.controls):
+        axes[ns + c].set_ylabel(ch.name)
+    axes[-1].set_xlabel("time [s]")
+    if len(trajs) <= 20:
+        axes[0].legend(fontsize=6, loc="best", ncol=2)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{plant.name}: {sum(t['solved'] for t in trajs)}/{len(trajs)} tasks solved", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
 
 
 def plot_cartpole(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
@@ -95,6 +132,8 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     n_ok = sum(t["solved"] for t in trajs)
     if problem.model_name == "cartpole":
         files["cartpole"] = plot_cartpole(trajs, problem, out / "cartpole.png")
+    elif problem.model_name != "kinematic_bicycle":
+        files["time_series"] = plot_time_series(trajs, problem, out / "time_series.png")
     else:
         heads = [t.goal[2] / DEG for t in problem.tasks]
         files["trajectories"] = plots.plot_trajectories(
