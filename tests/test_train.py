@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from click.testing import CliRunner
 
 from tshc.cli import cli
 from tshc.config import ConfigError, apply_overrides, load_config, parse_config
+from tshc.plant import load_plant_ref
 from tshc.runner import run_tshc
 from tshc.train import CHECKPOINT_FORMAT, format_progress, read_checkpoint, train
 
@@ -173,6 +175,9 @@ def test_every_example_parses() -> None:
     files = sorted(EXAMPLES.glob("*.toml"))
     assert len(files) >= 3
     for f in files:
+        ref = tomllib.loads(f.read_text()).get("model", {}).get("plant")
+        if ref is not None:  # a user plant: loading its code (--plant) is the user's choice
+            load_plant_ref(str(REPO / ref) if ".py:" in ref else ref)
         assert load_config(f).problem.n_tasks >= 1
 
 

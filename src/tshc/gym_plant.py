@@ -862,10 +862,10 @@ class GymTrainSpec:
 
     def finish(self, out: Path, state: Any, book: dict, history: list[dict], compile_s: float) -> dict:
         """Write controller.json (re-simulated theta*), verify it from the file and write summary.json."""
-        from tshc.experiments._common import finite_or_none, machine_info, write_json
-        from tshc.train import _training_doc
+        from tshc.experiments._common import machine_info, write_json
+        from tshc.train import _training_doc, run_summary
 
-        problem, T = self.problem, self.problem.n_tasks
+        problem = self.problem
         theta, n_star, p_star, _ = state.best
         if theta is None:
             theta = np.zeros(problem.n_params)
@@ -873,43 +873,14 @@ class GymTrainSpec:
         doc = self.write_controller(out / "controller.json", theta, _training_doc(self, book))
         allowed = (doc["success"]["import_path"],) if doc["success"]["rule"] == "callable" else ()
         failures = verify_gym_file(out / "controller.json", allow_import=allowed)
-        solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
-        wall = float(book["wall_time_s"])
-        restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
-        summary = {
-            "experiment": "train",
-            "config_source": self.source,
-            "seed": self.seed,
-            "model": problem.model_name,
-            "env_id": problem.env_id,
-            "n_tasks": T,
-            "n_params": problem.n_params,
-            "layers": list(problem.network.layers),
-            "tshc": self.tshc.to_dict(),
-            "iterations": int(book["n_log"]),
-            "resumes": int(book.get("resumes", 0)),
-            "wall_time_s": wall,
-            "compile_s": compile_s,
-            "post_processing_s": time.perf_counter() - t_post,
-            "tasks_solved": int(sum(solved)),
-            "tasks_solved_search": int(n_star),
-            "all_solved": all(solved),
-            "unsolved_tasks": [k for k, s in enumerate(solved) if not s],
-            "best_path_search": finite_or_none(p_star),
-            "max_tasks_any_iteration": max((r["n_tasks_star"] for r in history), default=0),
-            "restarts_solved": sum(1 for r in restarts if r["solved"]),
-            "restarts": restarts,
-            "rollout_steps": int(book["rollout_steps"]),
-            "rollout_steps_per_s": book["rollout_steps"] / wall if wall > 0 else None,
-            "theta_star": [float(v) for v in theta],
-            "verify_ok": not failures,
-            "verify_failures": failures,
-            "backend": self.backend,
-            "precision": self.precision,
-            "workers": self.workers,
-            "gymnasium_version": doc["gymnasium_version"],
-            "machine": machine_info(),
-        }
+        summary = run_summary(self, doc, book, history, compile_s, t_post, theta, n_star, p_star, failures)
+        summary.update(
+            env_id=problem.env_id,
+            workers=self.workers,
+            gymnasium_version=doc["gymnasium_version"],
+            machine=machine_info(),
+        )
+
         write_json(out / "summary.json", summary)
         return summary
 

@@ -25,6 +25,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -344,27 +345,30 @@ def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dic
     return doc
 
 
-def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
-    """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
-    if getattr(spec, "is_gym", False):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
-        return spec.finish(out, state, book, history, compile_s)
-    problem, T = spec.problem, spec.problem.n_tasks
-    theta, n_star, p_star, _ = state.best
-    if theta is None:
-        theta = np.zeros(problem.n_params)
-    t_post = time.perf_counter()
-    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=_post(spec))
-    write_controller(out / "controller.json", doc)
-    failures = verify(doc, backend=_post(spec))
+def run_summary(
+    spec: Any,
+    doc: dict,
+    book: dict,
+    history: list[dict],
+    compile_s: float,
+    t_post: float,
+    theta: np.ndarray,
+    n_star: int,
+    p_star: float,
+    failures: list[str],
+) -> dict:
+    """The fields of ``summary.json`` every ``tshc train`` run writes (engine plants and Gymnasium plants alike);
+    ``doc`` is the written controller document, ``failures`` its verification."""
+    problem = spec.problem
     solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
     wall = float(book["wall_time_s"])
     restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
-    summary = {
+    return {
         "experiment": "train",
         "config_source": spec.source,
         "seed": spec.seed,
         "model": problem.model_name,
-        "n_tasks": T,
+        "n_tasks": problem.n_tasks,
         "n_params": problem.n_params,
         "layers": list(problem.network.layers),
         "tshc": spec.tshc.to_dict(),
@@ -388,8 +392,23 @@ def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: l
         "verify_failures": failures,
         "backend": spec.backend,
         "precision": spec.precision,
-        "machine": machine_info(),
     }
+
+
+def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
+    """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
+    if getattr(spec, "is_gym", False):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
+        return spec.finish(out, state, book, history, compile_s)
+    problem = spec.problem
+    theta, n_star, p_star, _ = state.best
+    if theta is None:
+        theta = np.zeros(problem.n_params)
+    t_post = time.perf_counter()
+    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=_post(spec))
+    write_controller(out / "controller.json", doc)
+    failures = verify(doc, backend=_post(spec))
+    summary = run_summary(spec, doc, book, history, compile_s, t_post, theta, n_star, p_star, failures)
+    summary["machine"] = machine_info()
     write_json(out / "summary.json", summary)
     return summary
 

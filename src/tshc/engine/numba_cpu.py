@@ -23,8 +23,9 @@ functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False``
 Both are float64; tests hold them and the plain-Python reference together to 1e-9.
 
 Recurrent controllers (LSTM with peepholes, GRU; ``tshc.networks.RecurrentNet``), the rich reward and the
-gear channel are compile-time variants of the generated kernel (:func:`get_kernel_module`'s key). A recurrent lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when
-the lane is loaded with a rollout (Alg. 1 step 11); ``gs`` holds the gate pre-activations.
+gear channel are compile-time variants of the generated kernel (:func:`get_kernel_module`'s key). A recurrent
+lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when the lane is loaded with a rollout
+(Alg. 1 step 11); ``gs`` holds the gate pre-activations.
 """
 
 from __future__ import annotations
