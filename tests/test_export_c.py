@@ -426,8 +426,8 @@ def test_refuses_what_it_cannot_export(built) -> None:
     with pytest.raises(ValueError, match=r"network\.kind: 'rnn' cannot be exported.*supported: mlp, lstm, gru"):
         export_c(bad)
     bad = copy.deepcopy(doc)
-    bad["model"]["name"] = "quadrotor"
-    with pytest.raises(ValueError, match=r"model\.name: 'quadrotor' cannot be exported"):
+    bad["model"]["name"] = "quadrotor"  # a plant this process has not loaded: refused, nothing imported
+    with pytest.raises(ValueError, match=r"model\.name: 'quadrotor' is neither a built-in plant .* --plant"):
         export_c(bad)
     bad = copy.deepcopy(doc)
     bad["network"]["theta"] = bad["network"]["theta"][:-1]
