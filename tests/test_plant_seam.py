@@ -409,3 +409,21 @@ def test_time_series_figure_of_a_user_plant(tmp_path: Path) -> None:
     trajs = trajectories(p, np.random.default_rng(0).standard_normal(p.n_params))
     out = plot_time_series(trajs, p, tmp_path / "ts.png")
     assert out.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_trace_kernel_equals_the_numpy_twin_on_the_bicycle() -> None:
+    """The generated trace kernel (what trajectories uses for user plants) gives the built-in bicycle's numpy-twin
+    trajectories bit for bit."""
+    from tshc.engine.numba_cpu import trace_numba
+    from tshc.tasks import heading_grid
+
+    p = Problem(tasks=heading_grid(step_deg=45.0, t_max=300), network=MLP((5, 8, 2)))
+    theta = np.random.default_rng(6).standard_normal(p.n_params) * 3.0
+    states, controls, steps, solved, path = trace_numba(p, theta)
+    for k, tr in enumerate(trajectories(p, theta)):
+        n = tr["steps"]
+        assert n == steps[k] and tr["solved"] == solved[k] and tr["path_length"] == path[k]
+        assert np.array_equal(tr["states"], states[: n + 1, :, k]) and np.array_equal(
+            tr["controls"], controls[:n, :, k]
+        )

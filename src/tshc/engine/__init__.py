@@ -91,12 +91,15 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
 
 
 def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64") -> list[dict]:
-    """The closed-loop trajectory of ``theta`` on every task, with the numba kernel's own arithmetic (bit for bit
-    the rollouts :func:`evaluate` scores), for figures and analysis; works for every plant.
+    """The closed-loop trajectory of ``theta`` on every task, with the engine's own arithmetic (bit for bit the
+    rollouts :func:`evaluate` scores), for figures and analysis; works for every plant (the built-ins through their
+    numpy twins, any other plant through the generated kernel's trace variant).
 
     One dict per task: ``states`` [steps+1, n_state] (start first), ``controls`` [steps, n_control] (the applied
     controls, in the plant's channel order), ``solved``, ``steps``, ``path_length``.
     """
+    if problem.model_name in ("kinematic_bicycle", "cartpole"):
+        return _trajectories_numpy(problem, theta, precision)
     from tshc.engine.numba_cpu import trace_numba
 
     states, controls, steps, solved, path = trace_numba(problem, theta, precision)
@@ -110,6 +113,32 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
                 "solved": bool(solved[k]),
                 "steps": n_k,
                 "path_length": float(path[k]),
+            }
+        )
+    return out
+
+
+def _trajectories_numpy(problem: Problem, theta: np.ndarray, precision: str) -> list[dict]:
+    """:func:`trajectories` of a built-in plant through its numpy twin (bit for bit the kernel's rollouts, and no
+    trace kernel to compile)."""
+    from tshc.engine.numpy_ref import evaluate_numpy
+
+    theta = np.asarray(theta, dtype=np.float64).reshape(1, -1)
+    trace: list = []
+    res = evaluate_numpy(problem, theta, precision=precision, trace=trace)
+    start = problem.pack().start
+    nc = problem.plant.n_control
+    tr = np.asarray(trace, dtype=np.float64)  # [steps, 6, n_tasks]: x, y, psi, v (or the cart-pole's), u0, u1
+    out = []
+    for k in range(problem.n_tasks):
+        n_k = int(res.steps[0, k])
+        out.append(
+            {
+                "states": np.concatenate([start[k][None, :], tr[:n_k, 0:4, k]], axis=0),
+                "controls": tr[:n_k, 4 : 4 + nc, k].copy(),
+                "solved": bool(res.solved[0, k]),
+                "steps": n_k,
+                "path_length": float(res.path[0, k]),
             }
         )
     return out
