@@ -674,7 +674,7 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
     help="Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).",
 )
 def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) -> None:
-    """Re-simulate every task of CONTROLLER in float64 and check each claim (SPEC 8).
+    """Re-simulate every task of CONTROLLER in float64 and check each claim (docs/format.md).
 
     Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
     """

@@ -1,4 +1,4 @@
-"""Actuator windows and virtual velocity constraints (SPEC 2 steps 3-4, SPEC 3; paper eq. 9).
+"""Actuator windows and virtual velocity constraints (paper Sect. III-B, eq. 9; docs/design.md).
 
 The plain-Python functions here are the readable reference; the numba kernels carry their own copies
 (``tshc.models.bicycle``) and the tests hold both against each other and against hand-computed values.
@@ -58,7 +58,7 @@ class VVC:
 
 
 def vvc_bounds(vvc: VVC, v_min: float, v_max: float, v_goal: float, e_d: float) -> tuple[float, float]:
-    """Virtual speed bounds ``(vmin_t, vmax_t)`` before intersection with the absolute limits (SPEC 3).
+    """Virtual speed bounds ``(vmin_t, vmax_t)`` before intersection with the absolute limits (paper eq. 9).
 
     ``e_d`` is the distance to the goal measured before the step.
     """
@@ -80,7 +80,7 @@ def clip(a: float, lo: float, hi: float) -> float:
 def rate_window(
     prev: float, lo_abs: float, hi_abs: float, rate_lo: float, rate_hi: float, ts: float
 ) -> tuple[float, float]:
-    """Window ``[lo, hi]`` for an actuator with absolute bounds and a rate limit (SPEC 2 step 3).
+    """Window ``[lo, hi]`` for an actuator with absolute bounds and a rate limit (the actuator window rule, docs/plants.md).
 
     When the (virtual) absolute window lies out of reach of the rate window this step, the physical rate
     limit wins: both ends collapse onto the reachable point nearest to the absolute window.
@@ -96,5 +96,5 @@ def rate_window(
 
 
 def scale_output(u: float, lo: float, hi: float) -> float:
-    """Affine map of a network output in [-1, 1] onto ``[lo, hi]`` (SPEC 2 step 4)."""
+    """Affine map of a network output in [-1, 1] onto ``[lo, hi]`` (Alg. 1 step 14's output scaling)."""
     return lo + (u + 1.0) * 0.5 * (hi - lo)

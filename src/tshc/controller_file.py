@@ -1,10 +1,10 @@
-"""The controller file ``tshc-controller/1`` (SPEC 8): write, read, rebuild and verify.
+"""The controller file ``tshc-controller/2`` (docs/format.md): write, read, rebuild and verify.
 
 A controller file is one self-contained JSON document: model, VVC, features, network and theta, and every
-task with the result a float64 re-simulation gives (SPEC 2). ``verify`` re-simulates and lists every claim
+task with the result a float64 re-simulation gives (docs/design.md, one step). ``verify`` re-simulates and lists every claim
 that does not hold, so a file is a certificate that anyone can check.
 
-Non-finite numbers (a crash on a non-finite state, SPEC 2 step 7) are written as Python's json does
+Non-finite numbers (a crash on a non-finite state, the crash test of a step) are written as Python's json does
 (``NaN``, ``Infinity``); they round-trip through ``read_controller``.
 """
 
@@ -34,7 +34,7 @@ from tshc.tasks import Task
 FORMAT = "tshc-controller/2"
 #: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
 FORMATS = ("tshc-controller/1", FORMAT)
-#: Relative tolerance of ``verify`` on path length and final state (SPEC 9: about 1e-9 relative);
+#: Relative tolerance of ``verify`` on path length and final state (about 1e-9 relative, as the golden tests);
 #: the error allowed is ``RTOL * max(1, |re-simulated value|)``.
 RTOL = 1e-9
 
@@ -333,7 +333,7 @@ def check_format(doc: Any) -> dict:
 
 
 def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
-    """Rebuild ``(Problem, theta)`` from a controller document alone (SPEC 8).
+    """Rebuild ``(Problem, theta)`` from a controller document alone (docs/format.md).
 
     Every malformed field raises ValueError naming its path (``network.layers``, ``tasks[3].t_max``, ...) and
     what is allowed. ``network.params``, when present, must equal theta bit for bit.
@@ -397,7 +397,7 @@ def controller_dict(
     results: Any = None,
     backend: str = "numba",
 ) -> dict:
-    """The SPEC 8 document for ``theta`` on ``problem``.
+    """The controller document (docs/format.md) for ``theta`` on ``problem``.
 
     Every task's ``result`` comes from a float64 re-simulation (``tshc.engine.evaluate``); ``results`` lets a
     caller pass an EvalResult it already has for exactly this theta (shape [1, n_tasks]).
@@ -448,7 +448,7 @@ def controller_dict(
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
-    """``network`` of SPEC 8: kind, layers, output activation, (recurrent: the gate order), params, theta."""
+    """``network`` of the controller file (docs/format.md): kind, layers, output activation, (recurrent: the gate order), params, theta."""
     d: dict = {"kind": net.kind, "layers": list(net.layers), "activation": "tanh"}
     if net.kind in GATES:
         d["gates"] = list(GATES[net.kind])
@@ -513,7 +513,7 @@ def write_controller(path: str | os.PathLike, doc: dict) -> Path:
 
 
 def read_controller(path: str | os.PathLike) -> dict:
-    """Load a controller file and check its ``format`` (SPEC 8); the fields are checked by
+    """Load a controller file and check its ``format`` (docs/format.md); the fields are checked by
     ``problem_from_dict``."""
     try:
         with open(path, encoding="utf-8") as f:
@@ -531,7 +531,7 @@ def _close(claim: float, sim: float, rtol: float = RTOL) -> bool:
 
 
 def verify(doc: dict, backend: str = "numba") -> list[str]:
-    """Re-simulate every task in float64 and list the claims that do not hold (SPEC 8); empty = certificate
+    """Re-simulate every task in float64 and list the claims that do not hold (docs/format.md); empty = certificate
     holds.
 
     Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_length`` and

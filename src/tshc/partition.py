@@ -161,7 +161,7 @@ def partition_doc(members: Sequence[dict], problem: Problem, training: dict | No
 
 
 def check_partition(doc: Any) -> dict:
-    """Validate a partitioned controller document (each member as a SPEC 8 file); ValueError naming the field."""
+    """Validate a partitioned controller document (each member as a controller file); ValueError naming the field."""
     from tshc.controller_file import problem_from_dict
 
     if not is_partition(doc):
@@ -372,11 +372,11 @@ static inline void {p}_step({p}_memory *mem, const double z[4], const double goa
 
 
 def load_any(path: str | os.PathLike) -> Controller | PartitionedController:
-    """A :class:`Controller` for a SPEC 8 file, a :class:`PartitionedController` for a partition file."""
+    """A :class:`Controller` for a controller file, a :class:`PartitionedController` for a partition file."""
     import json
 
     with open(path, encoding="utf-8") as f:
         doc = json.load(f)
     if is_partition(doc):
         return PartitionedController(doc)
-    return Controller.from_dict(read_controller(path))  # the SPEC 8 checks and messages
+    return Controller.from_dict(read_controller(path))  # the controller file's checks and messages

@@ -8,7 +8,7 @@ blocks of ``BLOCK`` lanes, every per-rollout quantity is an array over the lanes
 innermost, so LLVM turns it into AVX vector code. Each lane carries its own copy of its candidate's parameters
 (a [n_params, BLOCK] tile), so one block may mix candidates and tasks freely. Ended lanes (goal, crash or t_max)
 are frozen by selects and time is each lane's own step counter, so every rollout's result equals running it alone
-(SPEC 2), whatever its lane and whenever it was loaded.
+(docs/design.md), whatever its lane and whenever it was loaded.
 
 Lane refill (default): ``prange`` runs one work item per numba thread; item g owns the queue of rollouts
 g, g + G, g + 2G, ... (G items; strided, so each item gets a fair share of every candidate and task and the static
