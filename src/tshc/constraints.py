@@ -80,7 +80,7 @@ def clip(a: float, lo: float, hi: float) -> float:
 def rate_window(
     prev: float, lo_abs: float, hi_abs: float, rate_lo: float, rate_hi: float, ts: float
 ) -> tuple[float, float]:
-    """Window ``[lo, hi]`` for an actuator with absolute bounds and a rate limit (the actuator window rule, docs/plants.md).
+    """Window ``[lo, hi]`` for an actuator with absolute bounds and a rate limit (docs/plants.md).
 
     When the (virtual) absolute window lies out of reach of the rate window this step, the physical rate
     limit wins: both ends collapse onto the reachable point nearest to the absolute window.

@@ -1,7 +1,7 @@
 """The controller file ``tshc-controller/2`` (docs/format.md): write, read, rebuild and verify.
 
 A controller file is one self-contained JSON document: model, VVC, features, network and theta, and every
-task with the result a float64 re-simulation gives (docs/design.md, one step). ``verify`` re-simulates and lists every claim
+task with the result a float64 re-simulation gives (docs/design.md). ``verify`` re-simulates and lists every claim
 that does not hold, so a file is a certificate that anyone can check.
 
 Non-finite numbers (a crash on a non-finite state, the crash test of a step) are written as Python's json does
@@ -448,7 +448,7 @@ def controller_dict(
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
-    """``network`` of the controller file (docs/format.md): kind, layers, output activation, (recurrent: the gate order), params, theta."""
+    """``network`` (docs/format.md): kind, layers, output activation, (recurrent: the gate order), params, theta."""
     d: dict = {"kind": net.kind, "layers": list(net.layers), "activation": "tanh"}
     if net.kind in GATES:
         d["gates"] = list(GATES[net.kind])

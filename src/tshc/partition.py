@@ -5,7 +5,7 @@ tasks, served through one dispatcher.
   (one Algorithm 1 run per subset, in parallel processes where ``workers > 1``).
 * :func:`auto_partition`: "grow subsets while one network still encodes them": train one network on all
   remaining tasks, keep the subset it certifiably solves as a member, and repeat on the rest.
-* The file (``format: tshc-partition/1``, docs/format.md): ``members`` (each a complete SPEC 8 controller
+* The file (``format: tshc-partition/1``, docs/format.md): ``members`` (each a complete controller
   document with its own tasks, results and goal tuples) and the ``dispatch`` rule ``nearest_reached_goal``: a
   setpoint is mirrored as for one network, then served by the member that holds the reached goal nearest to it
   (the cost of :meth:`tshc.deploy.Controller.for_setpoint`, over all members' goal tuples; ties to the first).
