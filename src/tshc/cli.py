@@ -696,11 +696,7 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
         n = sum(len(m["tasks"]) for m in raw["members"])
-        if failures:
-            for f in failures:
-                click.echo(f"FAIL {f}", err=True)
-            click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({len(raw['members'])} members)")
-            raise SystemExit(1)
+        _exit_on_failures(controller, failures, f"{len(raw['members'])} members")
         click.echo(
             f"{controller}: ok, {len(raw['members'])} members, {n} tasks re-simulated in float64, "
             f"{len(raw.get('tasks_solved', []))} tasks solved as claimed"
@@ -710,22 +706,22 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-    from tshc.plant import PlantError
-
-    try:
-        failures = verify(doc, backend=backend)
-    except PlantError as e:
-        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
     if failures and failures[0].startswith("invalid controller file"):
         raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
     n = len(doc.get("tasks") or [])
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
+    _exit_on_failures(controller, failures, f"{n} tasks")
+    click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+
+
+def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:
+    """List the claims that do not hold on stderr and exit 1; nothing when every claim holds."""
     if failures:
         for f in failures:
             click.echo(f"FAIL {f}", err=True)
-        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({n} tasks)")
+        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({what})")
         raise SystemExit(1)
-    click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
 
 
 def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> None:
@@ -740,11 +736,7 @@ def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> N
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     n = len(doc["tasks"])
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved") is True)
-    if failures:
-        for f in failures:
-            click.echo(f"FAIL {f}", err=True)
-        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({n} tasks)")
-        raise SystemExit(1)
+    _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated through {doc['env']['id']}, {n_solved} solved as claimed")
 
 

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from tshc.constraints import clip, rate_window, scale_output
+from tshc.plant import wrap
 from tshc.problem import Problem
 
 
@@ -101,7 +102,7 @@ def goal_flag(ctx: dict, zn, goal, tolerance: dict) -> bool:
     for i in range(plant.n_state):
         e = zn[i] - goal[i]
         if i in ctx["angles"]:
-            e = e - 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
+            e = wrap(e)
         if not abs(e) <= tol[i]:
             return False
     return True
@@ -113,7 +114,7 @@ def rich_reward(ctx: dict, zn, goal, weights) -> float:
     for i in range(len(zn)):
         e = zn[i] - goal[i]
         if i in ctx["angles"]:
-            e = e - 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
+            e = wrap(e)
         acc += weights[i] * (e * e)
     return -acc
 
