@@ -8,7 +8,7 @@ ratio is comparable on a shared machine. Rows: the MLP-[5,8,2] bicycle controlle
 for sd = 300 (the scale of trained weights: tanh mostly saturated) and sd = 1 (tanh mostly unsaturated).
 
 Python: ``Controller.act(state, goal)`` for the bicycle; for the cart-pole, which has no ``Controller`` class,
-the same per-step path in Python: ``Features`` + ``MLP.forward`` + clip and affine force scaling (SPEC 7).
+the same per-step path in Python: ``Features`` + ``MLP.forward`` + clip and affine force scaling (semantics §7).
 C: ``tshc_step`` of ``tshc export --format c`` (``tshc.export_c``), compiled with ``gcc -std=c99 -O2`` into a
 timing loop (clock_gettime, many passes per repeat). Reported: median over repeats of the time per step.
 """
@@ -115,7 +115,7 @@ def bicycle_case(sd: float, steps: int, seed: int = 0) -> tuple[dict, np.ndarray
 
 
 def cartpole_case(sd: float, steps: int, seed: int = 0) -> tuple[dict, np.ndarray, np.ndarray, object]:
-    """64-64 cart-pole MLP-[5,64,64,1] with N(0, sd^2) weights; states of one swing-up episode (SPEC 7)."""
+    """64-64 cart-pole MLP-[5,64,64,1] with N(0, sd^2) weights; states of one swing-up episode (semantics §7)."""
     task = Task(
         start=(0.0, 0.0, math.pi, 0.0),
         goal=(0.0,) * 4,

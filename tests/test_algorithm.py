@@ -75,7 +75,7 @@ def test_partial_branch_picks_best_return_ties_lowest_index():
 
 def test_best_kept_no_elitism_and_full_beats_partial_whatever_its_path():
     st = init(cfg(n=2), n_params=3, n_tasks=2, seed=1)
-    assert st.theta_star is None and st.j_star == -INF and st.p_star == -INF  # step 2, J* = -inf (SPEC 6)
+    assert st.theta_star is None and st.j_star == -INF and st.p_star == -INF  # step 2, J* = -inf (semantics §6)
     th1, r1 = step(st, [1, 0], [-2.0, -1.0], [-3.0, -4.0])  # partial: i* = 0, stored
     assert r1.i_star == 0 and r1.improved_best
     th2, r2 = step(st, [0, 1], [-1.0, -1.0], [-9.0, -5.0])  # partial, worse J: i* = 1, not stored

@@ -1,4 +1,4 @@
-"""Controller file (SPEC 8) and online controller: golden cases, round trip, verify, atomic write, errors."""
+"""Controller file (semantics §8) and online controller: golden cases, round trip, verify, atomic write, errors."""
 
 from __future__ import annotations
 

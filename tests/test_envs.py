@@ -63,7 +63,7 @@ def bicycle_problem() -> Problem:
 
 
 def cartpole_problem() -> Problem:
-    """Swing-up (SPEC 7 defaults and a short horizon that times out) and stabilise with short t_goal (some random
+    """Swing-up (semantics §7 defaults and a short horizon that times out) and stabilise with short t_goal (some random
     controllers solve it)."""
     tasks = [swing_up(), swing_up(t_max=30, t_goal=10), stabilise(theta0_deg=2.0, t_goal=5)]
     return Problem(

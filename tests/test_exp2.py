@@ -19,12 +19,12 @@ from tshc.features import Features
 from tshc.models.cartpole import CartPoleParams, reference_step
 from tshc.tasks import DEG, Task, TaskSet, stabilise, swing_up
 
-G, MC, MP, L, MUC, MUP, TS = 9.8, 1.0, 0.1, 0.5, 0.0005, 0.000002, 0.02  # SPEC 7
+G, MC, MP, L, MUC, MUP, TS = 9.8, 1.0, 0.1, 0.5, 0.0005, 0.000002, 0.02  # semantics §7
 
 
-# ---------------------------------------------------------------------------- 1. one step by hand (SPEC 7)
+# ---------------------------------------------------------------------------- 1. one step by hand (semantics §7)
 def _spec7_step(z: tuple[float, float, float, float], force: float) -> tuple[float, ...]:
-    """SPEC 7 written out again here, independent of tshc.models.cartpole."""
+    """semantics §7 written out again here, independent of tshc.models.cartpole."""
     x, xd, th, thd = z
     m = MC + MP
     sgn = 1.0 if xd > 0 else (-1.0 if xd < 0 else 0.0)
@@ -103,7 +103,7 @@ def _agree(problem, thetas, rtol: float) -> None:
 
 @pytest.mark.parametrize("sd", [0.3, 3.0, 30.0])
 def test_kernel_equals_reference_random_rollouts(sd: float) -> None:
-    """MLP-[5,64,64,1] with random weights from four starts, SPEC 4 default scales, 40 steps (some crash, some
+    """MLP-[5,64,64,1] with random weights from four starts, semantics §4 default scales, 40 steps (some crash, some
     solve with t_goal = 10): solved / steps / J exactly, final state to 1e-9 relative."""
     problem = _random_problem((2.4, 2.0, 1.0, 1.0, 4.0), t_max=40, t_goal=10)
     thetas = np.random.default_rng(11).normal(0.0, sd, (6, problem.n_params))
@@ -229,7 +229,7 @@ def test_profile_of_zero_network() -> None:
 # ---------------------------------------------------------------------------- 5. learning with a real threshold
 def test_stabilise_learnt_within_a_small_budget() -> None:
     """With the exp2 feature scales, TSHC (one restart, n = 10, at most 5 iterations, adaptive sigma from 10)
-    holds the pole for 250 steps from 2 deg in every one of seeds 0-9; with the SPEC 4 default scales the same
+    holds the pole for 250 steps from 2 deg in every one of seeds 0-9; with the semantics §4 default scales the same
     budget almost never does (the reason for our scales, docs/experiments.md)."""
     cfg = exp2.build_config(n_restarts=1, n_iter=5, n=10)
 

@@ -3,7 +3,7 @@
 The network ``<prefix>_act`` is held against ``MLP.forward`` on 10,000 random float32 feature vectors (max abs
 difference < 1e-5, the issue's bound); ``<prefix>_step`` against ``Controller.act`` along closed-loop
 trajectories (to 1e-9), ``<prefix>_plan`` against ``Controller.plan``, and the cart-pole step against
-features + ``MLP.forward`` + the SPEC 7 force scaling.
+features + ``MLP.forward`` + the semantics §7 force scaling.
 """
 
 from __future__ import annotations
@@ -308,7 +308,7 @@ CARTPOLES = [n for n in CONTROLLERS if n.startswith("cartpole")]
 
 
 def python_cartpole_force(problem: Problem, theta: np.ndarray, z) -> float:
-    """SPEC 7 force from the Python pieces: features, MLP.forward, clip and affine scaling."""
+    """semantics §7 force from the Python pieces: features, MLP.forward, clip and affine scaling."""
     u = problem.network.forward(theta, problem.features(z, None))
     return scale_output(clip(float(u[0]), -1.0, 1.0), problem.model.force_min, problem.model.force_max)
 
@@ -319,7 +319,7 @@ def test_cartpole_step_matches_python(built, name: str) -> None:
     problem, theta = problem_from_dict(doc)
     p = problem.model
     states = []
-    for task in problem.tasks:  # closed loop through the SPEC 7 reference step
+    for task in problem.tasks:  # closed loop through the semantics §7 reference step
         z = task.start
         for _ in range(200):
             states.append(z)

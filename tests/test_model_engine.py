@@ -1,4 +1,4 @@
-"""Model, constraints, rewards and rollout engine (SPEC 1-5, 9).
+"""Model, constraints, rewards and rollout engine (semantics §1-5, 9).
 
 Golden results, hand-computed steps and windows, VVC formulas, goal flag and F, crash and t_max, agreement
 of the numba kernels (fast and libm) with the numpy and plain-Python references, fastmath accuracy, a property
@@ -30,9 +30,9 @@ from tshc.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
 from tshc.tasks import Task, TaskSet, bicycle_tolerance, heading_grid
 
 DEG = math.pi / 180.0
-PAR = BicycleParams()  # SPEC 1 defaults
+PAR = BicycleParams()  # semantics §1 defaults
 FAR = (100.0, 100.0, 0.0, 0.0)  # a goal that no test rollout reaches
-RTOL = 1e-9  # SPEC 9
+RTOL = 1e-9  # semantics §9
 
 #: every backend: the public ones plus both numba variants (fastmath and libm elementary functions)
 BACKENDS = ("numpy", "numba_fast", "numba_libm", "python")
@@ -73,7 +73,7 @@ def assert_bitwise(r1: EvalResult, r2: EvalResult) -> None:
 
 
 def assert_agree(r: EvalResult, ref: EvalResult, what: str = "") -> None:
-    """SPEC 9 agreement: solved and steps exactly, P, J and the final state to 1e-9 relative."""
+    """semantics §9 agreement: solved and steps exactly, P, J and the final state to 1e-9 relative."""
     assert np.array_equal(r.solved, ref.solved), f"{what}: solved differs"
     assert np.array_equal(r.steps, ref.steps), f"{what}: steps differ"
     assert_close(r.path, ref.path, what=f"{what} path")
@@ -90,7 +90,7 @@ def const_problem(tasks, u0: float, u1: float, vvc: VVC | None = None, model: Bi
     return prob, theta
 
 
-# ----------------------------------------------------------------------------------------- 1. golden (SPEC 9)
+# ----------------------------------------------------------------------------------------- 1. golden (semantics §9)
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", [0, 1, 2])
 def test_golden_bicycle_reproduced(golden_doc: dict, case: int, backend: str) -> None:
@@ -116,7 +116,7 @@ def test_golden_cases_cover_vvc_kinds_and_features(golden_doc: dict) -> None:
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("case", [3, 4])
 def test_golden_cartpole_reproduced(golden_doc: dict, case: int, backend: str) -> None:
-    """SPEC 7 cart-pole cases: solved/steps exactly, final state to 1e-9 (the cart-pole has no path: P = 0)."""
+    """semantics §7 cart-pole cases: solved/steps exactly, final state to 1e-9 (the cart-pole has no path: P = 0)."""
     doc = golden_doc["cases"][case]
     assert doc["model"]["name"] == "cartpole"
     problem, theta = problem_from_dict(doc)
@@ -131,7 +131,7 @@ def test_golden_cartpole_reproduced(golden_doc: dict, case: int, backend: str) -
 
 
 def test_cartpole_reference_step_by_hand() -> None:
-    """SPEC 7 at theta = 0.1 rad, at rest, F = +5 N (u = 0.5), computed here term by term."""
+    """semantics §7 at theta = 0.1 rad, at rest, F = +5 N (u = 0.5), computed here term by term."""
     from tshc.models.cartpole import CartPoleParams, reference_step
 
     p = CartPoleParams()
@@ -258,7 +258,7 @@ def test_steering_window_at_the_limit() -> None:
     assert lo == PAR.delta_min == -35.0 * DEG and hi == PAR.delta_min + dd
 
 
-# ------------------------------------------------------------------------------------------- 3. VVC (SPEC 3)
+# ------------------------------------------------------------------------------------------- 3. VVC (semantics §3)
 def test_vvc_none() -> None:
     for e_d in (0.0, 1.0, 100.0):
         assert vvc_bounds(VVC("none"), -3.0, 14.0, 2.0, e_d) == (-3.0, 14.0)
@@ -422,7 +422,7 @@ def test_crash_flag() -> None:
 # The backends differ by rounding only (np.tanh is not libm's tanh and fastmath's is ~2 ulp off, numba takes
 # tan(delta) as sin/cos, the MLP sums in another order). A random network with weights of order >= 1 makes the
 # closed loop chaotic: a 1-ulp difference grows about 10x every 5 steps (measured: 5e-2 after 400 steps at
-# sigma 10, 1e-3 at sigma 1000, both numba variants alike, solved and steps still equal). SPEC 9's 1e-9 is
+# sigma 10, 1e-3 at sigma 1000, both numba variants alike, solved and steps still equal). semantics §9's 1e-9 is
 # therefore held on long horizons for small weights (sigma 0.1, 0.3) and on a 15-step horizon for sigma 10 and
 # 1000 (measured worst case there over 28 seeds and configurations: 4e-13; at 25 steps already 3e-9).
 def random_tasks(rng: np.random.Generator, n: int, t_max: int = 400, near: bool = False) -> list[Task]:
@@ -711,7 +711,7 @@ def test_applied_controls_respect_limits(seed, log_scale, v0, vg, kind, feat) ->
     v, d = rec["controls"][:, 0], rec["controls"][:, 1]
     assert rec["controls"].shape == (rec["steps"], 2) and rec["states"].shape == (rec["steps"] + 1, 4)
     np.testing.assert_array_equal(rec["states"][1:, 3], v)  # the speed state is the applied speed
-    # absolute limits: always, without slack (the VVC window is intersected with them, SPEC 2 step 3)
+    # absolute limits: always, without slack (the VVC window is intersected with them, semantics §2 step 3)
     assert np.all((v >= PAR.v_min) & (v <= PAR.v_max))
     assert np.all((d >= PAR.delta_min) & (d <= PAR.delta_max))
     # rate limits: always (the physical rate limit wins over an out-of-reach VVC window), 1e-12 slack

@@ -1,4 +1,4 @@
-"""Recurrent controllers: LSTM with peepholes and GRU (paper Sect. III-A, SPEC 5).
+"""Recurrent controllers: LSTM with peepholes and GRU (paper Sect. III-A, semantics §5).
 
 The cell equations against hand-written numpy of the published equations; the numba kernel bitwise against the
 numpy backend and against the plain-Python reference over random parameters and tasks; the state reset at every
@@ -217,7 +217,7 @@ CASES = [
 @pytest.mark.parametrize(("kind", "layers", "reward", "feat", "vvc"), CASES)
 def test_kernel_equals_numpy_and_reference(tasks, kind: str, layers, reward: str, feat: str, vvc: str) -> None:
     """numba == numpy bit for bit; both agree with the plain-Python reference of the published equations (libm
-    sigmoid) to SPEC 9's 1e-9 with solved and steps exact."""
+    sigmoid) to semantics §9's 1e-9 with solved and steps exact."""
     net = RecurrentNet(kind, layers)
     prob = Problem(tasks=tasks, network=net, features=Features(feat), vvc=VVC(vvc, radius=2.0), reward=reward)
     thetas = random_thetas(net, 10 + len(layers))
@@ -225,7 +225,7 @@ def test_kernel_equals_numpy_and_reference(tasks, kind: str, layers, reward: str
     assert ref.solved.any() and np.isinf(ref.ret).any() and (ref.steps == tasks.t_max).any()
     assert_bitwise(evaluate_numba(prob, thetas), ref)
     # the reference uses libm (sigmoid as 1/(1+exp(-x))): single roundings, which chaotic closed loops amplify at
-    # sd 3 (measured 1e-7 over 150 steps); SPEC 9's 1e-9 is held for the candidates with sd 0.3 and 1
+    # sd 3 (measured 1e-7 over 150 steps); semantics §9's 1e-9 is held for the candidates with sd 0.3 and 1
     sel = np.array([0, 1, 3, 4, 6, 7])
     py = evaluate(prob, thetas[sel], "python")
     assert np.array_equal(py.solved, ref.solved[sel]) and np.array_equal(py.steps, ref.steps[sel])
@@ -473,7 +473,7 @@ def test_float32_and_libm_recurrent_kernels(tasks, kind: str) -> None:
 @pytest.mark.skipif(GCC is None, reason="gcc not installed")
 def test_c_export_cartpole_gru_compiles_and_steps(tmp_path: Path) -> None:
     """The cart-pole step of a GRU controller: the header compiles warning-free and tshc_step's force equals the
-    Python controller's (features, GRU step, SPEC 7 force scaling) over a random state sequence."""
+    Python controller's (features, GRU step, semantics §7 force scaling) over a random state sequence."""
     net = RecurrentNet("gru", (5, 3, 1))
     tasks = [Task(start=(0.0, 0.0, math.pi, 0.0), goal=(0.0,) * 4, tolerance={"angle": 12 * DEG}, t_max=50)]
     prob = Problem(

@@ -134,7 +134,7 @@ class TSHCConfig:
     n = 100, adaptive sigma with beta = 2, sigma_max = 10).
 
     ``early_break`` is the optional step 41 (stop a restart once all tasks are solved); ``False`` keeps
-    iterating up to ``n_iter`` (the paper's refinement). ``init_std``: restart init N(0, init_std^2) (SPEC 5).
+    iterating up to ``n_iter`` (the paper's refinement). ``init_std``: restart init N(0, init_std^2) (semantics §5).
 
     Variants beyond the paper, off by default:
 
@@ -295,7 +295,7 @@ class TSHCState:
       replaced when P_{i*} > P*_full, the P of the best FULL solution so far (-inf until one exists);
     - otherwise: i* = argmax_i J_i; replaced when J_{i*} > J* and no full solution has been found yet.
 
-    Ties go to the lowest index; NaN P or J count as -inf. J* starts at -inf, not 0 (SPEC 6 correction).
+    Ties go to the lowest index; NaN P or J count as -inf. J* starts at -inf, not 0 (semantics §6 correction).
 
     Interpretation: read literally, step 31 stores P* <- P_{i*} of a PARTIAL solution and step 30 then
     tests ``P* == -inf``; that would freeze the anytime best after its first update, and step 26 would make
@@ -321,7 +321,7 @@ class TSHCState:
         self.seed = int(seed)
         self.init_mean = _init_mean(init_mean, self.n_params)  # LSTM: forget-gate biases at mean 1
         self.rng = np.random.Generator(np.random.PCG64(self.seed))
-        # step 2 (with J* = -inf, SPEC 6)
+        # step 2 (with J* = -inf, semantics §6)
         self.theta_star: np.ndarray | None = None
         self.n_star = 0
         self.p_star = -math.inf

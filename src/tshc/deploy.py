@@ -33,7 +33,7 @@ def mirror_state(z: Sequence[float]) -> list[float]:
     return [float(z[0]), -float(z[1]), -float(z[2]), *(float(c) for c in z[3:])]
 
 
-#: The model's Euler step with given applied controls (SPEC 2 steps 5-6), re-exported for online use.
+#: The model's Euler step with given applied controls (semantics §2 steps 5-6), re-exported for online use.
 apply_controls = euler_step
 
 
@@ -86,7 +86,7 @@ class Controller:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Controller:
-        """From a controller file (SPEC 8). A partitioned file (``tshc-partition/1``) gives a
+        """From a controller file (semantics §8). A partitioned file (``tshc-partition/1``) gives a
         :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher."""
         from tshc.partition import load_any
 
@@ -204,7 +204,7 @@ class Controller:
         return out
 
     def simulate(self, task_index: int, mirror: bool = False) -> dict:
-        """Run stored task ``task_index`` closed-loop through ``act`` and the bicycle model (SPEC 2).
+        """Run stored task ``task_index`` closed-loop through ``act`` and the bicycle model (semantics §2).
 
         With ``mirror`` the task's start and goal are reflected and the episode is served by mirroring; its
         trajectory is the reflection of the unmirrored one. Returns ``solved``, ``steps``, ``path_length``,

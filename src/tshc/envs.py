@@ -1,4 +1,4 @@
-"""Gymnasium environments with exactly the SPEC 2 / SPEC 7 semantics.
+"""Gymnasium environments with exactly the semantics §2 / semantics §7 semantics.
 
 * ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`, default: the Experiment 1 task.
 * ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.tasks.swing_up`).
@@ -9,13 +9,13 @@ Each env simulates one task of a :class:`tshc.problem.Problem` with the plain-Py
 (``tshc.models.bicycle.reference_step`` / ``tshc.models.cartpole.reference_step``), so an episode driven by
 ``problem.network.forward(theta, obs)`` is the trajectory of ``tshc.engine.reference.rollout``.
 
-Spaces are float64: the observation is the problem's feature vector (SPEC 4), the action is the network output
+Spaces are float64: the observation is the problem's feature vector (semantics §4), the action is the network output
 ``u`` in ``[-1, 1]^n`` (n = 2 for the bicycle, 1 for the cart-pole), clipped, then scaled into the
-actuator / VVC window (SPEC 2 steps 3-4, SPEC 7).
+actuator / VVC window (semantics §2 steps 3-4, semantics §7).
 
-Reward: -1 per step (eq. 3). SPEC's crash reward is ``-inf``; RL libraries need finite rewards, so the env gives
+Reward: -1 per step (eq. 3). The reference crash reward is ``-inf``; RL libraries need finite rewards, so the env gives
 ``crash_reward`` instead, by default ``-(t_max + 1)``: a crashed episode's return is then below that of every
-episode without a crash, the ordering ``-inf`` expresses. ``info`` always carries the SPEC values
+episode without a crash, the ordering ``-inf`` expresses. ``info`` always carries the reference semantics values
 (``spec_reward``, ``spec_return``).
 """
 
@@ -78,7 +78,7 @@ def exp1_problem(tolerance: dict | None = None, layers: tuple[int, ...] = (4, 64
 
 
 def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
-    """The swing-up task (SPEC 7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
+    """The swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
     return Problem(
         tasks=[swing_up()],
         network=MLP(layers),
@@ -93,7 +93,7 @@ def _box(n: int, low: float = -math.inf, high: float = math.inf) -> spaces.Box:
 
 
 class _TshcEnv(gym.Env):
-    """Shared episode logic: one task of a problem, SPEC rewards, goal counter, finite crash penalty."""
+    """Shared episode logic: one task of a problem, reference rewards, goal counter, finite crash penalty."""
 
     metadata: dict[str, Any] = {"render_modes": []}
     _model_name = ""
@@ -161,7 +161,7 @@ class _TshcEnv(gym.Env):
         return np.clip(a, -1.0, 1.0)
 
     def _transition(self, action) -> tuple[bool, bool, bool, dict]:
-        """SPEC 2 steps 2-9 for one action: returns ``(crashed, goal_flag, solved, info)``."""
+        """semantics §2 steps 2-9 for one action: returns ``(crashed, goal_flag, solved, info)``."""
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         u = self._clip_action(action)
@@ -193,14 +193,14 @@ class _TshcEnv(gym.Env):
         return crashed, flag, solved, info
 
     def step(self, action):
-        """One SPEC time step with network output ``action``; reward -1, or ``crash_reward`` on a crash."""
+        """One reference time step with network output ``action``; reward -1, or ``crash_reward`` on a crash."""
         crashed, _flag, solved, info = self._transition(action)
         reward = self.crash_reward if crashed else -1.0
         return self._obs(), reward, crashed or solved, info["truncated"], info
 
 
 class KinematicBicycleEnv(_TshcEnv):
-    """One task of a kinematic-bicycle problem (SPEC 1-4); default: the Experiment 1 task (:func:`exp1_problem`).
+    """One task of a kinematic-bicycle problem (semantics §1-4); default: the Experiment 1 task (:func:`exp1_problem`).
 
     Observation: ``problem.features(z, goal, u_prev_steer)`` (float64, 4 or 5 entries); action ``[u_v, u_delta]``.
     """
@@ -241,7 +241,7 @@ class KinematicBicycleEnv(_TshcEnv):
 
 
 class CartPoleEnv(_TshcEnv):
-    """One task of a cart-pole problem (SPEC 7); default: swing-up (:func:`cartpole_swing_up_problem`).
+    """One task of a cart-pole problem (semantics §7); default: swing-up (:func:`cartpole_swing_up_problem`).
 
     Observation: the ``cartpole_sincos`` features (float64, 5 entries); action ``[u_force]``. No path length:
     ``path_increment`` is 0 (as in the engine).

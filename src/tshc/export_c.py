@@ -1,13 +1,12 @@
-"""Export a controller file (SPEC 8) as one dependency-free C99 header (``tshc export --format c``).
+"""Export a controller file (semantics §8) as one dependency-free C99 header (``tshc export --format c``).
 
-The header holds the weights as ``static const double`` arrays (``%.17g``, so every weight round-trips bit for
-bit), the tanh MLP ``<prefix>_act`` with the float interface ``void tshc_act(const float s[], float u[])`` and
-its double twin ``<prefix>_act_d``, the feature vector of the file (SPEC 4), and the scaling of SPEC 2 steps 3-4
-(speed/steering windows with VVC and rate limits, affine scaling) for the bicycle or the force scaling of SPEC 7
-for the cart-pole. ``<prefix>_step`` keeps the actuator memory like :meth:`tshc.deploy.Controller.act`, and for
-the bicycle ``<prefix>_plan`` does the goal-tuple lookup and mirroring of :meth:`tshc.deploy.Controller.plan`.
-Only ``<math.h>`` is included; link with ``-lm``. Everything is computed in double.
-"""
+The header holds the weights as ``static const double`` arrays (``%.17g``, so every weight round-trips bit for bit),
+the tanh MLP ``<prefix>_act`` with the float interface ``void tshc_act(const float s[], float u[])`` and its double
+twin ``<prefix>_act_d``, the feature vector of the file (semantics §4), and the scaling of semantics §2 steps 3-4
+(speed/steering windows with VVC and rate limits, affine scaling) for the bicycle or the force scaling of semantics
+§7 for the cart-pole. ``<prefix>_step`` keeps the actuator memory like :meth:`tshc.deploy.Controller.act`, and for
+the bicycle ``<prefix>_plan`` does the goal-tuple lookup and mirroring of :meth:`tshc.deploy.Controller.plan`. Only
+``<math.h>`` is included; link with ``-lm``. Everything is computed in double."""
 
 from __future__ import annotations
 
@@ -112,7 +111,7 @@ def _network_code(p: str, P: str, net: MLP, theta: np.ndarray) -> str:
     out = []
     for k, (W, b) in enumerate(params):
         o, i = W.shape
-        out.append(f"/* layer {k}: {i} -> {o}, W[out][in] row-major, then b (SPEC 5) */")
+        out.append(f"/* layer {k}: {i} -> {o}, W[out][in] row-major, then b (semantics §5) */")
         out.append(f"static const double {p}__W{k}[{o}][{i}] = {_array_2d(W)};")
         out.append(f"static const double {p}__b{k}[{o}] = {_array_1d(b)};")
     width = max(net.layers[1:-1], default=1)
@@ -164,7 +163,7 @@ def _recurrent_code(p: str, P: str, net: RecurrentNet, theta: np.ndarray) -> str
         fields.append(f"    double h{k}[{H}];")
     Wo, bo = layers[-1]["W"], layers[-1]["b"]
     o, i = Wo.shape
-    out.append(f"/* dense output layer: {i} -> {o}, tanh (SPEC 5) */")
+    out.append(f"/* dense output layer: {i} -> {o}, tanh (semantics §5) */")
     out.append(f"static const double {p}__W{K}[{o}][{i}] = {_array_2d(Wo)};")
     out.append(f"static const double {p}__b{K}[{o}] = {_array_1d(bo)};")
     what = "c and h of every LSTM layer" if lstm else "h of every GRU layer"
@@ -259,7 +258,7 @@ def _helpers(p: str) -> str:
 static inline double {p}__max(double a, double b) {{ return b > a ? b : a; }}
 static inline double {p}__min(double a, double b) {{ return b < a ? b : a; }}
 static inline double {p}__clip(double a, double lo, double hi) {{ return {p}__min({p}__max(a, lo), hi); }}
-/* affine map of a network output in [-1, 1] onto [lo, hi] (SPEC 2 step 4) */
+/* affine map of a network output in [-1, 1] onto [lo, hi] (semantics §2 step 4) */
 static inline double {p}__scale(double u, double lo, double hi) {{ return lo + (u + 1.0) * 0.5 * (hi - lo); }}"""
 
 
@@ -291,7 +290,7 @@ def _bicycle_code(p: str, P: str, problem, goal_tuples: list[dict]) -> str:
         vmin_t = goal[3] + ({P}_V_MIN - goal[3]) * fr;
         vmax_t = goal[3] + ({P}_V_MAX - goal[3]) * fr;
     }}"""
-    windows = f"""/* rate window of SPEC 2 step 3; when the absolute window is out of reach the rate limit wins */
+    windows = f"""/* rate window of semantics §2 step 3; when the absolute window is out of reach the rate limit wins */
 static inline void {p}__rate_window(double prev, double lo_abs, double hi_abs, double rate_lo, double rate_hi,
 {" " * (len(p) + 33)}double w[2])
 {{
@@ -462,16 +461,16 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         "file. Self-contained C99; only <math.h> is used (link with -lm). Do not edit: re-export instead.",
         "",
         f"model {problem.model_name}, sampling time {P}_TS = {m.ts:.17g} s (call {p}_step once per {P}_TS)",
-        f"features {f.name}, scale [{scale}] (SPEC 4)",
+        f"features {f.name}, scale [{scale}] (semantics §4)",
         (
-            f"network tanh MLP {list(net.layers)}, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)"
+            f"network tanh MLP {list(net.layers)}, {net.n_params} parameters, every output in [-1, 1] (semantics §5)"
             if net.kind == "mlp"
             else f"network {net.kind} {list(net.layers)} (gates {', '.join(GATES[net.kind])}; docs/format.md) with a "
-            f"tanh dense output, {net.n_params} parameters, every output in [-1, 1] (SPEC 5)"
+            f"tanh dense output, {net.n_params} parameters, every output in [-1, 1] (semantics §5)"
         ),
     ]
     if bicycle:
-        lines.append(f"vvc {vvc} (SPEC 3); {n_tuples} goal tuple(s)")
+        lines.append(f"vvc {vvc} (semantics §3); {n_tuples} goal tuple(s)")
     lines += [
         "",
         f"All functions are declared {P}_API (default: static inline; #define {P}_API before including this",
@@ -496,16 +495,16 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
     ]
     if bicycle:
         lines += [
-            "      SPEC 4 feature vector of state z = [x, y, psi, v] and goal [x, y, psi, v]"
+            "      semantics §4 feature vector of state z = [x, y, psi, v] and goal [x, y, psi, v]"
             + ("; s[4] = u_prev_steer." if f.name == "goal_delta_steer" else "; u_prev_steer is unused."),
             f"  void {p}_windows(const double z[4], double delta_prev, const double goal[4], double w[4]);",
-            "      SPEC 2 step 3: w = [lo_v, hi_v, lo_delta, hi_delta] from the VVC, the absolute limits and the",
+            "      semantics §2 step 3: w = [lo_v, hi_v, lo_delta, hi_delta] from the VVC, the absolute limits and the",
             "      rate limits; z[3] must be the previous commanded speed v_prev.",
             f"  void {p}_reset({p}_memory *m, const double start[4], int mirror);",
             "      Start an episode: v_prev = start[3], delta_prev = 0, previous steering output 0; a non-zero",
             "      mirror serves it by control mirroring (y -> -y, psi -> -psi, steering negated).",
             f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2]);",
-            "      One sampling step (SPEC 2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
+            "      One sampling step (semantics §2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
             "      (real frame) -> controls a = [v_t (m/s), delta_t (rad)] to apply; the memory advances.",
             f"  int {p}_plan(const double setpoint[4], double heading_weight, double goal[4]);",
             "      Goal-tuple lookup with mirroring (tshc.deploy.Controller.plan; heading_weight in m/rad, 1.0",
@@ -514,11 +513,11 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         ]
     else:
         lines += [
-            "      SPEC 4 cartpole_sincos of state z = [x, x_dot, theta, theta_dot]; goal and u_prev_steer unused.",
+            "      cartpole_sincos features (semantics §4) of z = [x, x_dot, theta, theta_dot]; goal, u_prev unused.",
             f"  void {p}_reset({p}_memory *m, const double start[4], int mirror);",
             "      Start an episode (the cart-pole has no actuator memory; start and mirror are unused).",
             f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[1]);",
-            "      One sampling step (SPEC 7): state z -> force a[0] in [force_min, force_max] N (goal unused,",
+            "      One sampling step (semantics §7): state z -> force a[0] in [force_min, force_max] N (goal unused,",
             "      may be NULL).",
         ]
     return "/*\n" + "\n".join((" * " + s).rstrip() for s in lines) + "\n */"

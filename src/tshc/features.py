@@ -1,4 +1,4 @@
-"""Feature vectors ``s_t`` (paper Sect. II-C and IV-C, SPEC 4): state relative to the goal, normalised."""
+"""Feature vectors ``s_t`` (paper Sect. II-C and IV-C, semantics §4): state relative to the goal, normalised."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ FEATURE_CODES = {name: k for k, name in enumerate(FEATURES)}
 
 @dataclass(frozen=True)
 class Features:
-    """A named feature vector with its normalisation constants (the denominators of SPEC 4)."""
+    """A named feature vector with its normalisation constants (the denominators of semantics §4)."""
 
     name: str = "goal_delta_steer"
     scale: tuple[float, ...] | None = None

@@ -1,4 +1,4 @@
-"""Controller networks (paper Sect. III-A, SPEC 5): tanh MLPs and LSTM / GRU controllers over a flat theta.
+"""Controller networks (paper Sect. III-A, semantics §5): tanh MLPs and LSTM / GRU controllers over a flat theta.
 
 theta concatenates, layer by layer, the weight matrix ``W`` (shape [out, in], row-major) and then the bias ``b``.
 """
@@ -56,7 +56,7 @@ class MLP:
         return np.concatenate([np.concatenate([np.ravel(W), np.ravel(b)]) for W, b in params])
 
     def init(self, rng: np.random.Generator, std: float = INIT_STD) -> np.ndarray:
-        """Restart initialisation: every weight and bias from N(0, std^2) (SPEC 5)."""
+        """Restart initialisation: every weight and bias from N(0, std^2) (semantics §5)."""
         return rng.normal(0.0, std, self.n_params)
 
     def forward(self, theta: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -71,7 +71,7 @@ class MLP:
         return "mlp"
 
     def init_mean(self) -> None:
-        """Mean of the restart initialisation: None (every parameter has mean 0, SPEC 5)."""
+        """Mean of the restart initialisation: None (every parameter has mean 0, semantics §5)."""
         return None
 
     def initial_state(self) -> None:
@@ -91,7 +91,7 @@ class MLP:
         return out
 
 
-#: Recurrent network kinds (paper Sect. III-A, SPEC 5) and their gates per hidden unit, in theta's order.
+#: Recurrent network kinds (paper Sect. III-A, semantics §5) and their gates per hidden unit, in theta's order.
 RECURRENT_KINDS = ("lstm", "gru")
 GATES = {"lstm": ("i", "f", "g", "o"), "gru": ("r", "z", "n")}
 #: LSTM forget-gate biases start at mean 1 (paper Sect. III-A, after Jozefowicz et al. 2015).
@@ -108,7 +108,7 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RecurrentNet:
-    """A recurrent stack followed by a tanh dense output layer (paper Sect. III-A, SPEC 5).
+    """A recurrent stack followed by a tanh dense output layer (paper Sect. III-A, semantics §5).
 
     ``layers = (n_in, H_1, ..., H_k, n_out)``: k >= 1 recurrent layers of H_l units, then ``u = tanh(W h_k + b)``.
     ``kind="lstm"``: LSTM with peephole connections (Gers, Schraudolph & Schmidhuber 2002), gates in the order

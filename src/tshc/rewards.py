@@ -1,4 +1,4 @@
-"""Sparse rewards, goal flags and the task-solved indicator F (paper eqs. 1-3, SPEC 2 steps 6-9).
+"""Sparse rewards, goal flags and the task-solved indicator F (paper eqs. 1-3, semantics §2 steps 6-9).
 
 The reward is a replaceable piece: a reward kind has a code the kernels switch on. ``sparse`` is the paper's
 preferred eq. (3): -1 per step, -inf on a crash. ``rich`` is eq. (rt_rich) of Sect. III-D (steps 29-31): minus a
@@ -25,7 +25,7 @@ def wrap_angle(a: float) -> float:
 
 
 def bicycle_goal_flag(z, goal, tol: dict) -> bool:
-    """Eq. (1) with non-strict comparisons (SPEC 2 step 8) and the heading error wrapped."""
+    """Eq. (1) with non-strict comparisons (semantics §2 step 8) and the heading error wrapped."""
     e_d = math.hypot(z[0] - goal[0], z[1] - goal[1])
     e_psi = abs(wrap_angle(z[2] - goal[2]))
     e_v = abs(z[3] - goal[3])
@@ -33,7 +33,7 @@ def bicycle_goal_flag(z, goal, tol: dict) -> bool:
 
 
 def cartpole_goal_flag(z, tol: dict) -> bool:
-    """Pole upright: ``|wrap(theta)| <= angle`` (SPEC 7), non-strict like eq. (1) in SPEC 2."""
+    """Pole upright: ``|wrap(theta)| <= angle`` (semantics §7), non-strict like eq. (1) in semantics §2."""
     return abs(wrap_angle(z[2])) <= tol["angle"]
 
 

@@ -11,7 +11,7 @@ import numpy as np
 DEG = math.pi / 180.0
 KMH = 1.0 / 3.6
 
-#: Tolerance keys each model understands (SPEC 8: ``distance``, ``heading``, ``speed``; cart-pole ``angle``).
+#: Tolerance keys each model understands (semantics §8: ``distance``, ``heading``, ``speed``; cart-pole ``angle``).
 TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading", "speed"), "cartpole": ("angle",)}
 
 
@@ -151,7 +151,7 @@ def heading_grid(
 
 # ---------------------------------------------------------------------------------------------- cart-pole tasks
 def cartpole_tolerance(angle_deg: float = 12.0) -> dict:
-    """The cart-pole goal tolerance (SPEC 7, key ``angle``, radians) from degrees; the paper uses +-12 deg."""
+    """The cart-pole goal tolerance (semantics §7, key ``angle``, radians) from degrees; the paper uses +-12 deg."""
     if not (math.isfinite(angle_deg) and 0.0 < angle_deg < 180.0):
         raise ValueError(f"angle_deg: {angle_deg!r} must be a number in (0, 180) degrees")
     return {"angle": angle_deg * DEG}
@@ -161,7 +161,7 @@ def stabilise(theta0_deg: float = 2.0, t_max: int = 500, t_goal: int = 250, angl
     """Paper Sect. IV-B, first basic problem: keep the pole upright, starting at rest near the top.
 
     Start ``[0, 0, theta0, 0]`` with a small offset ``theta0`` (default 2 deg, so that doing nothing is not a
-    solution); solved when ``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps (eq. 2, SPEC 7).
+    solution); solved when ``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps (eq. 2, semantics §7).
     """
     if not (math.isfinite(theta0_deg) and abs(theta0_deg) < angle_deg):
         raise ValueError(
@@ -177,7 +177,7 @@ def stabilise(theta0_deg: float = 2.0, t_max: int = 500, t_goal: int = 250, angl
 
 
 def swing_up(t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0) -> Task:
-    """Paper Sect. IV-B, second basic problem: swing the pole up from hanging at rest (theta = pi, SPEC 7) and
+    """Paper Sect. IV-B, second basic problem: swing the pole up from hanging at rest (theta = pi, semantics §7) and
     hold it within ``angle`` of upright for ``t_goal`` consecutive steps (eq. 2)."""
     return Task(
         start=(0.0, 0.0, math.pi, 0.0),

@@ -11,7 +11,7 @@ theta* and log of an uninterrupted run with the same seed. Ctrl-C writes the any
 With ``backend = "ray"`` the candidates are evaluated on Ray workers (:mod:`tshc.engine.ray_backend`), bitwise as
 with ``numba``; a numba run may be resumed on ray and back. The controller file is re-simulated locally (numba).
 
-Outputs, as ``tshc reproduce exp3`` writes them: ``controller.json`` (SPEC 8, float64 re-simulation),
+Outputs, as ``tshc reproduce exp3`` writes them: ``controller.json`` (semantics §8, float64 re-simulation),
 ``log.jsonl`` (one line per iteration) and ``summary.json``.
 """
 
@@ -326,7 +326,7 @@ def _post(spec: TrainSpec) -> str:
 
 
 def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dict:
-    """The controller file's ``training`` object (SPEC 8)."""
+    """The controller file's ``training`` object (semantics §8)."""
     doc = {
         "seed": spec.seed,
         "config": {

@@ -4,7 +4,7 @@ Needs the ``baselines`` extra (``pip install tshc[baselines]``: gymnasium, stabl
 only module of tshc that imports torch; nothing in the core imports it.
 
 Every method trains on the env wrapped in :class:`EpisodeRecorder`, which records each training episode's (x, y)
-path and whether it reached the goal (F = 1, SPEC 2 step 9); :class:`BudgetCallback` stops ``learn`` after
+path and whether it reached the goal (F = 1, semantics §2 step 9); :class:`BudgetCallback` stops ``learn`` after
 ``budget`` complete episodes or at the end of the first solved one. A "rollout" is one episode of at most
 ``t_max`` steps, as in the paper's Experiment 1 (1000 rollouts for every method).
 

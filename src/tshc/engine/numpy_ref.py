@@ -1,6 +1,6 @@
 """numpy backend: every rollout of the batch advanced together, one time step per loop turn.
 
-A readable vectorised reference for the numba kernel; the SPEC 2 step numbers are in the comments.
+A readable vectorised reference for the numba kernel; the semantics §2 step numbers are in the comments.
 Finished rollouts are masked out (their state is frozen), so the result equals running each rollout alone.
 It uses the same elementary functions (``tshc.engine.fastmath``) and the same order of floating-point operations
 as the numba kernel, so both give identical bits: closed loops with large weights are chaotic (a 1-ulp
@@ -82,7 +82,7 @@ def _rate_window(prev, lo_abs, hi_abs, rate_lo, rate_hi, ts):
 
 
 def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_sincos):
-    """SPEC 2 steps 3-8 for all rollouts: next state, applied steering, dp, crash and goal flags."""
+    """semantics §2 steps 3-8 for all rollouts: next state, applied steering, dp, crash and goal flags."""
     xg, yg, psig, vg = goal_t
     R = x.shape[0]
     ts = mp[B.P_TS]
@@ -140,7 +140,7 @@ def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_si
 
 
 def _cartpole_step(x, xd, th, thd, u0, mp, tol, np_sincos):
-    """SPEC 7 for all rollouts, in the numba kernel's operation order; the cart-pole has no path (dp = 0)."""
+    """semantics §7 for all rollouts, in the numba kernel's operation order; the cart-pole has no path (dp = 0)."""
     C = cartpole
     ts, g, mc, mpole, hl = mp[C.C_TS], mp[C.C_G], mp[C.C_MC], mp[C.C_MP], mp[C.C_L]
     muc, mup, fmax, fmin, track = mp[C.C_MUC], mp[C.C_MUP], mp[C.C_FMAX], mp[C.C_FMIN], mp[C.C_TRACK]

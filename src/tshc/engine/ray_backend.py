@@ -9,7 +9,7 @@ Needs the optional extra (``pip install 'tshc[ray]'``); nothing else in tshc imp
   call gets the spec (theta, sigma, stream key, n: a few hundred bytes) and its rows [j0, j1), and the actor
   materialises those rows itself (:func:`tshc.algorithm.candidate_rows`); for a plain matrix (``evaluate``, or
   ``noise="pcg"``) each chunk gets its rows.
-- **Determinism**: every rollout's result is the kernel's for that rollout alone (SPEC 2; ``numba_cpu`` module
+- **Determinism**: every rollout's result is the kernel's for that rollout alone (semantics §2; ``numba_cpu`` module
   doc) and the rows are regenerated bit for bit, so the assembled :class:`EvalResult` equals
   ``evaluate(problem, thetas, "numba")`` bitwise whatever the number of workers and the chunking.
 - **Faults**: a chunk whose actor dies (process killed, node lost) or whose result is lost is resubmitted to the

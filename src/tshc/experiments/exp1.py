@@ -7,7 +7,7 @@ hidden layers of 64 (tanh). TSHC: N_restarts = 1, n = 1000, sigma = 10 constant,
 
 The paper gives neither tolerances nor the VVC radius; ours are in :data:`CONFIG` with the calibration that
 chose them (docs/experiments.md). :func:`reproduce` writes ``summary.json`` (one record per method and seed),
-``tshc/controller.json`` (TSHC's theta* of the first seed that solved, SPEC 8) and ``fig4_trajectories.png``.
+``tshc/controller.json`` (TSHC's theta* of the first seed that solved, semantics §8) and ``fig4_trajectories.png``.
 PPO, DDPG and SAC+HER need the ``baselines`` extra; TSHC and OpenAI-ES need only the core.
 """
 
@@ -59,7 +59,7 @@ CONFIG: dict[str, dict[str, Any]] = {
     # task's 20 m, the heading over pi/8, the speed over 10 km/h. Chosen on a calibration of 8000 random
     # candidates (sigma 10 around N(0, 0.001^2), generator seeds 100-107, not the run seeds), as the tightest
     # setting where one candidate in 1000 solves with probability > 0.99: the fraction that solves was
-    # 4.9e-3 here, 0.6e-3 for (1 m, 10 deg), 1.0e-3 at (2 m, 20 deg, 10 km/h) with R_v = 5 m and the SPEC
+    # 4.9e-3 here, 0.6e-3 for (1 m, 10 deg), 1.0e-3 at (2 m, 20 deg, 10 km/h) with R_v = 5 m and the reference semantics
     # scales, 0 for the Exp. 3/4 tolerances (0.25 m, 1 deg). The table is in docs/experiments.md.
     "ours": {
         "eps_d_m": 2.0,

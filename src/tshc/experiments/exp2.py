@@ -1,4 +1,4 @@
-"""Experiment 2 (paper Sect. IV-B): the inverted pendulum on a cart (SPEC 7) with an MLP-[5,64,64,1].
+"""Experiment 2 (paper Sect. IV-B): the inverted pendulum on a cart (semantics §7) with an MLP-[5,64,64,1].
 
 Two tasks (``tshc.tasks``): ``swing_up`` (start hanging at rest, theta = pi) and ``stabilise`` (start upright at
 rest with a 2 deg offset). Both are solved when ``|wrap(theta)| <= 12 deg`` holds for ``t_goal`` consecutive
@@ -27,7 +27,7 @@ wrote the file) and again with libm (``tshc.engine.reference``, plain Python), a
 stays upright to the end, whether the cart leaves the track after the training episode ended, how often the force
 is saturated, and whether the libm re-simulation gives the same outcome (the bang-bang loop is chaotic).
 
-:func:`reproduce` writes ``DIR/<study>/controller.json`` (SPEC 8) and ``DIR/<study>/log.jsonl`` (one line per
+:func:`reproduce` writes ``DIR/<study>/controller.json`` (semantics §8) and ``DIR/<study>/log.jsonl`` (one line per
 iteration), the figures ``DIR/fig_<study>.png`` (angle, cart position and force against time) and
 ``DIR/summary.json`` with every figure of every study.
 """
@@ -71,14 +71,14 @@ CONFIG: dict[str, dict[str, Any]] = {
     },
     # ---- our choices (the paper does not give them; see docs/experiments.md for the tuning runs) -------------
     "ours": {
-        # SPEC 7: t_goal = 250 steps, the pole held within 12 deg for 5 s; with t_max = 500 a swing-up must be
+        # semantics §7: t_goal = 250 steps, the pole held within 12 deg for 5 s; with t_max = 500 a swing-up must be
         # upright by 5 s. (The paper reports upright "from 2.9 s on" without stating its T_goal.)
         "t_goal": 250,
         "stabilise_theta0_deg": 2.0,  # "upright ... with a small offset" so that F = 0 does not solve it
-        # cartpole_sincos denominators [x, x_dot, sin(theta), cos(theta), theta_dot] (SPEC 4 defaults
+        # cartpole_sincos denominators [x, x_dot, sin(theta), cos(theta), theta_dot] (semantics §4 defaults
         # [2.4, 2, 1, 1, 4]). Small denominators for sin(theta) and theta_dot make the (saturated) first layer
         # switch on the pole's angle and rate; picked by the tuning runs in docs/experiments.md (swing-up solved
-        # in 33 of 40 restarts within 30 iterations, against 1 of 10 within 100 with the SPEC defaults).
+        # in 33 of 40 restarts within 30 iterations, against 1 of 10 within 100 with the reference semantics defaults).
         "scale": [2.4, 2.0, 0.005, 1.0, 0.05],
         "sigma_min": 0.01,  # not in the paper; never reached in 100 iterations from sigma_max = 10 with beta = 2
         # numba lanes per work item (at most). Most candidates crash within ~100 steps and a few run all 500, so
@@ -126,7 +126,7 @@ def build_problem(
     theta0_deg: float | None = None,
     t_max: int | None = None,
 ) -> Problem:
-    """The problem of one study: MLP-[5,64,64,1], ``cartpole_sincos`` features, sparse reward, SPEC 7 model."""
+    """The problem of one study: MLP-[5,64,64,1], ``cartpole_sincos`` features, sparse reward, semantics §7 model."""
     if study not in STUDIES:
         raise ValueError(f"study: {study!r} is not one of {', '.join(STUDIES)}")
     pp = CONFIG["paper"]
@@ -328,7 +328,7 @@ def profile(
     th = np.array([wrap_angle(a) for a in states[:, 2]])
     up = np.abs(th) <= task.tolerance["angle"]
     last = states[-1]
-    crashed = not np.all(np.isfinite(last)) or abs(last[0]) > p.track_limit  # SPEC 7 on the last new state
+    crashed = not np.all(np.isfinite(last)) or abs(last[0]) > p.track_limit  # semantics §7 on the last new state
     n_steps = len(states) - 1
     # eq. 2 with the task's t_goal on the flags of steps 1..n
     goal_step, run = None, 0

@@ -7,7 +7,7 @@ TSHC with 10 restarts x 20 iterations, sigma ~ U[10, 1000] per iteration. The pa
 Step 41 is dismissed (refinement): once every task is solved, the restart keeps iterating and the full branch of
 Algorithm 1 keeps the candidate with the shortest total path (largest P).
 
-:func:`reproduce` writes ``controller.json`` (SPEC 8, with goal tuples), ``log.jsonl`` (one line per iteration),
+:func:`reproduce` writes ``controller.json`` (semantics §8, with goal tuples), ``log.jsonl`` (one line per iteration),
 ``summary.json`` (wall time, tasks solved, path-length ratios to the lower bound R_min * |psi|, interpolation
 fraction, verify result) and the figures ``fig5_trajectories.png``, ``fig5_hardest.png``,
 ``fig6_forward_reverse.png`` and ``tasks_vs_iteration.png``.
@@ -156,7 +156,7 @@ def build_config(
 
 def heading_lower_bound(psi_goal: float, params: BicycleParams) -> float:
     """Shortest path [m] for a turn on the spot by ``psi_goal`` rad, (0,0,0) -> (0,0,psi_goal): R_min * |psi|
-    with R_min = wheelbase / tan(delta_max) (Reeds-Shepp attains it with no obstacles; shared/reference)."""
+    with R_min = wheelbase / tan(delta_max) (Reeds-Shepp attains it with no obstacles; tests/data)."""
     return params.r_min * abs(psi_goal)
 
 
@@ -366,7 +366,7 @@ def reproduce(
     write_controller(out / "controller.json", doc)
     failures = verify(doc, backend=backend)
     solved = np.array([t["result"]["solved"] for t in doc["tasks"]])
-    path = np.array([t["result"]["path_length"] for t in doc["tasks"]])  # P (<= 0), SPEC 8
+    path = np.array([t["result"]["path_length"] for t in doc["tasks"]])  # P (<= 0), semantics §8
     ratios = path_ratios(problem, path, solved)
     interp = interpolation(problem, theta, backend)
     libm = libm_agreement(problem, theta, doc)

@@ -5,7 +5,7 @@ constant-margin VVC of 5 km/h, features ``goal_delta_steer``; TSHC with 10 resta
 sigma ~ U[10, 1000] drawn per iteration and the early break (each restart stops at its first solution; all
 10 restarts always run). The paper reports 10.6 s of total learning time on a GPU.
 
-:func:`reproduce` writes ``controller.json`` (SPEC 8), ``log.jsonl`` (one line per iteration) and
+:func:`reproduce` writes ``controller.json`` (semantics §8), ``log.jsonl`` (one line per iteration) and
 ``summary.json`` into an output directory.
 """
 

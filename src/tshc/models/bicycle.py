@@ -1,4 +1,4 @@
-"""Kinematic bicycle model (paper Sect. II-B, SPEC 1-2).
+"""Kinematic bicycle model (paper Sect. II-B, semantics §1-2).
 
 State ``z = [x, y, psi, v]`` plus the actuator memory ``delta_prev``; control ``a = [v, delta]`` commanded
 directly, its rate limits make speed acceleration-limited and steering rate-limited.
@@ -6,9 +6,9 @@ directly, its rate limits make speed acceleration-limited and steering rate-limi
 Gear channel (optional): ``BicycleParams(gears=((lo_0, hi_0), ..., (lo_{n-1}, hi_{n-1})))`` adds n extra
 network outputs after speed and steering. Their softmax picks the gear with the largest probability, i.e. the
 argmax of the outputs (softmax is monotone; ties go to the lowest gear), and that gear's speed range [lo_g, hi_g]
-is intersected with the absolute/VVC speed bounds before the rate window (SPEC 2 step 3); where the two are
+is intersected with the absolute/VVC speed bounds before the rate window (semantics §2 step 3); where the two are
 disjoint the gear range wins. The rate limits still hold: when the gear range is out of reach this step, the
-speed moves towards it as fast as the rate limit allows (SPEC 2's empty-window rule).
+speed moves towards it as fast as the rate limit allows (semantics §2's empty-window rule).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class BicycleParams:
-    """Parameters of the kinematic bicycle with SPEC 1 defaults (SI units: m, s, rad, m/s)."""
+    """Parameters of the kinematic bicycle with semantics §1 defaults (SI units: m, s, rad, m/s)."""
 
     ts: float = 0.01
     wheelbase: float = 3.5
@@ -165,7 +165,7 @@ def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
 def windows(
     z, delta_prev: float, goal, params: BicycleParams, vvc: VVC, gear: int | None = None
 ) -> tuple[float, float, float, float]:
-    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (SPEC 2 step 3); ``gear``: the
+    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (semantics §2 step 3); ``gear``: the
     selected gear's speed range is intersected in (the gear range wins where they are disjoint; module doc)."""
     x, y, _, v = z
     e_d = math.hypot(x - goal[0], y - goal[1])
@@ -183,7 +183,7 @@ def windows(
 
 
 def euler_step(z, v_t: float, delta_t: float, params: BicycleParams):
-    """SPEC 2 steps 5-6 with the applied controls: returns ``(z_next, dp)``.
+    """semantics §2 steps 5-6 with the applied controls: returns ``(z_next, dp)``.
 
     cos/sin use the heading before the update; ``dp`` is the (negative) path increment of the paper.
     """
@@ -195,7 +195,7 @@ def euler_step(z, v_t: float, delta_t: float, params: BicycleParams):
 
 
 def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VVC):
-    """One SPEC 2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
+    """One semantics §2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
 
     ``u`` is the network output in [-1, 1]^2 (then the gear outputs, if any), ``dp`` the (negative) path increment.
     """

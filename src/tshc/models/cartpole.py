@@ -1,4 +1,4 @@
-"""Inverted pendulum on a cart (paper Sect. IV-B, SPEC 7): Barto, Sutton & Anderson's model with friction, as used
+"""Inverted pendulum on a cart (paper Sect. IV-B, semantics §7): Barto, Sutton & Anderson's model with friction, as used
 by Anderson 1989, with a continuous force. State ``[x, x_dot, theta, theta_dot]``, theta = 0 upright.
 """
 
@@ -15,7 +15,7 @@ from tshc.plant import Channel, Feature, Plant, sincos, wrap
 
 @dataclass(frozen=True)
 class CartPoleParams:
-    """Cart-pole parameters with SPEC 7 defaults (SI units)."""
+    """Cart-pole parameters with semantics §7 defaults (SI units)."""
 
     ts: float = 0.02
     gravity: float = 9.8
@@ -81,7 +81,7 @@ def _sgn(a: float) -> float:
 
 
 def accelerations(z, force: float, p: CartPoleParams) -> tuple[float, float]:
-    """``(x_ddot, theta_ddot)`` of SPEC 7 (sgn(0) = 0)."""
+    """``(x_ddot, theta_ddot)`` of semantics §7 (sgn(0) = 0)."""
     _, xd, th, thd = z
     m = p.mass_cart + p.mass_pole
     s, c = math.sin(th), math.cos(th)
@@ -95,7 +95,7 @@ def accelerations(z, force: float, p: CartPoleParams) -> tuple[float, float]:
 
 
 def reference_step(z, u, p: CartPoleParams):
-    """One SPEC 7 step in plain Python: returns ``(z_next, force)``; explicit Euler on the old values."""
+    """One semantics §7 step in plain Python: returns ``(z_next, force)``; explicit Euler on the old values."""
     force = scale_output(clip(float(u[0]), -1.0, 1.0), p.force_min, p.force_max)
     x, xd, th, thd = (float(c) for c in z)
     xdd, thdd = accelerations(z, force, p)
