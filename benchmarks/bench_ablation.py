@@ -1,4 +1,4 @@
-"""Issue 9 ablation: Experiment 3 under the paper's TSHC and each search variant, several seeds; and
+"""Ablation: Experiment 3 under the paper's TSHC and each search variant, several seeds; and
 partitioned training with k members. Every row is one ``python -m tshc reproduce exp3`` command (printed).
 
     python benchmarks/bench_ablation.py --out DIR [--tasks 10] [--seeds 0,1,2] [--variants paper,elitism,...]

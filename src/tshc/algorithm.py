@@ -334,7 +334,7 @@ class TSHCState:
         self.n_old = 0
         self._pending: np.ndarray | None = None
         self._spec: CandidateSpec | None = None
-        self._pre_ask: tuple[dict, float] | None = None
+        self._pre_ask: tuple[Any, float] | None = None
         self._begin_restart()
 
     # ---- anytime output -------------------------------------------------------------------------------
@@ -420,7 +420,10 @@ class TSHCState:
         pending, spec = self._pending, self._spec
 
         def candidate(i: int) -> np.ndarray:
-            return pending[i] if pending is not None else spec.rows(i, i + 1)[0]
+            if pending is not None:
+                return pending[i]
+            assert spec is not None
+            return spec.rows(i, i + 1)[0]
 
         want = (self.config.n, self.n_tasks)
         solved = np.asarray(result.solved, dtype=bool)
@@ -538,7 +541,10 @@ class TSHCState:
         self.rng = np.random.Generator(np.random.PCG64())
         self.rng.bit_generator.state = d["rng"]
         self.restart, self.iteration, self.done = int(d["restart"]), int(d["iteration"]), bool(d["done"])
-        self.theta = _dec_arr(d["theta"])
+        theta = _dec_arr(d["theta"])
+        if theta is None:
+            raise ValueError("state.theta: missing")
+        self.theta = theta
         self.sigma = _dec(d["sigma"])
         self.n_old = int(d["n_old"])
         self.theta_score = tuple(_dec(x) for x in d.get("theta_score", [_enc(-math.inf)]))

@@ -247,7 +247,7 @@ def reproduce_exp2(
 @click.option(
     "--partition",
     default=None,
-    help="Issue 9: train K networks on K heading ranges (an integer) or 'auto' (peel off what one network "
+    help="Task partitioning: train K networks on K heading ranges (an integer) or 'auto' (peel off what one network "
     "encodes); writes partition.json. Uses --variant (default best).",
 )
 @click.option("--restarts", type=click.IntRange(min=1), default=None, help="Restarts (default: the paper's 10).")

@@ -57,6 +57,7 @@ class Features:
     def __call__(self, z, goal, u_prev_steer: float = 0.0) -> np.ndarray:
         """Reference feature vector for one state (plain Python)."""
         sc = self.scale
+        assert sc is not None, "features.scale: resolved by the Problem"
         if self.name == "cartpole_sincos":
             x, xd, th, thd = z
             return np.array([x / sc[0], xd / sc[1], math.sin(th) / sc[2], math.cos(th) / sc[3], thd / sc[4]])

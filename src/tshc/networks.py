@@ -6,6 +6,7 @@ theta concatenates, layer by layer, the weight matrix ``W`` (shape [out, in], ro
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -78,7 +79,7 @@ class MLP:
         """An MLP has no state; ``step`` takes and returns None (Alg. 1 step 11 is a no-op)."""
         return None
 
-    def step(self, theta: np.ndarray, s: np.ndarray, state: None = None) -> tuple[np.ndarray, None]:
+    def step(self, theta: np.ndarray, s: np.ndarray, state: Any = None) -> tuple[np.ndarray, None]:
         """``(forward(theta, s), None)``: the stateless twin of :meth:`RecurrentNet.step`."""
         return self.forward(theta, s), None
 
@@ -236,7 +237,7 @@ class RecurrentNet:
         rows = 2 if self.kind == "lstm" else 1
         return [np.zeros((rows, H)) for H in self.hidden]
 
-    def step(self, theta: np.ndarray, s: np.ndarray, state: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
+    def step(self, theta: np.ndarray, s: np.ndarray, state: Any) -> tuple[np.ndarray, list[np.ndarray]]:
         """One time step of the published equations (class docstring): ``(u, new_state)``; inputs unchanged.
 
         ``theta`` [n_params]; ``s`` [..., n_in] and the state (per layer [..., rows, H]) may carry batch axes."""

@@ -155,7 +155,8 @@ class Plant:
             raise ValueError(f"plant.states: {self.states!r} must be distinct names, at least one")
         if not self.controls:
             raise ValueError("plant.controls: a plant needs at least one control channel")
-        if not (dataclasses.is_dataclass(self.params) and self.params.__dataclass_params__.frozen):
+        frozen = dataclasses.is_dataclass(self.params) and self.params.__dataclass_params__.frozen  # type: ignore[attr-defined]
+        if not frozen:
             raise ValueError(f"plant.params: {self.params!r} must be a frozen dataclass")
         names = self.param_names
         if "ts" not in names:

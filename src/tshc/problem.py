@@ -106,6 +106,7 @@ class Problem:
         feat = plant.features[self.features.name]
         if self.features.scale is None:
             object.__setattr__(self, "features", Features(self.features.name, feat.scale))
+        assert self.features.scale is not None
         if len(self.features.scale) != feat.n_scaled:
             raise ValueError(
                 f"features.scale: {self.features.name} needs {feat.n_scaled} entries, got {len(self.features.scale)}"

@@ -458,7 +458,7 @@ def generate(
     AR = [f"ar{k}" for k in range(nc)] if uses_a else []
     UA = [f"ua{k}" for k in range(nc)] if trace else []
     lane_2d = ["S", "G", "TL", "WS", "UP", "AR", "UA"]
-    L = []
+    L: list[str] = []
     a = L.append
     a("")
     a("")

@@ -26,7 +26,7 @@ def plant_context(problem: Problem) -> dict[str, Any]:
         "params": problem.model,
         "ts": float(problem.model.ts),
         "feat": feat,
-        "scale": tuple(problem.features.scale),
+        "scale": tuple(problem.features.scale or ()),
         "gears": gears,
         "gear_ch": gear_ch,
         "angles": set(plant.angle_index()),

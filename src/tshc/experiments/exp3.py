@@ -443,7 +443,7 @@ def reproduce_partitioned(
     overwrite: bool = False,
     repair: int = 0,
 ) -> dict:
-    """Issue 9's task partitioning on Experiment 3: ``k`` heading ranges (or ``"auto"``: peel off what one
+    """Task partitioning on Experiment 3: ``k`` heading ranges (or ``"auto"``: peel off what one
     network encodes, at most 8 members), one network each, trained with ``variant``; writes partition.json
     (``tshc-partition/1``) and summary.json. Member m uses seed ``seed + m``. ``repair``: after the k ranges,
     up to that many extra members peel the tasks no range encoded (:func:`tshc.partition.auto_partition`)."""

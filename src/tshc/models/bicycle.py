@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +94,7 @@ class BicycleParams:
 
     def to_dict(self) -> dict:
         """Every parameter as a float; ``gears`` (a list of [v_lo, v_hi]) only when there is a gear channel."""
-        d = {k: float(v) for k, v in asdict(self).items() if k != "gears"}
+        d: dict[str, Any] = {k: float(v) for k, v in asdict(self).items() if k != "gears"}
         if self.gears:
             d["gears"] = [[lo, hi] for lo, hi in self.gears]
         return d
@@ -104,7 +105,7 @@ class BicycleParams:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
-        kw = {k: float(v) for k, v in d.items() if k != "gears"}
+        kw: dict[str, Any] = {k: float(v) for k, v in d.items() if k != "gears"}
         if "gears" in d:
             kw["gears"] = d["gears"]
         return cls(**kw)

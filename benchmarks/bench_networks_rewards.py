@@ -1,7 +1,7 @@
-"""Issue 7 study: MLP versus LSTM versus GRU of similar parameter counts, and sparse versus rich reward, on the
+"""Study: MLP versus LSTM versus GRU of similar parameter counts, and sparse versus rich reward, on the
 19-task heading grid of Experiment 3 (10 deg steps, its t_max, feature scales, VVC and sigma rule).
 
-    python benchmarks/bench_issue7.py [--n 200] [--restarts 3] [--iters 20] [--seeds 0,1,2] [--json out.json]
+    python benchmarks/bench_networks_rewards.py [--n 200] [--restarts 3] [--iters 20] [--seeds 0,1,2] [--json out.json]
 
 Every variant runs Algorithm 1 with the same budget and seed (float32 search like Exp. 3, kernels compiled before
 the clock starts); tasks solved are counted on the float64 re-simulation of theta* (what a controller file
