@@ -29,6 +29,12 @@ from tshc.plant import BUILTIN_PLANTS, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
 from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+from tshc.validate import ValidationError, choice, number, numbers
+from tshc.validate import check_finite as _check_finite
+from tshc.validate import int_field as _int
+from tshc.validate import is_num as _is_num
+from tshc.validate import keys as _keys
+from tshc.validate import section as _section
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
@@ -117,8 +123,8 @@ precision = "float32"
 """
 
 
-class ConfigError(ValueError):
-    """A config value that is not allowed; the message starts with the dotted field name."""
+#: configs raise the shared validation error (its message starts with the dotted field)
+ConfigError = ValidationError
 
 
 @dataclass(frozen=True)
@@ -139,70 +145,16 @@ class TrainSpec:
 
 
 # ----------------------------------------------------------------------------------------------------- helpers
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _check_finite(v: Any, path: str) -> None:
-    """Refuse NaN / infinite numbers anywhere (TOML allows ``nan`` and ``inf`` literals)."""
-    if isinstance(v, dict):
-        for k, x in v.items():
-            _check_finite(x, f"{path}.{k}" if path else str(k))
-    elif isinstance(v, list):
-        for k, x in enumerate(v):
-            _check_finite(x, f"{path}[{k}]")
-    elif isinstance(v, float) and not math.isfinite(v):
-        raise ConfigError(f"{path}: {v!r} is not allowed; every number must be finite")
-    elif not isinstance(v, (str, int, float, bool, dict, list)):
-        raise ConfigError(f"{path}: {v!r} ({type(v).__name__}) is not allowed; use numbers, strings, booleans")
-
-
-def _section(d: dict, key: str, allowed: tuple[str, ...], path: str | None = None) -> dict:
-    path = key if path is None else path
-    v = d.get(key, {})
-    if not isinstance(v, dict):
-        raise ConfigError(f"{path}: expected a table, got {type(v).__name__}")
-    _keys(v, path, allowed)
-    return v
-
-
-def _keys(d: dict, path: str, allowed: tuple[str, ...]) -> None:
-    extra = [k for k in d if k not in allowed]
-    if extra:
-        raise ConfigError(f"{path}: unknown key(s) {extra}; allowed are {list(allowed)}")
-
-
 def _num(d: dict, key: str, path: str, default: float, lo: float | None = None, lo_open: bool = False) -> float:
-    v = d.get(key, default)
-    where = f"{path}.{key}"
-    if not _is_num(v):
-        raise ConfigError(f"{where}: {v!r} must be a number")
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        raise ConfigError(f"{where}: {v!r} must be a finite number {'>' if lo_open else '>='} {lo}")
-    return float(v)
-
-
-def _int(d: dict, key: str, path: str, default: int, lo: int, hi: int | None = None) -> int:
-    v = d.get(key, default)
-    where = f"{path}.{key}"
-    if not (isinstance(v, int) and not isinstance(v, bool)) or v < lo or (hi is not None and v > hi):
-        rng = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
-        raise ConfigError(f"{where}: {v!r} must be an integer {rng}")
-    return int(v)
+    return number(d.get(key, default), f"{path}.{key}", lo=lo, lo_open=lo_open)
 
 
 def _choice(d: dict, key: str, path: str, default: str, choices: tuple[str, ...]) -> str:
-    v = d.get(key, default)
-    if v not in choices:
-        raise ConfigError(f"{path}.{key}: {v!r} is not one of {', '.join(choices)}")
-    return str(v)
+    return choice(d.get(key, default), f"{path}.{key}", choices)
 
 
 def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
-    if not isinstance(v, list) or not all(_is_num(x) for x in v) or (n is not None and len(v) != n):
-        size = f"{n} " if n is not None else ""
-        raise ConfigError(f"{where}: {v!r} must be a list of {size}numbers")
-    return [float(x) for x in v]
+    return numbers(v, where, n)
 
 
 # ----------------------------------------------------------------------------------------------------- parts

@@ -42,9 +42,13 @@ from tshc.rewards import (
     sparse_reward,
     wrap_angle,
 )
-from tshc.tasks import Task, swing_up
+from tshc.scenarios import EXP1_GOAL, EXP1_START, EXP1_T_MAX, exp1_problem
+from tshc.tasks import swing_up
 
 __all__ = [
+    "EXP1_GOAL",
+    "EXP1_START",
+    "EXP1_T_MAX",
     "CartPoleEnv",
     "KinematicBicycleEnv",
     "KinematicBicycleGoalEnv",
@@ -52,29 +56,6 @@ __all__ = [
     "cartpole_swing_up_problem",
     "exp1_problem",
 ]
-
-#: Experiment 1 (paper Sect. IV-A): start, goal, horizon.
-EXP1_START = (0.0, 0.0, 0.0, 0.0)
-EXP1_GOAL = (20.0, 0.0, math.pi / 4, 0.0)
-EXP1_T_MAX = 100
-
-
-def exp1_problem(tolerance: dict | None = None, layers: tuple[int, ...] = (4, 64, 64, 2)) -> Problem:
-    """Experiment 1: z0 = (0, 0, 0, 0) -> (20 m, 0, pi/4, 0), ts = 0.1 s, spatial VVC, at most 100 steps.
-
-    ``goal_delta`` features and an MLP-[4, 64, 64, 2] (4610 parameters, Table I); tolerances, VVC radius and
-    feature scales as in ``tshc.experiments.exp1.CONFIG["ours"]`` (2 m, 20 deg, 5 km/h; R_v = 20 m), so the
-    env is the task the Experiment 1 baselines train on. ``tolerance`` overrides the tolerances.
-    """
-    from tshc.experiments.exp1 import build_problem
-
-    p = build_problem()
-    if tolerance is None and tuple(layers) == tuple(p.network.layers):
-        return p
-    task = p.tasks[0]
-    tol = task.tolerance if tolerance is None else tolerance
-    new_task = Task(start=task.start, goal=task.goal, tolerance=tol, t_max=task.t_max, t_goal=task.t_goal)
-    return Problem(tasks=[new_task], network=MLP(tuple(layers)), features=p.features, model=p.model, vvc=p.vvc)
 
 
 def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:

@@ -862,15 +862,14 @@ class GymTrainSpec:
 
     def finish(self, out: Path, state: Any, book: dict, history: list[dict], compile_s: float) -> dict:
         """Write controller.json (re-simulated theta*), verify it from the file and write summary.json."""
-        from tshc.experiments._common import machine_info, write_json
-        from tshc.train import _training_doc, run_summary
+        from tshc.runfiles import machine_info, run_summary, training_doc, write_json
 
         problem = self.problem
         theta, n_star, p_star, _ = state.best
         if theta is None:
             theta = np.zeros(problem.n_params)
         t_post = time.perf_counter()
-        doc = self.write_controller(out / "controller.json", theta, _training_doc(self, book))
+        doc = self.write_controller(out / "controller.json", theta, training_doc(self, book))
         allowed = (doc["success"]["import_path"],) if doc["success"]["rule"] == "callable" else ()
         failures = verify_gym_file(out / "controller.json", allow_import=allowed)
         summary = run_summary(self, doc, book, history, compile_s, t_post, theta, n_star, p_star, failures)
@@ -895,10 +894,14 @@ def parse_gym_config(
 ) -> GymTrainSpec:
     """Validate a ``tshc train`` config with a ``[gym]`` section (docs/gym.md) and build the run.
 
-    Errors are :class:`tshc.config.ConfigError` naming the dotted field. A ``success = {callable = "mod:qual"}``
+    Errors are :class:`tshc.validate.ValidationError` naming the dotted field. A ``success = {callable = "mod:qual"}``
     predicate is imported only when ``allow_import`` names it (``--allow-import mod:qual``) or is True."""
     from tshc.algorithm import TSHCConfig
-    from tshc.config import ConfigError, _check_finite, _int, _keys, _section
+    from tshc.validate import ValidationError as ConfigError
+    from tshc.validate import check_finite as _check_finite
+    from tshc.validate import int_field as _int
+    from tshc.validate import keys as _keys
+    from tshc.validate import section as _section
 
     if not isinstance(doc, dict):
         raise ConfigError(f"config: expected a table, got {type(doc).__name__}")

@@ -25,14 +25,13 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from tshc.algorithm import TSHCState, init
 from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
-from tshc.experiments._common import finite_or_none, machine_info, write_json
+from tshc.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json
 from tshc.runner import StateEvaluator, iteration_row, new_restart_entry, update_restart_entry
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
@@ -304,7 +303,7 @@ def train(
         written = False
         theta = state.best[0]
         if theta is not None:
-            training = _training_doc(spec, book, interrupted=True)
+            training = training_doc(spec, book, interrupted=True)
             if gym:
                 spec.write_controller(out / "controller.json", theta, training)
             else:
@@ -325,76 +324,6 @@ def _post(spec: TrainSpec) -> str:
     return "numba" if spec.backend == "ray" else spec.backend
 
 
-def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dict:
-    """The controller file's ``training`` object (semantics §8)."""
-    doc = {
-        "seed": spec.seed,
-        "config": {
-            "source": spec.source,
-            "file": spec.raw,
-            "tshc": spec.tshc.to_dict(),
-            "backend": spec.backend,
-            "precision": spec.precision,
-        },
-        "wall_time_s": float(book["wall_time_s"]),
-        "iterations": int(book["n_log"]),
-        "history": "log.jsonl",
-    }
-    if interrupted:
-        doc["interrupted"] = True
-    return doc
-
-
-def run_summary(
-    spec: Any,
-    doc: dict,
-    book: dict,
-    history: list[dict],
-    compile_s: float,
-    t_post: float,
-    theta: np.ndarray,
-    n_star: int,
-    p_star: float,
-    failures: list[str],
-) -> dict:
-    """The fields of ``summary.json`` every ``tshc train`` run writes (engine plants and Gymnasium plants alike);
-    ``doc`` is the written controller document, ``failures`` its verification."""
-    problem = spec.problem
-    solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
-    wall = float(book["wall_time_s"])
-    restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
-    return {
-        "experiment": "train",
-        "config_source": spec.source,
-        "seed": spec.seed,
-        "model": problem.model_name,
-        "n_tasks": problem.n_tasks,
-        "n_params": problem.n_params,
-        "layers": list(problem.network.layers),
-        "tshc": spec.tshc.to_dict(),
-        "iterations": int(book["n_log"]),
-        "resumes": int(book.get("resumes", 0)),
-        "wall_time_s": wall,
-        "compile_s": compile_s,
-        "post_processing_s": time.perf_counter() - t_post,
-        "tasks_solved": int(sum(solved)),
-        "tasks_solved_search": int(n_star),
-        "all_solved": all(solved),
-        "unsolved_tasks": [k for k, s in enumerate(solved) if not s],
-        "best_path_search": finite_or_none(p_star),
-        "max_tasks_any_iteration": max((r["n_tasks_star"] for r in history), default=0),
-        "restarts_solved": sum(1 for r in restarts if r["solved"]),
-        "restarts": restarts,
-        "rollout_steps": int(book["rollout_steps"]),
-        "rollout_steps_per_s": book["rollout_steps"] / wall if wall > 0 else None,
-        "theta_star": [float(v) for v in theta],
-        "verify_ok": not failures,
-        "verify_failures": failures,
-        "backend": spec.backend,
-        "precision": spec.precision,
-    }
-
-
 def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
     """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
     if getattr(spec, "is_gym", False):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
@@ -404,7 +333,7 @@ def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: l
     if theta is None:
         theta = np.zeros(problem.n_params)
     t_post = time.perf_counter()
-    doc = controller_dict(problem, theta, training=_training_doc(spec, book), backend=_post(spec))
+    doc = controller_dict(problem, theta, training=training_doc(spec, book), backend=_post(spec))
     write_controller(out / "controller.json", doc)
     failures = verify(doc, backend=_post(spec))
     summary = run_summary(spec, doc, book, history, compile_s, t_post, theta, n_star, p_star, failures)

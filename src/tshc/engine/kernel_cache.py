@@ -24,7 +24,7 @@ from typing import Any
 
 import numba
 
-from tshc.engine import codegen
+import tshc.engine.codegen as codegen
 from tshc.plant import Plant
 
 log = logging.getLogger("tshc")

@@ -35,9 +35,9 @@ import math
 import numba
 import numpy as np
 
-from tshc.engine import EvalResult
 from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
 from tshc.engine.kernel_cache import call_first, kernel_module
+from tshc.engine.result import EvalResult
 from tshc.plant import Plant, get_plant
 from tshc.problem import NET_MLP, Problem
 from tshc.rewards import REWARD_RICH

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
-from tshc.engine import EvalResult, fastmath, fastmath32
+from tshc.engine import fastmath, fastmath32
+from tshc.engine.result import EvalResult
 from tshc.models import bicycle as B
 from tshc.models import cartpole
 from tshc.problem import NET_LSTM, NET_MLP, Problem

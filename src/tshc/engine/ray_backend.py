@@ -34,7 +34,7 @@ import numpy as np
 import ray
 
 from tshc.algorithm import CandidateSpec, candidate_rows
-from tshc.engine import EvalResult
+from tshc.engine.result import EvalResult
 from tshc.problem import Problem
 
 FAULT_ENV = "TSHC_RAY_FAULT_FILE"

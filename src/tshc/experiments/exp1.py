@@ -24,15 +24,21 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.algorithm import init as tshc_init
 from tshc.baselines.openai_es import ESConfig, ESState
-from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import evaluate
-from tshc.experiments._common import machine_info, prepare_out, warm_up, write_json
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.tasks import KMH, Task, bicycle_tolerance
+from tshc.runfiles import machine_info, prepare_out, warm_up, write_json
+from tshc.scenarios import (
+    EXP1_GOAL,
+    EXP1_LAYERS,
+    EXP1_SCALE,
+    EXP1_START,
+    EXP1_T_MAX,
+    EXP1_TOLERANCE,
+    EXP1_TS,
+    EXP1_VVC_RADIUS,
+    exp1_problem,
+)
 
 METHODS = ("tshc", "ppo", "ddpg", "sac_her", "openai_es")
 SB3_METHODS = ("ppo", "ddpg", "sac_her")
@@ -40,12 +46,12 @@ SB3_METHODS = ("ppo", "ddpg", "sac_her")
 CONFIG: dict[str, dict[str, Any]] = {
     # ---- fixed by the paper (Sect. IV-A) and the issue ----------------------------------------------------
     "paper": {
-        "start": [0.0, 0.0, 0.0, 0.0],
-        "goal": [20.0, 0.0, math.pi / 4, 0.0],  # x [m], y [m], psi [rad], v [m/s]
-        "t_max": 100,
-        "ts_s": 0.1,
+        "start": list(EXP1_START),
+        "goal": list(EXP1_GOAL),  # x [m], y [m], psi [rad], v [m/s]
+        "t_max": EXP1_T_MAX,
+        "ts_s": EXP1_TS,
         "vvc": "spatial",
-        "layers": [4, 64, 64, 2],
+        "layers": list(EXP1_LAYERS),
         "features": "goal_delta",
         "budget_rollouts": 1000,
         "tshc": {"n_restarts": 1, "n": 1000, "sigma": 10.0, "stop_at_first_solution": True},
@@ -62,11 +68,11 @@ CONFIG: dict[str, dict[str, Any]] = {
     # 4.9e-3 here, 0.6e-3 for (1 m, 10 deg), 1.0e-3 at (2 m, 20 deg, 10 km/h) with R_v = 5 m and the reference semantics
     # scales, 0 for the Exp. 3/4 tolerances (0.25 m, 1 deg). The table is in docs/experiments.md.
     "ours": {
-        "eps_d_m": 2.0,
-        "eps_psi_deg": 20.0,
-        "eps_v_kmh": 5.0,
-        "vvc_radius_m": 20.0,
-        "scale": [20.0, 20.0, math.pi / 8, 10.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
+        "eps_d_m": EXP1_TOLERANCE["eps_d"],
+        "eps_psi_deg": EXP1_TOLERANCE["eps_psi_deg"],
+        "eps_v_kmh": EXP1_TOLERANCE["eps_v_kmh"],
+        "vvc_radius_m": EXP1_VVC_RADIUS,
+        "scale": list(EXP1_SCALE),  # sx [m], sy [m], spsi [rad], sv [m/s]
         "tshc_chunk": 25,  # candidates simulated per engine call before checking for a solution
         "es": {"population": 50, "sigma": 0.02, "learning_rate": 0.01, "weight_decay": 0.005},
     },
@@ -74,22 +80,8 @@ CONFIG: dict[str, dict[str, Any]] = {
 
 
 def build_problem(t_max: int | None = None) -> Problem:
-    """The Experiment 1 problem with our tolerances, VVC radius and feature scales."""
-    pp, ours = CONFIG["paper"], CONFIG["ours"]
-    task = Task(
-        start=tuple(pp["start"]),
-        goal=tuple(pp["goal"]),
-        tolerance=bicycle_tolerance(ours["eps_d_m"], ours["eps_psi_deg"], ours["eps_v_kmh"]),
-        t_max=int(pp["t_max"] if t_max is None else t_max),
-        t_goal=1,
-    )
-    return Problem(
-        tasks=[task],
-        network=MLP(tuple(pp["layers"])),
-        features=Features(name=pp["features"], scale=tuple(ours["scale"])),
-        model=BicycleParams(ts=pp["ts_s"]),
-        vvc=VVC(kind=pp["vvc"], radius=ours["vvc_radius_m"]),
-    )
+    """The Experiment 1 problem with our tolerances, VVC radius and feature scales (``tshc.scenarios``)."""
+    return exp1_problem(t_max=t_max)
 
 
 def _engine_paths(problem: Problem, thetas: np.ndarray) -> tuple[list[np.ndarray], list[bool]]:

@@ -47,12 +47,12 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig, init
 from tshc.controller_file import controller_dict, evaluate_float64, verify, write_controller
 from tshc.engine import EvalResult
-from tshc.experiments._common import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.features import Features
 from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
+from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.tasks import Task, TaskSet, stabilise, swing_up
 
 CONFIG: dict[str, dict[str, Any]] = {

@@ -27,12 +27,12 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
-from tshc.experiments._common import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.pruning import PrunedEvaluator
+from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import run_tshc
 from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 

@@ -1,0 +1,169 @@
+"""The files a run writes and how: output directory, JSONL log flushed per row, valid JSON (non-finite numbers as
+null, with the reason), the machine it ran on, and the ``training`` and summary records of ``tshc train``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+
+def finite_or_none(x: float | None) -> float | None:
+    """A float for JSON, with +-inf and NaN written as null."""
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def prepare_out(out_dir: str | os.PathLike, overwrite: bool, marker: str = "controller.json") -> Path:
+    """Create ``out_dir``; refuse (FileExistsError) when it already holds ``marker``, unless ``overwrite``."""
+    out = Path(out_dir)
+    ctrl = out / marker
+    if ctrl.exists() and not overwrite:
+        raise FileExistsError(f"{ctrl} already exists; pass overwrite=True (--overwrite) to replace it")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+@contextmanager
+def jsonl_log(path: Path) -> Iterator[Callable[[dict], None]]:
+    """Yield ``write(row)``: one JSON line per row, flushed at once, so ``tail -f`` follows a run and an
+    interrupted run keeps every row it wrote. The caller refuses to start over an existing run (``prepare_out``)."""
+    f: IO[str]
+    with open(path, "w", encoding="utf-8") as f:
+
+        def write(row: dict) -> None:
+            f.write(json.dumps(json_safe(row)[0], allow_nan=False) + "\n")
+            f.flush()
+
+        yield write
+
+
+def warm_up(tiny_problem: Any, backend: str, precision: str = "float64") -> float:
+    """Compile the rollout kernels outside the timed run on a tiny problem; returns the seconds spent."""
+    from tshc.engine import evaluate
+
+    t0 = time.perf_counter()
+    evaluate(tiny_problem, np.zeros((1, tiny_problem.n_params)), backend)  # float64: the certificate
+    if precision != "float64":
+        evaluate(tiny_problem, np.zeros((1, tiny_problem.n_params)), backend, precision)
+    return time.perf_counter() - t0
+
+
+def machine_info() -> dict:
+    """Where a figure was measured."""
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"platform": platform.platform(), "cpu": cpu, "cpu_count": os.cpu_count()}
+
+
+def json_safe(doc: Any, path: str = "") -> tuple[Any, dict[str, str]]:
+    """``doc`` with every non-finite float replaced by None, and where each was: {dotted path: "inf" | "-inf" |
+    "nan"}. JSON has no infinities; a crash's J = -inf (semantics §2 step 7) becomes null plus this reason."""
+    reasons: dict[str, str] = {}
+
+    def walk(v: Any, where: str) -> Any:
+        if isinstance(v, dict):
+            return {k: walk(x, f"{where}.{k}" if where else str(k)) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [walk(x, f"{where}[{i}]") for i, x in enumerate(v)]
+        if isinstance(v, (float, np.floating)) and not math.isfinite(v):
+            reasons[where] = "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+            return None
+        return v
+
+    return walk(doc, path), reasons
+
+
+def write_json(path: Path, doc: dict) -> None:
+    """Write a JSON document via a temp file and rename. Non-finite numbers are written as null, and the
+    document's ``non_finite`` entry says which fields they were and what they held (``json_safe``)."""
+    safe, reasons = json_safe(doc)
+    if reasons:
+        safe["non_finite"] = reasons
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(safe, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def training_doc(spec: Any, book: dict, interrupted: bool = False) -> dict:
+    """The controller file's ``training`` object (semantics §8)."""
+    doc = {
+        "seed": spec.seed,
+        "config": {
+            "source": spec.source,
+            "file": spec.raw,
+            "tshc": spec.tshc.to_dict(),
+            "backend": spec.backend,
+            "precision": spec.precision,
+        },
+        "wall_time_s": float(book["wall_time_s"]),
+        "iterations": int(book["n_log"]),
+        "history": "log.jsonl",
+    }
+    if interrupted:
+        doc["interrupted"] = True
+    return doc
+
+
+def run_summary(
+    spec: Any,
+    doc: dict,
+    book: dict,
+    history: list[dict],
+    compile_s: float,
+    t_post: float,
+    theta: np.ndarray,
+    n_star: int,
+    p_star: float,
+    failures: list[str],
+) -> dict:
+    """The fields of ``summary.json`` every ``tshc train`` run writes (engine plants and Gymnasium plants alike);
+    ``doc`` is the written controller document, ``failures`` its verification."""
+    problem = spec.problem
+    solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
+    wall = float(book["wall_time_s"])
+    restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
+    return {
+        "experiment": "train",
+        "config_source": spec.source,
+        "seed": spec.seed,
+        "model": problem.model_name,
+        "n_tasks": problem.n_tasks,
+        "n_params": problem.n_params,
+        "layers": list(problem.network.layers),
+        "tshc": spec.tshc.to_dict(),
+        "iterations": int(book["n_log"]),
+        "resumes": int(book.get("resumes", 0)),
+        "wall_time_s": wall,
+        "compile_s": compile_s,
+        "post_processing_s": time.perf_counter() - t_post,
+        "tasks_solved": int(sum(solved)),
+        "tasks_solved_search": int(n_star),
+        "all_solved": all(solved),
+        "unsolved_tasks": [k for k, s in enumerate(solved) if not s],
+        "best_path_search": finite_or_none(p_star),
+        "max_tasks_any_iteration": max((r["n_tasks_star"] for r in history), default=0),
+        "restarts_solved": sum(1 for r in restarts if r["solved"]),
+        "restarts": restarts,
+        "rollout_steps": int(book["rollout_steps"]),
+        "rollout_steps_per_s": book["rollout_steps"] / wall if wall > 0 else None,
+        "theta_star": [float(v) for v in theta],
+        "verify_ok": not failures,
+        "verify_failures": failures,
+        "backend": spec.backend,
+        "precision": spec.precision,
+    }
