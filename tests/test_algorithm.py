@@ -397,9 +397,9 @@ def test_config_dict_round_trip_and_unknown_keys():
     )
     d = json.loads(json.dumps(c.to_dict()))
     assert TSHCConfig.from_dict(d) == c
-    with pytest.raises(ValueError, match=r"tshc\.sigma: unknown keys \['bta'\]"):
+    with pytest.raises(ValueError, match=r"tshc\.sigma: unknown key\(s\) \['bta'\]"):
         TSHCConfig.from_dict({**d, "sigma": {"mode": "adaptive", "bta": 2}})
-    with pytest.raises(ValueError, match=r"tshc: unknown keys \['restarts'\]"):
+    with pytest.raises(ValueError, match=r"tshc: unknown key\(s\) \['restarts'\]"):
         TSHCConfig.from_dict({"restarts": 3})
     with pytest.raises(ValueError, match=r"tshc\.sigma\.beta: 0\.5 must be > 1"):
         TSHCConfig.from_dict({"sigma": {"mode": "adaptive", "beta": 0.5}})

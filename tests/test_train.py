@@ -86,7 +86,7 @@ def _with(path: str, value) -> dict:
     [
         ({**BASE, "colour": "red"}, "config: unknown key(s) ['colour']", "allowed are"),
         (_with("model.params.wheelbse", 3.0), "model.params: unknown key(s) ['wheelbse']", "wheelbase"),
-        (_with("tshc.n_restart", 3), "tshc: unknown keys ['n_restart']", "n_restarts"),
+        (_with("tshc.n_restart", 3), "tshc: unknown key(s) ['n_restart']", "n_restarts"),
         (_with("tasks.stepdeg", 3), "tasks: unknown key(s) ['stepdeg']", "step_deg"),
         (_with("tolerance.distance", -0.1), "tolerance.distance: -0.1", ">= 0 (m)"),
         (_with("tolerance.heading_deg", -1), "tolerance.heading_deg: -1", ">= 0 (deg)"),

@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from tshc.validate import integer, keys, number, table
+
 SIGMA_MODES = ("constant", "random", "adaptive")
 SIGMA_PER = ("restart", "iteration")
 SELECTIONS = ("return", "tasks")
@@ -50,25 +52,15 @@ STATE_FORMAT = "tshc-state/1"
 
 
 def _check_positive_float(name: str, v: Any, allow_zero: bool = False) -> None:
-    ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
-    ok = ok and (v >= 0 if allow_zero else v > 0)
-    if not ok:
-        rel = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name}: {v!r} must be a finite number {rel}")
+    number(v, name, lo=0.0, lo_open=not allow_zero)
 
 
 def _check_int(name: str, v: Any, lo: int) -> None:
-    if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo):
-        raise ValueError(f"{name}: {v!r} must be an integer >= {lo}")
+    integer(v, name, lo)
 
 
 def _check_keys(name: str, d: dict, cls: type) -> None:
-    if not isinstance(d, dict):
-        raise ValueError(f"{name}: expected a mapping, got {type(d).__name__}")
-    known = {f.name for f in fields(cls)}
-    extra = sorted(set(d) - known)
-    if extra:
-        raise ValueError(f"{name}: unknown keys {extra}; allowed are {sorted(known)}")
+    keys(table(d, name), name, [f.name for f in fields(cls)])
 
 
 @dataclass(frozen=True)
@@ -218,9 +210,13 @@ class IterationRecord:
     improved_best: bool
     early_break: bool
     restart_ended: bool
+    #: theta_{i*} itself (not part of the record's dict: logs keep numbers, not weight vectors)
+    theta_i_star: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("theta_i_star")
+        return d
 
 
 def noise_key(seed: int, restart: int, iteration: int) -> tuple[int, int]:
@@ -452,6 +448,7 @@ class TSHCState:
                 self._store(candidate(i_star), int(N[i_star]), P[i_star], J[i_star])  # step 31
                 improved = True
         n_tasks_star = int(N[i_star])  # step 32
+        theta_i = candidate(i_star).copy()
         sigma_used = float(self.sigma)
         rule = self.config.sigma
         if rule.mode == "adaptive":  # steps 33-37
@@ -461,7 +458,7 @@ class TSHCState:
                 self.sigma = min(rule.beta * self.sigma, rule.sigma_max)  # step 37
         score = self._score(int(N[i_star]), float(P[i_star]), float(J[i_star]))
         if not self.config.elitism or score >= self.theta_score:
-            self.theta = candidate(i_star).copy()  # step 38 (the paper: always, no elitism)
+            self.theta = theta_i.copy()  # step 38 (the paper: always, no elitism)
             self.theta_score = score
         self.n_old = n_tasks_star  # step 38
         brk = self.config.early_break and n_tasks_star == self.n_tasks  # steps 39-41
@@ -486,6 +483,7 @@ class TSHCState:
             improved_best=improved,
             early_break=bool(brk),
             restart_ended=ended,
+            theta_i_star=theta_i,
         )
 
     def _score(self, n: int, p: float, j: float) -> tuple:

@@ -16,8 +16,6 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
-from numbers import Integral, Real
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +28,11 @@ from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.tasks import Task
+from tshc.validate import ValidationError, number
+from tshc.validate import integer as _integer
+from tshc.validate import is_int as _is_int
+from tshc.validate import keys as _keys
+from tshc.validate import numbers as _numbers
 
 FORMAT = "tshc-controller/2"
 #: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
@@ -56,48 +59,14 @@ RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
 
 
 # --------------------------------------------------------------------------------------------- validation
-def _is_num(v: Any) -> bool:
-    return isinstance(v, Real) and not isinstance(v, bool)
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, Integral) and not isinstance(v, bool)
-
-
 def _obj(v: Any, where: str) -> dict:
     if not isinstance(v, dict):
-        raise ValueError(f"{where}: must be a JSON object, got {type(v).__name__}")
+        raise ValidationError(f"{where}: must be a JSON object, got {type(v).__name__}")
     return v
 
 
-def _keys(d: dict, where: str, allowed: Sequence[str], required: Sequence[str] = ()) -> None:
-    unknown = sorted(k for k in d if k not in allowed)
-    if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}; allowed: {list(allowed)}")
-    missing = [k for k in required if k not in d]
-    if missing:
-        raise ValueError(f"{where}: missing field(s) {missing}")
-
-
 def _number(v: Any, where: str, finite: bool = True) -> float:
-    if not _is_num(v) or (finite and not math.isfinite(v)):
-        raise ValueError(f"{where}: {v!r} must be a {'finite ' if finite else ''}number")
-    return float(v)
-
-
-def _numbers(v: Any, where: str, n: int | None = None, finite: bool = True) -> list[float]:
-    if not isinstance(v, list):
-        raise ValueError(f"{where}: must be a list of numbers, got {type(v).__name__}")
-    if n is not None and len(v) != n:
-        raise ValueError(f"{where}: needs {n} numbers, got {len(v)}")
-    return [_number(x, f"{where}[{i}]", finite) for i, x in enumerate(v)]
-
-
-def _integer(v: Any, where: str, lo: int, hi: int | None = None) -> int:
-    if not _is_int(v) or v < lo or (hi is not None and v > hi):
-        rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
-        raise ValueError(f"{where}: {v!r} must be an integer {rng}")
-    return int(v)
+    return number(v, where, finite=finite)
 
 
 PLANT_KEYS = ("ref", "source_sha256", "states", "controls")

@@ -113,6 +113,19 @@ def tiny_problem(problem: Any) -> Any:
     return dataclasses.replace(problem, tasks=[t])
 
 
+@dataclass
+class Iteration:
+    """What an ``on_iteration`` hook of :func:`run_tshc` sees after each ``tell``: the record (i*, N_{i*}, P_{i*},
+    J_{i*}, theta_{i*}), the optimiser state after the step, the evaluation, this iteration's rollout steps and
+    the seconds since the loop started (compilation excluded)."""
+
+    record: Any
+    state: TSHCState
+    result: Any
+    steps: int
+    elapsed_s: float
+
+
 def run_tshc(
     problem: Any,
     config: TSHCConfig,
@@ -122,26 +135,39 @@ def run_tshc(
     precision: str = "float64",
     callback: Callable[[dict], None] | None = None,
     ray_options: dict | None = None,
+    *,
+    state: TSHCState | None = None,
+    evaluate_state: Callable[[TSHCState], Any] | None = None,
+    on_iteration: Callable[[Iteration], bool | None] | None = None,
 ) -> TSHCResult:
-    """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed.
+    """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed: the one ask/tell loop
+    that ``tshc train``, every experiment and the partitioned runs share.
 
-    ``evaluate(thetas) -> EvalResult`` defaults to ``tshc.engine.evaluate(problem, thetas, backend, precision)``
-    (:class:`StateEvaluator`; ``backend="ray"`` with ``ray_options``, bitwise equal to ``numba``);
-    with ``precision="float32"`` the search runs on float32 lanes and theta* must be re-simulated in float64.
-    ``callback(record)`` is called after every iteration with a dict: restart, iteration (0-based), sigma,
+    Restarts are initialised by :func:`tshc.algorithm.init` with the network's ``init_mean`` (LSTM forget gates at
+    mean 1, semantics §5). ``state`` continues a run from its saved :class:`TSHCState` instead (``tshc train
+    --resume``). How candidates are scored, in order of precedence: ``evaluate_state(state) -> EvalResult`` (it
+    asks the state itself; an evaluator with its own processes), ``evaluate(thetas) -> EvalResult``, or
+    ``tshc.engine.evaluate(problem, thetas, backend, precision)`` (:class:`StateEvaluator`; ``backend="ray"``
+    with ``ray_options``, bitwise equal to ``numba``). With ``precision="float32"`` the search runs on float32
+    lanes and theta* must be re-simulated in float64.
+
+    Hooks, after every iteration: ``callback(row)`` with the log row (restart, iteration (0-based), sigma,
     n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
-    rollout_steps (this iteration's).
+    rollout_steps (this iteration's)); ``on_iteration(Iteration)`` for logging, checkpoints and monitors, which
+    stops the run early by returning True.
     """
-    if evaluate is None:
-        evaluate_state: Callable[[TSHCState], Any] = StateEvaluator(problem, backend, precision, ray_options)
-    else:
-        custom = evaluate
+    if evaluate_state is None:
+        if evaluate is None:
+            evaluate_state = StateEvaluator(problem, backend, precision, ray_options)
+        else:
+            custom = evaluate
 
-        def evaluate_state(st: TSHCState) -> Any:
-            return custom(st.ask())
+            def evaluate_state(st: TSHCState) -> Any:
+                return custom(st.ask())
 
+    if state is None:
+        state = init(config, problem.n_params, problem.n_tasks, seed, init_mean_of(problem))
     t0 = time.perf_counter()
-    state: TSHCState = init(config, problem.n_params, problem.n_tasks, seed, init_mean_of(problem))
     history: list[dict] = []
     per_restart: dict[int, dict] = {}
     total_steps = 0
@@ -152,10 +178,13 @@ def run_tshc(
         total_steps += steps
         entry = per_restart.setdefault(rec.restart, new_restart_entry(rec.restart))
         update_restart_entry(entry, rec, state.n_tasks)
-        row = iteration_row(rec, state, time.perf_counter() - t0, steps)
+        elapsed = time.perf_counter() - t0
+        row = iteration_row(rec, state, elapsed, steps)
         history.append(row)
         if callback is not None:
             callback(dict(row))
+        if on_iteration is not None and on_iteration(Iteration(rec, state, result, steps, elapsed)):
+            break
     theta, n_star, p_star, j_star = state.best
     return TSHCResult(
         theta=theta,

@@ -32,7 +32,7 @@ from tshc.algorithm import TSHCState, init
 from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json
-from tshc.runner import StateEvaluator, iteration_row, new_restart_entry, update_restart_entry
+from tshc.runner import Iteration, StateEvaluator, iteration_row, new_restart_entry, run_tshc, update_restart_entry
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
@@ -270,19 +270,18 @@ def train(
         compile_s = evaluate_state.warm_up()  # inside: Ctrl-C while compiling still writes a resumed run's anytime best
         t0 = time.perf_counter()
         with open(log_path, "a", encoding="utf-8") as log:
-            while not state.done:
-                result = evaluate_state(state)
-                rec = state.tell(result)
-                steps = int(np.asarray(result.steps).sum())
+
+            def on_iteration(it: Iteration) -> None:
+                rec = it.record
                 entry = book["per_restart"].setdefault(str(rec.restart), new_restart_entry(rec.restart))
                 update_restart_entry(entry, rec, T)
                 wall = wall0 + time.perf_counter() - t0
-                row = iteration_row(rec, state, wall, steps, p_star=state.p_star, improved_best=rec.improved_best)
+                row = iteration_row(rec, state, wall, it.steps, p_star=state.p_star, improved_best=rec.improved_best)
                 log.write(_row_json(row) + "\n")
                 log.flush()
                 history.append(row)
                 book["n_log"] += 1
-                book["rollout_steps"] += steps
+                book["rollout_steps"] += it.steps
                 book["wall_time_s"] = wall
                 checkpoint()
                 if progress is not None:
@@ -299,6 +298,10 @@ def train(
                             per_iter * iterations_left(state),
                         )
                     )
+
+            run_tshc(
+                problem, spec.tshc, spec.seed, state=state, evaluate_state=evaluate_state, on_iteration=on_iteration
+            )
     except KeyboardInterrupt:
         written = False
         theta = state.best[0]
