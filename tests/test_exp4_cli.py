@@ -167,3 +167,28 @@ def test_float32_search_is_deterministic_and_certified_in_float64(tmp_path: Path
     assert da["training"]["config"]["precision"] == "float32"
     assert a["verify_ok"] and b["verify_ok"]
     assert verify(da) == []
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["reproduce", "exp2"],
+        ["reproduce", "exp2", "--studies", "b"],
+        ["reproduce", "exp3", "--tasks", "10"],
+        ["reproduce", "exp1", "--methods", "tshc"],
+    ],
+)
+def test_figures_without_matplotlib_refused_before_training(args, tmp_path, monkeypatch) -> None:
+    """No matplotlib: exit 2 with the install hint before anything is trained or written."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` now raises ImportError
+    out = tmp_path / "run"
+    r = CliRunner().invoke(cli, [*args, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "figures need matplotlib: pip install 'tshc[plot]', or pass --no-figures" in r.output
+    assert not out.exists()
+
+
+def test_plot_without_matplotlib_exit_2(tmp_path, monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    r = CliRunner().invoke(cli, ["plot", str(tmp_path)])
+    assert r.exit_code == 2 and "figures need matplotlib: pip install 'tshc[plot]'" in r.output

@@ -47,6 +47,16 @@ plant_option = click.option(
 )
 
 
+def need_matplotlib(figures: bool = True, hint: str = ", or pass --no-figures") -> None:
+    """Refuse (exit 2) before any work when figures are asked for and matplotlib is not installed."""
+    if not figures:
+        return
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise click.UsageError(f"figures need matplotlib: pip install 'tshc[plot]'{hint}") from None
+
+
 @cli.group()
 def reproduce() -> None:
     """Reproduce an experiment of the paper."""
@@ -153,6 +163,7 @@ def reproduce_exp2(
     """Experiment 2: cart-pole swing-up and stabilisation in one MLP-[5,64,64,1] (paper Sect. IV-B)."""
     from tshc.experiments import exp2
 
+    need_matplotlib(not no_figures)
     chosen = tuple(dict.fromkeys(studies))
     if not chosen or any(s not in exp2.STUDIES for s in chosen):
         raise click.BadParameter(
@@ -284,6 +295,7 @@ def reproduce_exp3(
     """Experiment 3: 181 heading changes encoded in one MLP-[5,8,2] (paper Sect. IV-C, Fig. 5)."""
     from tshc.experiments import exp3
 
+    need_matplotlib(not no_figures and partition is None)
     if partition is not None:
         if partition != "auto" and not (partition.isdigit() and int(partition) >= 1):
             raise click.BadParameter(f"{partition!r} must be an integer >= 1 or 'auto'", param_hint="'--partition'")
@@ -398,6 +410,7 @@ def reproduce_exp1(
     """Experiment 1: TSHC against PPO, DDPG, SAC+HER and OpenAI-ES on one sparse task (paper Sect. IV-A)."""
     from tshc.experiments import exp1
 
+    need_matplotlib(not no_figures)
     method_list = _csv_choice(methods, exp1.METHODS, "'--methods'")
     seed_list = _csv_ints(seeds, "'--seeds'")
     if (out / "summary.json").exists() and not overwrite:
@@ -594,10 +607,11 @@ def plot_cmd(run_dir: Path, out: Path | None) -> None:
     """Figures of the run in DIR from its controller.json (float64 re-simulation) and log.jsonl.
 
     Bicycle: trajectories.png, longest_task.png; cart-pole: cartpole.png (angle, position, force against time);
-    both: learning_curve.png. Exit code 2: DIR holds no valid controller.json; 1: matplotlib is missing.
+    both: learning_curve.png. Exit code 2: DIR holds no valid controller.json, or matplotlib is missing.
     """
     from tshc.plot_run import plot_run
 
+    need_matplotlib(hint="")
     try:
         files = plot_run(run_dir, out)
     except FileNotFoundError as e:

@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.algorithm import init as tshc_init
 from tshc.baselines.openai_es import ESConfig, ESState
 from tshc.controller_file import controller_dict, verify, write_controller
-from tshc.engine import evaluate
+from tshc.engine import EvalResult, evaluate
 from tshc.problem import Problem
 from tshc.runfiles import machine_info, prepare_out, warm_up, write_json
+from tshc.runner import run_tshc
 from tshc.scenarios import (
     EXP1_GOAL,
     EXP1_LAYERS,
@@ -113,18 +113,39 @@ def run_tshc_exp1(problem: Problem, seed: int, budget: int, chunk: int | None = 
         n_restarts=pp["n_restarts"], n_iter=1, n=budget, sigma=SigmaRule(mode="constant", value=pp["sigma"])
     )
     t0 = time.perf_counter()
-    state = tshc_init(config, problem.n_params, problem.n_tasks, seed)
-    cand = state.ask()
-    ask_s = time.perf_counter() - t0
-    first = None
-    done = 0
-    for j0 in range(0, budget, chunk):
-        res = evaluate(problem, cand[j0 : j0 + chunk])
-        done = min(j0 + chunk, budget)
-        hits = np.flatnonzero(res.solved[:, 0])
-        if hits.size:
-            first = j0 + int(hits[0])
-            break
+    seen: dict[str, Any] = {"first": None, "done": 0, "cand": None, "ask_s": 0.0}
+
+    def evaluate_until_solved(cand: np.ndarray) -> EvalResult:
+        """Simulate the candidates ``chunk`` at a time up to the first solver; the rest count as unsolved, so
+        step 25 selects exactly that first solver."""
+        seen["cand"], seen["ask_s"] = cand, time.perf_counter() - t0
+        n, T = cand.shape[0], problem.n_tasks
+        solved = np.zeros((n, T), dtype=bool)
+        steps = np.zeros((n, T), dtype=np.int64)
+        path = np.full((n, T), -np.inf)
+        ret = np.full((n, T), -np.inf)
+        final = np.zeros((n, T, len(problem.plant.states)))
+        for j0 in range(0, budget, chunk):
+            res = evaluate(problem, cand[j0 : j0 + chunk])
+            j1 = min(j0 + chunk, budget)
+            seen["done"] = j1
+            hits = np.flatnonzero(res.solved[:, 0])
+            keep = (int(hits[0]) + 1) if hits.size else j1 - j0
+            sl = slice(j0, j0 + keep)
+            solved[sl], steps[sl], path[sl], ret[sl] = (
+                res.solved[:keep],
+                res.steps[:keep],
+                res.path[:keep],
+                res.ret[:keep],
+            )
+            final[sl] = res.final_state[:keep]
+            if hits.size:
+                seen["first"] = j0 + int(hits[0])
+                break
+        return EvalResult(solved=solved, steps=steps, path=path, ret=ret, final_state=final)
+
+    run_tshc(problem, config, seed, evaluate=evaluate_until_solved)
+    first, done, cand, ask_s = seen["first"], seen["done"], seen["cand"], seen["ask_s"]
     wall = time.perf_counter() - t0
     return {
         "solved": first is not None,

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig, init
+from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.controller_file import controller_dict, evaluate_float64, verify, write_controller
 from tshc.engine import EvalResult
 from tshc.features import Features
@@ -53,6 +53,7 @@ from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
 from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runner import Iteration, run_tshc
 from tshc.tasks import Task, TaskSet, stabilise, swing_up
 
 CONFIG: dict[str, dict[str, Any]] = {
@@ -221,7 +222,7 @@ def search(
     monitor: Callable[[np.ndarray], np.ndarray] | None = None,
     on_row: Callable[[dict], None] | None = None,
 ) -> dict:
-    """Algorithm 1 through its ask/tell state (as ``tshc.runner.run_tshc``), keeping every restart's solution.
+    """Algorithm 1 (``tshc.runner.run_tshc``), keeping every restart's solution.
 
     Without ``monitor`` a restart is solved when N_{i*} = N_tasks (step 24), and its solution is that theta_{i*}.
     With ``monitor(theta) -> solved per task`` (study c) a restart is solved when the monitor says every task is
@@ -229,18 +230,14 @@ def search(
     """
     t0 = time.perf_counter()
     monitor_s = 0.0
-    state = init(config, problem.n_params, problem.n_tasks, seed)
     history: list[dict] = []
     restarts: dict[int, dict] = {}
     fallback: dict[int, tuple[int, np.ndarray, int]] = {}  # restart -> (tasks solved, theta, iteration) for c
-    total_steps = 0
-    while not state.done:
-        thetas = state.ask()
-        res = evaluate(thetas)
-        rec = state.tell(res)
-        steps = int(np.asarray(res.steps).sum())
-        total_steps += steps
-        theta_i = thetas[rec.i_star]
+
+    def on_iteration(it: Iteration) -> None:
+        nonlocal monitor_s
+        rec, state = it.record, it.state
+        theta_i = rec.theta_i_star
         entry = restarts.setdefault(
             rec.restart, {"restart": rec.restart, "solved": False, "iteration": None, "time_s": None, "theta": None}
         )
@@ -251,7 +248,7 @@ def search(
             "n_tasks_star": rec.n_tasks_star,
             "best_ret": rec.best_ret,
             "best_so_far": state.n_star,
-            "rollout_steps": steps,
+            "rollout_steps": it.steps,
         }
         if monitor is None:
             hit = rec.n_tasks_star == problem.n_tasks
@@ -271,18 +268,19 @@ def search(
         history.append(row)
         if on_row is not None:
             on_row(dict(row))
-    theta_star, n_star, p_star, j_star = state.best
+
+    result = run_tshc(problem, config, seed, evaluate=evaluate, on_iteration=on_iteration)
     return {
-        "theta_star": theta_star,
-        "n_star": n_star,
-        "p_star": p_star,
-        "j_star": j_star,
+        "theta_star": result.theta,
+        "n_star": result.n_solved,
+        "p_star": result.path,
+        "j_star": result.ret,
         "history": history,
         "restarts": [restarts[r] for r in sorted(restarts)],
         "fallback": fallback,
         "wall_time_s": time.perf_counter() - t0 - monitor_s,
         "monitor_s": monitor_s,
-        "rollout_steps": total_steps,
+        "rollout_steps": result.rollout_steps,
     }
 
 
