@@ -16,7 +16,7 @@ import click
 from tshc import __version__
 
 
-@click.group()
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="tshc")
 def cli() -> None:
     """tshc: Task Separation with Hill Climbing (Plessen 2017)."""
@@ -95,7 +95,8 @@ def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: 
         raise click.BadParameter(
             f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
         )
-    summary = exp4.reproduce(out, seed=seed, n=n, quiet=True, overwrite=overwrite, precision=precision)
+    set_quiet(quiet)
+    summary = exp4.reproduce(out, seed=seed, n=n, quiet=quiet, overwrite=overwrite, precision=precision)
     solved = summary["restarts_solved"]
     tr = summary["task_result"]
     click.echo(
@@ -164,6 +165,7 @@ def reproduce_exp2(
     from tshc.experiments import exp2
 
     need_matplotlib(not no_figures)
+    set_quiet(quiet)
     chosen = tuple(dict.fromkeys(studies))
     if not chosen or any(s not in exp2.STUDIES for s in chosen):
         raise click.BadParameter(
@@ -296,6 +298,7 @@ def reproduce_exp3(
     from tshc.experiments import exp3
 
     need_matplotlib(not no_figures and partition is None)
+    set_quiet(quiet)
     if partition is not None:
         if partition != "auto" and not (partition.isdigit() and int(partition) >= 1):
             raise click.BadParameter(f"{partition!r} must be an integer >= 1 or 'auto'", param_hint="'--partition'")
@@ -411,6 +414,7 @@ def reproduce_exp1(
     from tshc.experiments import exp1
 
     need_matplotlib(not no_figures)
+    set_quiet(quiet)
     method_list = _csv_choice(methods, exp1.METHODS, "'--methods'")
     seed_list = _csv_ints(seeds, "'--seeds'")
     if (out / "summary.json").exists() and not overwrite:
@@ -545,6 +549,7 @@ def train_cmd(
         for name, v in (("--address", address), ("--workers", workers), ("--chunk", chunk)):
             if v is not None:
                 raise click.UsageError(f"{name}: applies to --backend ray only (the backend is {spec.backend})")
+    set_quiet(quiet)
     show = progress_printer(quiet)
     if not quiet:
         cfg = spec.tshc
@@ -791,6 +796,13 @@ def setup_logging() -> None:
         h._tshc_cli = True  # type: ignore[attr-defined]
         log.addHandler(h)
         log.setLevel(logging.INFO)
+
+
+def set_quiet(quiet: bool) -> None:
+    """``--quiet``: only warnings from the ``tshc`` logger (no compile notes, no progress lines)."""
+    import logging
+
+    logging.getLogger("tshc").setLevel(logging.WARNING if quiet else logging.INFO)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

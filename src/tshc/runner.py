@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -12,6 +13,9 @@ import numpy as np
 
 from tshc.algorithm import TSHCConfig, TSHCState, init
 from tshc.networks import init_mean_of
+
+#: one INFO line per iteration of every run (``tshc`` CLI: stderr, silenced by ``--quiet``)
+PROGRESS = logging.getLogger("tshc.progress")
 
 
 @dataclass
@@ -59,6 +63,33 @@ def iteration_row(rec: Any, state: TSHCState, wall_time_s: float, steps: int, **
         "wall_time_s": wall_time_s,
         "rollout_steps": steps,
     }
+
+
+def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
+    """One progress line: restart/iteration, sigma, tasks solved by i* and by the anytime best theta* with its
+    P*, rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
+    p = row.get("p_star")
+    p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
+    return (
+        f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
+        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3}, "
+        f"P* {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
+    )
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s) or s < 0:
+        return "--:--"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+def iterations_left(state: TSHCState) -> int:
+    """Upper bound on the iterations still to run (the early break can end a restart sooner)."""
+    if state.done:
+        return 0
+    cfg = state.config
+    return (cfg.n_iter - state.iteration) + (cfg.n_restarts - state.restart - 1) * cfg.n_iter
 
 
 class StateEvaluator:
@@ -139,6 +170,7 @@ def run_tshc(
     state: TSHCState | None = None,
     evaluate_state: Callable[[TSHCState], Any] | None = None,
     on_iteration: Callable[[Iteration], bool | None] | None = None,
+    report: bool = True,
 ) -> TSHCResult:
     """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed: the one ask/tell loop
     that ``tshc train``, every experiment and the partitioned runs share.
@@ -154,7 +186,8 @@ def run_tshc(
     Hooks, after every iteration: ``callback(row)`` with the log row (restart, iteration (0-based), sigma,
     n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
     rollout_steps (this iteration's)); ``on_iteration(Iteration)`` for logging, checkpoints and monitors, which
-    stops the run early by returning True.
+    stops the run early by returning True. With ``report``, one progress line per iteration (restart, iteration,
+    tasks solved, best P, rollout-steps/s, ETA) goes to the ``tshc.progress`` logger at INFO level.
     """
     if evaluate_state is None:
         if evaluate is None:
@@ -183,6 +216,12 @@ def run_tshc(
         history.append(row)
         if callback is not None:
             callback(dict(row))
+        if report and PROGRESS.isEnabledFor(logging.INFO):
+            rate = total_steps / elapsed if elapsed > 0 else 0.0
+            eta = elapsed / len(history) * iterations_left(state)
+            cfg = state.config
+            line = format_progress(dict(row, p_star=state.p_star), state.n_tasks, cfg.n_restarts, cfg.n_iter, rate, eta)
+            PROGRESS.info(line)
         if on_iteration is not None and on_iteration(Iteration(rec, state, result, steps, elapsed)):
             break
     theta, n_star, p_star, j_star = state.best

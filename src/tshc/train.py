@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -32,7 +31,16 @@ from tshc.algorithm import TSHCState, init
 from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json
-from tshc.runner import Iteration, StateEvaluator, iteration_row, new_restart_entry, run_tshc, update_restart_entry
+from tshc.runner import (
+    Iteration,
+    StateEvaluator,
+    format_progress,
+    iteration_row,
+    iterations_left,
+    new_restart_entry,
+    run_tshc,
+    update_restart_entry,
+)
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
@@ -155,33 +163,6 @@ def _check_resume(ck: dict, spec: TrainSpec) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ progress
-def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
-    """One progress line: restart/iteration, sigma, tasks solved by i* and by the anytime best theta* with its
-    P*, rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
-    p = row.get("p_star")
-    p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
-    return (
-        f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
-        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3}, "
-        f"P* {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
-    )
-
-
-def _hms(s: float) -> str:
-    if not math.isfinite(s) or s < 0:
-        return "--:--"
-    s = int(round(s))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
-
-
-def iterations_left(state: TSHCState) -> int:
-    """Upper bound on the iterations still to run (the early break can end a restart sooner)."""
-    if state.done:
-        return 0
-    cfg = state.config
-    return (cfg.n_iter - state.iteration) + (cfg.n_restarts - state.restart - 1) * cfg.n_iter
-
-
 # ------------------------------------------------------------------------------------------------ the loop
 def _read_log(path: Path, n: int) -> list[dict]:
     """The first ``n`` rows of ``log.jsonl``; the file is cut back to exactly those rows."""
@@ -300,7 +281,13 @@ def train(
                     )
 
             run_tshc(
-                problem, spec.tshc, spec.seed, state=state, evaluate_state=evaluate_state, on_iteration=on_iteration
+                problem,
+                spec.tshc,
+                spec.seed,
+                state=state,
+                evaluate_state=evaluate_state,
+                on_iteration=on_iteration,
+                report=False,  # this loop prints its own progress lines (resumed counts included)
             )
     except KeyboardInterrupt:
         written = False
