@@ -192,3 +192,42 @@ def test_plot_without_matplotlib_exit_2(tmp_path, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     r = CliRunner().invoke(cli, ["plot", str(tmp_path)])
     assert r.exit_code == 2 and "figures need matplotlib: pip install 'tshc[plot]'" in r.output
+
+
+def test_interrupted_reproduce_keeps_its_log_and_resumes_bit_for_bit(tmp_path, monkeypatch) -> None:
+    """Ctrl-C after iteration 3: log.jsonl holds the 3 rows; --resume ends where an uninterrupted run ends."""
+    from tshc.runner import RunCheckpoint
+
+    kw = dict(seed=3, n=8, n_restarts=2, n_iter=3, t_max=200, quiet=True)
+    full = exp4.reproduce(tmp_path / "full", **kw)
+    saves = {"n": 0}
+    real_save = RunCheckpoint.save
+
+    def save_then_stop(self, *a, **k):
+        real_save(self, *a, **k)
+        saves["n"] += 1
+        if saves["n"] == 3:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(RunCheckpoint, "save", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        exp4.reproduce(out, **kw)
+    monkeypatch.setattr(RunCheckpoint, "save", real_save)
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [(r["restart"], r["iteration"]) for r in rows] == [(0, 0), (0, 1), (0, 2)]
+    assert not (out / "controller.json").exists()
+    with pytest.raises(ValueError, match=r"started with other settings: seed \(3 -> 4\)"):
+        exp4.reproduce(out, **{**kw, "seed": 4}, resume=True)
+    again = exp4.reproduce(out, **kw, resume=True)
+    a, b = read_controller(tmp_path / "full" / "controller.json"), read_controller(out / "controller.json")
+    assert a["network"]["theta"] == b["network"]["theta"]
+    strip = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in map(json.loads, (out / "log.jsonl").open())]
+    want = [
+        {k: v for k, v in r.items() if k != "wall_time_s"}
+        for r in map(json.loads, (tmp_path / "full" / "log.jsonl").open())
+    ]
+    assert strip == want and again["iterations"] == full["iterations"] == len(want)
+    assert again["restarts"] == full["restarts"]
+    with pytest.raises(FileExistsError, match="nothing to resume"):
+        exp4.reproduce(out, **kw, resume=True)

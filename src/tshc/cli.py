@@ -79,6 +79,7 @@ def reproduce() -> None:
     help="Candidates per iteration (default: CONFIG['ours']['n'] in tshc.experiments.exp4).",
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
+@click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 @click.option(
     "--precision",
@@ -87,16 +88,19 @@ def reproduce() -> None:
     show_default=True,
     help="Rollout precision of the search; the controller file is always re-simulated in float64.",
 )
-def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: bool, precision: str) -> None:
+def reproduce_exp4(
+    out: Path, seed: int, n: int | None, overwrite: bool, resume: bool, quiet: bool, precision: str
+) -> None:
     """Experiment 4: one 180 deg turn encoded in an MLP-[5,8,2] (paper Sect. IV-C)."""
     from tshc.experiments import exp4
 
-    if (out / "controller.json").exists() and not overwrite:
-        raise click.BadParameter(
-            f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-        )
     set_quiet(quiet)
-    summary = exp4.reproduce(out, seed=seed, n=n, quiet=quiet, overwrite=overwrite, precision=precision)
+    try:
+        summary = exp4.reproduce(
+            out, seed=seed, n=n, quiet=quiet, overwrite=overwrite, precision=precision, resume=resume
+        )
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
     solved = summary["restarts_solved"]
     tr = summary["task_result"]
     click.echo(

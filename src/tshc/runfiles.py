@@ -8,7 +8,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -21,22 +21,35 @@ def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def prepare_out(out_dir: str | os.PathLike, overwrite: bool, marker: str = "controller.json") -> Path:
-    """Create ``out_dir``; refuse (FileExistsError) when it already holds ``marker``, unless ``overwrite``."""
+def prepare_out(
+    out_dir: str | os.PathLike, overwrite: bool, marker: str = "controller.json", resume: bool = False
+) -> Path:
+    """Create ``out_dir``; refuse (FileExistsError) when it already holds ``marker``, unless ``overwrite``.
+    ``resume``: the directory must hold an interrupted run (``checkpoint.json``) and no finished one."""
     out = Path(out_dir)
     ctrl = out / marker
+    if resume:
+        if ctrl.exists() and not overwrite:
+            raise FileExistsError(f"{ctrl}: this run has finished; nothing to resume (nothing was written)")
+        if not (out / "checkpoint.json").exists():
+            raise FileNotFoundError(f"{out / 'checkpoint.json'}: no interrupted run to resume; start without --resume")
+        return out
     if ctrl.exists() and not overwrite:
-        raise FileExistsError(f"{ctrl} already exists; pass overwrite=True (--overwrite) to replace it")
+        raise FileExistsError(f"{ctrl} already exists; pass --overwrite to replace it")
     out.mkdir(parents=True, exist_ok=True)
     return out
 
 
 @contextmanager
-def jsonl_log(path: Path) -> Iterator[Callable[[dict], None]]:
+def jsonl_log(path: Path, prior: Sequence[dict] = ()) -> Iterator[Callable[[dict], None]]:
     """Yield ``write(row)``: one JSON line per row, flushed at once, so ``tail -f`` follows a run and an
-    interrupted run keeps every row it wrote. The caller refuses to start over an existing run (``prepare_out``)."""
+    interrupted run keeps every row it wrote. ``prior``: the rows of a resumed run, written first. The caller
+    refuses to start over an existing run (``prepare_out``)."""
     f: IO[str]
     with open(path, "w", encoding="utf-8") as f:
+        for row in prior:
+            f.write(json.dumps(json_safe(row)[0], allow_nan=False) + "\n")
+        f.flush()
 
         def write(row: dict) -> None:
             f.write(json.dumps(json_safe(row)[0], allow_nan=False) + "\n")

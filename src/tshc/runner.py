@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import math
+import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -157,6 +160,89 @@ class Iteration:
     elapsed_s: float
 
 
+CHECKPOINT_FORMAT = "tshc-run-checkpoint/1"
+_FLOAT_ROW_KEYS = ("best_path", "best_ret", "p_star")
+
+
+@dataclass
+class Resumed:
+    """An interrupted run read back from its checkpoint: the optimiser state, the log rows so far, and the
+    wall time and rollout steps they took."""
+
+    state: TSHCState
+    history: list[dict]
+    wall_time_s: float
+    rollout_steps: int
+
+
+class RunCheckpoint:
+    """Keeps a ``reproduce`` run resumable: after every iteration the optimiser state, the log rows and the
+    counters go to one JSON file (temp file + rename, so it is never half written). ``fingerprint`` is what a
+    resumed run must agree on (seed and settings); :meth:`load` names every field that differs."""
+
+    def __init__(self, path: str | os.PathLike, fingerprint: dict) -> None:
+        from tshc.runfiles import json_safe
+
+        self.path = Path(path)
+        self.fingerprint = json.loads(json.dumps(json_safe(fingerprint)[0]))
+
+    def save(self, state: TSHCState, history: Sequence[dict], wall_time_s: float, rollout_steps: int) -> None:
+        from tshc.runfiles import json_safe
+
+        doc = {
+            "format": CHECKPOINT_FORMAT,
+            "run": self.fingerprint,
+            "state": state.state_dict(),
+            "history": json_safe(list(history))[0],
+            "wall_time_s": float(wall_time_s),
+            "rollout_steps": int(rollout_steps),
+        }
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(doc, allow_nan=False) + "\n", encoding="utf-8")
+        os.replace(tmp, self.path)
+
+    def load(self) -> Resumed:
+        """The checkpointed run; ValueError (naming the fields) when it was started with other settings."""
+        try:
+            doc = json.loads(self.path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(
+                f"--resume: {self.path} is not a readable checkpoint ({e}); start without --resume"
+            ) from None
+        if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"--resume: {self.path} is not a {CHECKPOINT_FORMAT} file")
+        have, want = doc.get("run", {}), self.fingerprint
+        diff = [
+            f"{k} ({have.get(k)!r} -> {want.get(k)!r})"
+            for k in sorted(set(have) | set(want))
+            if have.get(k) != want.get(k)
+        ]
+        if diff:
+            raise ValueError(
+                f"--resume: the run in {self.path.parent} was started with other settings: {', '.join(diff)}"
+            )
+        rows = [
+            {k: (-math.inf if k in _FLOAT_ROW_KEYS and v is None else v) for k, v in row.items()}
+            for row in doc["history"]
+        ]
+        return Resumed(
+            TSHCState.from_state_dict(doc["state"]), rows, float(doc["wall_time_s"]), int(doc["rollout_steps"])
+        )
+
+
+def restarts_from_rows(rows: Sequence[dict], n_tasks: int) -> list[dict]:
+    """``TSHCResult.restarts_solved`` rebuilt from log rows (a resumed run's first part)."""
+    per: dict[int, dict] = {}
+    for row in rows:
+        entry = per.setdefault(int(row["restart"]), new_restart_entry(int(row["restart"])))
+        if row["n_tasks_star"] == n_tasks:
+            entry["solved"] = True
+            p = row["best_path"]
+            if p is not None and p > -math.inf and (entry["best_path"] is None or p > entry["best_path"]):
+                entry["best_path"] = p
+    return [per[r] for r in sorted(per)]
+
+
 def run_tshc(
     problem: Any,
     config: TSHCConfig,
@@ -171,6 +257,8 @@ def run_tshc(
     evaluate_state: Callable[[TSHCState], Any] | None = None,
     on_iteration: Callable[[Iteration], bool | None] | None = None,
     report: bool = True,
+    checkpoint: RunCheckpoint | None = None,
+    resumed: Resumed | None = None,
 ) -> TSHCResult:
     """Run Algorithm 1 on ``problem`` (needs ``n_params`` and ``n_tasks``) with one seed: the one ask/tell loop
     that ``tshc train``, every experiment and the partitioned runs share.
@@ -186,8 +274,10 @@ def run_tshc(
     Hooks, after every iteration: ``callback(row)`` with the log row (restart, iteration (0-based), sigma,
     n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
     rollout_steps (this iteration's)); ``on_iteration(Iteration)`` for logging, checkpoints and monitors, which
-    stops the run early by returning True. With ``report``, one progress line per iteration (restart, iteration,
-    tasks solved, best P, rollout-steps/s, ETA) goes to the ``tshc.progress`` logger at INFO level.
+    stops the run early by returning True. ``checkpoint`` saves the run after every iteration; ``resumed`` (from
+    :meth:`RunCheckpoint.load`) continues it, and the result then covers the whole run. With ``report``, one
+    progress line per iteration (restart, iteration, tasks solved, best P, rollout-steps/s, ETA) goes to the
+    ``tshc.progress`` logger at INFO level.
     """
     if evaluate_state is None:
         if evaluate is None:
@@ -198,12 +288,15 @@ def run_tshc(
             def evaluate_state(st: TSHCState) -> Any:
                 return custom(st.ask())
 
+    wall0, history, total_steps = 0.0, [], 0
+    if resumed is not None:
+        state, history = resumed.state, list(resumed.history)
+        wall0, total_steps = resumed.wall_time_s, resumed.rollout_steps
     if state is None:
         state = init(config, problem.n_params, problem.n_tasks, seed, init_mean_of(problem))
     t0 = time.perf_counter()
-    history: list[dict] = []
-    per_restart: dict[int, dict] = {}
-    total_steps = 0
+    per_restart = {e["restart"]: e for e in restarts_from_rows(history, state.n_tasks)}
+    n_prior, steps_prior = len(history), total_steps
     while not state.done:
         result = evaluate_state(state)
         rec = state.tell(result)
@@ -212,13 +305,15 @@ def run_tshc(
         entry = per_restart.setdefault(rec.restart, new_restart_entry(rec.restart))
         update_restart_entry(entry, rec, state.n_tasks)
         elapsed = time.perf_counter() - t0
-        row = iteration_row(rec, state, elapsed, steps)
+        row = iteration_row(rec, state, wall0 + elapsed, steps)
         history.append(row)
         if callback is not None:
             callback(dict(row))
+        if checkpoint is not None:  # after the log row: a resumed run rewrites the log from the checkpoint
+            checkpoint.save(state, history, wall0 + elapsed, total_steps)
         if report and PROGRESS.isEnabledFor(logging.INFO):
-            rate = total_steps / elapsed if elapsed > 0 else 0.0
-            eta = elapsed / len(history) * iterations_left(state)
+            rate = (total_steps - steps_prior) / elapsed if elapsed > 0 else 0.0
+            eta = elapsed / (len(history) - n_prior) * iterations_left(state)
             cfg = state.config
             line = format_progress(dict(row, p_star=state.p_star), state.n_tasks, cfg.n_restarts, cfg.n_iter, rate, eta)
             PROGRESS.info(line)
@@ -231,7 +326,7 @@ def run_tshc(
         path=p_star,
         ret=j_star,
         history=history,
-        wall_time_s=time.perf_counter() - t0,
+        wall_time_s=wall0 + time.perf_counter() - t0,
         restarts_solved=[per_restart[r] for r in sorted(per_restart)],
         rollout_steps=total_steps,
     )

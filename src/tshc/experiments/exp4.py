@@ -26,7 +26,7 @@ from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import run_tshc
+from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
 
 CONFIG: dict[str, dict[str, Any]] = {
@@ -117,18 +117,31 @@ def reproduce(
     scale: tuple[float, ...] | list[float] | None = None,
     backend: str = "numba",
     precision: str = "float64",
+    resume: bool = False,
 ) -> dict:
     """Run Experiment 4 with ``seed`` and write controller.json, log.jsonl and summary.json to ``out_dir``.
 
-    Refuses (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``.
+    Refuses (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. The run is
+    checkpointed after every iteration (checkpoint.json); ``resume`` continues an interrupted one bit for bit.
     ``n``, ``t_max`` and ``scale`` default to ``CONFIG["ours"]``; ``n_restarts`` / ``n_iter`` to the paper's
     values (override only for quick tests). Returns the summary dict.
     """
-    out = prepare_out(out_dir, overwrite)
+    out = prepare_out(out_dir, overwrite, resume=resume)
     ctrl_path, log_path, sum_path = out / "controller.json", out / "log.jsonl", out / "summary.json"
 
     problem = build_problem(t_max=t_max, scale=scale)
     config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter)
+    fingerprint = {
+        "experiment": "exp4",
+        "seed": int(seed),
+        "tshc": config.to_dict(),
+        "t_max": problem.tasks.t_max,
+        "scale": list(problem.features.scale),
+        "backend": backend,
+        "precision": precision,
+    }
+    checkpoint = RunCheckpoint(out / "checkpoint.json", fingerprint)
+    resumed = checkpoint.load() if resume else None
     compile_s = _warm_up(problem, backend, precision)
 
     def say(msg: str) -> None:
@@ -140,8 +153,7 @@ def reproduce(
         f"scale {list(problem.features.scale)}, {config.n_restarts} restarts x <= {config.n_iter} iterations "
         f"(kernel compiled in {compile_s:.1f} s)"
     )
-    # an existing log.jsonl is only replaced by a complete new one
-    with jsonl_log(log_path) as log:
+    with jsonl_log(log_path, resumed.history if resumed else ()) as log:
 
         def callback(row: dict) -> None:
             log(row)
@@ -151,7 +163,16 @@ def reproduce(
                     f"(P = {row['best_path']:.2f} m, {row['wall_time_s']:.1f} s)"
                 )
 
-        result = run_tshc(problem, config, seed, backend=backend, precision=precision, callback=callback)
+        result = run_tshc(
+            problem,
+            config,
+            seed,
+            backend=backend,
+            precision=precision,
+            callback=callback,
+            checkpoint=checkpoint,
+            resumed=resumed,
+        )
 
     theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
     config_doc = {
