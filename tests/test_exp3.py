@@ -211,7 +211,7 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
     assert 0 <= libm["tasks_identical"] <= 5 and libm["tasks_solved_libm"] <= 5
     with pytest.raises(FileExistsError):
         exp3.reproduce(out, n=2, tasks_step=90.0, n_restarts=1, n_iter=1, quiet=True)
-    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(out), "--tasks", "90"])
+    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(out), "--step-deg", "90"])
     assert res.exit_code == 2 and "already exists" in res.output
     res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(tmp_path / "x"), "--t-max", "5000"])
     assert res.exit_code == 2 and "t-max" in res.output
@@ -219,8 +219,8 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_exp3_ten_degree_grid(tmp_path):
-    """``reproduce exp3 --tasks 10`` with the paper's budget (10 restarts x 20 iterations), 19 tasks."""
-    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(tmp_path), "--tasks", "10", "--quiet"])
+    """``reproduce exp3 --step-deg 10`` with the paper's budget (10 restarts x 20 iterations), 19 tasks."""
+    res = CliRunner().invoke(cli, ["reproduce", "exp3", "--out", str(tmp_path), "--step-deg", "10", "--quiet"])
     assert res.exit_code == 0, res.output
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["n_tasks"] == 19 and s["verify_ok"]
@@ -338,7 +338,7 @@ def test_cli_refuses_a_theta_of_the_wrong_length(trained, tmp_path):
 
 def test_cli_exp3_variant_flags_reach_the_run(tmp_path):
     out = tmp_path / "v"
-    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "90", "--n", "4", "--t-max", "50"]
+    args = ["reproduce", "exp3", "--out", str(out), "--step-deg", "90", "--n", "4", "--t-max", "50"]
     res = CliRunner().invoke(cli, [*args, "--selection", "tasks", "--elitism", "--no-figures", "--quiet"])
     assert res.exit_code == 0, res.output
     s = json.loads((out / "summary.json").read_text())
@@ -352,7 +352,7 @@ def test_cli_exp3_named_variant(tmp_path):
     from tshc.experiments import exp3
 
     out = tmp_path / "best"
-    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "90", "--n", "4", "--t-max", "50", "--no-figures"]
+    args = ["reproduce", "exp3", "--out", str(out), "--step-deg", "90", "--n", "4", "--t-max", "50", "--no-figures"]
     res = CliRunner().invoke(cli, [*args, "--variant", "best", "--quiet"])
     assert res.exit_code == 0, res.output
     s = json.loads((out / "summary.json").read_text())

@@ -174,7 +174,7 @@ def test_float32_search_is_deterministic_and_certified_in_float64(tmp_path: Path
     [
         ["reproduce", "exp2"],
         ["reproduce", "exp2", "--studies", "b"],
-        ["reproduce", "exp3", "--tasks", "10"],
+        ["reproduce", "exp3", "--step-deg", "10"],
         ["reproduce", "exp1", "--methods", "tshc"],
     ],
 )

@@ -198,7 +198,7 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     from tshc.deploy import Controller
 
     out = tmp_path / "p"
-    args = ["reproduce", "exp3", "--out", str(out), "--tasks", "30", "--n", "40", "--t-max", "150"]
+    args = ["reproduce", "exp3", "--out", str(out), "--step-deg", "30", "--n", "40", "--t-max", "150"]
     args += ["--restarts", "1", "--iterations", "2", "--partition", "2", "--quiet"]
     res = CliRunner().invoke(cli, args)
     assert res.exit_code == 0, res.output

@@ -216,7 +216,7 @@ def reproduce_exp2(
 )
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
 @click.option(
-    "--tasks",
+    "--step-deg",
     "tasks_step",
     type=click.FloatRange(min=0.01, max=180.0),
     default=1.0,
@@ -278,6 +278,7 @@ def reproduce_exp2(
     help="With --partition K: up to this many extra members for the tasks no range encoded.",
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing controller.json in --out.")
+@click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary line.")
 def reproduce_exp3(
     out: Path,
@@ -296,6 +297,7 @@ def reproduce_exp3(
     workers: int,
     repair: int,
     overwrite: bool,
+    resume: bool,
     quiet: bool,
 ) -> None:
     """Experiment 3: 181 heading changes encoded in one MLP-[5,8,2] (paper Sect. IV-C, Fig. 5)."""
@@ -304,6 +306,8 @@ def reproduce_exp3(
     need_matplotlib(not no_figures and partition is None)
     set_quiet(quiet)
     if partition is not None:
+        if resume:
+            raise click.BadParameter("applies to one network; a partitioned run starts over", param_hint="'--resume'")
         if partition != "auto" and not (partition.isdigit() and int(partition) >= 1):
             raise click.BadParameter(f"{partition!r} must be an integer >= 1 or 'auto'", param_hint="'--partition'")
         if (out / "partition.json").exists() and not overwrite:
@@ -337,26 +341,26 @@ def reproduce_exp3(
 
     if variant is not None and (selection != "return" or elitism):
         raise click.BadParameter("give either --variant or --selection/--elitism, not both", param_hint="'--variant'")
-    if (out / "controller.json").exists() and not overwrite:
-        raise click.BadParameter(
-            f"{out / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+    try:
+        s = exp3.reproduce(
+            out,
+            seed=seed,
+            n=n,
+            tasks_step=tasks_step,
+            quiet=quiet,
+            overwrite=overwrite,
+            t_max=t_max,
+            precision=precision,
+            figures=not no_figures,
+            selection=selection,
+            elitism=elitism,
+            variant=variant,
+            n_restarts=restarts,
+            n_iter=iterations,
+            resume=resume,
         )
-    s = exp3.reproduce(
-        out,
-        seed=seed,
-        n=n,
-        tasks_step=tasks_step,
-        quiet=quiet,
-        overwrite=overwrite,
-        t_max=t_max,
-        precision=precision,
-        figures=not no_figures,
-        selection=selection,
-        elitism=elitism,
-        variant=variant,
-        n_restarts=restarts,
-        n_iter=iterations,
-    )
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
     if quiet:
         click.echo(
             f"exp3 seed {seed} ({s['variant']}): {s['tasks_solved']}/{s['n_tasks']} tasks in {s['wall_time_s']:.1f} s; "

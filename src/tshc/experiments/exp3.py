@@ -33,7 +33,7 @@ from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.pruning import PrunedEvaluator
 from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import run_tshc
+from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 
 CONFIG: dict[str, dict[str, Any]] = {
@@ -301,6 +301,7 @@ def reproduce(
     elitism: bool = False,
     variant: str | None = None,
     prune: bool = False,
+    resume: bool = False,
 ) -> dict:
     """Run Experiment 3 with ``seed`` and write controller.json, log.jsonl, summary.json and the figures.
 
@@ -308,19 +309,33 @@ def reproduce(
     they are taken as given (the paper's algorithm by default). The summary records the variant that ran.
 
     ``tasks_step``: the heading grid in degrees (default 1: the paper's 181 tasks; 10 gives 19). Refuses
-    (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. Returns the summary.
+    (FileExistsError) when ``out_dir`` already holds a controller.json, unless ``overwrite``. The run is
+    checkpointed after every iteration; ``resume`` continues an interrupted one bit for bit. Returns the summary.
     """
     if variant is not None:
         opts = variant_options(variant)
         selection, elitism, prune = opts["selection"], opts["elitism"], opts["prune"]
     else:
         variant = variant_name(selection, elitism, prune)
-    out = prepare_out(out_dir, overwrite)
+    out = prepare_out(out_dir, overwrite, resume=resume)
     precision = CONFIG["ours"]["precision"] if precision is None else precision
     problem = build_problem(step_deg=tasks_step, t_max=t_max, scale=scale)
     config = build_config(
         n=n, n_restarts=n_restarts, n_iter=n_iter, early_break=early_break, selection=selection, elitism=elitism
     )
+    fingerprint = {
+        "experiment": "exp3",
+        "seed": int(seed),
+        "tshc": config.to_dict(),
+        "tasks_step_deg": tasks_step,
+        "t_max": problem.tasks.t_max,
+        "scale": list(problem.features.scale),
+        "prune": prune,
+        "backend": backend,
+        "precision": precision,
+    }
+    checkpoint = RunCheckpoint(out / "checkpoint.json", fingerprint)
+    resumed = checkpoint.load() if resume else None
     compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), backend, precision)
     T = problem.n_tasks
 
@@ -334,21 +349,20 @@ def reproduce(
         f"iterations, {precision} search (kernel compiled in {compile_s:.1f} s)"
     )
     t_start = time.perf_counter()
-    with jsonl_log(out / "log.jsonl") as log:
-
-        def callback(row: dict) -> None:
-            log(row)
-            say(
-                f"  restart {row['restart']} iter {row['iteration']:2d}: sigma {row['sigma']:6.1f}  "
-                f"i* solves {row['n_tasks_star']:3d}/{T}  best {row['best_so_far']:3d}  "
-                f"P {row['best_path']:9.1f}  {row['wall_time_s']:6.1f} s"
-            )
-
+    with jsonl_log(out / "log.jsonl", resumed.history if resumed else ()) as log:
         evaluator = None
         if prune:
             evaluator = PrunedEvaluator(problem, selection=config.selection, backend=backend, precision=precision)
-        result = run_tshc(
-            problem, config, seed, evaluate=evaluator, backend=backend, precision=precision, callback=callback
+        result = run_tshc(  # one progress line per iteration on the tshc.progress logger
+            problem,
+            config,
+            seed,
+            evaluate=evaluator,
+            backend=backend,
+            precision=precision,
+            callback=log,
+            checkpoint=checkpoint,
+            resumed=resumed,
         )
 
     theta = result.theta if result.theta is not None else np.zeros(problem.n_params)
