@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -271,6 +272,18 @@ def test_reproduce_exp2_small_writes_files_that_verify(tmp_path: Path) -> None:
     assert sum(s["studies"]["c"]["draws"].values()) == s["studies"]["c"]["iterations"] == 6
     with pytest.raises(FileExistsError):
         exp2.reproduce(out, seed=0, quiet=True, n_iter=1, n=4, studies=("b",))
+    # an interrupted run (study c lost) resumes: a and b kept as written, c run again to the same controller
+    theta_c = read_controller(out / "c" / "controller.json")["network"]["theta"]
+    shutil.rmtree(out / "c")
+    (out / "summary.json").unlink()
+    mtime_a = (out / "a" / "study.json").stat().st_mtime_ns
+    with pytest.raises(ValueError, match="study a .* was run with other settings"):
+        exp2.reproduce(out, seed=1, quiet=True, n_iter=2, n=20, resume=True)
+    r = exp2.reproduce(out, seed=0, quiet=True, n_iter=2, n=20, resume=True)
+    assert (out / "a" / "study.json").stat().st_mtime_ns == mtime_a
+    assert read_controller(out / "c" / "controller.json")["network"]["theta"] == theta_c
+    assert r["studies"]["a"]["controller"] == s["studies"]["a"]["controller"]
+    assert json.loads((out / "summary.json").read_text())["studies"].keys() == {"a", "b", "c"}
 
 
 def test_cli_reproduce_exp2(tmp_path: Path) -> None:

@@ -154,6 +154,7 @@ def reproduce_exp4(
 )
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
 @click.option("--overwrite", is_flag=True, help="Replace existing controller files in --out.")
+@click.option("--resume", is_flag=True, help="Keep the studies an interrupted run in --out finished; run the others.")
 @click.option("--quiet", is_flag=True, help="Print only one line per study.")
 def reproduce_exp2(
     out: Path,
@@ -163,6 +164,7 @@ def reproduce_exp2(
     precision: str | None,
     no_figures: bool,
     overwrite: bool,
+    resume: bool,
     quiet: bool,
 ) -> None:
     """Experiment 2: cart-pole swing-up and stabilisation in one MLP-[5,64,64,1] (paper Sect. IV-B)."""
@@ -175,21 +177,20 @@ def reproduce_exp2(
         raise click.BadParameter(
             f"{studies!r}: use letters from {''.join(exp2.STUDIES)}, e.g. abc or b", param_hint="'--studies'"
         )
-    for s in chosen:
-        if (out / s / "controller.json").exists() and not overwrite:
-            raise click.BadParameter(
-                f"{out / s / 'controller.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-            )
-    summary = exp2.reproduce(
-        out,
-        seed=seed,
-        quiet=quiet,
-        overwrite=overwrite,
-        studies=chosen,
-        n_iter=n_iter,
-        precision=precision,
-        figures=not no_figures,
-    )
+    try:
+        summary = exp2.reproduce(
+            out,
+            seed=seed,
+            quiet=quiet,
+            overwrite=overwrite,
+            studies=chosen,
+            n_iter=n_iter,
+            precision=precision,
+            figures=not no_figures,
+            resume=resume,
+        )
+    except (FileExistsError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
     failed = False
     for s, st in summary["studies"].items():
         if quiet:

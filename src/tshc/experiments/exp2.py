@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -622,12 +623,15 @@ def reproduce(
     backend: str = "numba",
     precision: str | None = None,
     figures: bool = True,
+    resume: bool = False,
 ) -> dict:
     """Run the Experiment 2 studies with ``seed``; write DIR/<study>/controller.json, DIR/<study>/log.jsonl,
-    DIR/fig_<study>.png and DIR/summary.json. Returns the summary dict.
+    DIR/<study>/study.json, DIR/fig_<study>.png and DIR/summary.json. Returns the summary dict.
 
     Refuses (FileExistsError) before running anything when any requested study's controller.json exists, unless
-    ``overwrite``. ``n_restarts``, ``n_iter`` and ``n`` override the paper's values (quick tests only).
+    ``overwrite``. ``n_restarts``, ``n_iter`` and ``n`` override the paper's values (quick tests only). Each
+    study's result is written as soon as it finishes (study.json); ``resume`` keeps the finished studies of an
+    interrupted run with the same settings and runs the others from their start.
     """
     studies = tuple(dict.fromkeys(studies))
     bad = [s for s in studies if s not in STUDIES]
@@ -635,9 +639,18 @@ def reproduce(
         raise ValueError(f"studies: {list(studies)} must be a non-empty selection of {', '.join(STUDIES)}")
     precision = str(CONFIG["ours"]["precision"] if precision is None else precision)
     out = Path(out_dir)
-    for s in studies:  # refuse before any work is done
-        prepare_out(out / s, overwrite)
     config = build_config(n_restarts=n_restarts, n_iter=n_iter, n=n)
+    settings = {"seed": int(seed), "tshc": config.to_dict(), "scale": None if scale is None else list(scale)}
+    settings |= {"backend": backend, "precision": precision}
+    finished: dict[str, dict] = {}
+    for s in studies:  # refuse before any work is done
+        if resume and (out / s / "study.json").exists():
+            done = json.loads((out / s / "study.json").read_text(encoding="utf-8"))
+            if done.get("settings") != json.loads(json.dumps(settings)):
+                raise ValueError(f"--resume: study {s} in {out} was run with other settings; start without --resume")
+            finished[s] = done["result"]
+        else:
+            prepare_out(out / s, overwrite or resume)
     tiny = build_problem("b", scale=scale, t_max=2, t_goal=1)
     compile_s = warm_up(tiny, backend, precision)
 
@@ -649,7 +662,14 @@ def reproduce(
         f"exp2: seed {seed}, studies {','.join(studies)}, {config.n_restarts} restarts x <= {config.n_iter} "
         f"iterations x n {config.n}, precision {precision} (kernel compiled in {compile_s:.1f} s)"
     )
-    results = {s: run_study(s, out, seed, config, backend, precision, figures, say, scale=scale) for s in studies}
+    results = {}
+    for s in studies:
+        if s in finished:
+            say(f"exp2 ({s}): finished before, kept ({out / s / 'study.json'})")
+            results[s] = finished[s]
+            continue
+        results[s] = run_study(s, out, seed, config, backend, precision, figures, say, scale=scale)
+        write_json(out / s / "study.json", {"settings": settings, "result": results[s]})
     summary = {
         "experiment": "exp2",
         "seed": int(seed),
