@@ -345,7 +345,7 @@ BAD = [
     ("tasks/3/t_max", 0, r"^tasks\[3\]\.t_max: .*integer"),
     ("tasks/3/t_max", 600.0, r"^tasks\[3\]\.t_max: .*integer"),
     ("tasks/2/t_goal", 601, r"^tasks\[2\]\.t_goal: .*\[1, 600\]"),
-    ("tasks/1/start", [0, 0, 0], r"^tasks\[1\]\.start: needs 4"),
+    ("tasks/1/start", [0, 0, 0], r"^tasks\[1\]\.start: \[0, 0, 0\] must be a list of 4 numbers"),
     ("tasks/1/start/3", 100.0, r"^tasks\[1\]\.start\[3\]: .*v_max"),
     ("tasks/0/tolerance/speed", KeyError, r"^tasks\[0\]\.tolerance: missing .*speed"),
     ("tasks/0/tolerance/angle", 0.1, r"^tasks\[0\]\.tolerance: unknown .*angle"),

@@ -424,3 +424,37 @@ def test_plot_refuses_a_directory_without_controller(tmp_path: Path) -> None:
     (tmp_path / "controller.json").write_text('{"format": "tshc-controller/9"}')
     r = CliRunner().invoke(cli, ["plot", str(tmp_path)])
     assert r.exit_code == 2 and "format" in r.output
+
+
+def test_config_chooses_recurrent_network_rich_reward_and_gears() -> None:
+    """network.kind, reward = "rich" with rich_weights, and a gear channel, all from the config file."""
+    from tshc.networks import RecurrentNet
+
+    doc = apply_overrides(BASE, ["network.kind=gru", "network.layers=[5, 3, 2]", "reward=rich"])
+    doc["rich_weights"] = [1.0, 2.0, 0.5, 0.0]
+    spec = parse_config(doc)
+    net = spec.problem.network
+    assert isinstance(net, RecurrentNet) and net.kind == "gru" and net.layers == (5, 3, 2)
+    # GRU, H = 3: W [3H, 5] + U [3H, H] + b [3H] = 45 + 27 + 9, then the tanh output layer 2 x 3 + 2
+    assert spec.problem.n_params == net.n_params == 45 + 27 + 9 + 8
+    assert spec.problem.reward == "rich" and spec.problem.rich_weights == (1.0, 2.0, 0.5, 0.0)
+    gears = apply_overrides(BASE, ["model.params.gears=[[-2.0, 0.0], [0.0, 10.0]]", "network.layers=[5, 8, 4]"])
+    g = parse_config(gears).problem
+    assert g.model.gears == ((-2.0, 0.0), (0.0, 10.0)) and g.network.layers == (5, 8, 4)
+    assert parse_config(
+        apply_overrides(BASE, ["model.params.gears=[[-2.0, 0.0], [0.0, 10.0]]"])
+    ).problem.network.layers == (
+        5,
+        8,
+        4,
+    )  # the default network grows one output per gear
+    with pytest.raises(ConfigError, match=r"network\.layers: the last size must be 4"):
+        parse_config(
+            apply_overrides(BASE, ["model.params.gears=[[-2.0, 0.0], [0.0, 10.0]]", "network.layers=[5, 8, 2]"])
+        )
+    with pytest.raises(ConfigError, match=r"network\.kind: 'rnn' is not one of mlp, lstm, gru"):
+        parse_config(apply_overrides(BASE, ["network.kind=rnn"]))
+    with pytest.raises(ConfigError, match=r"^rich_weights"):
+        parse_config({**apply_overrides(BASE, ["reward=rich"]), "rich_weights": [1.0, -1.0, 0.0, 0.0]})
+    with pytest.raises(ConfigError, match=r"model\.params\.gears\[1\]: \[0.0\] must be a list of 2 numbers"):
+        parse_config(apply_overrides(BASE, ["model.params.gears=[[-2.0, 0.0], [0.0]]"]))

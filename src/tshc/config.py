@@ -24,7 +24,7 @@ from typing import Any
 from tshc.algorithm import TSHCConfig
 from tshc.constraints import KMH, VVC, VVC_KINDS
 from tshc.features import FEATURES, Features
-from tshc.networks import MLP
+from tshc.networks import MLP, RECURRENT_KINDS, RecurrentNet
 from tshc.plant import BUILTIN_PLANTS, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
@@ -42,12 +42,12 @@ TASK_KINDS = ("heading_grid", "list", "cartpole")
 CARTPOLE_TASKS = ("swing_up", "stabilise")
 T_MAX_RANGE = (1, 10_000_000)
 
-TOP_KEYS = ("reward", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
+TOP_KEYS = ("reward", "rich_weights", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
 SECTION_KEYS = {
     "model": ("name", "params", "plant"),
     "vvc": ("kind", "margin_kmh", "radius"),
     "features": ("name", "scale"),
-    "network": ("layers",),
+    "network": ("kind", "layers"),
     "run": ("seed", "backend", "precision"),
 }
 TASK_KEYS = {
@@ -202,6 +202,8 @@ def _model(doc: dict):
         raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
     known = tuple(f.name for f in dataclasses.fields(cls))
     _keys(params, "model.params", known)
+    params = dict(params)
+    gears = params.pop("gears", None)
     for k, v in params.items():
         if not _is_num(v):
             raise ConfigError(f"model.params.{k}: {v!r} must be a number")
@@ -211,8 +213,13 @@ def _model(doc: dict):
             raise ConfigError(
                 f"model.params.{lo}: {merged[lo]!r} must be < model.params.{hi} = {merged[hi]!r} (allowed: {lo} < {hi})"
             )
+    kw: dict[str, Any] = {k: float(v) for k, v in params.items()}
+    if gears is not None:  # the gear channel: one speed range [v_lo, v_hi] (m/s) per gear
+        if not isinstance(gears, list) or not gears:
+            raise ConfigError(f"model.params.gears: {gears!r} must be a non-empty list of [v_lo, v_hi] pairs (m/s)")
+        kw["gears"] = tuple(tuple(numbers(g, f"model.params.gears[{i}]", 2)) for i, g in enumerate(gears))
     try:
-        return name, cls(**{k: float(v) for k, v in params.items()})
+        return name, cls(**kw)
     except ValueError as e:
         raise ConfigError(str(e)) from None
 
@@ -254,10 +261,11 @@ def _features(doc: dict, model_name: str) -> Features:
         raise ConfigError(str(e)) from None
 
 
-def _network(doc: dict, features: Features, model_name: str) -> MLP:
+def _network(doc: dict, features: Features, model_name: str, params: Any) -> MLP | RecurrentNet:
     sec = _section(doc, "network", SECTION_KEYS["network"])
+    kind = _choice(sec, "kind", "network", "mlp", ("mlp", *RECURRENT_KINDS))
     if model_name in MODELS:
-        n_in, n_out = features.n_inputs, MODELS[model_name][1]
+        n_in, n_out = features.n_inputs, MODELS[model_name][1] + len(getattr(params, "gears", ()) or ())
     else:
         plant = get_plant(model_name)
         n_in, n_out = plant.features[features.name].n, plant.n_control
@@ -265,10 +273,11 @@ def _network(doc: dict, features: Features, model_name: str) -> MLP:
     layers = sec.get("layers", default)
     if (
         not isinstance(layers, list)
-        or len(layers) < 2
+        or len(layers) < (2 if kind == "mlp" else 3)
         or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers)
     ):
-        raise ConfigError(f"network.layers: {layers!r} must list >= 2 integer layer sizes, each >= 1")
+        need = 2 if kind == "mlp" else 3
+        raise ConfigError(f"network.layers: {layers!r} must list >= {need} integer layer sizes, each >= 1 ({kind})")
     if layers[0] != n_in:
         raise ConfigError(
             f"network.layers: the first size must be {n_in}, the length of the {features.name} feature vector "
@@ -278,7 +287,7 @@ def _network(doc: dict, features: Features, model_name: str) -> MLP:
         raise ConfigError(
             f"network.layers: the last size must be {n_out}, the {model_name} controls (got {layers[-1]})"
         )
-    return MLP(tuple(layers))
+    return MLP(tuple(layers)) if kind == "mlp" else RecurrentNet(kind, tuple(layers))
 
 
 def _tolerance(doc: dict, model_name: str) -> dict:
@@ -421,7 +430,7 @@ def parse_config(
         raise ConfigError(f"reward: {reward!r} is not one of {', '.join(REWARD_KINDS)}")
     vvc = _vvc(doc, model_name)
     features = _features(doc, model_name)
-    network = _network(doc, features, model_name)
+    network = _network(doc, features, model_name, params)
     tol = _tolerance(doc, model_name)
     tasks = _tasks(doc, model_name, tol)
     tshc = _tshc(doc)
@@ -436,8 +445,18 @@ def parse_config(
     if pr not in PRECISIONS:
         raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
     try:
+        rich = doc.get("rich_weights")
+        if rich is not None:
+            rich = tuple(numbers(rich, "rich_weights"))
         problem = Problem(
-            tasks=tasks, network=network, features=features, model=params, vvc=vvc, reward=reward, model_name=model_name
+            tasks=tasks,
+            network=network,
+            features=features,
+            model=params,
+            vvc=vvc,
+            reward=reward,
+            model_name=model_name,
+            rich_weights=rich,
         )
     except ValueError as e:
         raise ConfigError(str(e)) from None
