@@ -180,3 +180,13 @@ def run_summary(
         "backend": spec.backend,
         "precision": spec.precision,
     }
+
+
+def experiment_settings(name: str) -> dict:
+    """The raw TOML of an experiment's settings, ``tshc/experiments/<name>.toml`` (the one place they live;
+    ``examples/<name>.toml`` is the same file, and ``tshc train`` runs it as it is)."""
+    import tomllib
+
+    path = Path(__file__).parent / "experiments" / f"{name}.toml"
+    with open(path, "rb") as f:
+        return tomllib.load(f)

@@ -53,44 +53,47 @@ from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
-from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import Iteration, run_tshc
 from tshc.tasks import Task, TaskSet, stabilise, swing_up
 
-CONFIG: dict[str, dict[str, Any]] = {
-    # ---- fixed by the paper (Sect. IV-B; network of Sect. IV-A) -------------------------------------------
-    "paper": {
-        "n_restarts": 3,
-        "n_iter": 100,
-        "n": 100,
-        "t_max": 500,  # 10 s at ts = 0.02 s
-        "sigma": {"mode": "adaptive", "beta": 2.0, "sigma_max": 10.0},
-        "early_break": True,  # "runtime of TSHC (without refinement step)"
-        "layers": [5, 64, 64, 1],  # "the same MLP-architecture from Sect. IV-A": two hidden layers of 64
-        "angle_deg": 12.0,  # sparse reward "obtained in the upright position +-12 deg"
-        "ts_s": 0.02,
-        "reward": "sparse",
-    },
-    # ---- our choices (the paper does not give them; see docs/experiments.md for the tuning runs) -------------
-    "ours": {
-        # semantics §7: t_goal = 250 steps, the pole held within 12 deg for 5 s; with t_max = 500 a swing-up must be
-        # upright by 5 s. (The paper reports upright "from 2.9 s on" without stating its T_goal.)
-        "t_goal": 250,
-        "stabilise_theta0_deg": 2.0,  # "upright ... with a small offset" so that F = 0 does not solve it
-        # cartpole_sincos denominators [x, x_dot, sin(theta), cos(theta), theta_dot] (semantics §4 defaults
-        # [2.4, 2, 1, 1, 4]). Small denominators for sin(theta) and theta_dot make the (saturated) first layer
-        # switch on the pole's angle and rate; picked by the tuning runs in docs/experiments.md (swing-up solved
-        # in 33 of 40 restarts within 30 iterations, against 1 of 10 within 100 with the reference semantics defaults).
-        "scale": [2.4, 2.0, 0.005, 1.0, 0.05],
-        "sigma_min": 0.01,  # not in the paper; never reached in 100 iterations from sigma_max = 10 with beta = 2
-        # numba lanes per work item (at most). Most candidates crash within ~100 steps and a few run all 500, so
-        # an item's last long rollouts dominate; with 32 lanes they drain cheaply and a [4609 x 32] float64 weight
-        # tile (1.2 MB) stays in L2. 1.1-3x faster than 128 (docs/benchmarks.md); results do not depend on it.
-        "block": 32,
-        "precision": "float64",  # search precision; every reported figure is a float64 re-simulation
-        "saturation": 0.99,  # a force counts as saturated when |u| >= 0.99, u the network output in [-1, 1]
-    },
-}
+
+def _config() -> dict[str, dict[str, Any]]:
+    """The settings of ``exp2.toml`` (the one place the problem and search settings live), split into the paper's
+    and ours, plus two knobs of this experiment's own runner."""
+    raw = experiment_settings("exp2")
+    tasks, tshc = raw["tasks"], raw["tshc"]
+    sigma = dict(tshc["sigma"])
+    return {
+        "paper": {
+            "n_restarts": tshc["n_restarts"],
+            "n_iter": tshc["n_iter"],
+            "n": tshc["n"],
+            "t_max": tasks["t_max"],  # 10 s at ts = 0.02 s
+            "sigma": {k: sigma[k] for k in ("mode", "beta", "sigma_max")},
+            "early_break": tshc["early_break"],  # "runtime of TSHC (without refinement step)"
+            "layers": list(raw["network"]["layers"]),  # "the same MLP-architecture from Sect. IV-A"
+            "angle_deg": raw["tolerance"]["angle_deg"],  # sparse reward "obtained in the upright position +-12 deg"
+            "ts_s": raw["model"]["params"]["ts"],
+            "reward": raw["reward"],
+        },
+        "ours": {
+            "t_goal": tasks["t_goal"],
+            "stabilise_theta0_deg": tasks["theta0_deg"],
+            "scale": list(raw["features"]["scale"]),
+            "sigma_min": sigma["sigma_min"],
+            # numba lanes per work item (at most). Most candidates crash within ~100 steps and a few run all 500,
+            # so an item's last long rollouts dominate; with 32 lanes they drain cheaply and a [4609 x 32] float64
+            # weight tile (1.2 MB) stays in L2. 1.1-3x faster than 128 (docs/benchmarks.md); results do not
+            # depend on it.
+            "block": 32,
+            "precision": raw["run"]["precision"],  # search precision; every figure is a float64 re-simulation
+            "saturation": 0.99,  # a force counts as saturated when |u| >= 0.99, u the network output in [-1, 1]
+        },
+    }
+
+
+CONFIG: dict[str, dict[str, Any]] = _config()
 
 #: study -> (tasks in the network, what is done)
 STUDIES: dict[str, tuple[tuple[str, ...], str]] = {

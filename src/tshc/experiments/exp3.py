@@ -32,44 +32,41 @@ from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.pruning import PrunedEvaluator
-from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 
-CONFIG: dict[str, dict[str, Any]] = {
-    # ---- fixed by the paper (Sect. IV-C) ---------------------------------------------------------------
-    "paper": {
-        "start": [0.0, 0.0, 0.0, 0.0],
-        "psi_goal_deg": {"lo": 0.0, "hi": 180.0, "step": 1.0},  # 181 tasks
-        "eps_d_m": 0.25,
-        "eps_psi_deg": 1.0,
-        "eps_v_kmh": 5.0,
-        "ts_s": 0.01,
-        "vvc": {"kind": "constant_margin", "margin_kmh": 5.0},
-        "layers": [5, 8, 2],
-        "features": "goal_delta_steer",
-        "n_restarts": 10,
-        "n_iter": 20,
-        "sigma": {"mode": "random", "lo": 10.0, "hi": 1000.0, "per": "iteration"},
-        "early_break": False,  # step 41 dismissed: refinement
-    },
-    # ---- our choices (the paper does not give them; see docs/experiments.md for the tuning runs) -----------
-    # t_max = 4000 (the issue's maximum) rather than 3000: step 29 picks argmax J, and J ~ -(t_max x unsolved +
-    # steps of the solved), so a short horizon lets faster solutions of fewer tasks win; the paper notes the
-    # J / N equivalence holds "especially for large T_max". Seed 0, n = 500: t_max 3000 -> theta* 141/181 (best
-    # i* of any iteration 157); t_max 4000 -> 147/181 (166).
-    "ours": {
-        "n": 500,
-        "t_max": 4000,
-        # sx = sy = 0.05 m: position errors saturate the first layer from a few cm on. Paired study (seed 0, the
-        # first 2 restarts, n 500, t_max 4000; theta* / best i* per restart): sx = sy = 4: 137 / 133, 157;
-        # 1: (145 / 144, 146 in the full run); 0.5: 150 / 157, 164; 0.25: 157 / 160, 162; 0.1: 159 / 173, 159;
-        # 0.05: 160 / 169, 171; 0.02: 164 / 169, 167. spsi = pi/4 (with sx = 1): 126 / 131, 128; sv = 1 km/h
-        # (with sx = 0.25): 151 / 151, 145.
-        "scale": [0.05, 0.05, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
-        "precision": "float32",  # search only; every reported figure is a float64 re-simulation
-    },
-}
+
+def _config() -> dict[str, dict[str, Any]]:
+    """The settings of ``exp3.toml`` (the one place they live), split into the paper's and ours."""
+    raw = experiment_settings("exp3")
+    tasks, tol, tshc = raw["tasks"], raw["tolerance"], raw["tshc"]
+    return {
+        "paper": {
+            "start": [0.0, 0.0, 0.0, 0.0],  # every heading_grid task starts at the origin, at rest
+            "psi_goal_deg": {"lo": tasks["lo_deg"], "hi": tasks["hi_deg"], "step": tasks["step_deg"]},
+            "eps_d_m": tol["distance"],
+            "eps_psi_deg": tol["heading_deg"],
+            "eps_v_kmh": tol["speed_kmh"],
+            "ts_s": raw["model"]["params"]["ts"],
+            "vvc": dict(raw["vvc"]),
+            "layers": list(raw["network"]["layers"]),
+            "features": raw["features"]["name"],
+            "n_restarts": tshc["n_restarts"],
+            "n_iter": tshc["n_iter"],
+            "sigma": dict(tshc["sigma"]),
+            "early_break": tshc["early_break"],
+        },
+        "ours": {
+            "n": tshc["n"],
+            "t_max": tasks["t_max"],
+            "scale": list(raw["features"]["scale"]),
+            "precision": raw["run"]["precision"],
+        },
+    }
+
+
+CONFIG: dict[str, dict[str, Any]] = _config()
 
 
 def build_problem(

@@ -12,7 +12,6 @@ sigma ~ U[10, 1000] drawn per iteration and the early break (each restart stops 
 from __future__ import annotations
 
 import copy
-import math
 import os
 from typing import Any
 
@@ -25,44 +24,37 @@ from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.runfiles import finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
 
-CONFIG: dict[str, dict[str, Any]] = {
-    # ---- fixed by the paper (Sect. IV-C, Experiments 3 and 4) ------------------------------------------
-    "paper": {
-        "start": [0.0, 0.0, 0.0, 0.0],
-        "goal_deg_kmh": [0.0, 0.0, 180.0, 0.0],  # x [m], y [m], psi [deg], v [km/h]
-        "eps_d_m": 0.25,
-        "eps_psi_deg": 1.0,
-        "eps_v_kmh": 5.0,
-        "ts_s": 0.01,
-        "vvc": {"kind": "constant_margin", "margin_kmh": 5.0},
-        "layers": [5, 8, 2],
-        "features": "goal_delta_steer",
-        "n_restarts": 10,
-        "n_iter": 20,
-        "sigma": {"mode": "random", "lo": 10.0, "hi": 1000.0, "per": "iteration"},
-        "early_break": True,
-    },
-    # ---- our choices (the paper does not give them) -------------------------------------------------------
-    # n and t_max set the cost: at most n_restarts * n_iter * n * t_max rollout steps. The turn needs at least
-    # R_min * pi = 15.7 m of path (Reeds-Shepp) at |v| <= 5 km/h, i.e. >= 1131 steps; learnt three-point turns
-    # are longer. t_max and n were picked by the short tuning runs recorded below so that every one of seeds
-    # 0-4 is solved by at least one restart with a median wall time <= 30 s on a 2-core CPU (numba backend).
-    # Scales: sx = sy normalise the position error, spsi = pi maps the heading error to [-1, 1], sv = the VVC
-    # margin maps the speed error to [-1, 1].
-    # Tuning (seed: restarts solved out of 10): n 500, t_max 3000, sx = sy = 1: s0 4, s1 5, s2 4, s3 2, s4 3;
-    # t_max 2500: s0 2, s1 5; n 300, t_max 4000: s0 3, s1 4; sx = sy = 5: s0 0, s1 1; sx = sy = 0.5: s0 5,
-    # s1 1, s2 2. Unsolved candidates all tie at J = -t_max, so the search is close to random search: cost per
-    # solution ~ t_max / p, and the worst case (nothing solved) is 10 * 20 * n * t_max = 3e8 steps.
-    "ours": {
-        "n": 500,
-        "t_max": 3000,
-        "scale": [1.0, 1.0, math.pi, 5.0 * KMH],  # sx [m], sy [m], spsi [rad], sv [m/s]
-    },
-}
+
+def _config() -> dict[str, dict[str, Any]]:
+    """The settings of ``exp4.toml`` (the one place they live), split into the paper's and ours."""
+    raw = experiment_settings("exp4")
+    task, tol, tshc = raw["tasks"]["task"][0], raw["tolerance"], raw["tshc"]
+    gx, gy, gpsi, gv = task["goal"]
+    return {
+        "paper": {
+            "start": list(task["start"]),
+            "goal_deg_kmh": [gx, gy, gpsi / DEG, gv / KMH],  # x [m], y [m], psi [deg], v [km/h]
+            "eps_d_m": tol["distance"],
+            "eps_psi_deg": tol["heading_deg"],
+            "eps_v_kmh": tol["speed_kmh"],
+            "ts_s": raw["model"]["params"]["ts"],
+            "vvc": dict(raw["vvc"]),
+            "layers": list(raw["network"]["layers"]),
+            "features": raw["features"]["name"],
+            "n_restarts": tshc["n_restarts"],
+            "n_iter": tshc["n_iter"],
+            "sigma": dict(tshc["sigma"]),
+            "early_break": tshc["early_break"],
+        },
+        "ours": {"n": tshc["n"], "t_max": raw["tasks"]["t_max"], "scale": list(raw["features"]["scale"])},
+    }
+
+
+CONFIG: dict[str, dict[str, Any]] = _config()
 
 
 def build_problem(t_max: int | None = None, scale: tuple[float, ...] | list[float] | None = None) -> Problem:
