@@ -4,6 +4,7 @@ null, with the reason), the machine it ran on, and the ``training`` and summary 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import platform
@@ -182,11 +183,13 @@ def run_summary(
     }
 
 
-def experiment_settings(name: str) -> dict:
-    """The raw TOML of an experiment's settings, ``tshc/experiments/<name>.toml`` (the one place they live;
-    ``examples/<name>.toml`` is the same file, and ``tshc train`` runs it as it is)."""
-    import tomllib
+def announcer(quiet: bool) -> Callable[[str], None]:
+    """``say(msg)`` for a run's own notes: INFO lines on the ``tshc`` logger (the CLI shows them on stderr;
+    ``--quiet`` hides them), nothing at all when ``quiet``."""
+    log = logging.getLogger("tshc")
 
-    path = Path(__file__).parent / "experiments" / f"{name}.toml"
-    with open(path, "rb") as f:
-        return tomllib.load(f)
+    def say(msg: str) -> None:
+        if not quiet:
+            log.info(msg)
+
+    return say

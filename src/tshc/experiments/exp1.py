@@ -26,7 +26,7 @@ from tshc.baselines.openai_es import ESConfig, ESState
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import EvalResult, evaluate
 from tshc.problem import Problem
-from tshc.runfiles import machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import announcer, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import run_tshc
 from tshc.scenarios import (
     EXP1_GOAL,
@@ -280,9 +280,7 @@ def reproduce(
     problem = build_problem()
     compile_s = warm_up(build_problem(t_max=2), "numba")
 
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
+    say = announcer(quiet)
 
     say(f"exp1: methods {methods}, seeds {seeds}, budget {budget} rollouts (kernel compiled in {compile_s:.1f} s)")
     records: list[dict] = []

@@ -48,12 +48,13 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.controller_file import controller_dict, evaluate_float64, verify, write_controller
 from tshc.engine import EvalResult
+from tshc.experiments.settings import experiment_settings
 from tshc.features import Features
 from tshc.models.cartpole import CartPoleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
-from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import Iteration, run_tshc
 from tshc.tasks import Task, TaskSet, stabilise, swing_up
 
@@ -657,9 +658,7 @@ def reproduce(
     tiny = build_problem("b", scale=scale, t_max=2, t_goal=1)
     compile_s = warm_up(tiny, backend, precision)
 
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
+    say = announcer(quiet)
 
     say(
         f"exp2: seed {seed}, studies {','.join(studies)}, {config.n_restarts} restarts x <= {config.n_iter} "

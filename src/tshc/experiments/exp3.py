@@ -27,12 +27,13 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.pruning import PrunedEvaluator
-from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 
@@ -40,22 +41,12 @@ from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
 def _config() -> dict[str, dict[str, Any]]:
     """The settings of ``exp3.toml`` (the one place they live), split into the paper's and ours."""
     raw = experiment_settings("exp3")
-    tasks, tol, tshc = raw["tasks"], raw["tolerance"], raw["tshc"]
+    tasks, tshc = raw["tasks"], raw["tshc"]
     return {
         "paper": {
             "start": [0.0, 0.0, 0.0, 0.0],  # every heading_grid task starts at the origin, at rest
             "psi_goal_deg": {"lo": tasks["lo_deg"], "hi": tasks["hi_deg"], "step": tasks["step_deg"]},
-            "eps_d_m": tol["distance"],
-            "eps_psi_deg": tol["heading_deg"],
-            "eps_v_kmh": tol["speed_kmh"],
-            "ts_s": raw["model"]["params"]["ts"],
-            "vvc": dict(raw["vvc"]),
-            "layers": list(raw["network"]["layers"]),
-            "features": raw["features"]["name"],
-            "n_restarts": tshc["n_restarts"],
-            "n_iter": tshc["n_iter"],
-            "sigma": dict(tshc["sigma"]),
-            "early_break": tshc["early_break"],
+            **bicycle_paper_settings(raw),
         },
         "ours": {
             "n": tshc["n"],
@@ -336,9 +327,7 @@ def reproduce(
     compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), backend, precision)
     T = problem.n_tasks
 
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
+    say = announcer(quiet)
 
     say(
         f"exp3: {T} tasks, seed {seed}, n {config.n}, t_max {problem.tasks.t_max}, scale "

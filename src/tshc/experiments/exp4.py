@@ -20,11 +20,12 @@ import numpy as np
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.runfiles import experiment_settings, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import RunCheckpoint, run_tshc
 from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
 
@@ -32,23 +33,13 @@ from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
 def _config() -> dict[str, dict[str, Any]]:
     """The settings of ``exp4.toml`` (the one place they live), split into the paper's and ours."""
     raw = experiment_settings("exp4")
-    task, tol, tshc = raw["tasks"]["task"][0], raw["tolerance"], raw["tshc"]
+    task, tshc = raw["tasks"]["task"][0], raw["tshc"]
     gx, gy, gpsi, gv = task["goal"]
     return {
         "paper": {
             "start": list(task["start"]),
             "goal_deg_kmh": [gx, gy, gpsi / DEG, gv / KMH],  # x [m], y [m], psi [deg], v [km/h]
-            "eps_d_m": tol["distance"],
-            "eps_psi_deg": tol["heading_deg"],
-            "eps_v_kmh": tol["speed_kmh"],
-            "ts_s": raw["model"]["params"]["ts"],
-            "vvc": dict(raw["vvc"]),
-            "layers": list(raw["network"]["layers"]),
-            "features": raw["features"]["name"],
-            "n_restarts": tshc["n_restarts"],
-            "n_iter": tshc["n_iter"],
-            "sigma": dict(tshc["sigma"]),
-            "early_break": tshc["early_break"],
+            **bicycle_paper_settings(raw),
         },
         "ours": {"n": tshc["n"], "t_max": raw["tasks"]["t_max"], "scale": list(raw["features"]["scale"])},
     }
@@ -136,9 +127,7 @@ def reproduce(
     resumed = checkpoint.load() if resume else None
     compile_s = _warm_up(problem, backend, precision)
 
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
+    say = announcer(quiet)
 
     say(
         f"exp4: seed {seed}, n {config.n}, t_max {problem.tasks.t_max}, "
