@@ -17,6 +17,7 @@ import copy
 import math
 import os
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -208,16 +209,18 @@ def run_sb3_exp1(method: str, problem: Problem, seed: int, budget: int) -> dict:
     return out
 
 
-def write_figure(path: os.PathLike, panels: dict[str, dict], goal: tuple[float, ...]) -> None:
-    """Fig. 4: every training rollout of each method (one panel per method, the seed shown), solved ones in red."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def rollouts_figure(panels: dict[str, dict], goal: tuple[float, ...], axes: Sequence[Any] | None = None):
+    """Fig. 4: every training rollout of each method (one panel per method, the seed shown), solved ones in red.
+    Draws into one given axis per method or a new :class:`matplotlib.figure.Figure`, and returns the figure."""
+    from matplotlib.figure import Figure
 
     names = list(panels)
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 4.2), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
+    if axes is None:
+        fig = Figure(figsize=(4.2 * len(names), 4.2))
+        axes = list(fig.subplots(1, len(names), squeeze=False)[0])
+    else:
+        fig = axes[0].figure
+    for ax, name in zip(axes, names, strict=True):
         rec = panels[name]
         for p, ok in zip(rec["paths"], rec["solved_mask"], strict=True):
             if not ok:
@@ -234,10 +237,14 @@ def write_figure(path: os.PathLike, panels: dict[str, dict], goal: tuple[float, 
         ax.set_xlabel("x [m]")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("y [m]")
+    axes[0].set_ylabel("y [m]")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+def write_figure(path: os.PathLike, panels: dict[str, dict], goal: tuple[float, ...]) -> None:
+    """:func:`rollouts_figure` as a PNG."""
+    rollouts_figure(panels, goal).savefig(path, dpi=110)
 
 
 def _check_methods(methods: list[str] | tuple[str, ...]) -> list[str]:

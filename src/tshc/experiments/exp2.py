@@ -385,22 +385,17 @@ def _profile_summary(pr: dict) -> dict:
     return {k: v for k, v in pr.items() if k not in ("t", "theta", "x", "force", "state_end")}
 
 
-def _plt():
-    try:
-        import matplotlib
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("figures need matplotlib: pip install 'tshc[plot]'") from e
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def write_figure(path: str | os.PathLike, profiles: dict[str, dict], title: str, angle_deg: float) -> Path:
+def profile_figure(profiles: dict[str, dict], title: str, angle_deg: float, axes: Sequence[Any] | None = None):
     """Angle, cart position and force against time, one colour per task (paper Sect. IV-B); the F = 1 time is
-    dashed and the goal band +-angle_deg shaded."""
-    plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    dashed and the goal band +-angle_deg shaded. Draws into three given ``axes`` or a new
+    :class:`matplotlib.figure.Figure` (no pyplot, no backend switch) and returns the figure."""
+    from matplotlib.figure import Figure
+
+    if axes is None:
+        fig = Figure(figsize=(8, 8))
+        axes = fig.subplots(3, 1, sharex=True)
+    else:
+        fig = axes[0].figure
     colours = ("tab:blue", "tab:orange", "tab:green")
     for (name, pr), c in zip(profiles.items(), colours, strict=False):
         lab = TASK_LABELS.get(name, name)
@@ -426,8 +421,12 @@ def write_figure(path: str | os.PathLike, profiles: dict[str, dict], title: str,
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
+
+
+def write_figure(path: str | os.PathLike, profiles: dict[str, dict], title: str, angle_deg: float) -> Path:
+    """:func:`profile_figure` as a PNG."""
+    profile_figure(profiles, title, angle_deg).savefig(path, dpi=110)
     return Path(path)
 
 
