@@ -109,6 +109,22 @@ def test_reproduce_core_methods(tmp_path):
     assert on_disk["records"] == json.loads(json.dumps(s["records"]))
     with pytest.raises(FileExistsError):
         exp1.reproduce(out, seeds=[0], methods=["tshc"], budget=5, quiet=True)
+    # an interrupted run (its last record lost): --resume keeps the others and runs that one again
+    part = json.loads((out / "summary.json").read_text())
+    part["complete"], part["records"] = False, part["records"][:-1]
+    (out / "summary.json").write_text(json.dumps(part))
+    kw = dict(seeds=[1, 0], methods=["tshc", "openai_es"], quiet=True, resume=True)
+    with pytest.raises(ValueError, match="used --budget 60, not 61"):
+        exp1.reproduce(out, budget=61, **kw)
+    again = exp1.reproduce(out, budget=60, **kw)
+
+    def untimed(recs: list[dict]) -> list[dict]:
+        return [{k: v for k, v in r.items() if not k.endswith("_s")} for r in recs]
+
+    assert again["complete"] and untimed(again["records"]) == untimed(json.loads(json.dumps(s["records"])))
+    assert again["tshc_controller_seed"] == 1 and (out / "fig4_trajectories.png").stat().st_size > 10_000
+    with pytest.raises(FileExistsError, match="nothing to resume"):
+        exp1.reproduce(out, budget=60, **kw)
 
 
 def test_cli_rejects_bad_input(tmp_path):

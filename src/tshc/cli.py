@@ -415,9 +415,10 @@ def _csv_ints(value: str, name: str) -> list[int]:
 )
 @click.option("--no-figures", is_flag=True, help="Skip Fig. 4 (no matplotlib needed).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
+@click.option("--resume", is_flag=True, help="Keep the records of the interrupted run in --out; run the rest.")
 @click.option("--quiet", is_flag=True, help="Print only the final table.")
 def reproduce_exp1(
-    out: Path, seeds: str, methods: str, budget: int, no_figures: bool, overwrite: bool, quiet: bool
+    out: Path, seeds: str, methods: str, budget: int, no_figures: bool, overwrite: bool, resume: bool, quiet: bool
 ) -> None:
     """Experiment 1: TSHC against PPO, DDPG, SAC+HER and OpenAI-ES on one sparse task (paper Sect. IV-A)."""
     from tshc.experiments import exp1
@@ -426,10 +427,6 @@ def reproduce_exp1(
     set_quiet(quiet)
     method_list = _csv_choice(methods, exp1.METHODS, "'--methods'")
     seed_list = _csv_ints(seeds, "'--seeds'")
-    if (out / "summary.json").exists() and not overwrite:
-        raise click.BadParameter(
-            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-        )
     try:
         s = exp1.reproduce(
             out,
@@ -439,9 +436,12 @@ def reproduce_exp1(
             figures=not no_figures,
             overwrite=overwrite,
             quiet=quiet,
+            resume=resume,
         )
     except RuntimeError as e:
         raise click.UsageError(str(e)) from e
+    except (FileExistsError, FileNotFoundError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
     click.echo("method     seed  solved  rollouts  to-solve  wall [s]  params")
     for r in s["records"]:
         click.echo(

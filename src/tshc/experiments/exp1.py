@@ -14,17 +14,19 @@ PPO, DDPG and SAC+HER need the ``baselines`` extra; TSHC and OpenAI-ES need only
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.baselines.openai_es import ESConfig, ESState
-from tshc.controller_file import controller_dict, verify, write_controller
+from tshc.controller_file import controller_dict, read_controller, verify, write_controller
 from tshc.engine import EvalResult, evaluate
 from tshc.problem import Problem
 from tshc.runfiles import announcer, machine_info, prepare_out, warm_up, write_json
@@ -262,11 +264,14 @@ def reproduce(
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
+    resume: bool = False,
 ) -> dict:
     """Run Experiment 1 for every method and seed; write summary.json, tshc/controller.json and Fig. 4.
 
     Refuses (FileExistsError) when ``out_dir`` already holds a summary.json, unless ``overwrite``. ``budget``
-    (rollouts per method and seed) defaults to the paper's 1000; smaller budgets are for tests.
+    (rollouts per method and seed) defaults to the paper's 1000; smaller budgets are for tests. summary.json is
+    rewritten after every (method, seed) record; ``resume`` keeps the records of an interrupted run with the same
+    budget and runs the rest (the figure's panels are kept beside it, ``panels/<method>.npz``).
     """
     methods = _check_methods(methods)
     seeds = list(CONFIG["paper"]["seeds"] if seeds is None else seeds)
@@ -283,7 +288,22 @@ def reproduce(
                 f"methods {[m for m in methods if m in SB3_METHODS]} need the baselines extra: "
                 "pip install 'tshc[baselines]' (or leave them out with --methods tshc,openai_es)"
             ) from e
-    out = prepare_out(out_dir, overwrite, marker="summary.json")
+    prior: list[dict] = []
+    if resume:
+        out = Path(out_dir)
+        try:
+            old = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise FileNotFoundError(f"{out / 'summary.json'}: no interrupted run to resume ({e})") from None
+        if old.get("complete"):
+            raise FileExistsError(
+                f"{out / 'summary.json'}: this run has finished; nothing to resume (nothing was written)"
+            )
+        if old.get("budget_rollouts") != budget:
+            raise ValueError(f"--resume: the run in {out} used --budget {old.get('budget_rollouts')}, not {budget}")
+        prior = [r for r in old.get("records", []) if r["method"] in methods and r["seed"] in seeds]
+    else:
+        out = prepare_out(out_dir, overwrite, marker="summary.json")
     problem = build_problem()
     compile_s = warm_up(build_problem(t_max=2), "numba")
 
@@ -313,8 +333,24 @@ def reproduce(
             "machine": machine_info(),
         }
 
+    done = {(r["method"], r["seed"]): r for r in prior}
+    if resume and (out / "tshc" / "controller.json").exists():  # written by the interrupted run's first solve
+        doc = read_controller(out / "tshc" / "controller.json")
+        controller_written = {"seed": doc["training"]["seed"], "verify_failures": verify(doc)}
     for method in methods:
         for seed in seeds:
+            if (method, seed) in done:
+                records.append(done[(method, seed)])
+                npz = out / "panels" / f"{method}.npz"
+                if seed == seeds[0] and npz.exists():
+                    with np.load(npz) as z:
+                        panels[method] = {
+                            "paths": [z[f"p{i}"] for i in range(sum(k.startswith("p") for k in z.files))],
+                            "solved_mask": list(z["mask"]) if "mask" in z.files else [],
+                            "seed": seed,
+                        }
+                say(f"  {method:9s} seed {seed}: kept from the interrupted run")
+                continue
             if method == "tshc":
                 r = run_tshc_exp1(problem, seed, budget)
             elif method == "openai_es":
@@ -329,6 +365,9 @@ def reproduce(
             paths, mask = r.pop("paths", []), r.pop("solved_mask", [])
             if seed == seeds[0]:
                 panels[method] = {"paths": paths, "solved_mask": mask, "seed": seed}
+                (out / "panels").mkdir(exist_ok=True)
+                arrays = {f"p{i}": np.asarray(p) for i, p in enumerate(paths)}
+                np.savez(out / "panels" / f"{method}.npz", mask=np.asarray(mask, dtype=bool), **arrays)
             if method == "tshc" and theta is not None and controller_written is None:
                 training = {"seed": seed, "config": {"paper": CONFIG["paper"], "ours": CONFIG["ours"]}}
                 training["wall_time_s"] = r["wall_time_s"]
