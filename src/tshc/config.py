@@ -28,7 +28,7 @@ from tshc.networks import MLP
 from tshc.plant import BUILTIN_PLANTS, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
-from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+from tshc.tasks import Task, TaskSet, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
@@ -485,7 +485,13 @@ def parse_config(
         raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
     try:
         problem = Problem(
-            tasks=tasks, network=network, features=features, model=params, vvc=vvc, reward=reward, model_name=model_name
+            tasks=TaskSet(tasks),
+            network=network,
+            features=features,
+            model=params,
+            vvc=vvc,
+            reward=reward,
+            model_name=model_name,
         )
     except ValueError as e:
         raise ConfigError(str(e)) from None

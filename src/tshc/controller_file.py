@@ -29,7 +29,7 @@ from tshc.features import Features
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
-from tshc.tasks import Task
+from tshc.tasks import Task, TaskSet
 
 FORMAT = "tshc-controller/2"
 #: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
@@ -358,7 +358,9 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
         _goal_tuples(doc["goal_tuples"], len(task_list), plant.n_state)
     if "training" in doc and doc["training"] is not None:
         _obj(doc["training"], "training")
-    problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc, model_name=model_name)
+    problem = Problem(
+        tasks=TaskSet(task_list), network=net, features=features, model=model, vvc=vvc, model_name=model_name
+    )
     return problem, theta
 
 

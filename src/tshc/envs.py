@@ -42,7 +42,7 @@ from tshc.rewards import (
     sparse_reward,
     wrap_angle,
 )
-from tshc.tasks import Task, swing_up
+from tshc.tasks import Task, TaskSet, swing_up
 
 __all__ = [
     "CartPoleEnv",
@@ -74,13 +74,13 @@ def exp1_problem(tolerance: dict | None = None, layers: tuple[int, ...] = (4, 64
     task = p.tasks[0]
     tol = task.tolerance if tolerance is None else tolerance
     new_task = Task(start=task.start, goal=task.goal, tolerance=tol, t_max=task.t_max, t_goal=task.t_goal)
-    return Problem(tasks=[new_task], network=MLP(tuple(layers)), features=p.features, model=p.model, vvc=p.vvc)
+    return Problem(tasks=TaskSet([new_task]), network=MLP(tuple(layers)), features=p.features, model=p.model, vvc=p.vvc)
 
 
 def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
     """The swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
     return Problem(
-        tasks=[swing_up()],
+        tasks=TaskSet([swing_up()]),
         network=MLP(layers),
         features=Features(name="cartpole_sincos"),
         model=CartPoleParams(),

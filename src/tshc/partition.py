@@ -29,6 +29,7 @@ from tshc.controller_file import controller_dict, read_controller, tshc_version,
 from tshc.deploy import HEADING_WEIGHT, Controller, mirror_state
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
+from tshc.tasks import TaskSet
 
 PARTITION_FORMAT = "tshc-partition/1"
 DISPATCH_RULES = ("nearest_reached_goal",)
@@ -47,7 +48,7 @@ def sub_problem(problem: Problem, task_indices: Sequence[int]) -> Problem:
     bad = [k for k in idx if not 0 <= k < problem.n_tasks]
     if bad:
         raise ValueError(f"task_indices: {bad} out of range [0, {problem.n_tasks - 1}]")
-    return dataclasses.replace(problem, tasks=[problem.tasks[k] for k in idx])
+    return dataclasses.replace(problem, tasks=TaskSet(problem.tasks[k] for k in idx))
 
 
 def split_by_heading(problem: Problem, k: int) -> list[list[int]]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from tshc.engine import EvalResult, evaluate
 from tshc.problem import Problem
+from tshc.tasks import TaskSet
 
 
 class PrunedEvaluator:
@@ -66,7 +67,7 @@ class PrunedEvaluator:
     def _sub(self, idx: np.ndarray) -> Problem:
         key = idx.tobytes()
         if key not in self._subproblems:
-            tasks = [self.problem.tasks[int(k)] for k in idx]
+            tasks = TaskSet(self.problem.tasks[int(k)] for k in idx)
             self._subproblems[key] = dataclasses.replace(self.problem, tasks=tasks)
         return self._subproblems[key]
 

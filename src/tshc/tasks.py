@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 
@@ -108,16 +109,16 @@ class Task:
         )
 
 
-class TaskSet(tuple):
+class TaskSet(tuple[Task, ...]):
     """An ordered, immutable list of tasks; its order is the column order of every result matrix."""
 
-    def __new__(cls, tasks: Iterable[Task]):
-        tasks = tuple(tasks)
-        if not tasks:
+    def __new__(cls, tasks: Iterable[Task]) -> Self:
+        items = tuple(tasks)
+        if not items:
             raise ValueError("tasks: a task set needs at least one task")
-        if not all(isinstance(t, Task) for t in tasks):
+        if not all(isinstance(t, Task) for t in items):
             raise TypeError("tasks: every entry must be a Task")
-        return super().__new__(cls, tasks)
+        return super().__new__(cls, items)
 
     @property
     def t_max(self) -> int:

@@ -16,12 +16,13 @@ def _prefer_512_bit_vectors() -> bool:
     the lane loops 16 (float32) or 8 (float64) wide: measured +26% / +12% throughput here, same bits (no fast-math
     flags, so vector width changes no result). Applies to the process's numba target, only if the user has not set
     ``NUMBA_CPU_FEATURES`` and only before numba's first compilation; ``TSHC_NUMBA_KEEP_256=1`` opts out."""
+    # numba.config sets its attributes at import time from the environment: mypy cannot see them.
     if numba.config.CPU_FEATURES is not None or os.environ.get("TSHC_NUMBA_KEEP_256") == "1":  # type: ignore[attr-defined]
         return False
     features = llvm.get_host_cpu_features()
     if not features.get("avx512f", False):
         return False
-    numba.config.CPU_FEATURES = features  # type: ignore[attr-defined].flatten() + ",-prefer-256-bit"
+    numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"  # type: ignore[attr-defined]
     return True
 
 

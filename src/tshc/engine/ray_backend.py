@@ -36,6 +36,7 @@ import ray
 from tshc.algorithm import CandidateSpec, candidate_rows
 from tshc.engine import EvalResult
 from tshc.problem import Problem
+from tshc.tasks import TaskSet
 
 FAULT_ENV = "TSHC_RAY_FAULT_FILE"
 PRECISIONS = ("float64", "float32")
@@ -74,7 +75,7 @@ class _Worker:
     def __init__(self, threads: int) -> None:
         import numba
 
-        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
         self._problems: dict[str, Problem] = {}
 
     def pid(self) -> int:
@@ -95,7 +96,7 @@ class _Worker:
 
         t0 = time.perf_counter()
         problem = self._problem(token, box)
-        tiny = dataclasses.replace(problem, tasks=[dataclasses.replace(problem.tasks[0], t_max=2, t_goal=1)])
+        tiny = dataclasses.replace(problem, tasks=TaskSet([dataclasses.replace(problem.tasks[0], t_max=2, t_goal=1)]))
         evaluate_numba(tiny, np.zeros((1, tiny.n_params)), precision=precision)
         return time.perf_counter() - t0
 

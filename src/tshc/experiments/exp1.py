@@ -32,7 +32,7 @@ from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.tasks import KMH, Task, bicycle_tolerance
+from tshc.tasks import KMH, Task, TaskSet, bicycle_tolerance
 
 METHODS = ("tshc", "ppo", "ddpg", "sac_her", "openai_es")
 SB3_METHODS = ("ppo", "ddpg", "sac_her")
@@ -84,7 +84,7 @@ def build_problem(t_max: int | None = None) -> Problem:
         t_goal=1,
     )
     return Problem(
-        tasks=[task],
+        tasks=TaskSet([task]),
         network=MLP(tuple(pp["layers"])),
         features=Features(name=pp["features"], scale=tuple(ours["scale"])),
         model=BicycleParams(ts=pp["ts_s"]),

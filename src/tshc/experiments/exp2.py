@@ -132,7 +132,7 @@ def build_problem(
     pp = CONFIG["paper"]
     sc = tuple(float(s) for s in (CONFIG["ours"]["scale"] if scale is None else scale))
     return Problem(
-        tasks=build_tasks(STUDIES[study][0], t_goal=t_goal, theta0_deg=theta0_deg, t_max=t_max),
+        tasks=TaskSet(build_tasks(STUDIES[study][0], t_goal=t_goal, theta0_deg=theta0_deg, t_max=t_max)),
         network=MLP(tuple(pp["layers"])),
         features=Features(name="cartpole_sincos", scale=sc),
         model=CartPoleParams(ts=pp["ts_s"]),

@@ -27,7 +27,7 @@ from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.runner import run_tshc
-from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
+from tshc.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance
 
 CONFIG: dict[str, dict[str, Any]] = {
     # ---- fixed by the paper (Sect. IV-C, Experiments 3 and 4) ------------------------------------------
@@ -78,7 +78,7 @@ def build_problem(t_max: int | None = None, scale: tuple[float, ...] | list[floa
         t_max=t_max,
     )
     return Problem(
-        tasks=[task],
+        tasks=TaskSet([task]),
         network=MLP(tuple(pp["layers"])),
         features=Features(name=pp["features"], scale=scale),
         model=BicycleParams(ts=pp["ts_s"]),
