@@ -19,7 +19,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from tshc.algorithm import TSHCConfig
 from tshc.constraints import KMH, VVC, VVC_KINDS
@@ -29,6 +29,9 @@ from tshc.plant import BUILTIN_PLANTS, PlantError, get_plant
 from tshc.problem import MODELS, Problem
 from tshc.rewards import REWARD_KINDS
 from tshc.tasks import Task, TaskSet, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+
+if TYPE_CHECKING:
+    from tshc.gym_plant import GymTrainSpec
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
@@ -139,7 +142,7 @@ class TrainSpec:
 
 
 # ----------------------------------------------------------------------------------------------------- helpers
-def _is_num(v: Any) -> bool:
+def _is_num(v: Any) -> TypeGuard[int | float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
@@ -206,10 +209,10 @@ def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
 
 
 # ----------------------------------------------------------------------------------------------------- parts
-def _user_plant(sec: dict):
-    """The user plant a config names (``[model] name``; ``plant`` = its import path, for the reader): honoured
-    only when the user loaded it (``--plant`` on the command line, or an installed ``tshc.plants`` entry point)."""
-    name = sec.get("name")
+def _user_plant(sec: dict, name: str):
+    """The user plant ``name`` a config names (``[model] name``; ``plant`` = its import path, for the reader):
+    honoured only when the user loaded it (``--plant`` on the command line, or an installed ``tshc.plants`` entry
+    point)."""
     ref = sec.get("plant")
     if ref is not None and not isinstance(ref, str):
         raise ConfigError(f"model.plant: {ref!r} must be a string 'module:PLANT' or 'file.py:PLANT'")
@@ -230,7 +233,7 @@ def _model(doc: dict):
     if not isinstance(name, str):
         raise ConfigError(f"model.name: {name!r} must be a plant name (built-in: {', '.join(BUILTIN_PLANTS)})")
     if name not in MODELS:
-        plant = _user_plant(sec)
+        plant = _user_plant(sec, name)
         params = sec.get("params", {})
         if not isinstance(params, dict):
             raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
@@ -422,7 +425,10 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
             if not (ws[0] < ws[1] and ws[2] < ws[3]):
                 raise ConfigError(f"{where}.workspace: {ws} must be [x_min, x_max, y_min, y_max] with min < max")
         try:
-            out.append(Task(start=start, goal=goal, tolerance=dict(tol), t_max=tm, t_goal=tg, workspace=ws))
+            rect = None if ws is None else (ws[0], ws[1], ws[2], ws[3])
+            out.append(
+                Task(start=tuple(start), goal=tuple(goal), tolerance=dict(tol), t_max=tm, t_goal=tg, workspace=rect)
+            )
         except ValueError as e:
             raise ConfigError(f"{where}: {e}") from None
     return out
@@ -446,7 +452,7 @@ def parse_config(
     backend: str | None = None,
     precision: str | None = None,
     allow_import: tuple[str, ...] | list[str] = (),
-) -> TrainSpec:
+) -> TrainSpec | GymTrainSpec:
     """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``.
 
     A config with a ``[gym]`` section is a Gymnasium plant, parsed by :func:`tshc.gym_plant.parse_gym_config`
@@ -530,7 +536,7 @@ def load_config(
     precision: str | None = None,
     overrides: list[str] | tuple[str, ...] = (),
     allow_import: tuple[str, ...] | list[str] = (),
-) -> TrainSpec:
+) -> TrainSpec | GymTrainSpec:
     """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`), with ``--set``
     style ``overrides`` (:func:`apply_overrides`); ``allow_import`` goes to :func:`parse_config`."""
     if path is None:

@@ -167,7 +167,7 @@ def _model(doc: dict):
     known = [f for f in params_cls.__dataclass_fields__]
     optional = ("gears",)  # the bicycle's gear channel: absent = none
     _keys(p, "model.params", known, [k for k in known if k not in optional])
-    vals = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
+    vals: dict[str, Any] = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
     if "gears" in p:
         g = p["gears"]
         if not isinstance(g, list):
@@ -245,7 +245,7 @@ def _network(doc: dict, features: Features, n_outputs: int, n_inputs: int) -> tu
         raise ValueError(f"network.theta: network {kind} {layers} needs {net.n_params} parameters, got {theta.size}")
     if "params" in n:
         p = _obj(n["params"], "network.params")
-        if kind == "mlp":
+        if isinstance(net, MLP):  # kind == "mlp"
             names = [f"{c}{k}" for k in range(len(layers) - 1) for c in "Wb"]
             views = [(f"{c}{k}", a) for k, (W, b) in enumerate(net.unflatten(theta)) for c, a in (("W", W), ("b", b))]
         else:
@@ -305,7 +305,7 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
     if "result" in t:
         _result(t["result"], f"{w}.result", plant.n_state)
     try:
-        return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
+        return Task(start=tuple(start), goal=tuple(goal), tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,12 +21,13 @@ from tshc.engine import reference as ref
 from tshc.models.bicycle import euler_step
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
+from tshc.tasks import Task
 
 #: Default weight of the wrapped heading difference in ``for_setpoint``: metres per radian.
 HEADING_WEIGHT = 1.0
 
 
-def mirror_state(z: Sequence[float]) -> list[float]:
+def mirror_state(z: Sequence[float] | np.ndarray) -> list[float]:
     """Reflect a vehicle state or goal about the x axis: (x, y, psi, v) -> (x, -y, -psi, v) (paper Sect. IV-C).
 
     The bicycle model is symmetric under this reflection with the steering negated, so a controller trained on
@@ -45,7 +47,7 @@ class Controller:
         self.theta = np.asarray(theta, dtype=np.float64).copy()
         if self.theta.shape != (problem.n_params,):
             raise ValueError(f"theta: needs {problem.n_params} entries, got shape {list(self.theta.shape)}")
-        self.goal_tuples = [
+        self.goal_tuples: list[dict[str, Any]] = [
             {
                 "task": g.get("task"),
                 "intended": np.array(g["intended"], dtype=np.float64),
@@ -119,11 +121,11 @@ class Controller:
         self.a_prev = [0.0] * nc
         self.net_state = self.problem.network.initial_state()
         self.mirror = bool(mirror)
-        self._setpoint: tuple[float, ...] | None = None
-        self._goal: np.ndarray | None = None
+        self._setpoint = None
+        self._goal = None
         self._ready = True
 
-    def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+    def act(self, state: Sequence[float] | np.ndarray, goal: Sequence[float] | np.ndarray) -> np.ndarray:
         """The controls to apply (one per channel, e.g. ``[v_t, delta_t]``) for a measured ``state`` and ``goal``.
 
         Features use the measured state; the window of a channel that sets a state (the bicycle's speed) uses the
@@ -180,6 +182,7 @@ class Controller:
                 self.u_prev[1], self.a_prev[1] = -self.u_prev[1], -self.a_prev[1]
                 self.mirror = mirror
             self._setpoint, self._goal = key, goal
+        assert self._goal is not None  # set together with self._setpoint
         return self.act(state, self._goal)
 
     def drive(
@@ -211,12 +214,15 @@ class Controller:
         ``final_state``, ``states`` [steps+1, 4] and ``controls`` [steps, 2].
         """
         task = self.problem.tasks[task_index]
-        start, goal = task.start, task.goal
+        start: Sequence[float] = task.start
+        goal: Sequence[float] = task.goal
         if mirror:
             start, goal = mirror_state(start), mirror_state(goal)
         return self._closed_loop(start, goal, task, mirror, task.t_max)
 
-    def _closed_loop(self, start: Sequence[float], goal: Sequence[float], task, mirror: bool, t_max: int) -> dict:
+    def _closed_loop(
+        self, start: Sequence[float], goal: Sequence[float] | np.ndarray, task: Task, mirror: bool, t_max: int
+    ) -> dict:
         z = tuple(float(c) for c in start)
         goal = tuple(float(c) for c in goal)
         self.reset(z, mirror=mirror)

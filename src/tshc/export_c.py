@@ -44,7 +44,7 @@ def c_double(x: float) -> str:
     return s
 
 
-def _array_1d(values: Sequence[float], indent: str = "    ", per_line: int = 4) -> str:
+def _array_1d(values: Sequence[float] | np.ndarray, indent: str = "    ", per_line: int = 4) -> str:
     items = [c_double(v) for v in values]
     rows = [", ".join(items[k : k + per_line]) for k in range(0, len(items), per_line)]
     return "{\n" + ",\n".join(indent + r for r in rows) + "\n}"

@@ -59,7 +59,12 @@ class _Fn:
                 return c_double(getattr(math, e.attr))
             raise self.fail(f"the attribute {ast.unparse(e)}")
         if isinstance(e, ast.Subscript):
-            if isinstance(e.value, ast.Name) and e.value.id in self.arrays and isinstance(e.slice, ast.Constant):
+            if (
+                isinstance(e.value, ast.Name)
+                and e.value.id in self.arrays
+                and isinstance(e.slice, ast.Constant)
+                and isinstance(e.slice.value, int)
+            ):
                 return f"{self.arrays[e.value.id]}[{int(e.slice.value)}]"
             raise self.fail(f"the subscript {ast.unparse(e)}")
         if isinstance(e, ast.BinOp):
@@ -79,10 +84,10 @@ class _Fn:
             raise self.fail(f"the operator {type(e.op).__name__}")
         if isinstance(e, ast.Compare):
             parts, left = [], e.left
-            for op, right in zip(e.ops, e.comparators, strict=True):
-                c = _CMPOPS.get(type(op))
+            for cmp, right in zip(e.ops, e.comparators, strict=True):
+                c = _CMPOPS.get(type(cmp))
                 if c is None:
-                    raise self.fail(f"the comparison {type(op).__name__}")
+                    raise self.fail(f"the comparison {type(cmp).__name__}")
                 parts.append(f"({self.expr(left)} {c} {self.expr(right)})")
                 left = right
             return parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")"
@@ -204,7 +209,7 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
             ]
         if c.rate_limited:
             prev = f"zm[{plant.states.index(c.prev_state)}]" if c.prev_state is not None else f"m->u_prev[{k}]"
-            rlo, rhi = c_double(params[c.rate_lo]), c_double(params[c.rate_hi])  # type: ignore[index]
+            rlo, rhi = c_double(params[c.rate_lo]), c_double(params[c.rate_hi])
             w += [
                 f"    r_lo = {prev} + {rlo} * {P}_TS;",
                 f"    r_hi = {prev} + {rhi} * {P}_TS;",

@@ -363,6 +363,7 @@ class _Runner:
         x = self.obs(o)
         ret, steps, run, solved = 0.0, 0, 0, False
         half = 0.5 * (self.hi - self.lo)
+        assert task.max_steps is not None  # GymProblem resolves None to the env's max_episode_steps
         while steps < task.max_steps:
             u, state = net.step(theta, x / self.scale, state)
             a = np.clip(self.lo + (np.asarray(u, dtype=np.float64).reshape(-1) + 1.0) * half, self.lo, self.hi)
@@ -496,6 +497,7 @@ class GymEvaluator:
                 self._runner = _Runner(self.problem)
             return
         if self._pool is None:
+            assert self._payload is not None  # pickled in __init__ when workers > 1
             ctx = multiprocessing.get_context(self.mp_context)
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers, mp_context=ctx, initializer=_worker_init, initargs=(self._payload,)
@@ -555,7 +557,7 @@ def evaluate_gym(problem: GymProblem, thetas: np.ndarray, workers: int | None = 
 class GymStateEvaluator(GymEvaluator):
     """:class:`GymEvaluator` in the form ``tshc train`` calls: ``ev(state)`` evaluates ``state.ask()``."""
 
-    def __call__(self, state: Any) -> EvalResult:  # type: ignore[override]
+    def __call__(self, state: Any) -> EvalResult:
         return super().__call__(state.ask())
 
 
@@ -617,6 +619,7 @@ def gym_controller_dict(
                 },
             }
         )
+    assert problem.obs_scale is not None  # resolved by GymProblem
     doc = {
         "format": GYM_FORMAT,
         "tshc_version": tshc_version(),
@@ -747,7 +750,8 @@ def gym_problem_from_dict(doc: dict, allow_import: bool | str | Iterable[str] = 
         if not isinstance(t, dict):
             raise GymFileError(f"tasks[{k}]: expected a table, got {type(t).__name__}")
         try:
-            tasks.append(GymTask(t.get("seed"), t.get("options"), t.get("max_steps")))
+            # unchecked values from the file: GymTask validates them (a missing seed is refused there)
+            tasks.append(GymTask(t.get("seed"), t.get("options"), t.get("max_steps")))  # type: ignore[arg-type]
         except ValueError as e:
             raise GymFileError(f"tasks[{k}].{e}") from None
         if tasks[-1].max_steps is None:

@@ -194,7 +194,7 @@ def check_partition(doc: Any) -> dict:
 def verify_partition(doc: dict, backend: str = "numba") -> list[str]:
     """Re-simulate every member's tasks (tshc.controller_file.verify); failures prefixed ``members[m]``."""
     check_partition(doc)
-    out = []
+    out: list[str] = []
     for m, d in enumerate(doc["members"]):
         out.extend(f"members[{m}]: {f}" for f in verify(d, backend=backend))
     return out
@@ -238,7 +238,7 @@ class PartitionedController:
     def select(self, z: Sequence[float], heading_weight: float | None = None) -> tuple[int, np.ndarray]:
         """``(member, intended goal)`` whose reached goal is nearest to ``z`` (already in the trained half)."""
         w = self.heading_weight if heading_weight is None else heading_weight
-        best = (math.inf, 0, None)
+        best: tuple[float, int, np.ndarray | None] = (math.inf, 0, None)
         for m, c in enumerate(self.members):
             for g in c.goal_tuples:
                 cost = math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1]) + w * abs(
@@ -263,7 +263,7 @@ class PartitionedController:
         self.active = int(member)
         self.members[self.active].reset(start_state, mirror)
 
-    def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+    def act(self, state: Sequence[float] | np.ndarray, goal: Sequence[float] | np.ndarray) -> np.ndarray:
         """Controls of the active member (set by :meth:`reset`)."""
         return self.members[self.active].act(state, goal)
 

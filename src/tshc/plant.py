@@ -134,7 +134,7 @@ class Plant:
     name: str
     states: tuple[str, ...]
     controls: tuple[Channel, ...]
-    params: type
+    params: type[Any]
     step: Callable
     features: dict[str, Feature]
     goal: Callable | None = None

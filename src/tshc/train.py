@@ -25,7 +25,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 import numpy as np
 
@@ -33,7 +33,11 @@ from tshc.algorithm import TSHCState, init
 from tshc.config import TrainSpec
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments._common import finite_or_none, machine_info, write_json
+from tshc.problem import Problem
 from tshc.runner import StateEvaluator, iteration_row, new_restart_entry, update_restart_entry
+
+if TYPE_CHECKING:
+    from tshc.gym_plant import GymTrainSpec
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
@@ -95,7 +99,7 @@ def spec_from_checkpoint(
     precision: str | None = None,
     overrides: list[str] | tuple[str, ...] = (),
     allow_import: tuple[str, ...] | list[str] = (),
-) -> TrainSpec:
+) -> TrainSpec | GymTrainSpec:
     """The run stored in ``out/checkpoint.json`` (for ``--resume`` without CONFIG); options override it as they
     would a config file, so a different value is then refused by :func:`train`. ``allow_import``: a gym
     config's success predicate (:mod:`tshc.gym_plant`)."""
@@ -141,7 +145,12 @@ def read_checkpoint(path: Path) -> dict:
     return doc
 
 
-def _check_resume(ck: dict, spec: TrainSpec) -> None:
+def _is_gym(spec: TrainSpec | GymTrainSpec) -> TypeGuard[GymTrainSpec]:
+    """Whether ``spec`` is a Gymnasium plant's run (:class:`tshc.gym_plant.GymTrainSpec`)."""
+    return getattr(spec, "is_gym", False)
+
+
+def _check_resume(ck: dict, spec: TrainSpec | GymTrainSpec) -> None:
     """Refuse to resume with settings other than the checkpoint's (the result would not be the same run)."""
     have, want = ck["run"], spec.fingerprint()
     for key in ("seed", "backend", "precision"):
@@ -207,7 +216,7 @@ def _row_json(row: dict) -> str:
 
 
 def train(
-    spec: TrainSpec,
+    spec: TrainSpec | GymTrainSpec,
     out: str | os.PathLike,
     resume: bool = False,
     force: bool = False,
@@ -259,11 +268,11 @@ def train(
         )
 
     checkpoint()
-    gym = getattr(spec, "is_gym", False)  # a Gymnasium plant (tshc.gym_plant.GymTrainSpec): its own evaluator
-    if gym:
-        evaluate_state = spec.make_evaluator()
-    else:
-        evaluate_state = StateEvaluator(problem, spec.backend, spec.precision, ray_options)
+    gym_spec = spec if _is_gym(spec) else None  # a Gymnasium plant (tshc.gym_plant.GymTrainSpec): its own evaluator
+    gym_eval = gym_spec.make_evaluator() if gym_spec is not None else None
+    evaluate_state = (
+        gym_eval if gym_eval is not None else StateEvaluator(problem, spec.backend, spec.precision, ray_options)
+    )
 
     wall0 = float(book["wall_time_s"])
     steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
@@ -305,27 +314,28 @@ def train(
         theta = state.best[0]
         if theta is not None:
             training = _training_doc(spec, book, interrupted=True)
-            if gym:
-                spec.write_controller(out / "controller.json", theta, training)
+            if gym_spec is not None:
+                gym_spec.write_controller(out / "controller.json", theta, training)
             else:
+                assert isinstance(problem, Problem)  # not a Gymnasium plant: a TrainSpec's problem
                 write_controller(
                     out / "controller.json", controller_dict(problem, theta, training=training, backend=_post(spec))
                 )
             written = True
         return TrainOutcome(summary=None, interrupted=True, controller_written=written)
     finally:
-        if gym:
-            evaluate_state.close()
+        if gym_eval is not None:
+            gym_eval.close()
     summary = _finish(spec, out, state, book, history, compile_s)
     return TrainOutcome(summary=summary, controller_written=True)
 
 
-def _post(spec: TrainSpec) -> str:
+def _post(spec: TrainSpec | GymTrainSpec) -> str:
     """The backend of the float64 re-simulation: ray's own kernel (numba) runs one candidate locally."""
     return "numba" if spec.backend == "ray" else spec.backend
 
 
-def _training_doc(spec: TrainSpec, book: dict, interrupted: bool = False) -> dict:
+def _training_doc(spec: TrainSpec | GymTrainSpec, book: dict, interrupted: bool = False) -> dict:
     """The controller file's ``training`` object (semantics §8)."""
     doc = {
         "seed": spec.seed,
@@ -395,11 +405,14 @@ def run_summary(
     }
 
 
-def _finish(spec: TrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float) -> dict:
+def _finish(
+    spec: TrainSpec | GymTrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float
+) -> dict:
     """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
-    if getattr(spec, "is_gym", False):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
+    if _is_gym(spec):  # tshc.gym_plant.GymTrainSpec writes the gym controller file
         return spec.finish(out, state, book, history, compile_s)
     problem = spec.problem
+    assert isinstance(problem, Problem)  # not a Gymnasium plant: a TrainSpec's problem
     theta, n_star, p_star, _ = state.best
     if theta is None:
         theta = np.zeros(problem.n_params)

@@ -10,6 +10,8 @@ theta*, equal. The plain-Python backend (libm) is the independent check.
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import numpy as np
 
 from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
@@ -172,7 +174,7 @@ def evaluate_numpy(
     have ended repeat their last state. ``tshc.engine.trajectories`` turns it into per-task paths."""
     if precision not in ("float64", "float32"):
         raise ValueError(f"precision: {precision!r} is not one of float64, float32")
-    FT = np.float32 if precision == "float32" else np.float64
+    FT: type[np.floating[Any]] = np.float32 if precision == "float32" else np.float64
     fm = fastmath32 if precision == "float32" else fastmath
     np_tanh, np_sincos = fm.np_tanh, fm.np_sincos
     pk = problem.pack()
@@ -228,7 +230,8 @@ def evaluate_numpy(
                     acc = acc + W[:, :, i] * h[:, i, None]
                 h = np_tanh(acc)
         else:
-            h = _recurrent_forward(pk.net, weights, h, net_state, np_tanh, FT)
+            # pk.net is NET_LSTM or NET_GRU: the network is a RecurrentNet, its unflatten gives per-layer dicts
+            h = _recurrent_forward(pk.net, cast(list[dict], weights), h, net_state, np_tanh, FT)
         if cart:
             xn, yn, psin, v_t, d_t, dp, crash, flag = _cartpole_step(x, y, psi, v, h[:, 0], mp, tol, np_sincos)
             u_steer = u_prev
