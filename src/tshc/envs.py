@@ -252,6 +252,7 @@ class CartPoleEnv(_TshcEnv):
     def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
         super().__init__(cartpole_swing_up_problem() if problem is None else problem, task_index, crash_reward)
         sc = self.problem.features.scale
+        assert sc is not None  # resolved by Problem
         high = np.array([np.inf, np.inf, 1.0 / sc[2], 1.0 / sc[3], np.inf])
         self.observation_space = spaces.Box(low=-high, high=high, dtype=np.float64)
 
@@ -336,7 +337,7 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
         tol = self.task.tolerance
         self._tol = (tol["distance"], tol["heading"], tol["speed"])
 
-    def _obs(self) -> dict:
+    def _obs(self) -> dict:  # type: ignore[override]  # the goal env's observation is a Dict, by design
         z = np.nan_to_num(np.array(self._z, dtype=np.float64), nan=0.0, posinf=1e300, neginf=-1e300)
         return {
             "observation": np.append(z, self._delta_prev),
@@ -359,6 +360,7 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
         """0 where the goal flag holds, else -1; ``crash_reward`` where ``info['crashed']`` (dict or array of dicts)."""
         r = np.where(self.goal_flags(achieved_goal, desired_goal), 0.0, -1.0)
+        crashed: bool | np.ndarray
         if isinstance(info, dict):
             crashed = bool(info.get("crashed", False))
         elif info is not None:

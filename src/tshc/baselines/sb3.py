@@ -27,6 +27,8 @@ from stable_baselines3 import DDPG, PPO, SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
+from tshc.envs import _TshcEnv
+
 METHODS = ("ppo", "ddpg", "sac_her")
 
 HYPERPARAMS: dict[str, dict[str, Any]] = {
@@ -150,7 +152,9 @@ def make_model(method: str, env: gym.Env, seed: int, t_max: int) -> Any:
             device="cpu",
             verbose=0,
         )
-    n_act = env.action_space.shape[0]
+    act_shape = env.action_space.shape
+    assert act_shape is not None  # a Box action space
+    n_act = act_shape[0]
     if method == "ddpg":
         noise = OrnsteinUhlenbeckActionNoise(
             mean=np.zeros(n_act), sigma=hp["ou_sigma"] * np.ones(n_act), theta=hp["ou_theta"], dt=hp["ou_dt"]
@@ -188,7 +192,9 @@ def run(method: str, env: gym.Env, seed: int, budget: int, torch_threads: int = 
     if not (isinstance(budget, int) and budget >= 1):
         raise ValueError(f"budget: {budget!r} must be an integer >= 1 (rollouts)")
     torch.set_num_threads(torch_threads)
-    t_max = int(env.unwrapped.task.t_max)
+    base = env.unwrapped
+    assert isinstance(base, _TshcEnv)  # a tshc.envs environment: one task of a problem
+    t_max = int(base.task.t_max)
     rec = EpisodeRecorder(env)
     model = make_model(method, rec, seed, t_max)
     params = count_params(model)
@@ -196,7 +202,7 @@ def run(method: str, env: gym.Env, seed: int, budget: int, torch_threads: int = 
     model.learn(total_timesteps=budget * t_max + 1, callback=BudgetCallback(rec, budget))
     wall = time.perf_counter() - rec.t0
     # the final deterministic policy, one extra rollout outside the budget (not counted, not recorded)
-    eval_env = env.unwrapped.__class__(env.unwrapped.problem, env.unwrapped.task_index)
+    eval_env = base.__class__(base.problem, base.task_index)
     obs, _ = eval_env.reset()
     final_solved = False
     for _ in range(t_max):

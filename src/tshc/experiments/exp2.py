@@ -244,7 +244,7 @@ def search(
         entry = restarts.setdefault(
             rec.restart, {"restart": rec.restart, "solved": False, "iteration": None, "time_s": None, "theta": None}
         )
-        row = {
+        row: dict[str, Any] = {
             "restart": rec.restart,
             "iteration": rec.iteration,
             "sigma": rec.sigma,
@@ -316,7 +316,9 @@ def profile(
         # the force of each step from the network on the recorded states (the trace's control slots carry no
         # force for the cart-pole); |u| >= 0.99 is insensitive to rounding-level differences
         feats = np.array([problem.features(z, task.goal) for z in states[:-1]]).reshape(-1, problem.network.n_in)
-        u_net = problem.network.forward(theta[None, :], feats)[:, 0] if len(feats) else np.zeros(0)
+        net = problem.network
+        assert isinstance(net, MLP)  # Experiment 2's network (build_problem)
+        u_net = net.forward(theta[None, :], feats)[:, 0] if len(feats) else np.zeros(0)
         force = p.force_min + (np.clip(u_net, -1.0, 1.0) + 1.0) * 0.5 * (p.force_max - p.force_min)
     elif arithmetic == "libm":
         from tshc.engine.reference import rollout
@@ -449,11 +451,14 @@ def run_study(
 ) -> dict:
     """Run one study, write its controller file, log and figure; return its summary."""
     problem = build_problem(study, scale=scale)
+    assert problem.features.scale is not None  # resolved by Problem
     names = STUDIES[study][0]
     sdir = out / study
     monitor = None
+    ablation: AblationEvaluate | None = None
     if study == "c":
-        evaluate: Callable[[np.ndarray], EvalResult] = AblationEvaluate(problem, seed, backend, precision)
+        ablation = AblationEvaluate(problem, seed, backend, precision)
+        evaluate: Callable[[np.ndarray], EvalResult] = ablation
         check = make_evaluate(problem, backend, "float64")
 
         def monitor(theta: np.ndarray) -> np.ndarray:
@@ -464,8 +469,8 @@ def run_study(
     with jsonl_log(sdir / "log.jsonl") as log:
 
         def on_row(row: dict) -> None:
-            if study == "c":
-                row["task_drawn"] = names[evaluate.draws[-1]]
+            if ablation is not None:  # study c
+                row["task_drawn"] = names[ablation.draws[-1]]
             log(row)
 
         res = search(problem, config, seed, evaluate, monitor=monitor, on_row=on_row)
@@ -566,8 +571,8 @@ def run_study(
         "profiles": {n: _profile_summary(pr) for n, pr in profiles.items()},
         "figure": fig,
     }
-    if study == "c":
-        draws = evaluate.draws
+    if ablation is not None:  # study c
+        draws = ablation.draws
         summary["draws"] = {n: int(sum(1 for d in draws if d == k)) for k, n in enumerate(names)}
         summary["monitor_s"] = res["monitor_s"]
         summary["iterates_solving"] = {
@@ -652,6 +657,8 @@ def reproduce(
         f"iterations x n {config.n}, precision {precision} (kernel compiled in {compile_s:.1f} s)"
     )
     results = {s: run_study(s, out, seed, config, backend, precision, figures, say, scale=scale) for s in studies}
+    ours_scale = build_problem("a", scale=scale).features.scale
+    assert ours_scale is not None  # resolved by Problem
     summary = {
         "experiment": "exp2",
         "seed": int(seed),
@@ -660,7 +667,7 @@ def reproduce(
             "paper": copy.deepcopy(CONFIG["paper"]),
             "ours": {
                 **copy.deepcopy(CONFIG["ours"]),
-                "scale": list(build_problem("a", scale=scale).features.scale),
+                "scale": list(ours_scale),
             },
             "tshc": config.to_dict(),
         },

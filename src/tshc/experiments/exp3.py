@@ -321,6 +321,7 @@ def reproduce(
     config = build_config(
         n=n, n_restarts=n_restarts, n_iter=n_iter, early_break=early_break, selection=selection, elitism=elitism
     )
+    assert problem.features.scale is not None  # resolved by Problem
     compile_s = warm_up(build_problem(step_deg=90.0, t_max=2, scale=problem.features.scale), backend, precision)
     T = problem.n_tasks
 
@@ -497,7 +498,13 @@ def reproduce_partitioned(
                     first_seed_offset=len(members),
                 )
     wall = time.perf_counter() - t0
-    training = {"k": k, "repair": int(repair), "seed": int(seed), "variant": variant, "config": config.to_dict()}
+    training: dict[str, Any] = {
+        "k": k,
+        "repair": int(repair),
+        "seed": int(seed),
+        "variant": variant,
+        "config": config.to_dict(),
+    }
     training["wall_time_s"] = wall
     doc = partition_doc(members, problem, training=training)
     write_partition(out / "partition.json", doc)
@@ -524,7 +531,7 @@ def reproduce_partitioned(
             }
         )
     ratios = path_ratios(problem, path, solved)
-    summary = {
+    summary: dict[str, Any] = {
         "experiment": "exp3-partitioned",
         "k": k,
         "repair": int(repair),

@@ -128,6 +128,7 @@ def reproduce(
     ctrl_path, log_path, sum_path = out / "controller.json", out / "log.jsonl", out / "summary.json"
 
     problem = build_problem(t_max=t_max, scale=scale)
+    assert problem.features.scale is not None  # resolved by Problem
     config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter)
     compile_s = _warm_up(problem, backend, precision)
 
