@@ -37,6 +37,7 @@ candidates, materialised whole.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -334,7 +335,7 @@ class TSHCState:
         self.n_old = 0
         self._pending: np.ndarray | None = None
         self._spec: CandidateSpec | None = None
-        self._pre_ask: tuple[Any, float] | None = None
+        self._pre_ask: tuple[Mapping[str, Any], float] | None = None  # (generator state, sigma) before ask
         self._begin_restart()
 
     # ---- anytime output -------------------------------------------------------------------------------

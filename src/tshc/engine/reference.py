@@ -20,13 +20,14 @@ def plant_context(problem: Problem) -> dict[str, Any]:
     feat = plant.features[problem.features.name]
     gears = tuple(getattr(problem.model, "gears", ()) or ())
     gear_ch = next((k for k, c in enumerate(plant.controls) if c.gears), None) if gears else None
+    assert problem.features.scale is not None  # resolved by Problem
     return {
         "plant": plant,
         "p": plant.record(problem.model, problem),
         "params": problem.model,
         "ts": float(problem.model.ts),
         "feat": feat,
-        "scale": tuple(problem.features.scale or ()),
+        "scale": tuple(problem.features.scale),
         "gears": gears,
         "gear_ch": gear_ch,
         "angles": set(plant.angle_index()),
