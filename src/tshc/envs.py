@@ -43,7 +43,7 @@ from tshc.rewards import (
     wrap_angle,
 )
 from tshc.scenarios import EXP1_GOAL, EXP1_START, EXP1_T_MAX, exp1_problem
-from tshc.tasks import swing_up
+from tshc.tasks import TaskSet, swing_up
 
 __all__ = [
     "EXP1_GOAL",
@@ -61,7 +61,7 @@ __all__ = [
 def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
     """The swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
     return Problem(
-        tasks=[swing_up()],
+        tasks=TaskSet([swing_up()]),
         network=MLP(layers),
         features=Features(name="cartpole_sincos"),
         model=CartPoleParams(),
@@ -233,6 +233,7 @@ class CartPoleEnv(_TshcEnv):
     def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
         super().__init__(cartpole_swing_up_problem() if problem is None else problem, task_index, crash_reward)
         sc = self.problem.features.scale
+        assert sc is not None  # resolved by Problem
         high = np.array([np.inf, np.inf, 1.0 / sc[2], 1.0 / sc[3], np.inf])
         self.observation_space = spaces.Box(low=-high, high=high, dtype=np.float64)
 
@@ -317,7 +318,7 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
         tol = self.task.tolerance
         self._tol = (tol["distance"], tol["heading"], tol["speed"])
 
-    def _obs(self) -> dict:
+    def _obs(self) -> dict:  # type: ignore[override]  # the goal env's observation is a Dict, by design
         z = np.nan_to_num(np.array(self._z, dtype=np.float64), nan=0.0, posinf=1e300, neginf=-1e300)
         return {
             "observation": np.append(z, self._delta_prev),
@@ -340,6 +341,7 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
         """0 where the goal flag holds, else -1; ``crash_reward`` where ``info['crashed']`` (dict or array of dicts)."""
         r = np.where(self.goal_flags(achieved_goal, desired_goal), 0.0, -1.0)
+        crashed: bool | np.ndarray
         if isinstance(info, dict):
             crashed = bool(info.get("crashed", False))
         elif info is not None:

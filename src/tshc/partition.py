@@ -29,6 +29,7 @@ from tshc.controller_file import controller_dict, read_controller, tshc_version,
 from tshc.deploy import HEADING_WEIGHT, Controller, mirror_state
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
+from tshc.tasks import TaskSet
 
 PARTITION_FORMAT = "tshc-partition/1"
 DISPATCH_RULES = ("nearest_reached_goal",)
@@ -47,7 +48,7 @@ def sub_problem(problem: Problem, task_indices: Sequence[int]) -> Problem:
     bad = [k for k in idx if not 0 <= k < problem.n_tasks]
     if bad:
         raise ValueError(f"task_indices: {bad} out of range [0, {problem.n_tasks - 1}]")
-    return dataclasses.replace(problem, tasks=[problem.tasks[k] for k in idx])
+    return dataclasses.replace(problem, tasks=TaskSet(problem.tasks[k] for k in idx))
 
 
 def split_by_heading(problem: Problem, k: int) -> list[list[int]]:
@@ -193,7 +194,7 @@ def check_partition(doc: Any) -> dict:
 def verify_partition(doc: dict, backend: str = "numba") -> list[str]:
     """Re-simulate every member's tasks (tshc.controller_file.verify); failures prefixed ``members[m]``."""
     check_partition(doc)
-    out = []
+    out: list[str] = []
     for m, d in enumerate(doc["members"]):
         out.extend(f"members[{m}]: {f}" for f in verify(d, backend=backend))
     return out
@@ -237,7 +238,7 @@ class PartitionedController:
     def select(self, z: Sequence[float], heading_weight: float | None = None) -> tuple[int, np.ndarray]:
         """``(member, intended goal)`` whose reached goal is nearest to ``z`` (already in the trained half)."""
         w = self.heading_weight if heading_weight is None else heading_weight
-        best = (math.inf, 0, None)
+        best: tuple[float, int, np.ndarray | None] = (math.inf, 0, None)
         for m, c in enumerate(self.members):
             for g in c.goal_tuples:
                 cost = math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1]) + w * abs(
@@ -262,7 +263,7 @@ class PartitionedController:
         self.active = int(member)
         self.members[self.active].reset(start_state, mirror)
 
-    def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+    def act(self, state: Sequence[float] | np.ndarray, goal: Sequence[float] | np.ndarray) -> np.ndarray:
         """Controls of the active member (set by :meth:`reset`)."""
         return self.members[self.active].act(state, goal)
 

@@ -14,7 +14,7 @@ from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.tasks import Task, bicycle_tolerance
+from tshc.tasks import Task, TaskSet, bicycle_tolerance
 
 EXP1_START = (0.0, 0.0, 0.0, 0.0)
 EXP1_GOAL = (20.0, 0.0, math.pi / 4, 0.0)  # x [m], y [m], psi [rad], v [m/s]
@@ -38,7 +38,7 @@ def exp1_problem(
         start=EXP1_START, goal=EXP1_GOAL, tolerance=tol, t_max=EXP1_T_MAX if t_max is None else int(t_max), t_goal=1
     )
     return Problem(
-        tasks=[task],
+        tasks=TaskSet([task]),
         network=MLP(tuple(layers)),
         features=Features(name="goal_delta", scale=EXP1_SCALE),
         model=BicycleParams(ts=EXP1_TS),

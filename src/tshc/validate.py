@@ -10,19 +10,19 @@ import difflib
 import math
 from collections.abc import Sequence
 from numbers import Integral, Real
-from typing import Any
+from typing import Any, TypeGuard
 
 
 class ValidationError(ValueError):
     """A value that is not allowed; the message starts with the dotted field name."""
 
 
-def is_num(v: Any) -> bool:
+def is_num(v: Any) -> TypeGuard[float]:
     """A real number that is not a bool."""
     return isinstance(v, Real) and not isinstance(v, bool)
 
 
-def is_int(v: Any) -> bool:
+def is_int(v: Any) -> TypeGuard[int]:
     """An integer that is not a bool."""
     return isinstance(v, Integral) and not isinstance(v, bool)
 

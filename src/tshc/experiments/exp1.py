@@ -367,7 +367,8 @@ def reproduce(
                 panels[method] = {"paths": paths, "solved_mask": mask, "seed": seed}
                 (out / "panels").mkdir(exist_ok=True)
                 arrays = {f"p{i}": np.asarray(p) for i, p in enumerate(paths)}
-                np.savez(out / "panels" / f"{method}.npz", mask=np.asarray(mask, dtype=bool), **arrays)
+                arrays["mask"] = np.asarray(mask, dtype=bool)
+                np.savez(out / "panels" / f"{method}.npz", **arrays)  # type: ignore[arg-type]
             if method == "tshc" and theta is not None and controller_written is None:
                 training = {"seed": seed, "config": {"paper": CONFIG["paper"], "ours": CONFIG["ours"]}}
                 training["wall_time_s"] = r["wall_time_s"]

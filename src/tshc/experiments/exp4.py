@@ -27,7 +27,7 @@ from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.runner import RunCheckpoint, run_tshc
-from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
+from tshc.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance
 
 
 def _config() -> dict[str, dict[str, Any]]:
@@ -61,7 +61,7 @@ def build_problem(t_max: int | None = None, scale: tuple[float, ...] | list[floa
         t_max=t_max,
     )
     return Problem(
-        tasks=[task],
+        tasks=TaskSet([task]),
         network=MLP(tuple(pp["layers"])),
         features=Features(name=pp["features"], scale=scale),
         model=BicycleParams(ts=pp["ts_s"]),
@@ -113,6 +113,7 @@ def reproduce(
     ctrl_path, log_path, sum_path = out / "controller.json", out / "log.jsonl", out / "summary.json"
 
     problem = build_problem(t_max=t_max, scale=scale)
+    assert problem.features.scale is not None  # resolved by Problem
     config = build_config(n=n, n_restarts=n_restarts, n_iter=n_iter)
     fingerprint = {
         "experiment": "exp4",
