@@ -234,6 +234,11 @@ def _model(doc: dict):
         params = sec.get("params", {})
         if not isinstance(params, dict):
             raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
+        if hasattr(plant.params, "from_config"):  # a record with presets (single_track: vehicle = 1, 2, 3)
+            try:
+                return name, plant.params.from_config(params)
+            except (TypeError, ValueError) as e:
+                raise ConfigError(str(e)) from None
         _keys(params, "model.params", plant.param_names)
         for k, v in params.items():
             if not _is_num(v):

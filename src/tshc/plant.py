@@ -272,7 +272,11 @@ class _Record:
 
 # --------------------------------------------------------------------------------------------------- registry
 #: built-in plants: name -> module defining ``PLANT``
-BUILTIN_PLANTS = {"kinematic_bicycle": "tshc.models.bicycle", "cartpole": "tshc.models.cartpole"}
+BUILTIN_PLANTS = {
+    "kinematic_bicycle": "tshc.models.bicycle",
+    "cartpole": "tshc.models.cartpole",
+    "single_track": "tshc.models.single_track",
+}
 _USER_PLANTS: dict[str, Plant] = {}
 
 
