@@ -108,6 +108,85 @@ def reproduce_exp4(out: Path, seed: int, n: int | None, overwrite: bool, quiet: 
         raise SystemExit(1)
 
 
+@reproduce.command("exp5")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing): <run>/controller.json and log.jsonl per run, summary.json, "
+    "fig_grid.png, fig_dyn.png.",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--parts",
+    default="grid,dyn",
+    show_default=True,
+    help="Comma-separated task sets: grid (Experiment 3's heading grid, 19 tasks), dyn (lane changes and a turn).",
+)
+@click.option("--n", "n", type=click.IntRange(min=1), default=None, help="Candidates per iteration (quick checks).")
+@click.option("--n-iter", "n_iter", type=click.IntRange(min=1), default=None, help="Iterations per restart.")
+@click.option("--n-restarts", "n_restarts", type=click.IntRange(min=1), default=None, help="Restarts.")
+@click.option(
+    "--precision",
+    type=click.Choice(["float64", "float32"]),
+    default=None,
+    help="Rollout precision of the search (default float32); every reported figure is a float64 re-simulation.",
+)
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final table.")
+def reproduce_exp5(
+    out: Path,
+    seed: int,
+    parts: str,
+    n: int | None,
+    n_iter: int | None,
+    n_restarts: int | None,
+    precision: str | None,
+    no_figures: bool,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Experiment 5 (ours): kinematic bicycle against the dynamic single-track model (docs/experiments.md)."""
+    from tshc.experiments import exp5
+
+    chosen = _csv_choice(parts, exp5.PARTS, "--parts")
+    if (out / "summary.json").exists() and not overwrite:
+        raise click.BadParameter(
+            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+        )
+    if not no_figures:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise click.ClickException(
+                "figures need matplotlib: pip install 'tshc[plot]' (or pass --no-figures)"
+            ) from None
+    summary = exp5.reproduce(
+        out,
+        seed=seed,
+        parts=chosen,
+        quiet=quiet,
+        overwrite=overwrite,
+        figures=not no_figures,
+        precision=precision,
+        n=n,
+        n_restarts=n_restarts,
+        n_iter=n_iter,
+    )
+    for r in summary["runs"]:
+        mm = r.get("on_single_track")
+        extra = f"  on single_track {mm['tasks_solved']}/{r['n_tasks']}" if mm else ""
+        click.echo(
+            f"{r['run']:18s} {r['tasks_solved']:3d}/{r['n_tasks']} solved  {r['wall_time_s']:7.1f} s  "
+            f"{(r['rollout_steps_per_s'] or 0) / 1e6:6.2f} M steps/s{extra}"
+        )
+    click.echo(f"exp5: verify {'ok' if summary['verify_ok'] else 'FAILED'}; wrote {out}")
+    if not summary["verify_ok"]:
+        raise SystemExit(1)
+
+
 @reproduce.command("exp2")
 @click.option(
     "--out",
@@ -673,12 +752,33 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
     metavar="MODULE:QUALNAME",
     help="Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).",
 )
-def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) -> None:
+@click.option(
+    "--plant-model",
+    "plant_model",
+    type=click.Choice(["single_track"]),
+    default=None,
+    help="Instead of checking the claims, run a kinematic_bicycle controller unchanged on this plant (model "
+    "mismatch) and report each task; exit 0.",
+)
+@click.option(
+    "--vehicle",
+    type=click.Choice(["1", "2", "3"]),
+    default="2",
+    show_default=True,
+    help="With --plant-model single_track: the CommonRoad vehicle (the file's time step and windows are kept).",
+)
+def verify_cmd(
+    controller: Path, backend: str, allow_import: tuple[str, ...], plant_model: str | None, vehicle: str
+) -> None:
     """Re-simulate every task of CONTROLLER in float64 and check each claim (docs/format.md).
 
     Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
     """
     import json
+
+    if plant_model is not None:
+        _run_on_other_model(controller, plant_model, int(vehicle), backend)
+        return
 
     from tshc.controller_file import read_controller, verify
     from tshc.partition import is_partition, verify_partition
@@ -713,6 +813,36 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
     _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+
+
+def _run_on_other_model(controller: Path, plant_model: str, vehicle: int, backend: str) -> None:
+    """``tshc verify --plant-model single_track``: the file's theta on the dynamic model, task by task."""
+    from tshc.controller_file import evaluate_float64, problem_from_dict, read_controller
+    from tshc.models import single_track as st
+
+    try:
+        doc = read_controller(controller)
+        problem, theta = problem_from_dict(doc)
+        keep = ("ts", "v_min", "v_max", "dv_min", "dv_max", "delta_min", "delta_max", "ddelta_min", "ddelta_max")
+        params = (
+            st.vehicle(vehicle, **{k: getattr(problem.model, k) for k in keep})
+            if hasattr(problem.model, "wheelbase")
+            else None
+        )
+        other = st.on_single_track(problem, params)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    res = evaluate_float64(other, theta[None], "numba" if backend == "numpy" else backend)
+    mine = evaluate_float64(problem, theta[None], "numba" if backend == "numpy" else backend)
+    for k in range(other.n_tasks):
+        click.echo(
+            f"task {k}: {problem.model_name} solved={bool(mine.solved[0, k])} steps={int(mine.steps[0, k])}; "
+            f"{plant_model} (vehicle {vehicle}) solved={bool(res.solved[0, k])} steps={int(res.steps[0, k])}"
+        )
+    click.echo(
+        f"{controller}: {int(res.solved.sum())}/{other.n_tasks} tasks solved on {plant_model} (vehicle {vehicle}), "
+        f"{int(mine.solved.sum())} on {problem.model_name}"
+    )
 
 
 def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:
