@@ -147,8 +147,8 @@ def test_understeer_gradient_by_hand():
     l = p.a + p.b
     c_af, c_ar = p.mu * 10.0 * p.m * 9.81 * p.b / l, p.mu * 20.0 * p.m * 9.81 * p.a / l
     assert st.understeer_gradient(p) == pytest.approx(p.m / l**2 * (p.b / c_af - p.a / c_ar), rel=1e-14)
-    # equal stiffnesses per unit load: K = (1/C_Sf - 1/C_Sr) / (mu g) = 1 / (40 mu g) here
-    assert st.understeer_gradient(p) == pytest.approx(1.0 / (20.0 * p.mu * 9.81), rel=1e-12)
+    # normalised stiffnesses: K = (1/C_Sf - 1/C_Sr) / (l mu g) = 1 / (20 l mu g) here
+    assert st.understeer_gradient(p) == pytest.approx(1.0 / (20.0 * l * p.mu * 9.81), rel=1e-12)
 
 
 def _open_loop(ts: float, v0: float, seconds: float = 5.0) -> np.ndarray:
@@ -264,3 +264,21 @@ def test_kernel_trajectory_equals_reference(mismatch_problem):
         assert any((tr["states"][:, 3] < -0.1).any() for tr in trs) or any(
             (tr["states"][:, 3] > 0.1).any() for tr in trs
         )
+
+
+def test_plant_and_exp5_import_without_vehiclemodels():
+    """vehiclemodels is a test oracle only: the plant, Experiment 5 and the CLI never import it."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    code = (
+        "import sys; sys.modules['vehiclemodels'] = None\n"
+        "import tshc.models.single_track, tshc.experiments.exp5, tshc.cli\n"
+        "from tshc.plant import get_plant; get_plant('single_track'); print('ok')\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

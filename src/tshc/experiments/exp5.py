@@ -77,9 +77,9 @@ CONFIG: dict[str, Any] = {
         "turn_radius_m": 15.0,
         "eps": [0.2, 1.0, 2.0],  # m, deg, km/h
         "vvc_margin_kmh": 5.0,
-        "t_max": 800,
+        "t_max_factor": 1.5,  # horizon of each task: 1.5 x its nominal duration (4 s; the arc at entry speed)
         "features": "goal_delta_steer",
-        "scale": [10.0, 1.0, 0.25, 5.0 * KMH],
+        "scale": [100.0, 1.0, 0.25, 5.0 * KMH],
         "layers": [5, 8, 2],
         "reward": "rich",
         "rich_weights": {"x": 0.0, "y": 1.0, "psi": 10.0, "v": 1.0},
@@ -108,14 +108,18 @@ def grid_tasks(sec: dict, t_max: int | None = None) -> list[Task]:
 def dyn_tasks(sec: dict, t_max: int | None = None) -> tuple[list[Task], list[str]]:
     """(b) as kinematic-bicycle tasks (rear-axle poses) and their names."""
     tol = bicycle_tolerance(*sec["eps"])
-    tm = int(t_max or sec["t_max"])
+    ts = CONFIG["windows"]["ts"]
+
+    def horizon(seconds: float) -> int:  # t_max_factor x the nominal duration (the rich reward sums every step)
+        return int(t_max) if t_max else int(round(sec["t_max_factor"] * seconds / ts))
+
     tasks, names = [], []
     for kmh in sec["lane_kmh"]:
-        v = kmh * KMH
-        tasks.append(Task((0.0, 0.0, 0.0, v), (v * sec["lane_time_s"], sec["lane_width_m"], 0.0, v), tol, tm))
+        v, T = kmh * KMH, sec["lane_time_s"]
+        tasks.append(Task((0.0, 0.0, 0.0, v), (v * T, sec["lane_width_m"], 0.0, v), tol, horizon(T)))
         names.append(f"lane_{kmh:g}")
     v, r = sec["turn_kmh"] * KMH, sec["turn_radius_m"]
-    tasks.append(Task((0.0, 0.0, 0.0, v), (r, r, math.pi / 2, v), tol, tm))
+    tasks.append(Task((0.0, 0.0, 0.0, v), (r, r, math.pi / 2, v), tol, horizon(math.pi / 2 * r / v)))
     names.append(f"turn_{sec['turn_kmh']:g}")
     return tasks, names
 
@@ -322,7 +326,7 @@ def train_run(
         "features": problem.features.name,
         "layers": list(problem.network.layers),
         "controller": f"{name}/controller.json",
-        "tasks_solved": int(sum(t["solved"] for t in doc["tasks"] if t["result"]["solved"]) or 0),
+        "tasks_solved": int(sum(1 for t in doc["tasks"] if t["result"]["solved"])),
         "n_tasks": problem.n_tasks,
         "wall_time_s": result.wall_time_s,
         "compile_s": compile_s,
@@ -334,7 +338,6 @@ def train_run(
         "_theta": theta,
         "_paths": [rear_axle_path(tr["states"], model, params) for tr in trajs],
     }
-    row["tasks_solved"] = int(sum(1 for t in doc["tasks"] if t["result"]["solved"]))
     if model == "kinematic_bicycle":  # model mismatch: theta* unchanged on single_track
         pst = build_problem(which, "single_track")
         tst = trajectories(pst, theta)
