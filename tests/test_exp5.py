@@ -37,6 +37,17 @@ def test_tasks_and_windows_match_across_models():
     assert dyn.network.layers == (7, 8, 2)
 
 
+def test_example_config_is_the_grid_run():
+    """examples/exp5_grid.toml (``name = "single_track"``) builds exactly the grid_st problem and settings."""
+    from pathlib import Path
+
+    from tshc.config import load_config
+
+    spec = load_config(Path(__file__).resolve().parents[1] / "examples" / "exp5_grid.toml")
+    assert spec.problem == exp5.build_problem("grid", "single_track")
+    assert spec.tshc == exp5.build_config("grid")
+
+
 def test_features_read_the_rear_axle():
     """On a single_track state the twin feature equals the bicycle's goal_delta of the rear-axle pose."""
     p = st.PLANT.record(st.vehicle(2), None)
