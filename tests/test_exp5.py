@@ -105,3 +105,25 @@ def test_small_reproduction_is_certified(tmp_path):
     assert s["throughput"]["dyn"]["ratio_kinematic_over_dynamic"] > 0
     again = CliRunner().invoke(cli, [*args, "1"])
     assert again.exit_code == 2 and "already exists" in again.output
+
+
+def test_task_measures_by_hand():
+    """A straight path 0.2 m right of a lane-change goal: finish-line error -0.2 m, 10 m past at the end."""
+    from tshc.tasks import Task
+
+    t = Task((0, 0, 0, 10), (40, 3.5, 0, 10), {"distance": 0.2, "heading": 0.01, "speed": 0.5}, 100)
+    xs = np.linspace(0.0, 50.0, 51)
+    states = np.stack([xs, np.full(51, 3.3), np.zeros(51), np.full(51, 10.0)], axis=1)
+    m = exp5.task_measures(
+        {"states": states, "solved": False, "steps": 50, "path_length": -50.0}, t, "kinematic_bicycle", 1.0
+    )
+    assert m["finish_lateral_err_m"] == pytest.approx(-0.2, abs=1e-12) and m["finish_heading_err_deg"] == 0.0
+    assert m["end_distance_m"] == pytest.approx(math.hypot(10.0, 0.2)) and m["peak_lat_acc"] == 0.0
+    # a quarter circle of radius 5 m at 5 m/s: |a_lat| = v^2 / R = 5 m/s^2 (differences of the heading)
+    th = np.linspace(0.0, math.pi / 2, 2001)
+    ts = (math.pi / 2 * 5.0 / 5.0) / 2000
+    circ = np.stack([5 * np.sin(th), 5 * (1 - np.cos(th)), th, np.full_like(th, 5.0)], axis=1)
+    m = exp5.task_measures(
+        {"states": circ, "solved": True, "steps": 2000, "path_length": -7.85}, t, "kinematic_bicycle", ts
+    )
+    assert m["peak_lat_acc"] == pytest.approx(5.0, rel=1e-9)

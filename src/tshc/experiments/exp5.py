@@ -200,21 +200,33 @@ def course_and_lateral(states: np.ndarray, model: str, ts: float) -> tuple[np.nd
 
 
 def task_measures(traj: dict, task: Task, model: str, ts: float) -> dict:
-    """Solved, steps, path, peak |a_lat|, and the closest approach to the goal position with its lateral part
-    (perpendicular to the goal heading)."""
-    xy, a_lat = course_and_lateral(traj["states"], model, ts)
-    gx, gy = task.goal[0], task.goal[1]
-    gpsi = task.goal[2] if model == "kinematic_bicycle" else task.goal[4]
-    d = np.hypot(xy[:, 0] - gx, xy[:, 1] - gy)
-    k = int(np.argmin(d))
-    lat = -(xy[k, 0] - gx) * math.sin(gpsi) + (xy[k, 1] - gy) * math.cos(gpsi)
+    """Solved, steps, path, peak |a_lat|, the end state's distance and heading error to the goal, and the finish
+    line: where the path first crosses the line through the goal perpendicular to the goal heading, the lateral
+    offset along it and the heading error there (None when it never crosses; the lane change's lateral error)."""
+    states = traj["states"]
+    xy, a_lat = course_and_lateral(states, model, ts)
+    ih = 2 if model == "kinematic_bicycle" else 4
+    gx, gy, gpsi = task.goal[0], task.goal[1], task.goal[ih]
+    c, s = math.cos(gpsi), math.sin(gpsi)
+    along = (xy[:, 0] - gx) * c + (xy[:, 1] - gy) * s
+    lateral = -(xy[:, 0] - gx) * s + (xy[:, 1] - gy) * c
+    cross = np.nonzero((along[:-1] < 0.0) & (along[1:] >= 0.0))[0]
+    lat_err = head_err = None
+    if len(cross):
+        k = int(cross[0])
+        f = -along[k] / (along[k + 1] - along[k])
+        lat_err = float(lateral[k] + f * (lateral[k + 1] - lateral[k]))
+        head_err = math.degrees(math.remainder(float(states[k + 1, ih]) - gpsi, 2 * math.pi))
+    end = states[-1]
     return {
         "solved": bool(traj["solved"]),
         "steps": int(traj["steps"]),
         "path_m": -float(traj["path_length"]),
         "peak_lat_acc": float(np.max(np.abs(a_lat))) if len(a_lat) else 0.0,
-        "closest_m": float(d[k]),
-        "lateral_error_m": float(lat),
+        "end_distance_m": float(math.hypot(end[0] - gx, end[1] - gy)),
+        "end_heading_err_deg": math.degrees(math.remainder(float(end[ih]) - gpsi, 2 * math.pi)),
+        "finish_lateral_err_m": lat_err,
+        "finish_heading_err_deg": head_err,
     }
 
 
