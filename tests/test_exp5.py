@@ -81,11 +81,11 @@ def test_reproduce_refuses_bad_parts(tmp_path):
         exp5.reproduce(tmp_path, parts=("lanes",))
 
 
-@pytest.mark.slow
 def test_small_reproduction_is_certified(tmp_path):
     """``reproduce exp5 --parts dyn`` with a tiny search: three runs, each controller file certified by ``tshc
     verify``; the kinematic one runs on single_track through ``verify --plant-model``; summary and figure written;
-    an existing summary is refused with exit 2."""
+    an existing summary is refused with exit 2. About 20 s once its kernels are cached (compiling them the first
+    time takes minutes on a slow machine)."""
     out = tmp_path / "exp5"
     args = ["reproduce", "exp5", "--out", str(out), "--parts", "dyn", "--n", "4", "--n-iter", "2", "--n-restarts"]
     r = CliRunner().invoke(cli, [*args, "1", "--quiet"])
