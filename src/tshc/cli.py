@@ -1,4 +1,4 @@
-"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp2|exp3|exp4``, ``tshc verify``, ``tshc export``,
+"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp1|...|exp5``, ``tshc verify``, ``tshc export``,
 ``tshc bench`` (or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
