@@ -128,7 +128,7 @@ class Plant:
     task tolerance keys, in the order the goal hook receives them (default: the state names);
     ``workspace_states``: the two states a task's workspace rectangle bounds (``None``: no workspace);
     ``extra_params``: more names the hooks may read from ``p`` after the record's fields, filled by
-    ``pack_extra(problem)`` (the bicycle's VVC). ``tshc export --format c`` covers the built-in plants.
+    ``pack_extra(problem)`` (the bicycle's VVC). ``tshc export --format c`` covers every plant.
     """
 
     name: str

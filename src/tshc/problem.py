@@ -20,7 +20,8 @@ from tshc.plant import Plant, get_plant
 from tshc.rewards import REWARD_KINDS, RICH_WEIGHTS_DEFAULT
 from tshc.tasks import TaskSet
 
-#: model name -> (parameter record, network outputs, feature vectors that fit it), for the built-in plants
+#: model name -> (parameter record, network outputs, feature vectors that fit it), for the kinematic bicycle and the
+#: cart-pole (the built-ins with their own config keys; single_track goes the way of any plant)
 MODELS = {
     "kinematic_bicycle": (BicycleParams, 2, ("goal_delta", "goal_delta_steer")),
     "cartpole": (CartPoleParams, 1, ("cartpole_sincos",)),
