@@ -15,7 +15,7 @@ which tasks still pass, the miss distance); and train on single_track directly. 
 wall time, path, peak lateral acceleration, rollout throughput; figures of both trajectories per task.
 
 :func:`reproduce` writes one directory per run (``<set>_<model>[_<features>]/controller.json``, certified by
-``tshc verify``), ``summary.json`` and the figures ``fig_<set>_<task>.png``.
+``tshc verify``), ``summary.json`` and the figures ``fig_grid.png``, ``fig_dyn.png`` (one panel per task).
 """
 
 from __future__ import annotations
