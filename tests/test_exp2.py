@@ -289,7 +289,7 @@ def test_reproduce_exp2_small_writes_files_that_verify(tmp_path: Path) -> None:
 def test_cli_reproduce_exp2(tmp_path: Path) -> None:
     out = tmp_path / "run"
     res = CliRunner().invoke(
-        cli, ["reproduce", "exp2", "--out", str(out), "--studies", "b", "--n-iter", "2", "--no-figures", "--quiet"]
+        cli, ["reproduce", "exp2", "--out", str(out), "--studies", "b", "--iterations", "2", "--no-figures", "--quiet"]
     )
     assert res.exit_code in (0, 1), res.output
     assert (out / "b" / "controller.json").is_file() and not (out / "a").exists()

@@ -128,7 +128,7 @@ class Plant:
     task tolerance keys, in the order the goal hook receives them (default: the state names);
     ``workspace_states``: the two states a task's workspace rectangle bounds (``None``: no workspace);
     ``extra_params``: more names the hooks may read from ``p`` after the record's fields, filled by
-    ``pack_extra(problem)`` (the bicycle's VVC). ``tshc export --format c`` covers the built-in plants.
+    ``pack_extra(problem)`` (the bicycle's VVC). ``tshc export --format c`` covers every plant.
     """
 
     name: str
@@ -273,7 +273,11 @@ class _Record:
 
 # --------------------------------------------------------------------------------------------------- registry
 #: built-in plants: name -> module defining ``PLANT``
-BUILTIN_PLANTS = {"kinematic_bicycle": "tshc.models.bicycle", "cartpole": "tshc.models.cartpole"}
+BUILTIN_PLANTS = {
+    "kinematic_bicycle": "tshc.models.bicycle",
+    "cartpole": "tshc.models.cartpole",
+    "single_track": "tshc.models.single_track",
+}
 _USER_PLANTS: dict[str, Plant] = {}
 
 
