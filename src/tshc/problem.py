@@ -50,6 +50,18 @@ class Packed(NamedTuple):
     n_scratch: int = 0  # gate buffer rows per rollout (4 x the widest recurrent layer)
     rich: np.ndarray = np.zeros(4)  # float64 [n_state]: alpha of eq. (rt_rich) (zeros for sparse)
     gears: bool = False
+    robust: Any = None  # RobustArrays when any task carries a perturbation (the robust kernel), else None
+
+
+class RobustArrays(NamedTuple):
+    """Per-task perturbed plant instances for the robust kernel (tshc.tasks.Perturbation; nominal rows for tasks
+    without one)."""
+
+    mp: np.ndarray  # float64 [T, n_kernel_params]: the plant side's parameter vector (no gear ranges)
+    delay: np.ndarray  # int64 [T]: actuator delay in steps
+    noise: np.ndarray  # float64 [T, n_state]: measurement-noise scale per state
+    noise_dist: np.ndarray  # int64 [T]: 0 normal, 1 uniform
+    noise_key: np.ndarray  # uint64 [T]: the noise stream
 
 
 @dataclass(frozen=True)
@@ -128,6 +140,11 @@ class Problem:
         m = self.model
         for k, t in enumerate(self.tasks):
             t.check_for(plant, k)
+            if t.perturbation is not None:
+                try:
+                    t.perturbation.model(m)
+                except ValueError as e:
+                    raise ValueError(f"tasks[{k}].{e}") from None
             for c in plant.controls:  # a channel that sets a state: start and goal inside its absolute limits
                 if c.prev_state is None:
                     continue
@@ -162,6 +179,9 @@ class Problem:
             )
         else:
             ws = np.zeros((len(ts), 0))
+        robust = None
+        if any(t.perturbation is not None for t in ts):
+            robust = self._robust_arrays(plant)
         keys = plant.tolerance_keys
         tol = np.array([[t.tolerance[k] for k in keys] for t in ts], dtype=np.float64).reshape(len(ts), len(keys))
         return Packed(
@@ -182,4 +202,33 @@ class Problem:
             n_scratch=4 * max(self.network.hidden) if isinstance(self.network, RecurrentNet) else 0,
             rich=np.array(self.rich_weights if self.reward == "rich" else (0.0,) * plant.n_state, dtype=np.float64),
             gears=bool(getattr(self.model, "n_gears", 0)),
+            robust=robust,
+        )
+
+    def _robust_arrays(self, plant: Plant) -> RobustArrays:
+        from tshc.tasks import NOISE_DISTS
+
+        n_kp = len(plant.kernel_param_names)
+        nominal = plant.pack(self.model, self)[:n_kp]
+        rows, delay, noise, dist, key = [], [], [], [], []
+        cache: dict = {}
+        for t in self.tasks:
+            pt = t.perturbation
+            if pt is None or not pt.params:
+                rows.append(nominal)
+            else:
+                k = tuple(sorted(pt.params.items()))
+                if k not in cache:
+                    cache[k] = plant.pack(pt.model(self.model), self)[:n_kp]
+                rows.append(cache[k])
+            delay.append(0 if pt is None else pt.delay)
+            noise.append([0.0 if pt is None else pt.noise.get(s, 0.0) for s in plant.states])
+            dist.append(0 if pt is None else NOISE_DISTS.index(pt.noise_dist))
+            key.append(0 if pt is None else pt.noise_seed)
+        return RobustArrays(
+            mp=np.array(rows, dtype=np.float64).reshape(len(self.tasks), n_kp),
+            delay=np.array(delay, dtype=np.int64),
+            noise=np.array(noise, dtype=np.float64).reshape(len(self.tasks), plant.n_state),
+            noise_dist=np.array(dist, dtype=np.int64),
+            noise_key=np.array(key, dtype=np.uint64),
         )

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -15,11 +17,104 @@ KMH = 1.0 / 3.6
 TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading", "speed"), "cartpole": ("angle",)}
 
 
+#: the longest actuator delay a perturbation may carry (steps)
+DELAY_MAX = 3
+NOISE_DISTS = ("normal", "uniform")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """One perturbed plant instance a task runs on (docs/usage.md, "Robustness"; tshc.robust samples them).
+
+    ``params``: absolute values of fields of the plant's parameter record that differ from the problem's (the
+    plant side: step, path, crash, the channels' limits); ``delay``: steps between a command and the actuator
+    applying it (0 to :data:`DELAY_MAX`); ``noise``: per state, the scale of additive measurement noise on what
+    the controller sees (standard deviation for ``"normal"``, half-width for ``"uniform"``), drawn from the
+    counter-based stream ``noise_seed`` (reproducible, tshc.engine.reference.noise_draw).
+    """
+
+    params: dict = field(default_factory=dict)
+    delay: int = 0
+    noise: dict = field(default_factory=dict)
+    noise_dist: str = "normal"
+    noise_seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", {str(k): float(v) for k, v in self.params.items()})
+        object.__setattr__(self, "noise", {str(k): float(v) for k, v in self.noise.items()})
+        for k, v in self.params.items():
+            if not math.isfinite(v):
+                raise ValueError(f"perturbation.params.{k}: {v} must be a finite number")
+        if "ts" in self.params:
+            raise ValueError("perturbation.params.ts: the time step is the controller's period; it is not perturbed")
+        if not (isinstance(self.delay, (int, np.integer)) and 0 <= self.delay <= DELAY_MAX):
+            raise ValueError(f"perturbation.delay: {self.delay!r} must be an integer in [0, {DELAY_MAX}] steps")
+        object.__setattr__(self, "delay", int(self.delay))
+        for k, v in self.noise.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"perturbation.noise.{k}: {v} must be a finite number >= 0")
+        if self.noise_dist not in NOISE_DISTS:
+            raise ValueError(f"perturbation.noise_dist: {self.noise_dist!r} is not one of {', '.join(NOISE_DISTS)}")
+        if not (isinstance(self.noise_seed, (int, np.integer)) and 0 <= self.noise_seed < 2**64):
+            raise ValueError(f"perturbation.noise_seed: {self.noise_seed!r} must be an integer in [0, 2^64)")
+        object.__setattr__(self, "noise_seed", int(self.noise_seed))
+
+    @property
+    def is_zero(self) -> bool:
+        """No parameter change, no delay, no noise."""
+        return not self.params and self.delay == 0 and not any(self.noise.values())
+
+    def check_for(self, plant, where: str = "perturbation") -> None:
+        """Refuse names the plant does not have."""
+        names = tuple(n for n in plant.param_names if n != "ts")
+        for k in self.params:
+            if k not in names:
+                raise ValueError(f"{where}.params.{k}: not a parameter of {plant.name} (allowed: {', '.join(names)})")
+        for k in self.noise:
+            if k not in plant.states:
+                raise ValueError(f"{where}.noise.{k}: not a state of {plant.name} ({', '.join(plant.states)})")
+
+    def model(self, params: Any) -> Any:
+        """The perturbed parameter record (the record's own checks name a value out of range)."""
+        if not self.params:
+            return params
+        try:
+            return dataclasses.replace(params, **self.params)
+        except ValueError as e:
+            raise ValueError(f"perturbation.params: {e}") from None
+
+    def to_dict(self) -> dict:
+        return {
+            "params": dict(self.params),
+            "delay": self.delay,
+            "noise": dict(self.noise),
+            "noise_dist": self.noise_dist,
+            "noise_seed": self.noise_seed,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Perturbation:
+        if not isinstance(d, dict):
+            raise ValueError(f"perturbation: must be an object, got {type(d).__name__}")
+        unknown = set(d) - {"params", "delay", "noise", "noise_dist", "noise_seed"}
+        if unknown:
+            raise ValueError(f"perturbation: unknown key(s) {sorted(unknown)}")
+        return cls(
+            params=dict(d.get("params", {})),
+            delay=d.get("delay", 0),
+            noise=dict(d.get("noise", {})),
+            noise_dist=d.get("noise_dist", "normal"),
+            noise_seed=d.get("noise_seed", 0),
+        )
+
+
 @dataclass(frozen=True)
 class Task:
     """One deterministic task: drive from ``start`` to ``goal`` within the tolerances (paper eqs. 1-2).
 
     ``workspace`` is an optional rectangle ``(x_min, x_max, y_min, y_max)``: leaving it is a crash.
+    ``perturbation``: the perturbed plant instance the task runs on (robust training, :class:`Perturbation`);
+    ``None``: the nominal plant.
     """
 
     start: tuple[float, ...]
@@ -28,6 +123,7 @@ class Task:
     t_max: int = 1000
     t_goal: int = 1
     workspace: tuple[float, float, float, float] | None = None
+    perturbation: Perturbation | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", tuple(float(v) for v in self.start))
@@ -57,6 +153,8 @@ class Task:
                     "with x_min < x_max and y_min < y_max"
                 )
             object.__setattr__(self, "workspace", ws)
+        if self.perturbation is not None and not isinstance(self.perturbation, Perturbation):
+            raise ValueError(f"task.perturbation: expected a Perturbation, got {type(self.perturbation).__name__}")
 
     def check_for(self, plant, index: int | None = None) -> None:
         """Refuse a task that does not fit the plant: state sizes, tolerance keys, a workspace it cannot bound.
@@ -80,6 +178,8 @@ class Task:
             )
         if self.workspace is not None and plant.workspace_states is None:
             raise ValueError(f"{where}.workspace: {plant.name} has no workspace states; leave it out")
+        if self.perturbation is not None:
+            self.perturbation.check_for(plant, f"{where}.perturbation")
 
     def to_dict(self) -> dict:
         d = {
@@ -92,6 +192,8 @@ class Task:
         }
         if self.workspace is not None:
             d["workspace"] = list(self.workspace)
+        if self.perturbation is not None:
+            d["perturbation"] = self.perturbation.to_dict()
         return d
 
     @classmethod
@@ -105,6 +207,7 @@ class Task:
             t_max=int(d["t_max"]),
             t_goal=int(d.get("t_goal", 1)),
             workspace=d.get("workspace"),
+            perturbation=Perturbation.from_dict(d["perturbation"]) if d.get("perturbation") is not None else None,
         )
 
 

@@ -65,6 +65,8 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
 
         return evaluate_numba(problem, thetas, precision=precision)
     if backend == "numpy":
+        if any(t.perturbation is not None for t in problem.tasks):
+            raise ValueError("backend: 'numpy' has no perturbed plant instances; use numba or python")
         from tshc.engine.numpy_ref import evaluate_numpy
 
         return evaluate_numpy(problem, thetas, precision=precision)
@@ -98,6 +100,23 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
     One dict per task: ``states`` [steps+1, n_state] (start first), ``controls`` [steps, n_control] (the applied
     controls, in the plant's channel order), ``solved``, ``steps``, ``path_length``.
     """
+    if any(t.perturbation is not None for t in problem.tasks):  # perturbed instances: the plain-Python reference
+        from tshc.engine.reference import rollout
+
+        if precision != "float64":
+            raise ValueError(f"precision: tasks with a perturbation are simulated in float64 only, not {precision!r}")
+        th = np.asarray(theta, dtype=np.float64).reshape(-1)
+        rows = [rollout(problem, th, k, record=True) for k in range(problem.n_tasks)]
+        return [
+            {
+                "states": r["states"],
+                "controls": r["controls"],
+                "solved": r["solved"],
+                "steps": r["steps"],
+                "path_length": r["path_length"],
+            }
+            for r in rows
+        ]
     if problem.model_name in ("kinematic_bicycle", "cartpole"):
         return _trajectories_numpy(problem, theta, precision)
     from tshc.engine.numba_cpu import trace_numba

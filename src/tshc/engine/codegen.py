@@ -274,6 +274,89 @@ def net_forward(W, layers, h0, h1, hs, gs):
 }
 
 
+#: the longest actuator delay (steps) a robust kernel carries
+DELAY_MAX = 3
+
+ROBUST_DOC = """Robust variant (``generate(..., robust=True)``): every rollout carries its own perturbed plant instance
+(tshc.tasks.Perturbation). The plant side (step, path, crash, the channels' absolute and rate limits) reads the
+rollout's own parameter row; the controller side (features, window hooks, the goal test) reads the nominal one.
+What the controller sees is the state plus counter-based measurement noise (:func:`nz_draw`, the same stream as
+tshc.engine.reference.noise_draw); the plant gets each command ``delay`` steps later (a delay line of
+``DELAY_MAX`` slots per channel, filled at a task start with the actuator's initial value). With no perturbation
+the arithmetic is the nominal kernel's, bit for bit."""
+
+NOISE_SOURCE = '''
+U64 = np.uint64
+NZ_GOLDEN, NZ_M1, NZ_M2 = U64(0x9E3779B97F4A7C15), U64(0xBF58476D1CE4E5B9), U64(0x94D049BB133111EB)
+NZ_ULP = 1.0 / 9007199254740992.0
+
+
+@njit(inline="always", error_model="numpy", nogil=True)
+def nz_mix(key, c):
+    """splitmix64 of counter ``c`` in the stream ``key`` (wrapping uint64 arithmetic)."""
+    z = key + (c + U64(1)) * NZ_GOLDEN
+    z = (z ^ (z >> U64(30))) * NZ_M1
+    z = (z ^ (z >> U64(27))) * NZ_M2
+    return z ^ (z >> U64(31))
+
+
+@njit(inline="always", error_model="numpy", nogil=True)
+def nz_unit(key, c):
+    return (np.float64(nz_mix(key, c) >> U64(11)) + 0.5) * NZ_ULP
+
+
+@njit(inline="always", error_model="numpy", nogil=True)
+def nz_draw(key, t, i, n, dist):
+    """Noise of state ``i`` at step ``t``: standard normal (Box-Muller, libm) for dist 0, U(-1, 1) otherwise."""
+    c = U64(2 * (t * n + i))
+    u1 = nz_unit(key, c)
+    u2 = nz_unit(key, c + U64(1))
+    if dist == 0:
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    return 2.0 * u1 - 1.0
+'''
+
+
+def _robust_kernel_source(src: str, plant: Plant, n_kp: int) -> str:
+    """The nominal kernel's source with the robust rows allocated, loaded per rollout and passed on."""
+    ns, nc = plant.n_state, plant.n_control
+    alloc = (
+        f"        XQ = np.zeros(({n_kp}, B), dtype=FT)\n"
+        f"        XM = np.zeros(({ns}, B), dtype=FT)\n"
+        f"        XS = np.zeros(({ns}, B), dtype=FT)\n"
+        f"        XB = np.zeros(({nc * DELAY_MAX}, B), dtype=FT)\n"
+        "        xdl = np.zeros(B, dtype=np.int64)\n"
+        "        xnd = np.zeros(B, dtype=np.int64)\n"
+        "        xnk = np.zeros(B, dtype=np.uint64)\n"
+    )
+    load = [
+        f"                    for i in range({n_kp}):",
+        "                        XQ[i, j] = rmp[k, i]",
+        f"                    for i in range({ns}):",
+        "                        XS[i, j] = rsig[k, i]",
+        "                        XM[i, j] = start[k, i]",
+    ]
+    for q, c in enumerate(plant.controls):
+        init = f"start[k, {plant.states.index(c.prev_state)}]" if c.prev_state is not None else "ZERO"
+        for m in range(DELAY_MAX):
+            load.append(f"                    XB[{q * DELAY_MAX + m}, j] = {init}")
+    load.append("                    xdl[j], xnd[j], xnk[j] = rdelay[k], rdist[k], rkey[k]")
+    edits = (
+        ("rw, lanes, chunk, stride,", "rw, rmp, rdelay, rsig, rdist, rkey, lanes, chunk, stride,"),
+        ("        slot = np.full(B, -1, dtype=np.int64)\n", "        slot = np.full(B, -1, dtype=np.int64)\n" + alloc),
+        (
+            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
+            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n" + "\n".join(load) + "\n",
+        ),
+        ("rw, low_now)", "rw, low_now, xdl, xnd, xnk)"),
+    )
+    for old, new in edits:
+        if src.count(old) != 1:
+            raise AssertionError(f"robust kernel: anchor {old!r} not found once in the kernel source")
+        src = src.replace(old, new)
+    return src
+
+
 # ------------------------------------------------------------------------------------------------ AST rewriting
 class PlantCodeError(ValueError):
     """A plant function the generator cannot compile; names the function and what to change."""
@@ -408,11 +491,16 @@ def generate(
     fast: bool,
     trace: bool = False,
     key: str = "",
+    robust: bool = False,
 ) -> str:
-    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time."""
+    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time.
+
+    ``robust``: the perturbed variant (:data:`ROBUST_DOC`); without it the source is the nominal kernel's."""
     single = precision == "float32"
     if single and not fast:
         raise ValueError("precision: float32 is only available with the vectorised elementary functions")
+    if robust and (single or trace):
+        raise ValueError("robust kernels are float64 and without trace (perturbed rollouts are certified in float64)")
     ns, nc = plant.n_state, plant.n_control
     feat = plant.features[feature]
     pidx = {n: i for i, n in enumerate(plant.kernel_param_names)}
@@ -447,6 +535,8 @@ def generate(
     for k, c in enumerate(plant.controls):
         if c.window is not None:
             out.append("\n" + plant_function_source(plant, c.window, f"p_window_{k}", 2) + "\n")
+    if robust:
+        out.append(NOISE_SOURCE)
 
     # per-lane arrays: states s*, goals g*, tolerances t*, workspace w*, previous controls up*, previous raw
     # outputs ar*, applied controls ua* (trace only)
@@ -457,6 +547,11 @@ def generate(
     UP = [f"up{k}" for k, c in enumerate(plant.controls) if c.rate_limited and c.prev_state is None]
     AR = [f"ar{k}" for k in range(nc)] if uses_a else []
     UA = [f"ua{k}" for k in range(nc)] if trace else []
+    # robust variant: perturbed parameters xq*, measured state xm*, noise scales xs*, delay line xb<k>_<m>
+    XQ = [f"xq{i}" for i in range(n_kp)] if robust else []
+    XM = [f"xm{i}" for i in range(ns)] if robust else []
+    XS = [f"xs{i}" for i in range(ns)] if robust else []
+    XB = [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)] if robust else []
     lane_2d = ["S", "G", "TL", "WS", "UP", "AR", "UA"]
     L = []
     a = L.append
@@ -467,13 +562,14 @@ def generate(
     rows = [
         (nm, arr, q)
         for names, arr in ((S, "S"), (G, "G"), (T, "TL"), (Wn, "WS"), (UP, "UP"), (AR, "AR"), (UA, "UA"))
+        + (((XQ, "XQ"), (XM, "XM"), (XS, "XS"), (XB, "XB")) if robust else ())
         for q, nm in enumerate(names)
     ]
     row_args = ", ".join(nm for nm, _, _ in rows)
     bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
     a(
         f"def run_block(W, layers, mp, fscale, {row_args}, tm, tgl, P, J, run, steps, alive, solved, "
-        "h0, h1, hs, gs, rw, low):"
+        "h0, h1, hs, gs, rw, low" + (", xdl, xnd, xnk):" if robust else "):")
     )
     a('    """Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."""')
     a(f"    B = {S[0]}.shape[0]")
@@ -495,7 +591,15 @@ def generate(
     zt = _tuple([f"{s}[j]" for s in S])
     gt = _tuple([f"{g}[j]" for g in G])
     art = _tuple([f"{r}[j]" for r in AR]) if uses_a else _tuple(["ZERO"] * nc)
-    a(f"            f = p_features({zt}, {gt}, {art}, mpt)")
+    if robust:  # what the controller sees: the state plus measurement noise (semantics of tshc.robust)
+        a("            tj = steps[j]")
+        for i in range(ns):
+            a(
+                f"            xm{i}[j] = s{i}[j] + xs{i}[j] * nz_draw(xnk[j], tj, {i}, {ns}, xnd[j]) "
+                f"if xs{i}[j] != ZERO else s{i}[j]"
+            )
+    zf = _tuple([f"xm{i}[j]" for i in range(ns)]) if robust else zt
+    a(f"            f = p_features({zf}, {gt}, {art}, mpt)")
     for i in range(feat.n):
         a(f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]")
     a("        hout = net_forward(W, layers, h0, h1, hs, gs)")
@@ -507,10 +611,15 @@ def generate(
         a(f"            z{i} = {s}[j]")
     a(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
     a(f"            gt = {gt}")
+    pq, zw = "mpt", "zt"  # parameters of the plant side, state the windows see
+    if robust:
+        a(f"            qt = {_tuple([f'xq{i}[j]' for i in range(n_kp)])}")
+        a(f"            zmt = {_tuple([f'xm{i}[j]' for i in range(ns)])}")
+        pq, zw = "qt", "zmt"
     for k, c in enumerate(plant.controls):
-        lo_abs, hi_abs = f"mpt[{pidx[c.lo]}]", f"mpt[{pidx[c.hi]}]"
+        lo_abs, hi_abs = f"{pq}[{pidx[c.lo]}]", f"{pq}[{pidx[c.hi]}]"
         if c.window is not None:
-            a(f"            wl{k}, wh{k} = p_window_{k}(zt, gt, mpt)")
+            a(f"            wl{k}, wh{k} = p_window_{k}({zw}, gt, mpt)")
             a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
             a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
         else:
@@ -531,9 +640,11 @@ def generate(
             a(f"            hi_a{k} = g_hi if disjoint else hi_g")
         if c.rate_limited:
             prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
+            if robust and c.prev_state is not None:
+                prev = f"xm{plant.states.index(c.prev_state)}[j]"
             a(f"            pv{k} = {prev}")
             rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]  # type: ignore[index]
-            a(f"            r_lo{k}, r_hi{k} = pv{k} + mpt[{rlo}] * ts, pv{k} + mpt[{rhi}] * ts")
+            a(f"            r_lo{k}, r_hi{k} = pv{k} + {pq}[{rlo}] * ts, pv{k} + {pq}[{rhi}] * ts")
             a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
             a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
             a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
@@ -542,22 +653,29 @@ def generate(
             a(f"            hi{k} = pn{k} if em{k} else hi{k}")
         else:
             a(f"            lo{k}, hi{k} = lo_a{k}, hi_a{k}")
-        a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+        if robust:  # the command enters the actuator's delay line; the plant gets the one from xdl steps ago
+            a(f"            cm{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+            a(
+                f"            u{k} = cm{k} if xdl[j] == 0 else (xb{k}_0[j] if xdl[j] == 1 else "
+                f"(xb{k}_1[j] if xdl[j] == 2 else xb{k}_2[j]))"
+            )
+        else:
+            a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
     ut = _tuple([f"u{k}" for k in range(nc)])
     a(f"            ut = {ut}")
-    a("            zn = p_step(zt, ut, mpt, ts)")
+    a(f"            zn = p_step(zt, ut, {pq}, ts)")
     for i in range(ns):
         a(f"            n{i} = zn[{i}]")
     znt = _tuple([f"n{i}" for i in range(ns)])
     if plant.path is not None:
-        a(f"            dpath = p_path(zt, ut, {znt}, mpt, ts)")
+        a(f"            dpath = p_path(zt, ut, {znt}, {pq}, ts)")
     ok = " & ".join(f"(abs(n{i}) < INF)" for i in range(ns))
     a(f"            ok = {ok}")
     if ws is not None:
         iw0, iw1 = plant.states.index(ws[0]), plant.states.index(ws[1])
         a(f"            ok = ok & (n{iw0} >= w0[j]) & (n{iw0} <= w1[j]) & (n{iw1} >= w2[j]) & (n{iw1} <= w3[j])")
     if plant.crash is not None:
-        a(f"            ok = ok & (not p_crash({znt}, mpt))")
+        a(f"            ok = ok & (not p_crash({znt}, {pq}))")
     tt = _tuple([f"{t}[j]" for t in T])
     if plant.goal is not None:
         a(f"            flag = p_goal({znt}, gt, {tt}, mpt)")
@@ -574,7 +692,11 @@ def generate(
         a(f"            {s}[j] = n{i} if al else z{i}")
     for k, c in enumerate(plant.controls):
         if c.rate_limited and c.prev_state is None:
-            a(f"            up{k}[j] = u{k} if al else up{k}[j]")
+            a(f"            up{k}[j] = {'cm' if robust else 'u'}{k} if al else up{k}[j]")
+    for k in range(nc) if robust else ():
+        for m in range(DELAY_MAX - 1, 0, -1):
+            a(f"            xb{k}_{m}[j] = xb{k}_{m - 1}[j] if al else xb{k}_{m}[j]")
+        a(f"            xb{k}_0[j] = cm{k} if al else xb{k}_0[j]")
     for k in range(nc) if uses_a else ():
         a(f"            ar{k}[j] = a{k}[j] if al else ar{k}[j]")
     for k in range(nc) if trace else ():
@@ -601,11 +723,10 @@ def generate(
     a("        if n_alive < low:")
     a("            return n_steps")
     out.append("\n".join(L) + "\n")
-    out.append(
-        _kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA))
-        .replace("{BIND}", bind.format(ind=" " * 8))
-        .replace("{ROWS}", row_args)
-    )
+    ksrc = _kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA))
+    if robust:
+        ksrc = _robust_kernel_source(ksrc, plant, n_kp)
+    out.append(ksrc.replace("{BIND}", bind.format(ind=" " * 8)).replace("{ROWS}", row_args))
     if trace:
         out.append(TRACE_SOURCE.replace("{BIND}", bind.format(ind=" " * 4)).replace("{ROWS}", row_args))
     del lane_2d

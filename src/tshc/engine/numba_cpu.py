@@ -57,6 +57,7 @@ def get_kernel_module(
     precision: str = "float64",
     fast: bool = True,
     trace: bool = False,
+    robust: bool = False,
 ):
     """The generated kernel module for this combination (:mod:`tshc.engine.codegen`; compiled once per machine and
     cached on disk, :mod:`tshc.engine.kernel_cache`). MLPs get one kernel per reward; recurrent networks one kernel
@@ -66,7 +67,7 @@ def get_kernel_module(
     if isinstance(plant, str):
         plant = get_plant(plant)
     rich_key = bool(rich) if net == NET_MLP else None
-    return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace)
+    return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace, robust=robust)
 
 
 #: refill when fewer than this fraction of a work item's lanes are alive. benchmarks/bench_refill.py --sweep: 0.9-0.98
@@ -153,13 +154,17 @@ def evaluate_numba_stats(
     o_final = np.zeros((R, plant.n_state))
     o_lane_steps = np.zeros(n_items, dtype=np.int64)
     rich = pk.reward == REWARD_RICH
-    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast)
+    robust = pk.robust is not None  # perturbed tasks: the robust variant (tshc.engine.codegen.ROBUST_DOC)
+    if robust and precision != "float64":
+        raise ValueError(f"precision: tasks with a perturbation are simulated in float64 only, not {precision!r}")
+    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast, robust=robust)
     call_first(
         mod,
         "kernel",
         (
             np.ascontiguousarray(thetas, dtype=FT),
             *_task_args(pk, FT, rich),
+            *(_robust_args(pk) if robust else ()),
             lanes,
             chunk,
             stride,
@@ -202,11 +207,25 @@ def _task_args(pk, FT, rich: bool) -> tuple:
     )
 
 
+def _robust_args(pk) -> tuple:
+    """The robust kernel's per-task perturbation arrays (``Packed.robust``), after the task arguments."""
+    r = pk.robust
+    return (
+        np.ascontiguousarray(r.mp, dtype=np.float64),
+        np.ascontiguousarray(r.delay, dtype=np.int64),
+        np.ascontiguousarray(r.noise, dtype=np.float64),
+        np.ascontiguousarray(r.noise_dist, dtype=np.int64),
+        np.ascontiguousarray(r.noise_key, dtype=np.uint64),
+    )
+
+
 def trace_numba(problem: Problem, theta: np.ndarray, precision: str = "float64") -> tuple[np.ndarray, ...]:
     """One candidate on every task with the kernel's own arithmetic, recording every step: ``(states [t+1,
     n_state, T], controls [t, n_control, T], steps [T], solved [T], path [T])``, ``t`` the longest task's steps."""
     FT = np.float32 if precision == "float32" else np.float64
     pk = problem.pack()
+    if pk.robust is not None:
+        raise ValueError("trace: tasks with a perturbation have no trace kernel; use tshc.engine.reference.rollout")
     plant = problem.plant
     T, t_max = problem.n_tasks, int(pk.t_max.max())
     rich = pk.reward == REWARD_RICH

@@ -119,41 +119,100 @@ def rich_reward(ctx: dict, zn, goal, weights) -> float:
     return -acc
 
 
+# ------------------------------------------------------------------------------------- perturbed instances
+_M64 = (1 << 64) - 1
+
+
+def _mix64(key: int, c: int) -> int:
+    """splitmix64 of counter ``c`` in stream ``key`` (the robust kernel's ``nz_mix``)."""
+    z = (key + (c + 1) * 0x9E3779B97F4A7C15) & _M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _M64
+    return z ^ (z >> 31)
+
+
+def _unit(key: int, c: int) -> float:
+    return (float(_mix64(key, c) >> 11) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+def noise_draw(key: int, t: int, i: int, n: int, dist: str) -> float:
+    """Measurement noise of state ``i`` (of ``n``) at step ``t`` in stream ``key``: a standard normal draw
+    (Box-Muller, libm) or U(-1, 1); a pure function of its arguments, the same as the robust kernel's."""
+    c = 2 * (t * n + i)
+    u1, u2 = _unit(key, c), _unit(key, c + 1)
+    if dist == "normal":
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    return 2.0 * u1 - 1.0
+
+
+def measured(pert, plant, z, t: int) -> tuple[float, ...]:
+    """What the controller sees at step ``t``: the state plus the perturbation's measurement noise."""
+    if pert is None or not pert.noise:
+        return tuple(z)
+    ns = plant.n_state
+    out = []
+    for i, name in enumerate(plant.states):
+        sig = pert.noise.get(name, 0.0)
+        out.append(z[i] + sig * noise_draw(pert.noise_seed, t, i, ns, pert.noise_dist) if sig != 0.0 else z[i])
+    return tuple(out)
+
+
 def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
     """Simulate task ``task_index`` with parameters ``theta``; returns solved, steps, P, J, final state.
 
     With ``record`` the dict also holds ``states`` [steps+1, n_state] and ``controls`` [steps, n_control] (the
-    applied controls). A plant without a path hook has P = 0.
+    applied controls) and, for a task with a perturbation, ``commands`` [steps, n_control] (what the controller
+    sent; the plant applies each ``delay`` steps later). A plant without a path hook has P = 0.
+
+    A task's :class:`tshc.tasks.Perturbation` (tshc.engine.codegen.ROBUST_DOC): the plant side (step, path,
+    crash, the channels' limits) uses the perturbed record, the controller side (features, window hooks, goal
+    test) the nominal one and the measured state.
     """
     task = problem.tasks[task_index]
     ctx = plant_context(problem)
     plant = ctx["plant"]
     net = problem.network
     nc = plant.n_control
+    pert = task.perturbation
+    ctx_q = ctx_w = ctx  # plant side; windows (limits of the plant side, hooks of the controller side)
+    delay = 0
+    if pert is not None:
+        model_q = pert.model(problem.model)
+        ctx_q = dict(ctx, params=model_q, p=plant.record(model_q, problem))
+        ctx_w = dict(ctx, params=model_q)
+        delay = pert.delay
     z = tuple(task.start)
     u_prev = (0.0,) * nc
     a_prev = (0.0,) * nc
+    # the actuator's delay line: the commands of the last steps, newest first; initially the actuator's value
+    line = [
+        [float(z[plant.states.index(c.prev_state)]) if c.prev_state is not None else 0.0] * 3 for c in plant.controls
+    ]
     run = 0
     P = J = 0.0
     solved, steps = False, 0
-    states, controls = [z], []
+    states, controls, commands = [z], [], []
     net_state = net.initial_state()  # Alg. 1 step 11: recurrent state reset at the task start
     rich = problem.reward == "rich"
-    for _t in range(task.t_max):
-        s = features(ctx, z, task.goal, a_prev)  # step 1
+    for t in range(task.t_max):
+        zm = measured(pert, plant, z, t)
+        s = features(ctx, zm, task.goal, a_prev)  # step 1
         u_raw, net_state = net.step(theta, s, net_state)  # step 2
-        u = apply(ctx, z, task.goal, u_prev, u_raw)  # steps 3-4
-        zn = tuple(float(v) for v in plant.step(z, u, ctx["p"], ctx["ts"]))  # step 5
-        dp = float(plant.path(z, u, zn, ctx["p"], ctx["ts"])) if plant.path is not None else 0.0  # step 6
-        crash = crashed(ctx, zn, task.workspace)  # step 7
+        cmd = apply(ctx_w, zm, task.goal, u_prev, u_raw)  # steps 3-4
+        u = cmd if delay == 0 else tuple(line[k][delay - 1] for k in range(nc))
+        zn = tuple(float(v) for v in plant.step(z, u, ctx_q["p"], ctx["ts"]))  # step 5
+        dp = float(plant.path(z, u, zn, ctx_q["p"], ctx["ts"])) if plant.path is not None else 0.0  # step 6
+        crash = crashed(ctx_q, zn, task.workspace)  # step 7
         flag = (not crash) and goal_flag(ctx, zn, task.goal, task.tolerance)  # step 8
         steps += 1
         P += dp
         J += -math.inf if crash else (rich_reward(ctx, zn, task.goal, problem.rich_weights) if rich else -1.0)
-        z, u_prev, a_prev = zn, u, tuple(float(v) for v in u_raw[:nc])
+        line = [[cmd[k]] + line[k][:-1] for k in range(nc)]
+        z, u_prev, a_prev = zn, cmd, tuple(float(v) for v in u_raw[:nc])
         if record:
             states.append(z)
             controls.append(u)
+            commands.append(cmd)
         if crash:
             break
         run = run + 1 if flag else 0  # step 9: F with t_goal consecutive steps
@@ -170,4 +229,6 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     if record:
         out["states"] = np.array(states)
         out["controls"] = np.array(controls)
+        if pert is not None:
+            out["commands"] = np.array(commands)
     return out
