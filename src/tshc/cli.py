@@ -673,12 +673,46 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
     metavar="MODULE:QUALNAME",
     help="Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).",
 )
-def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) -> None:
+@click.option(
+    "--robust",
+    "robust",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Also re-simulate every task on perturbed plant instances drawn from this TOML spec (docs/usage.md, "
+    "Robustness) and write a separate robustness report.",
+)
+@click.option(
+    "--report",
+    "report",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Robustness report (JSON; a PNG figure beside it). Default: CONTROLLER's name + .robustness.json.",
+)
+@click.option("--no-figure", is_flag=True, help="Robustness report without the figure (no matplotlib needed).")
+def verify_cmd(
+    controller: Path,
+    backend: str,
+    allow_import: tuple[str, ...],
+    robust: Path | None = None,
+    report: Path | None = None,
+    no_figure: bool = False,
+) -> None:
     """Re-simulate every task of CONTROLLER in float64 and check each claim (docs/format.md).
 
-    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file.
+    With --robust, then re-simulate every task on the spec's perturbed instances and write the success rates
+    (95% Wilson intervals) and worst final errors to a separate report; the certificate is not touched.
+
+    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file or spec.
     """
     import json
+
+    if robust is not None and not no_figure:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise click.ClickException(
+                "the robustness figure needs matplotlib: pip install 'tshc[plot]' (or pass --no-figure)"
+            ) from None
 
     from tshc.controller_file import read_controller, verify
     from tshc.partition import is_partition, verify_partition
@@ -687,6 +721,12 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         raw = json.loads(controller.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as e:
         raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
+    if (
+        robust is not None
+        and isinstance(raw, dict)
+        and (raw.get("format") == "tshc-gym-controller/1" or is_partition(raw))
+    ):
+        raise click.BadParameter("robustness reports cover tshc-controller files only", param_hint="'--robust'")
     if isinstance(raw, dict) and raw.get("format") == "tshc-gym-controller/1":  # a Gymnasium plant (docs/gym.md)
         _verify_gym(controller, raw, allow_import)
         return
@@ -713,6 +753,29 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
     _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+    if robust is not None:
+        _robust_report(controller, doc, robust, report, backend, not no_figure)
+
+
+def _robust_report(
+    controller: Path, doc: dict, spec_path: Path, report: Path | None, backend: str, figure: bool
+) -> None:
+    """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
+    from tshc.controller_file import problem_from_dict
+    from tshc.robust import format_summary, load_spec, robustness_of_file, write_report
+
+    try:
+        spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'--robust'") from None
+    if backend == "numpy":
+        raise click.BadParameter("perturbed instances run on numba or python", param_hint="'--backend'")
+    if report is None:
+        report = controller.with_name(controller.stem + ".robustness.json")
+    rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))
+    paths = write_report(rep, report, figure=figure)
+    click.echo(format_summary(rep["robustness"]))
+    click.echo("wrote " + ", ".join(paths.values()))
 
 
 def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:

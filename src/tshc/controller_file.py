@@ -29,7 +29,7 @@ from tshc.features import Features
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
-from tshc.tasks import Task
+from tshc.tasks import Perturbation, Task
 
 FORMAT = "tshc-controller/2"
 #: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
@@ -51,7 +51,18 @@ TOP_KEYS = (
     "docs",
 )
 ACTIVATIONS = ("tanh",)
-TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
+TASK_KEYS = (
+    "start",
+    "goal",
+    "tolerance",
+    "t_max",
+    "t_goal",
+    "obstacles",
+    "workspace",
+    "result",
+    "expected",
+    "perturbation",
+)
 RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
 
 
@@ -305,7 +316,11 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
     if "result" in t:
         _result(t["result"], f"{w}.result", plant.n_state)
     try:
-        return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
+        pert = None
+        if t.get("perturbation") is not None:  # a perturbed plant instance (robust training, tshc.robust)
+            pert = Perturbation.from_dict(t["perturbation"])
+            pert.check_for(plant, "perturbation")
+        return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws, perturbation=pert)
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
 

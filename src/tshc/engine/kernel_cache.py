@@ -75,7 +75,8 @@ def kernel_module(
         return mod
     label = (
         f"{plant.name}/{feature}/{('mlp', 'lstm', 'gru')[net]}/{precision}"
-        f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}{'/robust' if robust else ''}"
+        f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
+        f"{'/robust' if robust else ''}"
     )
     src = codegen.generate(plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, robust=robust)
     digest = hashlib.sha256((src + plant.source_hash() + _ENGINE).encode()).hexdigest()[:24]
