@@ -343,3 +343,22 @@ def test_cartpole_kernel_matches_reference() -> None:
     )
     base = evaluate(prob, theta[None], "numba")
     assert np.array_equal(zero.final_state, base.final_state) and np.array_equal(zero.steps, base.steps)
+
+
+def test_robust_module_needs_no_plot_extra() -> None:
+    """tshc.robust and tshc verify --robust --no-figure import no matplotlib (the ``plot`` extra)."""
+    import subprocess
+    import sys
+
+    code = "import sys, tshc.robust, tshc.cli\nprint('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+def test_cartpole_example_spec() -> None:
+    from tshc.plant import get_plant
+
+    spec = load_spec(EXAMPLES / "robust_cartpole.toml", get_plant("cartpole"))
+    assert [p.fields for p in spec.params] == [("mass_cart",), ("mass_pole",)] and spec.delay == (0, 1)
+    with pytest.raises(ValueError, match="robust.params.wheelbase"):
+        load_spec(EXAMPLES / "robust_bicycle.toml", get_plant("cartpole"))
