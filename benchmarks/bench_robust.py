@@ -1,6 +1,7 @@
 """Nominal-trained against robust-trained controllers under the same held-out perturbations.
 
     python benchmarks/bench_robust.py --out DIR [--study exp4,grid19] [--k 3] [--seeds 0,1] [--heldout 200]
+    python benchmarks/bench_robust.py --out DIR --heldout 200 --by-delay DIR/exp4-*.json
 
 Robust training multiplies the task set by K instances drawn from ``examples/robust_bicycle.toml`` (training
 seed 1000 + seed; tshc.robust.multiply_tasks, nominal tasks kept), so Algorithm 1 certifies the nominal tasks and
@@ -16,6 +17,7 @@ DIR/<study>-<kind>-s<seed>.json (controller files), prints a markdown table.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -44,6 +46,29 @@ def setups(args) -> dict:
     return out
 
 
+def by_delay(files: list[Path], heldout: int) -> None:
+    """Held-out success of each controller file split by the instances' actuator delay (the same instances)."""
+    from tshc.controller_file import problem_from_dict, read_controller
+    from tshc.robust import sample, wilson
+
+    for f in files:
+        doc = read_controller(f)
+        problem, theta = problem_from_dict(doc)
+        base = dataclasses.replace(problem, tasks=[t for t in problem.tasks if t.perturbation is None])
+        spec = load_spec(SPEC, base.plant)
+        sec = evaluate_robust(base, theta, spec, samples=heldout, seed=7)
+        inst = sample(base, spec, samples=heldout, seed=7)
+        delays = np.array([[t.perturbation.delay for t in row] for row in inst])
+        solved = sec["_raw"]["solved"]
+        cells = []
+        for d in range(4):
+            m = delays == d
+            s, n = int(solved[m].sum()), int(m.sum())
+            lo, hi = wilson(s, n) if n else (float("nan"), float("nan"))
+            cells.append(f"delay {d}: {s}/{n} ({lo:.3f}-{hi:.3f})")
+        print(f"{f.name}: " + "; ".join(cells))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
@@ -53,7 +78,11 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=200, help="held-out instances per task")
     ap.add_argument("--grid-n", type=int, default=200)
     ap.add_argument("--grid-restarts", type=int, default=3)
+    ap.add_argument("--by-delay", nargs="+", type=Path, help="only: split the held-out success of these files by delay")
     args = ap.parse_args()
+    if args.by_delay:
+        by_delay(args.by_delay, args.heldout)
+        return
     args.study = args.study.split(",")
     args.out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in args.seeds.split(",")]

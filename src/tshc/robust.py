@@ -438,6 +438,9 @@ def plot_report(sec: dict, path: Path) -> Path:
     for key in keys:
         v = np.array([t["worst_final_error"][key] for t in tasks], dtype=float)
         a2.semilogy(k, np.where(np.isfinite(v) & (v > 0), v, np.nan), ".-", lw=0.8, label=key)
+    from matplotlib.ticker import MaxNLocator
+
+    a2.xaxis.set_major_locator(MaxNLocator(integer=True))
     a2.set_xlabel("task")
     a2.set_ylabel("worst final error")
     a2.legend(fontsize=7)
