@@ -27,7 +27,7 @@ from tshc.features import Features
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
-from tshc.tasks import Task, TaskSet
+from tshc.tasks import Perturbation, Task, TaskSet
 from tshc.validate import ValidationError, number
 from tshc.validate import integer as _integer
 from tshc.validate import is_int as _is_int
@@ -54,7 +54,18 @@ TOP_KEYS = (
     "docs",
 )
 ACTIVATIONS = ("tanh",)
-TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
+TASK_KEYS = (
+    "start",
+    "goal",
+    "tolerance",
+    "t_max",
+    "t_goal",
+    "obstacles",
+    "workspace",
+    "result",
+    "expected",
+    "perturbation",
+)
 RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
 
 
@@ -274,7 +285,19 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
     if "result" in t:
         _result(t["result"], f"{w}.result", plant.n_state)
     try:
-        return Task(start=tuple(start), goal=tuple(goal), tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
+        pert = None
+        if t.get("perturbation") is not None:  # a perturbed plant instance (robust training, tshc.robust)
+            pert = Perturbation.from_dict(t["perturbation"])
+            pert.check_for(plant, "perturbation")
+        return Task(
+            start=tuple(start),
+            goal=tuple(goal),
+            tolerance=tol,
+            t_max=t_max,
+            t_goal=t_goal,
+            workspace=ws,
+            perturbation=pert,
+        )
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
 
