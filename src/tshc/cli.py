@@ -1,5 +1,5 @@
-"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp2|exp3|exp4``, ``tshc verify``, ``tshc export``,
-``tshc bench`` (or ``python -m tshc``).
+"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp1|exp2|exp3|exp4|compare``, ``tshc verify``,
+``tshc export``, ``tshc bench`` (or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
 verify); 2 bad command-line input (click names the option).
@@ -425,6 +425,68 @@ def reproduce_exp1(
         )
     if s["tshc_controller_verify_ok"] is False:
         raise SystemExit(1)
+
+
+@reproduce.command("compare")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing) for summary.json, curves.json, tasks_vs_time.png and the TSHC "
+    "controller files the MPC is held against.",
+)
+@click.option("--seeds", default="0", show_default=True, help="Comma-separated seeds of the TSHC / CMA-ES searches.")
+@click.option(
+    "--parts",
+    default="search,mpc,cartpole",
+    show_default=True,
+    help="Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (CasADi MPC vs the C controller), cartpole "
+    "(swing-up + LQR vs the Experiment 2 network).",
+)
+@click.option("--no-figures", is_flag=True, help="Skip tasks_vs_time.png (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final lines.")
+def reproduce_compare(out: Path, seeds: str, parts: str, no_figures: bool, overwrite: bool, quiet: bool) -> None:
+    """The baselines a user would pick instead: MPC, CMA-ES, swing-up + LQR, beside TSHC (needs the compare
+    extra: pip install 'tshc[compare]')."""
+    from tshc.experiments import compare
+
+    missing = compare.missing_extra()
+    if missing:
+        raise click.UsageError(
+            f"reproduce compare needs {', '.join(missing)} (the compare extra): {compare.INSTALL_HINT}"
+        )
+    part_list = _csv_choice(parts, ("search", "mpc", "cartpole"), "'--parts'")
+    seed_list = _csv_ints(seeds, "'--seeds'")
+    if (out / "summary.json").exists() and not overwrite:
+        raise click.BadParameter(
+            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
+        )
+    s = compare.reproduce(
+        out, seeds=seed_list, parts=part_list, quiet=quiet, overwrite=overwrite, figures=not no_figures
+    )
+    for r in s.get("search", []):
+        click.echo(
+            f"{r['method']:7s} {r['objective']:6s} seed {r['seed']}: {r['float64']['tasks_solved']}/"
+            f"{s['n_grid_tasks']} tasks (float64), {r['wall_time_s']:.1f} s, {r['evaluations']} candidates"
+        )
+    for name, pr in s.get("mpc", {}).get("problems", {}).items():
+        m = pr["summary"]
+        c = m["c"]
+        click.echo(
+            f"mpc {name}: {m['mpc_solved']}/{m['n_tasks']} solved (tshc {m['tshc_solved']}), per step median "
+            f"{1e3 * (m['mpc_per_step_median_s'] or 0):.2f} ms, p99 {1e3 * (m['mpc_per_step_p99_s'] or 0):.2f} ms; "
+            f"C controller median {1e9 * c.get('per_step_median_s', float('nan')):.0f} ns"
+        )
+    cp = s.get("cartpole")
+    if cp:
+        n = cp["n_perturb"]
+        click.echo(
+            f"cart-pole (both tasks, {n} perturbed models): swing-up+LQR {cp['lqr']['both']['perturbed']}/{n}, "
+            f"TSHC {cp['tshc']['both']['perturbed']}/{n}"
+        )
+    click.echo(f"wrote {out}")
 
 
 @cli.command("train")

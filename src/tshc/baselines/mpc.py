@@ -1,0 +1,278 @@
+"""Nonlinear MPC (CasADi + IPOPT) on the kinematic bicycle: the online controller a user would pick instead of a
+TSHC network (needs ``pip install 'tshc[compare]'``).
+
+The prediction model is the plant of semantics §1-2, not an approximation of it: the decision variables are the
+speed and steering *rates* ``(a_k, w_k)`` of ``N`` move-blocked intervals of ``m`` plant steps each, and inside an
+interval the ``m`` steps are the plant's own explicit Euler steps at ``ts``: ``v <- v + ts a``,
+``delta <- delta + ts w``, then ``x, y, psi`` advance with the new ``v, delta`` exactly as
+:func:`tshc.models.bicycle.step`. Rates inside ``[dv_min, dv_max] x [ddelta_min, ddelta_max]`` and node bounds
+``v in [lo_v, hi_v]`` (the absolute limits intersected with a constant-margin VVC box), ``delta in [delta_min,
+delta_max]`` make every predicted control lie in the plant's actuator windows (the ramps are linear, so bounds at
+the nodes bound every step). Closed loop: at every plant step the NLP is solved from the measured state and the
+applied steering, the first rate of the plan is applied for ONE step (then clipped to the plant's window, a no-op
+up to rounding), and the plant runs with :mod:`tshc.models.bicycle`'s step and the task's goal test (eq. 1, t_goal
+consecutive flags).
+
+Cost (goal ``g``, heading error through ``1 - cos`` so that it is smooth and 2 pi periodic):
+``sum_{k=1..N} q_k [w_p |p_k - p_g|^2 + w_psi 2 (1 - cos(psi_k - psi_g)) + w_v (v_k - v_g)^2]
++ sum_k r (a_k^2 / a_s^2 + w_k^2 / w_s^2)``, ``q_k = 1`` on the stages and ``q_N = terminal`` at the end.
+Warm start: the previous step's primal and dual solution (the plan moves by one plant step of an ``m``-step
+interval, so it is nearly the new optimum); the first solve of an episode starts from each of
+:data:`INITIAL_GUESSES` (constant steering rate to one side, forward or reverse) and keeps the cheapest local
+optimum, because the all-zero plan is a stationary point (at v = 0 steering does not move the heading).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from tshc.constraints import VVC, clip, rate_window, vvc_bounds
+from tshc.models.bicycle import BicycleParams
+from tshc.models.bicycle import step as plant_step
+from tshc.plant import wrap
+from tshc.tasks import Task
+
+#: first-solve initial guesses: (speed rate as a fraction of the limit, steering rate as a fraction of the limit)
+INITIAL_GUESSES = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Horizon, cost and IPOPT options (defaults: docs/experiments.md, "What compare runs")."""
+
+    n_intervals: int = 24  # N: move-blocked intervals
+    steps_per_interval: int = 50  # m: plant steps per interval (0.5 s at ts = 0.01 s; horizon N m ts = 12 s)
+    w_pos: float = 1.0  # 1/m^2
+    w_heading: float = 20.0  # on 2 (1 - cos e), ~ e^2 [1/rad^2]
+    w_speed: float = 1.0  # s^2/m^2
+    terminal: float = 20.0  # weight of the last node relative to a stage
+    w_rate: float = 1e-3  # on the rates scaled by their limits
+    substeps: int = 1  # plant steps per Euler step of the prediction (1: the plant's own ts, exact)
+    max_iter: int = 200  # IPOPT iterations per solve
+    tol: float = 1e-6  # IPOPT tol
+    first_max_iter: int = 500  # IPOPT iterations of each first (cold) solve
+
+    def __post_init__(self) -> None:
+        for name in ("n_intervals", "steps_per_interval", "substeps", "max_iter", "first_max_iter"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"mpc.{name}: {v!r} must be an integer >= 1")
+        for name in ("w_pos", "w_heading", "w_speed", "terminal", "w_rate", "tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"mpc.{name}: {v!r} must be a finite number > 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def speed_box(params: BicycleParams, vvc: VVC, v_goal: float) -> tuple[float, float]:
+    """The speed bounds the controller must respect: absolute limits intersected with the VVC's (constant margin
+    or none; the spatial VVC's bounds depend on the distance to the goal and are refused)."""
+    if vvc.kind == "spatial":
+        raise ValueError("vvc.kind: the MPC baseline supports 'none' and 'constant_margin', not 'spatial'")
+    lo, hi = vvc_bounds(vvc, params.v_min, params.v_max, v_goal, 0.0)
+    return max(lo, params.v_min), min(hi, params.v_max)
+
+
+def interval_map(params: BicycleParams, m: int, substeps: int = 1) -> ca.Function:
+    """``(s, u) -> s'``: ``m`` plant steps (semantics §2 steps 5-6) with the rates ``u = (a, w)`` held;
+    ``s = (x, y, psi, v, delta)``. ``substeps`` > 1 merges that many plant steps into one Euler step of
+    ``substeps ts`` (a coarser prediction; ``m`` must be a multiple)."""
+    if m % substeps:
+        raise ValueError(f"mpc.steps_per_interval: {m} must be a multiple of mpc.substeps = {substeps}")
+    s = ca.SX.sym("s", 5)
+    u = ca.SX.sym("u", 2)
+    x, y, psi, v, d = s[0], s[1], s[2], s[3], s[4]
+    ts, L = params.ts * substeps, params.wheelbase
+    for _ in range(m // substeps):
+        v = v + ts * u[0]
+        d = d + ts * u[1]
+        x, y, psi = x + ts * v * ca.cos(psi), y + ts * v * ca.sin(psi), psi + ts / L * v * ca.tan(d)
+    return ca.Function("F", [s, u], [ca.vertcat(x, y, psi, v, d)])
+
+
+class BicycleMPC:
+    """One NLP (multiple shooting over the move-blocked intervals) built once per (params, VVC, goal speed,
+    config); :meth:`solve` gives the rates to apply from a measured state."""
+
+    def __init__(self, params: BicycleParams, vvc: VVC, v_goal: float, config: MPCConfig | None = None) -> None:
+        self.params, self.vvc, self.config = params, vvc, config or MPCConfig()
+        c = self.config
+        N, m = c.n_intervals, c.steps_per_interval
+        self.v_lo, self.v_hi = speed_box(params, vvc, v_goal)
+        Fk = interval_map(params, m, c.substeps)
+        S = ca.SX.sym("S", 5, N + 1)
+        U = ca.SX.sym("U", 2, N)
+        P = ca.SX.sym("P", 5 + 4)  # measured state (x, y, psi, v, delta_prev), goal (x, y, psi, v)
+        g_list = [S[:, 0] - P[0:5]]
+        a_s = max(-params.dv_min, params.dv_max)
+        w_s = max(-params.ddelta_min, params.ddelta_max)
+        J = 0
+        for k in range(N):
+            g_list.append(Fk(S[:, k], U[:, k]) - S[:, k + 1])
+            q = c.terminal if k == N - 1 else 1.0
+            sk = S[:, k + 1]
+            e_p = (sk[0] - P[5]) ** 2 + (sk[1] - P[6]) ** 2
+            e_psi = 2.0 * (1.0 - ca.cos(sk[2] - P[7]))
+            e_v = (sk[3] - P[8]) ** 2
+            J += q * (c.w_pos * e_p + c.w_heading * e_psi + c.w_speed * e_v)
+            J += c.w_rate * ((U[0, k] / a_s) ** 2 + (U[1, k] / w_s) ** 2)
+        w = ca.veccat(S, U)
+        nlp = {"x": w, "p": P, "f": J, "g": ca.vertcat(*g_list)}
+        opts = {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": 0,
+            "ipopt.tol": c.tol,
+            "ipopt.max_iter": c.max_iter,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+            "ipopt.mu_init": 1e-4,
+        }
+        cold = dict(opts)
+        cold.update({"ipopt.warm_start_init_point": "no", "ipopt.max_iter": c.first_max_iter})
+        cold.pop("ipopt.mu_init")
+        self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
+        self.cold_solver = ca.nlpsol("mpc_cold", "ipopt", nlp, cold)
+        inf = math.inf
+        s_lo = [-inf, -inf, -inf, self.v_lo, params.delta_min]
+        s_hi = [inf, inf, inf, self.v_hi, params.delta_max]
+        self.lbx = np.concatenate([np.tile(s_lo, N + 1), np.tile([params.dv_min, params.ddelta_min], N)])
+        self.ubx = np.concatenate([np.tile(s_hi, N + 1), np.tile([params.dv_max, params.ddelta_max], N)])
+        self.n_g = 5 * (N + 1)
+        self.N, self.m = N, m
+        self.Fk = Fk
+        self._warm: dict | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start (a new episode)."""
+        self._warm = None
+
+    def _guess(self, s0: np.ndarray, frac_a: float, frac_w: float) -> np.ndarray:
+        p = self.params
+        a = frac_a * (p.dv_max if frac_a > 0 else -p.dv_min)
+        w = frac_w * (p.ddelta_max if frac_w > 0 else -p.ddelta_min)
+        S = [np.array(s0, dtype=float)]
+        U = []
+        for _ in range(self.N):
+            s = S[-1]
+            u = np.array([a, w], dtype=float)
+            # keep the guess inside the node bounds: no rate where it would leave them after the interval
+            dt = self.m * p.ts
+            if not self.v_lo <= s[3] + dt * u[0] <= self.v_hi:
+                u[0] = 0.0
+            if not p.delta_min <= s[4] + dt * u[1] <= p.delta_max:
+                u[1] = 0.0
+            U.append(u)
+            S.append(np.array(self.Fk(s, u)).ravel())
+        return np.concatenate([np.concatenate(S), np.concatenate(U)])
+
+    def solve(self, s0, goal) -> tuple[float, float, dict]:
+        """Rates ``(a_0, w_0)`` of the optimal plan from ``s0 = (x, y, psi, v, delta_prev)`` to ``goal``, and
+        solver facts (IPOPT status, iterations, cost)."""
+        s0 = np.asarray(s0, dtype=float)
+        par = np.concatenate([s0, np.asarray(goal, dtype=float)])
+        if self._warm is None:
+            best = None
+            for fa, fw in INITIAL_GUESSES:
+                r = self.cold_solver(x0=self._guess(s0, fa, fw), p=par, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+                ok = self.cold_solver.stats()["success"]
+                f = float(r["f"])
+                if best is None or (ok, -f) > (best[1], -best[2]):
+                    best = (r, ok, f, self.cold_solver.stats())
+            r, _, _, stats = best
+        else:
+            w0 = self._warm
+            r = self.solver(
+                x0=w0["x"], lam_x0=w0["lam_x"], lam_g0=w0["lam_g"], p=par, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0
+            )
+            stats = self.solver.stats()
+        self._warm = {"x": r["x"], "lam_x": r["lam_x"], "lam_g": r["lam_g"]}
+        x = np.array(r["x"]).ravel()
+        u0 = x[5 * (self.N + 1) : 5 * (self.N + 1) + 2]
+        info = {"status": stats["return_status"], "success": bool(stats["success"]), "iter": int(stats["iter_count"])}
+        info["cost"] = float(r["f"])
+        return float(u0[0]), float(u0[1]), info
+
+
+def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
+    """Closed loop of ``mpc`` on one task with the plant's step, windows and goal test (eq. 1 with
+    ``task.t_goal``, at most ``task.t_max`` steps). Returns solved, steps, path length [m], final state, the
+    per-step solve times [s] and the solver statuses; stops early (unsolved) when the loop reaches a fixed point
+    (state, steering and warm start bitwise unchanged: every later step would repeat it)."""
+    params, vvc = mpc.params, mpc.vvc
+    if speed_box(params, vvc, task.goal[3]) != (mpc.v_lo, mpc.v_hi):
+        raise ValueError("task.goal: its speed gives other VVC bounds than the MPC was built for")
+    mpc.reset()
+    tol = task.tolerance
+    z = tuple(task.start)
+    d_prev = 0.0
+    path = 0.0
+    run = 0
+    solved = False
+    times: list[float] = []
+    statuses: dict[str, int] = {}
+    iters: list[int] = []
+    states = [z]
+    fixed_point = False
+    steps = 0
+    prev_key = None
+    for _t in range(task.t_max):
+        key = None if mpc._warm is None else (z, d_prev, *(np.asarray(mpc._warm[k]).tobytes() for k in mpc._warm))
+        if key is not None and key == prev_key:
+            fixed_point = True
+            break
+        prev_key = key
+        t0 = time.perf_counter()
+        a, w, info = mpc.solve((*z, d_prev), task.goal)
+        times.append(time.perf_counter() - t0)
+        statuses[info["status"]] = statuses.get(info["status"], 0) + 1
+        iters.append(info["iter"])
+        # the plant's windows (semantics §2 step 3); the rate plan lies inside them up to rounding
+        e_d = math.hypot(z[0] - task.goal[0], z[1] - task.goal[1])
+        lo_v, hi_v = vvc_bounds(vvc, params.v_min, params.v_max, task.goal[3], e_d)
+        lo_v, hi_v = rate_window(
+            z[3], max(lo_v, params.v_min), min(hi_v, params.v_max), params.dv_min, params.dv_max, params.ts
+        )
+        lo_d, hi_d = rate_window(
+            d_prev, params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max, params.ts
+        )
+        v_t = clip(z[3] + params.ts * a, lo_v, hi_v)
+        d_t = clip(d_prev + params.ts * w, lo_d, hi_d)
+        zn = plant_step(z, (v_t, d_t), params, params.ts)
+        dx, dy = params.ts * v_t * math.cos(z[2]), params.ts * v_t * math.sin(z[2])  # the path hook's increments
+        path += math.sqrt(dx * dx + dy * dy)
+        steps += 1
+        z, d_prev = tuple(float(c) for c in zn), d_t
+        if record:
+            states.append(z)
+        ok = (
+            math.hypot(z[0] - task.goal[0], z[1] - task.goal[1]) <= tol["distance"]
+            and abs(wrap(z[2] - task.goal[2])) <= tol["heading"]
+            and abs(z[3] - task.goal[3]) <= tol["speed"]
+        )
+        run = run + 1 if ok else 0
+        if run >= task.t_goal:
+            solved = True
+            break
+    out = {
+        "solved": solved,
+        "steps": steps,
+        "path_length_m": path,
+        "final_state": list(z),
+        "fixed_point_stop": fixed_point,
+        "solve_times_s": times,
+        "ipopt_status": statuses,
+        "ipopt_iter_median": float(np.median(iters)) if iters else None,
+        "ipopt_iter_max": int(max(iters)) if iters else None,
+    }
+    if record:
+        out["states"] = np.array(states)
+    return out

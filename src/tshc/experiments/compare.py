@@ -1,0 +1,655 @@
+"""The baselines a user would pick instead of TSHC, side by side on the same tasks and machine in one run
+(``python -m tshc reproduce compare --out DIR``; needs ``pip install 'tshc[compare]'``).
+
+Three comparisons (docs/experiments.md, "What compare runs"):
+
+1. **Online MPC against the TSHC controller** on the 19-task heading grid (Experiment 3 at 10 deg) and the
+   Experiment 4 task: nonlinear MPC with CasADi/IPOPT (:mod:`tshc.baselines.mpc`) closes the loop on the plant of
+   semantics §1-2 with the same windows and goal test; reported per task: solved, steps, path length, and the
+   time per control step (median, p99) against the exported C controller's (``tshc export --format c``, compiled
+   with gcc and timed step by step on its own closed-loop states, in the same run).
+2. **CMA-ES against Algorithm 1** (:mod:`tshc.baselines.cmaes`) on the 19-task grid: the same engine scores,
+   two objectives (sum of J; tasks first, then J) beside TSHC with the matching selection rule (``return``: the
+   paper's step 29; ``tasks``), the same budget of candidate evaluations, the same seeds; tasks solved by the
+   anytime best against wall time, and the float64 re-simulation of each final best.
+3. **Energy swing-up + LQR against the Experiment 2 network** (:mod:`tshc.baselines.lqr`) on the Experiment 2 tasks
+   and goal test, on the nominal cart-pole and on ``n_perturb`` cart-pole models with both masses drawn
+   uniformly within +-10% (:func:`mass_perturbations`), with 95% Wilson intervals on the success rates.
+
+:func:`reproduce` writes ``summary.json`` (every figure), ``curves.json`` (the search curves), the two TSHC
+controller files it times and, with matplotlib, ``tasks_vs_time.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tshc.experiments._common import finite_or_none, machine_info, prepare_out, warm_up, write_json
+
+#: the optional packages this module needs, by import name (PyPI name in the install hint)
+EXTRA = {"casadi": "casadi", "cma": "cma", "control": "control"}
+INSTALL_HINT = "pip install 'tshc[compare]'"
+
+CONFIG: dict[str, Any] = {
+    "grid_step_deg": 10.0,  # Experiment 3 at 10 deg: 19 tasks
+    "seeds": [0],
+    # TSHC: Experiment 3's settings (10 restarts x 20 iterations x n 500, t_max 4000, float32 search)
+    "tshc_selections": ["return", "tasks"],
+    # CMA-ES: same number of candidate evaluations as TSHC's 10 x 20 x 500
+    "cma": {"sigma0": 100.0, "popsize": None},
+    "cma_objectives": {"return": "sum_j", "tasks": "tasks"},  # paired with TSHC's selection rule
+    # MPC (tshc.baselines.mpc.MPCConfig)
+    "mpc": {},
+    # cart-pole: Experiment 2 study (b), both tasks in one network, paper settings; perturbed models
+    "cartpole_seed": 0,
+    "n_perturb": 100,
+    "perturb_rel": 0.10,
+    "perturb_seed": 12345,
+    # C timing: passes over the controller's closed-loop states
+    "c_repeats": 20,
+}
+
+
+def missing_extra() -> list[str]:
+    """The packages of the ``compare`` extra that cannot be imported (empty when all are there)."""
+    import importlib
+
+    missing = []
+    for mod in EXTRA:
+        try:
+            importlib.import_module(mod)
+        except ImportError:
+            missing.append(EXTRA[mod])
+    return missing
+
+
+def require_extra() -> None:
+    """RuntimeError with the install hint when the ``compare`` extra is incomplete."""
+    missing = missing_extra()
+    if missing:
+        raise RuntimeError(f"reproduce compare needs {', '.join(missing)} (the compare extra): {INSTALL_HINT}")
+
+
+# ------------------------------------------------------------------------------------------------ statistics
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate k/n (``(0, 1)`` for n = 0)."""
+    if n == 0:
+        return 0.0, 1.0
+    ph = k / n
+    den = 1.0 + z * z / n
+    mid = (ph + z * z / (2 * n)) / den
+    half = z * math.sqrt(ph * (1.0 - ph) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def mass_perturbations(base, n: int, rel: float, seed: int) -> list:
+    """``n`` copies of the cart-pole parameters ``base`` with ``mass_cart`` and ``mass_pole`` each multiplied by
+    an independent ``U[1 - rel, 1 + rel]`` factor from ``Generator(PCG64(seed))`` (cart factor first)."""
+    if not (isinstance(n, int) and n >= 0):
+        raise ValueError(f"n_perturb: {n!r} must be an integer >= 0")
+    if not (0.0 <= rel < 1.0):
+        raise ValueError(f"perturb_rel: {rel!r} must lie in [0, 1)")
+    rng = np.random.Generator(np.random.PCG64(int(seed)))
+    f = rng.uniform(1.0 - rel, 1.0 + rel, size=(n, 2))
+    return [
+        dataclasses.replace(base, mass_cart=base.mass_cart * a, mass_pole=base.mass_pole * b) for a, b in f.tolist()
+    ]
+
+
+def _pct(x: Sequence[float], q: float) -> float | None:
+    return float(np.percentile(np.asarray(x, dtype=np.float64), q)) if len(x) else None
+
+
+# ------------------------------------------------------------------------------------------------ C timing
+C_TIMER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "controller.h"
+
+static double now_ns(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return 1e9 * (double)t.tv_sec + (double)t.tv_nsec;
+}
+
+/* argv: input (n_tasks; per task: n, start[4], goal[4], n states[4]), output, repeats.
+ * output: the controls of the first pass, then repeats x (per-step ns of every step), then repeats x
+ * (empty-timer ns of every step), then repeats x (ns per step of an untimed pass). */
+int main(int argc, char **argv)
+{
+    FILE *f, *o;
+    long long nt, k, j, total = 0, *n;
+    double **buf, a[TSHC_N_OUT], t0, t1;
+    volatile double sink = 0.0;
+    int r, repeats;
+    tshc_memory m;
+    if (argc != 4) return 2;
+    repeats = atoi(argv[3]);
+    f = fopen(argv[1], "rb");
+    o = fopen(argv[2], "wb");
+    if (!f || !o || fread(&nt, sizeof nt, 1, f) != 1) return 2;
+    n = malloc(sizeof(long long) * (size_t)nt);
+    buf = malloc(sizeof(double *) * (size_t)nt);
+    for (k = 0; k < nt; ++k) {
+        if (fread(&n[k], sizeof(long long), 1, f) != 1) return 2;
+        buf[k] = malloc(sizeof(double) * (size_t)(8 + 4 * n[k]));
+        if (fread(buf[k], sizeof(double), (size_t)(8 + 4 * n[k]), f) != (size_t)(8 + 4 * n[k])) return 2;
+        total += n[k];
+    }
+    fclose(f);
+    for (k = 0; k < nt; ++k) {
+        tshc_reset(&m, buf[k], 0);
+        for (j = 0; j < n[k]; ++j) {
+            tshc_step(&m, buf[k] + 8 + 4 * j, buf[k] + 4, a);
+            fwrite(a, sizeof(double), TSHC_N_OUT, o);
+        }
+    }
+    for (r = 0; r < repeats; ++r)
+        for (k = 0; k < nt; ++k) {
+            tshc_reset(&m, buf[k], 0);
+            for (j = 0; j < n[k]; ++j) {
+                double dt;
+                t0 = now_ns();
+                tshc_step(&m, buf[k] + 8 + 4 * j, buf[k] + 4, a);
+                t1 = now_ns();
+                sink += a[0];
+                dt = t1 - t0;
+                fwrite(&dt, sizeof(double), 1, o);
+            }
+        }
+    for (r = 0; r < repeats; ++r)
+        for (k = 0; k < nt; ++k)
+            for (j = 0; j < n[k]; ++j) {
+                double dt;
+                t0 = now_ns();
+                t1 = now_ns();
+                dt = t1 - t0;
+                fwrite(&dt, sizeof(double), 1, o);
+            }
+    for (r = 0; r < repeats; ++r) {
+        double per;
+        t0 = now_ns();
+        for (k = 0; k < nt; ++k) {
+            tshc_reset(&m, buf[k], 0);
+            for (j = 0; j < n[k]; ++j) {
+                tshc_step(&m, buf[k] + 8 + 4 * j, buf[k] + 4, a);
+                sink += a[0];
+            }
+        }
+        t1 = now_ns();
+        per = (t1 - t0) / (double)total;
+        fwrite(&per, sizeof(double), 1, o);
+    }
+    fclose(o);
+    return sink == sink ? 0 : 1;
+}
+"""
+
+
+def time_c_controller(doc: dict, trajs: list[dict], tasks, repeats: int, gcc: str | None = None) -> dict:
+    """Compile ``doc``'s C export (``-std=c99 -O2``) into :data:`C_TIMER` and time ``tshc_step`` on the
+    states of ``trajs`` (one closed-loop trajectory per task, the task's start and goal): every step timed alone
+    with ``clock_gettime`` (median, p99; the timer's own cost measured the same way and reported beside it) and
+    whole untimed passes (mean per step). The first pass's controls are held against the trajectories' applied
+    controls (``max_abs_diff_controls``)."""
+    from tshc.export_c import export_c
+
+    gcc = gcc or shutil.which("gcc")
+    if gcc is None:
+        return {"error": "gcc not found: the C controller was not timed"}
+    with tempfile.TemporaryDirectory(prefix="tshc_compare_c_") as d:
+        d = Path(d)
+        (d / "controller.h").write_text(export_c(doc))
+        (d / "timer.c").write_text(C_TIMER)
+        subprocess.run([gcc, "-std=c99", "-O2", "-o", str(d / "timer"), str(d / "timer.c"), "-lm"], check=True)
+        parts = [np.int64(len(trajs)).tobytes()]
+        total = 0
+        for tr, task in zip(trajs, tasks, strict=True):
+            st = np.asarray(tr["states"][:-1], dtype=np.float64)  # the state each step acts on
+            parts += [np.int64(len(st)).tobytes(), np.asarray(task.start, np.float64).tobytes()]
+            parts += [np.asarray(task.goal, np.float64).tobytes(), st.tobytes()]
+            total += len(st)
+        (d / "in.bin").write_bytes(b"".join(parts))
+        subprocess.run([str(d / "timer"), str(d / "in.bin"), str(d / "out.bin"), str(int(repeats))], check=True)
+        raw = np.fromfile(d / "out.bin", dtype=np.float64)
+    n_out = int(doc["network"]["layers"][-1]) if "network" in doc else 2
+    ctrl = raw[: total * n_out].reshape(total, n_out)
+    rest = raw[total * n_out :]
+    per_step = rest[: repeats * total]
+    empty = rest[repeats * total : 2 * repeats * total]
+    passes = rest[2 * repeats * total :]
+    ref = np.vstack([np.asarray(tr["controls"], dtype=np.float64) for tr in trajs])
+    diff = float(np.max(np.abs(ctrl[:, : ref.shape[1]] - ref))) if len(ref) else 0.0
+    return {
+        "steps_per_pass": int(total),
+        "repeats": int(repeats),
+        "per_step_median_s": float(np.median(per_step)) * 1e-9,
+        "per_step_p99_s": float(np.percentile(per_step, 99)) * 1e-9,
+        "timer_overhead_median_s": float(np.median(empty)) * 1e-9,
+        "timer_overhead_p99_s": float(np.percentile(empty, 99)) * 1e-9,
+        "untimed_pass_mean_per_step_s": float(np.median(passes)) * 1e-9,
+        "max_abs_diff_controls": diff,
+        "compiler": subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.splitlines()[0],
+        "cflags": "-std=c99 -O2",
+    }
+
+
+# ------------------------------------------------------------------------------------------------ TSHC / CMA-ES
+def _tshc_run(problem, seed: int, selection: str, say, overrides: dict) -> dict:
+    from tshc.experiments import exp3
+    from tshc.runner import run_tshc
+
+    config = exp3.build_config(selection=selection, **overrides)
+    curve: list[dict] = []
+
+    def cb(row: dict) -> None:
+        curve.append(
+            {
+                "evaluations": (len(curve) + 1) * config.n,
+                "best_so_far": row["best_so_far"],
+                "n_solved_gen": row["n_tasks_star"],
+                "wall_time_s": row["wall_time_s"],
+            }
+        )
+
+    res = run_tshc(problem, config, seed, precision=exp3.CONFIG["ours"]["precision"], callback=cb)
+    say(f"  tshc {selection} seed {seed}: {res.n_solved}/{problem.n_tasks} in search, {res.wall_time_s:.1f} s")
+    return {"theta": res.theta, "wall_time_s": res.wall_time_s, "curve": curve, "config": config.to_dict()}
+
+
+def _cma_run(problem, seed: int, objective: str, budget: int, say, cma_opts: dict) -> dict:
+    from tshc.baselines.cmaes import CMAConfig, run_cma
+    from tshc.engine import evaluate
+    from tshc.experiments import exp3
+
+    prec = exp3.CONFIG["ours"]["precision"]
+    cfg = CMAConfig(objective=objective, budget=int(budget), **cma_opts)
+    t_max = np.array([t.t_max for t in problem.tasks], dtype=np.float64)
+    res = run_cma(lambda th: evaluate(problem, th, "numba", prec), problem.n_params, t_max, cfg, seed)
+    curve = [
+        {k: r[k] for k in ("evaluations", "best_so_far", "n_solved_gen", "wall_time_s", "restart")}
+        for r in res["history"]
+    ]
+    say(
+        f"  cma-es {objective} seed {seed}: {res['n_solved']}/{problem.n_tasks} in search, "
+        f"{res['restarts']} CMA-ES restarts, {res['wall_time_s']:.1f} s"
+    )
+    return {"theta": res["theta"], "wall_time_s": res["wall_time_s"], "curve": curve, "config": cfg.to_dict()}
+
+
+def _resim(problem, theta) -> dict:
+    """Float64 re-simulation of ``theta`` (the certificate's semantics): tasks solved, total path of the solved."""
+    from tshc.controller_file import evaluate_float64
+
+    if theta is None:
+        return {"tasks_solved": 0, "total_path_m": None, "solved": [False] * problem.n_tasks}
+    r = evaluate_float64(problem, np.asarray(theta, dtype=np.float64)[None])
+    s = r.solved[0]
+    return {
+        "tasks_solved": int(s.sum()),
+        "total_path_m": float(-r.path[0][s].sum()) if s.any() else None,
+        "solved": [bool(v) for v in s],
+        "path_m": [float(-v) for v in r.path[0]],
+        "steps": [int(v) for v in r.steps[0]],
+    }
+
+
+def _time_to(curve: list[dict], n: int) -> float | None:
+    for row in curve:
+        if row["best_so_far"] >= n:
+            return row["wall_time_s"]
+    return None
+
+
+def search_comparison(problem, seeds: Sequence[int], say, tshc_overrides: dict, cma_opts: dict) -> dict:
+    """TSHC (both selection rules) and CMA-ES (both objectives) per seed on ``problem``; CMA-ES gets the
+    candidate evaluations TSHC's config allows (n_restarts x n_iter x n)."""
+    from tshc.experiments import exp3
+
+    runs = []
+    thetas: dict[tuple[str, str, int], Any] = {}
+    for seed in seeds:
+        for sel in CONFIG["tshc_selections"]:
+            t = _tshc_run(problem, seed, sel, say, tshc_overrides)
+            cfg = exp3.build_config(selection=sel, **tshc_overrides)
+            budget = cfg.n_restarts * cfg.n_iter * cfg.n
+            c = _cma_run(problem, seed, CONFIG["cma_objectives"][sel], budget, say, cma_opts)
+            for method, r in (("tshc", t), ("cma-es", c)):
+                f64 = _resim(problem, r["theta"])
+                runs.append(
+                    {
+                        "method": method,
+                        "objective": sel if method == "tshc" else CONFIG["cma_objectives"][sel],
+                        "seed": int(seed),
+                        "wall_time_s": r["wall_time_s"],
+                        "evaluations": r["curve"][-1]["evaluations"] if r["curve"] else 0,
+                        "best_in_search": r["curve"][-1]["best_so_far"] if r["curve"] else 0,
+                        "time_to_all_s": _time_to(r["curve"], problem.n_tasks),
+                        "time_to_half_s": _time_to(r["curve"], (problem.n_tasks + 1) // 2),
+                        "float64": {k: v for k, v in f64.items() if k in ("tasks_solved", "total_path_m")},
+                        "curve": r["curve"],
+                        "config": r["config"],
+                    }
+                )
+                thetas[(method, sel, int(seed))] = r["theta"]
+    return {"runs": runs, "thetas": thetas}
+
+
+# ------------------------------------------------------------------------------------------------ MPC
+def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], say, mpc_opts: dict, repeats: int):
+    """Closed-loop MPC on every task of each problem in ``tasks_by_name`` beside the TSHC controller of
+    ``tshc_docs`` (the same name): per task, solved / steps / path; per problem, the per-step times."""
+    from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
+    from tshc.controller_file import problem_from_dict
+    from tshc.engine import trajectories
+    from tshc.experiments.exp3 import heading_lower_bound
+
+    cfg = MPCConfig(**mpc_opts)
+    out: dict[str, Any] = {"config": cfg.to_dict(), "problems": {}}
+    for name, problem in tasks_by_name.items():
+        doc = tshc_docs[name]
+        t0 = time.perf_counter()
+        mpc = BicycleMPC(problem.model, problem.vvc, problem.tasks[0].goal[3], cfg)
+        build_s = time.perf_counter() - t0
+        rows, times = [], []
+        for k, task in enumerate(problem.tasks):
+            r = run_task(mpc, task)
+            times += r["solve_times_s"]
+            cert = doc["tasks"][k]["result"]
+            lb = heading_lower_bound(task.goal[2], problem.model)
+            rows.append(
+                {
+                    "psi_goal_deg": round(math.degrees(task.goal[2]), 9),
+                    "t_max": task.t_max,
+                    "lower_bound_m": lb,
+                    "mpc": {
+                        "solved": r["solved"],
+                        "steps": r["steps"],
+                        "path_m": r["path_length_m"],
+                        "fixed_point_stop": r["fixed_point_stop"],
+                        "per_step_median_s": _pct(r["solve_times_s"], 50),
+                        "per_step_p99_s": _pct(r["solve_times_s"], 99),
+                        "ipopt_status": r["ipopt_status"],
+                        "ipopt_iter_median": r["ipopt_iter_median"],
+                        "ipopt_iter_max": r["ipopt_iter_max"],
+                        "final_state": r["final_state"],
+                    },
+                    "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": -cert["path_length"]},
+                }
+            )
+            say(
+                f"  mpc {name} psi {rows[-1]['psi_goal_deg']:g} deg: solved={r['solved']} steps={r['steps']} "
+                f"path {r['path_length_m']:.2f} m, median {1e3 * (rows[-1]['mpc']['per_step_median_s'] or 0):.1f} ms"
+                f" (tshc: solved={cert['solved']} path {-cert['path_length']:.2f} m)"
+            )
+        tp, theta = problem_from_dict(doc)
+        trajs = trajectories(tp, theta)
+        c = time_c_controller(doc, trajs, tp.tasks, repeats)
+        med = _pct(times, 50)
+        p99 = _pct(times, 99)
+        both = [r for r in rows if r["mpc"]["solved"] and r["tshc"]["solved"]]
+        summ = {
+            "n_tasks": len(rows),
+            "mpc_solved": sum(r["mpc"]["solved"] for r in rows),
+            "tshc_solved": sum(r["tshc"]["solved"] for r in rows),
+            "both_solved": len(both),
+            "mpc_path_both_m": sum(r["mpc"]["path_m"] for r in both),
+            "tshc_path_both_m": sum(r["tshc"]["path_m"] for r in both),
+            "lower_bound_both_m": sum(r["lower_bound_m"] for r in both),
+            "mpc_steps": len(times),
+            "mpc_build_s": build_s,
+            "mpc_per_step_median_s": med,
+            "mpc_per_step_p99_s": p99,
+            "mpc_per_step_max_s": max(times) if times else None,
+            "control_period_s": problem.model.ts,
+            "mpc_steps_over_period": int(sum(t > problem.model.ts for t in times)),
+            "c": c,
+        }
+        if "per_step_median_s" in c and med is not None:
+            summ["ratio_median_mpc_over_c"] = med / c["per_step_median_s"]
+            summ["ratio_p99_mpc_over_c"] = p99 / c["per_step_p99_s"]
+        out["problems"][name] = {"summary": summ, "tasks": rows}
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ cart-pole
+def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed: int, tshc_overrides: dict):
+    """Experiment 2 study (b) network (TSHC, paper settings) and the swing-up + LQR controller on the two
+    Experiment 2 tasks, nominal and on :func:`mass_perturbations`."""
+    from tshc.baselines.lqr import SwingUpLQR, lqr_gain, run_task
+    from tshc.engine import evaluate
+    from tshc.experiments import exp2
+    from tshc.runner import run_tshc
+
+    problem = exp2.build_problem("b")
+    config = exp2.build_config(**tshc_overrides)
+    warm_up(dataclasses.replace(problem, tasks=[dataclasses.replace(problem.tasks[0], t_max=2)]), "numba")
+    res = run_tshc(problem, config, seed, evaluate=exp2.make_evaluate(problem))
+    theta = res.theta if res.theta is not None else np.zeros(problem.n_params)
+    say(f"  tshc exp2 (b) seed {seed}: {res.n_solved}/2 in search, {res.wall_time_s:.1f} s")
+    nominal = problem.model
+    models = [nominal, *mass_perturbations(nominal, n_perturb, rel, perturb_seed)]
+    ctrl = SwingUpLQR(nominal)
+    names = [exp2.STUDIES["b"][0][k] for k in range(problem.n_tasks)]
+    lqr_ok = np.zeros((len(models), problem.n_tasks), dtype=bool)
+    tshc_ok = np.zeros_like(lqr_ok)
+    lqr_goal_step = np.full(lqr_ok.shape, -1)
+    t_lqr = t_tshc = 0.0
+    for i, m in enumerate(models):
+        t0 = time.perf_counter()
+        for k, task in enumerate(problem.tasks):
+            r = run_task(ctrl, task, m)
+            lqr_ok[i, k] = r["solved"]
+            lqr_goal_step[i, k] = r["steps"] if r["solved"] else -1
+        t1 = time.perf_counter()
+        tshc_ok[i] = evaluate(dataclasses.replace(problem, model=m), theta[None], "numba").solved[0]
+        t_tshc += time.perf_counter() - t1
+        t_lqr += t1 - t0
+
+    def rates(ok: np.ndarray) -> dict:
+        d = {}
+        for k, nm in enumerate(names):
+            kk = int(ok[1:, k].sum())
+            d[nm] = {"nominal": bool(ok[0, k]), "perturbed": kk, "wilson95": list(wilson(kk, n_perturb))}
+        kb = int(ok[1:].all(axis=1).sum())
+        d["both"] = {"nominal": bool(ok[0].all()), "perturbed": kb, "wilson95": list(wilson(kb, n_perturb))}
+        return d
+
+    lq = rates(lqr_ok)
+    ts = rates(tshc_ok)
+    say(f"  cart-pole: LQR both {lq['both']['perturbed']}/{n_perturb}, TSHC both {ts['both']['perturbed']}/{n_perturb}")
+    return {
+        "n_perturb": n_perturb,
+        "perturb_rel": rel,
+        "perturb_seed": perturb_seed,
+        "tasks": names,
+        "lqr": {
+            **lq,
+            "gain_K": [float(v) for v in lqr_gain(nominal, ctrl.config)[0]],
+            "config": ctrl.config.to_dict(),
+            "nominal_goal_step": [int(v) for v in lqr_goal_step[0]],
+            "sim_s": t_lqr,
+        },
+        "tshc": {
+            **ts,
+            "seed": seed,
+            "search_wall_time_s": res.wall_time_s,
+            "search_solved": int(res.n_solved),
+            "sim_s": t_tshc,
+        },
+    }
+
+
+# ------------------------------------------------------------------------------------------------ figure
+def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
+    """Tasks solved by the anytime best against wall time, one line per method, objective and seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    styles = {"tshc": "-", "cma-es": "--"}
+    for r in runs:
+        xs = [0.0] + [c["wall_time_s"] for c in r["curve"]]
+        ys = [0] + [c["best_so_far"] for c in r["curve"]]
+        ax.step(xs, ys, where="post", ls=styles[r["method"]], label=f"{r['method']} {r['objective']} seed {r['seed']}")
+    ax.set_xlabel("wall time [s]")
+    ax.set_ylabel(f"tasks solved by the best so far (of {n_tasks}, search precision)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------------------ reproduce
+def reproduce(
+    out_dir: str | os.PathLike,
+    seeds: Sequence[int] | None = None,
+    parts: Sequence[str] = ("search", "mpc", "cartpole"),
+    quiet: bool = False,
+    overwrite: bool = False,
+    figures: bool = True,
+    *,
+    grid_step_deg: float | None = None,
+    t_max: int | None = None,
+    tshc_overrides: dict | None = None,
+    exp4_overrides: dict | None = None,
+    exp2_overrides: dict | None = None,
+    mpc_opts: dict | None = None,
+    cma_opts: dict | None = None,
+    n_perturb: int | None = None,
+    c_repeats: int | None = None,
+) -> dict:
+    """Run the comparisons of ``parts`` (``search``: TSHC vs CMA-ES; ``mpc``: MPC vs the C controller;
+    ``cartpole``: swing-up + LQR vs the Experiment 2 network) and write summary.json, curves.json and the figure.
+
+    The keyword overrides shrink the run for tests (a coarser grid, fewer restarts, fewer perturbed models); the
+    defaults are :data:`CONFIG`. Checks the ``compare`` extra before any work (RuntimeError with the hint).
+    """
+    require_extra()
+    allowed = ("search", "mpc", "cartpole")
+    bad = [p for p in parts if p not in allowed]
+    if bad or not parts:
+        raise ValueError(f"parts: {list(parts)!r} must be a non-empty subset of {', '.join(allowed)}")
+    seeds = list(CONFIG["seeds"] if seeds is None else seeds)
+    if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
+    out = prepare_out(out_dir, overwrite, marker="summary.json")
+    from tshc.controller_file import controller_dict, write_controller
+    from tshc.experiments import exp3, exp4
+    from tshc.runner import run_tshc
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, flush=True)
+
+    t_start = time.perf_counter()
+    tshc_overrides = dict(tshc_overrides or {})
+    step = float(CONFIG["grid_step_deg"] if grid_step_deg is None else grid_step_deg)
+    grid = exp3.build_problem(step_deg=step, t_max=t_max)
+    compile_s = warm_up(exp3.build_problem(step_deg=90.0, t_max=2), "numba", exp3.CONFIG["ours"]["precision"])
+    load = [round(v, 2) for v in os.getloadavg()]
+    say(f"compare: {grid.n_tasks}-task grid, seeds {seeds}, parts {list(parts)}, load {load}")
+    summary: dict[str, Any] = {
+        "experiment": "compare",
+        "seeds": seeds,
+        "parts": list(parts),
+        "grid_step_deg": step,
+        "n_grid_tasks": grid.n_tasks,
+        "compile_s": compile_s,
+        "load_at_start": load,
+        "machine": machine_info(),
+    }
+    curves: dict[str, Any] = {}
+    thetas: dict = {}
+    if "search" in parts or "mpc" in parts:
+        sr = search_comparison(grid, seeds if "search" in parts else seeds[:1], say, tshc_overrides, cma_opts or {})
+        thetas = sr["thetas"]
+        if "search" in parts:
+            summary["search"] = [{k: v for k, v in r.items() if k != "curve"} for r in sr["runs"]]
+            curves["search"] = sr["runs"]
+            if figures:
+                try:
+                    write_figure(out / "tasks_vs_time.png", sr["runs"], grid.n_tasks)
+                    summary["figure"] = "tasks_vs_time.png"
+                except ImportError:
+                    summary["figure"] = None
+    if "mpc" in parts:
+        # the TSHC controllers the MPC is held against: the tasks-first grid network of the first seed, and
+        # Experiment 4's network (its reproduce settings, float64 search)
+        theta_grid = thetas.get(("tshc", "tasks", seeds[0]))
+        if theta_grid is None:
+            theta_grid = np.zeros(grid.n_params)
+        doc_grid = controller_dict(grid, theta_grid, training={"seed": seeds[0], "by": "reproduce compare"})
+        write_controller(out / "tshc_grid_controller.json", doc_grid)
+        p4 = exp4.build_problem(**({"t_max": t_max} if t_max else {}))
+        c4 = exp4.build_config(**(exp4_overrides or {}))
+        r4 = run_tshc(p4, c4, seeds[0])
+        say(f"  tshc exp4 seed {seeds[0]}: solved={r4.n_solved == 1}, {r4.wall_time_s:.1f} s")
+        theta4 = r4.theta if r4.theta is not None else np.zeros(p4.n_params)
+        doc4 = controller_dict(p4, theta4, training={"seed": seeds[0], "by": "reproduce compare"})
+        write_controller(out / "tshc_exp4_controller.json", doc4)
+        repeats = int(CONFIG["c_repeats"] if c_repeats is None else c_repeats)
+        mp = mpc_comparison(
+            {"grid": grid, "exp4": p4}, {"grid": doc_grid, "exp4": doc4}, say, mpc_opts or CONFIG["mpc"], repeats
+        )
+        mp["problems"]["exp4"]["summary"]["tshc_search_wall_time_s"] = r4.wall_time_s
+        summary["mpc"] = mp
+    if "cartpole" in parts:
+        summary["cartpole"] = cartpole_comparison(
+            say,
+            int(CONFIG["cartpole_seed"]),
+            int(CONFIG["n_perturb"] if n_perturb is None else n_perturb),
+            float(CONFIG["perturb_rel"]),
+            int(CONFIG["perturb_seed"]),
+            dict(exp2_overrides or {}),
+        )
+    summary["total_s"] = time.perf_counter() - t_start
+    summary["load_at_end"] = [round(v, 2) for v in os.getloadavg()]
+    write_json(out / "curves.json", _jsonable(curves))
+    write_json(out / "summary.json", _jsonable(summary))
+    say(f"compare: done in {summary['total_s']:.0f} s; wrote {out}")
+    return summary
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return finite_or_none(float(x))
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+__all__ = [
+    "CONFIG",
+    "mass_perturbations",
+    "missing_extra",
+    "reproduce",
+    "require_extra",
+    "time_c_controller",
+    "wilson",
+]
