@@ -52,16 +52,21 @@ class MPCConfig:
     w_speed: float = 1.0  # s^2/m^2
     terminal: float = 20.0  # weight of the last node relative to a stage
     w_rate: float = 1e-3  # on the rates scaled by their limits
-    substeps: int = 1  # plant steps per Euler step of the prediction (1: the plant's own ts, exact)
-    max_iter: int = 200  # IPOPT iterations per solve
+    substeps: int = 10  # plant steps per Euler step of the prediction (1: the plant's own ts, exact)
+    solve_every: int = 10  # plant steps between solves; in between the plan's first rates are held
+    max_iter: int = 100  # IPOPT iterations per solve
     tol: float = 1e-6  # IPOPT tol
     first_max_iter: int = 500  # IPOPT iterations of each first (cold) solve
 
     def __post_init__(self) -> None:
-        for name in ("n_intervals", "steps_per_interval", "substeps", "max_iter", "first_max_iter"):
+        for name in ("n_intervals", "steps_per_interval", "substeps", "solve_every", "max_iter", "first_max_iter"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"mpc.{name}: {v!r} must be an integer >= 1")
+        if self.solve_every > self.steps_per_interval:
+            raise ValueError(
+                f"mpc.solve_every: {self.solve_every} must be <= mpc.steps_per_interval = {self.steps_per_interval}"
+            )
         for name in ("w_pos", "w_heading", "w_speed", "terminal", "w_rate", "tol"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -205,8 +210,9 @@ class BicycleMPC:
 def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     """Closed loop of ``mpc`` on one task with the plant's step, windows and goal test (eq. 1 with
     ``task.t_goal``, at most ``task.t_max`` steps). Returns solved, steps, path length [m], final state, the
-    per-step solve times [s] and the solver statuses; stops early (unsolved) when the loop reaches a fixed point
-    (state, steering and warm start bitwise unchanged: every later step would repeat it)."""
+    solve times [s] (one per solve: every ``solve_every`` plant steps) and the solver statuses; stops early
+    (unsolved) when the loop reaches a fixed point (state, steering and warm start bitwise unchanged at a solve:
+    every later step would repeat it). With ``record``: ``states`` and the applied ``controls`` (v, delta)."""
     params, vvc = mpc.params, mpc.vvc
     if speed_box(params, vvc, task.goal[3]) != (mpc.v_lo, mpc.v_hi):
         raise ValueError("task.goal: its speed gives other VVC bounds than the MPC was built for")
@@ -224,17 +230,21 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     fixed_point = False
     steps = 0
     prev_key = None
-    for _t in range(task.t_max):
-        key = None if mpc._warm is None else (z, d_prev, *(np.asarray(mpc._warm[k]).tobytes() for k in mpc._warm))
-        if key is not None and key == prev_key:
-            fixed_point = True
-            break
-        prev_key = key
-        t0 = time.perf_counter()
-        a, w, info = mpc.solve((*z, d_prev), task.goal)
-        times.append(time.perf_counter() - t0)
-        statuses[info["status"]] = statuses.get(info["status"], 0) + 1
-        iters.append(info["iter"])
+    every = mpc.config.solve_every
+    a = w = 0.0
+    controls = []
+    for t in range(task.t_max):
+        if t % every == 0:
+            key = None if mpc._warm is None else (z, d_prev, *(np.asarray(v).tobytes() for v in mpc._warm.values()))
+            if key is not None and key == prev_key:
+                fixed_point = True
+                break
+            prev_key = key
+            t0 = time.perf_counter()
+            a, w, info = mpc.solve((*z, d_prev), task.goal)
+            times.append(time.perf_counter() - t0)
+            statuses[info["status"]] = statuses.get(info["status"], 0) + 1
+            iters.append(info["iter"])
         # the plant's windows (semantics §2 step 3); the rate plan lies inside them up to rounding
         e_d = math.hypot(z[0] - task.goal[0], z[1] - task.goal[1])
         lo_v, hi_v = vvc_bounds(vvc, params.v_min, params.v_max, task.goal[3], e_d)
@@ -253,6 +263,7 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
         z, d_prev = tuple(float(c) for c in zn), d_t
         if record:
             states.append(z)
+            controls.append((v_t, d_t))
         ok = (
             math.hypot(z[0] - task.goal[0], z[1] - task.goal[1]) <= tol["distance"]
             and abs(wrap(z[2] - task.goal[2])) <= tol["heading"]
@@ -275,4 +286,5 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     }
     if record:
         out["states"] = np.array(states)
+        out["controls"] = np.array(controls).reshape(-1, 2)
     return out
