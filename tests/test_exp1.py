@@ -187,19 +187,22 @@ def test_reproduce_all_methods_tiny(tmp_path):
     assert "sac_her" in r.output and "params" in r.output
 
 
-def test_core_never_imports_torch_or_ray():
+def test_core_never_imports_torch_ray_or_the_compare_extra():
     import subprocess
     import sys
 
     code = (
         "import sys, tshc, tshc.cli, tshc.engine, tshc.train, tshc.envs, tshc.deploy, tshc.export_c, "
-        "tshc.experiments.exp1, tshc.experiments.exp3, tshc.baselines.openai_es\n"
+        "tshc.experiments.exp1, tshc.experiments.exp3, tshc.experiments.compare, tshc.baselines.openai_es\n"
         "from tshc.engine import evaluate\n"
         "from tshc.experiments.exp1 import build_problem\n"
         "import numpy as np\n"
         "p = build_problem(t_max=2)\n"
         "evaluate(p, np.zeros((1, p.n_params)))\n"
-        "print(sorted(m for m in ('torch', 'stable_baselines3', 'ray') if m in sys.modules))"
+        "from tshc.experiments.compare import missing_extra, wilson\n"
+        "wilson(3, 10)\n"
+        "extras = ('torch', 'stable_baselines3', 'ray', 'casadi', 'cma', 'control')\n"
+        "print(sorted(m for m in extras if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

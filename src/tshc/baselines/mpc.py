@@ -1,25 +1,31 @@
 """Nonlinear MPC (CasADi + IPOPT) on the kinematic bicycle: the online controller a user would pick instead of a
 TSHC network (needs ``pip install 'tshc[compare]'``).
 
-The prediction model is the plant of semantics §1-2, not an approximation of it: the decision variables are the
-speed and steering *rates* ``(a_k, w_k)`` of ``N`` move-blocked intervals of ``m`` plant steps each, and inside an
-interval the ``m`` steps are the plant's own explicit Euler steps at ``ts``: ``v <- v + ts a``,
-``delta <- delta + ts w``, then ``x, y, psi`` advance with the new ``v, delta`` exactly as
-:func:`tshc.models.bicycle.step`. Rates inside ``[dv_min, dv_max] x [ddelta_min, ddelta_max]`` and node bounds
-``v in [lo_v, hi_v]`` (the absolute limits intersected with a constant-margin VVC box), ``delta in [delta_min,
-delta_max]`` make every predicted control lie in the plant's actuator windows (the ramps are linear, so bounds at
-the nodes bound every step). Closed loop: at every plant step the NLP is solved from the measured state and the
-applied steering, the first rate of the plan is applied for ONE step (then clipped to the plant's window, a no-op
-up to rounding), and the plant runs with :mod:`tshc.models.bicycle`'s step and the task's goal test (eq. 1, t_goal
-consecutive flags).
+Prediction model: the plant of semantics §1-2 with the speed and steering *rates* ``(a_k, w_k)`` as decision
+variables, held over ``N`` move-blocked intervals of ``m`` plant steps each. Inside an interval the state
+advances by the plant's explicit Euler step: ``v <- v + h a``, ``delta <- delta + h w``, then ``x, y, psi`` with the
+new ``v, delta`` exactly as :func:`tshc.models.bicycle.step`, with ``h = substeps ts`` (``substeps = 1``: the
+plant itself, step for step; the default 10 predicts with 0.1 s Euler steps, ten times cheaper, and the closed
+loop corrects the small discretisation error). Rates inside ``[dv_min, dv_max] x [ddelta_min, ddelta_max]`` and
+node bounds ``v in [lo_v, hi_v]`` (the absolute limits intersected with a constant-margin VVC box),
+``delta in [delta_min, delta_max]`` keep every planned control inside the plant's actuator windows (the ramps are
+linear, so bounds at the nodes bound every step).
+
+Closed loop (:func:`run_task`): every ``solve_every`` plant steps the NLP is solved from the measured state and the
+applied steering, and the plan's first rates are applied, one plant step at a time, until the next solve (each
+applied control is clipped to the plant's window, a no-op up to rounding). The plant runs with
+:mod:`tshc.models.bicycle`'s step and the task's goal test (eq. 1, ``t_goal`` consecutive flags), as a TSHC
+controller is scored.
 
 Cost (goal ``g``, heading error through ``1 - cos`` so that it is smooth and 2 pi periodic):
-``sum_{k=1..N} q_k [w_p |p_k - p_g|^2 + w_psi 2 (1 - cos(psi_k - psi_g)) + w_v (v_k - v_g)^2]
-+ sum_k r (a_k^2 / a_s^2 + w_k^2 / w_s^2)``, ``q_k = 1`` on the stages and ``q_N = terminal`` at the end.
-Warm start: the previous step's primal and dual solution (the plan moves by one plant step of an ``m``-step
-interval, so it is nearly the new optimum); the first solve of an episode starts from each of
-:data:`INITIAL_GUESSES` (constant steering rate to one side, forward or reverse) and keeps the cheapest local
-optimum, because the all-zero plan is a stationary point (at v = 0 steering does not move the heading).
+``sum_{k=1..N} q_k [w_pos |p_k - p_g|^2 + w_heading 2 (1 - cos(psi_k - psi_g)) + w_speed (v_k - v_g)^2]
++ w_rate sum_k (a_k^2 / a_s^2 + w_k^2 / w_s^2)``, ``q_k = 1`` on the stages and ``q_N = terminal`` at the end,
+``a_s, w_s`` the rate limits. Warm start: the previous solve's primal and dual solution (IPOPT's warm-start
+options); the first solve of an episode is cold from each of :data:`INITIAL_GUESSES` (a constant steering rate to
+one side, forward or reverse) and keeps the cheapest local optimum, because the all-zero plan is a stationary
+point (at v = 0 steering does not move the heading). For the same reason a solve that finds the car standing
+outside the goal with a plan that keeps it standing (every planned node speed below 1e-3 m/s) is cold again from
+the same guesses (``reseeds`` counts them); the closed loop stops at the goal, so this only happens short of it.
 """
 
 from __future__ import annotations
@@ -155,10 +161,19 @@ class BicycleMPC:
         self.N, self.m = N, m
         self.Fk = Fk
         self._warm: dict | None = None
+        self.reseeds = 0
 
     def reset(self) -> None:
         """Forget the warm start (a new episode)."""
         self._warm = None
+        self.reseeds = 0
+
+    def _at_rest(self, s0: np.ndarray) -> bool:
+        """The car stands (|v| < 1e-3 m/s) and the previous plan keeps it standing at every node."""
+        if abs(s0[3]) >= 1e-3:
+            return False
+        x = np.asarray(self._warm["x"]).ravel()
+        return bool(np.all(np.abs(x[3 : 5 * (self.N + 1) : 5]) < 1e-3))
 
     def _guess(self, s0: np.ndarray, frac_a: float, frac_w: float) -> np.ndarray:
         p = self.params
@@ -184,6 +199,9 @@ class BicycleMPC:
         solver facts (IPOPT status, iterations, cost)."""
         s0 = np.asarray(s0, dtype=float)
         par = np.concatenate([s0, np.asarray(goal, dtype=float)])
+        if self._warm is not None and self._at_rest(s0):
+            self._warm = None  # the all-rest plan is a stationary point: start cold again (module doc)
+            self.reseeds += 1
         if self._warm is None:
             best = None
             for fa, fw in INITIAL_GUESSES:
@@ -283,6 +301,7 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
         "ipopt_status": statuses,
         "ipopt_iter_median": float(np.median(iters)) if iters else None,
         "ipopt_iter_max": int(max(iters)) if iters else None,
+        "reseeds": mpc.reseeds,
     }
     if record:
         out["states"] = np.array(states)

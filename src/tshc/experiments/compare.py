@@ -90,7 +90,7 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     den = 1.0 + z * z / n
     mid = (ph + z * z / (2 * n)) / den
     half = z * math.sqrt(ph * (1.0 - ph) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
+    return (0.0 if k == 0 else max(0.0, mid - half)), (1.0 if k == n else min(1.0, mid + half))
 
 
 def mass_perturbations(base, n: int, rel: float, seed: int) -> list:
@@ -365,10 +365,11 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
         t0 = time.perf_counter()
         mpc = BicycleMPC(problem.model, problem.vvc, problem.tasks[0].goal[3], cfg)
         build_s = time.perf_counter() - t0
-        rows, times = [], []
+        rows, times, first = [], [], []
         for k, task in enumerate(problem.tasks):
             r = run_task(mpc, task)
             times += r["solve_times_s"]
+            first += r["solve_times_s"][:1]
             cert = doc["tasks"][k]["result"]
             lb = heading_lower_bound(task.goal[2], problem.model)
             rows.append(
@@ -386,6 +387,7 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
                         "ipopt_status": r["ipopt_status"],
                         "ipopt_iter_median": r["ipopt_iter_median"],
                         "ipopt_iter_max": r["ipopt_iter_max"],
+                        "cold_reseeds": r["reseeds"],
                         "final_state": r["final_state"],
                     },
                     "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": -cert["path_length"]},
@@ -410,13 +412,18 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
             "mpc_path_both_m": sum(r["mpc"]["path_m"] for r in both),
             "tshc_path_both_m": sum(r["tshc"]["path_m"] for r in both),
             "lower_bound_both_m": sum(r["lower_bound_m"] for r in both),
-            "mpc_steps": len(times),
+            "mpc_solves": len(times),
+            "plant_steps": sum(r["mpc"]["steps"] for r in rows),
             "mpc_build_s": build_s,
             "mpc_per_step_median_s": med,
             "mpc_per_step_p99_s": p99,
             "mpc_per_step_max_s": max(times) if times else None,
+            "mpc_first_solve_median_s": _pct(first, 50),
+            "mpc_first_solve_max_s": max(first) if first else None,
+            "mpc_solves_per_control_step": 1.0 / cfg.solve_every,
             "control_period_s": problem.model.ts,
-            "mpc_steps_over_period": int(sum(t > problem.model.ts for t in times)),
+            "mpc_solves_over_control_period": int(sum(t > problem.model.ts for t in times)),
+            "mpc_solves_over_solve_period": int(sum(t > problem.model.ts * cfg.solve_every for t in times)),
             "c": c,
         }
         if "per_step_median_s" in c and med is not None:
@@ -433,11 +440,11 @@ def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed
     from tshc.baselines.lqr import SwingUpLQR, lqr_gain, run_task
     from tshc.engine import evaluate
     from tshc.experiments import exp2
-    from tshc.runner import run_tshc
+    from tshc.runner import run_tshc, tiny_problem
 
     problem = exp2.build_problem("b")
     config = exp2.build_config(**tshc_overrides)
-    warm_up(dataclasses.replace(problem, tasks=[dataclasses.replace(problem.tasks[0], t_max=2)]), "numba")
+    warm_up(tiny_problem(problem), "numba")
     res = run_tshc(problem, config, seed, evaluate=exp2.make_evaluate(problem))
     theta = res.theta if res.theta is not None else np.zeros(problem.n_params)
     say(f"  tshc exp2 (b) seed {seed}: {res.n_solved}/2 in search, {res.wall_time_s:.1f} s")
