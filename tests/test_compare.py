@@ -240,3 +240,33 @@ def test_cli_refuses_unknown_part(tmp_path):
 
     r = CliRunner().invoke(cli, ["reproduce", "compare", "--out", str(tmp_path / "c"), "--parts", "mpc,ppo"])
     assert r.exit_code == 2 and "ppo" in r.output and "search, mpc, cartpole" in r.output
+
+
+@pytest.mark.slow
+def test_reproduce_compare_tiny_writes_every_part(tmp_path):
+    pytest.importorskip("casadi")
+    pytest.importorskip("cma")
+    pytest.importorskip("control")
+    import json
+
+    from tshc.experiments import compare
+
+    s = compare.reproduce(
+        tmp_path / "c",
+        grid_step_deg=90.0,
+        t_max=300,
+        tshc_overrides={"n_restarts": 1, "n_iter": 2, "n": 20},
+        exp4_overrides={"n_restarts": 1, "n_iter": 1, "n": 10},
+        exp2_overrides={"n_restarts": 1, "n_iter": 1, "n": 10},
+        n_perturb=3,
+        c_repeats=2,
+        quiet=True,
+        figures=False,
+    )
+    on_disk = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert on_disk["n_grid_tasks"] == 3 and [r["evaluations"] for r in s["search"]] == [40, 40, 40, 40]
+    grid = s["mpc"]["problems"]["grid"]
+    assert grid["tasks"][0]["mpc"]["solved"] and grid["tasks"][0]["mpc"]["steps"] == 1  # 0 deg: at the goal
+    assert grid["summary"]["c"]["max_abs_diff_controls"] < 1e-9
+    assert s["cartpole"]["lqr"]["swing_up"]["nominal"] and s["cartpole"]["lqr"]["nominal_goal_step"] == [390, 250]
+    assert (tmp_path / "c" / "tshc_grid_controller.json").exists()

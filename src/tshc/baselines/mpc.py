@@ -54,9 +54,9 @@ class MPCConfig:
     n_intervals: int = 24  # N: move-blocked intervals
     steps_per_interval: int = 50  # m: plant steps per interval (0.5 s at ts = 0.01 s; horizon N m ts = 12 s)
     w_pos: float = 1.0  # 1/m^2
-    w_heading: float = 20.0  # on 2 (1 - cos e), ~ e^2 [1/rad^2]
+    w_heading: float = 200.0  # on 2 (1 - cos e), ~ e^2 [1/rad^2]; ~ (eps_d / eps_psi)^2 w_pos
     w_speed: float = 1.0  # s^2/m^2
-    terminal: float = 20.0  # weight of the last node relative to a stage
+    terminal: float = 500.0  # weight of the last node relative to a stage
     w_rate: float = 1e-3  # on the rates scaled by their limits
     substeps: int = 10  # plant steps per Euler step of the prediction (1: the plant's own ts, exact)
     solve_every: int = 10  # plant steps between solves; in between the plan's first rates are held
