@@ -444,10 +444,31 @@ def reproduce_exp1(
     help="Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (CasADi MPC vs the C controller), cartpole "
     "(swing-up + LQR vs the Experiment 2 network).",
 )
+@click.option(
+    "--restarts",
+    type=click.IntRange(min=1),
+    default=None,
+    help="TSHC restarts on the grid (default: Experiment 3's 10); CMA-ES gets the same candidate budget.",
+)
+@click.option(
+    "--iterations",
+    type=click.IntRange(min=1),
+    default=None,
+    help="TSHC iterations per restart (default: Experiment 3's 20).",
+)
 @click.option("--no-figures", is_flag=True, help="Skip tasks_vs_time.png (no matplotlib needed).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final lines.")
-def reproduce_compare(out: Path, seeds: str, parts: str, no_figures: bool, overwrite: bool, quiet: bool) -> None:
+def reproduce_compare(
+    out: Path,
+    seeds: str,
+    parts: str,
+    restarts: int | None,
+    iterations: int | None,
+    no_figures: bool,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
     """The baselines a user would pick instead: MPC, CMA-ES, swing-up + LQR, beside TSHC (needs the compare
     extra: pip install 'tshc[compare]')."""
     from tshc.experiments import compare
@@ -463,8 +484,15 @@ def reproduce_compare(out: Path, seeds: str, parts: str, no_figures: bool, overw
         raise click.BadParameter(
             f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
         )
+    overrides = {k: v for k, v in (("n_restarts", restarts), ("n_iter", iterations)) if v is not None}
     s = compare.reproduce(
-        out, seeds=seed_list, parts=part_list, quiet=quiet, overwrite=overwrite, figures=not no_figures
+        out,
+        seeds=seed_list,
+        parts=part_list,
+        quiet=quiet,
+        overwrite=overwrite,
+        figures=not no_figures,
+        tshc_overrides=overrides,
     )
     for r in s.get("search", []):
         click.echo(

@@ -581,6 +581,7 @@ def reproduce(
         "n_grid_tasks": grid.n_tasks,
         "compile_s": compile_s,
         "load_at_start": load,
+        "tshc_overrides": tshc_overrides,
         "machine": machine_info(),
     }
     curves: dict[str, Any] = {}
