@@ -578,6 +578,8 @@ def reproduce_compare(
         raise click.UsageError(
             f"reproduce compare needs {', '.join(missing)} (the compare extra): {compare.INSTALL_HINT}"
         )
+    need_matplotlib(not no_figures)
+    set_quiet(quiet)
     part_list = _csv_choice(parts, ("search", "mpc", "cartpole"), "'--parts'")
     seed_list = _csv_ints(seeds, "'--seeds'")
     if (out / "summary.json").exists() and not overwrite:

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc.runfiles import finite_or_none, machine_info, prepare_out, warm_up, write_json
+from tshc.runfiles import announcer, finite_or_none, machine_info, prepare_out, warm_up, write_json
 
 #: the optional packages this module needs, by import name (PyPI name in the install hint)
 EXTRA = {"casadi": "casadi", "cma": "cma", "control": "control"}
@@ -562,9 +562,7 @@ def reproduce(
     from tshc.experiments import exp3, exp4
     from tshc.runner import run_tshc
 
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
+    say = announcer(quiet)
 
     t_start = time.perf_counter()
     tshc_overrides = dict(tshc_overrides or {})
