@@ -116,7 +116,7 @@ def test_tiny_reproduce(tmp_path: Path) -> None:
     out = tmp_path / "new" / "dir"
     s = exp4.reproduce(out, seed=0, n=50, n_restarts=1, n_iter=2, t_max=300, quiet=True)
     assert SUMMARY_KEYS <= set(s)
-    assert {p.name for p in out.iterdir()} == {"controller.json", "log.jsonl", "summary.json"}
+    assert {p.name for p in out.iterdir()} == {"checkpoint.json", "controller.json", "log.jsonl", "summary.json"}
     lines = (out / "log.jsonl").read_text().splitlines()
     assert len(lines) == s["iterations"] and 1 <= len(lines) <= 2
     rows = [json.loads(ln) for ln in lines]
