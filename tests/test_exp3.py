@@ -83,14 +83,39 @@ def test_for_setpoint_picks_the_nearest_reached_goal():
         {"task": 2, "intended": [0.0, 0.0, 180 * DEG, 0.0], "reached": [-0.1, 0.1, 179.2 * DEG, 0.0]},
     ]
     c = _controller_with_tuples(tuples)
-    # cost = distance [m] + 1 m/rad * |wrapped heading difference|, computed by hand for each setpoint
-    assert c.for_setpoint([0, 0, 40 * DEG, 0]).tolist() == tuples[0]["intended"]  # 0.79 vs 0.2+0.86
-    assert c.for_setpoint([0, 0, 50 * DEG, 0]).tolist() == tuples[1]["intended"]  # 0.97 vs 0.2+0.69
+    # cost = sqrt((e_d / 0.25 m)^2 + (e_psi / 1 deg)^2 + (e_v / 5 km/h)^2), by hand for each setpoint
+    assert c.for_setpoint([0, 0, 40 * DEG, 0]).tolist() == tuples[0]["intended"]  # 39.7 vs 49.5
+    assert c.for_setpoint([0, 0, 50 * DEG, 0]).tolist() == tuples[1]["intended"]  # 49.7 vs 39.5
     assert c.for_setpoint([0, 0, -179 * DEG, 0]).tolist() == tuples[2]["intended"]  # wraps: 1.8 deg away
-    assert c.for_setpoint([3.0, 0.0, 0.0, 0.0]).tolist() == tuples[0]["intended"]
+    assert c.for_setpoint([3.0, 0.0, 0.0, 0.0]).tolist() == tuples[0]["intended"]  # 11.6 vs 90.3
     bare = Controller(exp3.build_problem(psi_goal_deg=[0.0], t_max=10), np.zeros(66))
     with pytest.raises(ValueError, match="goal_tuples"):
         bare.for_setpoint([0, 0, 0, 0])
+
+
+def test_plan_weighs_errors_by_the_tolerances():
+    """1 m off in position is 4 tolerances, 10 deg off in heading 10: the metres + radians sum picked the wrong one."""
+    tuples = [
+        {"task": 0, "intended": [0.0, 0.0, 0.0, 0.0], "reached": [0.0, 0.0, 0.0, 0.0]},
+        {"task": 1, "intended": [0.0, 0.0, 10 * DEG, 0.0], "reached": [1.0, 0.0, 10 * DEG, 0.0]},
+    ]
+    c = _controller_with_tuples(tuples)
+    sp = [1.0, 0.0, 0.0, 0.0]
+    p = c.plan(sp)
+    assert p.task == 0 and not p.certified and p.error == {"distance": 1.0, "heading": 0.0, "speed": 0.0}
+    assert p.normalised == pytest.approx(4.0, rel=1e-12)
+    assert c.plan(sp, heading_weight=1.0).task == 1  # 1 m + 0 vs 0 m + 0.17 rad: the dispatcher's metric
+    assert c.plan(sp, weights=(1.0, 1.0, 0.0)).task == 1  # the caller's weights: per m, per rad, per m/s
+    with pytest.raises(ValueError, match="weights"):
+        c.plan(sp, weights=(1.0, -1.0, 0.0))
+    # a certifying tuple wins over a nearer (normalised L2) one that is outside the tolerances
+    tuples = [
+        {"task": 0, "intended": [0.0, 0.0, 0.0, 0.0], "reached": [0.24, 0.0, 0.0, 0.0]},
+        {"task": 1, "intended": [0.0, 0.0, 2 * DEG, 0.0], "reached": [0.0, 0.0, 2 * DEG, 0.0]},
+    ]
+    c = _controller_with_tuples(tuples)
+    p = c.plan([0.0, 0.0, 0.9 * DEG, 0.0])  # L2: task 0 sqrt(0.96^2 + 0.9^2) = 1.32, task 1: 1.1
+    assert p.task == 0 and p.certified and p.normalised == pytest.approx(0.96, rel=1e-12)
 
 
 def test_plan_mirrors_setpoints_beyond_180_degrees():
@@ -99,12 +124,13 @@ def test_plan_mirrors_setpoints_beyond_180_degrees():
         {"task": 1, "intended": [0.0, 0.0, 150 * DEG, 0.0], "reached": [0.05, -0.1, 150.4 * DEG, 0.0]},
     ]
     c = _controller_with_tuples(tuples)
-    goal, mirror = c.plan([0, 0, 150 * DEG, 0])
-    assert not mirror and goal.tolist() == tuples[1]["intended"]
-    goal, mirror = c.plan([0, 0, 210 * DEG, 0])  # = -150 deg: the reflection of 150 deg
-    assert mirror and goal.tolist() == [0.0, -0.0, -150 * DEG, 0.0]
-    goal, mirror = c.plan([0, 0, 180 * DEG, 0])  # 180 deg itself is served unmirrored
-    assert not mirror
+    p = c.plan([0, 0, 150 * DEG, 0])
+    assert not p.mirror and p.goal.tolist() == tuples[1]["intended"] and p.task == 1
+    p = c.plan([0, 0, 210 * DEG, 0])  # = -150 deg: the reflection of 150 deg
+    assert p.mirror and p.goal.tolist() == [0.0, -0.0, -150 * DEG, 0.0]
+    assert p.reached.tolist() == [0.05, 0.1, -150.4 * DEG, 0.0]  # the reached goal, real frame
+    assert p.error["heading"] == pytest.approx(0.4 * DEG, rel=1e-9) and p.certified  # 0.4 deg, 0.11 m off
+    assert not c.plan([0, 0, 180 * DEG, 0]).mirror  # 180 deg itself is served unmirrored
     assert mirror_state([1.0, 2.0, 0.5, -1.0]) == [1.0, -2.0, -0.5, -1.0]
 
 
@@ -147,15 +173,29 @@ def test_drive_all_360_headings(trained):
         d = c.drive(z)
         drives[h] = d
         assert d["mirror"] == (180 < h < 360)
-        assert d["solved"], f"setpoint {h} deg not reached"
-        # the goal tuple chosen is the nearest reached goal (brute force over the tuples, in the served frame)
+        assert d["goal_reached"], f"setpoint {h} deg: the intended goal was not reached"
+        # the goal tuple chosen: certified first, then the smallest tolerance-normalised distance (brute force
+        # over the tuples, in the served frame; tolerances 0.25 m, 1 deg, 5 km/h)
         served = mirror_state(z) if d["mirror"] else z
-        costs = {
-            k: math.hypot(r[0] - served[0], r[1] - served[1])
-            + abs(math.remainder(float(r[2]) - served[2], 2 * math.pi))
-            for k, r in reached.items()
-        }
+        costs = {}
+        for k, r in reached.items():
+            e = (
+                math.hypot(r[0] - served[0], r[1] - served[1]) / 0.25,
+                abs(math.remainder(float(r[2]) - served[2], 2 * math.pi)) / DEG,
+                abs(r[3] - served[3]) / (5 / 3.6),
+            )
+            costs[k] = (max(e) > 1, math.sqrt(sum(x * x for x in e)))
         assert d["task"] == min(costs, key=lambda k: (costs[k], k))
+        # results against the requested setpoint: solved iff the reached goal certifies it
+        assert d["solved"] == d["certified"] == (not costs[d["task"]][0])
+        off = min(abs(math.remainder((h - t) * DEG, 2 * math.pi)) for t in (0, 30, 60, 90, -30, -60, -90)) / DEG
+        if off == 0:
+            assert d["solved"], h  # a trained heading (or its mirror image)
+        elif off >= 2:
+            assert not d["solved"] and d["error"]["heading"] > 1 * DEG, h  # reported against the request
+        assert d["substituted"] == (h not in (0, 30, 60, 90))
+        want_e = abs(math.remainder(d["final_state"][2] - h * DEG, 2 * math.pi))
+        assert d["error"]["heading"] == pytest.approx(want_e, abs=1e-12)
         # the car ends where the chosen task's certificate says, reflected when mirrored
         want = mirror_state(reached[d["task"]]) if d["mirror"] else reached[d["task"]]
         assert np.allclose(d["final_state"], want, atol=1e-9)

@@ -1,10 +1,12 @@
 """Online use of a trained controller (one step: features, network, windows, scaling) and its goal tuples.
 
 ``Controller.act`` turns a measured state and a goal into the controls to apply (one per channel of the plant),
-keeping the actuator memory (and a recurrent controller's state, reset by ``reset``: Alg. 1 step 11) itself;
-``Controller.simulate`` drives a stored task closed-loop through ``act`` and the plant's own step function,
-which reproduces the engine's trajectory. Any plant works; goal tuples with control mirroring (``plan``,
-``drive``) are the kinematic bicycle's (paper Sect. IV-C).
+keeping the actuator memory (and a recurrent controller's state, reset by ``reset``: Alg. 1 step 11) itself, and
+latches ``done`` once the goal test holds (then, for the kinematic bicycle, it holds the vehicle at standstill
+until the goal changes); ``Controller.simulate`` drives a stored task closed-loop through ``act`` and the plant's
+own step function, which reproduces the engine's trajectory. Any plant works; setpoints served by goal tuples
+with control mirroring (``plan``, ``drive``) are the kinematic bicycle's (paper Sect. IV-C). docs/usage.md,
+"Online use", describes the contract.
 """
 
 from __future__ import annotations
@@ -12,17 +14,29 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from tshc.constraints import clip, rate_window
 from tshc.controller_file import problem_from_dict
 from tshc.engine import reference as ref
 from tshc.models.bicycle import euler_step
+from tshc.plant import wrap
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
 
-#: Default weight of the wrapped heading difference in ``for_setpoint``: metres per radian.
+#: Weight of the wrapped heading difference of the partition dispatcher's metric: metres per radian.
 HEADING_WEIGHT = 1.0
+#: The kinematic bicycle's tolerance keys, the components of a setpoint error: distance [m], heading [rad],
+#: speed [m/s].
+BICYCLE_TOLERANCES = ("distance", "heading", "speed")
+#: Plants whose controller holds still once ``done`` latches (speed to 0 within its rate window, steering held).
+HOLD_PLANTS = ("kinematic_bicycle",)
+
+
+class SetpointError(ValueError):
+    """A setpoint that no reached goal of the controller certifies (``plan(..., strict=True)``)."""
 
 
 def mirror_state(z: Sequence[float]) -> list[float]:
@@ -31,6 +45,84 @@ def mirror_state(z: Sequence[float]) -> list[float]:
     The bicycle model is symmetric under this reflection with the steering negated, so a controller trained on
     psi_goal in [0, 180] deg serves (180, 360) deg by mirroring."""
     return [float(z[0]), -float(z[1]), -float(z[2]), *(float(c) for c in z[3:])]
+
+
+def setpoint_errors(z: Sequence[float], sp: Sequence[float]) -> list[float]:
+    """``[distance m, |wrapped heading error| rad, |speed error| m/s]`` of bicycle state ``z`` from ``sp``."""
+    dx, dy = float(z[0]) - float(sp[0]), float(z[1]) - float(sp[1])
+    return [math.sqrt(dx * dx + dy * dy), abs(wrap(float(z[2]) - float(sp[2]))), abs(float(z[3]) - float(sp[3]))]
+
+
+def normalised_cost(errors: Sequence[float], weights: Sequence[float]) -> float:
+    """``sqrt(sum (w_i e_i)^2)``; a zero error counts 0 whatever its weight (a zero tolerance: weight inf)."""
+    acc = 0.0
+    for e, w in zip(errors, weights, strict=True):
+        t = 0.0 if e == 0.0 else w * e
+        acc += t * t
+    return math.sqrt(acc)
+
+
+def _inv(tol: float) -> float:
+    return 1.0 / tol if tol > 0.0 else math.inf
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How :meth:`Controller.plan` serves a setpoint: the intended goal to feed ``act`` (real frame) with the
+    mirror flag for ``reset``, the serving task and its reached goal (real frame), the reached goal's error from
+    the setpoint (``distance`` m, ``heading`` rad, ``speed`` m/s), that task's tolerances, and whether they
+    certify the setpoint (every error within its tolerance)."""
+
+    setpoint: tuple[float, ...]
+    goal: np.ndarray
+    mirror: bool
+    task: int
+    reached: np.ndarray
+    error: dict = field(default_factory=dict)
+    tolerance: dict = field(default_factory=dict)
+    certified: bool = False
+
+    @property
+    def substituted(self) -> bool:
+        """The goal fed to the network is not the setpoint itself."""
+        return [float(c) for c in self.goal] != list(self.setpoint)
+
+    @property
+    def normalised(self) -> float:
+        """Largest error over its tolerance (<= 1: certified)."""
+        return max(
+            (0.0 if e == 0.0 else e * _inv(self.tolerance[k])) for k, e in self.error.items() if k in self.tolerance
+        )
+
+    @staticmethod
+    def describe(z: Sequence[float]) -> str:
+        return f"[{z[0]:.3f} m, {z[1]:.3f} m, {math.degrees(z[2]):.2f} deg, {z[3] * 3.6:.2f} km/h]"
+
+    def describe_setpoint(self) -> str:
+        return self.describe(self.setpoint)
+
+    def describe_error(self) -> str:
+        e = self.error
+        return f"{e['distance']:.3f} m / {math.degrees(e['heading']):.2f} deg / {e['speed'] * 3.6:.2f} km/h"
+
+    def describe_tolerance(self) -> str:
+        t = self.tolerance
+        return f"{t['distance']:.3f} m / {math.degrees(t['heading']):.2f} deg / {t['speed'] * 3.6:.2f} km/h"
+
+    def as_dict(self) -> dict:
+        """JSON-ready: every field, ``substituted`` and ``normalised``."""
+        return {
+            "setpoint": list(self.setpoint),
+            "goal": [float(c) for c in self.goal],
+            "mirror": self.mirror,
+            "task": self.task,
+            "reached": [float(c) for c in self.reached],
+            "error": dict(self.error),
+            "tolerance": dict(self.tolerance),
+            "certified": self.certified,
+            "substituted": self.substituted,
+            "normalised": self.normalised,
+        }
 
 
 #: The model's Euler step with given applied controls (semantics §2 steps 5-6), re-exported for online use.
@@ -64,6 +156,16 @@ class Controller:
         self._setpoint: tuple[float, ...] | None = None
         self._goal: np.ndarray | None = None
         self._ready = False
+        self.last_plan: Plan | None = None
+        tasks = problem.tasks
+        #: the goal test of ``done``: every tolerance the tightest of the tasks', t_goal the largest
+        self.done_tolerance = {k: min(t.tolerance[k] for t in tasks) for k in self.plant.tolerance_keys}
+        self.done_t_goal = max(t.t_goal for t in tasks)
+        self.done = False
+        self._run = 0
+        self._acted = False
+        self._done_goal: tuple[float, ...] | None = None
+        self._branch = _angle_branches(problem)
 
     @classmethod
     def from_dict(cls, doc: dict) -> Controller:
@@ -122,64 +224,190 @@ class Controller:
         self._setpoint: tuple[float, ...] | None = None
         self._goal: np.ndarray | None = None
         self._ready = True
+        self.last_plan = None
+        self.done, self._run, self._acted, self._done_goal = False, 0, False, None
 
     def act(self, state: Sequence[float], goal: Sequence[float]) -> np.ndarray:
         """The controls to apply (one per channel, e.g. ``[v_t, delta_t]``) for a measured ``state`` and ``goal``.
 
-        Features use the measured state; the window of a channel that sets a state (the bicycle's speed) uses the
-        actuator memory (the last commanded value), which equals the state in simulation. The memory (and a
-        recurrent network's state) then advances. In a mirrored episode the memory lives in the network's
-        (reflected) frame; a recurrent state is carried unchanged across a mirror switch in :meth:`act_setpoint`.
+        Features use the measured state and the goal with each angle of the plant (the bicycle's heading) wrapped
+        into the range of the tasks' goals ((-pi, pi] when they lie in it), so 270 deg and -90 deg are the same
+        goal; the window of a channel that sets a state (the bicycle's speed) uses the actuator memory (the last
+        commanded value), which equals the state in simulation. The memory (and a recurrent network's state) then
+        advances. In a mirrored episode the memory lives in the network's (reflected) frame; a recurrent state is
+        carried unchanged across a mirror switch in :meth:`act_setpoint`.
+
+        ``done``: from the second call after ``reset`` on (the goal test applies to states a step produced, eq. 2),
+        each call checks the measured state against the goal with :attr:`done_tolerance`; after
+        :attr:`done_t_goal` consecutive hits ``done`` latches until ``reset`` or a different goal. While it is set,
+        a kinematic bicycle holds still: speed commanded towards 0 inside its rate window (full braking), steering
+        held, the network not run. Other plants keep acting; their caller reads ``done``.
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
+        key = tuple(float(c) for c in goal)
+        if key != self._done_goal:
+            self.done, self._run, self._done_goal = False, 0, key
         if self.mirror:
             state, goal = mirror_state(state), mirror_state(goal)
+        goal = self.wrap_goal(goal)
         ctx, plant = self.ctx, self.plant
-        s = ref.features(ctx, state, goal, self.a_prev)  # step 1
-        u_raw, self.net_state = self.problem.network.step(self.theta, s, self.net_state)  # step 2
-        z_mem = [float(c) for c in state]
-        for k, c in enumerate(plant.controls):
-            if c.prev_state is not None:
-                z_mem[plant.states.index(c.prev_state)] = self.u_prev[k]
-        self.gear = ref.gear_of(ctx, u_raw) if ctx["gear_ch"] is not None else None
-        u = ref.apply(ctx, z_mem, goal, self.u_prev, u_raw)  # steps 3-4
-        self.u_prev = list(u)
-        self.a_prev = [float(a) for a in u_raw[: plant.n_control]]
-        out = np.array(u, dtype=np.float64)
+        if self._acted and not self.done:
+            self._run = self._run + 1 if ref.goal_flag(ctx, state, goal, self.done_tolerance) else 0
+            self.done = self._run >= self.done_t_goal
+        self._acted = True
+        if self.done and plant.name in HOLD_PLANTS:
+            out = np.array(self._hold(), dtype=np.float64)
+        else:
+            s = ref.features(ctx, state, goal, self.a_prev)  # step 1
+            u_raw, self.net_state = self.problem.network.step(self.theta, s, self.net_state)  # step 2
+            z_mem = [float(c) for c in state]
+            for k, c in enumerate(plant.controls):
+                if c.prev_state is not None:
+                    z_mem[plant.states.index(c.prev_state)] = self.u_prev[k]
+            self.gear = ref.gear_of(ctx, u_raw) if ctx["gear_ch"] is not None else None
+            u = ref.apply(ctx, z_mem, goal, self.u_prev, u_raw)  # steps 3-4
+            self.u_prev = list(u)
+            self.a_prev = [float(a) for a in u_raw[: plant.n_control]]
+            out = np.array(u, dtype=np.float64)
         if self.mirror:
             out[1] = -out[1]
         return out
 
-    def plan(self, setpoint: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> tuple[np.ndarray, bool]:
-        """``(goal, mirror)`` for an arbitrary setpoint ``[x, y, psi, v]`` given relative to the start pose
-        (kinematic bicycle).
+    def _hold(self) -> tuple[float, float]:
+        """Standstill of the bicycle (network frame): speed towards 0 inside its rate window, steering held."""
+        m = self.problem.model
+        lo, hi = rate_window(self.u_prev[0], m.v_min, m.v_max, m.dv_min, m.dv_max, m.ts)
+        v = clip(0.0, lo, hi)
+        self.u_prev = [v, self.u_prev[1]]
+        return v, self.u_prev[1]
 
-        Setpoints with psi in (180, 360) deg (i.e. wrap(psi) < 0) are mirrored into the trained half (paper
-        Sect. IV-C); the nearest reached goal of a goal tuple (:meth:`for_setpoint`) picks the intended goal,
-        returned in the real frame. Pass ``goal`` to :meth:`act` after ``reset(start, mirror=mirror)``.
+    def wrap_goal(self, goal: Sequence[float]) -> list[float]:
+        """``goal`` with every angle of the plant moved by whole turns into its branch (:func:`_angle_branches`);
+        a goal already inside is returned unchanged, bit for bit."""
+        g = [float(c) for c in goal]
+        for i, (lo, hi) in self._branch.items():
+            if not (lo < g[i] <= hi):
+                g[i] = lo + math.pi + wrap_angle(g[i] - lo - math.pi)
+        return g
+
+    # ------------------------------------------------------------------------------------- setpoints
+    def _tuple_task(self, i: int) -> int:
+        """The task index of goal tuple ``i``: its ``task`` field, else the task whose goal it names."""
+        g = self.goal_tuples[i]
+        k = g["task"]
+        tasks = self.problem.tasks
+        if k is None:
+            k = next((j for j, t in enumerate(tasks) if np.array_equal(np.array(t.goal), g["intended"])), None)
+        if k is None or not (0 <= int(k) < len(tasks)) or not np.array_equal(np.array(tasks[k].goal), g["intended"]):
+            raise ValueError(
+                f"goal_tuples[{i}]: intended {g['intended'].tolist()} is not the goal of "
+                f"{'any task' if k is None else f'tasks[{k}]'} of this controller (an edited file? "
+                "tshc verify lists what does not hold)"
+            )
+        return int(k)
+
+    def _select(self, z: Sequence[float], weights: Sequence[float] | None, heading_weight: float | None) -> int:
+        """Index of the goal tuple that serves setpoint ``z`` (already in the trained half), see :meth:`plan`."""
+        if not self.goal_tuples:
+            raise ValueError("goal_tuples: this controller has none (no task was solved)")
+        if heading_weight is not None:  # the metric of the partition dispatcher (docs/format.md)
+            costs = [
+                math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1])
+                + heading_weight * abs(wrap_angle(float(g["reached"][2]) - float(z[2])))
+                for g in self.goal_tuples
+            ]
+            return int(np.argmin(costs))
+        if weights is not None:
+            w_user = [float(c) for c in weights]
+            if len(w_user) != 3 or not all(math.isfinite(c) and c >= 0 for c in w_user):
+                raise ValueError(f"weights: {list(weights)!r} must be 3 finite numbers >= 0 (per m, rad, m/s)")
+        best, best_key = 0, None
+        for i, g in enumerate(self.goal_tuples):
+            tol = self.problem.tasks[self._tuple_task(i)].tolerance
+            e = setpoint_errors(g["reached"], z)
+            w = w_user if weights is not None else [_inv(tol[k]) for k in BICYCLE_TOLERANCES]
+            cost = normalised_cost(e, w)
+            key = (0 if self._certifies(g["reached"], z, tol) else 1, cost)
+            if best_key is None or key < best_key:
+                best, best_key = i, key
+        return best
+
+    def _certifies(self, reached: Sequence[float], z: Sequence[float], tol: dict) -> bool:
+        """``reached`` lies within the tolerances ``tol`` of setpoint ``z`` (the plant's goal test, eq. 1)."""
+        return all(math.isfinite(float(c)) for c in reached) and ref.goal_flag(self.ctx, reached, z, tol)
+
+    def plan(
+        self,
+        setpoint: Sequence[float],
+        weights: Sequence[float] | None = None,
+        strict: bool = False,
+        heading_weight: float | None = None,
+    ) -> Plan:
+        """How the controller serves an arbitrary setpoint ``[x, y, psi, v]`` (kinematic bicycle; start at the
+        origin, heading 0, standing).
+
+        Setpoints with wrap(psi) < 0 are mirrored into the trained half (paper Sect. IV-C). Of the goal tuples,
+        one whose reached goal lies within its task's tolerances of the setpoint is preferred ("certified"); among
+        those (or among all when none is) the smallest normalised distance
+        ``sqrt((w_d e_d)^2 + (w_psi e_psi)^2 + (w_v e_v)^2)`` wins, ties to the first tuple, with the errors of
+        the reached goal in distance [m], wrapped heading [rad] and speed [m/s] and by default the weights
+        ``1 / tolerance`` of that tuple's task (``weights``: three numbers per m, rad, m/s for every tuple).
+        ``heading_weight`` (m/rad) selects the partition dispatcher's metric ``hypot(dx, dy) + w |dpsi|``
+        instead. The :class:`Plan` says which task serves the setpoint and how far its reached goal is from it;
+        with ``strict`` a setpoint that no reached goal certifies raises :class:`SetpointError`.
         """
-        mirror = wrap_angle(float(setpoint[2])) < 0.0
-        z = mirror_state(setpoint) if mirror else list(setpoint)
-        goal = self.for_setpoint(z, heading_weight)
-        return (np.array(mirror_state(goal)) if mirror else goal), mirror
+        if self.plant.name != "kinematic_bicycle":
+            raise ValueError(f"plan: setpoints are defined for kinematic_bicycle, not {self.plant.name}")
+        sp = tuple(float(c) for c in setpoint)
+        if len(sp) != 4 or not all(math.isfinite(c) for c in sp):
+            raise ValueError(f"setpoint: {list(setpoint)!r} must be 4 finite numbers [x m, y m, psi rad, v m/s]")
+        mirror = wrap_angle(sp[2]) < 0.0
+        z = mirror_state(sp) if mirror else list(sp)
+        i = self._select(z, weights, heading_weight)
+        k = self._tuple_task(i)
+        g = self.goal_tuples[i]
+        tol = dict(self.problem.tasks[k].tolerance)
+        certified = self._certifies(g["reached"], z, tol)
+        goal, reached = g["intended"].copy(), g["reached"].copy()
+        if mirror:
+            goal, reached = np.array(mirror_state(goal)), np.array(mirror_state(reached))
+        err = setpoint_errors(g["reached"], z)
+        out = Plan(
+            setpoint=sp,
+            goal=goal,
+            mirror=mirror,
+            task=k,
+            reached=reached,
+            error=dict(zip(BICYCLE_TOLERANCES, err, strict=True)),
+            tolerance=tol,
+            certified=certified,
+        )
+        if strict and not certified:
+            raise SetpointError(
+                f"setpoint {out.describe_setpoint()}: outside the certified set of this controller; the nearest "
+                f"reached goal (tasks[{k}], goal {out.describe(goal)}) is {out.describe_error()} away, its "
+                f"tolerances are {out.describe_tolerance()} (pass strict=False, CLI --no-strict, to drive it anyway)"
+            )
+        return out
 
     def act_setpoint(
-        self, state: Sequence[float], setpoint: Sequence[float], heading_weight: float = HEADING_WEIGHT
+        self, state: Sequence[float], setpoint: Sequence[float], weights: Sequence[float] | None = None
     ) -> np.ndarray:
         """Controls ``[v_t, delta_t]`` that drive towards an arbitrary ``setpoint`` (goal tuples and mirroring).
 
         The goal fed to the network comes from :meth:`plan`, recomputed only when the setpoint changes; if that
         switches the mirror, the actuator memory is carried into the new frame (steering memory negated), so a
         setpoint change mid-episode stays continuous in the applied controls. Call ``reset(start)`` first.
+        ``last_plan`` holds the plan in use.
         """
         key = tuple(float(c) for c in setpoint)
         if key != self._setpoint:
-            goal, mirror = self.plan(setpoint, heading_weight)
-            if mirror != self.mirror:
+            p = self.plan(setpoint, weights)
+            if p.mirror != self.mirror:
                 self.u_prev[1], self.a_prev[1] = -self.u_prev[1], -self.a_prev[1]
-                self.mirror = mirror
-            self._setpoint, self._goal = key, goal
+                self.mirror = p.mirror
+            self._setpoint, self._goal, self.last_plan = key, p.goal, p
         return self.act(state, self._goal)
 
     def drive(
@@ -187,20 +415,37 @@ class Controller:
         setpoint: Sequence[float],
         start: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
         t_max: int | None = None,
-        heading_weight: float = HEADING_WEIGHT,
+        weights: Sequence[float] | None = None,
+        strict: bool = False,
+        heading_weight: float | None = None,
     ) -> dict:
         """Drive from ``start`` towards ``setpoint`` through :meth:`plan`, :meth:`act` and the bicycle model.
 
-        Stops when the intended goal is reached within the tolerances of the task whose goal tuple was chosen,
-        on a crash, or after ``t_max`` steps (default: that task's). Returns :meth:`simulate`'s dict plus
-        ``goal`` (the intended goal fed to the network, real frame), ``mirror`` and ``task``.
+        Stops when ``done`` latches (the intended goal within the tolerances, :meth:`act`), on a crash, or after
+        ``t_max`` steps (default: the serving task's). Results are against the *requested* setpoint: ``solved``
+        (the final state within the serving task's tolerances of the setpoint), ``error`` (final state minus
+        setpoint: distance m, wrapped heading rad, speed m/s, absolute values). Also ``goal_reached`` (``done``
+        latched), ``goal`` (the intended goal fed to the network, real frame), ``mirror``, ``task``,
+        ``certified``, ``substituted`` and ``plan`` (:meth:`Plan.as_dict`), with :meth:`simulate`'s
+        ``steps``, ``path_length``, ``final_state``, ``states`` and ``controls``.
         """
-        goal, mirror = self.plan(setpoint, heading_weight)
-        g_net = mirror_state(goal) if mirror else list(goal)
-        k = next(i for i, t in enumerate(self.problem.tasks) if np.array_equal(np.array(t.goal), np.array(g_net)))
-        task = self.problem.tasks[k]
-        out = self._closed_loop(start, goal, task, mirror, task.t_max if t_max is None else int(t_max))
-        out.update({"goal": list(map(float, goal)), "mirror": mirror, "task": k})
+        p = self.plan(setpoint, weights, strict, heading_weight)
+        task = self.problem.tasks[p.task]
+        out = self._closed_loop(start, p.goal, task, p.mirror, task.t_max if t_max is None else int(t_max))
+        final = out["final_state"]
+        out["goal_reached"] = out.pop("solved")
+        out["solved"] = self._certifies(final, p.setpoint, p.tolerance)
+        out["error"] = dict(zip(BICYCLE_TOLERANCES, setpoint_errors(final, p.setpoint), strict=True))
+        out.update(
+            {
+                "goal": list(map(float, p.goal)),
+                "mirror": p.mirror,
+                "task": p.task,
+                "certified": p.certified,
+                "substituted": p.substituted,
+                "plan": p.as_dict(),
+            }
+        )
         return out
 
     def simulate(self, task_index: int, mirror: bool = False) -> dict:
@@ -250,17 +495,23 @@ class Controller:
             "controls": np.array(controls),
         }
 
-    def for_setpoint(self, z: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> np.ndarray:
-        """The intended goal to feed ``act`` to end near setpoint ``z = [x, y, psi, ...]`` (goal tuples).
+    def for_setpoint(
+        self, z: Sequence[float], weights: Sequence[float] | None = None, heading_weight: float | None = None
+    ) -> np.ndarray:
+        """The intended goal to feed ``act`` to end near setpoint ``z = [x, y, psi, v]`` (already in the trained
+        half; the goal tuple :meth:`plan` picks)."""
+        return self.goal_tuples[self._select(z, weights, heading_weight)]["intended"].copy()
 
-        Picks the goal tuple whose reached state minimises ``hypot(dx, dy) + heading_weight * |wrap(dpsi)|``
-        (metres, and ``heading_weight`` metres per radian; speed is ignored); ties go to the first tuple.
-        """
-        if not self.goal_tuples:
-            raise ValueError("goal_tuples: this controller has none (no task was solved)")
-        costs = [
-            math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1])
-            + heading_weight * abs(wrap_angle(float(g["reached"][2]) - float(z[2])))
-            for g in self.goal_tuples
-        ]
-        return self.goal_tuples[int(np.argmin(costs))]["intended"].copy()
+
+def _angle_branches(problem: Problem) -> dict[int, tuple[float, float]]:
+    """For each angle state of the plant: the half-open range ``(lo, lo + 2 pi]`` goals are wrapped into, (-pi, pi]
+    when every task's goal angle lies in it, else the range centred on the tasks' goal angles."""
+    out = {}
+    for i in problem.plant.angle_index():
+        vals = [float(t.goal[i]) for t in problem.tasks]
+        if all(-math.pi < v <= math.pi for v in vals):
+            out[i] = (-math.pi, math.pi)
+        else:
+            c = 0.5 * (min(vals) + max(vals))
+            out[i] = (c - math.pi, c + math.pi)
+    return out
