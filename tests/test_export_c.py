@@ -88,13 +88,37 @@ int main(int argc, char **argv)
         }
 #ifdef TSHC_N_GOAL_TUPLES
     } else if (strcmp(argv[1], "plan") == 0) {
-        double hw;
-        rd(&hw, sizeof(double), 1, fi);
+        double wf[4];
+        rd(wf, sizeof(double), 4, fi);
         for (k = 0; k < n; ++k) {
-            double sp[4], out[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+            double sp[4], out[7] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            tshc_plan_info info = {-2, -2, {0.0, 0.0, 0.0}};
             rd(sp, sizeof(double), 4, fi);
-            out[0] = (double)tshc_plan(sp, hw, out + 1);
-            fwrite(out, sizeof(double), 5, fo);
+            out[0] = (double)tshc_plan(sp, wf[0] != 0.0 ? wf + 1 : NULL, out + 1, &info);
+            out[5] = (double)info.task;
+            out[6] = (double)info.certified;
+            fwrite(out, sizeof(double), 7, fo);
+        }
+    } else if (strcmp(argv[1], "drive") == 0) {
+        /* closed loop on the kinematic bicycle (explicit Euler, as tshc.models.bicycle.step): start, goal,
+         * mirror, wheelbase; per step the state after it and m.done */
+        double z[4], goal[4], mw[2];
+        tshc_memory m;
+        rd(z, sizeof(double), 4, fi);
+        rd(goal, sizeof(double), 4, fi);
+        rd(mw, sizeof(double), 2, fi);
+        tshc_reset(&m, z, mw[0] != 0.0);
+        for (k = 0; k < n; ++k) {
+            double a[TSHC_N_OUT], rec[5];
+            double x = z[0], y = z[1], psi = z[2];
+            tshc_step(&m, z, goal, a);
+            z[0] = x + TSHC_TS * a[0] * cos(psi);
+            z[1] = y + TSHC_TS * a[0] * sin(psi);
+            z[2] = psi + TSHC_TS / mw[1] * a[0] * (sin(a[1]) / cos(a[1]));
+            z[3] = a[0];
+            memcpy(rec, z, sizeof z);
+            rec[4] = (double)m.done;
+            fwrite(rec, sizeof(double), 5, fo);
         }
 #endif
     } else {
@@ -143,11 +167,19 @@ class CController:
         head = np.int64(len(zg)).tobytes() + np.array([*start, float(mirror)], dtype=np.float64).tobytes()
         return self._run("step", head + zg.tobytes(), np.float64, self.n_out)
 
-    def plan(self, setpoints: np.ndarray, heading_weight: float) -> tuple[np.ndarray, np.ndarray]:
+    def plan(self, setpoints: np.ndarray, weights=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mirror, goal, task, certified)`` of ``<prefix>_plan`` per setpoint row (``weights`` None: NULL)."""
         sp = np.ascontiguousarray(setpoints, dtype=np.float64)
-        head = np.int64(len(sp)).tobytes() + np.float64(heading_weight).tobytes()
-        out = self._run("plan", head + sp.tobytes(), np.float64, 5)
-        return out[:, 0].astype(int), out[:, 1:]
+        wf = [0.0, 0.0, 0.0, 0.0] if weights is None else [1.0, *weights]
+        head = np.int64(len(sp)).tobytes() + np.array(wf, dtype=np.float64).tobytes()
+        out = self._run("plan", head + sp.tobytes(), np.float64, 7)
+        return out[:, 0].astype(int), out[:, 1:5], out[:, 5].astype(int), out[:, 6].astype(bool)
+
+    def drive(self, start, goal, mirror: bool, wheelbase: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` closed-loop steps in C: the states after each step [n, 4] and ``done`` after each step."""
+        head = np.int64(n).tobytes() + np.array([*start, *goal, float(mirror), wheelbase], dtype=np.float64).tobytes()
+        out = self._run("drive", head, np.float64, 5)
+        return out[:, :4], out[:, 4].astype(bool)
 
 
 # ---------------------------------------------------------------------------------------------- controllers
@@ -363,10 +395,10 @@ def planned(tmp_path_factory) -> tuple[Controller, CController]:
     return Controller.from_dict(doc), CController(doc, tmp_path_factory.mktemp("plan"))
 
 
-@pytest.mark.parametrize("heading_weight", [1.0, 0.2, 5.0])
-def test_plan_matches_controller_plan(planned, heading_weight: float) -> None:
+@pytest.mark.parametrize("weights", [None, (1.0, 1.0, 0.0), (4.0, 10.0, 3.0)])
+def test_plan_matches_controller_plan(planned, weights) -> None:
     ctl, cc = planned
-    rng = np.random.default_rng(int(heading_weight * 10))
+    rng = np.random.default_rng(3 if weights is None else int(weights[1]))
     sp = np.column_stack(
         [
             rng.uniform(-3, 3, 3000),
@@ -378,20 +410,27 @@ def test_plan_matches_controller_plan(planned, heading_weight: float) -> None:
     special = [0.0, math.pi, -math.pi, 2 * math.pi, 15 * DEG, 195 * DEG, -1e-12, 1e-12]
     sp[: len(special), 2] = special
     sp[: len(special), :2] = 0.0
-    mirror, goal = cc.plan(sp, heading_weight)
+    # setpoints on reached goals (and their mirror images): the certified branch
+    reached = np.array([g["reached"] for g in ctl.goal_tuples])
+    sp[100 : 100 + len(reached)] = reached
+    sp[200 : 200 + len(reached)] = [mirror_state(r) for r in reached]
+    mirror, goal, task, certified = cc.plan(sp, weights)
     for k, z in enumerate(sp):
-        g_py, m_py = ctl.plan(z, heading_weight)
-        assert mirror[k] == int(m_py), (k, z)
-        assert np.array_equal(goal[k], g_py), (k, z, goal[k], g_py)
+        p = ctl.plan(z, weights)
+        assert mirror[k] == int(p.mirror), (k, z)
+        assert np.array_equal(goal[k], p.goal), (k, z, goal[k], p.goal)
+        assert task[k] == p.task and certified[k] == p.certified, (k, z)
     assert 0 < mirror.sum() < len(sp)  # both halves exercised
     assert len({tuple(g) for g in goal}) == 10  # all five distinct intended goals picked, in both frames
+    assert certified[100 : 100 + len(reached)].all() and certified[200 : 200 + len(reached)].all()
+    assert not certified[1000:].all()
 
 
 def test_plan_without_goal_tuples_returns_minus_one(built) -> None:
     doc, cc = built["bicycle-5-8-2-sd1"]
     assert doc["goal_tuples"] == []  # random weights solve nothing
-    mirror, _ = cc.plan(np.zeros((3, 4)), 1.0)
-    assert mirror.tolist() == [-1, -1, -1]
+    mirror, _, task, _ = cc.plan(np.zeros((3, 4)))
+    assert mirror.tolist() == [-1, -1, -1] and task.tolist() == [-1, -1, -1]
 
 
 # ---------------------------------------------------------------------------------------------- API, errors

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tshc.constraints import clip, rate_window
 from tshc.controller_file import problem_from_dict
 from tshc.engine import reference as ref
 from tshc.models.bicycle import euler_step
@@ -31,7 +30,7 @@ HEADING_WEIGHT = 1.0
 #: The kinematic bicycle's tolerance keys, the components of a setpoint error: distance [m], heading [rad],
 #: speed [m/s].
 BICYCLE_TOLERANCES = ("distance", "heading", "speed")
-#: Plants whose controller holds still once ``done`` latches (speed to 0 within its rate window, steering held).
+#: Plants whose controller holds still once ``done`` latches (speed 0, steering held).
 HOLD_PLANTS = ("kinematic_bicycle",)
 
 
@@ -240,8 +239,7 @@ class Controller:
         ``done``: from the second call after ``reset`` on (the goal test applies to states a step produced, eq. 2),
         each call checks the measured state against the goal with :attr:`done_tolerance`; after
         :attr:`done_t_goal` consecutive hits ``done`` latches until ``reset`` or a different goal. While it is set,
-        a kinematic bicycle holds still: speed commanded towards 0 inside its rate window (full braking), steering
-        held, the network not run. Other plants keep acting; their caller reads ``done``.
+        a kinematic bicycle holds still: speed 0 (:meth:`_hold`), steering held, the network not run. Other plants keep acting; their caller reads ``done``.
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
@@ -275,12 +273,13 @@ class Controller:
         return out
 
     def _hold(self) -> tuple[float, float]:
-        """Standstill of the bicycle (network frame): speed towards 0 inside its rate window, steering held."""
-        m = self.problem.model
-        lo, hi = rate_window(self.u_prev[0], m.v_min, m.v_max, m.dv_min, m.dv_max, m.ts)
-        v = clip(0.0, lo, hi)
-        self.u_prev = [v, self.u_prev[1]]
-        return v, self.u_prev[1]
+        """Standstill of the bicycle (network frame): speed 0, steering held.
+
+        The step to 0 is outside the speed channel's rate window (the kinematic model's speed is the commanded
+        one); the goal test bounds the speed it stops from by the speed tolerance (a real vehicle braking at
+        ``dv_min`` rolls ``v^2 / (2 |dv_min|)`` further: 0.24 m from 5 km/h at 4 m/s^2)."""
+        self.u_prev = [0.0, self.u_prev[1]]
+        return 0.0, self.u_prev[1]
 
     def wrap_goal(self, goal: Sequence[float]) -> list[float]:
         """``goal`` with every angle of the plant moved by whole turns into its branch (:func:`_angle_branches`);

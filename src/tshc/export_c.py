@@ -317,18 +317,68 @@ static inline void {p}__rate_window(double prev, double lo_abs, double hi_abs, d
     {p}__rate_window(delta_prev, {c_double(m.delta_min)}, {c_double(m.delta_max)}, {c_double(m.ddelta_min)},
 {" " * (len(p) + 18)}{c_double(m.ddelta_max)}, w + 2);
 }}"""
+    from tshc.deploy import Controller
+
+    ctl = Controller(problem, np.zeros(problem.n_params))
+    dtol = ctl.done_tolerance
+    lo_b, hi_b = ctl._branch[2]
+    wrap = f"""/* wrap to (-pi, pi] (tshc.rewards.wrap_angle) */
+static inline double {p}__wrap(double a)
+{{
+    double w = remainder(a, {c_double(2.0 * math.pi)});
+    return w > {c_double(-math.pi)} ? w : w + {c_double(2.0 * math.pi)};
+}}
+
+/* wrap to [-pi, pi): a - 2 pi floor((a + pi) / 2 pi) (the plant's wrap, eq. 1) */
+static inline double {p}__wrap_pi(double a)
+{{
+    return a - {c_double(2.0 * math.pi)} * floor((a + {c_double(math.pi)}) / {c_double(2.0 * math.pi)});
+}}
+
+/* a goal heading moved by whole turns into ({c_double(lo_b)}, {c_double(hi_b)}], the range of the tasks' goals
+ * (tshc.deploy.Controller.wrap_goal): 270 deg and -90 deg are the same goal */
+static inline double {p}__goal_heading(double g)
+{{
+    if ({c_double(lo_b)} < g && g <= {c_double(hi_b)}) return g;
+    return ({c_double(lo_b)} + {c_double(math.pi)}) + {p}__wrap((g - {c_double(lo_b)}) - {c_double(math.pi)});
+}}
+
+/* the bicycle's goal test (eq. 1) of state z against goal g with tolerances tol = [distance, heading, speed] */
+static inline int {p}__goal_test(const double z[4], const double g[4], const double tol[3])
+{{
+    double gx = z[0] - g[0], gy = z[1] - g[1];
+    return sqrt(gx * gx + gy * gy) <= tol[0] && fabs({p}__wrap_pi(z[2] - g[2])) <= tol[1]
+           && fabs(z[3] - g[3]) <= tol[2];
+}}
+
+/* the goal test of done: the tightest tolerances of the tasks, the largest t_goal */
+static const double {p}__done_tol[3] = {{{c_double(dtol["distance"])}, {c_double(dtol["heading"])}, \
+{c_double(dtol["speed"])}}};"""
     step = f"""{P}_API void {p}_reset({p}_memory *m, const double start[4], int mirror)
 {{
+    int k;
     m->v_prev = start[3];
     m->delta_prev = 0.0;
     m->u_prev_steer = 0.0;
     m->mirror = mirror != 0;
+    m->done = 0;
+    m->run = 0;
+    m->acted = 0;
+    m->has_goal = 0;
+    for (k = 0; k < 4; ++k) m->goal[k] = 0.0;
 }}
 
 {P}_API void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2])
 {{
     double zs[4], gs[4], zm[4], s[{P}_N_IN], u[{P}_N_OUT], w[4], v_t, delta_t;
-    int k;
+    int k, same = m->has_goal;
+    for (k = 0; k < 4; ++k) same = same && goal[k] == m->goal[k];
+    if (!same) {{ /* a new goal: done is cleared */
+        m->done = 0;
+        m->run = 0;
+        m->has_goal = 1;
+        for (k = 0; k < 4; ++k) m->goal[k] = goal[k];
+    }}
     for (k = 0; k < 4; ++k) {{
         zs[k] = z[k];
         gs[k] = goal[k];
@@ -338,6 +388,18 @@ static inline void {p}__rate_window(double prev, double lo_abs, double hi_abs, d
         zs[2] = -zs[2];
         gs[1] = -gs[1];
         gs[2] = -gs[2];
+    }}
+    gs[2] = {p}__goal_heading(gs[2]);
+    if (m->acted && !m->done) {{ /* the goal test applies to states a step produced (eq. 2) */
+        m->run = {p}__goal_test(zs, gs, {p}__done_tol) ? m->run + 1 : 0;
+        m->done = m->run >= {P}_DONE_T_GOAL;
+    }}
+    m->acted = 1;
+    if (m->done) {{ /* standstill: speed 0 (a step outside its rate window), steering held, no network */
+        m->v_prev = 0.0;
+        a[0] = 0.0;
+        a[1] = m->mirror ? -m->delta_prev : m->delta_prev;
+        return;
     }}
     {p}_features(zs, gs, m->u_prev_steer, s);
     {p}_act_d(s, u);
@@ -355,68 +417,86 @@ static inline void {p}__rate_window(double prev, double lo_abs, double hi_abs, d
     a[1] = m->mirror ? -delta_t : delta_t;
 }}"""
     n = len(goal_tuples)
-    wrap = f"""/* wrap to (-pi, pi] (tshc.rewards.wrap_angle) */
-static inline double {p}__wrap(double a)
-{{
-    double w = remainder(a, {c_double(2.0 * math.pi)});
-    return w > {c_double(-math.pi)} ? w : w + {c_double(2.0 * math.pi)};
-}}"""
     if not n:
-        plan = f"""{wrap}
+        plan = f"""/* no goal tuples: no task of the file was solved */
 
-/* no goal tuples: no task of the file was solved */
-
-{P}_API int {p}_plan(const double setpoint[4], double heading_weight, double goal[4])
+{P}_API int {p}_plan(const double setpoint[4], const double weights[3], double goal[4], {p}_plan_info *info)
 {{
     (void)setpoint;
-    (void)heading_weight;
+    (void)weights;
     (void)goal;
+    if (info) info->task = -1;
     return -1;
 }}"""
-        return "\n\n".join([feat, windows, step, plan])
+        return "\n\n".join([feat, windows, wrap, step, plan])
+    tasks = [g.get("task") for g in goal_tuples]
+    for i, k in enumerate(tasks):
+        if k is None:
+            tasks[i] = next(j for j, t in enumerate(problem.tasks) if list(t.goal) == list(g["intended"]))
+    tols = [problem.tasks[k].tolerance for k in tasks]
+    keys = ("distance", "heading", "speed")
+    tol_rows = np.array([[t[k] for k in keys] for t in tols], dtype=np.float64)
+    inv_rows = np.array([[1.0 / t[k] if t[k] > 0 else math.inf for k in keys] for t in tols], dtype=np.float64)
     intended = np.array([g["intended"] for g in goal_tuples], dtype=np.float64)
     reached = np.array([g["reached"] for g in goal_tuples], dtype=np.float64)
     tables = (
         f"static const double {p}__gt_intended[{n}][4] = {_array_2d(intended)};\n"
-        f"static const double {p}__gt_reached[{n}][4] = {_array_2d(reached)};"
+        f"static const double {p}__gt_reached[{n}][4] = {_array_2d(reached)};\n"
+        f"static const int {p}__gt_task[{n}] = {{{', '.join(str(int(k)) for k in tasks)}}};\n"
+        f"/* the tolerances of each tuple's task (distance m, heading rad, speed m/s) and their inverses */\n"
+        f"static const double {p}__gt_tol[{n}][3] = {_array_2d(tol_rows)};\n"
+        f"static const double {p}__gt_inv_tol[{n}][3] = {_array_2d(inv_rows)};"
     )
-    lookup = f"""    best = -1;
-    cbest = 0.0;
-    for (k = 0; k < {P}_N_GOAL_TUPLES; ++k) {{
-        double c = hypot({p}__gt_reached[k][0] - zz[0], {p}__gt_reached[k][1] - zz[1])
-                   + heading_weight * fabs({p}__wrap({p}__gt_reached[k][2] - zz[2]));
-        if (c != c) {{ /* NaN: numpy's argmin picks the first NaN */
-            best = k;
-            break;
-        }}
-        if (best < 0 || c < cbest) {{
-            best = k;
-            cbest = c;
-        }}
-    }}
-    for (k = 0; k < 4; ++k) goal[k] = {p}__gt_intended[best][k];"""
-    plan = f"""{wrap}
+    plan = f"""{tables}
 
-{tables}
+/* the reached goal's errors from setpoint zz: distance, |wrapped heading error|, |speed error| */
+static inline void {p}__errors(const double r[4], const double zz[4], double e[3])
+{{
+    double dx = r[0] - zz[0], dy = r[1] - zz[1];
+    e[0] = sqrt(dx * dx + dy * dy);
+    e[1] = fabs({p}__wrap_pi(r[2] - zz[2]));
+    e[2] = fabs(r[3] - zz[3]);
+}}
 
-{P}_API int {p}_plan(const double setpoint[4], double heading_weight, double goal[4])
+{P}_API int {p}_plan(const double setpoint[4], const double weights[3], double goal[4], {p}_plan_info *info)
 {{
     int mirror = {p}__wrap(setpoint[2]) < 0.0;
-    double zz[4], cbest;
-    int k, best;
+    double zz[4], e[3], cbest = 0.0;
+    int k, q, best = -1, cert_best = 0;
     for (k = 0; k < 4; ++k) zz[k] = setpoint[k];
     if (mirror) {{
         zz[1] = -zz[1];
         zz[2] = -zz[2];
     }}
-{lookup}
+    for (k = 0; k < {P}_N_GOAL_TUPLES; ++k) {{
+        const double *w = weights ? weights : {p}__gt_inv_tol[k];
+        double acc = 0.0, c;
+        int cert = {p}__goal_test({p}__gt_reached[k], zz, {p}__gt_tol[k]);
+        {p}__errors({p}__gt_reached[k], zz, e);
+        for (q = 0; q < 3; ++q) {{
+            double t = e[q] == 0.0 ? 0.0 : w[q] * e[q];
+            acc += t * t;
+        }}
+        c = sqrt(acc);
+        if (best < 0 || (cert && !cert_best) || (cert == cert_best && c < cbest)) {{
+            best = k;
+            cbest = c;
+            cert_best = cert;
+        }}
+    }}
+    for (k = 0; k < 4; ++k) goal[k] = {p}__gt_intended[best][k];
     if (mirror) {{
         goal[1] = -goal[1];
         goal[2] = -goal[2];
     }}
+    if (info) {{
+        info->task = {p}__gt_task[best];
+        info->certified = cert_best;
+        {p}__errors({p}__gt_reached[best], zz, info->error);
+    }}
     return mirror;
 }}"""
-    return "\n\n".join([feat, windows, step, plan])
+    return "\n\n".join([feat, windows, wrap, step, plan])
 
 
 def _cartpole_code(p: str, P: str, problem) -> str:
@@ -506,10 +586,17 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
             f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2]);",
             "      One sampling step (semantics §2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
             "      (real frame) -> controls a = [v_t (m/s), delta_t (rad)] to apply; the memory advances.",
-            f"  int {p}_plan(const double setpoint[4], double heading_weight, double goal[4]);",
-            "      Goal-tuple lookup with mirroring (tshc.deploy.Controller.plan; heading_weight in m/rad, 1.0",
-            "      by default there): writes the intended goal (real frame) to feed to step and returns the mirror",
-            f"      flag for reset (0 or 1), or -1 when the file has no goal tuples ({P}_N_GOAL_TUPLES == 0).",
+            "      The goal heading is first moved by whole turns into the range of the tasks' goals (270 deg = -90).",
+            f"      done: from the second step after reset on, the state is checked against the goal (eq. 1 with the",
+            f"      tightest task tolerances, {P}_DONE_T_GOAL consecutive hits); then m->done latches and the step holds",
+            "      still (speed 0, a step outside its rate window; steering held) until the goal changes.",
+            f"  int {p}_plan(const double setpoint[4], const double weights[3], double goal[4], {p}_plan_info *info);",
+            "      Goal-tuple choice with mirroring (tshc.deploy.Controller.plan): a reached goal within its task's",
+            "      tolerances of the setpoint first, then the smallest sqrt(sum (w_i e_i)^2) over the errors",
+            "      e = [distance m, heading rad, speed m/s], w = weights or (NULL) 1 / the tuple's task tolerances.",
+            "      Writes the intended goal (real frame) to feed to step, fills info (may be NULL) with the serving task,",
+            "      certified (0/1) and its error, and returns the mirror flag for reset (0 or 1), or -1 when the file",
+            f"      has no goal tuples ({P}_N_GOAL_TUPLES == 0).",
         ]
     else:
         lines += [
@@ -582,12 +669,18 @@ def export_c(doc: dict, name_prefix: str = "tshc") -> str:
             f"#define {P}_V_MIN ({c_double(m.v_min)})",
             f"#define {P}_V_MAX ({c_double(m.v_max)})",
             f"#define {P}_N_GOAL_TUPLES {len(goal_tuples)}",
+            f"#define {P}_DONE_T_GOAL {max(t.t_goal for t in problem.tasks)}",
         ]
         memory = (
             "/* actuator memory of tshc.deploy.Controller: last commanded speed and steering, previous steering\n"
             " * output of the network (in the network's, possibly mirrored, frame), mirror flag */\n"
             f"typedef struct {{\n    double v_prev;\n    double delta_prev;\n    double u_prev_steer;\n"
-            f"    int mirror;\n}} {p}_memory;"
+            f"    int mirror;\n"
+            "    int done; /* latched at the goal (tshc.deploy.Controller.done): standstill until the goal changes */\n"
+            f"    int run, acted, has_goal;\n    double goal[4];\n}} {p}_memory;\n\n"
+            f"/* what {p}_plan chose: the serving task, whether its reached goal lies within the task's tolerances\n"
+            " * of the setpoint, and that reached goal's error from it (distance m, heading rad, speed m/s) */\n"
+            f"typedef struct {{\n    int task;\n    int certified;\n    double error[3];\n}} {p}_plan_info;"
         )
         model_code = _bicycle_code(p, P, problem, goal_tuples)
     else:

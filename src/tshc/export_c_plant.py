@@ -169,6 +169,12 @@ def plant_code(p: str, P: str, problem, params: dict) -> tuple[str, str]:
         f"""/* wrap to [-pi, pi): a - 2 pi floor((a + pi) / 2 pi), the plant functions' wrap() */
 static inline double {p}__wrap_pi(double a) {{ return a - {c_double(2 * math.pi)} * floor((a + {c_double(math.pi)})
     / {c_double(2 * math.pi)}); }}""",
+        f"""/* wrap to (-pi, pi] (tshc.rewards.wrap_angle) */
+static inline double {p}__wrap_rem(double a)
+{{
+    double w = remainder(a, {c_double(2 * math.pi)});
+    return w > {c_double(-math.pi)} ? w : w + {c_double(2 * math.pi)};
+}}""",
         f"""/* the plant's feature vector {problem.features.name}, the first {n_sc} entries divided by the scale */
 {P}_API void {p}_features(const double z[{ns}], const double goal[{ns}], const double a_prev[{nc}],
 {" " * (len(P) + len(p) + 20)}double s[{P}_N_IN])
@@ -198,7 +204,7 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
 }}"""
             )
             w += [
-                f"    {p}__window_{k}(zm, goal, ww);",
+                f"    {p}__window_{k}(zm, gw, ww);",
                 f"    lo_a = {p}__max(ww[0], lo_a);",
                 f"    hi_a = {p}__min(ww[1], hi_a);",
             ]
@@ -222,6 +228,15 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
         else f"    m->u_prev[{k}] = 0.0;"
         for k, c in enumerate(plant.controls)
     ]
+    from tshc.deploy import _angle_branches
+
+    goal_wrap = []  # each angle of the goal moved by whole turns into the tasks' range (Controller.wrap_goal)
+    for i, (lo, hi) in _angle_branches(problem).items():
+        lo_c, pi_c = c_double(lo), c_double(math.pi)
+        goal_wrap.append(
+            f"    if (!({lo_c} < gw[{i}] && gw[{i}] <= {c_double(hi)})) gw[{i}] = ({lo_c} + {pi_c}) + "
+            f"{p}__wrap_rem((gw[{i}] - {lo_c}) - {pi_c});"
+        )
     zm_fix = [
         f"    zm[{plant.states.index(c.prev_state)}] = m->u_prev[{k}];"
         for k, c in enumerate(plant.controls)
@@ -239,13 +254,15 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
 
 {P}_API void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}])
 {{
-    double s[{P}_N_IN], u[{P}_N_OUT], zm[{ns}], ww[2], lo_a, hi_a, lo, hi, r_lo, r_hi;
+    double s[{P}_N_IN], u[{P}_N_OUT], zm[{ns}], gw[{ns}], ww[2], lo_a, hi_a, lo, hi, r_lo, r_hi;
     int k;
     (void)ww;
     (void)zm;
     (void)r_lo;
     (void)r_hi;
-    {p}_features(z, goal, m->a_prev, s);
+    for (k = 0; k < {ns}; ++k) gw[k] = goal[k];
+{chr(10).join(goal_wrap)}
+    {p}_features(z, gw, m->a_prev, s);
     {p}_act_d(s, u);
     for (k = 0; k < {ns}; ++k) zm[k] = z[k];
 {chr(10).join(zm_fix)}
