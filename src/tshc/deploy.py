@@ -239,7 +239,8 @@ class Controller:
         ``done``: from the second call after ``reset`` on (the goal test applies to states a step produced, eq. 2),
         each call checks the measured state against the goal with :attr:`done_tolerance`; after
         :attr:`done_t_goal` consecutive hits ``done`` latches until ``reset`` or a different goal. While it is set,
-        a kinematic bicycle holds still: speed 0 (:meth:`_hold`), steering held, the network not run. Other plants keep acting; their caller reads ``done``.
+        a kinematic bicycle holds still: speed 0 (:meth:`_hold`), steering held, the network not run. Other plants
+        keep acting; their caller reads ``done``.
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")

@@ -430,8 +430,8 @@ static const double {p}__done_tol[3] = {{{c_double(dtol["distance"])}, {c_double
 }}"""
         return "\n\n".join([feat, windows, wrap, step, plan])
     tasks = [g.get("task") for g in goal_tuples]
-    for i, k in enumerate(tasks):
-        if k is None:
+    for i, (k, g) in enumerate(zip(tasks, goal_tuples, strict=True)):
+        if k is None:  # older writers: the task whose goal the tuple names
             tasks[i] = next(j for j, t in enumerate(problem.tasks) if list(t.goal) == list(g["intended"]))
     tols = [problem.tasks[k].tolerance for k in tasks]
     keys = ("distance", "heading", "speed")
@@ -587,16 +587,16 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
             "      One sampling step (semantics §2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
             "      (real frame) -> controls a = [v_t (m/s), delta_t (rad)] to apply; the memory advances.",
             "      The goal heading is first moved by whole turns into the range of the tasks' goals (270 deg = -90).",
-            f"      done: from the second step after reset on, the state is checked against the goal (eq. 1 with the",
-            f"      tightest task tolerances, {P}_DONE_T_GOAL consecutive hits); then m->done latches and the step holds",
-            "      still (speed 0, a step outside its rate window; steering held) until the goal changes.",
+            "      done: from the second step after reset on, the state is checked against the goal (eq. 1 with the",
+            f"      tightest task tolerances, {P}_DONE_T_GOAL consecutive hits); then m->done latches and the step",
+            "      holds still (speed 0, a step outside its rate window; steering held) until the goal changes.",
             f"  int {p}_plan(const double setpoint[4], const double weights[3], double goal[4], {p}_plan_info *info);",
             "      Goal-tuple choice with mirroring (tshc.deploy.Controller.plan): a reached goal within its task's",
             "      tolerances of the setpoint first, then the smallest sqrt(sum (w_i e_i)^2) over the errors",
             "      e = [distance m, heading rad, speed m/s], w = weights or (NULL) 1 / the tuple's task tolerances.",
-            "      Writes the intended goal (real frame) to feed to step, fills info (may be NULL) with the serving task,",
-            "      certified (0/1) and its error, and returns the mirror flag for reset (0 or 1), or -1 when the file",
-            f"      has no goal tuples ({P}_N_GOAL_TUPLES == 0).",
+            "      Writes the intended goal (real frame) to feed to step, fills info (may be NULL) with the serving",
+            "      task, certified (0/1) and its error, and returns the mirror flag for reset (0 or 1), or -1 when the",
+            f"      file has no goal tuples ({P}_N_GOAL_TUPLES == 0).",
         ]
     else:
         lines += [
