@@ -7,6 +7,7 @@ source hash and is refused when the plant's code changed; kernels are cached on 
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -356,6 +357,13 @@ def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
     ctl.reset(states[0])
     want = np.array([ctl.act(z, g) for z, g in zip(states, goals, strict=True)])
     np.testing.assert_allclose(np.array(run_c(exe, states, goals)).reshape(-1, 2), want, rtol=1e-12, atol=1e-14)
+    # a goal heading given one turn up (0.5 rad + 2 pi) is the same goal, in Python and in C: the angle state
+    # of the plant is wrapped into the tasks' range (-pi, pi] before the features and the window hook
+    turned = goals + [0.0, 0.0, 2 * math.pi, 0.0]
+    ctl.reset(states[0])
+    again = np.array([ctl.act(z, g) for z, g in zip(states, turned, strict=True)])
+    np.testing.assert_allclose(again, want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.array(run_c(exe, states, turned)).reshape(-1, 2), want, rtol=1e-9, atol=1e-12)
 
 
 def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:
