@@ -86,8 +86,10 @@ def _with(path: str, value) -> dict:
     [
         ({**BASE, "colour": "red"}, "config: unknown key(s) ['colour']", "allowed are"),
         (_with("model.params.wheelbse", 3.0), "model.params: unknown key(s) ['wheelbse']", "wheelbase"),
-        (_with("tshc.n_restart", 3), "tshc: unknown keys ['n_restart']", "n_restarts"),
-        (_with("tasks.stepdeg", 3), "tasks: unknown key(s) ['stepdeg']", "step_deg"),
+        (_with("tshc.n_restart", 3), "tshc: unknown keys ['n_restart']", "did you mean 'n_restarts' for 'n_restart'"),
+        (_with("tasks.stepdeg", 3), "tasks: unknown key(s) ['stepdeg']", "did you mean 'step_deg' for 'stepdeg'?"),
+        (_with("model.params.wheelbse", 3.0), "model.params: unknown", "did you mean 'wheelbase' for 'wheelbse'"),
+        (_with("run.backend", "numbaa"), "run.backend: 'numbaa'", "did you mean 'numba' for 'numbaa'"),
         (_with("tolerance.distance", -0.1), "tolerance.distance: -0.1", ">= 0 (m)"),
         (_with("tolerance.heading_deg", -1), "tolerance.heading_deg: -1", ">= 0 (deg)"),
         (_with("tasks.t_max", 0), "tasks.t_max: 0", "integer in [1, 10000000]"),
@@ -221,13 +223,15 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     assert runner.invoke(cli, ["train", str(cfg), "--out", str(out2)]).exit_code == 2
     # --resume of a finished run changes nothing
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume"])
-    assert r.exit_code == 0 and "already complete" in r.output
+    assert r.exit_code == 0 and "already complete, nothing trained or written" in r.output
+    assert "wrote" not in r.output
     assert {f: (out / f).read_bytes() for f in before} == before
     # resuming with another seed is refused
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--seed", "4"])
     assert r.exit_code == 2 and "--seed: 4 differs from the checkpoint's 3" in r.output
     r = runner.invoke(cli, ["train", "--out", str(out), "--resume", "--set", "tshc.n=21"])
     assert r.exit_code == 2 and "CONFIG: differs from the config the checkpoint was started with" in r.output
+    assert "in 1 field(s): tshc.n: checkpoint " in r.output and ", now 21;" in r.output
     r = runner.invoke(cli, ["train", "--out", str(out), "--resume"])
     assert r.exit_code == 0 and "already complete" in r.output
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--force"])
@@ -241,13 +245,15 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
 
 
 def test_progress_line() -> None:
+    """Restart and iteration numbered from 0 as in log.jsonl (with the last index), the path positive in metres."""
     row = {"restart": 1, "iteration": 4, "sigma": 123.4, "n_tasks_star": 17, "best_so_far": 18, "p_star": -52.25}
     line = format_progress(row, 19, 3, 20, 4.1e7, 75.0)
     assert line == (
-        "restart 2/3 iter   5/20  sigma      123  solved  17/19 (best  18, P*    -52.25)   4.1e+07 steps/s  ETA 01:15"
+        "restart 1/2 iteration   4/19  sigma      123  i* solves  17/19  best so far  18 (path    52.25 m)   "
+        "4.1e+07 steps/s  ETA 01:15"
     )
     line = format_progress({**row, "p_star": float("-inf")}, 19, 3, 20, 0.0, float("nan"))
-    assert "P*         -)" in line and line.endswith("ETA --:--")
+    assert "(path        - m)" in line and line.endswith("ETA --:--")
     assert format_progress(row, 19, 3, 20, 1.0, 3725.0).endswith("ETA 1:02:05")
 
 
@@ -362,7 +368,7 @@ def test_interrupt_and_resume_in_process_numba(tmp_path: Path) -> None:
     first = train(spec, out, progress=stop_after_3)
     assert first.interrupted and first.controller_written and first.summary is None
     assert read_checkpoint(out / "checkpoint.json")["book"]["n_log"] == 3
-    assert seen[0].startswith("restart 1/2 iter   1/4  sigma")
+    assert seen[0].startswith("restart 0/1 iteration   0/3  sigma")  # as log.jsonl's first row
     second = train(spec, out, resume=True)
     assert not second.interrupted and second.summary["resumes"] == 1
     assert np.array(second.summary["theta_star"]).tobytes() == np.array(ref["theta_star"]).tobytes()

@@ -68,7 +68,11 @@ def _check_keys(name: str, d: dict, cls: type) -> None:
     known = {f.name for f in fields(cls)}
     extra = sorted(set(d) - known)
     if extra:
-        raise ValueError(f"{name}: unknown keys {extra}; allowed are {sorted(known)}")
+        from tshc.messages import did_you_mean
+
+        raise ValueError(
+            f"{name}: unknown keys {extra}{did_you_mean(extra, sorted(known))}; allowed are {sorted(known)}"
+        )
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,15 @@ plant_option = click.option(
 )
 
 
+no_check_hash_option = click.option(
+    "--no-check-hash",
+    "no_check_hash",
+    is_flag=True,
+    help="Use a controller file whose theta or claims differ from its recorded sha256 hashes (an edited file; "
+    "its certificate does not cover it). Default: refuse it (exit 2).",
+)
+
+
 @cli.group()
 def reproduce() -> None:
     """Reproduce an experiment of the paper."""
@@ -550,16 +559,30 @@ def train_cmd(
         raise SystemExit(130)
     s = outcome.summary
     assert s is not None
-    click.echo(
-        f"{'already complete: ' if outcome.already_done else ''}theta* solves {s['tasks_solved']}/{s['n_tasks']} "
-        f"tasks (float64) after {s['iterations']} iterations in {s['wall_time_s']:.1f} s "
-        f"({s['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); verify {'ok' if s['verify_ok'] else 'FAILED'}; "
-        f"wrote {out}"
-    )
+    click.echo(_final_line(s, out, outcome.already_done))
     if not s["verify_ok"]:
         for f in s["verify_failures"]:
             click.echo(f"  verify: {f}", err=True)
         raise SystemExit(1)
+
+
+def _final_line(s: dict, out: Path, already_done: bool) -> str:
+    """The last line of ``tshc train``: tasks solved, the unsolved ones by index, search and compile time."""
+    unsolved = s.get("unsolved_tasks") or []
+    names = ", ".join(f"tasks[{k}]" for k in unsolved[:10]) + (
+        f" ... ({len(unsolved)} in all)" if len(unsolved) > 10 else ""
+    )
+    compile_s = float(s.get("compile_s") or 0.0)
+    took = f"in {s['wall_time_s']:.1f} s" + (
+        f" (+ {compile_s:.1f} s compiling or loading kernels)" if compile_s >= 0.05 else ""
+    )
+    head = "already complete, nothing trained or written: " if already_done else ""
+    return (
+        f"{head}theta* solves {s['tasks_solved']}/{s['n_tasks']} tasks (float64)"
+        + (f", unsolved {names}" if unsolved else "")
+        + f"; {s['iterations']} iterations {took}, {s['rollout_steps_per_s'] or 0:.3g} rollout-steps/s; "
+        f"verify {'ok' if s['verify_ok'] else 'FAILED'}; " + (f"run in {out}" if already_done else f"wrote {out}")
+    )
 
 
 def _connect_ray(address: str | None, workers: int | None, chunk: int | None, quiet: bool) -> dict:
@@ -661,10 +684,11 @@ def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, n
 @click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(
     "--backend",
-    type=click.Choice(["numba", "numpy", "python"]),
-    default="numba",
+    type=click.Choice(["auto", "numba", "numpy", "python"]),
+    default="auto",
     show_default=True,
-    help="Engine for the float64 re-simulation (python: the plain libm reference, slow).",
+    help="Engine for the float64 re-simulation (python: the plain libm reference, slow). auto: numba when its "
+    "kernel is compiled on this machine or the file is large, else numpy (no compilation).",
 )
 @click.option(
     "--allow-import",
@@ -706,13 +730,39 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    backend = _verify_backend(doc, backend)
     failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
     if failures and failures[0].startswith("invalid controller file"):
         raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
+    from tshc.controller_file import integrity_issues
+
+    failures = integrity_issues(doc) + failures  # an edit that leaves the behaviour as it was, too
     n = len(doc.get("tasks") or [])
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
     _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+
+
+def _verify_backend(doc: dict, backend: str) -> str:
+    """Resolve ``--backend auto`` and say on stderr what the re-simulation costs (numba may compile first)."""
+    from tshc.controller_file import auto_backend, problem_from_dict
+
+    try:
+        problem, _ = problem_from_dict(doc)
+    except ValueError:
+        return "numba" if backend == "auto" else backend  # verify names what is wrong
+    why = ""
+    if backend == "auto":
+        backend, why = auto_backend(problem)
+        why = f" (auto: {why})"
+    elif backend == "numba":
+        from tshc.engine.numba_cpu import kernel_is_compiled
+
+        if not kernel_is_compiled(problem):
+            why = " (compiling its kernel first, once per machine: tens of seconds)"
+    steps = sum(t.t_max for t in problem.tasks)
+    click.echo(f"verify: {problem.n_tasks} tasks, up to {steps} steps, float64 on {backend}{why}", err=True)
+    return backend
 
 
 def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:
@@ -753,17 +803,117 @@ def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> N
 )
 @click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")
 @click.option("--force", is_flag=True, help="Replace an existing, different --out file.")
-def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool) -> None:
-    """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan)."""
+@no_check_hash_option
+def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, no_check_hash: bool) -> None:
+    """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan).
+
+    Exit code 2: CONTROLLER is not a valid controller file or does not match its recorded hashes."""
     from tshc.export_c import main_export
 
     try:
-        path = main_export(controller, out, fmt=fmt, force=force, name_prefix=prefix)
+        path = main_export(controller, out, fmt=fmt, force=force, name_prefix=prefix, check_hash=not no_check_hash)
     except FileExistsError as e:
         raise click.BadParameter(str(e), param_hint="'--out'") from None
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     click.echo(f"wrote {path}")
+
+
+def _floats(value: str, name: str, n: tuple[int, ...]) -> list[float]:
+    import math
+
+    try:
+        items = [float(v) for v in value.split(",")]
+    except ValueError:
+        items = []
+    if len(items) not in n or not all(math.isfinite(v) for v in items):
+        want = " or ".join(str(k) for k in n)
+        raise click.BadParameter(f"{value!r} must be {want} comma-separated finite numbers", param_hint=name)
+    return items
+
+
+@cli.command("drive")
+@plant_option
+@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--setpoint",
+    required=True,
+    metavar="X,Y,PSI_DEG[,V_KMH]",
+    help="The setpoint relative to the start pose (origin, heading 0, standing): metres, degrees, km/h (default 0).",
+)
+@click.option(
+    "--no-strict",
+    "no_strict",
+    is_flag=True,
+    help="Drive a setpoint that no reached goal certifies (farther than the tolerances from every one) instead of "
+    "refusing it (exit 2); the result is still reported against the setpoint.",
+)
+@click.option(
+    "--weights",
+    default=None,
+    metavar="W_D,W_PSI,W_V",
+    help="Weights of the goal-tuple choice per m, per rad and per m/s (default: 1 / each task's tolerance).",
+)
+@no_check_hash_option
+@click.option("--json", "as_json", is_flag=True, help="Print the plan and the result as one JSON object.")
+def drive_cmd(
+    controller: Path, setpoint: str, no_strict: bool, weights: str | None, no_check_hash: bool, as_json: bool
+):
+    """Drive CONTROLLER (kinematic bicycle) to a setpoint in simulation and report against the setpoint.
+
+    The setpoint is served by the goal tuple of one trained task (mirrored for headings over 180 deg); the report
+    names that task, how far its certified reached goal is from the setpoint, and the final error. Exit code 0:
+    the car ends within the tolerances of the setpoint; 1: it does not; 2: bad input, an edited file, or (without
+    --no-strict) a setpoint outside the certified set.
+    """
+    import math
+
+    from tshc.controller_file import IntegrityError
+    from tshc.deploy import Controller, SetpointError
+
+    sp = _floats(setpoint, "'--setpoint'", (3, 4))
+    sp = [sp[0], sp[1], math.radians(sp[2]), (sp[3] if len(sp) == 4 else 0.0) / 3.6]
+    w = _floats(weights, "'--weights'", (3,)) if weights is not None else None
+    try:
+        ctl = Controller.load(controller, check_hash=not no_check_hash)
+    except IntegrityError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    if not isinstance(ctl, Controller):
+        raise click.BadParameter("a partitioned file: drive it from Python (PartitionedController.drive)", "CONTROLLER")
+    try:
+        d = ctl.drive(sp, weights=w, strict=not no_strict)
+    except SetpointError as e:
+        raise click.BadParameter(
+            str(e).replace("pass strict=False (CLI --no-strict)", "pass --no-strict"), param_hint="'--setpoint'"
+        ) from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    p = d["plan"]
+    if as_json:
+        keep = ("solved", "goal_reached", "steps", "path_length", "final_state", "error", "task", "mirror", "certified")
+        click.echo(json.dumps({"plan": p, **{k: d[k] for k in keep}}))
+    else:
+        e, t = d["error"], p["tolerance"]
+
+        def fmt(e: dict) -> str:
+            return f"{e['distance']:.3f} m, {math.degrees(e['heading']):.2f} deg, {e['speed'] * 3.6:.2f} km/h"
+
+        goal = p["goal"]
+        click.echo(
+            f"setpoint [{sp[0]:g} m, {sp[1]:g} m, {math.degrees(sp[2]):g} deg, {sp[3] * 3.6:g} km/h]: served by "
+            f"tasks[{p['task']}] (goal heading {math.degrees(goal[2]):.2f} deg{', mirrored' if p['mirror'] else ''}), "
+            f"whose reached goal is {fmt(p['error'])} from the setpoint "
+            f"({'certified' if p['certified'] else 'NOT certified'}: tolerances {fmt(t)})"
+        )
+        click.echo(
+            f"drove {d['steps']} steps ({d['steps'] * ctl.ts:.2f} s, path {-d['path_length']:.2f} m), "
+            f"{'done at the served goal' if d['goal_reached'] else 'the served goal not reached'}; final error "
+            f"{fmt(e)}: {'within' if d['solved'] else 'NOT within'} the tolerances of the setpoint"
+        )
+    if not d["solved"]:
+        raise SystemExit(1)
 
 
 def setup_logging() -> None:

@@ -169,7 +169,9 @@ def _section(d: dict, key: str, allowed: tuple[str, ...], path: str | None = Non
 def _keys(d: dict, path: str, allowed: tuple[str, ...]) -> None:
     extra = [k for k in d if k not in allowed]
     if extra:
-        raise ConfigError(f"{path}: unknown key(s) {extra}; allowed are {list(allowed)}")
+        from tshc.messages import did_you_mean
+
+        raise ConfigError(f"{path}: unknown key(s) {extra}{did_you_mean(extra, allowed)}; allowed are {list(allowed)}")
 
 
 def _num(d: dict, key: str, path: str, default: float, lo: float | None = None, lo_open: bool = False) -> float:
@@ -194,7 +196,9 @@ def _int(d: dict, key: str, path: str, default: int, lo: int, hi: int | None = N
 def _choice(d: dict, key: str, path: str, default: str, choices: tuple[str, ...]) -> str:
     v = d.get(key, default)
     if v not in choices:
-        raise ConfigError(f"{path}.{key}: {v!r} is not one of {', '.join(choices)}")
+        from tshc.messages import did_you_mean
+
+        raise ConfigError(f"{path}.{key}: {v!r} is not one of {', '.join(choices)}{did_you_mean([str(v)], choices)}")
     return str(v)
 
 

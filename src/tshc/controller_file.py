@@ -11,6 +11,7 @@ Non-finite numbers (a crash on a non-finite state, the crash test of a step) are
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -49,6 +50,7 @@ TOP_KEYS = (
     "goal_tuples",
     "training",
     "docs",
+    "integrity",
 )
 ACTIVATIONS = ("tanh",)
 TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
@@ -73,7 +75,11 @@ def _obj(v: Any, where: str) -> dict:
 def _keys(d: dict, where: str, allowed: Sequence[str], required: Sequence[str] = ()) -> None:
     unknown = sorted(k for k in d if k not in allowed)
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}; allowed: {list(allowed)}")
+        from tshc.messages import did_you_mean
+
+        raise ValueError(
+            f"{where}: unknown field(s) {unknown}{did_you_mean(unknown, allowed)}; allowed: {list(allowed)}"
+        )
     missing = [k for k in required if k not in d]
     if missing:
         raise ValueError(f"{where}: missing field(s) {missing}")
@@ -358,6 +364,12 @@ def problem_from_dict(doc: dict) -> tuple[Problem, np.ndarray]:
         _goal_tuples(doc["goal_tuples"], len(task_list), plant.n_state)
     if "training" in doc and doc["training"] is not None:
         _obj(doc["training"], "training")
+    if "integrity" in doc:
+        rec = _obj(doc["integrity"], "integrity")
+        _keys(rec, "integrity", INTEGRITY_KEYS, INTEGRITY_KEYS)
+        for k in INTEGRITY_KEYS:
+            if not (isinstance(rec[k], str) and len(rec[k]) == 64):
+                raise ValueError(f"integrity.{k}: {rec[k]!r} must be a sha256 digest (64 hex digits)")
     problem = Problem(tasks=task_list, network=net, features=features, model=model, vvc=vvc, model_name=model_name)
     return problem, theta
 
@@ -388,6 +400,28 @@ def evaluate_float64(problem: Problem, thetas: np.ndarray, backend: str = "numba
         except ImportError:
             backend = "numpy"
     return evaluate(problem, thetas, backend)
+
+
+#: ``verify --backend auto``: below this many task-steps (tasks x t_max) the numpy backend re-simulates a file
+#: faster than compiling the numba kernel (benchmarks/bench_verify_backend.py, docs/benchmarks.md).
+AUTO_NUMPY_TASK_STEPS = 20_000
+
+
+def auto_backend(problem: Problem) -> tuple[str, str]:
+    """``(backend, why)`` for re-simulating ``problem`` once: numba when its kernel is compiled on this machine or
+    the file is large, numpy (built-in plants only) when compiling would take longer than re-simulating."""
+    work = sum(t.t_max for t in problem.tasks)
+    try:
+        from tshc.engine.numba_cpu import kernel_is_compiled
+
+        compiled = kernel_is_compiled(problem)
+    except ImportError:
+        return "numpy", "numba is not installed"
+    if compiled:
+        return "numba", "its kernel is compiled on this machine"
+    if problem.plant.builtin and work <= AUTO_NUMPY_TASK_STEPS:
+        return "numpy", f"{work} task-steps <= {AUTO_NUMPY_TASK_STEPS}: faster than compiling the numba kernel"
+    return "numba", f"{work} task-steps: compiling the numba kernel (once per machine) pays off"
 
 
 def controller_dict(
@@ -444,7 +478,70 @@ def controller_dict(
     }
     if training is not None:
         doc["training"] = dict(training)
+    doc["integrity"] = {"theta_sha256": theta_sha256(theta), "claims_sha256": claims_sha256(doc)}
     return doc
+
+
+# --------------------------------------------------------------------------------------------- integrity
+INTEGRITY_KEYS = ("theta_sha256", "claims_sha256")
+#: The fields the claims hash covers (``network`` without ``theta`` and ``params``, which theta's hash covers).
+CLAIM_KEYS = ("model", "vvc", "features", "network", "tasks", "goal_tuples")
+
+
+class IntegrityError(ValueError):
+    """A controller file whose theta or claims differ from the hashes it was written with."""
+
+
+def theta_sha256(theta: Any) -> str:
+    """sha256 of theta as little-endian float64 bytes (docs/format.md, ``integrity``)."""
+    return hashlib.sha256(np.ascontiguousarray(np.asarray(theta, dtype=np.float64), dtype="<f8").tobytes()).hexdigest()
+
+
+def claims_sha256(doc: dict) -> str:
+    """sha256 of the claims (:data:`CLAIM_KEYS`) as canonical JSON: keys sorted, no spaces, floats as ``repr``."""
+    claims = {k: doc[k] for k in CLAIM_KEYS if k in doc}
+    if isinstance(claims.get("network"), dict):
+        claims["network"] = {k: v for k, v in claims["network"].items() if k not in ("theta", "params")}
+    text = json.dumps(claims, sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def integrity_issues(doc: dict) -> list[str]:
+    """What does not match the recorded ``integrity`` hashes; empty when both match or the file records none
+    (files written before the hashes existed are read without the check)."""
+    rec = doc.get("integrity")
+    if rec is None:
+        return []
+    if not isinstance(rec, dict) or any(not isinstance(rec.get(k), str) for k in INTEGRITY_KEYS):
+        return [f"integrity: {rec!r} must be an object with {', '.join(INTEGRITY_KEYS)}"]
+    out = []
+    net = doc.get("network") if isinstance(doc.get("network"), dict) else {}
+    try:
+        got = theta_sha256(np.array(net.get("theta"), dtype=np.float64))
+    except (TypeError, ValueError):
+        got = "(theta is not a list of numbers)"
+    if got != rec["theta_sha256"]:
+        out.append(
+            f"integrity.theta_sha256: network.theta was changed after the file was written (sha256 {got[:16]}..., "
+            f"recorded {rec['theta_sha256'][:16]}...)"
+        )
+    got = claims_sha256(doc)
+    if got != rec["claims_sha256"]:
+        out.append(
+            f"integrity.claims_sha256: the claims ({', '.join(CLAIM_KEYS)}) were changed after the file was "
+            f"written (sha256 {got[:16]}..., recorded {rec['claims_sha256'][:16]}...)"
+        )
+    return out
+
+
+def require_integrity(doc: dict, where: str) -> None:
+    """Raise :class:`IntegrityError` when ``doc`` does not match its recorded hashes (:func:`integrity_issues`)."""
+    issues = integrity_issues(doc)
+    if issues:
+        raise IntegrityError(
+            f"{where}: {'; '.join(issues)}; the file's certificate does not cover it. Use the file as written, or "
+            "pass --no-check-hash (Python: check_hash=False) to use it anyway"
+        )
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
@@ -512,15 +609,19 @@ def write_controller(path: str | os.PathLike, doc: dict) -> Path:
     return write_text_atomic(path, json.dumps(doc, indent=1, default=_json_default) + "\n")
 
 
-def read_controller(path: str | os.PathLike) -> dict:
+def read_controller(path: str | os.PathLike, check_hash: bool = False) -> dict:
     """Load a controller file and check its ``format`` (docs/format.md); the fields are checked by
-    ``problem_from_dict``."""
+    ``problem_from_dict``. ``check_hash``: also refuse a file that does not match its recorded hashes
+    (:func:`require_integrity`)."""
     try:
         with open(path, encoding="utf-8") as f:
             doc = json.load(f)
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not a JSON document ({e})") from None
-    return check_format(doc)
+    doc = check_format(doc)
+    if check_hash:
+        require_integrity(doc, str(path))
+    return doc
 
 
 # --------------------------------------------------------------------------------------------- verifying

@@ -186,12 +186,15 @@ class Controller:
         return self.a_prev[1]
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Controller:
+    def load(cls, path: str | os.PathLike, check_hash: bool = True) -> Controller:
         """From a controller file (semantics §8). A partitioned file (``tshc-partition/1``) gives a
-        :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher."""
+        :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher.
+
+        A file whose theta or claims differ from its recorded sha256 hashes (an edited file) raises
+        :class:`tshc.controller_file.IntegrityError` unless ``check_hash`` is false (docs/format.md)."""
         from tshc.partition import load_any
 
-        return load_any(path)  # type: ignore[return-value]
+        return load_any(path, check_hash=check_hash)  # type: ignore[return-value]
 
     @property
     def ts(self) -> float:

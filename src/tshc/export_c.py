@@ -18,7 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tshc.controller_file import check_format, problem_from_dict, read_controller, tshc_version, write_text_atomic
+from tshc.controller_file import (
+    check_format,
+    problem_from_dict,
+    read_controller,
+    require_integrity,
+    tshc_version,
+    write_text_atomic,
+)
 from tshc.networks import GATES, MLP, RecurrentNet
 
 #: Formats ``main_export`` writes.
@@ -724,12 +731,15 @@ def main_export(
     fmt: str = "c",
     force: bool = False,
     name_prefix: str = "tshc",
+    check_hash: bool = True,
 ) -> Path:
     """Read a controller file, export it in ``fmt`` and write ``out_path`` atomically (temp file + os.replace).
 
     An existing ``out_path`` with different content is never replaced unless ``force``; one with identical
     content is left as it is. Raises ValueError for an unknown format or an invalid/unexportable controller
-    file (the message names the field), FileExistsError for a refused overwrite.
+    file (the message names the field), :class:`tshc.controller_file.IntegrityError` (a ValueError) for a file
+    that does not match its recorded hashes unless ``check_hash`` is false, FileExistsError for a refused
+    overwrite.
     """
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
@@ -743,9 +753,12 @@ def main_export(
         except json.JSONDecodeError as e:
             raise ValueError(f"document: not valid JSON ({e})") from None
     if is_partition(raw):  # a partitioned controller: every member and the dispatcher
+        if check_hash:
+            for m, d in enumerate(raw.get("members") or []):
+                require_integrity(d, f"{controller_path}: members[{m}]")
         text = export_partition_c(raw, name_prefix=name_prefix)
     else:
-        text = export_c(read_controller(controller_path), name_prefix=name_prefix)
+        text = export_c(read_controller(controller_path, check_hash=check_hash), name_prefix=name_prefix)
     return write_export(text, out_path, force)
 
 
@@ -758,6 +771,8 @@ def write_export(text: str, out_path: str | os.PathLike, force: bool = False) ->
         if out.read_text(encoding="utf-8") == text:
             return out
         if not force:
-            raise FileExistsError(f"out: {out} already exists with different content; pass force=True to replace it")
+            raise FileExistsError(
+                f"out: {out} already exists with different content; pass --force (Python: force=True) to replace it"
+            )
     write_text_atomic(out, text, mode=0o644)
     return out

@@ -371,12 +371,20 @@ static inline void {p}_step({p}_memory *mem, const double z[4], const double goa
     return "\n".join(parts) + dispatch
 
 
-def load_any(path: str | os.PathLike) -> Controller | PartitionedController:
-    """A :class:`Controller` for a controller file, a :class:`PartitionedController` for a partition file."""
+def load_any(path: str | os.PathLike, check_hash: bool = True) -> Controller | PartitionedController:
+    """A :class:`Controller` for a controller file, a :class:`PartitionedController` for a partition file.
+    ``check_hash``: refuse a file (or member) that does not match its recorded hashes (docs/format.md)."""
     import json
+
+    from tshc.controller_file import require_integrity
 
     with open(path, encoding="utf-8") as f:
         doc = json.load(f)
     if is_partition(doc):
+        if check_hash:
+            for m, d in enumerate(doc.get("members") or []):
+                require_integrity(d, f"{path}: members[{m}]")
         return PartitionedController(doc)
-    return Controller.from_dict(read_controller(path))  # the controller file's checks and messages
+    return Controller.from_dict(
+        read_controller(path, check_hash=check_hash)
+    )  # the controller file's checks and messages

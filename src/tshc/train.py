@@ -152,19 +152,48 @@ def _check_resume(ck: dict, spec: TrainSpec) -> None:
                 f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with the same"
             )
     if have["config"] != want["config"]:
-        raise TrainError("CONFIG: differs from the config the checkpoint was started with; resume with the same file")
+        diffs = config_differences(have["config"], want["config"])
+        shown = "; ".join(f"{k}: checkpoint {a}, now {b}" for k, a, b in diffs[:8])
+        more = f" (and {len(diffs) - 8} more)" if len(diffs) > 8 else ""
+        raise TrainError(
+            f"CONFIG: differs from the config the checkpoint was started with in {len(diffs)} field(s): {shown}{more}; "
+            "resume with the same file and --set overrides (or without CONFIG: the checkpoint's own)"
+        )
+
+
+_MISSING = "(absent)"
+
+
+def config_differences(a, b, prefix: str = "") -> list[tuple[str, str, str]]:
+    """``(dotted.key, value in a, value in b)`` for every leaf where the two config trees differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if k not in a or k not in b:
+                out.append((key, repr(a.get(k, _MISSING)) if k in a else _MISSING, repr(b[k]) if k in b else _MISSING))
+            else:
+                out += config_differences(a[k], b[k], key)
+        return out
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b) and a != b:
+        diffs = []
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            diffs += config_differences(x, y, f"{prefix}[{i}]")
+        return diffs
+    return [] if a == b else [(prefix or "config", repr(a), repr(b))]
 
 
 # ------------------------------------------------------------------------------------------------ progress
 def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
-    """One progress line: restart/iteration, sigma, tasks solved by i* and by the anytime best theta* with its
-    P*, rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
+    """One progress line: restart and iteration numbered from 0 as in log.jsonl and the plots (with their last
+    index), sigma, tasks solved by i* and by the anytime best theta* with its path length -P* in metres,
+    rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
     p = row.get("p_star")
-    p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
+    p_txt = f"{-p:8.2f} m" if p is not None and math.isfinite(p) else "       - m"
     return (
-        f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
-        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3}, "
-        f"P* {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
+        f"restart {row['restart']}/{cfg_restarts - 1} iteration {row['iteration']:>3}/{cfg_iter - 1}  "
+        f"sigma {row['sigma']:8.3g}  i* solves {row['n_tasks_star']:>3}/{n_tasks}  best so far {row['best_so_far']:>3} "
+        f"(path {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
     )
 
 

@@ -69,6 +69,14 @@ def get_kernel_module(
     return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace)
 
 
+def kernel_is_compiled(problem: Problem, precision: str = "float64", fast: bool = True) -> bool:
+    """Whether this machine has compiled the rollout kernel :func:`evaluate_numba` uses for ``problem`` (then it
+    loads in about a second; else the first call compiles it, tens of seconds). Compiles nothing."""
+    pk = problem.pack()
+    mod = get_kernel_module(problem.plant, pk.feature, pk.net, pk.reward == REWARD_RICH, pk.gears, precision, fast)
+    return mod.__dict__["_tshc_marker"].with_suffix(".kernel.compiled").exists()
+
+
 #: refill when fewer than this fraction of a work item's lanes are alive. benchmarks/bench_refill.py --sweep: 0.9-0.98
 #: are equally good; 1.0 (refill as soon as one lane ends) returns from the step loop too often, <= 0.75 wastes lanes
 REFILL_BELOW = 0.95

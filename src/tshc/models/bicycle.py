@@ -103,7 +103,10 @@ class BicycleParams:
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
-            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+            from tshc.messages import did_you_mean
+
+            hint = did_you_mean(sorted(unknown), sorted(known))
+            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}{hint}; allowed: {sorted(known)}")
         kw = {k: float(v) for k, v in d.items() if k != "gears"}
         if "gears" in d:
             kw["gears"] = d["gears"]

@@ -50,7 +50,10 @@ class CartPoleParams:
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
-            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+            from tshc.messages import did_you_mean
+
+            hint = did_you_mean(sorted(unknown), sorted(known))
+            raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}{hint}; allowed: {sorted(known)}")
         return cls(**{k: float(v) for k, v in d.items()})
 
 
