@@ -554,8 +554,12 @@ def train_cmd(
     except (TrainError, ValueError) as e:
         raise click.UsageError(str(e)) from None
     if outcome.interrupted:
-        what = "anytime best written to controller.json" if outcome.controller_written else "nothing to write yet"
-        click.echo(f"interrupted: {what}; continue with --resume", err=True)
+        if outcome.controller_written:
+            click.echo("interrupted: anytime best written to controller.json; continue with --resume", err=True)
+        elif (out / "checkpoint.json").exists():
+            click.echo("interrupted: nothing to write yet; continue with --resume", err=True)
+        else:
+            click.echo(f"interrupted before the first iteration: nothing written to {out}", err=True)
         raise SystemExit(130)
     s = outcome.summary
     assert s is not None
@@ -886,7 +890,7 @@ def drive_cmd(
         d = ctl.drive(sp, weights=w, strict=not no_strict)
     except SetpointError as e:
         raise click.BadParameter(
-            str(e).replace("pass strict=False (CLI --no-strict)", "pass --no-strict"), param_hint="'--setpoint'"
+            str(e).replace("pass strict=False, CLI --no-strict,", "pass --no-strict"), param_hint="'--setpoint'"
         ) from None
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None

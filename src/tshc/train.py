@@ -253,6 +253,7 @@ def train(
     anytime best as controller.json.
     """
     out = Path(out)
+    created = not out.exists()
     prepare_dir(out, resume, force)
     problem, T = spec.problem, spec.problem.n_tasks
     ck_path, log_path = out / "checkpoint.json", out / "log.jsonl"
@@ -331,6 +332,12 @@ def train(
                     )
     except KeyboardInterrupt:
         written = False
+        if not resume and int(book["n_log"]) == 0:  # before the first iteration (kernel compilation): leave nothing
+            for f in (ck_path, log_path):
+                f.unlink(missing_ok=True)
+            if created and not any(out.iterdir()):
+                out.rmdir()
+            return TrainOutcome(summary=None, interrupted=True, controller_written=False)
         theta = state.best[0]
         if theta is not None:
             training = _training_doc(spec, book, interrupted=True)
