@@ -137,7 +137,7 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     else:
         heads = [t.goal[2] / DEG for t in problem.tasks]
         files["trajectories"] = plots.plot_trajectories(
-            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved"
+            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved", [t.goal for t in problem.tasks]
         )
         solved = [k for k, t in enumerate(trajs) if t["solved"]] or list(range(len(trajs)))
         k = max(solved, key=lambda i: (-trajs[i]["path_length"], trajs[i]["steps"]))
@@ -149,6 +149,7 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
             f"task {k} (goal heading {heads[k]:g} deg): {length:.1f} m, {tr['steps']} steps"
             f"{'' if tr['solved'] else ', not solved'}",
             direction=True,
+            goal=problem.tasks[k].goal,
         )
     if rows:
         files["learning_curve"] = plots.plot_learning_curve(rows, problem.n_tasks, out / "learning_curve.png")

@@ -29,39 +29,95 @@ def _car_axes(ax, title: str) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def plot_trajectories(
-    trajs: Sequence[dict], labels_deg: Sequence[float], path: str | Path, title: str = "all tasks"
-) -> Path:
-    """Every task's (x, y) path in one panel, coloured by its goal heading (Fig. 5 left); unsolved tasks dashed."""
+#: up to this many tasks get discrete colours and one legend entry each; more share a colour map
+DISCRETE_TASKS = 10
+
+
+def trajectory_figure(
+    trajs: Sequence[dict],
+    labels_deg: Sequence[float],
+    title: str = "all tasks",
+    goals: Sequence[Sequence[float]] | None = None,
+):
+    """The figure of :func:`plot_trajectories` (returned for inspection)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 6))
-    cmap = plt.get_cmap("viridis")
-    hi = max(max(labels_deg), 1e-9)
-    for tr, lab in zip(trajs, labels_deg, strict=True):
+    from matplotlib.lines import Line2D
+
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    few = len(trajs) <= DISCRETE_TASKS
+    if few:
+        colours = [plt.get_cmap("tab10")(k % 10) for k in range(len(trajs))]
+    else:
+        cmap = plt.get_cmap("viridis")
+        hi = max(max(labels_deg), 1e-9)
+        colours = [cmap(lab / hi) for lab in labels_deg]
+    handles = []
+    scale = 0.6
+    for k, (tr, lab, c) in enumerate(zip(trajs, labels_deg, colours, strict=True)):
         st = tr["states"]
-        ax.plot(st[:, 0], st[:, 1], color=cmap(lab / hi), lw=0.8, ls="-" if tr["solved"] else "--")
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, hi))
-    fig.colorbar(sm, ax=ax, label="goal heading [deg]")
+        ax.plot(st[:, 0], st[:, 1], color=c, lw=0.9, ls="-" if tr["solved"] else "--")
+        ax.plot(st[-1, 0], st[-1, 1], marker="x", color=c, ms=5, ls="")
+        if goals is not None:
+            g = goals[k]
+            _heading_arrow(ax, g, c, length=scale, lw=1.0)
+        if few:
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    color=c,
+                    ls="-" if tr["solved"] else "--",
+                    label=f"task {k}: goal {lab:g} deg, {'solved' if tr['solved'] else 'unsolved'}",
+                )
+            )
+    if not few:
+        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, hi))
+        fig.colorbar(sm, ax=ax, label="goal heading [deg]")
     ax.plot([0], [0], "ko", ms=4)
+    handles += [
+        Line2D([], [], color="0.3", ls="-", label="solved (solid)"),
+        Line2D([], [], color="0.3", ls="--", label="unsolved (dashed)"),
+        Line2D([], [], color="k", marker="o", ls="", ms=4, label="start (0, 0)"),
+        Line2D([], [], color="0.3", marker="x", ls="", label="end of each path"),
+    ]
+    if goals is not None:
+        handles.append(Line2D([], [], color="0.3", marker=r"$\rightarrow$", ls="", ms=10, label="goal pose (heading)"))
+    ax.legend(handles=handles, fontsize=7, loc="best")
     _car_axes(ax, title)
     fig.tight_layout()
+    return fig
+
+
+def plot_trajectories(
+    trajs: Sequence[dict],
+    labels_deg: Sequence[float],
+    path: str | Path,
+    title: str = "all tasks",
+    goals: Sequence[Sequence[float]] | None = None,
+) -> Path:
+    """Every task's (x, y) path in one panel (Fig. 5 left): unsolved tasks dashed, the end of each path an x,
+    each goal pose an arrow (``goals``: [x, y, psi, ...] per task); up to :data:`DISCRETE_TASKS` tasks in discrete
+    colours with one legend entry each, more coloured by goal heading with a colour bar."""
+    plt = _plt()
+    fig = trajectory_figure(trajs, labels_deg, title, goals)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
 
 
-def _heading_arrow(ax, z, color: str, length: float = 0.8) -> None:
+def _heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
     ax.annotate(
         "",
         xy=(z[0] + length * math.cos(z[2]), z[1] + length * math.sin(z[2])),
         xytext=(z[0], z[1]),
-        arrowprops={"arrowstyle": "->", "color": color, "lw": 1.5},
+        arrowprops={"arrowstyle": "->", "color": color, "lw": lw},
     )
 
 
-def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False) -> Path:
-    """One task's path with start (black) and end (red) marked with heading arrows (Fig. 5 right). With
-    ``direction`` the forward (v > 0) and reverse (v < 0) segments get their own colours (Fig. 6)."""
+def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False, goal: Sequence[float] | None = None):
+    """One task's path with start (black) and end (red) marked with heading arrows and the goal pose (green) (Fig.
+    5 right), every marker in the legend. With ``direction`` the forward (v > 0) and reverse (v < 0) segments get
+    their own colours (Fig. 6)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 5))
     st, ctl = tr["states"], tr["controls"]
@@ -72,13 +128,16 @@ def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False) -
             xs = np.concatenate([[np.nan], st[1:, 0] * seg])
             ys = np.concatenate([[np.nan], st[1:, 1] * seg])
             ax.plot(xs, ys, color=color, lw=1.5, label=f"{label} ({int(mask.sum())} steps)")
-        ax.legend(loc="best")
     else:
-        ax.plot(st[:, 0], st[:, 1], color="tab:blue", lw=1.2)
-    ax.plot(st[0, 0], st[0, 1], "ko", label="start")
-    ax.plot(st[-1, 0], st[-1, 1], "ro", label="end")
+        ax.plot(st[:, 0], st[:, 1], color="tab:blue", lw=1.2, label="path")
+    ax.plot(st[0, 0], st[0, 1], "ko", label="start pose (arrow: heading)")
+    ax.plot(st[-1, 0], st[-1, 1], "ro", label="end pose (arrow: heading)")
     _heading_arrow(ax, st[0], "k")
     _heading_arrow(ax, st[-1], "r")
+    if goal is not None:
+        ax.plot(goal[0], goal[1], "g+", ms=10, label="goal pose (arrow: heading)")
+        _heading_arrow(ax, goal, "g", length=1.0, lw=1.0)
+    ax.legend(loc="best", fontsize=7)
     _car_axes(ax, title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -86,23 +145,41 @@ def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False) -
     return Path(path)
 
 
-def plot_learning_curve(rows: Sequence[dict], n_tasks: int, path: str | Path) -> Path:
-    """Tasks solved by the selected candidate i* against iteration, one line per restart."""
+def learning_curve_figure(rows: Sequence[dict], n_tasks: int):
+    """The figure of :func:`plot_learning_curve` (returned for inspection)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
     restarts = sorted({r["restart"] for r in rows})
+    few = len(restarts) <= 12
     for rs in restarts:
-        it = [r["iteration"] + 1 for r in rows if r["restart"] == rs]
-        nt = [r["n_tasks_star"] for r in rows if r["restart"] == rs]
-        ax.plot(it, nt, marker=".", lw=1, label=f"restart {rs}")
+        mine = [r for r in rows if r["restart"] == rs]
+        it = [r["iteration"] for r in mine]
+        line = ax.plot(it, [r["n_tasks_star"] for r in mine], marker=".", lw=0.8, alpha=0.7)[0]
+        if all("best_so_far" in r for r in mine):
+            ax.step(it, [r["best_so_far"] for r in mine], where="post", color=line.get_color(), lw=1.8)
+        line.set_label(f"restart {rs}" if few else None)
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], color="0.3", marker=".", lw=0.8, label="i* of this iteration (tasks it solves)"),
+        Line2D([], [], color="0.3", lw=1.8, label="best so far (N*, the anytime best theta*)"),
+    ]
+    h, _ = ax.get_legend_handles_labels()
     ax.axhline(n_tasks, color="k", ls=":", lw=1)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("tasks solved by i*")
+    ax.set_xlabel("iteration (from 0, as in log.jsonl)")
+    ax.set_ylabel(f"tasks solved (of {n_tasks}, dotted)")
     ax.set_ylim(0, n_tasks * 1.05)
     ax.grid(True, alpha=0.3)
-    if len(restarts) <= 12:
-        ax.legend(fontsize=7, ncol=2)
+    ax.legend(handles=handles + (h if few else []), fontsize=7, ncol=2, loc="lower right")
     fig.tight_layout()
+    return fig
+
+
+def plot_learning_curve(rows: Sequence[dict], n_tasks: int, path: str | Path) -> Path:
+    """Tasks solved by the selected candidate i* of each iteration (thin, dots) and the best so far N* (thick
+    steps) against iteration, one colour per restart, numbered from 0 as in log.jsonl and the progress line."""
+    plt = _plt()
+    fig = learning_curve_figure(rows, n_tasks)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
