@@ -175,3 +175,21 @@ def test_drive_error_for_a_goal_tuple_of_no_task(doc) -> None:
     c = Controller.from_dict(bad)
     with pytest.raises(ValueError, match=re.escape("goal_tuples[1]: intended [0.0, 0.0, 0.7, 0.0] is not the goal")):
         c.drive([0.0, 0.0, 30 * DEG, 0.0])
+
+
+# ---------------------------------------------------------------------------------------------- the docs example
+def test_the_usage_example_runs(tmp_path, monkeypatch) -> None:
+    """The Python block of docs/usage.md, "Online use", runs as written and ends done, within the tolerances."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "usage.md").read_text(encoding="utf-8")
+    section = text[text.index("## Online use: plan, reset, act, done") :]
+    block = section[section.index("```python\n") + len("```python\n") :]
+    block = block[: block.index("```\n")]
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(block, "docs/usage.md", "exec"), ns)  # noqa: S102 - the documentation's own example
+    c, plan, z = ns["ctl"], ns["plan"], ns["z"]
+    assert plan.mirror and plan.task == 1 and plan.certified
+    assert c.done and goal_flag(c.ctx, z, plan.goal, c.problem.tasks[1].tolerance)
+    assert (tmp_path / "controller.json").is_file()
