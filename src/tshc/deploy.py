@@ -328,10 +328,11 @@ class Controller:
         best, best_key = 0, None
         for i, g in enumerate(self.goal_tuples):
             tol = self.problem.tasks[self._tuple_task(i)].tolerance
-            e = setpoint_errors(g["reached"], z)
+            zz = [float(c) for c in z[:4]] if len(z) >= 4 else [*map(float, z[:3]), float(g["reached"][3])]
+            e = setpoint_errors(g["reached"], zz)  # a setpoint [x, y, psi] leaves the speed free
             w = w_user if weights is not None else [_inv(tol[k]) for k in BICYCLE_TOLERANCES]
             cost = normalised_cost(e, w)
-            key = (0 if self._certifies(g["reached"], z, tol) else 1, cost)
+            key = (0 if self._certifies(g["reached"], zz, tol) else 1, cost)
             if best_key is None or key < best_key:
                 best, best_key = i, key
         return best
@@ -502,7 +503,7 @@ class Controller:
         self, z: Sequence[float], weights: Sequence[float] | None = None, heading_weight: float | None = None
     ) -> np.ndarray:
         """The intended goal to feed ``act`` to end near setpoint ``z = [x, y, psi, v]`` (already in the trained
-        half; the goal tuple :meth:`plan` picks)."""
+        half; the goal tuple :meth:`plan` picks; ``[x, y, psi]`` leaves the speed free)."""
         return self.goal_tuples[self._select(z, weights, heading_weight)]["intended"].copy()
 
 
