@@ -720,7 +720,7 @@ def verify_cmd(controller: Path, backend: str, allow_import: tuple[str, ...]) ->
         return
     if is_partition(raw):  # every member re-simulated
         try:
-            failures = verify_partition(raw, backend=backend)
+            failures = verify_partition(raw, backend="numba" if backend == "auto" else backend)
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
         n = sum(len(m["tasks"]) for m in raw["members"])

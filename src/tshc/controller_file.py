@@ -402,9 +402,11 @@ def evaluate_float64(problem: Problem, thetas: np.ndarray, backend: str = "numba
     return evaluate(problem, thetas, backend)
 
 
-#: ``verify --backend auto``: below this many task-steps (tasks x t_max) the numpy backend re-simulates a file
-#: faster than compiling the numba kernel (benchmarks/bench_verify_backend.py, docs/benchmarks.md).
-AUTO_NUMPY_TASK_STEPS = 20_000
+#: ``verify --backend auto``: up to this many task-steps (tasks x t_max) the numpy backend re-simulates a file
+#: faster than the numba kernel compiles (numpy's time grows with t_max, hardly with the tasks: 181 tasks x 4000
+#: steps took 18.8 s, a cold compile 23-320 s on the 2-core machine; benchmarks/bench_verify_backend.py,
+#: docs/benchmarks.md).
+AUTO_NUMPY_TASK_STEPS = 750_000
 
 
 def auto_backend(problem: Problem) -> tuple[str, str]:

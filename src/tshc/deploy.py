@@ -297,6 +297,12 @@ class Controller:
     # ------------------------------------------------------------------------------------- setpoints
     def _tuple_task(self, i: int) -> int:
         """The task index of goal tuple ``i``: its ``task`` field, else the task whose goal it names."""
+        cache = self.__dict__.setdefault("_tuple_tasks", {})
+        if i not in cache:
+            cache[i] = self._find_tuple_task(i)
+        return cache[i]
+
+    def _find_tuple_task(self, i: int) -> int:
         g = self.goal_tuples[i]
         k = g["task"]
         tasks = self.problem.tasks
