@@ -250,12 +250,17 @@ def test_ctrl_c_during_kernel_compilation_exits_130_and_writes_nothing(tmp_path:
 
 def test_auto_backend_decision(monkeypatch) -> None:
     import tshc.engine.numba_cpu as nc
-    from tshc.controller_file import AUTO_NUMPY_TASK_STEPS, auto_backend
+    from tshc.controller_file import AUTO_NUMPY_MAX_STEPS, AUTO_NUMPY_TASK_STEPS, auto_backend
 
-    small = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=AUTO_NUMPY_TASK_STEPS // 2)
-    large = exp3.build_problem(psi_goal_deg=[0.0, 90.0, 180.0], t_max=AUTO_NUMPY_TASK_STEPS // 2)
+    small = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=AUTO_NUMPY_MAX_STEPS)
+    long = exp3.build_problem(psi_goal_deg=[0.0], t_max=AUTO_NUMPY_MAX_STEPS + 1)
+    many = exp3.build_problem(
+        step_deg=180 / (AUTO_NUMPY_TASK_STEPS // AUTO_NUMPY_MAX_STEPS), t_max=AUTO_NUMPY_MAX_STEPS
+    )
+    assert many.n_tasks * AUTO_NUMPY_MAX_STEPS > AUTO_NUMPY_TASK_STEPS
     monkeypatch.setattr(nc, "kernel_is_compiled", lambda p: False)
     assert auto_backend(small)[0] == "numpy" and "faster than compiling" in auto_backend(small)[1]
-    assert auto_backend(large)[0] == "numba" and "pays off" in auto_backend(large)[1]
+    assert auto_backend(long)[0] == "numba" and "pays off" in auto_backend(long)[1]
+    assert auto_backend(many)[0] == "numba"
     monkeypatch.setattr(nc, "kernel_is_compiled", lambda p: True)
     assert auto_backend(small) == ("numba", "its kernel is compiled on this machine")

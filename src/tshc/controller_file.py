@@ -407,6 +407,8 @@ def evaluate_float64(problem: Problem, thetas: np.ndarray, backend: str = "numba
 #: steps took 18.8 s, a cold compile 23-320 s on the 2-core machine; benchmarks/bench_verify_backend.py,
 #: docs/benchmarks.md).
 AUTO_NUMPY_TASK_STEPS = 750_000
+#: ... and its loop runs every step of the longest task: numpy only up to this t_max (about 5 ms a step).
+AUTO_NUMPY_MAX_STEPS = 4000
 
 
 def auto_backend(problem: Problem) -> tuple[str, str]:
@@ -421,9 +423,10 @@ def auto_backend(problem: Problem) -> tuple[str, str]:
         return "numpy", "numba is not installed"
     if compiled:
         return "numba", "its kernel is compiled on this machine"
-    if problem.plant.builtin and work <= AUTO_NUMPY_TASK_STEPS:
-        return "numpy", f"{work} task-steps <= {AUTO_NUMPY_TASK_STEPS}: faster than compiling the numba kernel"
-    return "numba", f"{work} task-steps: compiling the numba kernel (once per machine) pays off"
+    longest = max(t.t_max for t in problem.tasks)
+    if problem.plant.builtin and work <= AUTO_NUMPY_TASK_STEPS and longest <= AUTO_NUMPY_MAX_STEPS:
+        return "numpy", f"{work} task-steps, t_max {longest}: faster than compiling the numba kernel"
+    return "numba", f"{work} task-steps, t_max {longest}: compiling the numba kernel (once per machine) pays off"
 
 
 def controller_dict(
