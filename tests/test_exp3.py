@@ -193,7 +193,7 @@ def test_drive_all_360_headings(trained):
             assert d["solved"], h  # a trained heading (or its mirror image)
         elif off >= 2:
             assert not d["solved"] and d["error"]["heading"] > 1 * DEG, h  # reported against the request
-        assert d["substituted"] == (h not in (0, 30, 60, 90))
+        assert d["substituted"] == (h not in (0, 30, 60, 90, 270, 300, 330))  # 330 deg is served as -30 deg
         want_e = abs(math.remainder(d["final_state"][2] - h * DEG, 2 * math.pi))
         assert d["error"]["heading"] == pytest.approx(want_e, abs=1e-12)
         # the car ends where the chosen task's certificate says, reflected when mirrored

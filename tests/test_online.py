@@ -190,6 +190,6 @@ def test_the_usage_example_runs(tmp_path, monkeypatch) -> None:
     ns: dict = {}
     exec(compile(block, "docs/usage.md", "exec"), ns)  # noqa: S102 - the documentation's own example
     c, plan, z = ns["ctl"], ns["plan"], ns["z"]
-    assert plan.mirror and plan.task == 1 and plan.certified
+    assert plan.mirror and plan.task == 1 and plan.certified and not plan.substituted  # -45 deg = 315 deg
     assert c.done and goal_flag(c.ctx, z, plan.goal, c.problem.tasks[1].tolerance)
     assert (tmp_path / "controller.json").is_file()

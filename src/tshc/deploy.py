@@ -83,8 +83,9 @@ class Plan:
 
     @property
     def substituted(self) -> bool:
-        """The goal fed to the network is not the setpoint itself."""
-        return [float(c) for c in self.goal] != list(self.setpoint)
+        """The goal fed to the network is another pose than the setpoint (headings compared wrapped: 315 deg
+        served as -45 deg is not a substitution)."""
+        return max(setpoint_errors(self.goal, self.setpoint)) > 1e-12
 
     @property
     def normalised(self) -> float:

@@ -589,7 +589,7 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
             "      rate limits; z[3] must be the previous commanded speed v_prev.",
             f"  void {p}_reset({p}_memory *m, const double start[4], int mirror);",
             "      Start an episode: v_prev = start[3], delta_prev = 0, previous steering output 0; a non-zero",
-            "      mirror serves it by control mirroring (y -> -y, psi -> -psi, steering negated).",
+            "      mirror serves it by control mirroring (y -> -y, psi -> -psi, steering negated); done cleared.",
             f"  void {p}_step({p}_memory *m, const double z[4], const double goal[4], double a[2]);",
             "      One sampling step (semantics §2 steps 1-4, tshc.deploy.Controller.act): measured state z and goal",
             "      (real frame) -> controls a = [v_t (m/s), delta_t (rad)] to apply; the memory advances.",
