@@ -264,3 +264,27 @@ def test_auto_backend_decision(monkeypatch) -> None:
     assert auto_backend(many)[0] == "numba"
     monkeypatch.setattr(nc, "kernel_is_compiled", lambda p: True)
     assert auto_backend(small) == ("numba", "its kernel is compiled on this machine")
+
+
+def test_final_line_says_how_long_compilation_took() -> None:
+    from tshc.cli import _final_line
+
+    s = {
+        "tasks_solved": 17,
+        "n_tasks": 19,
+        "unsolved_tasks": [4, 18],
+        "iterations": 20,
+        "wall_time_s": 7.04,
+        "compile_s": 67.2,
+        "rollout_steps_per_s": 4.1e7,
+        "verify_ok": True,
+    }
+    line = _final_line(s, Path("runs/x"), already_done=False)
+    assert line == (
+        "theta* solves 17/19 tasks (float64), unsolved tasks[4], tasks[18]; 20 iterations in 7.0 s "
+        "(+ 67.2 s compiling or loading kernels), 4.1e+07 rollout-steps/s; verify ok; wrote runs/x"
+    )
+    again = _final_line(s, Path("runs/x"), already_done=True)
+    assert again.startswith("already complete, nothing trained or written: ") and "wrote" not in again
+    many = _final_line(dict(s, unsolved_tasks=list(range(12))), Path("r"), False)
+    assert "tasks[9] ... (12 in all)" in many and "tasks[10]" not in many
