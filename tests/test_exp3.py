@@ -298,10 +298,9 @@ def test_cli_verify_and_export(trained, tmp_path):
     h = tmp_path / "controller.h"
     res = CliRunner().invoke(cli, ["export", str(good), "--format", "c", "--out", str(h)])
     assert res.exit_code == 0 and "tshc_act" in h.read_text()
-    other = json.loads(json.dumps(doc))
-    other["network"]["theta"][0] += 0.5
-    other["network"].pop("params", None)
-    (tmp_path / "other.json").write_text(json.dumps(other))
+    theta2 = trained.theta.copy()
+    theta2[0] += 0.5
+    (tmp_path / "other.json").write_text(json.dumps(controller_dict(trained.problem, theta2)))  # another controller
     res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h)])
     assert res.exit_code == 2  # a different existing header is not overwritten without --force
     res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h), "--force"])

@@ -9,7 +9,6 @@ features + ``MLP.forward`` + the semantics §7 force scaling.
 from __future__ import annotations
 
 import copy
-import json
 import math
 import os
 import shutil
@@ -490,9 +489,9 @@ def test_main_export_writes_atomically_and_never_clobbers(built, tmp_path) -> No
     assert "#include" in text and [ln for ln in text.splitlines() if ln.startswith("#include")] == ["#include <math.h>"]
     mtime = os.stat(out).st_mtime_ns
     assert main_export(src, out) == out and os.stat(out).st_mtime_ns == mtime  # identical: left alone
-    changed = json.loads(src.read_text())
-    changed["network"]["theta"][0] += 1.0
-    del changed["network"]["params"]
+    problem, theta = problem_from_dict(doc)
+    theta[0] += 1.0
+    changed = controller_dict(problem, theta, backend="numpy")  # another controller, with its own hashes
     write_controller(src, changed)
     with pytest.raises(FileExistsError, match="force"):
         main_export(src, out)
