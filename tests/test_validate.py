@@ -8,15 +8,16 @@ import math
 import pytest
 
 from tshc.runfiles import json_safe, write_json
-from tshc.validate import ValidationError, choice, integer, keys, number, numbers, suggest
+from tshc.validate import ValidationError, choice, did_you_mean, integer, keys, number, numbers
 
 
 def test_unknown_key_names_the_nearest_allowed_one() -> None:
     with pytest.raises(
-        ValidationError, match=r"^model\.params: unknown key\(s\) \['wheelbse'\] \(did you mean 'wheelbase'\?\)"
+        ValidationError,
+        match=r"^model\.params: unknown key\(s\) \['wheelbse'\] \(did you mean 'wheelbase' for",
     ):
         keys({"wheelbse": 3.0}, "model.params", ["wheelbase", "ts", "v_max"])
-    assert suggest("colour", ["model", "tasks"]) == ""  # nothing close: no guess
+    assert did_you_mean(["colour"], ["model", "tasks"]) == ""  # nothing close: no guess
     with pytest.raises(ValidationError, match=r"missing key\(s\) \['goal'\]"):
         keys({"start": 1}, "tasks[0]", ["start", "goal"], required=["start", "goal"])
 
@@ -37,7 +38,9 @@ def test_ranges_are_named() -> None:
     assert numbers([1, 2.5], "scale", 2) == [1.0, 2.5]
     with pytest.raises(ValidationError, match=r"must be a list of 3 numbers"):
         numbers([1, 2], "scale", 3)
-    with pytest.raises(ValidationError, match=r"'numbra' is not one of numba, numpy \(did you mean 'numba'\?\)"):
+    with pytest.raises(
+        ValidationError, match=r"'numbra' is not one of numba, numpy \(did you mean 'numba' for 'numbra'"
+    ):
         choice("numbra", "run.backend", ["numba", "numpy"])
 
 

@@ -69,14 +69,15 @@ def iteration_row(rec: Any, state: TSHCState, wall_time_s: float, steps: int, **
 
 
 def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
-    """One progress line: restart/iteration, sigma, tasks solved by i* and by the anytime best theta* with its
-    P*, rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
+    """One progress line: restart and iteration numbered from 0 as in log.jsonl and the plots (with their last
+    index), sigma, tasks solved by i* and by the anytime best theta* with its path length -P* in metres,
+    rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
     p = row.get("p_star")
-    p_txt = f"{p:9.2f}" if p is not None and math.isfinite(p) else "        -"
+    p_txt = f"{-p:8.2f} m" if p is not None and math.isfinite(p) else "       - m"
     return (
-        f"restart {row['restart'] + 1}/{cfg_restarts} iter {row['iteration'] + 1:>3}/{cfg_iter}  "
-        f"sigma {row['sigma']:8.3g}  solved {row['n_tasks_star']:>3}/{n_tasks} (best {row['best_so_far']:>3}, "
-        f"P* {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
+        f"restart {row['restart']}/{cfg_restarts - 1} iteration {row['iteration']:>3}/{cfg_iter - 1}  "
+        f"sigma {row['sigma']:8.3g}  i* solves {row['n_tasks_star']:>3}/{n_tasks}  best so far {row['best_so_far']:>3} "
+        f"(path {p_txt})  {steps_per_s:8.3g} steps/s  ETA {_hms(eta_s)}"
     )
 
 

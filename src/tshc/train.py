@@ -169,7 +169,35 @@ def _check_resume(ck: dict, spec: TrainSpec | GymTrainSpec) -> None:
                 f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with the same"
             )
     if have["config"] != want["config"]:
-        raise TrainError("CONFIG: differs from the config the checkpoint was started with; resume with the same file")
+        diffs = config_differences(have["config"], want["config"])
+        shown = "; ".join(f"{k}: checkpoint {a}, now {b}" for k, a, b in diffs[:8])
+        more = f" (and {len(diffs) - 8} more)" if len(diffs) > 8 else ""
+        raise TrainError(
+            f"CONFIG: differs from the config the checkpoint was started with in {len(diffs)} field(s): {shown}{more}; "
+            "resume with the same file and --set overrides (or without CONFIG: the checkpoint's own)"
+        )
+
+
+_MISSING = "(absent)"
+
+
+def config_differences(a, b, prefix: str = "") -> list[tuple[str, str, str]]:
+    """``(dotted.key, value in a, value in b)`` for every leaf where the two config trees differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b), key=str):
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if k not in a or k not in b:
+                out.append((key, repr(a.get(k, _MISSING)) if k in a else _MISSING, repr(b[k]) if k in b else _MISSING))
+            else:
+                out += config_differences(a[k], b[k], key)
+        return out
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b) and a != b:
+        diffs = []
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            diffs += config_differences(x, y, f"{prefix}[{i}]")
+        return diffs
+    return [] if a == b else [(prefix or "config", repr(a), repr(b))]
 
 
 # ------------------------------------------------------------------------------------------------ progress
@@ -214,6 +242,7 @@ def train(
     anytime best as controller.json.
     """
     out = Path(out)
+    created = not out.exists()
     prepare_dir(out, resume, force)
     problem, T = spec.problem, spec.problem.n_tasks
     ck_path, log_path = out / "checkpoint.json", out / "log.jsonl"
@@ -301,6 +330,12 @@ def train(
             )
     except KeyboardInterrupt:
         written = False
+        if not resume and int(book["n_log"]) == 0:  # before the first iteration (kernel compilation): leave nothing
+            for written_path in (ck_path, log_path):
+                written_path.unlink(missing_ok=True)
+            if created and not any(out.iterdir()):
+                out.rmdir()
+            return TrainOutcome(summary=None, interrupted=True, controller_written=False)
         theta = state.best[0]
         if theta is not None:
             training = training_doc(spec, book, interrupted=True)

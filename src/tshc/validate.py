@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from numbers import Integral, Real
 from typing import Any, TypeGuard
 
@@ -27,10 +27,18 @@ def is_int(v: Any) -> TypeGuard[int]:
     return isinstance(v, Integral) and not isinstance(v, bool)
 
 
-def suggest(name: str, allowed: Sequence[str]) -> str:
-    """`` (did you mean 'x'?)`` for the allowed name nearest to ``name``, or an empty string."""
-    near = difflib.get_close_matches(str(name), [str(a) for a in allowed], n=1, cutoff=0.6)
-    return f" (did you mean {near[0]!r}?)" if near else ""
+def nearest(name: str, allowed: Iterable[str]) -> str | None:
+    """The valid name closest to ``name`` (difflib ratio >= 0.6), or None."""
+    hits = difflib.get_close_matches(str(name), [str(a) for a in allowed], n=1, cutoff=0.6)
+    return hits[0] if hits else None
+
+
+def did_you_mean(names: Sequence[str], allowed: Iterable[str]) -> str:
+    """``" (did you mean 'x' for 'y'?)"`` for each of ``names`` with a near valid name; ``""`` when none has one."""
+    allowed = list(allowed)
+    pairs = [(n, nearest(n, allowed)) for n in names]
+    hints = [f"{m!r} for {n!r}" for n, m in pairs if m is not None]
+    return f" (did you mean {', '.join(hints)}?)" if hints else ""
 
 
 def table(v: Any, where: str) -> dict:
@@ -44,8 +52,9 @@ def keys(d: dict, where: str, allowed: Sequence[str], required: Sequence[str] = 
     """Refuse keys outside ``allowed`` (naming the nearest allowed one) and missing ``required`` keys."""
     extra = [k for k in d if k not in allowed]
     if extra:
-        hint = suggest(extra[0], allowed) if len(extra) == 1 else ""
-        raise ValidationError(f"{where}: unknown key(s) {extra}{hint}; allowed are {list(allowed)}")
+        raise ValidationError(
+            f"{where}: unknown key(s) {extra}{did_you_mean(extra, allowed)}; allowed are {list(allowed)}"
+        )
     missing = [k for k in required if k not in d]
     if missing:
         raise ValidationError(f"{where}: missing key(s) {missing}")
@@ -79,7 +88,7 @@ def integer(v: Any, where: str, lo: int, hi: int | None = None) -> int:
 def choice(v: Any, where: str, choices: Sequence[str]) -> str:
     """One of ``choices``."""
     if v not in choices:
-        raise ValidationError(f"{where}: {v!r} is not one of {', '.join(choices)}{suggest(str(v), choices)}")
+        raise ValidationError(f"{where}: {v!r} is not one of {', '.join(choices)}{did_you_mean([str(v)], choices)}")
     return str(v)
 
 
