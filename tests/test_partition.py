@@ -13,16 +13,13 @@ import pytest
 
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.constraints import VVC
+from tshc.deploy import PartitionedController, check_partition, load_any, read_partition
+from tshc.export_c import export_partition_c
 from tshc.features import Features
 from tshc.networks import MLP
 from tshc.partition import (
-    PartitionedController,
     auto_partition,
-    check_partition,
-    export_partition_c,
-    load_any,
     partition_doc,
-    read_partition,
     split_by_heading,
     train_partition,
     verify_partition,

@@ -951,7 +951,8 @@ def verify_cmd(
     need_matplotlib(robust is not None and not no_figure, ", or pass --no-figure")
 
     from tshc.controller_file import read_controller, verify
-    from tshc.partition import is_partition, verify_partition
+    from tshc.deploy import is_partition
+    from tshc.partition import verify_partition
 
     try:
         raw = json.loads(controller.read_text(encoding="utf-8"))

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc.controller_file import problem_from_dict
+from tshc.controller_file import problem_from_dict, read_controller
 from tshc.engine import reference as ref
 from tshc.models.bicycle import euler_step
 from tshc.plant import wrap
@@ -191,12 +191,10 @@ class Controller:
     @classmethod
     def load(cls, path: str | os.PathLike, check_hash: bool = True) -> Controller:
         """From a controller file (semantics §8). A partitioned file (``tshc-partition/1``) gives a
-        :class:`tshc.partition.PartitionedController`, which has this online interface with a dispatcher.
+        :class:`PartitionedController`, which has this online interface with a dispatcher.
 
         A file whose theta or claims differ from its recorded sha256 hashes (an edited file) raises
         :class:`tshc.controller_file.IntegrityError` unless ``check_hash`` is false (docs/format.md)."""
-        from tshc.partition import load_any
-
         return load_any(path, check_hash=check_hash)  # type: ignore[return-value]
 
     @property
@@ -532,3 +530,132 @@ def _angle_branches(problem: Problem) -> dict[int, tuple[float, float]]:
             c = 0.5 * (min(vals) + max(vals))
             out[i] = (c - math.pi, c + math.pi)
     return out
+
+
+# ------------------------------------------------------------------- partitioned controllers (tshc-partition/1)
+PARTITION_FORMAT = "tshc-partition/1"
+DISPATCH_RULES = ("nearest_reached_goal",)
+
+
+def is_partition(doc: Any) -> bool:
+    """Whether a parsed JSON document is a partitioned controller file."""
+    return isinstance(doc, dict) and doc.get("format") == PARTITION_FORMAT
+
+
+def check_partition(doc: Any) -> dict:
+    """Validate a partitioned controller document (each member as a controller file); ValueError naming the field."""
+    from tshc.controller_file import problem_from_dict
+
+    if not is_partition(doc):
+        raise ValueError(
+            f"format: expected {PARTITION_FORMAT!r}, got {doc.get('format') if isinstance(doc, dict) else doc!r}"
+        )
+    disp = doc.get("dispatch")
+    if not isinstance(disp, dict) or disp.get("rule") not in DISPATCH_RULES:
+        raise ValueError(f"dispatch.rule: must be one of {', '.join(DISPATCH_RULES)}")
+    hw = disp.get("heading_weight", HEADING_WEIGHT)
+    if not (isinstance(hw, (int, float)) and math.isfinite(hw) and hw >= 0):
+        raise ValueError(f"dispatch.heading_weight: {hw!r} must be a finite number >= 0 (metres per radian)")
+    members = doc.get("members")
+    if not isinstance(members, list) or not members:
+        raise ValueError("members: must be a non-empty list of controller documents")
+    for m, d in enumerate(members):
+        try:
+            problem_from_dict(d)
+            if not isinstance(d.get("goal_tuples"), list):
+                raise ValueError("goal_tuples: a member needs its goal tuples for dispatch")
+        except ValueError as e:
+            raise ValueError(f"members[{m}].{e}") from None
+    models = {d["model"]["name"] for d in members}
+    if models != {"kinematic_bicycle"}:
+        raise ValueError(f"members[*].model.name: partitioned dispatch is for kinematic_bicycle, got {sorted(models)}")
+    return doc
+
+
+def read_partition(path: str | os.PathLike) -> dict:
+    """Load and validate a partitioned controller file."""
+    import json
+
+    with open(path, encoding="utf-8") as f:
+        doc = json.load(f)
+    return check_partition(doc)
+
+
+class PartitionedController:
+    """The online interface of :class:`tshc.deploy.Controller` over several members and a dispatcher."""
+
+    def __init__(self, doc: dict) -> None:
+        check_partition(doc)
+        self.doc = doc
+        self.members = [Controller.from_dict(d) for d in doc["members"]]
+        self.heading_weight = float(doc["dispatch"].get("heading_weight", HEADING_WEIGHT))
+        self.active = 0
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PartitionedController:
+        return cls(read_partition(path))
+
+    @property
+    def ts(self) -> float:
+        return self.members[0].ts
+
+    def select(self, z: Sequence[float], heading_weight: float | None = None) -> tuple[int, np.ndarray]:
+        """``(member, intended goal)`` whose reached goal is nearest to ``z`` (already in the trained half)."""
+        w = self.heading_weight if heading_weight is None else heading_weight
+        best: tuple[float, int, np.ndarray | None] = (math.inf, 0, None)
+        for m, c in enumerate(self.members):
+            for g in c.goal_tuples:
+                cost = math.hypot(g["reached"][0] - z[0], g["reached"][1] - z[1]) + w * abs(
+                    wrap_angle(float(g["reached"][2]) - float(z[2]))
+                )
+                if cost < best[0]:
+                    best = (cost, m, g["intended"])
+        if best[2] is None:
+            raise ValueError("goal_tuples: no member solves any task")
+        return best[1], np.array(best[2], dtype=np.float64)
+
+    def plan(self, setpoint: Sequence[float], heading_weight: float | None = None) -> tuple[np.ndarray, bool, int]:
+        """``(goal, mirror, member)``: mirroring as for one network, then the dispatch rule."""
+        mirror = wrap_angle(float(setpoint[2])) < 0.0
+        z = mirror_state(setpoint) if mirror else list(setpoint)
+        member, goal = self.select(z, heading_weight)
+        return (np.array(mirror_state(goal)) if mirror else goal), mirror, member
+
+    def reset(self, start_state: Sequence[float], mirror: bool = False, member: int = 0) -> None:
+        if not (isinstance(member, (int, np.integer)) and 0 <= member < len(self.members)):
+            raise ValueError(f"member: {member!r} must be an integer in [0, {len(self.members) - 1}]")
+        self.active = int(member)
+        self.members[self.active].reset(start_state, mirror)
+
+    def act(self, state: Sequence[float] | np.ndarray, goal: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Controls of the active member (set by :meth:`reset`)."""
+        return self.members[self.active].act(state, goal)
+
+    def drive(
+        self, setpoint: Sequence[float], start: Sequence[float] = (0.0, 0.0, 0.0, 0.0), t_max: int | None = None
+    ) -> dict:
+        """Plan, select the member and drive it in simulation (:meth:`tshc.deploy.Controller.drive`); the
+        member's own plan picks the same goal tuple, the global nearest one being nearest within it too."""
+        _goal, _mirror, member = self.plan(setpoint)
+        out = self.members[member].drive(setpoint, start=start, t_max=t_max, heading_weight=self.heading_weight)
+        out["member"] = member
+        return out
+
+
+def load_any(path: str | os.PathLike, check_hash: bool = True) -> Controller | PartitionedController:
+    """A :class:`Controller` for a controller file, a :class:`PartitionedController` for a partition file.
+    ``check_hash``: refuse a file (or member) that does not match its recorded hashes (docs/format.md)."""
+    import json
+
+    from tshc.controller_file import require_integrity
+
+    with open(path, encoding="utf-8") as f:
+        doc = json.load(f)
+    if is_partition(doc):
+        if check_hash:
+            for m, d in enumerate(doc.get("members") or []):
+                require_integrity(d, f"{path}: members[{m}]")
+        return PartitionedController(doc)
+    return Controller.from_dict(
+        read_controller(path, check_hash=check_hash)
+    )  # the controller file's checks and messages

@@ -26,6 +26,7 @@ from tshc.controller_file import (
     tshc_version,
     write_text_atomic,
 )
+from tshc.export_c_plant import c_double
 from tshc.networks import GATES, MLP, RecurrentNet
 
 #: Formats ``main_export`` writes.
@@ -36,19 +37,6 @@ EXPORT_MODELS = ("kinematic_bicycle", "cartpole")
 #: Feature vectors per model that the exporter can write.
 EXPORT_FEATURES = {"kinematic_bicycle": ("goal_delta", "goal_delta_steer"), "cartpole": ("cartpole_sincos",)}
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
-
-
-def c_double(x: float) -> str:
-    """A C double literal for ``x`` that reads back bit for bit (``%.17g``; HUGE_VAL / NAN for non-finite)."""
-    x = float(x)
-    if math.isnan(x):
-        return "NAN"
-    if math.isinf(x):
-        return "HUGE_VAL" if x > 0 else "(-HUGE_VAL)"
-    s = f"{x:.17g}"
-    if not any(c in s for c in ".en"):
-        s += ".0"
-    return s
 
 
 def _array_1d(values: Sequence[float] | np.ndarray, indent: str = "    ", per_line: int = 4) -> str:
@@ -746,7 +734,7 @@ def main_export(
         raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
     import json
 
-    from tshc.partition import export_partition_c, is_partition
+    from tshc.deploy import is_partition
 
     with open(controller_path, encoding="utf-8") as f:
         try:
@@ -777,3 +765,97 @@ def write_export(text: str, out_path: str | os.PathLike, force: bool = False) ->
             )
     write_text_atomic(out, text, mode=0o644)
     return out
+
+
+def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
+    """One C99 header: every member under ``<prefix>_m<i>`` and the dispatcher ``<prefix>_plan`` /
+    ``<prefix>_reset`` / ``<prefix>_step`` (bit-compatible with :class:`PartitionedController`)."""
+    from tshc.controller_file import problem_from_dict
+    from tshc.deploy import HEADING_WEIGHT, check_partition
+
+    check_partition(doc)
+    p, P = name_prefix, name_prefix.upper()
+    parts = [export_c(d, name_prefix=f"{p}_m{m}") for m, d in enumerate(doc["members"])]
+    rows = []
+    for m, d in enumerate(doc["members"]):
+        problem_from_dict(d)
+        for g in d["goal_tuples"]:
+            rows.append((m, g["intended"], g["reached"]))
+    n = len(rows)
+    hw = float(doc["dispatch"].get("heading_weight", HEADING_WEIGHT))
+    member_tab = ", ".join(str(r[0]) for r in rows) or "0"
+    intended = (
+        ",\n    ".join("{" + ", ".join(c_double(float(v)) for v in r[1][:4]) + "}" for r in rows) or "{0, 0, 0, 0}"
+    )
+    reached = (
+        ",\n    ".join("{" + ", ".join(c_double(float(v)) for v in r[2][:4]) + "}" for r in rows) or "{0, 0, 0, 0}"
+    )
+    k = len(doc["members"])
+    mem_fields = "\n".join(f"    {p}_m{m}_memory m{m};" for m in range(k))
+    reset_cases = "\n".join(f"    case {m}: {p}_m{m}_reset(&mem->m{m}, start, mirror); break;" for m in range(k))
+    step_cases = "\n".join(f"    case {m}: {p}_m{m}_step(&mem->m{m}, z, goal, a); break;" for m in range(k))
+    dispatch = f"""
+/* ---- partitioned controller: {k} members, dispatch by the nearest reached goal (tshc-partition/1) ---- */
+#define {P}_N_MEMBERS {k}
+#define {P}_N_GOALS {n}
+#define {P}_HEADING_WEIGHT {c_double(hw)}
+static const int {p}__goal_member[{max(n, 1)}] = {{{member_tab}}};
+static const double {p}__goal_intended[{max(n, 1)}][4] = {{
+    {intended}
+}};
+static const double {p}__goal_reached[{max(n, 1)}][4] = {{
+    {reached}
+}};
+static inline double {p}__pwrap(double a)
+{{
+    double w = remainder(a, {c_double(2.0 * math.pi)});
+    return w > {c_double(-math.pi)} ? w : w + {c_double(2.0 * math.pi)};
+}}
+typedef struct {{
+    int member;
+{mem_fields}
+}} {p}_memory;
+/* goal: the intended goal to feed {p}_step (real frame); *mirror as in a single controller's plan.
+   Returns the member index, or -1 when no member has a goal tuple. */
+static inline int {p}_plan(const double setpoint[4], double heading_weight, double goal[4], int *mirror)
+{{
+    double zz[4];
+    int k, best = -1;
+    double best_cost = INFINITY;
+    *mirror = {p}__pwrap(setpoint[2]) < 0.0;
+    zz[0] = setpoint[0];
+    zz[1] = *mirror ? -setpoint[1] : setpoint[1];
+    zz[2] = *mirror ? -setpoint[2] : setpoint[2];
+    zz[3] = setpoint[3];
+    for (k = 0; k < {P}_N_GOALS; ++k) {{
+        double c = hypot({p}__goal_reached[k][0] - zz[0], {p}__goal_reached[k][1] - zz[1])
+                   + heading_weight * fabs({p}__pwrap({p}__goal_reached[k][2] - zz[2]));
+        if (c < best_cost) {{
+            best_cost = c;
+            best = k;
+        }}
+    }}
+    if (best < 0) return -1;
+    goal[0] = {p}__goal_intended[best][0];
+    goal[1] = *mirror ? -{p}__goal_intended[best][1] : {p}__goal_intended[best][1];
+    goal[2] = *mirror ? -{p}__goal_intended[best][2] : {p}__goal_intended[best][2];
+    goal[3] = {p}__goal_intended[best][3];
+    return {p}__goal_member[best];
+}}
+static inline void {p}_reset({p}_memory *mem, int member, const double start[4], int mirror)
+{{
+    mem->member = member;
+    switch (member) {{
+{reset_cases}
+    default: break;
+    }}
+}}
+static inline void {p}_step({p}_memory *mem, const double z[4], const double goal[4], double a[2])
+{{
+    switch (mem->member) {{
+{step_cases}
+    default: a[0] = 0.0; a[1] = 0.0; break;
+    }}
+}}
+"""
+    return "\n".join(parts) + dispatch

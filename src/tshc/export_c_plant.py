@@ -13,12 +13,24 @@ import ast
 import math
 from typing import Any
 
-from tshc.export_c import c_double
 from tshc.plant import Plant, function_ast
 
 _FUNCS = {"sqrt": "sqrt", "sin": "sin", "cos": "cos", "tanh": "tanh", "floor": "floor", "abs": "fabs"}
 _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.BitAnd: "&", ast.BitOr: "|"}
 _CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+
+
+def c_double(x: float) -> str:
+    """A C double literal for ``x`` that reads back bit for bit (``%.17g``; HUGE_VAL / NAN for non-finite)."""
+    x = float(x)
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "HUGE_VAL" if x > 0 else "(-HUGE_VAL)"
+    s = f"{x:.17g}"
+    if not any(c in s for c in ".en"):
+        s += ".0"
+    return s
 
 
 class CTranslationError(ValueError):
