@@ -3,8 +3,9 @@
 Every figure comes from a float64 re-simulation of the controller file's theta with the engine's own arithmetic
 (``tshc.engine.trajectories``). Kinematic bicycle: all tasks' paths (``trajectories.png``, paper Fig. 5 left) and
 the solved task with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6).
-Cart-pole: pole angle, cart position and force against time for every task (``cartpole.png``). Any other plant:
-every state and applied control against time (``time_series.png``). All:
+and every state and applied control (speed, steering) against time (``time_series.png``: every task when there are
+at most 10, else that longest one). Cart-pole: pole angle, cart position and force against time for every task
+(``cartpole.png``). Any other plant: every state and applied control against time (``time_series.png``). All:
 ``learning_curve.png`` (tasks solved by i* per iteration) when ``log.jsonl`` is there.
 """
 
@@ -14,10 +15,12 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tshc.controller_file import problem_from_dict, read_controller
+from tshc.plots import new_axes_column
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
 from tshc.tasks import DEG
@@ -40,29 +43,40 @@ def read_log(path: Path) -> list[dict]:
 
 
 def plot_time_series(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
-    """Any plant: every state and every applied control against time [s], one panel each (named after the
-    plant's states and channels), one line per task, the goal of each task dotted."""
-    from tshc.plots import _plt
+    """:func:`time_series_figure` as a PNG."""
+    fig = time_series_figure(trajs, problem)
+    fig.savefig(path, dpi=120)
+    return Path(path)
 
-    plt = _plt()
+
+def time_series_figure(
+    trajs: list[dict], problem: Problem, axes: Any = None, task_indices: list[int] | None = None
+) -> Any:
+    """Any plant: every state and every applied control against time [s], one panel each (named after the
+    plant's states and channels; the bicycle's heading and steering in degrees, speed in km/h), one line per task,
+    the goal of each task dotted. Draws into ``n_state + n_control`` given axes or a new figure. ``trajs`` are the
+    tasks ``task_indices`` of ``problem`` (default: all, in order)."""
+    task_indices = list(range(len(trajs))) if task_indices is None else list(task_indices)
     plant = problem.plant
     ns, nc = plant.n_state, plant.n_control
     ts = problem.model.ts
-    fig, axes = plt.subplots(ns + nc, 1, figsize=(8, 1.6 * (ns + nc) + 1), sharex=True, squeeze=False)
-    axes = axes[:, 0]
-    for k, tr in enumerate(trajs):
+    fig, axes = new_axes_column(ns + nc, axes, (8, 1.6 * (ns + nc) + 1))
+    unit = _display_units(problem)
+    for k, tr in zip(task_indices, trajs, strict=True):
         st = tr["states"]
         t = np.arange(len(st)) * ts
         label = f"task {k}: {'solved' if tr['solved'] else 'not solved'}"
         for i in range(ns):
-            line = axes[i].plot(t, st[:, i], lw=0.9, label=label if i == 0 else None)[0]
-            axes[i].axhline(problem.tasks[k].goal[i], color=line.get_color(), ls=":", lw=0.6)
+            f, _ = unit[plant.states[i]]
+            line = axes[i].plot(t, st[:, i] * f, lw=0.9, label=label if i == 0 else None)[0]
+            axes[i].axhline(problem.tasks[k].goal[i] * f, color=line.get_color(), ls=":", lw=0.6)
         for c in range(nc):
-            axes[ns + c].plot(t[1:], tr["controls"][:, c], lw=0.8)
+            f, _ = unit[f"control:{plant.controls[c].name}"]
+            axes[ns + c].step(t[1:], tr["controls"][:, c] * f, where="pre", lw=0.8)
     for i, name in enumerate(plant.states):
-        axes[i].set_ylabel(name)
+        axes[i].set_ylabel(f"{name}{unit[name][1]}")
     for c, ch in enumerate(plant.controls):
-        axes[ns + c].set_ylabel(ch.name)
+        axes[ns + c].set_ylabel(f"{ch.name} (applied){unit[f'control:{ch.name}'][1]}")
     axes[-1].set_xlabel("time [s]")
     if len(trajs) <= 20:
         axes[0].legend(fontsize=6, loc="best", ncol=2)
@@ -70,19 +84,36 @@ def plot_time_series(trajs: list[dict], problem: Problem, path: str | os.PathLik
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"{plant.name}: {sum(t['solved'] for t in trajs)}/{len(trajs)} tasks solved", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return fig
+
+
+def _display_units(problem: Problem) -> dict[str, tuple[float, str]]:
+    """Factor and label suffix per state and control (``control:<name>``): the bicycle's angles in degrees and
+    speeds in km/h, everything else as the plant states it (SI)."""
+    out: dict[str, tuple[float, str]] = {}
+    plant = problem.plant
+    for name in plant.states:
+        out[name] = (1.0, "")
+    for ch in plant.controls:
+        out[f"control:{ch.name}"] = (1.0, "")
+    if problem.model_name == "kinematic_bicycle":
+        out.update({"x": (1.0, " [m]"), "y": (1.0, " [m]"), "psi": (1 / DEG, " [deg]"), "v": (3.6, " [km/h]")})
+        out.update({"control:v": (3.6, " [km/h]"), "control:delta": (1 / DEG, " [deg]")})
+    return out
 
 
 def plot_cartpole(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
-    """Pole angle [deg] (wrapped, with the goal band), cart position [m] (with the track limits) and applied
-    force [N] against time [s], one line per task."""
-    from tshc.plots import _plt
+    """:func:`cartpole_figure` as a PNG."""
+    fig = cartpole_figure(trajs, problem)
+    fig.savefig(path, dpi=120)
+    return Path(path)
 
-    plt = _plt()
+
+def cartpole_figure(trajs: list[dict], problem: Problem, axes: Any = None) -> Any:
+    """Pole angle [deg] (wrapped, with the goal band), cart position [m] (with the track limits) and applied
+    force [N] against time [s], one line per task; into three given axes or a new figure."""
     ts = problem.model.ts
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    fig, axes = new_axes_column(3, axes, (8, 7.5))
     for k, tr in enumerate(trajs):
         st = tr["states"]
         t = np.arange(len(st)) * ts
@@ -104,9 +135,7 @@ def plot_cartpole(trajs: list[dict], problem: Problem, path: str | os.PathLike) 
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
 def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, Path]:
@@ -125,7 +154,7 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
         raise FileNotFoundError(f"{ctrl} does not exist; DIR must be the --out of tshc train or reproduce")
     problem, theta = problem_from_dict(read_controller(ctrl))
     rows = read_log(run_dir / "log.jsonl") if (run_dir / "log.jsonl").is_file() else []
-    plots._plt()  # fail early (ImportError) before any simulation
+    plots.new_axes()  # fail early (ImportError) before any simulation
     out.mkdir(parents=True, exist_ok=True)
     trajs = trajectories(problem, theta)
     files: dict[str, Path] = {}
@@ -151,6 +180,11 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
             direction=True,
             goal=problem.tasks[k].goal,
         )
+        # speed and steering (and the states) against time: every task when there are few, else the longest one
+        few = len(trajs) <= plots.DISCRETE_TASKS
+        fig = time_series_figure(trajs if few else [tr], problem, task_indices=None if few else [k])
+        fig.savefig(out / "time_series.png", dpi=120)
+        files["time_series"] = out / "time_series.png"
     if rows:
         files["learning_curve"] = plots.plot_learning_curve(rows, problem.n_tasks, out / "learning_curve.png")
     return files

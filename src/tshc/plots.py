@@ -1,24 +1,56 @@
-"""Figures of a run (matplotlib, PNG): trajectories (paper Fig. 5), forward/reverse segments (Fig. 6) and the
-learning curve. matplotlib is the optional ``plot`` extra; it is imported only here, with the Agg backend."""
+"""Figures of a run (matplotlib, PNG): trajectories (paper Fig. 5), forward/reverse segments (Fig. 6), states and
+controls against time, and the learning curve. matplotlib is the optional ``plot`` extra.
+
+Each ``*_figure`` function draws into the ``ax`` (or ``axes``) it is given, or into a new
+:class:`matplotlib.figure.Figure`, and returns the figure; the ``plot_*`` functions save it as a PNG. Nothing here
+uses pyplot or switches the global backend, so the figures can go into a notebook or a report of the caller's."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 
-def _plt():
+def _require() -> None:
     try:
-        import matplotlib
+        import matplotlib  # noqa: F401
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise ImportError("figures need matplotlib: pip install 'tshc[plot]'") from e
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    return plt
+
+def new_axes(ax: Any = None, figsize: tuple[float, float] = (7.5, 6)) -> tuple[Any, Any]:
+    """``(figure, ax)``: the given axis and its figure, or one axis on a new Figure (no pyplot)."""
+    _require()
+    if ax is not None:
+        return ax.figure, ax
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
+
+
+def new_axes_column(
+    n: int, axes: Sequence[Any] | None = None, figsize: tuple[float, float] = (8, 7)
+) -> tuple[Any, Any]:
+    """``(figure, axes)``: ``n`` given axes, or a column of ``n`` axes sharing x on a new Figure."""
+    _require()
+    if axes is not None:
+        if len(axes) != n:
+            raise ValueError(f"axes: needs {n} axes, got {len(axes)}")
+        return axes[0].figure, list(axes)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, list(fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0])
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    fig.savefig(path, dpi=120)
+    return Path(path)
 
 
 def _car_axes(ax, title: str) -> None:
@@ -38,17 +70,20 @@ def trajectory_figure(
     labels_deg: Sequence[float],
     title: str = "all tasks",
     goals: Sequence[Sequence[float]] | None = None,
-):
-    """The figure of :func:`plot_trajectories` (returned for inspection)."""
-    plt = _plt()
+    ax: Any = None,
+) -> Any:
+    """The figure of :func:`plot_trajectories`, drawn into ``ax`` or a new figure."""
+    fig, ax = new_axes(ax, (7.5, 6))
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
     from matplotlib.lines import Line2D
 
-    fig, ax = plt.subplots(figsize=(7.5, 6))
     few = len(trajs) <= DISCRETE_TASKS
     if few:
-        colours = [plt.get_cmap("tab10")(k % 10) for k in range(len(trajs))]
+        colours = [colormaps["tab10"](k % 10) for k in range(len(trajs))]
     else:
-        cmap = plt.get_cmap("viridis")
+        cmap = colormaps["viridis"]
         hi = max(max(labels_deg), 1e-9)
         colours = [cmap(lab / hi) for lab in labels_deg]
     handles = []
@@ -71,7 +106,7 @@ def trajectory_figure(
                 )
             )
     if not few:
-        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, hi))
+        sm = ScalarMappable(cmap=cmap, norm=Normalize(0, hi))
         fig.colorbar(sm, ax=ax, label="goal heading [deg]")
     ax.plot([0], [0], "ko", ms=4)
     handles += [
@@ -98,11 +133,7 @@ def plot_trajectories(
     """Every task's (x, y) path in one panel (Fig. 5 left): unsolved tasks dashed, the end of each path an x,
     each goal pose an arrow (``goals``: [x, y, psi, ...] per task); up to :data:`DISCRETE_TASKS` tasks in discrete
     colours with one legend entry each, more coloured by goal heading with a colour bar."""
-    plt = _plt()
-    fig = trajectory_figure(trajs, labels_deg, title, goals)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(trajectory_figure(trajs, labels_deg, title, goals), path)
 
 
 def _heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
@@ -115,11 +146,17 @@ def _heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
 
 
 def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False, goal: Sequence[float] | None = None):
+    """:func:`task_figure` as a PNG."""
+    return _save(task_figure(tr, title, direction, goal), path)
+
+
+def task_figure(
+    tr: dict, title: str, direction: bool = False, goal: Sequence[float] | None = None, ax: Any = None
+) -> Any:
     """One task's path with start (black) and end (red) marked with heading arrows and the goal pose (green) (Fig.
     5 right), every marker in the legend. With ``direction`` the forward (v > 0) and reverse (v < 0) segments get
     their own colours (Fig. 6)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, ax = new_axes(ax, (6, 5))
     st, ctl = tr["states"], tr["controls"]
     if direction and len(ctl):
         v = ctl[:, 0]
@@ -140,15 +177,12 @@ def plot_task(tr: dict, path: str | Path, title: str, direction: bool = False, g
     ax.legend(loc="best", fontsize=7)
     _car_axes(ax, title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
-def learning_curve_figure(rows: Sequence[dict], n_tasks: int):
-    """The figure of :func:`plot_learning_curve` (returned for inspection)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+def learning_curve_figure(rows: Sequence[dict], n_tasks: int, ax: Any = None) -> Any:
+    """The figure of :func:`plot_learning_curve`, drawn into ``ax`` or a new figure."""
+    fig, ax = new_axes(ax, (7.5, 4.5))
     restarts = sorted({r["restart"] for r in rows})
     few = len(restarts) <= 12
     for rs in restarts:
@@ -178,8 +212,4 @@ def learning_curve_figure(rows: Sequence[dict], n_tasks: int):
 def plot_learning_curve(rows: Sequence[dict], n_tasks: int, path: str | Path) -> Path:
     """Tasks solved by the selected candidate i* of each iteration (thin, dots) and the best so far N* (thick
     steps) against iteration, one colour per restart, numbered from 0 as in log.jsonl and the progress line."""
-    plt = _plt()
-    fig = learning_curve_figure(rows, n_tasks)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return _save(learning_curve_figure(rows, n_tasks), path)

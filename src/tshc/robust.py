@@ -414,15 +414,14 @@ def write_report(report: dict, path: str | Path, figure: bool = True) -> dict[st
 
 def plot_report(sec: dict, path: Path) -> Path:
     """Success rate per task with 95% Wilson intervals (nominal failures marked), and the worst final errors."""
-    from tshc.plots import _plt
+    from tshc.plots import new_axes_column
 
-    plt = _plt()
     tasks = sec["tasks"]
     k = np.arange(len(tasks))
     rate = np.array([t["rate"] for t in tasks])
     lo = np.array([t["wilson95"][0] for t in tasks])
     hi = np.array([t["wilson95"][1] for t in tasks])
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (a1, a2) = new_axes_column(2, None, (8, 6))
     a1.errorbar(k, rate, yerr=[rate - lo, hi - rate], fmt="o", ms=3, capsize=2, label="success rate, 95% Wilson")
     nom = [t.get("nominal_solved") for t in tasks]
     if any(v is False for v in nom):
@@ -446,7 +445,6 @@ def plot_report(sec: dict, path: Path) -> Path:
     a2.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 

@@ -504,12 +504,9 @@ def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed
 # ------------------------------------------------------------------------------------------------ figure
 def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
     """Tasks solved by the anytime best against wall time, one line per method, objective and seed."""
-    import matplotlib
+    from tshc.plots import new_axes
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig, ax = new_axes(None, (8, 5))
     styles = {"tshc": "-", "cma-es": "--"}
     for r in runs:
         xs = [0.0] + [c["wall_time_s"] for c in r["curve"]]
@@ -521,7 +518,6 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------------ reproduce

@@ -357,14 +357,14 @@ def train_run(
 def write_figures(out: Path, which: str, rows: list[dict]) -> str:
     """One panel per task: the rear-axle paths of every run of task set ``which`` (the kinematic controller on
     both models, the single_track-trained ones), the goal marked; unsolved paths dashed."""
-    from tshc.plots import _plt
+    from matplotlib.figure import Figure
 
-    plt = _plt()
     names = task_names(which)
     goals = grid_tasks(CONFIG["grid"]) if which == "grid" else dyn_tasks(CONFIG["dyn"])[0]
     ncol = 5 if which == "grid" else 2
     nrow = math.ceil(len(names) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.4 * ncol, 3.0 * nrow), squeeze=False)
+    fig = Figure(figsize=(3.4 * ncol, 3.0 * nrow))
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     styles = []
     for r in rows:
         if r["trained_on"] == "kinematic_bicycle":
@@ -395,7 +395,6 @@ def write_figures(out: Path, which: str, rows: list[dict]) -> str:
     fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     fname = f"fig_{which}.png"
     fig.savefig(out / fname, dpi=110)
-    plt.close(fig)
     return fname
 
 
