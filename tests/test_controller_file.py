@@ -387,3 +387,24 @@ def test_params_must_agree_with_theta(docs) -> None:
 def test_not_an_object() -> None:
     with pytest.raises(ValueError, match="document"):
         problem_from_dict([1, 2])  # type: ignore[arg-type]
+
+
+def test_non_finite_numbers_are_null_with_the_reason_and_read_back(tmp_path, docs) -> None:
+    """A crash on a non-finite state leaves NaN in final_state: the file stays valid JSON (null plus the reason)
+    and reads back to the same numbers; a bad reason is refused naming the field."""
+    doc = copy.deepcopy(docs[0])
+    doc["tasks"][1]["result"]["final_state"][0] = float("nan")
+    doc["tasks"][1]["result"]["final_state"][2] = float("-inf")
+    path = write_controller(tmp_path / "c.json", doc)
+    text = path.read_text()
+    raw = json.loads(text, parse_constant=lambda c: pytest.fail(f"invalid JSON constant {c}"))
+    assert raw["tasks"][1]["result"]["final_state"][0] is None
+    want = {"tasks[1].result.final_state[0]": "nan", "tasks[1].result.final_state[2]": "-inf"}
+    assert want.items() <= raw["non_finite"].items()
+    back = read_controller(path)
+    fs = back["tasks"][1]["result"]["final_state"]
+    assert math.isnan(fs[0]) and fs[2] == -math.inf and "non_finite" not in back
+    raw["non_finite"] = {"tasks[1].result.final_state[1]": "nan"}  # that field holds a number, not null
+    (tmp_path / "bad.json").write_text(json.dumps(raw))
+    with pytest.raises(ValueError, match=r"non_finite\.tasks\[1\]\.result\.final_state\[1\]: the field holds"):
+        read_controller(tmp_path / "bad.json")

@@ -4,8 +4,9 @@ A controller file is one self-contained JSON document: model, VVC, features, net
 task with the result a float64 re-simulation gives (docs/design.md). ``verify`` re-simulates and lists every claim
 that does not hold, so a file is a certificate that anyone can check.
 
-Non-finite numbers (a crash on a non-finite state, the crash test of a step) are written as Python's json does
-(``NaN``, ``Infinity``); they round-trip through ``read_controller``.
+Non-finite numbers (a crash on a non-finite state leaves NaN in its final state) are written as null, with their
+place and value in the document's ``non_finite`` object, so every file is valid JSON; ``read_controller`` puts
+them back.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -600,8 +602,45 @@ def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = Non
 
 def write_controller(path: str | os.PathLike, doc: dict) -> Path:
     """Write ``doc`` to ``path`` atomically (:func:`write_text_atomic`): a failed write leaves an existing file
-    untouched. Floats are written with ``repr`` and read back bit for bit."""
-    return write_text_atomic(path, json.dumps(doc, indent=1, default=_json_default) + "\n")
+    untouched. Floats are written with ``repr`` and read back bit for bit. The file is valid JSON: a non-finite
+    number (a crash on a non-finite state leaves NaN in ``final_state``) is written as null, and the top-level
+    ``non_finite`` object records its place and value ({"tasks[3].result.final_state[0]": "nan"}), which
+    :func:`read_controller` puts back."""
+    from tshc.runfiles import json_safe
+
+    plain = json.loads(json.dumps(doc, default=_json_default))  # arrays as lists, NaN / inf kept
+    safe, reasons = json_safe(plain)
+    if reasons:
+        safe["non_finite"] = reasons
+    return write_text_atomic(path, json.dumps(safe, indent=1, allow_nan=False) + "\n")
+
+
+_NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+
+def restore_non_finite(doc: Any) -> Any:
+    """Put back the numbers a file's ``non_finite`` object records (and drop it); ValueError naming a bad entry."""
+    if not isinstance(doc, dict) or "non_finite" not in doc:
+        return doc
+    rec = doc.pop("non_finite")
+    if not isinstance(rec, dict):
+        raise ValueError(f"non_finite: must be an object of path -> 'nan' | 'inf' | '-inf', got {rec!r}")
+    for where, what in rec.items():
+        if what not in _NON_FINITE:
+            raise ValueError(f"non_finite.{where}: {what!r} must be 'nan', 'inf' or '-inf'")
+        parts = [p for p in re.split(r"\.|\[(\d+)\]", where) if p]
+        node: Any = doc
+        try:
+            for key in parts[:-1]:
+                node = node[int(key)] if key.isdigit() and isinstance(node, list) else node[key]
+            last = parts[-1]
+            idx: Any = int(last) if last.isdigit() and isinstance(node, list) else last
+            if node[idx] is not None:
+                raise ValueError(f"non_finite.{where}: the field holds {node[idx]!r}, not null")
+            node[idx] = _NON_FINITE[what]
+        except (KeyError, IndexError, TypeError):
+            raise ValueError(f"non_finite.{where}: no such field in the document") from None
+    return doc
 
 
 def read_controller(path: str | os.PathLike, check_hash: bool = False) -> dict:
@@ -613,7 +652,7 @@ def read_controller(path: str | os.PathLike, check_hash: bool = False) -> dict:
             doc = json.load(f)
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: not a JSON document ({e})") from None
-    doc = check_format(doc)
+    doc = check_format(restore_non_finite(doc))
     if check_hash:
         require_integrity(doc, str(path))
     return doc
