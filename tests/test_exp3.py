@@ -302,8 +302,8 @@ def test_cli_verify_and_export(trained, tmp_path):
     theta2[0] += 0.5
     (tmp_path / "other.json").write_text(json.dumps(controller_dict(trained.problem, theta2)))  # another controller
     res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h)])
-    assert res.exit_code == 2  # a different existing header is not overwritten without --force
-    res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h), "--force"])
+    assert res.exit_code == 2  # a different existing header is not overwritten without --overwrite
+    res = CliRunner().invoke(cli, ["export", str(tmp_path / "other.json"), "--out", str(h), "--overwrite"])
     assert res.exit_code == 0
 
 

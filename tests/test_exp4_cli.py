@@ -46,7 +46,7 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_bench_json() -> None:
-    p = _run("bench", "--json", "--candidates", "20", "--tasks", "19", "--t-max", "200", "--repeat", "1")
+    p = _run("bench", "--json", "--n", "20", "--tasks", "19", "--t-max", "200", "--repeat", "1")
     assert p.returncode == 0, p.stderr
     lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
@@ -61,7 +61,7 @@ def test_bench_json() -> None:
 @pytest.mark.parametrize(
     "args, option",
     [
-        (["bench", "--candidates", "0"], "--candidates"),
+        (["bench", "--n", "0"], "--n"),
         (["bench", "--t-max", "abc"], "--t-max"),
         (["bench", "--repeat", "-1"], "--repeat"),
         (["reproduce", "exp4", "--out", "x", "--seed", "-3"], "--seed"),

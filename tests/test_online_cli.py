@@ -152,7 +152,9 @@ def test_export_refusal_names_the_cli_flag(trained, tmp_path: Path) -> None:
     out = tmp_path / "c.h"
     out.write_text("/* something else */\n")
     r = CliRunner().invoke(cli, ["export", str(path), "--out", str(out)])
-    assert r.exit_code == 2 and "--force" in r.output and "force=True" not in r.output.replace("(Python: force=", "")
+    assert (
+        r.exit_code == 2 and "--overwrite" in r.output and "force=True" not in r.output.replace("(Python: force=", "")
+    )
 
 
 def test_unknown_controller_field_suggests_the_nearest(trained, tmp_path: Path) -> None:

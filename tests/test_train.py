@@ -214,7 +214,7 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4"])
     assert r.exit_code == 2
     assert "tshc train:" not in r.output  # refused before anything starts
-    assert "already holds a run" in r.output and "--resume" in r.output and "--force" in r.output
+    assert "already holds a run" in r.output and "--resume" in r.output and "--overwrite" in r.output
     assert {f: (out / f).read_bytes() for f in before} == before
     # a directory holding only a log still counts as a run
     out2 = tmp_path / "run2"
@@ -234,12 +234,12 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     assert "in 1 field(s): tshc.n: checkpoint " in r.output and ", now 21;" in r.output
     r = runner.invoke(cli, ["train", "--out", str(out), "--resume"])
     assert r.exit_code == 0 and "already complete" in r.output
-    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--force"])
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--overwrite"])
     assert r.exit_code == 2
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(tmp_path / "none"), "--resume"])
     assert r.exit_code == 2 and "nothing to resume" in r.output
-    # --force replaces the run
-    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4", "--force", "--quiet"])
+    # --overwrite replaces the run
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4", "--overwrite", "--quiet"])
     assert r.exit_code == 0
     assert json.loads((out / "summary.json").read_text())["seed"] == 4
 

@@ -671,7 +671,7 @@ def reproduce_compare(
     help="ray: candidates per Ray call (default: n / (2 workers), rounded up).",
 )
 @click.option("--resume", is_flag=True, help="Continue the interrupted run in --out from its checkpoint.json.")
-@click.option("--force", is_flag=True, help="Replace an existing run in --out.")
+@click.option("--overwrite", "force", is_flag=True, help="Replace an existing run in --out.")
 @click.option(
     "--set",
     "overrides",
@@ -834,11 +834,12 @@ def plot_cmd(run_dir: Path, out: Path | None) -> None:
 @cli.command()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a report.")
 @click.option(
-    "--candidates",
+    "--n",
+    "candidates",
     type=click.IntRange(min=1),
     default=1000,
     show_default=True,
-    help="Candidates (parameter vectors) evaluated by numba.",
+    help="Candidates (parameter vectors) evaluated by numba, as n of Algorithm 1.",
 )
 @click.option(
     "--tasks",
@@ -863,7 +864,8 @@ def plot_cmd(run_dir: Path, out: Path | None) -> None:
     help="Timed calls per backend; the best counts.",
 )
 @click.option(
-    "--numpy-candidates",
+    "--numpy-n",
+    "numpy_candidates",
     type=click.IntRange(min=1),
     default=20,
     show_default=True,
@@ -1108,7 +1110,7 @@ def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> N
     help="Header file to write, e.g. controller.h.",
 )
 @click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")
-@click.option("--force", is_flag=True, help="Replace an existing, different --out file.")
+@click.option("--overwrite", "force", is_flag=True, help="Replace an existing, different --out file.")
 @no_check_hash_option
 def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, no_check_hash: bool) -> None:
     """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan).

@@ -761,7 +761,7 @@ def write_export(text: str, out_path: str | os.PathLike, force: bool = False) ->
             return out
         if not force:
             raise FileExistsError(
-                f"out: {out} already exists with different content; pass --force (Python: force=True) to replace it"
+                f"out: {out} already exists with different content; pass --overwrite (Python: force=True) to replace it"
             )
     write_text_atomic(out, text, mode=0o644)
     return out

@@ -73,7 +73,7 @@ def check_dir(out: Path, resume: bool, force: bool) -> list[str]:
     """Refuse (TrainError) an existing run in ``out`` unless ``resume`` or ``force``; returns the run files there.
     Touches nothing."""
     if resume and force:
-        raise TrainError("--resume and --force: pass one of them (resume continues a run, force starts afresh)")
+        raise TrainError("--resume and --overwrite: pass one of them (resume continues a run, overwrite starts afresh)")
     if out.exists() and not out.is_dir():
         raise TrainError(f"--out: {out} exists and is not a directory")
     present = [f for f in RUN_FILES if (out / f).exists()]
@@ -83,7 +83,7 @@ def check_dir(out: Path, resume: bool, force: bool) -> list[str]:
     elif present and not force:
         raise TrainError(
             f"--out: {out} already holds a run ({', '.join(present)}); pass --resume to continue it "
-            "or --force to replace it"
+            "or --overwrite to replace it"
         )
     return present
 
