@@ -1145,9 +1145,24 @@ def _floats(value: str, name: str, n: tuple[int, ...]) -> list[float]:
 @click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(
     "--setpoint",
-    required=True,
+    default=None,
     metavar="X,Y,PSI_DEG[,V_KMH]",
     help="The setpoint relative to the start pose (origin, heading 0, standing): metres, degrees, km/h (default 0).",
+)
+@click.option(
+    "--route",
+    "route_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Instead of one setpoint: drive the [[setpoint]] sequence of this TOML route, re-planning at each one "
+    "(docs/usage.md, Routes).",
+)
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="With --route: write route.json and route.png (needs matplotlib) into this directory.",
 )
 @click.option(
     "--no-strict",
@@ -1165,7 +1180,14 @@ def _floats(value: str, name: str, n: tuple[int, ...]) -> list[float]:
 @no_check_hash_option
 @click.option("--json", "as_json", is_flag=True, help="Print the plan and the result as one JSON object.")
 def drive_cmd(
-    controller: Path, setpoint: str, no_strict: bool, weights: str | None, no_check_hash: bool, as_json: bool
+    controller: Path,
+    setpoint: str | None,
+    route_path: Path | None,
+    out: Path | None,
+    no_strict: bool,
+    weights: str | None,
+    no_check_hash: bool,
+    as_json: bool,
 ):
     """Drive CONTROLLER (kinematic bicycle) to a setpoint in simulation and report against the setpoint.
 
@@ -1179,6 +1201,12 @@ def drive_cmd(
     from tshc.controller_file import IntegrityError
     from tshc.deploy import Controller, SetpointError
 
+    if (setpoint is None) == (route_path is None):
+        raise click.UsageError("give either --setpoint or --route")
+    if route_path is not None:
+        _drive_route(controller, route_path, out, no_check_hash, as_json)
+        return
+    assert setpoint is not None
     sp = _floats(setpoint, "'--setpoint'", (3, 4))
     sp = [sp[0], sp[1], math.radians(sp[2]), (sp[3] if len(sp) == 4 else 0.0) / 3.6]
     w = _floats(weights, "'--weights'", (3,)) if weights is not None else None
@@ -1221,6 +1249,55 @@ def drive_cmd(
             f"{fmt(d['error'])}: {'within' if d['solved'] else 'NOT within'} the tolerances of the setpoint"
         )
     if not d["solved"]:
+        raise SystemExit(1)
+
+
+def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_hash: bool, as_json: bool) -> None:
+    """``tshc drive CONTROLLER --route ROUTE.toml``: one line per leg and the totals (tshc.route)."""
+    import math
+
+    from tshc.controller_file import IntegrityError
+    from tshc.deploy import Controller, SetpointError
+    from tshc.route import load_route, route_figure, run_route, summary
+    from tshc.runfiles import write_json
+
+    if out is not None:
+        need_matplotlib(hint="")
+    try:
+        ctl = Controller.load(controller, check_hash=not no_check_hash)
+    except (IntegrityError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    if not isinstance(ctl, Controller):
+        raise click.BadParameter("a partitioned file: routes take one controller file", param_hint="'CONTROLLER'")
+    try:
+        route = load_route(route_path, ctl)
+        res = run_route(ctl, route)
+    except SetpointError as e:
+        raise click.BadParameter(str(e), param_hint="'--route'") from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'--route'") from None
+    doc = summary(res)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "route.json", doc)
+        route_figure(res).savefig(out / "route.png", dpi=120)
+    if as_json:
+        click.echo(json.dumps(doc, default=float))
+    else:
+        for leg in res["legs"]:
+            err = leg["error"]
+            click.echo(
+                f"leg {leg['leg']}: tasks[{leg['task']}]{' mirrored' if leg['mirror'] else ''}"
+                f"{'' if leg['certified'] else ' (NOT certified)'}, {leg['ended_by']} after {leg['time_s']:.2f} s, "
+                f"path {leg['path_length']:.2f} m; error {err['distance']:.3f} m, "
+                f"{math.degrees(err['heading']):.2f} deg, {err['speed'] * 3.6:.2f} km/h: "
+                f"{'solved' if leg['solved'] else 'NOT solved'}"
+            )
+        click.echo(
+            f"route: {res['legs_solved']}/{res['n_legs']} legs solved in {res['time_s']:.2f} s, path "
+            f"{res['path_length']:.2f} m{'' if out is None else f'; wrote {out}'}"
+        )
+    if res["legs_solved"] < res["n_legs"]:
         raise SystemExit(1)
 
 
