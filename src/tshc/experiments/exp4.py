@@ -142,7 +142,7 @@ def reproduce(
             if not quiet and row["n_tasks_star"] == problem.n_tasks:
                 say(
                     f"  restart {row['restart']}: solved at iteration {row['iteration']} "
-                    f"(P = {row['best_path']:.2f} m, {row['wall_time_s']:.1f} s)"
+                    f"(path {-row['best_path']:.2f} m, {row['wall_time_s']:.1f} s)"
                 )
 
         result = run_tshc(
@@ -212,6 +212,6 @@ def reproduce(
         f"exp4: {n_solved_restarts}/{config.n_restarts} restarts solved in {result.wall_time_s:.1f} s "
         f"({summary['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); "
         f"theta*: solved={task_result['solved']} steps={task_result['steps']} "
-        f"path={task_result['path_length']:.2f} m; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
+        f"path {-task_result['path_length']:.2f} m; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
     )
     return summary
