@@ -154,7 +154,7 @@ def test_gear_controller_file_verify_deploy_and_export() -> None:
         problem_from_dict(bad)
     bad = copy.deepcopy(doc)
     bad["model"]["params"]["gears"] = [[0.0, 1.0, 2.0], [0.0, 1.0]]
-    with pytest.raises(ValueError, match=r"model\.params\.gears\[0\]: needs 2 numbers"):
+    with pytest.raises(ValueError, match=r"model\.params\.gears\[0\]: .* must be a list of 2 numbers"):
         problem_from_dict(bad)
     # a file without gears (every existing file) still loads: no gear channel
     plain = controller_dict(Problem(tasks=heading_grid(step_deg=90.0, t_max=20)), np.zeros(66), backend="numpy")
