@@ -163,7 +163,7 @@ def test_unknown_controller_field_suggests_the_nearest(trained, tmp_path: Path) 
     bad["goal_tuple"] = bad.pop("goal_tuples")
     p = tmp_path / "bad.json"
     p.write_text(json.dumps(bad))
-    with pytest.raises(ValueError, match=r"unknown field\(s\) \['goal_tuple'\] \(did you mean 'goal_tuples'"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['goal_tuple'\] \(did you mean 'goal_tuples'"):
         Controller.load(p, check_hash=False)
 
 

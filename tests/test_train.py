@@ -174,9 +174,14 @@ def test_example_configs_parse_to_the_experiments(name: str) -> None:
 
 
 def test_every_example_parses() -> None:
+    from tshc.robust import load_spec
+
     files = sorted(EXAMPLES.glob("*.toml"))
     assert len(files) >= 3
     for f in files:
+        if f.name.startswith("robust_"):  # perturbation specs for tshc verify --robust, not training configs
+            assert load_spec(f) is not None
+            continue
         ref = tomllib.loads(f.read_text()).get("model", {}).get("plant")
         if ref is not None:  # a user plant: loading its code (--plant) is the user's choice
             load_plant_ref(str(REPO / ref) if ".py:" in ref else ref)
@@ -401,10 +406,10 @@ def test_plot_bicycle_run(tmp_path: Path) -> None:
     train(load_config(_tiny(tmp_path, n_iter=2)), out)
     r = CliRunner().invoke(cli, ["plot", str(out), "--out", str(tmp_path / "figs")])
     assert r.exit_code == 0, r.output
-    for name in ("trajectories.png", "longest_task.png", "learning_curve.png"):
+    for name in ("trajectories.png", "longest_task.png", "time_series.png", "learning_curve.png"):
         data = (tmp_path / "figs" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
-    assert r.output.count("wrote ") == 3
+    assert r.output.count("wrote ") == 4
 
 
 def test_plot_cartpole_run(tmp_path: Path) -> None:

@@ -1038,8 +1038,9 @@ def _run_on_other_model(controller: Path, plant_model: str, vehicle: int, backen
         other = st.on_single_track(problem, params)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-    res = evaluate_float64(other, theta[None], "numba" if backend == "numpy" else backend)
-    mine = evaluate_float64(problem, theta[None], "numba" if backend == "numpy" else backend)
+    engine = "numba" if backend in ("numpy", "auto") else backend  # single_track has no numpy twin
+    res = evaluate_float64(other, theta[None], engine)
+    mine = evaluate_float64(problem, theta[None], engine)
     for k in range(other.n_tasks):
         click.echo(
             f"task {k}: {problem.model_name} solved={bool(mine.solved[0, k])} steps={int(mine.steps[0, k])}; "
