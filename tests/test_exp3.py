@@ -3,6 +3,7 @@ trajectory recorder and ``reproduce exp3`` end to end."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
@@ -16,7 +17,6 @@ from tshc.deploy import Controller, mirror_state
 from tshc.engine import evaluate, trajectories
 from tshc.experiments import exp3
 from tshc.models.bicycle import BicycleParams
-from tshc.runner import run_tshc
 from tshc.tasks import DEG
 
 # ---------------------------------------------------------------------------------------------- lower bound
@@ -152,13 +152,9 @@ def test_mirrored_episode_is_the_reflection_of_the_original():
 
 
 @pytest.fixture(scope="module")
-def trained() -> Controller:
-    """A controller trained here on four headings (0, 30, 60, 90 deg) with TSHC (float64 search)."""
-    prob = exp3.build_problem(psi_goal_deg=[0.0, 30.0, 60.0, 90.0], t_max=2000)
-    cfg = exp3.build_config(n=100, n_restarts=1, n_iter=20, early_break=True)
-    res = run_tshc(prob, cfg, seed=0)
-    assert res.n_solved == 4, "the fixture's training run no longer solves its 4 tasks"
-    doc = controller_dict(prob, res.theta)
+def trained(turns_doc) -> Controller:
+    """The session's controller of turns by 0, 30, 60 and 90 deg (conftest.turns_doc), verified."""
+    doc = copy.deepcopy(turns_doc)
     assert verify(doc) == []
     return Controller.from_dict(doc)
 

@@ -4,6 +4,7 @@ setpoint and refuses an uncertified one when strict, ``done`` latches at the goa
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 import shutil
@@ -11,24 +12,17 @@ import shutil
 import numpy as np
 import pytest
 
-from tshc.controller_file import controller_dict
 from tshc.deploy import Controller, SetpointError, apply_controls, mirror_state
 from tshc.engine.reference import goal_flag
-from tshc.experiments import exp3
-from tshc.runner import run_tshc
 from tshc.tasks import DEG
 
 HOLD_S = 10.0
 
 
 @pytest.fixture(scope="module")
-def doc() -> dict:
-    """A controller trained here on four headings (0, 30, 60, 90 deg) with TSHC (float64 search, about 10 s)."""
-    prob = exp3.build_problem(psi_goal_deg=[0.0, 30.0, 60.0, 90.0], t_max=2000)
-    cfg = exp3.build_config(n=100, n_restarts=1, n_iter=20, early_break=True)
-    res = run_tshc(prob, cfg, seed=0)
-    assert res.n_solved == 4, "the fixture's training run no longer solves its 4 tasks"
-    return controller_dict(prob, res.theta)
+def doc(turns_doc) -> dict:
+    """The session's controller of turns by 0, 30, 60 and 90 deg (conftest.turns_doc)."""
+    return copy.deepcopy(turns_doc)
 
 
 @pytest.fixture(scope="module")

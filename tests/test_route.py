@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
@@ -10,22 +11,17 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import controller_dict, write_controller
+from tshc.controller_file import write_controller
 from tshc.deploy import Controller
-from tshc.experiments import exp3
 from tshc.route import Leg, Route, load_route, parse_route, run_route, to_frame
-from tshc.runner import run_tshc
 from tshc.tasks import DEG
 from tshc.validate import ValidationError
 
 
 @pytest.fixture(scope="module")
-def doc() -> dict:
-    """Turns on the spot by 0, 30, 60 and 90 deg, trained here (about 10 s; the same run as the online tests)."""
-    prob = exp3.build_problem(psi_goal_deg=[0.0, 30.0, 60.0, 90.0], t_max=2000)
-    res = run_tshc(prob, exp3.build_config(n=100, n_restarts=1, n_iter=20, early_break=True), seed=0)
-    assert res.n_solved == 4
-    return controller_dict(prob, res.theta)
+def doc(turns_doc) -> dict:
+    """The session's controller of turns by 0, 30, 60 and 90 deg (conftest.turns_doc)."""
+    return copy.deepcopy(turns_doc)
 
 
 @pytest.fixture(scope="module")
