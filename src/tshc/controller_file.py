@@ -24,6 +24,7 @@ import numpy as np
 from tshc.constraints import VVC, VVC_KINDS
 from tshc.engine.reference import goal_flag, plant_context
 from tshc.features import Features
+from tshc.geometry import obstacle_from
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
@@ -134,9 +135,9 @@ def _model(doc: dict):
         _keys(p, "model.params", known, known)
         return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
     known = [f for f in params_cls.__dataclass_fields__]
-    optional = ("gears",)  # the bicycle's gear channel: absent = none
+    optional = ("gears", "body_front", "body_rear", "body_width")  # absent: no gear channel, the default body
     _keys(p, "model.params", known, [k for k in known if k not in optional])
-    vals = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
+    vals = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k != "gears"}
     if "gears" in p:
         g = p["gears"]
         if not isinstance(g, list):
@@ -266,15 +267,18 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
     t_max = _integer(t["t_max"], f"{w}.t_max", 1, 10_000_000)
     t_goal = _integer(t.get("t_goal", 1), f"{w}.t_goal", 1, t_max)
     obstacles = t.get("obstacles", [])
-    if obstacles != []:
-        raise ValueError(f"{w}.obstacles: obstacles are not supported yet; the list must be empty")
+    if not isinstance(obstacles, list):
+        raise ValueError(f"{w}.obstacles: must be a list of obstacles")
+    obstacles = [obstacle_from(o, f"{w}.obstacles[{i}]") for i, o in enumerate(obstacles)]
     ws = t.get("workspace")
     if ws is not None:
         ws = _numbers(ws, f"{w}.workspace", 4, finite=False)
     if "result" in t:
         _result(t["result"], f"{w}.result", plant.n_state)
     try:
-        return Task(start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws)
+        return Task(
+            start=start, goal=goal, tolerance=tol, t_max=t_max, t_goal=t_goal, workspace=ws, obstacles=obstacles
+        )
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
 

@@ -143,6 +143,9 @@ class Plant:
     path: Callable | None = None
     angles: tuple[str, ...] = ()
     workspace_states: tuple[str, str] | None = None
+    #: the (x, y, heading) states of the reference point a footprint is attached to (obstacles need them;
+    #: the parameter record then has body_front, body_rear, body_width; semantics §10)
+    pose_states: tuple[str, str, str] | None = None
     extra_params: tuple[str, ...] = ()
     pack_extra: Callable[[Any], tuple[float, ...]] | None = None
     doc: str = ""
@@ -177,6 +180,8 @@ class Plant:
                 raise ValueError(f"plant.angles: {a!r} is not a state")
         if self.workspace_states is not None and any(s not in self.states for s in self.workspace_states):
             raise ValueError(f"plant.workspace_states: {self.workspace_states!r} must name two states")
+        if self.pose_states is not None and any(s not in self.states for s in self.pose_states):
+            raise ValueError(f"plant.pose_states: {self.pose_states!r} must name three states (x, y, heading)")
         if not self.features:
             raise ValueError("plant.features: a plant needs at least one named feature vector")
         if self.goal is not None and self.tolerances is None:
@@ -196,7 +201,11 @@ class Plant:
     @property
     def param_names(self) -> tuple[str, ...]:
         """The record's float fields, in order (``gears`` and other non-float fields excluded)."""
-        return tuple(f.name for f in dataclasses.fields(self.params) if f.name != "gears")
+        return tuple(
+            f.name
+            for f in dataclasses.fields(self.params)
+            if f.name != "gears" and f.metadata.get("kernel", True)  # e.g. the footprint: read by the collision test
+        )
 
     @property
     def kernel_param_names(self) -> tuple[str, ...]:

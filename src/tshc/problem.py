@@ -50,6 +50,9 @@ class Packed(NamedTuple):
     n_scratch: int = 0  # gate buffer rows per rollout (4 x the widest recurrent layer)
     rich: np.ndarray = np.zeros(4)  # float64 [n_state]: alpha of eq. (rt_rich) (zeros for sparse)
     gears: bool = False
+    #: obstacles (semantics §10), only when a task has any: (ov, on, oc, npo) of tshc.geometry.pack_obstacles
+    obst: tuple | None = None
+    body: np.ndarray | None = None  # float64 [4]: front, rear, half width, sub-step (tshc.geometry.body_array)
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,32 @@ class Problem:
                         raise ValueError(
                             f"tasks[{k}].{what}[{i}]: {c.prev_state} {z[i]} must lie in [{c.lo}, {c.hi}] = [{lo}, {hi}]"
                         )
+        if self.has_obstacles:
+            self._check_start_poses()
+
+    @property
+    def has_obstacles(self) -> bool:
+        """Whether any task has obstacles (then the kernels test the footprint, semantics §10)."""
+        return any(t.obstacles for t in self.tasks)
+
+    def _check_start_poses(self) -> None:
+        """Refuse a start pose whose footprint already touches an obstacle (naming the task and obstacle)."""
+        from tshc import geometry
+
+        plant = self.plant
+        ix, iy, ip = (plant.states.index(s) for s in plant.pose_states)  # type: ignore[union-attr]
+        body = geometry.body_array(self.model)
+        corners = np.zeros((4, 2))
+        for k, t in enumerate(self.tasks):
+            for i, ob in enumerate(t.obstacles):
+                ov, on, oc, npo = geometry.pack_obstacles([[ob]])
+                x, y, psi = t.start[ix], t.start[iy], t.start[ip]
+                if geometry.pose_hits(x, y, psi, 0, ov, on, oc, npo, body, corners):
+                    name = f" ({ob.name})" if ob.name else ""
+                    raise ValueError(
+                        f"tasks[{k}].start: the footprint at the start pose ({x}, {y}, {psi}) touches "
+                        f"tasks[{k}].obstacles[{i}]{name}"
+                    )
 
     @property
     def plant(self) -> Plant:
@@ -183,4 +212,15 @@ class Problem:
             n_scratch=4 * max(self.network.hidden) if isinstance(self.network, RecurrentNet) else 0,
             rich=np.array(self.rich_weights if self.reward == "rich" else (0.0,) * plant.n_state, dtype=np.float64),
             gears=bool(getattr(self.model, "n_gears", 0)),
+            **self._pack_obstacles(),
         )
+
+    def _pack_obstacles(self) -> dict:
+        if not self.has_obstacles:
+            return {}
+        from tshc import geometry
+
+        return {
+            "obst": geometry.pack_obstacles([t.obstacles for t in self.tasks]),
+            "body": geometry.body_array(self.model),
+        }

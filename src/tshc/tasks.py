@@ -20,6 +20,8 @@ class Task:
     """One deterministic task: drive from ``start`` to ``goal`` within the tolerances (paper eqs. 1-2).
 
     ``workspace`` is an optional rectangle ``(x_min, x_max, y_min, y_max)``: leaving it is a crash.
+    ``obstacles``: static obstacles (:class:`tshc.geometry.Obstacle` or their file form); the vehicle's footprint
+    touching one is a crash (semantics §10).
     """
 
     start: tuple[float, ...]
@@ -28,8 +30,16 @@ class Task:
     t_max: int = 1000
     t_goal: int = 1
     workspace: tuple[float, float, float, float] | None = None
+    obstacles: tuple = ()
 
     def __post_init__(self) -> None:
+        from tshc.geometry import obstacle_from
+
+        if not isinstance(self.obstacles, (list, tuple)):
+            raise ValueError("task.obstacles: must be a list of obstacles")
+        object.__setattr__(
+            self, "obstacles", tuple(obstacle_from(o, f"task.obstacles[{i}]") for i, o in enumerate(self.obstacles))
+        )
         object.__setattr__(self, "start", tuple(float(v) for v in self.start))
         object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
         object.__setattr__(self, "tolerance", {k: float(v) for k, v in self.tolerance.items()})
@@ -80,6 +90,8 @@ class Task:
             )
         if self.workspace is not None and plant.workspace_states is None:
             raise ValueError(f"{where}.workspace: {plant.name} has no workspace states; leave it out")
+        if self.obstacles and plant.pose_states is None:
+            raise ValueError(f"{where}.obstacles: {plant.name} has no footprint (pose_states); leave them out")
 
     def to_dict(self) -> dict:
         d = {
@@ -88,7 +100,7 @@ class Task:
             "tolerance": dict(self.tolerance),
             "t_max": self.t_max,
             "t_goal": self.t_goal,
-            "obstacles": [],
+            "obstacles": [o.to_dict() for o in self.obstacles],
         }
         if self.workspace is not None:
             d["workspace"] = list(self.workspace)
@@ -96,9 +108,8 @@ class Task:
 
     @classmethod
     def from_dict(cls, d: dict) -> Task:
-        if d.get("obstacles"):
-            raise ValueError("task.obstacles: obstacles are not supported yet; leave the list empty")
         return cls(
+            obstacles=tuple(d.get("obstacles", ())),
             start=d["start"],
             goal=d["goal"],
             tolerance=d["tolerance"],

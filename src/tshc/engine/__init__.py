@@ -29,6 +29,8 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
             f"thetas: each candidate needs {problem.n_params} parameters for network "
             f"{list(problem.network.layers)}, got {thetas.shape[1]}"
         )
+    if problem.has_obstacles and backend in ("numpy", "ray"):
+        raise ValueError(f"backend: {backend!r} has no obstacle test; tasks with obstacles use numba or python")
     if backend == "numba":
         from tshc.engine.numba_cpu import evaluate_numba
 
@@ -67,7 +69,7 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
     One dict per task: ``states`` [steps+1, n_state] (start first), ``controls`` [steps, n_control] (the applied
     controls, in the plant's channel order), ``solved``, ``steps``, ``path_length``.
     """
-    if problem.model_name in ("kinematic_bicycle", "cartpole"):
+    if problem.model_name in ("kinematic_bicycle", "cartpole") and not problem.has_obstacles:
         return _trajectories_numpy(problem, theta, precision)
     from tshc.engine.numba_cpu import trace_numba
 

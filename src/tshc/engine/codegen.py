@@ -408,8 +408,13 @@ def generate(
     fast: bool,
     trace: bool = False,
     key: str = "",
+    obstacles: bool = False,
 ) -> str:
-    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time."""
+    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time.
+    ``obstacles``: add the footprint collision test of :mod:`tshc.geometry` (semantics §10) and its arrays; without
+    it the source is exactly the obstacle-free kernel."""
+    if obstacles and plant.pose_states is None:
+        raise ValueError(f"obstacles: plant {plant.name} has no pose_states, so no footprint to test")
     single = precision == "float32"
     if single and not fast:
         raise ValueError("precision: float32 is only available with the vectorised elementary functions")
@@ -447,6 +452,8 @@ def generate(
     for k, c in enumerate(plant.controls):
         if c.window is not None:
             out.append("\n" + plant_function_source(plant, c.window, f"p_window_{k}", 2) + "\n")
+    if obstacles:
+        out.append(_geometry_source())
 
     # per-lane arrays: states s*, goals g*, tolerances t*, workspace w*, previous controls up*, previous raw
     # outputs ar*, applied controls ua* (trace only)
@@ -473,7 +480,7 @@ def generate(
     bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
     a(
         f"def run_block(W, layers, mp, fscale, {row_args}, tm, tgl, P, J, run, steps, alive, solved, "
-        "h0, h1, hs, gs, rw, low):"
+        "h0, h1, hs, gs, rw, low" + (", tk, ov, on, oc, npo, body, corners):" if obstacles else "):")
     )
     a('    """Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."""')
     a(f"    B = {S[0]}.shape[0]")
@@ -556,6 +563,13 @@ def generate(
     if ws is not None:
         iw0, iw1 = plant.states.index(ws[0]), plant.states.index(ws[1])
         a(f"            ok = ok & (n{iw0} >= w0[j]) & (n{iw0} <= w1[j]) & (n{iw1} >= w2[j]) & (n{iw1} <= w3[j])")
+    if obstacles:  # semantics §10: the footprint on the step's interpolated poses against the task's obstacles
+        ix, iy, ip = (plant.states.index(q) for q in plant.pose_states)  # type: ignore[union-attr]
+        a(
+            f"            hit = (alive[j] != I0) and sweep_hits(z{ix}, z{iy}, z{ip}, n{ix}, n{iy}, n{ip}, tk[j], "
+            "ov, on, oc, npo, body, corners)"
+        )
+        a("            ok = ok & (not hit)")
     if plant.crash is not None:
         a(f"            ok = ok & (not p_crash({znt}, mpt))")
     tt = _tuple([f"{t}[j]" for t in T])
@@ -609,7 +623,54 @@ def generate(
     if trace:
         out.append(TRACE_SOURCE.replace("{BIND}", bind.format(ind=" " * 4)).replace("{ROWS}", row_args))
     del lane_2d
-    return "".join(out).replace("@njit(", "@njit(cache=True, ")
+    src = "".join(out)
+    if obstacles:
+        src = _with_obstacle_arrays(src)
+    return src.replace("@njit(", "@njit(cache=True, ")
+
+
+def _geometry_source() -> str:
+    """The collision functions of :mod:`tshc.geometry`, copied into the kernel module (so its hash covers them)."""
+    import inspect
+
+    from tshc import geometry
+
+    parts = []
+    for fn in geometry.KERNEL_FUNCTIONS:
+        parts.append('\n\n@njit(error_model="numpy", nogil=True)\n' + inspect.getsource(fn))
+    return "".join(parts) + "\n"
+
+
+#: (anchor, replacement) edits that thread the obstacle arrays through kernel() and trace(); each anchor occurs
+#: in the obstacle-free source exactly as written
+_OBSTACLE_EDITS = (
+    ("tmax, tgoal, ws, n_hs,", "tmax, tgoal, ws, ov, on, oc, npo, body, n_hs,"),
+    (
+        "        slot = np.full(B, -1, dtype=np.int64)\n",
+        "        slot = np.full(B, -1, dtype=np.int64)\n        tk = np.zeros(B, dtype=np.int64)\n"
+        "        corners = np.zeros((4, 2))\n",
+    ),
+    (
+        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
+        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n                    tk[j] = k\n",
+    ),
+    ("rw, low_now)", "rw, low_now, tk, ov, on, oc, npo, body, corners)"),
+    (
+        "    alive = np.ones(B, dtype=IT)\n",
+        "    alive = np.ones(B, dtype=IT)\n    tk = np.arange(B, dtype=np.int64)\n    corners = np.zeros((4, 2))\n",
+    ),
+    ("hs, gs, rw, B + 1)", "hs, gs, rw, B + 1, tk, ov, on, oc, npo, body, corners)"),
+)
+
+
+def _with_obstacle_arrays(src: str) -> str:
+    for i, (old, new) in enumerate(_OBSTACLE_EDITS):
+        if i >= 4 and "def trace(" not in src:
+            continue  # the last two edits are trace()'s
+        if old not in src:
+            raise AssertionError(f"codegen: obstacle anchor {old!r} missing from the generated kernel")
+        src = src.replace(old, new)
+    return src
 
 
 def _kernel_source(ns: int, n_tol: int, n_ws: int, n_up: int, n_ar: int, n_ua: int) -> str:

@@ -55,18 +55,29 @@ _ENGINE = _engine_hash()
 
 
 def kernel_module(
-    plant: Plant, feature: str, net: int, rich: bool | None, gears: bool, precision: str, fast: bool, trace: bool
+    plant: Plant,
+    feature: str,
+    net: int,
+    rich: bool | None,
+    gears: bool,
+    precision: str,
+    fast: bool,
+    trace: bool,
+    obstacles: bool = False,
 ) -> ModuleType:
     """The generated kernel module of this combination, written and imported on first use (then kept)."""
-    key = (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace)
+    key = (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace, obstacles)
     mod = _MODULES.get(key)
     if mod is not None:
         return mod
     label = (
         f"{plant.name}/{feature}/{('mlp', 'lstm', 'gru')[net]}/{precision}"
         f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
+        f"{'/obstacles' if obstacles else ''}"
     )
-    src = codegen.generate(plant, feature, net, rich, gears, precision, fast, trace=trace, key=label)
+    src = codegen.generate(
+        plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, obstacles=obstacles
+    )
     digest = hashlib.sha256((src + plant.source_hash() + _ENGINE).encode()).hexdigest()[:24]
     d = cache_dir() / "kernels"
     d.mkdir(parents=True, exist_ok=True)

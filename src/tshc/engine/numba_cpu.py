@@ -57,6 +57,7 @@ def get_kernel_module(
     precision: str = "float64",
     fast: bool = True,
     trace: bool = False,
+    obstacles: bool = False,
 ):
     """The generated kernel module for this combination (:mod:`tshc.engine.codegen`; compiled once per machine and
     cached on disk, :mod:`tshc.engine.kernel_cache`). MLPs get one kernel per reward; recurrent networks one kernel
@@ -66,7 +67,7 @@ def get_kernel_module(
     if isinstance(plant, str):
         plant = get_plant(plant)
     rich_key = bool(rich) if net == NET_MLP else None
-    return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace)
+    return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace, bool(obstacles))
 
 
 #: refill when fewer than this fraction of a work item's lanes are alive. benchmarks/bench_refill.py --sweep: 0.9-0.98
@@ -153,7 +154,7 @@ def evaluate_numba_stats(
     o_final = np.zeros((R, plant.n_state))
     o_lane_steps = np.zeros(n_items, dtype=np.int64)
     rich = pk.reward == REWARD_RICH
-    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast)
+    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast, obstacles=pk.obst is not None)
     call_first(
         mod,
         "kernel",
@@ -186,6 +187,7 @@ def evaluate_numba_stats(
 def _task_args(pk, FT, rich: bool) -> tuple:
     """The kernel arguments after the thetas and before the schedule, in the lane type."""
     IT = np.int32 if FT is np.float32 else np.int64
+    obst = () if pk.obst is None else (*pk.obst, pk.body)  # float64 geometry whatever the lane type
     return (
         pk.layers,
         pk.mp.astype(FT),
@@ -196,6 +198,7 @@ def _task_args(pk, FT, rich: bool) -> tuple:
         pk.t_max.astype(IT),
         pk.t_goal.astype(IT),
         np.ascontiguousarray(pk.workspace.astype(FT)),
+        *obst,
         pk.n_state,
         pk.n_scratch,
         np.append(pk.rich, 1.0 if rich else 0.0).astype(FT),
@@ -210,7 +213,9 @@ def trace_numba(problem: Problem, theta: np.ndarray, precision: str = "float64")
     plant = problem.plant
     T, t_max = problem.n_tasks, int(pk.t_max.max())
     rich = pk.reward == REWARD_RICH
-    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, True, trace=True)
+    mod = get_kernel_module(
+        plant, pk.feature, pk.net, rich, pk.gears, precision, True, trace=True, obstacles=pk.obst is not None
+    )
     o_states = np.zeros((t_max + 1, plant.n_state, T), dtype=FT)
     o_controls = np.zeros((t_max, plant.n_control, T), dtype=FT)
     o_steps = np.zeros(T, dtype=np.int64)

@@ -80,8 +80,31 @@ def apply(ctx: dict, z, goal, u_prev, u_raw) -> tuple[float, ...]:
     return tuple(scale_output(clip(float(u_raw[k]), -1.0, 1.0), lo, hi) for k, (lo, hi) in enumerate(w))
 
 
-def crashed(ctx: dict, zn, workspace) -> bool:
-    """Non-finite state, leaving the task's workspace, or the plant's crash hook."""
+def obstacle_context(problem: Problem, task_index: int) -> tuple | None:
+    """The arrays :func:`tshc.geometry.sweep_hits` reads for one task (``None`` without obstacles)."""
+    task = problem.tasks[task_index]
+    if not task.obstacles:
+        return None
+    from tshc import geometry
+
+    ov, on, oc, npo = geometry.pack_obstacles([task.obstacles])
+    ix, iy, ip = (problem.plant.states.index(s) for s in problem.plant.pose_states)
+    return (ix, iy, ip), (ov, on, oc, npo, geometry.body_array(problem.model), np.zeros((4, 2)))
+
+
+def hits_obstacle(obst: tuple | None, z, zn) -> bool:
+    """semantics §10: the footprint touches an obstacle on the step from ``z`` to ``zn``."""
+    if obst is None:
+        return False
+    from tshc.geometry import sweep_hits
+
+    (ix, iy, ip), (ov, on, oc, npo, body, corners) = obst
+    return bool(sweep_hits(z[ix], z[iy], z[ip], zn[ix], zn[iy], zn[ip], 0, ov, on, oc, npo, body, corners))
+
+
+def crashed(ctx: dict, zn, workspace, obst: tuple | None = None, z=None) -> bool:
+    """Non-finite state, leaving the task's workspace, touching an obstacle (semantics §10), or the plant's crash
+    hook."""
     plant = ctx["plant"]
     if not all(math.isfinite(v) for v in zn):
         return True
@@ -90,6 +113,8 @@ def crashed(ctx: dict, zn, workspace) -> bool:
         x0, x1, y0, y1 = workspace
         if not (x0 <= zn[ix] <= x1 and y0 <= zn[iy] <= y1):
             return True
+    if obst is not None and hits_obstacle(obst, z, zn):
+        return True
     return bool(plant.crash(tuple(zn), ctx["p"])) if plant.crash is not None else False
 
 
@@ -139,13 +164,14 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     states, controls = [z], []
     net_state = net.initial_state()  # Alg. 1 step 11: recurrent state reset at the task start
     rich = problem.reward == "rich"
+    obst = obstacle_context(problem, task_index)
     for _t in range(task.t_max):
         s = features(ctx, z, task.goal, a_prev)  # step 1
         u_raw, net_state = net.step(theta, s, net_state)  # step 2
         u = apply(ctx, z, task.goal, u_prev, u_raw)  # steps 3-4
         zn = tuple(float(v) for v in plant.step(z, u, ctx["p"], ctx["ts"]))  # step 5
         dp = float(plant.path(z, u, zn, ctx["p"], ctx["ts"])) if plant.path is not None else 0.0  # step 6
-        crash = crashed(ctx, zn, task.workspace)  # step 7
+        crash = crashed(ctx, zn, task.workspace, obst, z)  # step 7
         flag = (not crash) and goal_flag(ctx, zn, task.goal, task.tolerance)  # step 8
         steps += 1
         P += dp

@@ -14,7 +14,7 @@ speed moves towards it as fast as the rate limit allows (semantics §2's empty-w
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -41,6 +41,11 @@ class BicycleParams:
     ddelta_max: float = 60.0 * DEG
     #: speed range [v_lo, v_hi] (m/s) per gear, e.g. reverse, low, high; empty: no gear channel (module doc)
     gears: tuple[tuple[float, float], ...] = ()
+    #: footprint (semantics §10): rear axle to front bumper, rear axle to rear bumper, body width (m); only the
+    #: collision test reads them (not packed into the step's parameter vector)
+    body_front: float = field(default=4.4, metadata={"kernel": False})
+    body_rear: float = field(default=1.0, metadata={"kernel": False})
+    body_width: float = field(default=1.9, metadata={"kernel": False})
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -53,6 +58,11 @@ class BicycleParams:
             raise ValueError(f"model.params.ts: {self.ts} must be > 0 s")
         if self.wheelbase <= 0:
             raise ValueError(f"model.params.wheelbase: {self.wheelbase} must be > 0 m")
+        if not (self.body_front + self.body_rear > 0 and self.body_width > 0):
+            raise ValueError(
+                f"model.params.body_front/body_rear/body_width: the footprint needs body_front + body_rear > 0 and "
+                f"body_width > 0 m (got {self.body_front}, {self.body_rear}, {self.body_width})"
+            )
         for lo, hi in (
             ("v_min", "v_max"),
             ("dv_min", "dv_max"),
@@ -72,6 +82,17 @@ class BicycleParams:
         if self.delta_min > 0 or self.delta_max < 0:
             raise ValueError("model.params: the steering range [delta_min, delta_max] must contain 0")
         object.__setattr__(self, "gears", _check_gears(self.gears, self.v_min, self.v_max))
+
+    @classmethod
+    def car(cls, name: str = "default", **kw) -> BicycleParams:
+        """A named vehicle (:data:`CARS`): its wheelbase and footprint, the other fields from ``kw``."""
+        if name not in CARS:
+            raise ValueError(f"model.car: {name!r} is not one of {', '.join(CARS)}")
+        return cls(**{**CARS[name], **kw})
+
+    @property
+    def body_length(self) -> float:
+        return self.body_front + self.body_rear
 
     @property
     def n_gears(self) -> int:
@@ -110,6 +131,13 @@ class BicycleParams:
             kw["gears"] = d["gears"]
         return cls(**kw)
 
+
+#: named vehicles: the default passenger car on the paper's 3.5 m wheelbase (0.9 m front, 1.0 m rear overhang,
+#: 1.9 m wide), and the TPCAP benchmark car (wheelbase 2.8 m, overhangs 0.96 m front / 0.929 m rear, 1.942 m wide)
+CARS = {
+    "default": {"wheelbase": 3.5, "body_front": 4.4, "body_rear": 1.0, "body_width": 1.9},
+    "tpcap": {"wheelbase": 2.8, "body_front": 2.8 + 0.96, "body_rear": 0.929, "body_width": 1.942},
+}
 
 #: most gears a gear channel may have
 MAX_GEARS = 8
@@ -281,6 +309,7 @@ PLANT = Plant(
     tolerances=("distance", "heading", "speed"),
     angles=("psi",),
     workspace_states=("x", "y"),
+    pose_states=("x", "y", "psi"),
     features={
         "goal_delta": Feature(goal_delta, 4, (1.0, 1.0, math.pi, 5.0 / 3.6)),
         "goal_delta_steer": Feature(goal_delta_steer, 5, (1.0, 1.0, math.pi, 5.0 / 3.6), n_scale=4),
