@@ -57,6 +57,8 @@ TOP_KEYS = (
 ACTIVATIONS = ("tanh",)
 TASK_KEYS = ("start", "goal", "tolerance", "t_max", "t_goal", "obstacles", "workspace", "result", "expected")
 RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
+#: optional result claims: ``clearance`` (m), on tasks with obstacles (semantics §10)
+RESULT_OPTIONAL = ("clearance",)
 
 
 # --------------------------------------------------------------------------------------------- validation
@@ -243,7 +245,11 @@ def _network(doc: dict, features: Features, n_outputs: int, n_inputs: int) -> tu
 
 def _result(r: Any, where: str, n_state: int) -> None:
     r = _obj(r, where)
-    _keys(r, where, RESULT_KEYS, RESULT_KEYS)
+    _keys(r, where, RESULT_KEYS + RESULT_OPTIONAL, RESULT_KEYS)
+    if "clearance" in r:
+        c = _number(r["clearance"], f"{where}.clearance", finite=False)
+        if not c >= 0:
+            raise ValueError(f"{where}.clearance: {c} must be a distance >= 0 m")
     if not isinstance(r["solved"], bool):
         raise ValueError(f"{where}.solved: {r['solved']!r} must be true or false")
     _integer(r["steps"], f"{where}.steps", 0)
@@ -388,6 +394,7 @@ def controller_dict(
             f"got {list(np.shape(results.solved))}"
         )
     tasks, tuples = [], []
+    clear = _clearances(problem, theta)
     for k, task in enumerate(problem.tasks):
         final = [float(c) for c in results.final_state[0, k]]
         solved = bool(results.solved[0, k])
@@ -398,6 +405,8 @@ def controller_dict(
             "path_length": float(results.path[0, k]),
             "final_state": final,
         }
+        if clear[k] is not None:
+            d["result"]["clearance"] = clear[k]
         tasks.append(d)
         if solved:
             tuples.append({"task": k, "intended": list(task.goal), "reached": final})
@@ -418,6 +427,15 @@ def controller_dict(
     if training is not None:
         doc["training"] = dict(training)
     return doc
+
+
+def _clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
+    """Per task with obstacles: the smallest footprint-obstacle distance along the trajectory (semantics §10)."""
+    if not problem.has_obstacles:
+        return [None] * problem.n_tasks
+    from tshc.geometry import problem_clearances
+
+    return problem_clearances(problem, theta)
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
@@ -519,6 +537,7 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
     res = evaluate_float64(problem, theta[None], backend)
     ctx = plant_context(problem)
     issues: list[str] = []
+    clear = _clearances(problem, theta)
     for k, (task, td) in enumerate(zip(problem.tasks, doc["tasks"], strict=True)):
         w = f"tasks[{k}]"
         r = td.get("result")
@@ -540,6 +559,8 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
             issues.append(
                 f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} (components {bad} differ)"
             )
+        if clear[k] is not None and not _close(float(r.get("clearance", math.nan)), clear[k]):
+            issues.append(f"{w}: claims clearance={r.get('clearance')!r}, re-simulation gives {clear[k]!r} m")
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
             if not (all(math.isfinite(c) for c in fs) and goal_flag(ctx, fs, task.goal, task.tolerance)):

@@ -286,11 +286,53 @@ def footprint_polygon(x: float, y: float, psi: float, params) -> np.ndarray:
     return out
 
 
-def trajectory_clearance(states: np.ndarray, k: int, packed: tuple[np.ndarray, ...], body: np.ndarray) -> float:
-    """Smallest footprint-obstacle distance over the poses ``states[:, 0:3]`` (x, y, psi) of task ``k``."""
-    ov, on, _, npo = packed
-    corners = np.zeros((4, 2))
+def states_clearance(poses, k, ov, on, npo, body, corners):
+    """Smallest footprint-obstacle distance over the poses ``poses`` [n, 3] (x, y, psi) of task ``k``."""
     best = math.inf
-    for z in states:
-        best = min(best, pose_clearance(float(z[0]), float(z[1]), float(z[2]), k, ov, on, npo, body, corners))
+    for i in range(poses.shape[0]):
+        best = min(best, pose_clearance(poses[i, 0], poses[i, 1], poses[i, 2], k, ov, on, npo, body, corners))
     return best
+
+
+_JIT: dict = {}
+
+
+def jitted() -> dict:
+    """numba-compiled versions of the functions above (one namespace, compiled on first use): name -> function."""
+    if not _JIT:
+        import inspect
+
+        from numba import njit
+
+        ns: dict = {"math": math, "njit": njit}
+        fns = (*KERNEL_FUNCTIONS, point_segment_dist, polygon_distance, pose_clearance, states_clearance)
+        src = "".join("\n@njit(cache=False, nogil=True)\n" + inspect.getsource(f) for f in fns)
+        exec(compile(src, "<tshc.geometry jitted>", "exec"), ns)
+        _JIT.update({f.__name__: ns[f.__name__] for f in fns})
+    return _JIT
+
+
+def trajectory_clearance(states: np.ndarray, k: int, packed: tuple[np.ndarray, ...], body: np.ndarray) -> float:
+    """Smallest footprint-obstacle distance over the poses ``states[:, 0:3]`` (x, y, psi) of task ``k`` (the
+    certificate's per-task ``clearance``, semantics §10)."""
+    ov, on, _, npo = packed
+    poses = np.ascontiguousarray(np.asarray(states, dtype=np.float64)[:, 0:3])
+    return float(jitted()["states_clearance"](poses, k, ov, on, npo, body, np.zeros((4, 2))))
+
+
+def problem_clearances(problem, theta) -> list[float | None]:
+    """Per task: the smallest clearance of ``theta``'s closed-loop trajectory (``None`` for a task without
+    obstacles), from the kernel's own trace."""
+    from tshc.engine import trajectories
+
+    if not problem.has_obstacles:
+        return [None] * problem.n_tasks
+    pk = problem.pack()
+    ix, iy, ip = (problem.plant.states.index(s) for s in problem.plant.pose_states)
+    out: list[float | None] = []
+    for k, tr in enumerate(trajectories(problem, theta)):
+        if not problem.tasks[k].obstacles:
+            out.append(None)
+            continue
+        out.append(trajectory_clearance(tr["states"][:, [ix, iy, ip]], k, pk.obst, pk.body))
+    return out
