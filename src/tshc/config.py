@@ -38,7 +38,7 @@ from tshc.validate import section as _section
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
-TASK_KINDS = ("heading_grid", "list", "cartpole")
+TASK_KINDS = ("heading_grid", "list", "cartpole", "parking")
 CARTPOLE_TASKS = ("swing_up", "stabilise")
 T_MAX_RANGE = (1, 10_000_000)
 
@@ -54,8 +54,9 @@ TASK_KEYS = {
     "heading_grid": ("kind", "t_max", "t_goal", "step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
     "list": ("kind", "t_max", "t_goal", "task"),
     "cartpole": ("kind", "t_max", "t_goal", "names", "theta0_deg"),
+    "parking": ("kind", "t_max", "t_goal", "scenario", "size", "nx", "ny", "headings_deg"),
 }
-LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace")
+LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace", "obstacles")
 TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading_deg", "speed_kmh"), "cartpole": ("angle_deg",)}
 TOLERANCE_UNITS = {"distance": "m", "heading_deg": "deg", "speed_kmh": "km/h", "angle_deg": "deg"}
 DEFAULT_TOLERANCE = {"distance": 0.25, "heading_deg": 1.0, "speed_kmh": 5.0, "angle_deg": 12.0}
@@ -316,7 +317,30 @@ def _tolerance(doc: dict, model_name: str) -> dict:
     return bicycle_tolerance(vals["distance"], vals["heading_deg"], vals["speed_kmh"])
 
 
-def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
+def _parking_tasks(sec: dict, tol: dict, params: Any, t_max: int, t_goal: int) -> list[Task]:
+    """``kind = "parking"``: a scenario of :mod:`tshc.parking` on the configured car (its footprint)."""
+    from tshc import parking
+
+    name = sec.get("scenario")
+    if name not in parking.SCENARIOS:
+        raise ConfigError(f"tasks.scenario: {name!r} must be one of {', '.join(parking.SCENARIOS)}")
+    size = sec.get("size")
+    if size is not None and not _is_num(size):
+        raise ConfigError(f"tasks.size: {size!r} must be a number (m)")
+    nx = _int(sec, "nx", "tasks", 5, 1, 50)
+    ny = _int(sec, "ny", "tasks", 5, 1, 50)
+    hd = sec.get("headings_deg")
+    if hd is not None:
+        hd = [h * math.pi / 180.0 for h in _numbers(hd, "tasks.headings_deg")]
+    try:
+        sc = parking.scene(name, params, None if size is None else float(size))
+        ts = parking.scenario_tasks(sc, nx=nx, ny=ny, t_max=t_max, t_goal=t_goal, headings=hd)
+    except ValueError as e:
+        raise ConfigError(f"tasks: {e}") from None
+    return [dataclasses.replace(t, tolerance=dict(tol)) for t in ts]
+
+
+def _tasks(doc: dict, model_name: str, tol: dict, params: Any = None) -> list[Task]:
     sec = doc.get("tasks", {})
     if not isinstance(sec, dict):
         raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
@@ -325,7 +349,7 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
     if model_name not in MODELS and kind != "list":
         raise ConfigError(f"tasks.kind: {kind!r} does not fit the user plant {model_name}; use list")
     n_state = get_plant(model_name).n_state
-    if (kind == "cartpole") != (model_name == "cartpole") and kind != "list":
+    if (kind == "cartpole") != (model_name == "cartpole") and kind not in ("list", "parking"):
         fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
         raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
     _keys(sec, "tasks", TASK_KEYS[kind])
@@ -345,6 +369,10 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
                 raise ConfigError("tasks.psi_goal_deg: must list at least one heading (deg)")
         ts = heading_grid(psi_goal_deg=psi, step_deg=step, lo_deg=lo, hi_deg=hi, tolerance=tol, t_max=t_max)
         return [t if t_goal == 1 else dataclasses.replace(t, t_goal=t_goal) for t in ts]
+    if kind == "parking":
+        if model_name != "kinematic_bicycle":
+            raise ConfigError(f"tasks.kind: 'parking' needs model kinematic_bicycle, got {model_name}")
+        return _parking_tasks(sec, tol, params, t_max, t_goal)
     if kind == "cartpole":
         names = sec.get("names", list(CARTPOLE_TASKS))
         if not isinstance(names, list) or not names or any(n not in CARTPOLE_TASKS for n in names):
@@ -382,10 +410,18 @@ def _tasks(doc: dict, model_name: str, tol: dict) -> list[Task]:
             ws = _numbers(ws, f"{where}.workspace", 4)
             if not (ws[0] < ws[1] and ws[2] < ws[3]):
                 raise ConfigError(f"{where}.workspace: {ws} must be [x_min, x_max, y_min, y_max] with min < max")
+        obs = row.get("obstacles", [])
+        if not isinstance(obs, list):
+            raise ConfigError(f"{where}.obstacles: must be a list of obstacle tables (name, polygon or parts)")
         try:
-            out.append(Task(start=start, goal=goal, tolerance=dict(tol), t_max=tm, t_goal=tg, workspace=ws))
+            from tshc.geometry import obstacle_from
+
+            obs = [obstacle_from(o, f"{where}.obstacles[{i}]") for i, o in enumerate(obs)]
+            out.append(
+                Task(start=start, goal=goal, tolerance=dict(tol), t_max=tm, t_goal=tg, workspace=ws, obstacles=obs)
+            )
         except ValueError as e:
-            raise ConfigError(f"{where}: {e}") from None
+            raise ConfigError(str(e) if "obstacles[" in str(e) else f"{where}: {e}") from None
     return out
 
 
@@ -432,7 +468,7 @@ def parse_config(
     features = _features(doc, model_name)
     network = _network(doc, features, model_name, params)
     tol = _tolerance(doc, model_name)
-    tasks = _tasks(doc, model_name, tol)
+    tasks = _tasks(doc, model_name, tol, params)
     tshc = _tshc(doc)
     run = _section(doc, "run", SECTION_KEYS["run"])
     run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed

@@ -1,0 +1,142 @@
+"""Parking scenarios as task sets: parallel parking and reverse bay parking (semantics §10 obstacles).
+
+Every scenario is a street scene of convex polygons (kerb or back wall, the opposite wall, the neighbour cars,
+drawn with the ego car's footprint) and a grid of start poses in the aisle; each task drives the footprint from one
+start pose into the slot and holds it there at a standstill. Tolerances (``PARK_TOLERANCE``): 0.1 m, 1 deg,
+|v| <= 0.1 m/s, held for ``t_goal`` consecutive steps (eq. 2). The reference point is the rear axle (semantics §1).
+
+Parallel parking: slot length = car length + ``margin`` (0.5 to 2.0 m), the kerb along y = 0, one parked car
+behind and one in front of the slot, the car parked heading 0 in the slot's middle. Reverse bay parking: bay width
+= car width + ``extra`` (0.45 to 1.4 m), the back wall behind the bay, a parked car in each neighbouring bay, the
+car parked nose out (heading +90 deg).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from tshc.constraints import KMH
+from tshc.geometry import Obstacle, box
+from tshc.models.bicycle import BicycleParams
+from tshc.tasks import DEG, Task, TaskSet
+
+PARK_TOLERANCE = {"distance": 0.1, "heading": 1.0 * DEG, "speed": 0.1}
+SCENARIOS = ("parallel", "bay")
+#: ranges the builders accept (m)
+MARGIN_RANGE = (0.5, 2.0)
+EXTRA_RANGE = (0.45, 1.4)
+#: parking-speed limits and time step of the scenarios' vehicle (m/s, s)
+PARK_V = 10.0 * KMH
+PARK_TS = 0.05
+
+
+def park_params(car: str = "default", **kw) -> BicycleParams:
+    """The scenarios' vehicle: a named car (:data:`tshc.models.bicycle.CARS`) at parking speeds (|v| <= 10 km/h),
+    ts = 0.05 s."""
+    base = {"ts": PARK_TS, "v_min": -PARK_V, "v_max": PARK_V}
+    return BicycleParams.car(car, **{**base, **kw})
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A scenario's geometry: the obstacles, the goal pose (x, y, psi) of the rear axle and the aisle the start
+    poses fill: x range, y range and the start headings (rad)."""
+
+    name: str
+    obstacles: tuple[Obstacle, ...]
+    goal: tuple[float, float, float]
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+    headings: tuple[float, ...]
+    workspace: tuple[float, float, float, float]
+
+
+def parallel_scene(params: BicycleParams, margin: float = 1.0) -> Scene:
+    """Parallel parking (module doc): slot of car length + ``margin`` between two parked cars at the kerb."""
+    if not MARGIN_RANGE[0] <= margin <= MARGIN_RANGE[1]:
+        raise ValueError(f"margin: {margin} must lie in [{MARGIN_RANGE[0]}, {MARGIN_RANGE[1]}] m")
+    L, w = params.body_length, params.body_width
+    slot = L + margin
+    gap = 0.25  # parked cars stand 0.25 m from the kerb
+    obstacles = (
+        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, -1.0, 0.0, "kerb"),
+        box(-slot / 2 - L, -slot / 2, gap, gap + w, "car behind"),
+        box(slot / 2, slot / 2 + L, gap, gap + w, "car in front"),
+        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, gap + w + 5.5, gap + w + 6.5, "opposite wall"),
+    )
+    goal = ((params.body_rear - params.body_front) / 2, gap + w / 2, 0.0)
+    y0 = gap + w + 1.2 + w / 2  # 1.2 m beside the parked cars
+    return Scene(
+        "parallel",
+        obstacles,
+        goal,
+        x_range=(0.0, 3.0),
+        y_range=(y0, y0 + 1.0),
+        headings=(-4 * DEG, 0.0, 4 * DEG),
+        workspace=(-slot / 2 - 2 * L, slot / 2 + 2 * L, 0.0, gap + w + 5.5),
+    )
+
+
+def bay_scene(params: BicycleParams, extra: float = 0.9) -> Scene:
+    """Reverse bay parking (module doc): bay of car width + ``extra``, parked cars in both neighbouring bays."""
+    if not EXTRA_RANGE[0] <= extra <= EXTRA_RANGE[1]:
+        raise ValueError(f"extra: {extra} must lie in [{EXTRA_RANGE[0]}, {EXTRA_RANGE[1]}] m")
+    L, w = params.body_length, params.body_width
+    bay = w + extra
+    depth = L + 0.5
+    obstacles = (
+        box(-3 * bay, 3 * bay, -depth - 1.0, -depth, "back wall"),
+        box(-bay - w / 2, -bay + w / 2, -depth + 0.25, -depth + 0.25 + L, "car left"),
+        box(bay - w / 2, bay + w / 2, -depth + 0.25, -depth + 0.25 + L, "car right"),
+        box(-3 * bay - 6.0, 3 * bay + 6.0, 7.5, 8.5, "opposite wall"),
+    )
+    goal = (0.0, -depth + 0.25 + params.body_rear, math.pi / 2)
+    return Scene(
+        "bay",
+        obstacles,
+        goal,
+        x_range=(-1.0, 3.0),
+        y_range=(3.0, 4.5),
+        headings=(-4 * DEG, 0.0, 4 * DEG),
+        workspace=(-3 * bay - 6.0, 3 * bay + 6.0, -depth, 7.5),
+    )
+
+
+def _grid(lo: float, hi: float, n: int) -> list[float]:
+    return [lo] if n == 1 else [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+def scenario_tasks(
+    scene: Scene, nx: int = 5, ny: int = 5, t_max: int = 1200, t_goal: int = 10, headings: tuple | None = None
+) -> TaskSet:
+    """One task per start pose of the ``nx`` x ``ny`` x headings grid in the aisle, at rest, to the parked pose."""
+    for name, n in (("nx", nx), ("ny", ny)):
+        if not (isinstance(n, int) and 1 <= n <= 50):
+            raise ValueError(f"{name}: {n!r} must be an integer in [1, 50]")
+    hs = scene.headings if headings is None else tuple(headings)
+    tasks = []
+    for psi in hs:
+        for y in _grid(*scene.y_range, ny):
+            for x in _grid(*scene.x_range, nx):
+                tasks.append(
+                    Task(
+                        start=(x, y, psi, 0.0),
+                        goal=(*scene.goal, 0.0),
+                        tolerance=dict(PARK_TOLERANCE),
+                        t_max=t_max,
+                        t_goal=t_goal,
+                        workspace=scene.workspace,
+                        obstacles=scene.obstacles,
+                    )
+                )
+    return TaskSet(tasks)
+
+
+def scene(name: str, params: BicycleParams, size: float | None = None) -> Scene:
+    """The named scenario (``parallel``: ``size`` = margin, default 1.0 m; ``bay``: extra width, default 0.9 m)."""
+    if name == "parallel":
+        return parallel_scene(params, 1.0 if size is None else size)
+    if name == "bay":
+        return bay_scene(params, 0.9 if size is None else size)
+    raise ValueError(f"scenario: {name!r} is not one of {', '.join(SCENARIOS)}")

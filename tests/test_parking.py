@@ -1,0 +1,119 @@
+"""Parking scenarios (tshc.parking): geometry by hand, every start pose clear, the TOML configs, and bad obstacle
+input refused before any work (exit 2, naming the task and obstacle)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from tshc import geometry as geo
+from tshc import parking
+from tshc.cli import cli
+from tshc.config import load_config
+from tshc.constraints import VVC
+from tshc.features import Features
+from tshc.networks import MLP
+from tshc.problem import Problem
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("car", ["default", "tpcap"])
+@pytest.mark.parametrize("name, size", [("parallel", 0.5), ("parallel", 2.0), ("bay", 0.45), ("bay", 1.4)])
+def test_scenarios_hand_geometry_and_clear_start_poses(car, name, size) -> None:
+    p = parking.park_params(car)
+    sc = parking.scene(name, p, size)
+    ts = parking.scenario_tasks(sc)
+    assert len(ts) == 75  # 5 x 5 positions x 3 headings
+    Problem(tasks=ts, model=p, network=MLP((5, 2)), features=Features("goal_delta_steer"), vvc=VVC("none"))
+    by = {o.name: np.array(o.parts[0]) for o in sc.obstacles}
+    if name == "parallel":
+        slot = by["car in front"][:, 0].min() - by["car behind"][:, 0].max()
+        assert slot == pytest.approx(p.body_length + size, abs=1e-12)
+    else:
+        gap = by["car right"][:, 0].min() - by["car left"][:, 0].max()
+        assert gap == pytest.approx(2 * (p.body_width + size) - p.body_width, abs=1e-12)
+    # parked at the goal the car is clear: 0.25 m from the kerb / back wall, the nearest thing in both scenes
+    ov, on, oc, npo = geo.pack_obstacles([sc.obstacles])
+    x, y, psi = sc.goal
+    cl = geo.pose_clearance(x, y, psi, 0, ov, on, npo, geo.body_array(p), np.zeros((4, 2)))
+    assert cl == pytest.approx(0.25, abs=1e-9)
+    t = ts[0]
+    assert t.tolerance == parking.PARK_TOLERANCE and t.t_goal == 10
+    assert parking.PARK_TOLERANCE["heading"] == pytest.approx(math.radians(1.0))
+
+
+def test_tpcap_car_dimensions() -> None:
+    p = parking.park_params("tpcap")
+    assert (p.wheelbase, p.body_front - p.wheelbase, p.body_rear, p.body_width) == pytest.approx(
+        (2.8, 0.96, 0.929, 1.942)
+    )
+    assert p.body_length == pytest.approx(2.8 + 0.96 + 0.929)
+
+
+@pytest.mark.parametrize("name, size", [("parallel", 0.4), ("parallel", 2.1), ("bay", 0.4), ("bay", 1.5)])
+def test_scenario_sizes_out_of_range(name, size) -> None:
+    with pytest.raises(ValueError, match=r"must lie in"):
+        parking.scene(name, parking.park_params(), size)
+
+
+@pytest.mark.parametrize("toml", ["parking_parallel.toml", "parking_bay.toml"])
+def test_example_configs_load(toml) -> None:
+    spec = load_config(ROOT / "examples" / toml)
+    assert spec.problem.n_tasks == 75 and spec.problem.has_obstacles
+
+
+BAD = """
+[model]
+name = "kinematic_bicycle"
+[vvc]
+kind = "none"
+[tasks]
+kind = "list"
+t_max = 100
+[[tasks.task]]
+start = [0.0, 0.0, 0.0, 0.0]
+goal = [5.0, 0.0, 0.0, 0.0]
+[[tasks.task]]
+start = [START, 0.0, 0.0, 0.0]
+goal = [5.0, 0.0, 0.0, 0.0]
+[[tasks.task.obstacles]]
+name = "wall"
+polygon = POLY
+"""
+
+
+@pytest.mark.parametrize(
+    "start, poly, msg",
+    [
+        (
+            "0.0",
+            "[[10, -1], [11, -1], [11, 1], [10, 1]]",
+            r"tasks\.task\[1\]\.obstacles\[0\] \(wall\)\.polygon: .*not closed",
+        ),
+        ("0.0", "[[10, -1], [11, -1], [10, -1]]", r"tasks\.task\[1\]\.obstacles\[0\] \(wall\)\.polygon: .*at least 3"),
+        (
+            "0.0",
+            "[[10, -1], [12, -1], [11, 0], [12, 1], [10, 1], [10, -1]]",
+            r"tasks\.task\[1\]\.obstacles\[0\] \(wall\)\.polygon: .*not convex",
+        ),
+        (
+            "6.0",
+            "[[10, -1], [11, -1], [11, 1], [10, 1], [10, -1]]",
+            r"tasks\[1\]\.start: .*tasks\[1\]\.obstacles\[0\] \(wall\)",
+        ),
+    ],
+)
+def test_bad_obstacles_exit_2_naming_task_and_obstacle(tmp_path, start, poly, msg) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(BAD.replace("START", start).replace("POLY", poly))
+    r = CliRunner().invoke(cli, ["train", str(cfg), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2, r.output
+    import re
+
+    assert re.search(msg, r.output), r.output
+    assert not (tmp_path / "run" / "controller.json").exists()
