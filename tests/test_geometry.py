@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tshc import geometry as geo
-from tshc.engine import evaluate
+from tshc.engine import clearances, evaluate
 from tshc.engine.numba_cpu import evaluate_numba
 from tshc.features import Features
 from tshc.models.bicycle import BicycleParams
@@ -180,7 +180,7 @@ def test_clearance_of_a_straight_pass_equals_the_gap() -> None:
     t = Task(start=(0.0, 0.0, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=900, obstacles=[box])
     prob = Problem(tasks=[t], network=MLP((4, 2)), features=Features("goal_delta"), model=p)
     theta = np.zeros(prob.n_params)
-    (cl,) = geo.problem_clearances(prob, theta)
+    (cl,) = clearances(prob, theta)
     assert cl == pytest.approx(2.0 - 0.5 * p.body_width, abs=1e-9)
     # the same from the plain-Python reference trajectory
     from tshc.engine.reference import rollout

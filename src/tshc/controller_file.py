@@ -433,9 +433,9 @@ def _clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
     """Per task with obstacles: the smallest footprint-obstacle distance along the trajectory (semantics §10)."""
     if not problem.has_obstacles:
         return [None] * problem.n_tasks
-    from tshc.geometry import problem_clearances
+    from tshc.engine import clearances
 
-    return problem_clearances(problem, theta)
+    return clearances(problem, theta)
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:

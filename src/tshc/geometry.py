@@ -318,21 +318,3 @@ def trajectory_clearance(states: np.ndarray, k: int, packed: tuple[np.ndarray, .
     ov, on, _, npo = packed
     poses = np.ascontiguousarray(np.asarray(states, dtype=np.float64)[:, 0:3])
     return float(jitted()["states_clearance"](poses, k, ov, on, npo, body, np.zeros((4, 2))))
-
-
-def problem_clearances(problem, theta) -> list[float | None]:
-    """Per task: the smallest clearance of ``theta``'s closed-loop trajectory (``None`` for a task without
-    obstacles), from the kernel's own trace."""
-    from tshc.engine import trajectories
-
-    if not problem.has_obstacles:
-        return [None] * problem.n_tasks
-    pk = problem.pack()
-    ix, iy, ip = (problem.plant.states.index(s) for s in problem.plant.pose_states)
-    out: list[float | None] = []
-    for k, tr in enumerate(trajectories(problem, theta)):
-        if not problem.tasks[k].obstacles:
-            out.append(None)
-            continue
-        out.append(trajectory_clearance(tr["states"][:, [ix, iy, ip]], k, pk.obst, pk.body))
-    return out

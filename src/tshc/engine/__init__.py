@@ -89,6 +89,24 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
     return out
 
 
+def clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
+    """Per task: the smallest footprint-obstacle distance along ``theta``'s closed-loop trajectory (semantics §10;
+    ``None`` for a task without obstacles), from the kernel's own trace."""
+    from tshc.geometry import trajectory_clearance
+
+    if not problem.has_obstacles:
+        return [None] * problem.n_tasks
+    pk = problem.pack()
+    ix, iy, ip = (problem.plant.states.index(s) for s in problem.plant.pose_states)
+    out: list[float | None] = []
+    for k, tr in enumerate(trajectories(problem, theta)):
+        if not problem.tasks[k].obstacles:
+            out.append(None)
+            continue
+        out.append(trajectory_clearance(tr["states"][:, [ix, iy, ip]], k, pk.obst, pk.body))
+    return out
+
+
 def _trajectories_numpy(problem: Problem, theta: np.ndarray, precision: str) -> list[dict]:
     """:func:`trajectories` of a built-in plant through its numpy twin (bit for bit the kernel's rollouts, and no
     trace kernel to compile)."""
