@@ -123,6 +123,72 @@ def reproduce_exp4(
         raise SystemExit(1)
 
 
+@reproduce.command("exp6")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Output directory.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--budget-s",
+    type=click.FloatRange(min=1.0),
+    default=300.0,
+    show_default=True,
+    help="Wall-time budget of the search per scenario (s).",
+)
+@click.option("--n", type=click.IntRange(min=2), default=40, show_default=True, help="Candidates per iteration.")
+@click.option(
+    "--scenario",
+    "scenarios",
+    type=click.Choice(["parallel", "bay"]),
+    multiple=True,
+    help="Scenario(s) to run (default: both).",
+)
+@click.option("--nx", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions along the aisle.")
+@click.option("--ny", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions across it.")
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing run in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final summary lines.")
+def reproduce_exp6(
+    out: Path,
+    seed: int,
+    budget_s: float,
+    n: int,
+    scenarios,
+    nx: int,
+    ny: int,
+    no_figures: bool,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Experiment 6 (ours): one network per parking scenario, certified per start pose (docs/experiments.md)."""
+    from tshc.experiments import exp6
+
+    try:
+        import rsplan  # noqa: F401
+    except ImportError:
+        raise click.UsageError("exp6 needs rsplan for the Reeds-Shepp lengths: pip install 'tshc[parking]'") from None
+    try:
+        summary = exp6.reproduce(
+            out,
+            seed=seed,
+            budget_s=budget_s,
+            n=n,
+            scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
+            nx=nx,
+            ny=ny,
+            figures=not no_figures,
+            overwrite=overwrite,
+            quiet=quiet,
+        )
+    except FileExistsError as e:
+        raise click.UsageError(str(e)) from None
+    for name, s in summary["scenarios"].items():
+        click.echo(
+            f"exp6 {name}: {s['certified']}/{s['tasks']} start poses certified in {s['wall_time_s']:.0f} s; "
+            f"min clearance {s['min_clearance_m']}; verify {'ok' if s['verify_ok'] else 'FAILED'}; wrote {out / name}"
+        )
+    if not all(s["verify_ok"] for s in summary["scenarios"].values()):
+        raise SystemExit(1)
+
+
 @reproduce.command("exp2")
 @click.option(
     "--out",
