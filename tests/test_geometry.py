@@ -262,3 +262,25 @@ def test_kernel_collision_equals_shapely_on_random_one_step_tasks() -> None:
     expect = np.array(expect)
     assert 0.05 < expect.mean() < 0.95
     assert np.array_equal(crashed, expect)
+
+
+# ------------------------------------------------------------------------------------------- generated code
+@pytest.mark.parametrize("trace", [False, True])
+def test_collision_code_only_in_obstacle_kernels(trace) -> None:
+    """Without obstacles the generated kernel holds no collision code (its throughput and bits are the
+    obstacle-free kernel's); with them the geometry functions and their arrays are threaded through."""
+    from tshc.engine import codegen
+    from tshc.plant import get_plant
+
+    plant = get_plant("kinematic_bicycle")
+    args = (plant, "goal_delta_steer", codegen.NET_MLP, False, False, "float64", True)
+    plain = codegen.generate(*args, trace=trace)
+    obst = codegen.generate(*args, trace=trace, obstacles=True)
+    for name in ("sweep_hits", "sat_overlap", "corners", "npo"):
+        assert name not in plain
+        assert name in obst
+    assert obst.count("ov, on, oc, npo, body") >= (4 if trace else 2)
+    with pytest.raises(ValueError, match="pose_states"):
+        codegen.generate(
+            get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, False, "float64", True, obstacles=True
+        )
