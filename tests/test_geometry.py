@@ -284,3 +284,26 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
         codegen.generate(
             get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, False, "float64", True, obstacles=True
         )
+
+
+def test_certificate_records_clearance_and_verify_rechecks_it(tmp_path) -> None:
+    from tshc.controller_file import controller_dict, read_controller, verify, write_controller
+
+    p = BicycleParams()
+    box = geo.box(8.0, 12.0, 2.0, 3.5, name="parked")
+    tasks = [
+        Task(start=(0.0, y, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=300, obstacles=[box])
+        for y in (0.0, -0.5)
+    ] + [Task(start=(0.0, 0.0, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=300)]
+    prob = Problem(tasks=tasks, network=MLP((4, 2)), features=Features("goal_delta"), model=p)
+    theta = np.zeros(prob.n_params)
+    doc = controller_dict(prob, theta)
+    cl = [t["result"].get("clearance") for t in doc["tasks"]]
+    assert cl[0] == pytest.approx(2.0 - 0.95, abs=1e-9) and cl[1] == pytest.approx(2.5 - 0.95, abs=1e-9)
+    assert cl[2] is None  # no obstacles, no clearance claim
+    write_controller(tmp_path / "c.json", doc)
+    back = read_controller(tmp_path / "c.json")
+    assert back["tasks"][0]["obstacles"][0]["name"] == "parked"
+    assert verify(back) == []
+    back["tasks"][1]["result"]["clearance"] = 2.0
+    assert any("clearance" in f for f in verify(back))
