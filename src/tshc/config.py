@@ -187,7 +187,7 @@ def _model(doc: dict):
         params = sec.get("params", {})
         if not isinstance(params, dict):
             raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
-        _keys(params, "model.params", plant.param_names)
+        _keys(params, "model.params", [f.name for f in dataclasses.fields(plant.params) if f.name != "gears"])
         for k, v in params.items():
             if not _is_num(v):
                 raise ConfigError(f"model.params.{k}: {v!r} must be a number")

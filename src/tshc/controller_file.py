@@ -134,7 +134,9 @@ def _model(doc: dict):
     params_cls = plant.params
     if name not in MODELS:
         known = list(plant.param_names)
-        _keys(p, "model.params", known, known)
+        # fields the kernel does not pack (a footprint, semantics §10) are optional
+        other = [f.name for f in dataclasses.fields(params_cls) if f.name not in known and f.name != "gears"]
+        _keys(p, "model.params", known + other, known)
         return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
     known = [f for f in params_cls.__dataclass_fields__]
     optional = ("gears", "body_front", "body_rear", "body_width")  # absent: no gear channel, the default body
