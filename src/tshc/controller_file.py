@@ -27,6 +27,7 @@ import numpy as np
 from tshc.constraints import VVC, VVC_KINDS
 from tshc.engine.reference import goal_flag, plant_context
 from tshc.features import Features
+from tshc.geometry import obstacle_from
 from tshc.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.plant import BUILTIN_PLANTS, Plant, PlantError, get_plant
 from tshc.problem import MODELS, Problem
@@ -71,6 +72,8 @@ TASK_KEYS = (
     "perturbation",
 )
 RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
+#: optional result claims: ``clearance`` (m), on tasks with obstacles (semantics §10)
+RESULT_OPTIONAL = ("clearance",)
 
 
 # --------------------------------------------------------------------------------------------- validation
@@ -146,12 +149,14 @@ def _model(doc: dict):
     params_cls = plant.params
     if name not in MODELS:
         known = list(plant.param_names)
-        _keys(p, "model.params", known, known)
+        # fields the kernel does not pack (a footprint, semantics §10) are optional
+        other = [f.name for f in dataclasses.fields(params_cls) if f.name not in known and f.name != "gears"]
+        _keys(p, "model.params", known + other, known)
         return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
     known = [f for f in params_cls.__dataclass_fields__]
-    optional = ("gears",)  # the bicycle's gear channel: absent = none
+    optional = ("gears", "body_front", "body_rear", "body_width")  # absent: no gear channel, the default body
     _keys(p, "model.params", known, [k for k in known if k not in optional])
-    vals: dict[str, Any] = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k not in optional}
+    vals: dict[str, Any] = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k != "gears"}
     if "gears" in p:
         g = p["gears"]
         if not isinstance(g, list):
@@ -257,7 +262,11 @@ def _network(doc: dict, features: Features, n_outputs: int, n_inputs: int) -> tu
 
 def _result(r: Any, where: str, n_state: int) -> None:
     r = _obj(r, where)
-    _keys(r, where, RESULT_KEYS, RESULT_KEYS)
+    _keys(r, where, RESULT_KEYS + RESULT_OPTIONAL, RESULT_KEYS)
+    if "clearance" in r:
+        c = _number(r["clearance"], f"{where}.clearance", finite=False)
+        if not c >= 0:
+            raise ValueError(f"{where}.clearance: {c} must be a distance >= 0 m")
     if not isinstance(r["solved"], bool):
         raise ValueError(f"{where}.solved: {r['solved']!r} must be true or false")
     _integer(r["steps"], f"{where}.steps", 0)
@@ -281,8 +290,9 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
     t_max = _integer(t["t_max"], f"{w}.t_max", 1, 10_000_000)
     t_goal = _integer(t.get("t_goal", 1), f"{w}.t_goal", 1, t_max)
     obstacles = t.get("obstacles", [])
-    if obstacles != []:
-        raise ValueError(f"{w}.obstacles: obstacles are not supported yet; the list must be empty")
+    if not isinstance(obstacles, list):
+        raise ValueError(f"{w}.obstacles: must be a list of obstacles")
+    obstacles = [obstacle_from(o, f"{w}.obstacles[{i}]") for i, o in enumerate(obstacles)]
     ws = t.get("workspace")
     if ws is not None:
         ws = _numbers(ws, f"{w}.workspace", 4, finite=False)
@@ -301,6 +311,7 @@ def _task(t: Any, k: int, plant: Plant) -> Task:
             t_goal=t_goal,
             workspace=ws,
             perturbation=pert,
+            obstacles=tuple(obstacles),
         )
     except ValueError as e:
         raise ValueError(f"{w}: {e}") from None
@@ -446,6 +457,7 @@ def controller_dict(
             f"got {list(np.shape(results.solved))}"
         )
     tasks, tuples = [], []
+    clear = _clearances(problem, theta)
     for k, task in enumerate(problem.tasks):
         final = [float(c) for c in results.final_state[0, k]]
         solved = bool(results.solved[0, k])
@@ -456,6 +468,8 @@ def controller_dict(
             "path_length": float(results.path[0, k]),
             "final_state": final,
         }
+        if clear[k] is not None:
+            d["result"]["clearance"] = clear[k]
         tasks.append(d)
         if solved:
             tuples.append({"task": k, "intended": list(task.goal), "reached": final})
@@ -539,6 +553,15 @@ def require_integrity(doc: dict, where: str) -> None:
             f"{where}: {'; '.join(issues)}; the file's certificate does not cover it. Use the file as written, or "
             "pass --no-check-hash (Python: check_hash=False) to use it anyway"
         )
+
+
+def _clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
+    """Per task with obstacles: the smallest footprint-obstacle distance along the trajectory (semantics §10)."""
+    if not problem.has_obstacles:
+        return [None] * problem.n_tasks
+    from tshc.engine import clearances
+
+    return clearances(problem, theta)
 
 
 def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
@@ -681,6 +704,7 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
     res = evaluate_float64(problem, theta[None], backend)
     ctx = plant_context(problem)
     issues: list[str] = []
+    clear = _clearances(problem, theta)
     for k, (task, td) in enumerate(zip(problem.tasks, doc["tasks"], strict=True)):
         w = f"tasks[{k}]"
         r = td.get("result")
@@ -702,6 +726,9 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
             issues.append(
                 f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} (components {bad} differ)"
             )
+        ck = clear[k]
+        if ck is not None and not _close(float(r.get("clearance", math.nan)), ck):
+            issues.append(f"{w}: claims clearance={r.get('clearance')!r}, re-simulation gives {clear[k]!r} m")
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
             if not (all(math.isfinite(c) for c in fs) and goal_flag(ctx, fs, task.goal, task.tolerance)):

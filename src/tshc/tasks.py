@@ -115,6 +115,8 @@ class Task:
     ``workspace`` is an optional rectangle ``(x_min, x_max, y_min, y_max)``: leaving it is a crash.
     ``perturbation``: the perturbed plant instance the task runs on (robust training, :class:`Perturbation`);
     ``None``: the nominal plant.
+    ``obstacles``: static obstacles (:class:`tshc.geometry.Obstacle` or their file form); the vehicle's footprint
+    touching one is a crash (semantics §10).
     """
 
     start: tuple[float, ...]
@@ -124,8 +126,16 @@ class Task:
     t_goal: int = 1
     workspace: tuple[float, float, float, float] | None = None
     perturbation: Perturbation | None = None
+    obstacles: tuple = ()
 
     def __post_init__(self) -> None:
+        from tshc.geometry import obstacle_from
+
+        if not isinstance(self.obstacles, (list, tuple)):
+            raise ValueError("task.obstacles: must be a list of obstacles")
+        object.__setattr__(
+            self, "obstacles", tuple(obstacle_from(o, f"task.obstacles[{i}]") for i, o in enumerate(self.obstacles))
+        )
         object.__setattr__(self, "start", tuple(float(v) for v in self.start))
         object.__setattr__(self, "goal", tuple(float(v) for v in self.goal))
         object.__setattr__(self, "tolerance", {k: float(v) for k, v in self.tolerance.items()})
@@ -180,6 +190,8 @@ class Task:
             raise ValueError(f"{where}.workspace: {plant.name} has no workspace states; leave it out")
         if self.perturbation is not None:
             self.perturbation.check_for(plant, f"{where}.perturbation")
+        if self.obstacles and plant.pose_states is None:
+            raise ValueError(f"{where}.obstacles: {plant.name} has no footprint (pose_states); leave them out")
 
     def to_dict(self) -> dict:
         d = {
@@ -188,8 +200,9 @@ class Task:
             "tolerance": dict(self.tolerance),
             "t_max": self.t_max,
             "t_goal": self.t_goal,
-            "obstacles": [],
         }
+        if self.obstacles:
+            d["obstacles"] = [o.to_dict() for o in self.obstacles]
         if self.workspace is not None:
             d["workspace"] = list(self.workspace)
         if self.perturbation is not None:
@@ -198,8 +211,6 @@ class Task:
 
     @classmethod
     def from_dict(cls, d: dict) -> Task:
-        if d.get("obstacles"):
-            raise ValueError("task.obstacles: obstacles are not supported yet; leave the list empty")
         return cls(
             start=d["start"],
             goal=d["goal"],
@@ -208,6 +219,7 @@ class Task:
             t_goal=int(d.get("t_goal", 1)),
             workspace=d.get("workspace"),
             perturbation=Perturbation.from_dict(d["perturbation"]) if d.get("perturbation") is not None else None,
+            obstacles=tuple(d.get("obstacles", ())),
         )
 
 

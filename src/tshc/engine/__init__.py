@@ -29,6 +29,8 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
             f"thetas: each candidate needs {problem.n_params} parameters for network "
             f"{list(problem.network.layers)}, got {thetas.shape[1]}"
         )
+    if problem.has_obstacles and backend in ("numpy", "ray"):
+        raise ValueError(f"backend: {backend!r} has no obstacle test; tasks with obstacles use numba or python")
     if backend == "numba":
         from tshc.engine.numba_cpu import evaluate_numba
 
@@ -86,7 +88,7 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
             }
             for r in rows
         ]
-    if problem.model_name in ("kinematic_bicycle", "cartpole"):
+    if problem.model_name in ("kinematic_bicycle", "cartpole") and not problem.has_obstacles:
         return _trajectories_numpy(problem, theta, precision)
     from tshc.engine.numba_cpu import trace_numba
 
@@ -103,6 +105,26 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
                 "path_length": float(path[k]),
             }
         )
+    return out
+
+
+def clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
+    """Per task: the smallest footprint-obstacle distance along ``theta``'s closed-loop trajectory (semantics §10;
+    ``None`` for a task without obstacles), from the kernel's own trace."""
+    from tshc.geometry import trajectory_clearance
+
+    if not problem.has_obstacles:
+        return [None] * problem.n_tasks
+    pk = problem.pack()
+    pose = problem.plant.pose_states
+    assert pose is not None and pk.obst is not None and pk.body is not None  # obstacles need a footprint
+    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
+    out: list[float | None] = []
+    for k, tr in enumerate(trajectories(problem, theta)):
+        if not problem.tasks[k].obstacles:
+            out.append(None)
+            continue
+        out.append(trajectory_clearance(tr["states"][:, [ix, iy, ip]], k, pk.obst, pk.body))
     return out
 
 

@@ -64,11 +64,15 @@ def kernel_module(
     fast: bool,
     trace: bool,
     robust: bool = False,
+    obstacles: bool = False,
 ) -> ModuleType:
     """The generated kernel module of this combination, written and imported on first use (then kept).
-    ``robust``: the perturbed variant (``tshc.engine.codegen.ROBUST_DOC``)."""
-    key = (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace) + (
-        ("robust",) if robust else ()
+    ``robust``: the perturbed variant (``tshc.engine.codegen.ROBUST_DOC``); ``obstacles``: with the footprint
+    collision test (semantics §10)."""
+    key = (
+        (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace)
+        + (("robust",) if robust else ())
+        + (("obstacles",) if obstacles else ())
     )
     mod = _MODULES.get(key)
     if mod is not None:
@@ -76,9 +80,11 @@ def kernel_module(
     label = (
         f"{plant.name}/{feature}/{('mlp', 'lstm', 'gru')[net]}/{precision}"
         f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
-        f"{'/robust' if robust else ''}"
+        f"{'/robust' if robust else ''}{'/obstacles' if obstacles else ''}"
     )
-    src = codegen.generate(plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, robust=robust)
+    src = codegen.generate(
+        plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, robust=robust, obstacles=obstacles
+    )
     digest = hashlib.sha256((src + plant.source_hash() + _ENGINE).encode()).hexdigest()[:24]
     d = cache_dir() / "kernels"
     d.mkdir(parents=True, exist_ok=True)

@@ -58,6 +58,7 @@ def get_kernel_module(
     fast: bool = True,
     trace: bool = False,
     robust: bool = False,
+    obstacles: bool = False,
 ):
     """The generated kernel module for this combination (:mod:`tshc.engine.codegen`; compiled once per machine and
     cached on disk, :mod:`tshc.engine.kernel_cache`). MLPs get one kernel per reward; recurrent networks one kernel
@@ -67,14 +68,26 @@ def get_kernel_module(
     if isinstance(plant, str):
         plant = get_plant(plant)
     rich_key = bool(rich) if net == NET_MLP else None
-    return kernel_module(plant, feature, int(net), rich_key, bool(gears), precision, fast, trace, robust=robust)
+    return kernel_module(
+        plant, feature, int(net), rich_key, bool(gears), precision, fast, trace, robust=robust, obstacles=obstacles
+    )
 
 
 def kernel_is_compiled(problem: Problem, precision: str = "float64", fast: bool = True) -> bool:
     """Whether this machine has compiled the rollout kernel :func:`evaluate_numba` uses for ``problem`` (then it
     loads in about a second; else the first call compiles it, tens of seconds). Compiles nothing."""
     pk = problem.pack()
-    mod = get_kernel_module(problem.plant, pk.feature, pk.net, pk.reward == REWARD_RICH, pk.gears, precision, fast)
+    mod = get_kernel_module(
+        problem.plant,
+        pk.feature,
+        pk.net,
+        pk.reward == REWARD_RICH,
+        pk.gears,
+        precision,
+        fast,
+        robust=pk.robust is not None,
+        obstacles=pk.obst is not None,
+    )
     return mod.__dict__["_tshc_marker"].with_suffix(".kernel.compiled").exists()
 
 
@@ -165,7 +178,9 @@ def evaluate_numba_stats(
     robust = pk.robust is not None  # perturbed tasks: the robust variant (tshc.engine.codegen.ROBUST_DOC)
     if robust and precision != "float64":
         raise ValueError(f"precision: tasks with a perturbation are simulated in float64 only, not {precision!r}")
-    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, fast, robust=robust)
+    mod = get_kernel_module(
+        plant, pk.feature, pk.net, rich, pk.gears, precision, fast, robust=robust, obstacles=pk.obst is not None
+    )
     call_first(
         mod,
         "kernel",
@@ -199,6 +214,7 @@ def evaluate_numba_stats(
 def _task_args(pk, FT, rich: bool) -> tuple:
     """The kernel arguments after the thetas and before the schedule, in the lane type."""
     IT = np.int32 if FT is np.float32 else np.int64
+    obst = () if pk.obst is None else (*pk.obst, pk.body)  # float64 geometry whatever the lane type
     return (
         pk.layers,
         pk.mp.astype(FT),
@@ -209,6 +225,7 @@ def _task_args(pk, FT, rich: bool) -> tuple:
         pk.t_max.astype(IT),
         pk.t_goal.astype(IT),
         np.ascontiguousarray(pk.workspace.astype(FT)),
+        *obst,
         pk.n_state,
         pk.n_scratch,
         np.append(pk.rich, 1.0 if rich else 0.0).astype(FT),
@@ -237,7 +254,9 @@ def trace_numba(problem: Problem, theta: np.ndarray, precision: str = "float64")
     plant = problem.plant
     T, t_max = problem.n_tasks, int(pk.t_max.max())
     rich = pk.reward == REWARD_RICH
-    mod = get_kernel_module(plant, pk.feature, pk.net, rich, pk.gears, precision, True, trace=True)
+    mod = get_kernel_module(
+        plant, pk.feature, pk.net, rich, pk.gears, precision, True, trace=True, obstacles=pk.obst is not None
+    )
     o_states = np.zeros((t_max + 1, plant.n_state, T), dtype=FT)
     o_controls = np.zeros((t_max, plant.n_control, T), dtype=FT)
     o_steps = np.zeros(T, dtype=np.int64)

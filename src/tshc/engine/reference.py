@@ -81,8 +81,33 @@ def apply(ctx: dict, z, goal, u_prev, u_raw) -> tuple[float, ...]:
     return tuple(scale_output(clip(float(u_raw[k]), -1.0, 1.0), lo, hi) for k, (lo, hi) in enumerate(w))
 
 
-def crashed(ctx: dict, zn, workspace) -> bool:
-    """Non-finite state, leaving the task's workspace, or the plant's crash hook."""
+def obstacle_context(problem: Problem, task_index: int) -> tuple | None:
+    """The arrays :func:`tshc.geometry.sweep_hits` reads for one task (``None`` without obstacles)."""
+    task = problem.tasks[task_index]
+    if not task.obstacles:
+        return None
+    from tshc import geometry
+
+    ov, on, oc, npo = geometry.pack_obstacles([task.obstacles])
+    pose = problem.plant.pose_states
+    assert pose is not None  # tasks with obstacles are refused for a plant without a footprint
+    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
+    return (ix, iy, ip), (ov, on, oc, npo, geometry.body_array(problem.model), np.zeros((4, 2)))
+
+
+def hits_obstacle(obst: tuple | None, z, zn) -> bool:
+    """semantics §10: the footprint touches an obstacle on the step from ``z`` to ``zn``."""
+    if obst is None:
+        return False
+    from tshc.geometry import sweep_hits
+
+    (ix, iy, ip), (ov, on, oc, npo, body, corners) = obst
+    return bool(sweep_hits(z[ix], z[iy], z[ip], zn[ix], zn[iy], zn[ip], 0, ov, on, oc, npo, body, corners))
+
+
+def crashed(ctx: dict, zn, workspace, obst: tuple | None = None, z=None) -> bool:
+    """Non-finite state, leaving the task's workspace, touching an obstacle (semantics §10), or the plant's crash
+    hook."""
     plant = ctx["plant"]
     if not all(math.isfinite(v) for v in zn):
         return True
@@ -91,6 +116,8 @@ def crashed(ctx: dict, zn, workspace) -> bool:
         x0, x1, y0, y1 = workspace
         if not (x0 <= zn[ix] <= x1 and y0 <= zn[iy] <= y1):
             return True
+    if obst is not None and hits_obstacle(obst, z, zn):
+        return True
     return bool(plant.crash(tuple(zn), ctx["p"])) if plant.crash is not None else False
 
 
@@ -195,6 +222,7 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     states, controls, commands = [z], [], []
     net_state = net.initial_state()  # Alg. 1 step 11: recurrent state reset at the task start
     rich = problem.reward == "rich"
+    obst = obstacle_context(problem, task_index)
     for t in range(task.t_max):
         zm = measured(pert, plant, z, t)
         s = features(ctx, zm, task.goal, a_prev)  # step 1
@@ -203,7 +231,7 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
         u = cmd if delay == 0 else tuple(line[k][delay - 1] for k in range(nc))
         zn = tuple(float(v) for v in plant.step(z, u, ctx_q["p"], ctx["ts"]))  # step 5
         dp = float(plant.path(z, u, zn, ctx_q["p"], ctx["ts"])) if plant.path is not None else 0.0  # step 6
-        crash = crashed(ctx_q, zn, task.workspace)  # step 7
+        crash = crashed(ctx_q, zn, task.workspace, obst, z)  # step 7
         flag = (not crash) and goal_flag(ctx, zn, task.goal, task.tolerance)  # step 8
         steps += 1
         P += dp
