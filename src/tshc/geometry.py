@@ -243,6 +243,23 @@ def box(x0: float, x1: float, y0: float, y1: float, name: str = "") -> Obstacle:
     return Obstacle(parts=(((x0, y0), (x1, y0), (x1, y1), (x0, y1)),), name=name)
 
 
+def wall(x0: float, x1: float, y0: float, y1: float, name: str = "", piece: float = 2.0) -> Obstacle:
+    """An axis-aligned rectangle as a union of pieces at most ``piece`` m long along its longer side: the same
+    region as :func:`box`, but each piece has a small bounding circle, so the collision pre-check skips the parts of
+    a long wall or kerb that are out of the body's reach."""
+    if not piece > 0:
+        raise ValueError(f"piece: {piece} must be > 0 m")
+    along_x = (x1 - x0) >= (y1 - y0)
+    lo, hi = (x0, x1) if along_x else (y0, y1)
+    n = max(1, math.ceil((hi - lo) / piece - 1e-9))
+    cuts = [lo + (hi - lo) * i / n for i in range(n + 1)]
+    parts = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        ax0, ax1, ay0, ay1 = (a, b, y0, y1) if along_x else (x0, x1, a, b)
+        parts.append(((ax0, ay0), (ax1, ay0), (ax1, ay1), (ax0, ay1)))
+    return Obstacle(parts=tuple(parts), name=name)
+
+
 def rotated_box(cx: float, cy: float, length: float, width: float, psi: float, name: str = "") -> Obstacle:
     """A rectangle of ``length`` x ``width`` centred at (cx, cy), its length along heading ``psi``."""
     s, c = math.sin(psi), math.cos(psi)
