@@ -7,6 +7,12 @@ until the goal changes); ``Controller.simulate`` drives a stored task closed-loo
 own step function, which reproduces the engine's trajectory. Any plant works; setpoints served by goal tuples
 with control mirroring (``plan``, ``drive``) are the kinematic bicycle's (paper Sect. IV-C). docs/usage.md,
 "Online use", describes the contract.
+
+Tasks with obstacles (semantics §10, the parking scenarios) are simulated with the collision test: a run stops
+with a crash when the footprint touches an obstacle, and reports the smallest footprint-obstacle distance along it
+(``min_clearance``). ``Controller.drive_from`` drives from an arbitrary start pose (on the training grid or off it)
+to the goal the tasks share, through the task whose start pose is nearest (:func:`start_distance`); a partition by
+start pose (``dispatch.rule = nearest_start``) picks its member the same way.
 """
 
 from __future__ import annotations
@@ -34,6 +40,72 @@ HEADING_WEIGHT = 1.0
 BICYCLE_TOLERANCES = ("distance", "heading", "speed")
 #: Plants whose controller holds still once ``done`` latches (speed 0, steering held).
 HOLD_PLANTS = ("kinematic_bicycle",)
+
+
+def start_distance(a: Sequence[float], b: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> float:
+    """Distance of two poses ``(x, y, psi, ...)``: ``sqrt(dx^2 + dy^2 + (w * wrap(dpsi))^2)`` with the heading
+    difference wrapped into (-pi, pi] and ``w = heading_weight`` metres per radian (default 1 m/rad: 4 deg count as
+    7 cm). The metric of start-pose dispatch (:meth:`Controller.nearest_task`, ``dispatch.rule = nearest_start``)
+    and of :func:`tshc.partition.split_by_start`."""
+    return math.sqrt(_start_d2(a, b, heading_weight))
+
+
+def _start_d2(a: Sequence[float], b: Sequence[float], w: float) -> float:
+    """The square of :func:`start_distance`, in the operation order of the C dispatcher (bit for bit)."""
+    dx = float(b[0]) - float(a[0])
+    dy = float(b[1]) - float(a[1])
+    h = w * wrap_angle(float(b[2]) - float(a[2]))
+    return dx * dx + dy * dy + h * h
+
+
+def nearest_start(
+    starts: Sequence[Sequence[float]], z: Sequence[float], heading_weight: float = HEADING_WEIGHT
+) -> tuple[int, float]:
+    """``(index, distance)`` of the pose in ``starts`` nearest to pose ``z`` (:func:`start_distance`); ties go to
+    the first. ValueError for an empty list."""
+    best, best_d2 = -1, math.inf
+    for i, s in enumerate(starts):
+        d2 = _start_d2(s, z, heading_weight)
+        if d2 < best_d2:
+            best, best_d2 = i, d2
+    if best < 0:
+        raise ValueError("starts: no start pose to dispatch to")
+    return best, math.sqrt(best_d2)
+
+
+def check_pose(z: Any, name: str = "start", n_state: int = 4) -> tuple[float, ...]:
+    """A bicycle pose from the caller: ``[x m, y m, psi rad]`` (standing) or ``[x, y, psi, v m/s]``, finite;
+    ValueError naming ``name`` otherwise."""
+    try:
+        vals = [float(c) for c in z]
+    except (TypeError, ValueError):
+        vals = []
+    if len(vals) not in (3, n_state) or not all(math.isfinite(c) for c in vals):
+        raise ValueError(
+            f"{name}: {z!r} must be 3 or {n_state} finite numbers [x m, y m, psi rad, v m/s] (3: standing)"
+        )
+    return tuple(vals) if len(vals) == n_state else (*vals, *([0.0] * (n_state - 3)))
+
+
+def obstacles_from(obstacles: Any, where: str = "obstacles") -> tuple:
+    """:class:`tshc.geometry.Obstacle` objects from a list of obstacles or their file form (docs/format.md)."""
+    from tshc.geometry import obstacle_from
+
+    if isinstance(obstacles, dict) and "obstacles" in obstacles:
+        obstacles = obstacles["obstacles"]
+    if not isinstance(obstacles, (list, tuple)):
+        raise ValueError(f"{where}: must be a list of obstacles ({{'polygon': ring}} or {{'parts': [ring, ...]}})")
+    return tuple(obstacle_from(o, f"{where}[{i}]") for i, o in enumerate(obstacles))
+
+
+def mirror_obstacles(obstacles: Sequence) -> tuple:
+    """Obstacles reflected about the x axis (y -> -y), for an episode served by mirroring."""
+    from tshc.geometry import Obstacle
+
+    return tuple(
+        Obstacle(parts=tuple(tuple((x, -y) for x, y in reversed(part)) for part in o.parts), name=o.name)
+        for o in obstacles
+    )
 
 
 class SetpointError(ValueError):
@@ -430,22 +502,27 @@ class Controller:
         weights: Sequence[float] | None = None,
         strict: bool = False,
         heading_weight: float | None = None,
+        obstacles: Sequence | None = None,
     ) -> dict:
         """Drive from ``start`` towards ``setpoint`` through :meth:`plan`, :meth:`act` and the bicycle model.
 
-        Stops when ``done`` latches (the intended goal within the tolerances, :meth:`act`), on a crash, or after
-        ``t_max`` steps (default: the serving task's). Results are against the *requested* setpoint: ``solved``
-        (the final state within the serving task's tolerances of the setpoint), ``error`` (final state minus
-        setpoint: distance m, wrapped heading rad, speed m/s, absolute values). Also ``goal_reached`` (``done``
-        latched), ``goal`` (the intended goal fed to the network, real frame), ``mirror``, ``task``,
-        ``certified``, ``substituted`` and ``plan`` (:meth:`Plan.as_dict`), with :meth:`simulate`'s
-        ``steps``, ``path_length``, ``final_state``, ``states`` and ``controls``.
+        Stops when the intended goal's test held ``t_goal`` steps (the serving task's tolerances), on a crash
+        (leaving the workspace, or the footprint touching one of the serving task's obstacles, reflected in a
+        mirrored episode, or of ``obstacles`` when given), or after ``t_max`` steps (default: the serving task's).
+        Results are against the *requested* setpoint: ``solved`` (the final state within the serving task's
+        tolerances of the setpoint), ``error`` (final state minus setpoint: distance m, wrapped heading rad, speed
+        m/s, absolute values). Also ``goal_reached`` and ``parked`` (the served goal's test held ``t_goal``
+        steps), ``goal`` (the intended goal fed to the network, real frame), ``mirror``, ``task``,
+        ``certified``, ``substituted`` and ``plan`` (:meth:`Plan.as_dict`), with :meth:`_closed_loop`'s
+        ``steps``, ``path_length``, ``final_state``, ``crashed``, ``collision``, ``min_clearance``, ``states``
+        and ``controls``.
         """
         p = self.plan(setpoint, weights, strict, heading_weight)
         task = self.problem.tasks[p.task]
-        out = self._closed_loop(start, p.goal, task, p.mirror, task.t_max if t_max is None else int(t_max))
+        z0 = check_pose(start, "start", self.plant.n_state)
+        out = self._closed_loop(z0, p.goal, task, p.mirror, task.t_max if t_max is None else int(t_max), obstacles)
         final = out["final_state"]
-        out["goal_reached"] = out.pop("solved")
+        out["goal_reached"] = out["parked"] = out.pop("solved")
         out["solved"] = self._certifies(final, p.setpoint, p.tolerance)
         out["error"] = dict(zip(BICYCLE_TOLERANCES, setpoint_errors(final, p.setpoint), strict=True))
         out.update(
@@ -464,8 +541,9 @@ class Controller:
         """Run stored task ``task_index`` closed-loop through ``act`` and the bicycle model (semantics §2).
 
         With ``mirror`` the task's start and goal are reflected and the episode is served by mirroring; its
-        trajectory is the reflection of the unmirrored one. Returns ``solved``, ``steps``, ``path_length``,
-        ``final_state``, ``states`` [steps+1, 4] and ``controls`` [steps, 2].
+        trajectory is the reflection of the unmirrored one (obstacles reflected too). Returns ``solved``,
+        ``steps``, ``path_length``, ``final_state``, ``crashed``, ``collision``, ``min_clearance`` (the
+        certificate's ``clearance``), ``states`` [steps+1, 4] and ``controls`` [steps, 2].
         """
         task = self.problem.tasks[task_index]
         start: Sequence[float] = task.start
@@ -475,40 +553,150 @@ class Controller:
         return self._closed_loop(start, goal, task, mirror, task.t_max)
 
     def _closed_loop(
-        self, start: Sequence[float], goal: Sequence[float] | np.ndarray, task: Task, mirror: bool, t_max: int
+        self,
+        start: Sequence[float],
+        goal: Sequence[float] | np.ndarray,
+        task: Task,
+        mirror: bool,
+        t_max: int,
+        obstacles: Sequence | None = None,
     ) -> dict:
+        """Run ``act`` and the plant from ``start`` towards ``goal`` with ``task``'s tolerances, ``t_goal`` and
+        workspace (reflected when ``mirror``), the steps of semantics §2 in the engine's order.
+
+        Obstacles (semantics §10): ``task``'s own (reflected when ``mirror``), or ``obstacles`` when given (in
+        the real frame; an empty list: none). The run stops with a crash when the footprint touches one on a step
+        (the kernel's swept test) or leaves the workspace, and with ``solved`` when the goal test held for
+        ``t_goal`` consecutive steps. Besides ``solved``, ``steps``, ``path_length``, ``final_state``, ``states``
+        and ``controls`` it reports ``crashed``, ``collision`` (the crash was the footprint touching an obstacle)
+        and ``min_clearance``: the smallest footprint-obstacle distance over every state of the run, the start
+        included (the certificate's ``clearance``; ``None`` without obstacles)."""
         z = tuple(float(c) for c in start)
         goal = tuple(float(c) for c in goal)
         self.reset(z, mirror=mirror)
         ctx, plant = self.ctx, self.plant
         run, P, solved, steps = 0, 0.0, False, 0
+        crashed = collision = False
         states, controls = [z], []
         ws = task.workspace
         if mirror and ws is not None:
             ws = (ws[0], ws[1], -ws[3], -ws[2])
+        if obstacles is None:
+            obs = tuple(task.obstacles)
+            if mirror:
+                obs = mirror_obstacles(obs)
+        else:
+            obs = obstacles_from(obstacles)
+        obst = self._obstacle_context(obs)
         for _t in range(t_max):
             u = tuple(float(c) for c in self.act(z, goal))
             zn = tuple(float(c) for c in plant.step(z, u, ctx["p"], ctx["ts"]))
             if plant.path is not None:
                 P += float(plant.path(z, u, zn, ctx["p"], ctx["ts"]))
+            crashed = ref.crashed(ctx, zn, ws)  # non-finite, out of the workspace, the plant's crash hook
+            if not crashed and obst is not None:
+                collision = crashed = ref.hits_obstacle(obst, z, zn)
             z = zn
             steps += 1
             states.append(z)
             controls.append(u)
-            if ref.crashed(ctx, z, ws):
+            if crashed:
                 break
             run = run + 1 if ref.goal_flag(ctx, z, goal, task.tolerance) else 0
             if run >= task.t_goal:
                 solved = True
                 break
+        arr = np.array(states)
+        clearance = None
+        if obst is not None:
+            from tshc.geometry import pack_obstacles, trajectory_clearance
+
+            ix, iy, ip = obst[0]
+            packed = pack_obstacles([obs])
+            clearance = trajectory_clearance(arr[:, [ix, iy, ip]], 0, packed, obst[1][4])
         return {
             "solved": solved,
             "steps": steps,
             "path_length": P,
             "final_state": list(z),
-            "states": np.array(states),
+            "crashed": crashed,
+            "collision": collision,
+            "min_clearance": clearance,
+            "states": arr,
             "controls": np.array(controls),
         }
+
+    def _obstacle_context(self, obstacles: Sequence) -> tuple | None:
+        """What :func:`tshc.engine.reference.hits_obstacle` reads for these obstacles (``None``: no obstacles)."""
+        if not obstacles:
+            return None
+        pose = self.plant.pose_states
+        if pose is None:
+            raise ValueError(f"obstacles: {self.plant.name} has no footprint (pose_states); leave them out")
+        from tshc import geometry
+
+        ov, on, oc, npo = geometry.pack_obstacles([obstacles])
+        ix, iy, ip = (self.plant.states.index(s) for s in pose)
+        return (ix, iy, ip), (ov, on, oc, npo, geometry.body_array(self.problem.model), np.zeros((4, 2)))
+
+    # ------------------------------------------------------------------------------------ start poses
+    def _pose_index(self) -> tuple[int, int, int]:
+        pose = self.plant.pose_states
+        if pose is None:
+            raise ValueError(f"start: {self.plant.name} has no pose states (x, y, heading) to dispatch on")
+        ix, iy, ip = (self.plant.states.index(s) for s in pose)
+        return ix, iy, ip
+
+    def task_starts(self) -> list[tuple[float, float, float]]:
+        """The start pose ``(x, y, psi)`` of every task (the training grid of a parking controller)."""
+        ix, iy, ip = self._pose_index()
+        return [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in self.problem.tasks]
+
+    def nearest_task(self, start: Sequence[float], heading_weight: float = HEADING_WEIGHT) -> tuple[int, float]:
+        """``(task, distance)``: the task whose start pose is nearest to ``start`` (:func:`start_distance`, ties
+        to the first task)."""
+        ix, iy, ip = self._pose_index()
+        return nearest_start(self.task_starts(), (start[ix], start[iy], start[ip]), heading_weight)
+
+    @property
+    def shared_goal(self) -> tuple[float, ...] | None:
+        """The goal every task shares (a parking controller's parked pose), ``None`` when the goals differ."""
+        goals = {tuple(float(c) for c in t.goal) for t in self.problem.tasks}
+        return next(iter(goals)) if len(goals) == 1 else None
+
+    def drive_from(
+        self,
+        start: Sequence[float],
+        goal: Sequence[float] | None = None,
+        t_max: int | None = None,
+        obstacles: Sequence | None = None,
+        heading_weight: float = HEADING_WEIGHT,
+    ) -> dict:
+        """Drive from an arbitrary ``start`` pose (``[x, y, psi]`` standing, or ``[x, y, psi, v]``) to ``goal``
+        (default: the goal every task shares, :attr:`shared_goal`) in simulation, with the collision test.
+
+        The task whose start pose is nearest to ``start`` (:meth:`nearest_task`) gives the tolerances,
+        ``t_goal``, ``t_max`` (unless given), the workspace and the obstacles (unless ``obstacles`` is given, in
+        the real frame). Returns :meth:`_closed_loop`'s ``steps``, ``path_length``, ``final_state``, ``crashed``,
+        ``collision``, ``min_clearance``, ``states``, ``controls``, and ``parked`` (the exact goal test: every
+        tolerance held for ``t_goal`` consecutive steps, the certificate's ``solved``), ``task`` (the nearest
+        training task), ``start_distance`` (its distance from ``start``; 0 on the grid), ``start`` and ``goal``.
+        """
+        z = check_pose(start, "start", self.plant.n_state)
+        if goal is None:
+            g = self.shared_goal
+            if g is None:
+                raise ValueError("goal: the tasks of this controller have different goals; give the goal to drive to")
+        else:
+            g = check_pose(goal, "goal", self.plant.n_state)
+        k, dist = self.nearest_task(z, heading_weight)
+        task = self.problem.tasks[k]
+        if t_max is not None and not (isinstance(t_max, (int, np.integer)) and t_max >= 1):
+            raise ValueError(f"t_max: {t_max!r} must be an integer >= 1 (steps)")
+        out = self._closed_loop(z, g, task, False, task.t_max if t_max is None else int(t_max), obstacles)
+        out["parked"] = out["solved"]
+        out.update({"task": k, "start_distance": dist, "start": list(z), "goal": list(g)})
+        return out
 
     def for_setpoint(
         self, z: Sequence[float], weights: Sequence[float] | None = None, heading_weight: float | None = None
@@ -534,7 +722,8 @@ def _angle_branches(problem: Problem) -> dict[int, tuple[float, float]]:
 
 # ------------------------------------------------------------------- partitioned controllers (tshc-partition/1)
 PARTITION_FORMAT = "tshc-partition/1"
-DISPATCH_RULES = ("nearest_reached_goal",)
+#: ``nearest_reached_goal``: by setpoint (heading ranges); ``nearest_start``: by start pose (parking grids)
+DISPATCH_RULES = ("nearest_reached_goal", "nearest_start")
 
 
 def is_partition(doc: Any) -> bool:
@@ -569,7 +758,33 @@ def check_partition(doc: Any) -> dict:
     models = {d["model"]["name"] for d in members}
     if models != {"kinematic_bicycle"}:
         raise ValueError(f"members[*].model.name: partitioned dispatch is for kinematic_bicycle, got {sorted(models)}")
+    if disp["rule"] == "nearest_start":
+        _check_starts(disp.get("starts"), members)
     return doc
+
+
+def _check_starts(starts: Any, members: list) -> None:
+    """``dispatch.starts`` of a start-pose partition: per member the ``[x, y, psi]`` of each of its tasks' start
+    poses, in task order (the poses it owns)."""
+    if not isinstance(starts, list) or len(starts) != len(members):
+        raise ValueError(
+            f"dispatch.starts: must be a list with one list of start poses per member ({len(members)} members)"
+        )
+    for m, (own, d) in enumerate(zip(starts, members, strict=True)):
+        where = f"dispatch.starts[{m}]"
+        want = [[float(c) for c in t["start"][:3]] for t in d["tasks"]]
+        if not isinstance(own, list) or len(own) != len(want):
+            raise ValueError(f"{where}: must list the {len(want)} start poses of members[{m}].tasks")
+        for i, pose in enumerate(own):
+            ok = isinstance(pose, list) and len(pose) == 3
+            ok = ok and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in pose)
+            if not ok or not all(math.isfinite(c) for c in pose):
+                raise ValueError(f"{where}[{i}]: {pose!r} must be 3 finite numbers [x m, y m, psi rad]")
+            if [float(c) for c in pose] != want[i]:
+                raise ValueError(
+                    f"{where}[{i}]: {pose!r} is not the start pose {want[i]} of members[{m}].tasks[{i}] "
+                    "(an edited file?)"
+                )
 
 
 def read_partition(path: str | os.PathLike) -> dict:
@@ -582,13 +797,23 @@ def read_partition(path: str | os.PathLike) -> dict:
 
 
 class PartitionedController:
-    """The online interface of :class:`tshc.deploy.Controller` over several members and a dispatcher."""
+    """The online interface of :class:`tshc.deploy.Controller` over several members and a dispatcher.
+
+    ``dispatch.rule = nearest_reached_goal`` (heading ranges): :meth:`plan` picks the member by setpoint.
+    ``nearest_start`` (start poses of a parking grid): :meth:`dispatch_start` picks the member that owns the
+    training start pose nearest to the start pose (:func:`start_distance`, ties to the first member, then its first
+    pose), and :meth:`drive_from` / :meth:`drive` drive it."""
 
     def __init__(self, doc: dict) -> None:
         check_partition(doc)
         self.doc = doc
         self.members = [Controller.from_dict(d) for d in doc["members"]]
+        self.rule = str(doc["dispatch"]["rule"])
         self.heading_weight = float(doc["dispatch"].get("heading_weight", HEADING_WEIGHT))
+        #: per member the start poses ``(x, y, psi)`` it owns (start-pose partitions; empty lists otherwise)
+        self.starts: list[list[tuple[float, ...]]] = [
+            [tuple(float(c) for c in pose) for pose in own] for own in doc["dispatch"].get("starts") or []
+        ] or [[] for _ in self.members]
         self.active = 0
 
     @classmethod
@@ -614,6 +839,20 @@ class PartitionedController:
             raise ValueError("goal_tuples: no member solves any task")
         return best[1], np.array(best[2], dtype=np.float64)
 
+    def dispatch_start(self, start: Sequence[float], heading_weight: float | None = None) -> tuple[int, int, float]:
+        """``(member, pose, distance)``: the member owning the training start pose nearest to ``start``, the
+        index of that pose in the member's list (= its task index) and the distance (:func:`start_distance` with
+        ``dispatch.heading_weight``). Ties: the first member, then its first pose. Start-pose partitions only."""
+        if self.rule != "nearest_start":
+            raise ValueError(
+                f"dispatch.rule: {self.rule} dispatches by setpoint (plan); start-pose dispatch needs nearest_start"
+            )
+        z = check_pose(start, "start")
+        w = self.heading_weight if heading_weight is None else float(heading_weight)
+        flat = [(m, i) for m, own in enumerate(self.starts) for i in range(len(own))]
+        j, dist = nearest_start([self.starts[m][i] for m, i in flat], z, w)
+        return flat[j][0], flat[j][1], dist
+
     def plan(self, setpoint: Sequence[float], heading_weight: float | None = None) -> tuple[np.ndarray, bool, int]:
         """``(goal, mirror, member)``: mirroring as for one network, then the dispatch rule."""
         mirror = wrap_angle(float(setpoint[2])) < 0.0
@@ -632,12 +871,37 @@ class PartitionedController:
         return self.members[self.active].act(state, goal)
 
     def drive(
-        self, setpoint: Sequence[float], start: Sequence[float] = (0.0, 0.0, 0.0, 0.0), t_max: int | None = None
+        self,
+        setpoint: Sequence[float],
+        start: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+        t_max: int | None = None,
+        obstacles: Sequence | None = None,
     ) -> dict:
-        """Plan, select the member and drive it in simulation (:meth:`tshc.deploy.Controller.drive`); the
-        member's own plan picks the same goal tuple, the global nearest one being nearest within it too."""
-        _goal, _mirror, member = self.plan(setpoint)
-        out = self.members[member].drive(setpoint, start=start, t_max=t_max, heading_weight=self.heading_weight)
+        """Select the member and drive it in simulation (:meth:`tshc.deploy.Controller.drive`): by setpoint
+        (``nearest_reached_goal``; the member's own plan picks the same goal tuple, the global nearest one being
+        nearest within it too) or by ``start`` (``nearest_start``)."""
+        if self.rule == "nearest_start":
+            member = self.dispatch_start(start)[0]
+            out = self.members[member].drive(setpoint, start=start, t_max=t_max, obstacles=obstacles)
+        else:
+            _goal, _mirror, member = self.plan(setpoint)
+            out = self.members[member].drive(
+                setpoint, start=start, t_max=t_max, heading_weight=self.heading_weight, obstacles=obstacles
+            )
+        out["member"] = member
+        return out
+
+    def drive_from(
+        self,
+        start: Sequence[float],
+        goal: Sequence[float] | None = None,
+        t_max: int | None = None,
+        obstacles: Sequence | None = None,
+    ) -> dict:
+        """Start-pose dispatch (:meth:`dispatch_start`), then the member's :meth:`Controller.drive_from`, whose
+        nearest task is the owner of the dispatched pose; adds ``member``."""
+        member, _i, _d = self.dispatch_start(start)
+        out = self.members[member].drive_from(start, goal, t_max, obstacles, self.heading_weight)
         out["member"] = member
         return out
 

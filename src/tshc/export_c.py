@@ -769,7 +769,9 @@ def write_export(text: str, out_path: str | os.PathLike, force: bool = False) ->
 
 def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
     """One C99 header: every member under ``<prefix>_m<i>`` and the dispatcher ``<prefix>_plan`` /
-    ``<prefix>_reset`` / ``<prefix>_step`` (bit-compatible with :class:`PartitionedController`)."""
+    ``<prefix>_reset`` / ``<prefix>_step`` (bit-compatible with :class:`PartitionedController`); a start-pose
+    partition (``dispatch.rule = nearest_start``) also gets ``<prefix>_dispatch_start``, the member that owns the
+    training start pose nearest to a start pose (:meth:`PartitionedController.dispatch_start`)."""
     from tshc.controller_file import problem_from_dict
     from tshc.deploy import HEADING_WEIGHT, check_partition
 
@@ -858,4 +860,58 @@ static inline void {p}_step({p}_memory *mem, const double z[4], const double goa
     }}
 }}
 """
+    if doc["dispatch"]["rule"] == "nearest_start":
+        dispatch += _start_dispatch_code(p, P, doc)
     return "\n".join(parts) + dispatch
+
+
+def _start_dispatch_code(p: str, P: str, doc: dict) -> str:
+    """``<prefix>_dispatch_start`` of a start-pose partition and its tables (every owned start pose, its member
+    and its task's goal)."""
+    rows = []
+    for m, (own, d) in enumerate(zip(doc["dispatch"]["starts"], doc["members"], strict=True)):
+        for pose, t in zip(own, d["tasks"], strict=True):
+            rows.append((m, pose, t["goal"]))
+    n = len(rows)
+
+    def tab(vals: list) -> str:
+        return ",\n    ".join("{" + ", ".join(c_double(float(v)) for v in r) + "}" for r in vals)
+
+    members = ", ".join(str(r[0]) for r in rows)
+    return f"""
+/* ---- start-pose dispatch (dispatch.rule nearest_start): {n} training start poses ---- */
+#define {P}_N_STARTS {n}
+static const int {p}__start_member[{n}] = {{{members}}};
+static const double {p}__start_pose[{n}][3] = {{
+    {tab([r[1] for r in rows])}
+}};
+static const double {p}__start_goal[{n}][4] = {{
+    {tab([[*r[2][:4]] for r in rows])}
+}};
+/* The member to drive from start pose start = (x m, y m, psi rad, v m/s): the one that owns the training start
+   pose nearest to it by the distance sqrt(dx^2 + dy^2 + (heading_weight * wrap(dpsi))^2), with the heading
+   difference wrapped into (-pi, pi] and heading_weight in metres per radian ({P}_HEADING_WEIGHT: the file's);
+   ties to the first member, then its first pose (tshc.deploy.PartitionedController.dispatch_start, bit for bit).
+   goal (if not NULL) receives the goal of that pose's task, to feed {p}_step; no mirroring: call
+   {p}_reset(&mem, member, start, 0). */
+static inline int {p}_dispatch_start(const double start[4], double heading_weight, double goal[4])
+{{
+    int k, best = -1;
+    double best_d2 = INFINITY;
+    for (k = 0; k < {P}_N_STARTS; ++k) {{
+        double dx = start[0] - {p}__start_pose[k][0];
+        double dy = start[1] - {p}__start_pose[k][1];
+        double h = heading_weight * {p}__pwrap(start[2] - {p}__start_pose[k][2]);
+        double d2 = dx * dx + dy * dy + h * h;
+        if (d2 < best_d2) {{
+            best_d2 = d2;
+            best = k;
+        }}
+    }}
+    if (best < 0) return -1;
+    if (goal) {{
+        for (k = 0; k < 4; ++k) goal[k] = {p}__start_goal[best][k];
+    }}
+    return {p}__start_member[best];
+}}
+"""

@@ -3,6 +3,10 @@ tasks, served through one dispatcher.
 
 * :func:`split_by_heading` (by hand: contiguous heading ranges of equal task count) and :func:`train_partition`
   (one Algorithm 1 run per subset, in parallel processes where ``workers > 1``).
+* :func:`split_by_start`: at most k contiguous clusters of the tasks' start poses (deterministic k-means on
+  ``(x, y, heading)`` with the heading weighted and wrapped), for task sets that share one goal and differ in
+  where they start (the parking scenarios); ``partition_doc(..., rule="nearest_start")`` writes the file whose
+  dispatcher serves a start pose by the member owning the nearest training start pose.
 * :func:`auto_partition`: "grow subsets while one network still encodes them": train one network on all
   remaining tasks, keep the subset it certifiably solves as a member, and repeat on the rest.
 * The file (``format: tshc-partition/1``, docs/format.md): ``members`` (each a complete controller
@@ -27,9 +31,11 @@ import numpy as np
 
 from tshc.controller_file import controller_dict, tshc_version, verify, write_text_atomic
 from tshc.deploy import (  # the file format and the online side live with the online controller
+    DISPATCH_RULES,
     HEADING_WEIGHT,
     PARTITION_FORMAT,
     check_partition,
+    nearest_start,
 )
 from tshc.problem import Problem
 from tshc.rewards import wrap_angle
@@ -53,6 +59,60 @@ def split_by_heading(problem: Problem, k: int) -> list[list[int]]:
         raise ValueError(f"k: {k!r} must be an integer in [1, {problem.n_tasks}] (the number of tasks)")
     order = sorted(range(problem.n_tasks), key=lambda j: (wrap_angle(problem.tasks[j].goal[2]), j))
     return [list(map(int, part)) for part in np.array_split(np.array(order), k)]
+
+
+def split_by_start(
+    problem: Problem, k: int, heading_weight: float = HEADING_WEIGHT, n_iter: int = 100
+) -> list[list[int]]:
+    """At most ``k`` groups of tasks by start pose: k-means on the poses ``(x, y, psi)`` under the dispatcher's
+    metric (:func:`tshc.deploy.start_distance`: heading difference wrapped, ``heading_weight`` m/rad).
+
+    Deterministic: the first centre is the task start nearest to the mean position (ties: the first task), each
+    further one the start farthest from the centres so far (ties: the first task); then Lloyd iterations (each
+    start to its nearest centre, ties to the first; each centre to its group's mean position and circular mean
+    heading) until nothing moves or ``n_iter`` rounds. The groups are Voronoi cells of the centres, so contiguous
+    on the grid; fewer than ``k`` come back when the poses have fewer distinct values or a group empties. Each group
+    lists its task indices ascending; groups are ordered by their first task."""
+    n = problem.n_tasks
+    if not (isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= n):
+        raise ValueError(f"k: {k!r} must be an integer in [1, {n}] (the number of tasks)")
+    if not (isinstance(heading_weight, (int, float)) and np.isfinite(heading_weight) and heading_weight >= 0):
+        raise ValueError(f"heading_weight: {heading_weight!r} must be a finite number >= 0 (metres per radian)")
+    if not (isinstance(n_iter, int) and n_iter >= 1):
+        raise ValueError(f"n_iter: {n_iter!r} must be an integer >= 1")
+    pose = problem.plant.pose_states
+    if pose is None:
+        raise ValueError(f"problem: {problem.plant.name} has no pose states (x, y, heading) to split start poses on")
+    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
+    pts = [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in problem.tasks]
+    w = float(heading_weight)
+    mean = (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n, 0.0)
+    first, _ = nearest_start(pts, mean, 0.0)
+    centres = [pts[first]]
+    while len(centres) < k:
+        far, far_d = -1, 0.0
+        for j, p in enumerate(pts):
+            d = nearest_start(centres, p, w)[1]
+            if d > far_d:
+                far, far_d = j, d
+        if far < 0:  # every start pose is a centre already
+            break
+        centres.append(pts[far])
+    assign: list[int] = []
+    for _ in range(n_iter):
+        new = [nearest_start(centres, p, w)[0] for p in pts]
+        if new == assign:
+            break
+        assign = new
+        for c in range(len(centres)):
+            own = [pts[j] for j in range(n) if assign[j] == c]
+            if own:  # an emptied group keeps its centre (and stays empty)
+                cx = sum(p[0] for p in own) / len(own)
+                cy = sum(p[1] for p in own) / len(own)
+                ch = float(np.arctan2(sum(np.sin(p[2]) for p in own), sum(np.cos(p[2]) for p in own)))
+                centres[c] = (cx, cy, ch)
+    groups = [[j for j in range(n) if assign[j] == c] for c in range(len(centres))]
+    return sorted((g for g in groups if g), key=lambda g: g[0])
 
 
 def _train_member(args: tuple) -> dict:
@@ -134,27 +194,41 @@ def auto_partition(
     return members
 
 
-def partition_doc(members: Sequence[dict], problem: Problem, training: dict | None = None) -> dict:
-    """The partitioned controller file from member documents (:func:`train_partition` / :func:`auto_partition`)."""
+def partition_doc(
+    members: Sequence[dict],
+    problem: Problem,
+    training: dict | None = None,
+    rule: str = "nearest_reached_goal",
+    heading_weight: float = HEADING_WEIGHT,
+) -> dict:
+    """The partitioned controller file from member documents (:func:`train_partition` / :func:`auto_partition`).
+
+    ``rule``: ``nearest_reached_goal`` (dispatch by setpoint, mirrored; heading-range partitions) or
+    ``nearest_start`` (dispatch by start pose, not mirrored: ``dispatch.starts`` records per member the start
+    poses ``[x, y, psi]`` of its tasks, the poses it owns; for :func:`split_by_start` groups)."""
     docs = [m["doc"] if "doc" in m else m for m in members]
     if not docs:
         raise ValueError("members: a partitioned controller needs at least one member")
+    if rule not in DISPATCH_RULES:
+        raise ValueError(f"rule: {rule!r} must be one of {', '.join(DISPATCH_RULES)}")
     covered: set[int] = set()
     for d in docs:
         tasks = d.get("training", {}).get("tasks")
         solved = [t for t, rec in zip(tasks or [], d["tasks"], strict=False) if rec["result"]["solved"]]
         covered.update(int(k) for k in solved)
-    doc = {
+    doc: dict[str, Any] = {
         "format": PARTITION_FORMAT,
         "tshc_version": tshc_version(),
-        "dispatch": {"rule": "nearest_reached_goal", "heading_weight": HEADING_WEIGHT, "mirror": True},
+        "dispatch": {"rule": rule, "heading_weight": float(heading_weight), "mirror": rule != "nearest_start"},
         "n_tasks": problem.n_tasks,
         "tasks_solved": sorted(covered),
         "members": list(docs),
     }
+    if rule == "nearest_start":
+        doc["dispatch"]["starts"] = [[[float(c) for c in t["start"][:3]] for t in d["tasks"]] for d in docs]
     if training is not None:
         doc["training"] = dict(training)
-    return doc
+    return check_partition(doc) if rule == "nearest_start" else doc
 
 
 def verify_partition(doc: dict, backend: str = "numba") -> list[str]:
