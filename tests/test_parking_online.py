@@ -73,16 +73,15 @@ def test_a_drive_into_an_obstacle_crashes_at_the_rollout_step(bay, theta_crash) 
 def test_obstacles_passed_explicitly_replace_the_tasks(bay, theta_wander) -> None:
     ctl = Controller(bay, theta_wander)
     x, y = bay.tasks[0].start[:2]
-    # a wall 1 m ahead of the front bumper (the car stands still at step 0, then moves)
-    front = bay.model.body_front
-    wall = box(x + front + 1.0, x + front + 1.2, y - 5.0, y + 5.0, "wall")
+    # a wall 1 m behind the rear bumper: the car reverses into it, long before it leaves the workspace
+    rear = bay.model.body_rear
+    wall = box(x - rear - 1.2, x - rear - 1.0, y - 5.0, y + 5.0, "wall")
     d = ctl.drive_from(bay.tasks[0].start, obstacles=[wall])
     r = ref.rollout(bay, theta_wander, 0, record=True)
-    assert d["min_clearance"] == trajectory_clearance(d["states"][:, :3], 0, pack_obstacles([[wall]]), _body(bay))
-    if d["collision"]:
-        assert d["steps"] < r["steps"] and d["min_clearance"] == 0.0
-    else:  # it never gets there: the same run as with the task's obstacles, which it does not touch either
-        assert d["steps"] == r["steps"] and d["min_clearance"] > 0.0
+    assert d["crashed"] and d["collision"] and d["min_clearance"] == 0.0 and 10 < d["steps"] < r["steps"]
+    np.testing.assert_array_equal(d["states"], r["states"][: d["steps"] + 1])  # the same run up to the crash
+    before = trajectory_clearance(d["states"][:-1, :3], 0, pack_obstacles([[wall]]), _body(bay))
+    assert 0.0 < before < 0.2  # the last pose before the crash was near the wall
     # an obstacle under the car (file form): a crash on the first step
     ring = [[x - 0.5, y - 0.5], [x + 0.5, y - 0.5], [x + 0.5, y + 0.5], [x - 0.5, y + 0.5], [x - 0.5, y - 0.5]]
     hit = ctl.drive_from(bay.tasks[0].start, obstacles=[{"name": "box", "polygon": ring}])

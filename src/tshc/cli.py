@@ -1194,7 +1194,8 @@ def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, 
     click.echo(f"wrote {path}")
 
 
-def _floats(value: str, name: str, n: tuple[int, ...]) -> list[float]:
+def _floats(value: str, name: str, n: tuple[int, ...], fields: str = "") -> list[float]:
+    """Comma-separated finite numbers, as many as one of ``n``; ``fields`` names them in the message."""
     import math
 
     try:
@@ -1203,8 +1204,15 @@ def _floats(value: str, name: str, n: tuple[int, ...]) -> list[float]:
         items = []
     if len(items) not in n or not all(math.isfinite(v) for v in items):
         want = " or ".join(str(k) for k in n)
-        raise click.BadParameter(f"{value!r} must be {want} comma-separated finite numbers", param_hint=name)
+        raise click.BadParameter(
+            f"{value!r} must be {want} comma-separated finite numbers{f' {fields}' if fields else ''}",
+            param_hint=name,
+        )
     return items
+
+
+#: the fields of a pose on the command line
+POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
 
 
 @cli.command("drive")
@@ -1298,7 +1306,7 @@ def drive_cmd(
         return
     z0 = None
     if start is not None:
-        z = _floats(start, "'--start'", (3, 4))
+        z = _floats(start, "'--start'", (3, 4), POSE_FIELDS)
         z0 = [z[0], z[1], math.radians(z[2]), (z[3] if len(z) == 4 else 0.0) / 3.6]
     obstacles = _read_obstacles(obstacles_path) if obstacles_path is not None else None
     w = _floats(weights, "'--weights'", (3,)) if weights is not None else None
@@ -1312,7 +1320,7 @@ def drive_cmd(
         assert z0 is not None
         _drive_from(ctl, z0, obstacles, as_json)
         return
-    sp = _floats(setpoint, "'--setpoint'", (3, 4))
+    sp = _floats(setpoint, "'--setpoint'", (3, 4), POSE_FIELDS)
     sp = [sp[0], sp[1], math.radians(sp[2]), (sp[3] if len(sp) == 4 else 0.0) / 3.6]
     z_start = z0 if z0 is not None else [0.0, 0.0, 0.0, 0.0]
     if not isinstance(ctl, Controller):
@@ -1358,7 +1366,7 @@ def _fmt_crash(d: dict) -> str:
     """How a run ended, obstacles-wise: the crash and the minimum clearance."""
     out = ""
     if d["crashed"]:
-        what = "touched an obstacle" if d["collision"] else "left the workspace"
+        what = "touched an obstacle" if d["collision"] else "left the workspace or a non-finite state"
         out = f"; CRASHED at step {d['steps']} ({what})"
     if d["min_clearance"] is not None:
         out += f"; min clearance {d['min_clearance']:.3f} m"
