@@ -352,9 +352,12 @@ def test_tshc_drive_from_a_start_pose(bay, theta_crash, bay_partition, turns_doc
     (tmp_path / "bad.json").write_text('[{"polygon": [[0, 0], [1, 0]]}]')
     res = CliRunner().invoke(cli, ["drive", str(path), "--start", arg, "--obstacles", str(tmp_path / "bad.json")])
     assert res.exit_code == 2 and "obstacles[0]" in res.output
+    res = CliRunner().invoke(cli, ["drive", str(path)])
+    assert res.exit_code == 2 and "give either --setpoint or --route (or --start alone" in res.output
     # bad --start: the option and the allowed count
     res = CliRunner().invoke(cli, ["drive", str(path), "--start", "1,2"])
-    assert res.exit_code == 2 and "--start" in res.output and "3 or 4 comma-separated finite numbers" in res.output
+    assert res.exit_code == 2 and "--start" in res.output
+    assert "3 or 4 comma-separated finite numbers X_M,Y_M,PSI_DEG[,V_KMH]" in res.output
     # a partition by start pose: the member owning the nearest start pose
     part = tmp_path / "part.json"
     write_partition(part, bay_partition)

@@ -1298,9 +1298,12 @@ def drive_cmd(
     from tshc.deploy import Controller, SetpointError
 
     if route_path is not None and (setpoint is not None or start is not None or obstacles_path is not None):
-        raise click.UsageError("--route drives its own setpoints: leave out --setpoint, --start and --obstacles")
+        raise click.UsageError(
+            "give either --setpoint or --route (--route drives its own setpoints: leave out --setpoint, --start and "
+            "--obstacles)"
+        )
     if setpoint is None and route_path is None and start is None:
-        raise click.UsageError("give --setpoint, --start or --route")
+        raise click.UsageError("give either --setpoint or --route (or --start alone: drive from a start pose)")
     if route_path is not None:
         _drive_route(controller, route_path, out, no_check_hash, as_json)
         return
