@@ -1,4 +1,4 @@
-"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp1|...|exp5|compare``, ``tshc verify``,
+"""Command line: ``tshc train``, ``tshc plot``, ``tshc reproduce exp1|...|exp6|compare|exp6-rl``, ``tshc verify``,
 ``tshc export``, ``tshc bench`` (or ``python -m tshc``).
 
 Exit codes: 0 success; 1 the run finished but failed (no restart solved, or the controller file does not
@@ -692,6 +692,70 @@ def reproduce_compare(
             f"TSHC {cp['tshc']['both']['perturbed']}/{n}"
         )
     click.echo(f"wrote {out}")
+
+
+@reproduce.command("exp6-rl")
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, dir_okay=True, path_type=Path),
+    help="Output directory (created if missing) for summary.json.",
+)
+@click.option(
+    "--budget-s",
+    "budget_s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=300.0,
+    show_default=True,
+    help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's budget per scenario).",
+)
+@click.option("--seeds", default="0,1,2", show_default=True, help="Comma-separated seeds.")
+@click.option(
+    "--scenario",
+    "scenarios",
+    type=click.Choice(["parallel", "bay"]),
+    multiple=True,
+    help="Scenario to run (repeatable; default: both).",
+)
+@click.option("--nx", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions along the aisle.")
+@click.option("--ny", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions across it.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
+@click.option("--quiet", is_flag=True, help="Print only the final lines.")
+def reproduce_exp6_rl(
+    out: Path, budget_s: float, seeds: str, scenarios, nx: int, ny: int, overwrite: bool, quiet: bool
+) -> None:
+    """Experiment 6, RL side: SAC+HER on the parking goal env for --budget-s seconds per seed, then the exact
+    parking test from every start pose (needs the baselines extra: pip install 'tshc[baselines]')."""
+    from tshc.experiments import exp6_rl
+
+    missing = exp6_rl.missing_extra()
+    if missing:
+        raise click.UsageError(
+            f"reproduce exp6-rl needs {', '.join(missing)} (the baselines extra): {exp6_rl.INSTALL_HINT}"
+        )
+    set_quiet(quiet)
+    seed_list = _csv_ints(seeds, "'--seeds'")
+    try:
+        s = exp6_rl.reproduce(
+            out,
+            seeds=seed_list,
+            budget_s=budget_s,
+            scenarios=tuple(scenarios) or exp6_rl.SCENARIOS,
+            nx=nx,
+            ny=ny,
+            overwrite=overwrite,
+            quiet=quiet,
+        )
+    except FileExistsError as e:
+        raise click.BadParameter(str(e), param_hint="'--out'") from None
+    for name, sc in s["scenarios"].items():
+        for r in sc["runs"]:
+            click.echo(
+                f"exp6-rl {name} seed {r['seed']}: {r['succeeded']}/{r['tasks']} start poses succeeded, "
+                f"{r['collisions']} collisions, {r['env_steps']} env steps, {r['wall_time_s']:.0f} s"
+            )
+    click.echo(f"wrote {out / 'summary.json'}")
 
 
 @cli.command("train")

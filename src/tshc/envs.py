@@ -4,6 +4,8 @@
 * ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.tasks.swing_up`).
 * ``tshc/KinematicBicycleGoal-v0`` -- :class:`KinematicBicycleGoalEnv`, the goal-conditioned variant for HER.
 * ``tshc/Plant-v0`` -- :class:`PlantEnv`, one task of a problem on any plant (sizes from the plant).
+* ``tshc/ParkingGoal-v0`` -- :class:`ParkingGoalEnv`, goal-conditioned parking among obstacles (start poses of a
+  parking task set, semantics §10 collisions), for HER.
 
 Each env simulates one task of a :class:`tshc.problem.Problem` with the plain-Python reference step
 (``tshc.models.bicycle.reference_step`` / ``tshc.models.cartpole.reference_step``), so an episode driven by
@@ -52,6 +54,7 @@ __all__ = [
     "CartPoleEnv",
     "KinematicBicycleEnv",
     "KinematicBicycleGoalEnv",
+    "ParkingGoalEnv",
     "PlantEnv",
     "cartpole_swing_up_problem",
     "exp1_problem",
@@ -102,6 +105,11 @@ class _TshcEnv(gym.Env):
         self._done = True
 
     # -- model-specific hooks -------------------------------------------------------------------------------
+    def _select_task(self, options: dict | None) -> None:
+        """Pick the episode's task at reset; the single-task envs take no reset options."""
+        if options:
+            raise ValueError(f"options: {sorted(options)} not understood; this env takes no reset options")
+
     def _reset_memory(self) -> None:
         """Reset the actuator memory of the model."""
 
@@ -122,8 +130,7 @@ class _TshcEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start the task (deterministic: ``seed`` only seeds ``np_random``; no options are understood)."""
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"options: {sorted(options)} not understood; this env takes no reset options")
+        self._select_task(options)
         self._z = self.task.start
         self._reset_memory()
         self._counter = GoalCounter(self.task.t_goal)
@@ -340,20 +347,176 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
         """0 where the goal flag holds, else -1; ``crash_reward`` where ``info['crashed']`` (dict or array of dicts)."""
-        r = np.where(self.goal_flags(achieved_goal, desired_goal), 0.0, -1.0)
-        crashed: bool | np.ndarray
-        if isinstance(info, dict):
-            crashed = bool(info.get("crashed", False))
-        elif info is not None:
-            infos = np.asarray(info, dtype=object)
-            crashed = np.array([bool(i.get("crashed", False)) for i in infos.ravel()]).reshape(infos.shape)
-        else:
-            crashed = False
-        r = np.where(crashed, self.crash_reward, r)
-        return float(r) if np.ndim(r) == 0 else r
+        return _goal_reward(self.goal_flags(achieved_goal, desired_goal), info, self.crash_reward)
 
     def step(self, action):
         crashed, _flag, solved, info = self._transition(action)
+        obs = self._obs()
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        return obs, reward, crashed or solved, info["truncated"], info
+
+
+def _crash_mask(info) -> bool | np.ndarray:
+    """``info['crashed']`` of one info dict, or per entry of an array of them (HER passes a batch)."""
+    if isinstance(info, dict):
+        return bool(info.get("crashed", False))
+    if info is None:
+        return False
+    infos = np.asarray(info, dtype=object)
+    return np.array([bool(i.get("crashed", False)) for i in infos.ravel()]).reshape(infos.shape)
+
+
+def _goal_reward(flags: np.ndarray, info, crash_reward: float) -> np.ndarray | float:
+    """0 where the goal flag holds, else -1; ``crash_reward`` where the info says crashed."""
+    r = np.where(flags, 0.0, -1.0)
+    r = np.where(_crash_mask(info), crash_reward, r)
+    return float(r) if np.ndim(r) == 0 else r
+
+
+class ParkingGoalEnv(PlantEnv):
+    """Goal-conditioned parking among static obstacles (``tshc/ParkingGoal-v0``), for hindsight experience replay.
+
+    Built from a parking problem (default: the Experiment 6 problem of ``scenario``, :mod:`tshc.parking`): every
+    episode drives the kinematic bicycle from one start pose of the task set. ``task_index=None`` (default) draws
+    the start pose uniformly from the task set at every reset (``np_random``, so ``reset(seed=...)`` fixes the
+    sequence); an integer fixes the task; ``reset(options={"task_index": k})`` picks task ``k`` for one episode.
+
+    One step is the step of ``tshc.engine.reference.rollout``: the network output ``u`` in [-1, 1]^2 is clipped and
+    mapped onto the speed / steering windows (absolute limits, the problem's VVC, rate limits), the plant's Euler
+    step moves the car, and the crash test is ``reference.crashed`` with the task's obstacles (semantics §10: the
+    footprint touching an obstacle anywhere on the step, leaving the workspace or a non-finite state). A crash ends
+    the episode with reward ``crash_reward`` (default ``-(t_max + 1)``).
+
+    Dict observation: ``observation`` = ``[x, y, psi, v, delta_prev]`` (the state and the steering angle applied
+    on the last step; goal-free, so that a relabelled goal stays consistent), ``achieved_goal`` = ``[x, y, psi,
+    v]``, ``desired_goal`` = the task's goal pose and speed. Reward (:meth:`compute_reward`): 0 on a step whose
+    state is within the tolerances of the desired goal (distance, wrapped heading, speed; the plant's goal test),
+    -1 otherwise. Success (``info["is_success"]``, the episode ends) is the certificate's test: the goal flag on
+    ``t_goal`` consecutive steps. With a VVC the speed window depends on the desired goal, so a relabelled
+    transition is exact only where the window is the same for both goals (outside the VVC radius of each).
+
+    ``collision``: ``"reference"`` (default) tests the footprint with the plain-Python functions of
+    :mod:`tshc.geometry` (``reference.crashed``); ``"numba"`` runs the same functions compiled by numba (the
+    engine kernel's copy, :func:`tshc.geometry.jitted`), about three times faster per step.
+    """
+
+    COLLISION_MODES = ("reference", "numba")
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(
+        self,
+        problem: Problem | None = None,
+        task_index: int | None = None,
+        crash_reward: float | None = None,
+        scenario: str = "parallel",
+        collision: str = "reference",
+    ) -> None:
+        if collision not in self.COLLISION_MODES:
+            raise ValueError(f"collision: {collision!r} is not one of {', '.join(self.COLLISION_MODES)}")
+        if problem is None:
+            from tshc.experiments.exp6 import SCENARIOS, build_problem
+
+            if scenario not in SCENARIOS:
+                raise ValueError(f"scenario: {scenario!r} is not one of {', '.join(SCENARIOS)}")
+            problem = build_problem(scenario)
+        if not isinstance(problem, Problem):
+            raise TypeError(f"problem: expected a tshc.problem.Problem, got {type(problem).__name__}")
+        if problem.plant.name != "kinematic_bicycle":
+            raise ValueError(
+                f"problem.model_name: ParkingGoalEnv needs 'kinematic_bicycle', got {problem.plant.name!r}"
+            )
+        if any(t.perturbation is not None for t in problem.tasks):
+            raise ValueError(
+                "problem.tasks: ParkingGoalEnv simulates the nominal plant; a task with a perturbation is not supported"
+            )
+        tols = {tuple(sorted(t.tolerance.items())) for t in problem.tasks}
+        if len(tols) != 1:
+            raise ValueError("problem.tasks: every task needs the same tolerance (compute_reward has one goal test)")
+        if crash_reward is None:
+            crash_reward = -(max(t.t_max for t in problem.tasks) + 1.0)
+        self._random_task = task_index is None
+        super().__init__(problem, 0 if task_index is None else task_index, crash_reward)
+        self.observation_space = spaces.Dict(
+            {"observation": _box(5), "achieved_goal": _box(4), "desired_goal": _box(4)}
+        )
+        tol = self.task.tolerance
+        self._tol = tuple(float(tol[k]) for k in self.problem.plant.tolerance_keys)
+        self._obstacles: dict[int, tuple | None] = {}
+        self.collision = collision
+        self._sweep = None
+        if collision == "numba":
+            from tshc.geometry import jitted
+
+            self._sweep = jitted()["sweep_hits"]
+        self._obst = self._obstacle_context(self.task_index)
+        if self._sweep is not None and self._obst is not None:
+            (ix, iy, ip), (ov, on, oc, npo, body, corners) = self._obst
+            z0 = self.task.start  # compile now (numba compiles on the first call), not inside a timed episode
+            self._sweep(z0[ix], z0[iy], z0[ip], z0[ix], z0[iy], z0[ip], 0, ov, on, oc, npo, body, corners)
+        self._z_prev: tuple[float, ...] = self.task.start
+
+    def _obstacle_context(self, k: int) -> tuple | None:
+        if k not in self._obstacles:
+            self._obstacles[k] = self._ref.obstacle_context(self.problem, k)
+        return self._obstacles[k]
+
+    def _select_task(self, options: dict | None) -> None:
+        opts = dict(options or {})
+        k = opts.pop("task_index", None)
+        if opts:
+            raise ValueError(f"options: {sorted(opts)} not understood; the only reset option is 'task_index'")
+        n = self.problem.n_tasks
+        if k is None:
+            k = int(self.np_random.integers(n)) if self._random_task else self.task_index
+        elif not (isinstance(k, (int, np.integer)) and not isinstance(k, bool) and 0 <= k < n):
+            raise ValueError(f"options['task_index']: {k!r} must be an integer in [0, {n - 1}]")
+        self.task_index = int(k)
+        self.task = self.problem.tasks[self.task_index]
+        self._obst = self._obstacle_context(self.task_index)
+
+    def _advance(self, u):
+        self._z_prev = self._z
+        return super()._advance(u)
+
+    def _crashed(self, z) -> bool:
+        if self._sweep is None or self._obst is None:
+            return self._ref.crashed(self._ctx, z, self.task.workspace, self._obst, self._z_prev)
+        if self._ref.crashed(self._ctx, z, self.task.workspace, None, self._z_prev):
+            return True  # non-finite, outside the workspace or the plant's crash hook: no footprint test needed
+        (ix, iy, ip), (ov, on, oc, npo, body, corners) = self._obst
+        zp = self._z_prev
+        return bool(self._sweep(zp[ix], zp[iy], zp[ip], z[ix], z[iy], z[ip], 0, ov, on, oc, npo, body, corners))
+
+    def _obs(self) -> dict:  # type: ignore[override]  # the goal env's observation is a Dict, by design
+        z = np.nan_to_num(np.array(self._z, dtype=np.float64), nan=0.0, posinf=1e300, neginf=-1e300)
+        return {
+            "observation": np.append(z, float(self._u_prev[1])),
+            "achieved_goal": z,
+            "desired_goal": np.array(self.task.goal, dtype=np.float64),
+        }
+
+    def goal_flags(self, achieved_goal, desired_goal) -> np.ndarray:
+        """The plant's goal test per sample over arrays ``[..., 4]``: distance ``sqrt(dx^2 + dy^2)``, heading
+        error wrapped to [-pi, pi), speed error, each within its tolerance (non-strict; the same arithmetic)."""
+        ag = np.asarray(achieved_goal, dtype=np.float64)
+        dg = np.asarray(desired_goal, dtype=np.float64)
+        if ag.shape[-1:] != (4,) or dg.shape[-1:] != (4,):
+            raise ValueError(f"achieved_goal/desired_goal: need a last axis of 4, got {ag.shape} and {dg.shape}")
+        gx, gy = ag[..., 0] - dg[..., 0], ag[..., 1] - dg[..., 1]
+        e = ag[..., 2] - dg[..., 2]
+        e = e - 2.0 * math.pi * np.floor((e + math.pi) / (2.0 * math.pi))
+        d, h, s = self._tol
+        return (np.sqrt(gx * gx + gy * gy) <= d) & (np.abs(e) <= h) & (np.abs(ag[..., 3] - dg[..., 3]) <= s)
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
+        """0 where the goal flag holds, else -1; ``crash_reward`` where ``info['crashed']`` (dict or array of dicts)."""
+        return _goal_reward(self.goal_flags(achieved_goal, desired_goal), info, self.crash_reward)
+
+    def step(self, action):
+        crashed, _flag, solved, info = self._transition(action)
+        info["is_success"] = bool(solved)
+        info["task_index"] = self.task_index
         obs = self._obs()
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
         return obs, reward, crashed or solved, info["truncated"], info
@@ -365,6 +528,7 @@ def _register() -> None:
         ("tshc/CartPole-v0", "CartPoleEnv"),
         ("tshc/KinematicBicycleGoal-v0", "KinematicBicycleGoalEnv"),
         ("tshc/Plant-v0", "PlantEnv"),
+        ("tshc/ParkingGoal-v0", "ParkingGoalEnv"),
     ):
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=f"tshc.envs:{cls}")

@@ -112,6 +112,56 @@ class BudgetCallback(BaseCallback):
         return r.n_episodes < self.budget and r.first_solved is None
 
 
+class WallTimeCallback(BaseCallback):
+    """Stops ``learn`` once ``budget_s`` seconds of wall time have passed since training started (checked after
+    every environment step, so the overshoot is one step and its gradient update)."""
+
+    def __init__(self, budget_s: float) -> None:
+        super().__init__()
+        self.budget_s = float(budget_s)
+        self.t0 = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return time.perf_counter() - self.t0 < self.budget_s
+
+
+def train_wall_budget(method: str, env: gym.Env, seed: int, budget_s: float, torch_threads: int = 1) -> dict:
+    """Train ``method`` on ``env`` (wrapped in :class:`EpisodeRecorder`) until ``budget_s`` seconds of wall time
+    are spent; no early stop on a solved episode. SAC+HER starts its gradient steps after ``t_max`` steps (SB3's
+    default of 100 unless the episodes are longer), so that the replay buffer holds a finished episode.
+
+    Returns the model, env_steps (environment steps trained), episodes (complete training episodes),
+    episodes_solved, wall_time_s (``learn`` only) and the parameter counts.
+    """
+    if not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and 0 < budget_s < float("inf")):
+        raise ValueError(f"budget_s: {budget_s!r} must be a number of seconds > 0")
+    torch.set_num_threads(torch_threads)
+    base = env.unwrapped
+    assert isinstance(base, _TshcEnv)  # a tshc.envs environment
+    t_max = max(int(t.t_max) for t in base.problem.tasks)
+    rec = EpisodeRecorder(env)
+    model = make_model(method, rec, seed, t_max)
+    if method == "sac_her":
+        # HER samples from finished episodes only: the first gradient step waits for t_max steps of random actions
+        model.learning_starts = max(int(model.learning_starts), t_max)
+    params = count_params(model)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=10**12, callback=WallTimeCallback(budget_s))
+    wall = time.perf_counter() - t0
+    return {
+        "model": model,
+        "env_steps": int(model.num_timesteps),
+        "episodes": rec.n_episodes,
+        "episodes_solved": int(sum(rec.solved)),
+        "wall_time_s": wall,
+        "n_params": params["kept"],
+        "n_params_trained": params["trained"],
+    }
+
+
 def count_params(model: Any) -> dict[str, int]:
     """Scalar parameters of every network the method keeps (``kept``: targets included, as the paper's Table I)
     and of those trained by gradient (``trained``: targets excluded); SAC's entropy coefficient counts as one."""
