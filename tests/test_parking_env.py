@@ -14,7 +14,7 @@ gym = pytest.importorskip("gymnasium")
 from tshc import parking  # noqa: E402
 from tshc.constraints import VVC  # noqa: E402
 from tshc.engine import reference  # noqa: E402
-from tshc.envs import ParkingGoalEnv  # noqa: E402
+from tshc.envs import ParkingGoalEnv, parking_problem  # noqa: E402
 from tshc.experiments import exp6  # noqa: E402
 from tshc.features import Features  # noqa: E402
 from tshc.networks import MLP  # noqa: E402
@@ -72,6 +72,14 @@ def reference_steps(problem: Problem, k: int, actions) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------ spaces, input
+@pytest.mark.parametrize("name", exp6.SCENARIOS)
+def test_default_problem_is_the_experiment_problem(name):
+    a, b = parking_problem(name, nx=2, ny=3, t_max=400), exp6.build_problem(name, nx=2, ny=3, t_max=400)
+    assert [t.to_dict() for t in a.tasks] == [t.to_dict() for t in b.tasks] and a.n_tasks == 18
+    assert a.model == b.model and a.vvc == b.vvc
+    assert a.network.layers == b.network.layers and a.features == b.features
+
+
 def test_registered_env_observation_and_defaults():
     env = gym.make("tshc/ParkingGoal-v0", scenario="bay")
     obs, _ = env.reset(seed=3)

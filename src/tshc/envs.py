@@ -58,6 +58,7 @@ __all__ = [
     "PlantEnv",
     "cartpole_swing_up_problem",
     "exp1_problem",
+    "parking_problem",
 ]
 
 
@@ -356,6 +357,25 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
         return obs, reward, crashed or solved, info["truncated"], info
 
 
+def parking_problem(scenario: str = "parallel", nx: int = 5, ny: int = 5, t_max: int = 1200) -> Problem:
+    """The Experiment 6 problem of a parking scenario (:mod:`tshc.parking`, default sizes): the default car at
+    parking speeds, ``nx`` x ``ny`` x 3 start poses, MLP-[5, 16, 2] on ``goal_delta_steer`` with scales (2 m, 2 m,
+    pi/4, 1 m/s) and the spatial VVC of radius 3 m (the experiment's problem; the tests hold the two equal)."""
+    from tshc import parking
+    from tshc.constraints import VVC
+
+    if scenario not in parking.SCENARIOS:
+        raise ValueError(f"scenario: {scenario!r} is not one of {', '.join(parking.SCENARIOS)}")
+    p = parking.park_params()
+    return Problem(
+        tasks=parking.scenario_tasks(parking.scene(scenario, p), nx=nx, ny=ny, t_max=t_max),
+        network=MLP((5, 16, 2)),
+        features=Features("goal_delta_steer", (2.0, 2.0, math.pi / 4, 1.0)),
+        model=p,
+        vvc=VVC(kind="spatial", radius=3.0),
+    )
+
+
 def _crash_mask(info) -> bool | np.ndarray:
     """``info['crashed']`` of one info dict, or per entry of an array of them (HER passes a batch)."""
     if isinstance(info, dict):
@@ -376,7 +396,7 @@ def _goal_reward(flags: np.ndarray, info, crash_reward: float) -> np.ndarray | f
 class ParkingGoalEnv(PlantEnv):
     """Goal-conditioned parking among static obstacles (``tshc/ParkingGoal-v0``), for hindsight experience replay.
 
-    Built from a parking problem (default: the Experiment 6 problem of ``scenario``, :mod:`tshc.parking`): every
+    Built from a parking problem (default: :func:`parking_problem` of ``scenario``, :mod:`tshc.parking`): every
     episode drives the kinematic bicycle from one start pose of the task set. ``task_index=None`` (default) draws
     the start pose uniformly from the task set at every reset (``np_random``, so ``reset(seed=...)`` fixes the
     sequence); an integer fixes the task; ``reset(options={"task_index": k})`` picks task ``k`` for one episode.
@@ -415,11 +435,7 @@ class ParkingGoalEnv(PlantEnv):
         if collision not in self.COLLISION_MODES:
             raise ValueError(f"collision: {collision!r} is not one of {', '.join(self.COLLISION_MODES)}")
         if problem is None:
-            from tshc.experiments.exp6 import SCENARIOS, build_problem
-
-            if scenario not in SCENARIOS:
-                raise ValueError(f"scenario: {scenario!r} is not one of {', '.join(SCENARIOS)}")
-            problem = build_problem(scenario)
+            problem = parking_problem(scenario)
         if not isinstance(problem, Problem):
             raise TypeError(f"problem: expected a tshc.problem.Problem, got {type(problem).__name__}")
         if problem.plant.name != "kinematic_bicycle":
