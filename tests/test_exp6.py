@@ -3,6 +3,7 @@ tiny end-to-end run (slow)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -39,6 +40,31 @@ def test_build_problem_sizes() -> None:
     assert p.n_tasks == 75 and p.has_obstacles and p.network.layers == exp6.LAYERS
 
 
+def test_approach_path_ends_straight_in_the_slot_and_curriculum_poses_are_clear() -> None:
+    pytest.importorskip("rsplan")
+    from tshc import geometry as geo
+
+    pb = exp6.build_problem("bay")
+    c = exp6.centre_task(pb)
+    st = np.array([t.start[:3] for t in pb.tasks])
+    assert np.allclose(st[c], st.mean(axis=0), atol=1e-9)  # the grid is symmetric: its centre is a start pose
+    t = pb.tasks[c]
+    path = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"])
+    assert np.allclose(path[0], t.start[:3]) and np.allclose(path[-1], t.goal[:3], atol=1e-9)
+    m = int(round(exp6.PRE_GOAL["bay"] / 0.1))
+    tail = path[-m - 1 :]  # the last 3.5 m: straight along the parked heading (+90 deg), x fixed
+    assert np.allclose(tail[:, 0], t.goal[0], atol=1e-6) and np.allclose(tail[:, 2], t.goal[2], atol=1e-6)
+    assert np.all(np.diff(tail[:, 1]) < 0)  # reversing into the bay
+    ov, on, oc, npo = geo.pack_obstacles([t.obstacles])
+    body = geo.body_array(pb.model)
+    for f in exp6.STAGES[:-1]:
+        q = exp6.curriculum_task(pb, c, path, f)
+        assert q.goal == t.goal and q.start[3] == 0.0
+        assert not geo.pose_hits(*q.start[:3], 0, ov, on, oc, npo, body, np.zeros((4, 2)))
+    near = exp6.curriculum_task(pb, c, path, 0.1)
+    assert math.hypot(near.start[0] - t.goal[0], near.start[1] - t.goal[1]) < 0.15 * len(path) * 0.1
+
+
 @pytest.mark.slow
 def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     pytest.importorskip("rsplan")
@@ -47,3 +73,21 @@ def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     assert b["tasks"] == 6 and b["verify_ok"]
     doc = json.loads((tmp_path / "bay" / "controller.json").read_text())
     assert all("clearance" in t["result"] and t["obstacles"] for t in doc["tasks"])
+
+
+def test_curriculum_search_parks_from_near_goal_poses() -> None:
+    """A small learning test: the first two curriculum poses of the bay (10 % and 20 % of the centre start pose's
+    approach path from the goal) are both parked, certified in float64, by one search from scratch within 60 s."""
+    pytest.importorskip("rsplan")
+    from tshc.engine import evaluate
+    from tshc.tasks import TaskSet
+
+    pb = exp6.build_problem("bay")
+    c = exp6.centre_task(pb)
+    t = pb.tasks[c]
+    path = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"])
+    near = dataclasses.replace(pb, tasks=TaskSet([exp6.curriculum_task(pb, c, path, f) for f in (0.1, 0.2)]))
+    theta, stages = exp6.train_curriculum(near, exp6.PRE_GOAL["bay"], seed=0, budget_s=60.0, n=50, stages=(1.0,))
+    assert len(stages) == 1 and stages[0]["tasks"] == 2
+    res = evaluate(near, theta[None], precision="float64")
+    assert bool(res.solved.all()), res.final_state

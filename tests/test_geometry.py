@@ -307,3 +307,30 @@ def test_certificate_records_clearance_and_verify_rechecks_it(tmp_path) -> None:
     assert verify(back) == []
     back["tasks"][1]["result"]["clearance"] = 2.0
     assert any("clearance" in f for f in verify(back))
+
+
+def test_a_wall_in_pieces_covers_the_same_region_and_hits_the_same_poses() -> None:
+    """``wall`` splits a long box into pieces at most ``piece`` m long: the union is the box (shapely), and the
+    compiled pose test gives the same answer for the pieces as for the one box on random poses."""
+    shapely = pytest.importorskip("shapely")
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+
+    w = geo.wall(-14.0, 14.0, -1.0, 0.0, "kerb", piece=2.0)
+    assert len(w.parts) == 14 and all(max(x for x, _ in p) - min(x for x, _ in p) <= 2.0 + 1e-12 for p in w.parts)
+    union = unary_union([Polygon(p) for p in w.parts])
+    assert union.equals(shapely.box(-14.0, -1.0, 14.0, 0.0))
+    tall = geo.wall(0.0, 1.0, 0.0, 5.0, piece=2.0)  # split along its longer side, y
+    assert len(tall.parts) == 3
+    p = BicycleParams()
+    body = geo.body_array(p)
+    hits = geo.jitted()["pose_hits"]
+    c = np.zeros((4, 2))
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(-16, 16, 3000), rng.uniform(-6, 5, 3000), rng.uniform(-np.pi, np.pi, 3000)])
+    packed = [_one([o]) for o in (w, geo.box(-14.0, 14.0, -1.0, 0.0))]
+    res = [np.array([hits(x, y, s, 0, *pk, body, c) for x, y, s in poses]) for pk in packed]
+    assert 0.1 < res[1].mean() < 0.9
+    assert np.array_equal(res[0], res[1])
+    with pytest.raises(ValueError, match="piece"):
+        geo.wall(0, 1, 0, 1, piece=0.0)

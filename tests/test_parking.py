@@ -43,7 +43,7 @@ def test_scenarios_hand_geometry_and_clear_start_poses(car, name, size) -> None:
     cl = geo.pose_clearance(x, y, psi, 0, ov, on, npo, geo.body_array(p), np.zeros((4, 2)))
     assert cl == pytest.approx(0.25, abs=1e-9)
     t = ts[0]
-    assert t.tolerance == parking.PARK_TOLERANCE and t.t_goal == 10
+    assert t.tolerance == parking.PARK_TOLERANCE and t.t_goal == 5
     assert parking.PARK_TOLERANCE["heading"] == pytest.approx(math.radians(1.0))
 
 

@@ -216,7 +216,22 @@ def reproduce_exp5(
     show_default=True,
     help="Wall-time budget of the search per scenario (s).",
 )
-@click.option("--n", type=click.IntRange(min=2), default=40, show_default=True, help="Candidates per iteration.")
+@click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
+@click.option(
+    "--stage-s",
+    type=click.FloatRange(min=1.0),
+    default=90.0,
+    show_default=True,
+    help="The most seconds a curriculum stage before the last (the whole grid) may take.",
+)
+@click.option(
+    "--partition",
+    type=click.IntRange(1, 4),
+    default=1,
+    show_default=True,
+    help="Networks per scenario (1 to 4): K > 1 trains one per group of start poses, --budget-s each, and writes a "
+    "partition file dispatched by the nearest start pose.",
+)
 @click.option(
     "--scenario",
     "scenarios",
@@ -234,6 +249,8 @@ def reproduce_exp6(
     seed: int,
     budget_s: float,
     n: int,
+    stage_s: float,
+    partition: int,
     scenarios,
     nx: int,
     ny: int,
@@ -247,13 +264,19 @@ def reproduce_exp6(
     try:
         import rsplan  # noqa: F401
     except ImportError:
-        raise click.UsageError("exp6 needs rsplan for the Reeds-Shepp lengths: pip install 'tshc[parking]'") from None
+        raise click.UsageError(
+            "exp6 needs rsplan for its curriculum and the Reeds-Shepp lengths: pip install 'tshc[parking]'"
+        ) from None
+    need_matplotlib(not no_figures)
+    set_quiet(quiet)
     try:
         summary = exp6.reproduce(
             out,
             seed=seed,
             budget_s=budget_s,
             n=n,
+            stage_s=stage_s,
+            partition=partition,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,
             ny=ny,

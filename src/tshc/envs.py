@@ -357,23 +357,11 @@ class KinematicBicycleGoalEnv(KinematicBicycleEnv):
         return obs, reward, crashed or solved, info["truncated"], info
 
 
-def parking_problem(scenario: str = "parallel", nx: int = 5, ny: int = 5, t_max: int = 1200) -> Problem:
-    """The Experiment 6 problem of a parking scenario (:mod:`tshc.parking`, default sizes): the default car at
-    parking speeds, ``nx`` x ``ny`` x 3 start poses, MLP-[5, 16, 2] on ``goal_delta_steer`` with scales (2 m, 2 m,
-    pi/4, 1 m/s) and the spatial VVC of radius 3 m (the experiment's problem; the tests hold the two equal)."""
+def parking_problem(scenario: str = "parallel", nx: int = 5, ny: int = 5, t_max: int = 400) -> Problem:
+    """The problem of a parking scenario, :func:`tshc.parking.scenario_problem` (the one Experiment 6 trains)."""
     from tshc import parking
-    from tshc.constraints import VVC
 
-    if scenario not in parking.SCENARIOS:
-        raise ValueError(f"scenario: {scenario!r} is not one of {', '.join(parking.SCENARIOS)}")
-    p = parking.park_params()
-    return Problem(
-        tasks=parking.scenario_tasks(parking.scene(scenario, p), nx=nx, ny=ny, t_max=t_max),
-        network=MLP((5, 16, 2)),
-        features=Features("goal_delta_steer", (2.0, 2.0, math.pi / 4, 1.0)),
-        model=p,
-        vvc=VVC(kind="spatial", radius=3.0),
-    )
+    return parking.scenario_problem(scenario, nx=nx, ny=ny, t_max=t_max)
 
 
 def _crash_mask(info) -> bool | np.ndarray:

@@ -16,24 +16,29 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from tshc.constraints import KMH
+from tshc.constraints import KMH, VVC
+from tshc.features import Features
 from tshc.geometry import Obstacle, box, wall
 from tshc.models.bicycle import BicycleParams
+from tshc.networks import MLP
+from tshc.problem import Problem
 from tshc.tasks import DEG, Task, TaskSet
 
 PARK_TOLERANCE = {"distance": 0.1, "heading": 1.0 * DEG, "speed": 0.1}
 SCENARIOS = ("parallel", "bay")
+#: scenario -> its default size (parallel: slot margin, bay: extra bay width; m)
+DEFAULT_SIZE = {"parallel": 2.0, "bay": 0.9}
 #: ranges the builders accept (m)
 MARGIN_RANGE = (0.5, 2.0)
 EXTRA_RANGE = (0.45, 1.4)
 #: parking-speed limits and time step of the scenarios' vehicle (m/s, s)
 PARK_V = 10.0 * KMH
-PARK_TS = 0.05
+PARK_TS = 0.1
 
 
 def park_params(car: str = "default", **kw) -> BicycleParams:
     """The scenarios' vehicle: a named car (:data:`tshc.models.bicycle.CARS`) at parking speeds (|v| <= 10 km/h),
-    ts = 0.05 s."""
+    ts = 0.1 s."""
     base = {"ts": PARK_TS, "v_min": -PARK_V, "v_max": PARK_V}
     return BicycleParams.car(car, **{**base, **kw})
 
@@ -52,7 +57,7 @@ class Scene:
     workspace: tuple[float, float, float, float]
 
 
-def parallel_scene(params: BicycleParams, margin: float = 1.0) -> Scene:
+def parallel_scene(params: BicycleParams, margin: float = 2.0) -> Scene:
     """Parallel parking (module doc): slot of car length + ``margin`` between two parked cars at the kerb."""
     if not MARGIN_RANGE[0] <= margin <= MARGIN_RANGE[1]:
         raise ValueError(f"margin: {margin} must lie in [{MARGIN_RANGE[0]}, {MARGIN_RANGE[1]}] m")
@@ -71,7 +76,7 @@ def parallel_scene(params: BicycleParams, margin: float = 1.0) -> Scene:
         "parallel",
         obstacles,
         goal,
-        x_range=(0.0, 3.0),
+        x_range=(0.5, 2.5),
         y_range=(y0, y0 + 1.0),
         headings=(-4 * DEG, 0.0, 4 * DEG),
         workspace=(-slot / 2 - 2 * L, slot / 2 + 2 * L, 0.0, gap + w + 5.5),
@@ -96,8 +101,8 @@ def bay_scene(params: BicycleParams, extra: float = 0.9) -> Scene:
         "bay",
         obstacles,
         goal,
-        x_range=(-1.0, 3.0),
-        y_range=(3.0, 4.5),
+        x_range=(0.5, 2.5),
+        y_range=(3.25, 4.25),
         headings=(-4 * DEG, 0.0, 4 * DEG),
         workspace=(-3 * bay - 6.0, 3 * bay + 6.0, -depth, 7.5),
     )
@@ -108,7 +113,7 @@ def _grid(lo: float, hi: float, n: int) -> list[float]:
 
 
 def scenario_tasks(
-    scene: Scene, nx: int = 5, ny: int = 5, t_max: int = 1200, t_goal: int = 10, headings: tuple | None = None
+    scene: Scene, nx: int = 5, ny: int = 5, t_max: int = 400, t_goal: int = 5, headings: tuple | None = None
 ) -> TaskSet:
     """One task per start pose of the ``nx`` x ``ny`` x headings grid in the aisle, at rest, to the parked pose."""
     for name, n in (("nx", nx), ("ny", ny)):
@@ -134,9 +139,31 @@ def scenario_tasks(
 
 
 def scene(name: str, params: BicycleParams, size: float | None = None) -> Scene:
-    """The named scenario (``parallel``: ``size`` = margin, default 1.0 m; ``bay``: extra width, default 0.9 m)."""
+    """The named scenario (``parallel``: ``size`` = margin; ``bay``: extra width; defaults :data:`DEFAULT_SIZE`)."""
     if name == "parallel":
-        return parallel_scene(params, 1.0 if size is None else size)
+        return parallel_scene(params, DEFAULT_SIZE[name] if size is None else size)
     if name == "bay":
-        return bay_scene(params, 0.9 if size is None else size)
+        return bay_scene(params, DEFAULT_SIZE[name] if size is None else size)
     raise ValueError(f"scenario: {name!r} is not one of {', '.join(SCENARIOS)}")
+
+
+#: the scenarios' controller: MLP-[5, 16, 2] on ``goal_delta_steer`` with these scales (m, m, rad, m/s), and a
+#: spatial VVC of this radius (m): the speed window shrinks to the goal speed, 0, at the parked pose
+LAYERS = (5, 16, 2)
+FEATURE_SCALE = (2.0, 2.0, math.pi / 4, 1.0)
+VVC_RADIUS = 3.0
+
+
+def scenario_problem(
+    name: str, nx: int = 5, ny: int = 5, t_max: int = 400, car: str = "default", size: float | None = None
+) -> Problem:
+    """The problem of a named scenario: its ``nx`` x ``ny`` x 3 start poses, the scenarios' vehicle
+    (:func:`park_params`) and controller (:data:`LAYERS`, :data:`FEATURE_SCALE`, :data:`VVC_RADIUS`)."""
+    p = park_params(car)
+    return Problem(
+        tasks=scenario_tasks(scene(name, p, size), nx=nx, ny=ny, t_max=t_max),
+        network=MLP(LAYERS),
+        features=Features("goal_delta_steer", FEATURE_SCALE),
+        model=p,
+        vvc=VVC(kind="spatial", radius=VVC_RADIUS),
+    )

@@ -1,17 +1,26 @@
 """Experiment 6 (ours): one tiny network per parking scenario, certified per start pose (tshc.parking).
 
-For each scenario (parallel parking with a 1.0 m margin, reverse bay parking with 0.9 m extra width, the default
-car) TSHC searches one MLP for every start pose of the aisle grid, under a wall-time budget per scenario, with the
-variant ``selection = "tasks"`` (partial solutions ranked by tasks solved first). The best theta is certified
-(controller.json, float64 re-simulation, collisions and clearance re-checked by ``verify``) and measured per task:
-solved, direction changes (sign changes of the commanded speed), minimum clearance, driven path length, and the
-Reeds-Shepp length from the same start (a lower bound that ignores obstacles, from PyPI ``rsplan``, extra
-``tshc[parking]``). Figures draw the footprint along each solved path (all paths when none is solved), the parked
-cars and walls.
+For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) TSHC searches one
+MLP for every start pose of the aisle grid under a wall-time budget, then certifies the best theta
+(controller.json: float64 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
+solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the
+Reeds-Shepp length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
+``tshc[parking]``). Figures draw the footprint along the paths, the parked cars and walls.
+
+Training is a start-pose curriculum (ours; the paper trains on the final task set at once). From every start the
+approach path runs along the Reeds-Shepp path to a pre-goal pose (``PRE_GOAL`` m out of the slot along the parked
+heading) and then straight into the slot (:func:`approach_path`). Stage k adds the pose at fraction ``STAGES[k]``
+of the centre start pose's approach path, measured from the goal, at rest, to the stage's task set (a pose in
+collision moves along the path to the nearest free one); stage 0 searches from scratch (restarts, sigma ~ U[10,
+1000]), every later stage continues from the previous theta (sigma ~ U[1, 300], elitism, selection by tasks
+solved) until it solves its tasks or its time is up; the last stage is the whole grid, for the rest of the
+budget. The sparse reward gives no signal until a task is solved; near-goal poses are solved at once, and each
+stage starts from a controller that already parks from the poses behind it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -22,19 +31,24 @@ import numpy as np
 
 from tshc import parking
 from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import trajectories
-from tshc.features import Features
-from tshc.networks import MLP
+from tshc.partition import partition_doc, split_by_start, verify_partition, write_partition
 from tshc.problem import Problem
 from tshc.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
 from tshc.runner import run_tshc
+from tshc.tasks import Task, TaskSet
 
 #: scenario -> its size parameter (parallel: slot margin, bay: extra width; m)
-SCENARIOS = {"parallel": 1.0, "bay": 0.9}
-LAYERS = (5, 16, 2)
-VVC_RADIUS = 3.0  # spatial VVC: the speed window shrinks to the goal speed within 3 m of the goal
+SCENARIOS = dict(parking.DEFAULT_SIZE)
+LAYERS = parking.LAYERS
+VVC_RADIUS = parking.VVC_RADIUS
+T_MAX = 400  # 40 s at ts = 0.1 s
+#: curriculum (module doc): fractions of the centre start pose's approach path, from the goal; 1.0 = the grid
+STAGES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+#: scenario -> pre-goal distance (m) out of the slot along the parked heading
+PRE_GOAL = {"parallel": 0.8, "bay": 3.5}
+STAGE_S = 90.0  # the most seconds a stage before the last may take
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -50,17 +64,45 @@ def reeds_shepp_length(start: tuple[float, float, float], goal: tuple[float, flo
     return float(planner.path(start, goal, r_min, 0.0, 0.05, length_tolerance=0).total_length)
 
 
-def build_problem(name: str, nx: int = 5, ny: int = 5, t_max: int = 1200, car: str = "default") -> Problem:
-    """The scenario's problem: 5 x 5 x 3 start poses, MLP-[5, 16, 2], ``goal_delta_steer``, spatial VVC."""
-    p = parking.park_params(car)
-    sc = parking.scene(name, p, SCENARIOS[name])
-    return Problem(
-        tasks=parking.scenario_tasks(sc, nx=nx, ny=ny, t_max=t_max),
-        network=MLP(LAYERS),
-        features=Features("goal_delta_steer", (2.0, 2.0, math.pi / 4, 1.0)),
-        model=p,
-        vvc=VVC(kind="spatial", radius=VVC_RADIUS),
-    )
+def build_problem(name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default") -> Problem:
+    """The scenario's problem (:func:`tshc.parking.scenario_problem`): 5 x 5 x 3 start poses by default."""
+    return parking.scenario_problem(name, nx=nx, ny=ny, t_max=t_max, car=car, size=SCENARIOS[name])
+
+
+def approach_path(start, goal, r_min: float, pre: float, step: float = 0.1) -> np.ndarray:
+    """Poses [m, 3] (x, y, psi) from ``start`` to ``goal``: the Reeds-Shepp path to the pre-goal pose ``pre`` m from
+    the goal along its heading, then the straight line into the goal (``pre = 0``: the Reeds-Shepp path alone)."""
+    from rsplan import planner
+
+    gx, gy, gp = goal
+    pg = (gx + pre * math.cos(gp), gy + pre * math.sin(gp), gp)
+    w = planner.path(tuple(start), pg, r_min, 0.0, step).waypoints()
+    pts = [(q.x, q.y, q.yaw) for q in w]
+    m = int(math.ceil(pre / step))
+    pts += [(pg[0] + (gx - pg[0]) * i / m, pg[1] + (gy - pg[1]) * i / m, gp) for i in range(1, m + 1)]
+    return np.array(pts, dtype=np.float64)
+
+
+def curriculum_task(problem: Problem, k: int, path: np.ndarray, fraction: float) -> Task:
+    """Task ``k`` started at rest from the pose at ``fraction`` of ``path`` measured from the goal (the nearest
+    collision-free pose along the path when that one touches an obstacle)."""
+    from tshc import geometry
+
+    t = problem.tasks[k]
+    ov, on, oc, npo = geometry.pack_obstacles([t.obstacles])
+    body, corners = geometry.body_array(problem.model), np.zeros((4, 2))
+    i = int(round((1.0 - fraction) * (len(path) - 1)))
+    for j in sorted(range(len(path)), key=lambda j: (abs(j - i), j)):
+        x, y, psi = path[j]
+        if not geometry.pose_hits(x, y, psi, 0, ov, on, oc, npo, body, corners):
+            return dataclasses.replace(t, start=(float(x), float(y), float(psi), 0.0))
+    raise ValueError(f"tasks[{k}]: no collision-free pose on the approach path")
+
+
+def centre_task(problem: Problem) -> int:
+    """The start pose nearest the mean start pose (the grid's centre)."""
+    st = np.array([t.start[:3] for t in problem.tasks])
+    return int(np.argmin(((st - st.mean(axis=0)) ** 2).sum(axis=1)))
 
 
 def direction_changes(v: np.ndarray, eps: float = 1e-6) -> int:
@@ -69,12 +111,13 @@ def direction_changes(v: np.ndarray, eps: float = 1e-6) -> int:
     return int(np.count_nonzero(s[1:] != s[:-1]))
 
 
-def measure(problem: Problem, theta: np.ndarray, doc: dict) -> list[dict]:
-    """Per task: solved, steps, direction changes, clearance, driven path length and the Reeds-Shepp length."""
+def measure(problem: Problem, trajs: list[dict], doc: dict) -> list[dict]:
+    """Per task: solved, steps, direction changes, clearance, driven path length and the Reeds-Shepp length
+    (``trajs``: the ``tshc.engine.trajectories`` of the certified theta, ``doc``: its certificate)."""
     p = problem.model
     r_min = p.r_min
     rows = []
-    for k, tr in enumerate(trajectories(problem, theta)):
+    for k, tr in enumerate(trajs):
         t = problem.tasks[k]
         res = doc["tasks"][k]["result"]
         rows.append(
@@ -92,26 +135,24 @@ def measure(problem: Problem, theta: np.ndarray, doc: dict) -> list[dict]:
     return rows
 
 
-def figure(problem: Problem, theta: np.ndarray, rows: list[dict], path: Path, title: str) -> None:
-    """Obstacles, the goal footprint and the footprint every 20 steps along the solved (or all) paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def figure(problem: Problem, trajs: list[dict], rows: list[dict], path: Path, title: str) -> None:
+    """Obstacles, the goal footprint and the footprint along the solved (or all) paths (``trajs``: per task, the
+    ``tshc.engine.trajectories`` dicts)."""
+    from matplotlib.figure import Figure
 
     from tshc.geometry import footprint_polygon
 
     p = problem.model
-    trs = trajectories(problem, theta)
     show = [r["task"] for r in rows if r["solved"]] or [r["task"] for r in rows]
-    fig, ax = plt.subplots(figsize=(9, 5))
+    fig = Figure(figsize=(9, 5))
+    ax = fig.add_subplot()
     for ob in problem.tasks[0].obstacles:
         for part in ob.parts:
             ax.fill(*np.array(part).T, color="0.6", zorder=1)
     gx, gy, gp = problem.tasks[0].goal[:3]
     ax.fill(*footprint_polygon(gx, gy, gp, p).T, fill=False, ec="g", lw=1.5, zorder=3, label="goal pose")
-    for k in show[:25]:
-        st = trs[k]["states"]
+    for k in show[:: max(1, len(show) // 25)]:
+        st = trajs[k]["states"]
         ax.plot(st[:, 0], st[:, 1], lw=0.8, zorder=2)
         for z in st[:: max(1, len(st) // 8)]:
             ax.fill(*footprint_polygon(z[0], z[1], z[2], p).T, fill=False, lw=0.4, alpha=0.6, zorder=2)
@@ -122,62 +163,156 @@ def figure(problem: Problem, theta: np.ndarray, rows: list[dict], path: Path, ti
     ax.legend(loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
+
+
+def train_curriculum(
+    problem: Problem,
+    pre: float,
+    seed: int,
+    budget_s: float,
+    n: int,
+    stages: tuple[float, ...] = STAGES,
+    stage_s: float = STAGE_S,
+    log=None,
+    report: bool = True,
+) -> tuple[np.ndarray, list[dict]]:
+    """The curriculum of the module doc on ``problem``'s start poses; returns the last stage's best theta and one
+    row per stage (fraction, tasks, solved, iterations, wall time). ``budget_s`` bounds the whole run."""
+    from tshc.algorithm import init
+
+    t_start = time.perf_counter()
+    c = centre_task(problem)
+    t = problem.tasks[c]
+    path = approach_path(t.start[:3], t.goal[:3], problem.model.r_min, pre)
+    theta: np.ndarray | None = None
+    tasks: list[Task] = []
+    rows: list[dict] = []
+    for si, f in enumerate(stages):
+        last = f >= 1.0 or si == len(stages) - 1
+        if not last and time.perf_counter() - t_start > budget_s:
+            continue  # out of time: straight to the grid
+        tasks = list(problem.tasks) if last else tasks + [curriculum_task(problem, c, path, f)]
+        stage = dataclasses.replace(problem, tasks=TaskSet(tasks))
+        lo, hi = (10.0, 1000.0) if theta is None else (1.0, 300.0)
+        config = TSHCConfig(
+            n_restarts=1000 if theta is None else 1,
+            n_iter=20 if theta is None else 1_000_000,
+            n=n,
+            sigma=SigmaRule(mode="random", lo=lo, hi=hi, per="iteration"),
+            early_break=False,
+            init_std=0.1 if theta is None else 0.0,
+            selection="tasks",
+            elitism=True,
+        )
+        state = init(config, stage.n_params, stage.n_tasks, seed + si, theta)
+        t0 = time.perf_counter()
+        left = budget_s - (t0 - t_start)
+        cap = left if last else min(stage_s, left)
+
+        def stop(it, t0=t0, cap=cap, nt=stage.n_tasks) -> bool:
+            return it.state.n_star >= nt or time.perf_counter() - t0 > cap
+
+        def row(r, si=si, f=f) -> None:
+            if log is not None:
+                log({**r, "stage": si, "fraction": f})
+
+        res = run_tshc(
+            stage, config, seed + si, precision="float32", state=state, callback=row, on_iteration=stop, report=report
+        )
+        if res.theta is not None:
+            theta = res.theta
+        rows.append(
+            {
+                "stage": si,
+                "fraction": f,
+                "tasks": stage.n_tasks,
+                "solved_search": int(res.n_solved),
+                "iterations": len(res.history),
+                "wall_time_s": time.perf_counter() - t0,
+            }
+        )
+    assert theta is not None
+    return theta, rows
 
 
 def reproduce(
     out_dir: str | os.PathLike,
     seed: int = 0,
     budget_s: float = 300.0,
-    n: int = 40,
+    n: int = 50,
     scenarios: tuple[str, ...] = tuple(SCENARIOS),
     nx: int = 5,
     ny: int = 5,
-    t_max: int = 1200,
+    t_max: int = T_MAX,
+    stage_s: float = STAGE_S,
+    partition: int = 1,
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
 ) -> dict:
-    """Run Experiment 6: per scenario one TSHC search of at most ``budget_s`` seconds, then certify and measure.
-    Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
-    out = prepare_out(out_dir, overwrite)
+    """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
+    certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
+    ``budget_s`` each), one partition file dispatched by the nearest start pose. Writes
+    ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
+    out = prepare_out(out_dir, overwrite, marker="summary.json")
     say = announcer(quiet)
     summary: dict[str, Any] = {"experiment": "exp6", "seed": seed, "budget_s": budget_s, "n": n, "scenarios": {}}
     for name in scenarios:
         d = out / name
         d.mkdir(parents=True, exist_ok=True)
         problem = build_problem(name, nx=nx, ny=ny, t_max=t_max)
-        config = TSHCConfig(
-            n_restarts=1000,
-            n_iter=100_000,
-            n=n,
-            sigma=SigmaRule(mode="random", lo=0.01, hi=1.0, per="iteration"),
-            early_break=False,
-            init_std=0.1,
-            selection="tasks",
+        groups = [list(range(problem.n_tasks))] if partition <= 1 else split_by_start(problem, partition)
+        say(
+            f"exp6 {name}: {problem.n_tasks} start poses, {len(groups)} network(s), n {n}, budget {budget_s:.0f} s"
+            + (" per network" if len(groups) > 1 else "")
         )
-        say(f"exp6 {name}: {problem.n_tasks} start poses, n {n}, budget {budget_s:.0f} s")
         t0 = time.perf_counter()
+        docs: list[dict] = []
+        stages: list[list[dict]] = []
+        rows: list[dict] = [{} for _ in range(problem.n_tasks)]
+        trajs: list[dict] = [{} for _ in range(problem.n_tasks)]
         with jsonl_log(d / "log.jsonl", ()) as log:
+            for m, g in enumerate(groups):
+                member = dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in g]))
 
-            def stop(it, t0=t0) -> bool:
-                return time.perf_counter() - t0 > budget_s
+                def mlog(r, m=m) -> None:
+                    log({**r, "member": m})
 
-            res = run_tshc(problem, config, seed, callback=log, on_iteration=stop, report=not quiet)
+                tm = time.perf_counter()
+                theta, st = train_curriculum(
+                    member, PRE_GOAL[name], seed + 1000 * m, budget_s, n, stage_s=stage_s, log=mlog, report=not quiet
+                )
+                training = {
+                    "seed": seed + 1000 * m,
+                    "wall_time_s": time.perf_counter() - tm,
+                    "curriculum": {"stages": list(STAGES), "pre_goal_m": PRE_GOAL[name], "stage_s": stage_s, "n": n},
+                    "stages": st,
+                    "history": "log.jsonl",
+                }
+                doc = controller_dict(member, theta, training=training)
+                tr = trajectories(member, theta)
+                for i, (k, r) in enumerate(zip(g, measure(member, tr, doc), strict=True)):
+                    rows[k] = {**r, "task": k, "member": m}
+                    trajs[k] = tr[i]
+                docs.append(doc)
+                stages.append(st)
         wall = time.perf_counter() - t0
-        theta = res.theta if res.theta is not None else np.zeros(problem.n_params)
-        doc = controller_dict(problem, theta, training={"seed": seed, "wall_time_s": wall, "config": config.to_dict()})
-        write_controller(d / "controller.json", doc)
-        failures = verify(doc)
-        rows = measure(problem, theta, doc)
+        if len(groups) == 1:
+            write_controller(d / "controller.json", docs[0])
+            failures = verify(docs[0])
+        else:
+            pdoc = partition_doc(docs, problem, training={"seed": seed, "wall_time_s": wall}, rule="nearest_start")
+            write_partition(d / "controller.json", pdoc)
+            failures = verify_partition(pdoc)
         write_json(d / "tasks.json", {"tasks": rows})
         solved = [r for r in rows if r["solved"]]
         s = {
             "tasks": problem.n_tasks,
+            "networks": len(groups),
             "certified": len(solved),
             "certified_fraction": len(solved) / problem.n_tasks,
             "wall_time_s": wall,
-            "iterations": len(res.history),
+            "stages": stages,
             "verify_ok": not failures,
             "verify_failures": failures[:5],
             "min_clearance_m": min((r["clearance_m"] for r in rows), default=None),
@@ -190,10 +325,10 @@ def reproduce(
         }
         summary["scenarios"][name] = s
         if figures:
-            figure(problem, theta, rows, d / "path.png", f"exp6 {name}: {len(solved)}/{problem.n_tasks} certified")
+            figure(problem, trajs, rows, d / "path.png", f"exp6 {name}: {len(solved)}/{problem.n_tasks} certified")
         say(
             f"exp6 {name}: {len(solved)}/{problem.n_tasks} start poses certified in {wall:.0f} s "
-            f"({len(res.history)} iterations); min clearance {s['min_clearance_m']}; "
+            f"({len(groups)} network(s)); min clearance {s['min_clearance_m']}; "
             f"verify {'ok' if not failures else 'FAILED'}"
         )
     summary["machine"] = machine_info()

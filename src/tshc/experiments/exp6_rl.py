@@ -113,7 +113,7 @@ def reproduce(
     scenarios: tuple[str, ...] = SCENARIOS,
     nx: int = 5,
     ny: int = 5,
-    t_max: int = 1200,
+    t_max: int = exp6.T_MAX,
     overwrite: bool = False,
     quiet: bool = False,
     torch_threads: int = 1,
