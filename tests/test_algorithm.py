@@ -485,6 +485,22 @@ def test_elitism_keeps_the_incumbent_unless_i_star_is_as_good():
     assert elite.theta.tobytes() == th4e[0].tobytes()
 
 
+def test_adopted_theta_is_the_incumbent_and_the_best_so_far():
+    """A warm start (``TSHCState.adopt``): candidates that solve fewer tasks than the adopted theta replace
+    neither the current theta (elitism) nor theta*; a better one replaces both."""
+    c = TSHCConfig(**{**cfg(n=2).to_dict(), "sigma": cfg().sigma, "elitism": True, "selection": "tasks"})
+    st = init(c, 3, 3, seed=0)
+    warm = np.array([1.0, -2.0, 3.0])
+    st.adopt(warm, 2, -5.0, -50.0)
+    assert st.best[1] == 2 and st.best[0].tobytes() == warm.tobytes()
+    step(st, [1, 0], [0.0, 0.0], [-1.0, -1.0])  # fewer tasks, better J: nothing changes
+    assert st.theta.tobytes() == warm.tobytes() and st.best[0].tobytes() == warm.tobytes() and st.best[1] == 2
+    th, _ = step(st, [0, 3], [0.0, -9.0], [-1.0, -90.0])  # a full solver: adopted as both
+    assert st.theta.tobytes() == th[1].tobytes() and st.best[1] == 3 and st.best[0].tobytes() == th[1].tobytes()
+    with pytest.raises(ValueError, match="theta"):
+        st.adopt(np.zeros(4), 0, 0.0, 0.0)
+
+
 def test_variants_round_trip_through_state_dict():
     c = TSHCConfig(
         **{

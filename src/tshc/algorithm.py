@@ -487,6 +487,20 @@ class TSHCState:
             theta_i_star=theta_i,
         )
 
+    def adopt(self, theta: np.ndarray, n: int, p: float, j: float) -> None:
+        """Warm start: ``theta``, scored on this state's tasks (N tasks solved, P, J), becomes the current theta
+        with that score (what elitism compares against) and the best so far, so a continued search never ends
+        below the controller it started from."""
+        theta = np.asarray(theta, dtype=np.float64).reshape(-1)
+        if theta.shape != (self.n_params,):
+            raise ValueError(f"theta: {theta.size} parameters, the state has {self.n_params}")
+        self.theta = theta.copy()
+        self.theta_score = self._score(int(n), float(p), float(j))
+        if int(n) == self.n_tasks and float(p) > self.best_full_path:
+            self._store(theta, int(n), float(p), float(j))
+        elif not self.full_found and (int(n), float(j)) > (self.n_star, self.j_star):
+            self._store(theta, int(n), float(p), float(j))
+
     def _score(self, n: int, p: float, j: float) -> tuple:
         """Comparable score of a selected candidate for elitism: full solvers by P above every partial one;
         partial ones by J (``selection="return"``) or by (N, J) (``"tasks"``)."""

@@ -32,7 +32,7 @@ import numpy as np
 from tshc import parking
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.controller_file import controller_dict, verify, write_controller
-from tshc.engine import trajectories
+from tshc.engine import evaluate, trajectories
 from tshc.partition import partition_doc, split_by_start, verify_partition, write_partition
 from tshc.problem import Problem
 from tshc.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
@@ -205,6 +205,9 @@ def train_curriculum(
             elitism=True,
         )
         state = init(config, stage.n_params, stage.n_tasks, seed + si, theta)
+        if theta is not None:  # the stage starts from the previous controller, scored on this stage's tasks
+            r0 = evaluate(stage, theta[None], precision="float32")
+            state.adopt(theta, int(r0.solved.sum()), float(r0.path.sum()), float(r0.ret.sum()))
         t0 = time.perf_counter()
         left = budget_s - (t0 - t_start)
         cap = left if last else min(stage_s, left)
