@@ -49,6 +49,7 @@ STAGES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 #: scenario -> pre-goal distance (m) out of the slot along the parked heading
 PRE_GOAL = {"parallel": 0.8, "bay": 3.5}
 STAGE_S = 90.0  # the most seconds a stage before the last may take
+MIN_STEP = 0.025  # the shortest step along the path a stalled stage is halved to
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -177,7 +178,10 @@ def train_curriculum(
     report: bool = True,
 ) -> tuple[np.ndarray, list[dict]]:
     """The curriculum of the module doc on ``problem``'s start poses; returns the last stage's best theta and one
-    row per stage (fraction, tasks, solved, iterations, wall time). ``budget_s`` bounds the whole run."""
+    row per stage run (fraction, tasks, solved, iterations, wall time). ``budget_s`` bounds the whole run.
+
+    A stage whose new pose is not solved in ``stage_s`` is dropped and the pose halfway back to the last solved
+    fraction is tried instead (down to steps of ``MIN_STEP``), so a too-long step does not stall the walk."""
     from tshc.algorithm import init
 
     t_start = time.perf_counter()
@@ -187,12 +191,18 @@ def train_curriculum(
     theta: np.ndarray | None = None
     tasks: list[Task] = []
     rows: list[dict] = []
-    for si, f in enumerate(stages):
-        last = f >= 1.0 or si == len(stages) - 1
+    todo = [float(f) for f in stages]
+    if not todo or todo[-1] < 1.0:
+        todo.append(1.0)
+    f_done = 0.0
+    si = 0
+    while todo:
+        f = todo.pop(0)
+        last = f >= 1.0
         if not last and time.perf_counter() - t_start > budget_s:
             continue  # out of time: straight to the grid
-        tasks = list(problem.tasks) if last else tasks + [curriculum_task(problem, c, path, f)]
-        stage = dataclasses.replace(problem, tasks=TaskSet(tasks))
+        trial = list(problem.tasks) if last else tasks + [curriculum_task(problem, c, path, f)]
+        stage = dataclasses.replace(problem, tasks=TaskSet(trial))
         lo, hi = (10.0, 1000.0) if theta is None else (1.0, 300.0)
         config = TSHCConfig(
             n_restarts=1000 if theta is None else 1,
@@ -222,18 +232,27 @@ def train_curriculum(
         res = run_tshc(
             stage, config, seed + si, precision="float32", state=state, callback=row, on_iteration=stop, report=report
         )
-        if res.theta is not None:
-            theta = res.theta
+        done = res.n_solved >= stage.n_tasks
+        if last or done or theta is None:
+            theta = res.theta if res.theta is not None else theta
+        if not last:
+            if done:
+                tasks, f_done = trial, f
+            elif f - f_done > 2 * MIN_STEP:
+                todo.insert(0, f)
+                todo.insert(0, round(0.5 * (f_done + f), 6))  # halfway back first, then this pose again
         rows.append(
             {
                 "stage": si,
                 "fraction": f,
                 "tasks": stage.n_tasks,
                 "solved_search": int(res.n_solved),
+                "kept": bool(last or done),
                 "iterations": len(res.history),
                 "wall_time_s": time.perf_counter() - t0,
             }
         )
+        si += 1
     assert theta is not None
     return theta, rows
 
