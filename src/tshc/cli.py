@@ -212,9 +212,9 @@ def reproduce_exp5(
 @click.option(
     "--budget-s",
     type=click.FloatRange(min=1.0),
-    default=300.0,
+    default=900.0,
     show_default=True,
-    help="Wall-time budget of the search per scenario (s).",
+    help="Wall-time budget of the search per scenario, the whole curriculum (s).",
 )
 @click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
 @click.option(

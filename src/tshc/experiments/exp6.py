@@ -260,7 +260,7 @@ def train_curriculum(
 def reproduce(
     out_dir: str | os.PathLike,
     seed: int = 0,
-    budget_s: float = 300.0,
+    budget_s: float = 900.0,
     n: int = 50,
     scenarios: tuple[str, ...] = tuple(SCENARIOS),
     nx: int = 5,
