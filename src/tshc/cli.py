@@ -729,7 +729,7 @@ def reproduce_compare(
     "--budget-s",
     "budget_s",
     type=click.FloatRange(min=0.0, min_open=True),
-    default=300.0,
+    default=900.0,
     show_default=True,
     help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's budget per scenario).",
 )
