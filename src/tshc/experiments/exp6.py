@@ -176,9 +176,11 @@ def train_curriculum(
     stage_s: float = STAGE_S,
     log=None,
     report: bool = True,
-) -> tuple[np.ndarray, list[dict]]:
-    """The curriculum of the module doc on ``problem``'s start poses; returns the last stage's best theta and one
-    row per stage run (fraction, tasks, solved, iterations, wall time). ``budget_s`` bounds the whole run.
+) -> tuple[np.ndarray, list[dict], Problem]:
+    """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
+    per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem: ``problem``'s
+    tasks, then the curriculum poses that were solved on the way (the last stage keeps training on both, so the walk
+    is not forgotten; the certificate covers both). ``budget_s`` bounds the whole run.
 
     A stage whose new pose is not solved in ``stage_s`` is dropped and the pose halfway back to the last solved
     fraction is tried instead (down to steps of ``MIN_STEP``), so a too-long step does not stall the walk."""
@@ -195,13 +197,14 @@ def train_curriculum(
     if not todo or todo[-1] < 1.0:
         todo.append(1.0)
     f_done = 0.0
+    halved: set[float] = set()
     si = 0
     while todo:
         f = todo.pop(0)
         last = f >= 1.0
         if not last and time.perf_counter() - t_start > budget_s:
             continue  # out of time: straight to the grid
-        trial = list(problem.tasks) if last else tasks + [curriculum_task(problem, c, path, f)]
+        trial = list(problem.tasks) + tasks if last else tasks + [curriculum_task(problem, c, path, f)]
         stage = dataclasses.replace(problem, tasks=TaskSet(trial))
         lo, hi = (10.0, 1000.0) if theta is None else (1.0, 300.0)
         config = TSHCConfig(
@@ -238,7 +241,8 @@ def train_curriculum(
         if not last:
             if done:
                 tasks, f_done = trial, f
-            elif f - f_done > 2 * MIN_STEP:
+            elif f not in halved and f - f_done > 2 * MIN_STEP:  # each pose is halved back once
+                halved.add(f)
                 todo.insert(0, f)
                 todo.insert(0, round(0.5 * (f_done + f), 6))  # halfway back first, then this pose again
         rows.append(
@@ -254,7 +258,7 @@ def train_curriculum(
         )
         si += 1
     assert theta is not None
-    return theta, rows
+    return theta, rows, stage
 
 
 def reproduce(
@@ -290,6 +294,7 @@ def reproduce(
         )
         t0 = time.perf_counter()
         docs: list[dict] = []
+        walk: list[dict] = []  # the curriculum poses each certificate also covers
         stages: list[list[dict]] = []
         rows: list[dict] = [{} for _ in range(problem.n_tasks)]
         trajs: list[dict] = [{} for _ in range(problem.n_tasks)]
@@ -301,21 +306,25 @@ def reproduce(
                     log({**r, "member": m})
 
                 tm = time.perf_counter()
-                theta, st = train_curriculum(
+                theta, st, final = train_curriculum(
                     member, PRE_GOAL[name], seed + 1000 * m, budget_s, n, stage_s=stage_s, log=mlog, report=not quiet
                 )
+                ng = member.n_tasks  # the grid's tasks first, then the curriculum poses
                 training = {
+                    "tasks": list(g),  # the partition's task indices of this member's first tasks
                     "seed": seed + 1000 * m,
                     "wall_time_s": time.perf_counter() - tm,
                     "curriculum": {"stages": list(STAGES), "pre_goal_m": PRE_GOAL[name], "stage_s": stage_s, "n": n},
                     "stages": st,
                     "history": "log.jsonl",
                 }
-                doc = controller_dict(member, theta, training=training)
-                tr = trajectories(member, theta)
-                for i, (k, r) in enumerate(zip(g, measure(member, tr, doc), strict=True)):
-                    rows[k] = {**r, "task": k, "member": m}
+                doc = controller_dict(final, theta, training=training)
+                tr = trajectories(final, theta)
+                measured = measure(final, tr, doc)
+                for i, k in enumerate(g):
+                    rows[k] = {**measured[i], "task": k, "member": m}
                     trajs[k] = tr[i]
+                walk.extend({**r, "member": m} for r in measured[ng:])
                 docs.append(doc)
                 stages.append(st)
         wall = time.perf_counter() - t0
@@ -326,13 +335,15 @@ def reproduce(
             pdoc = partition_doc(docs, problem, training={"seed": seed, "wall_time_s": wall}, rule="nearest_start")
             write_partition(d / "controller.json", pdoc)
             failures = verify_partition(pdoc)
-        write_json(d / "tasks.json", {"tasks": rows})
+        write_json(d / "tasks.json", {"tasks": rows, "curriculum_tasks": walk})
         solved = [r for r in rows if r["solved"]]
         s = {
             "tasks": problem.n_tasks,
             "networks": len(groups),
             "certified": len(solved),
             "certified_fraction": len(solved) / problem.n_tasks,
+            "curriculum_tasks": len(walk),
+            "curriculum_certified": sum(1 for r in walk if r["solved"]),
             "wall_time_s": wall,
             "stages": stages,
             "verify_ok": not failures,
