@@ -1,11 +1,11 @@
-"""Cost of the collision test: the same rollouts without obstacles, with the long walls and the kerb as single
-boxes, and with them in 2 m pieces (``tshc.geometry.wall``, the scenes' form), measured in the same process.
+"""Cost of the collision test: the same rollouts without obstacles, with the scene's walls and kerb as single
+boxes (the scenes' form), and with them in 2 m pieces (``tshc.geometry.wall``), measured in the same process.
 
     python benchmarks/bench_obstacles.py [--n 40] [--repeats 3] [--t-max 200]
 
 The 75 parallel-parking tasks of Experiment 6 (tshc.parking), random MLP-[5, 16, 2] candidates; "no obstacles" is
-the same task set with the obstacles removed (the workspace stays); "one box per wall" replaces every obstacle by
-the single box around its pieces (the same region). Prints rollout-steps/s of each (best of ``--repeats`` calls
+the same task set with the obstacles removed (the workspace stays); "walls in 2 m pieces" replaces every obstacle by
+``tshc.geometry.wall`` pieces of the same region. Prints rollout-steps/s of each (best of ``--repeats`` calls
 after a warm-up) and the ratios.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from tshc.engine.numba_cpu import evaluate_numba_stats
 from tshc.experiments.exp6 import build_problem
-from tshc.geometry import box
+from tshc.geometry import wall
 
 
 def rate(problem, thetas, repeats: int) -> tuple[float, int]:
@@ -41,22 +41,22 @@ def main() -> None:
     a = ap.parse_args()
     with_obs = build_problem("parallel", t_max=a.t_max)
     without = dataclasses.replace(with_obs, tasks=[dataclasses.replace(t, obstacles=()) for t in with_obs.tasks])
-    boxes = tuple(_one_box(o) for o in with_obs.tasks[0].obstacles)
-    whole = dataclasses.replace(with_obs, tasks=[dataclasses.replace(t, obstacles=boxes) for t in with_obs.tasks])
+    walls = tuple(_pieces(o) for o in with_obs.tasks[0].obstacles)
+    pieces = dataclasses.replace(with_obs, tasks=[dataclasses.replace(t, obstacles=walls) for t in with_obs.tasks])
     thetas = np.random.default_rng(0).normal(0.0, 0.1, (a.n, with_obs.n_params))
     r0, s0 = rate(without, thetas, a.repeats)
-    r1, s1 = rate(whole, thetas, a.repeats)
-    r2, s2 = rate(with_obs, thetas, a.repeats)
+    r1, s1 = rate(with_obs, thetas, a.repeats)
+    r2, s2 = rate(pieces, thetas, a.repeats)
     print(f"no obstacles:          {r0:.3g} rollout-steps/s ({s0} steps per call)")
     print(f"one box per wall:      {r1:.3g} rollout-steps/s ({s1} steps per call)")
     print(f"walls in 2 m pieces:   {r2:.3g} rollout-steps/s ({s2} steps per call)")
     print(f"ratios: one box / none {r1 / r0:.3f}, pieces / none {r2 / r0:.3f}, pieces / one box {r2 / r1:.2f}")
 
 
-def _one_box(ob):
-    """The obstacle as one box around its parts (a wall in pieces is the same region as this box)."""
+def _pieces(ob):
+    """The (box) obstacle as a ``wall`` of 2 m pieces: the same region."""
     pts = np.array([q for part in ob.parts for q in part])
-    return box(pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max(), ob.name)
+    return wall(pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max(), ob.name)
 
 
 if __name__ == "__main__":

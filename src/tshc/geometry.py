@@ -245,8 +245,9 @@ def box(x0: float, x1: float, y0: float, y1: float, name: str = "") -> Obstacle:
 
 def wall(x0: float, x1: float, y0: float, y1: float, name: str = "", piece: float = 2.0) -> Obstacle:
     """An axis-aligned rectangle as a union of pieces at most ``piece`` m long along its longer side: the same
-    region as :func:`box`, but each piece has a small bounding circle, so the collision pre-check skips the parts of
-    a long wall or kerb that are out of the body's reach."""
+    region as :func:`box`, but each piece has a small bounding circle, so the collision pre-check skips the pieces
+    out of the body's reach. That pays in scenes much larger than the car; in the parking scenes every piece's own
+    circle test costs more than the separating-axis tests it saves (benchmarks/bench_obstacles.py)."""
     if not piece > 0:
         raise ValueError(f"piece: {piece} must be > 0 m")
     along_x = (x1 - x0) >= (y1 - y0)

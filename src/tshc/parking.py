@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from tshc.constraints import KMH, VVC
 from tshc.features import Features
-from tshc.geometry import Obstacle, box, wall
+from tshc.geometry import Obstacle, box
 from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
@@ -65,10 +65,10 @@ def parallel_scene(params: BicycleParams, margin: float = 2.0) -> Scene:
     slot = L + margin
     gap = 0.25  # parked cars stand 0.25 m from the kerb
     obstacles = (
-        wall(-slot / 2 - 2 * L, slot / 2 + 2 * L, -1.0, 0.0, "kerb"),
+        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, -1.0, 0.0, "kerb"),
         box(-slot / 2 - L, -slot / 2, gap, gap + w, "car behind"),
         box(slot / 2, slot / 2 + L, gap, gap + w, "car in front"),
-        wall(-slot / 2 - 2 * L, slot / 2 + 2 * L, gap + w + 5.5, gap + w + 6.5, "opposite wall"),
+        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, gap + w + 5.5, gap + w + 6.5, "opposite wall"),
     )
     goal = ((params.body_rear - params.body_front) / 2, gap + w / 2, 0.0)
     y0 = gap + w + 1.2 + w / 2  # 1.2 m beside the parked cars
@@ -91,10 +91,10 @@ def bay_scene(params: BicycleParams, extra: float = 0.9) -> Scene:
     bay = w + extra
     depth = L + 0.5
     obstacles = (
-        wall(-3 * bay, 3 * bay, -depth - 1.0, -depth, "back wall"),
+        box(-3 * bay, 3 * bay, -depth - 1.0, -depth, "back wall"),
         box(-bay - w / 2, -bay + w / 2, -depth + 0.25, -depth + 0.25 + L, "car left"),
         box(bay - w / 2, bay + w / 2, -depth + 0.25, -depth + 0.25 + L, "car right"),
-        wall(-3 * bay - 6.0, 3 * bay + 6.0, 7.5, 8.5, "opposite wall"),
+        box(-3 * bay - 6.0, 3 * bay + 6.0, 7.5, 8.5, "opposite wall"),
     )
     goal = (0.0, -depth + 0.25 + params.body_rear, math.pi / 2)
     return Scene(
