@@ -27,6 +27,9 @@ def test_reeds_shepp_length_matches_the_stored_table() -> None:
     # a straight drive is its own shortest path; a lateral shift costs more than the shift itself
     assert exp6.reeds_shepp_length((0, 0, 0), (7.0, 0, 0), r_min) == pytest.approx(7.0, abs=1e-9)
     assert exp6.reeds_shepp_length((0, 0, 0), (0.0, 1.0, 0), r_min) > 1.0
+    # straight in reverse along a rotated line, with the rounding of cos(pi/2): 1.2 m, not rsplan's four arcs
+    up = math.pi / 2
+    assert exp6.reeds_shepp_length((7.3e-17, -3.45, up), (0.0, -4.65, up), r_min) == pytest.approx(1.2, abs=1e-12)
 
 
 def test_direction_changes_by_hand() -> None:

@@ -1479,11 +1479,11 @@ def _drive_from(ctl, z0: list[float], obstacles, as_json: bool) -> None:
         ts = ctl.ts
         owner = f"members[{member}].tasks[{d['task']}]" if member is not None else f"tasks[{d['task']}]"
         sd = d["start_distance"]
-        grid = "on the training grid" if sd == 0.0 else f"{sd:.3f} m off the training grid"
+        where = "on it" if sd == 0.0 else f"{sd:.3f} m from it"
         g = d["goal"]
         click.echo(
-            f"start [{z0[0]:g} m, {z0[1]:g} m, {math.degrees(z0[2]):g} deg, {z0[3] * 3.6:g} km/h] ({grid}): nearest "
-            f"training start pose {owner}; goal [{g[0]:.3f} m, {g[1]:.3f} m, {math.degrees(g[2]):.2f} deg]"
+            f"start [{z0[0]:g} m, {z0[1]:g} m, {math.degrees(z0[2]):g} deg, {z0[3] * 3.6:g} km/h]: nearest "
+            f"training start pose {owner} ({where}); goal [{g[0]:.3f} m, {g[1]:.3f} m, {math.degrees(g[2]):.2f} deg]"
         )
         click.echo(
             f"drove {d['steps']} steps ({d['steps'] * ts:.2f} s, path {-d['path_length']:.2f} m): "

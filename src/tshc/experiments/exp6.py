@@ -62,7 +62,15 @@ def reeds_shepp_length(start: tuple[float, float, float], goal: tuple[float, flo
         from rsplan import planner
     except ImportError as e:  # pragma: no cover - the extra is installed where the experiment runs
         raise RuntimeError("exp6 needs rsplan for the Reeds-Shepp lengths: pip install 'tshc[parking]'") from e
-    return float(planner.path(start, goal, r_min, 0.0, 0.05, length_tolerance=0).total_length)
+    length = float(planner.path(start, goal, r_min, 0.0, 0.05, length_tolerance=0).total_length)
+    # rsplan misses the straight path when the goal lies on the start's line up to rounding (e.g. psi = pi/2 with
+    # a 1e-16 m offset): it returns a four-arc path instead. A straight drive is always a Reeds-Shepp path.
+    dx, dy = goal[0] - start[0], goal[1] - start[1]
+    lateral = -math.sin(start[2]) * dx + math.cos(start[2]) * dy
+    dpsi = math.remainder(goal[2] - start[2], 2 * math.pi)
+    if abs(lateral) < 1e-9 and abs(dpsi) < 1e-12:
+        length = min(length, math.hypot(dx, dy))
+    return length
 
 
 def build_problem(name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default") -> Problem:
