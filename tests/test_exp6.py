@@ -80,7 +80,9 @@ def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
 
 def test_curriculum_search_parks_from_near_goal_poses() -> None:
     """A small learning test: the first two curriculum poses of the bay (10 % and 20 % of the centre start pose's
-    approach path from the goal) are both parked, certified in float64, by one search from scratch within 60 s."""
+    approach path from the goal) are both parked, certified in float64, by one search from scratch. The search stops
+    at its first full solution (about 10 s on an idle 2-core machine); the 600 s budget only bounds a failure, so
+    the outcome does not depend on the machine's load."""
     pytest.importorskip("rsplan")
     from tshc.engine import evaluate
     from tshc.tasks import TaskSet
@@ -90,7 +92,7 @@ def test_curriculum_search_parks_from_near_goal_poses() -> None:
     t = pb.tasks[c]
     path = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"])
     near = dataclasses.replace(pb, tasks=TaskSet([exp6.curriculum_task(pb, c, path, f) for f in (0.1, 0.2)]))
-    theta, stages, final = exp6.train_curriculum(near, exp6.PRE_GOAL["bay"], seed=0, budget_s=60.0, n=50, stages=(1.0,))
+    theta, stages, final = exp6.train_curriculum(near, exp6.PRE_GOAL["bay"], seed=0, budget_s=600.0, n=50, stages=(1.0,))
     assert len(stages) == 1 and stages[0]["tasks"] == 2 and final.tasks == near.tasks
     res = evaluate(near, theta[None], precision="float64")
     assert bool(res.solved.all()), res.final_state

@@ -29,7 +29,7 @@ def small_problem(name: str = "parallel", t_max: int = 300) -> Problem:
     return exp6.build_problem(name, nx=1, ny=1, t_max=t_max)
 
 
-def scene_problem(start, t_max: int = 300, t_goal: int = 10, vvc: VVC | None = None) -> Problem:
+def scene_problem(start, t_max: int = 300, t_goal: int = 5, vvc: VVC | None = None) -> Problem:
     """One task in the parallel-parking scene from ``start`` (the scene's obstacles, goal and tolerances)."""
     p = parking.park_params()
     sc = parking.scene("parallel", p)
@@ -91,7 +91,7 @@ def test_registered_env_observation_and_defaults():
     assert obs["desired_goal"].tolist() == list(goal)
     assert obs["achieved_goal"].tolist() == list(base.task.start)
     assert obs["observation"].tolist() == [*base.task.start, 0.0]
-    assert base.crash_reward == -1201.0
+    assert base.crash_reward == -(base.problem.tasks[0].t_max + 1.0) == -401.0
     # a random start pose per reset, fixed by the seed
     seq = [base.reset(seed=7)[0]["achieved_goal"].tolist()] + [
         base.reset()[0]["achieved_goal"].tolist() for _ in range(5)
@@ -203,7 +203,7 @@ def test_reversing_into_the_parked_car_crashes_when_the_reference_says_so(collis
     assert not info["is_success"]
     # the rear of the footprint reached the parked car (its front edge at x = -slot / 2): a contact, not the kerb
     p = problem.model
-    slot = p.body_length + 1.0
+    slot = p.body_length + parking.DEFAULT_SIZE["parallel"]
     assert z[0] - p.body_rear > -slot / 2 >= zn[0] - p.body_rear
     assert 5 < info["steps"] < 200
     # the workspace alone does not end it: without the obstacles the same step is no crash
@@ -262,15 +262,18 @@ def test_compute_reward_is_the_goal_test_on_hand_made_pairs():
 
 # ------------------------------------------------------------------------------------------------ success
 def test_success_needs_t_goal_consecutive_goal_steps():
-    """Parked at the goal pose (no VVC): 5 steps on the goal, a speed spike above 0.1 m/s, then back within the
-    tolerance: is_success comes on the 10th consecutive goal step (step 16), not on the 10th goal step (step 11)."""
+    """Parked at the goal pose (no VVC): t_goal - 2 = 3 steps on the goal, one speed spike above 0.1 m/s, then back
+    to rest: is_success comes on the 5th consecutive goal step (step 9), not on the 5th goal step (step 6)."""
     p = parking.park_params()
     sc = parking.scene("parallel", p)
     problem = scene_problem((*sc.goal, 0.0), vvc=VVC())
     env = ParkingGoalEnv(problem, task_index=0)
     env.reset()
+    tg = env.task.t_goal
+    assert tg == 5
     hold = 2.0 * (-p.dv_min * p.ts) / ((p.dv_max - p.dv_min) * p.ts) - 1.0  # keeps the speed where it is
-    plan = [hold] * 5 + [1.0, -1.0] + [hold] * 30
+    back = 2.0 * (-p.dv_max * p.ts - p.dv_min * p.ts) / ((p.dv_max - p.dv_min) * p.ts) - 1.0  # undoes a full +dv
+    plan = [hold] * (tg - 2) + [1.0, back] + [hold] * 30
     flags, success = [], []
     for u_v in plan:
         _, r, term, trunc, info = env.step(np.array([u_v, 0.0]))
@@ -280,9 +283,9 @@ def test_success_needs_t_goal_consecutive_goal_steps():
         success.append(info["is_success"])
         if term:
             break
-    assert flags[:5] == [True] * 5 and flags[5] is False and all(flags[6:])
-    assert sum(flags) == 15 > env.task.t_goal
-    assert success == [False] * 15 + [True]  # step 16 ends the episode
+    assert flags[: tg - 2] == [True] * (tg - 2) and flags[tg - 2] is False and all(flags[tg - 1 :])
+    assert sum(flags) == 2 * tg - 2 > tg
+    assert success == [False] * (2 * tg - 2) + [True]  # step 2 t_goal - 1 = 9 ends the episode
     assert term and not trunc and info["solved"]
 
 

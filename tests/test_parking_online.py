@@ -39,13 +39,13 @@ def bay():
 
 @pytest.fixture(scope="module")
 def theta_crash(bay) -> np.ndarray:
-    """Drives every start pose of ``bay`` into an obstacle (about 70 to 90 steps)."""
+    """Drives every start pose of ``bay`` into an obstacle (22 to 40 steps)."""
     return np.random.default_rng(1).normal(0.0, 1.0, bay.n_params)
 
 
 @pytest.fixture(scope="module")
 def theta_wander(bay) -> np.ndarray:
-    """Drives about 150 steps without touching anything, then leaves the workspace."""
+    """Drives 82 to 91 steps without touching anything, then leaves the workspace."""
     return np.random.default_rng(0).normal(0.0, 0.05, bay.n_params)
 
 
@@ -55,7 +55,7 @@ def test_a_drive_into_an_obstacle_crashes_at_the_rollout_step(bay, theta_crash) 
     for k, task in enumerate(bay.tasks):
         r = ref.rollout(bay, theta_crash, k, record=True)
         obst = ref.obstacle_context(bay, k)
-        assert not r["solved"] and r["ret"] == -math.inf and 60 <= r["steps"] <= 100
+        assert not r["solved"] and r["ret"] == -math.inf and 20 <= r["steps"] <= 45
         assert ref.hits_obstacle(obst, r["states"][-2], r["states"][-1])  # the rollout's crash is a collision
         for d in (ctl.simulate(k), ctl.drive_from(task.start)):
             assert d["crashed"] and d["collision"] and not d["solved"]
@@ -229,18 +229,17 @@ def test_the_partition_file_records_the_start_poses_its_members_own(hand_doc, tm
 
 
 def test_split_by_start_gives_contiguous_groups_of_the_aisle() -> None:
-    p = exp6.build_problem("bay")  # x in -1..3 m (5), y in 3..4.5 m (5), headings -4, 0, 4 deg
+    p = exp6.build_problem("bay")  # x in 0.5..2.5 m (5), y in 3.25..4.25 m (5), headings -4, 0, 4 deg
     assert split_by_start(p, 1) == [list(range(75))]
     groups = split_by_start(p, 4)
-    assert [len(g) for g in groups] == [18, 15, 30, 12]
+    assert [len(g) for g in groups] == [18, 21, 24, 12]
     assert sorted(k for g in groups for k in g) == list(range(75)) and groups == split_by_start(p, 4)
     cells = [sorted({(p.tasks[k].start[0], p.tasks[k].start[1]) for k in g}) for g in groups]
-    # every group holds all three headings of its cells; the cells are rectangles of the grid
+    # every group holds all three headings of its cells, and no cell is split between groups
     for g, c in zip(groups, cells, strict=True):
         assert len(g) == 3 * len(c)
-        xs, ys = sorted({x for x, _ in c}), sorted({y for _, y in c})
-        assert len(c) == len(xs) * len(ys)
-    assert [sorted({x for x, _ in c}) for c in cells] == [[-1.0, 0.0], [1.0], [2.0, 3.0], [-1.0, 0.0]]
+    assert sum(len(c) for c in cells) == len({xy for c in cells for xy in c}) == 25
+    assert [sorted({x for x, _ in c}) for c in cells] == [[0.5, 1.0], [1.5, 2.0], [2.0, 2.5], [0.5, 1.0]]
     assert len(split_by_start(p, 75)) == 75
     with pytest.raises(ValueError, match=r"k: 0 must be an integer in \[1, 75\]"):
         split_by_start(p, 0)
