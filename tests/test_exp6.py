@@ -92,7 +92,9 @@ def test_curriculum_search_parks_from_near_goal_poses() -> None:
     t = pb.tasks[c]
     path = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"])
     near = dataclasses.replace(pb, tasks=TaskSet([exp6.curriculum_task(pb, c, path, f) for f in (0.1, 0.2)]))
-    theta, stages, final = exp6.train_curriculum(near, exp6.PRE_GOAL["bay"], seed=0, budget_s=600.0, n=50, stages=(1.0,))
+    theta, stages, final = exp6.train_curriculum(
+        near, exp6.PRE_GOAL["bay"], seed=0, budget_s=600.0, n=50, stages=(1.0,)
+    )
     assert len(stages) == 1 and stages[0]["tasks"] == 2 and final.tasks == near.tasks
     res = evaluate(near, theta[None], precision="float64")
     assert bool(res.solved.all()), res.final_state
