@@ -40,8 +40,9 @@ import numpy as np
 
 from tshc.constraints import VVC, clip, rate_window, vvc_bounds
 from tshc.models.bicycle import BicycleParams
+from tshc.models.bicycle import goal as plant_goal
+from tshc.models.bicycle import path as plant_path
 from tshc.models.bicycle import step as plant_step
-from tshc.plant import wrap
 from tshc.tasks import Task
 
 #: first-solve initial guesses: (speed rate as a fraction of the limit, steering rate as a fraction of the limit)
@@ -237,7 +238,7 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     if speed_box(params, vvc, task.goal[3]) != (mpc.v_lo, mpc.v_hi):
         raise ValueError("task.goal: its speed gives other VVC bounds than the MPC was built for")
     mpc.reset()
-    tol = task.tolerance
+    tols = (task.tolerance["distance"], task.tolerance["heading"], task.tolerance["speed"])
     z = tuple(task.start)
     d_prev = 0.0
     path = 0.0
@@ -277,19 +278,13 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
         v_t = clip(z[3] + params.ts * a, lo_v, hi_v)
         d_t = clip(d_prev + params.ts * w, lo_d, hi_d)
         zn = plant_step(z, (v_t, d_t), params, params.ts)
-        dx, dy = params.ts * v_t * math.cos(z[2]), params.ts * v_t * math.sin(z[2])  # the path hook's increments
-        path += math.sqrt(dx * dx + dy * dy)
+        path -= plant_path(z, (v_t, d_t), zn, params, params.ts)  # the plant's path hook (negative increments)
         steps += 1
         z, d_prev = tuple(float(c) for c in zn), d_t
         if record:
             states.append(z)
             controls.append((v_t, d_t))
-        ok = (
-            math.hypot(z[0] - task.goal[0], z[1] - task.goal[1]) <= tol["distance"]
-            and abs(wrap(z[2] - task.goal[2])) <= tol["heading"]
-            and abs(z[3] - task.goal[3]) <= tol["speed"]
-        )
-        run = run + 1 if ok else 0
+        run = run + 1 if plant_goal(z, task.goal, tols, params) else 0  # the plant's goal test, eq. (1)
         if run >= task.t_goal:
             solved = True
             break
