@@ -297,6 +297,17 @@ def body_array(params) -> np.ndarray:
     return np.array([params.body_front, params.body_rear, 0.5 * params.body_width, SUBSTEP], dtype=np.float64)
 
 
+def touching(params, obstacles: Sequence[Obstacle], x: float, y: float, psi: float) -> int | None:
+    """The index of the first obstacle the footprint of ``params`` touches at the pose, ``None`` when clear
+    (:func:`pose_hits`, outside the kernel: start-pose checks)."""
+    body, corners = body_array(params), np.zeros((4, 2))
+    for i, ob in enumerate(obstacles):
+        ov, on, oc, npo = pack_obstacles([[ob]])
+        if pose_hits(x, y, psi, 0, ov, on, oc, npo, body, corners):
+            return i
+    return None
+
+
 def footprint_polygon(x: float, y: float, psi: float, params) -> np.ndarray:
     """The footprint's four corners [4, 2] at a pose (for plots and checks)."""
     out = np.zeros((4, 2))

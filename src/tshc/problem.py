@@ -174,18 +174,16 @@ class Problem:
 
         plant = self.plant
         ix, iy, ip = (plant.states.index(s) for s in plant.pose_states)  # type: ignore[union-attr]
-        body = geometry.body_array(self.model)
-        corners = np.zeros((4, 2))
         for k, t in enumerate(self.tasks):
-            for i, ob in enumerate(t.obstacles):
-                ov, on, oc, npo = geometry.pack_obstacles([[ob]])
-                x, y, psi = t.start[ix], t.start[iy], t.start[ip]
-                if geometry.pose_hits(x, y, psi, 0, ov, on, oc, npo, body, corners):
-                    name = f" ({ob.name})" if ob.name else ""
-                    raise ValueError(
-                        f"tasks[{k}].start: the footprint at the start pose ({x}, {y}, {psi}) touches "
-                        f"tasks[{k}].obstacles[{i}]{name}"
-                    )
+            x, y, psi = t.start[ix], t.start[iy], t.start[ip]
+            i = geometry.touching(self.model, t.obstacles, x, y, psi)
+            if i is not None:
+                ob = t.obstacles[i]
+                name = f" ({ob.name})" if ob.name else ""
+                raise ValueError(
+                    f"tasks[{k}].start: the footprint at the start pose ({x}, {y}, {psi}) touches "
+                    f"tasks[{k}].obstacles[{i}]{name}"
+                )
 
     @property
     def plant(self) -> Plant:

@@ -98,12 +98,10 @@ def curriculum_task(problem: Problem, k: int, path: np.ndarray, fraction: float)
     from tshc import geometry
 
     t = problem.tasks[k]
-    ov, on, oc, npo = geometry.pack_obstacles([t.obstacles])
-    body, corners = geometry.body_array(problem.model), np.zeros((4, 2))
     i = int(round((1.0 - fraction) * (len(path) - 1)))
     for j in sorted(range(len(path)), key=lambda j: (abs(j - i), j)):
         x, y, psi = path[j]
-        if not geometry.pose_hits(x, y, psi, 0, ov, on, oc, npo, body, corners):
+        if geometry.touching(problem.model, t.obstacles, x, y, psi) is None:
             return dataclasses.replace(t, start=(float(x), float(y), float(psi), 0.0))
     raise ValueError(f"tasks[{k}]: no collision-free pose on the approach path")
 
