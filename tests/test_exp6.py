@@ -130,7 +130,7 @@ def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> Non
     budget = 12.0
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=2.0, report=False
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=2.0, report=False, pace="together"
     )
     assert rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks and theta.shape == (pb.n_params,)
     walk = rows[:-1]
@@ -146,6 +146,51 @@ def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> Non
         # the next stage steps out from the last passed fraction, by at most STEP and at least MIN_STEP
         assert exp6.MIN_STEP - 1e-9 <= b["fraction"] - done <= exp6.STEP + 1e-9
         assert b["fraction"] <= a["fraction"] or a["kept"]  # never further out after a failed attempt
+
+
+def test_next_fractions_by_hand() -> None:
+    """Per pose: a passed pose keeps its fraction and grows its step by GROW (capped at STEP); a failed one keeps
+    its step until its TRIES-th failure, which halves it (floored at MIN_STEP); the next fraction never passes
+    1.0."""
+    assert (exp6.STEP, exp6.GROW, exp6.TRIES, exp6.MIN_STEP) == (0.1, 1.5, 2, 0.0125)
+    f = np.array([0.3, 0.3, 0.3, 0.95, 0.2])
+    done = np.array([0.2, 0.2, 0.2, 0.9, 0.19])
+    step = np.array([0.04, 0.1, 0.1, 0.05, 0.0125])
+    fails = np.array([0, 0, 1, 0, 1])
+    ok = np.array([True, False, False, True, False])
+    f2, done2, step2, fails2 = exp6.next_fractions(f, done, step, fails, ok)
+    np.testing.assert_allclose(done2, [0.3, 0.2, 0.2, 0.95, 0.19])
+    np.testing.assert_allclose(step2, [0.06, 0.1, 0.05, 0.075, 0.0125])
+    assert fails2.tolist() == [0, 1, 0, 0, 0]
+    np.testing.assert_allclose(f2, [0.36, 0.3, 0.25, 1.0, 0.2025])
+
+
+def test_stage_tasks_take_one_fraction_per_pose() -> None:
+    """A fraction per task gives each task the pose of its own fraction: the same as the shared-fraction call."""
+    pytest.importorskip("rsplan")
+    pb = exp6.build_problem("bay", nx=2, ny=1)
+    paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
+    fs = np.array([0.1, 0.5, 1.0, 0.3, 0.7, 0.2])
+    mixed = exp6.stage_tasks(pb, paths, fs)
+    for k, f in enumerate(fs):
+        assert mixed[k] == exp6.stage_tasks(pb, paths, float(f))[k]
+    with pytest.raises(ValueError, match="pace"):
+        exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, pace="alone", report=False)
+
+
+def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
+    """With each pose at its own pace on a 2 x 1 bay grid (12 s, 2 s attempts), the stages follow
+    :func:`exp6.next_fractions`: every theta is kept, every pose stays at least MIN_STEP out, the walk starts at
+    FIRST and the grid comes last."""
+    pytest.importorskip("rsplan")
+    pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
+    theta, rows, final = exp6.train_curriculum(
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=12.0, n=8, stage_s=2.0, report=False, pace="own"
+    )
+    assert rows[0]["fraction"] == exp6.FIRST and rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks
+    assert all(r["kept"] for r in rows)
+    assert all(exp6.MIN_STEP - 1e-9 <= r["fraction_min"] <= r["fraction"] <= 1.0 for r in rows)
 
 
 def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:

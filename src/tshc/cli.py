@@ -234,6 +234,13 @@ def reproduce_exp5(
     "partition file dispatched by the nearest start pose.",
 )
 @click.option(
+    "--pace",
+    type=click.Choice(["own", "together"]),
+    default="own",
+    show_default=True,
+    help="How the start poses walk out from the goal: each at its own pace, or all at one shared fraction.",
+)
+@click.option(
     "--scenario",
     "scenarios",
     type=click.Choice(["parallel", "bay"]),
@@ -252,6 +259,7 @@ def reproduce_exp6(
     n: int,
     stage_s: float,
     partition: int,
+    pace: str,
     scenarios,
     nx: int,
     ny: int,
@@ -278,6 +286,7 @@ def reproduce_exp6(
             n=n,
             stage_s=stage_s,
             partition=partition,
+            pace=pace,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,
             ny=ny,

@@ -9,12 +9,13 @@ Reeds-Shepp length from the same start (a lower bound that ignores obstacles, Py
 
 Training is a start-pose curriculum (ours; the paper trains on the final task set at once). Every start pose has
 its own approach path: the Reeds-Shepp path to a pre-goal pose (``PRE_GOAL``), then into the goal
-(:func:`approach_path`). Each stage trains on every task started at rest from the pose at one fraction of its own
+(:func:`approach_path`). Each stage trains on every task started at rest from the pose at a fraction of its own
 path, measured from the goal (a pose in collision moves along the path to the nearest free one;
-:func:`stage_tasks`): ``FIRST``, then the last passed fraction plus a step that halves when a stage stalls. Stage 0
-searches from scratch (restarts, sigma ~ U[10, 1000]); every later stage continues from the last passed stage's
-theta (``WARM_SIGMA``, elitism, selection by tasks solved) until ``PASS`` of its tasks are solved, with retries
-from a fresh seed; the last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The sparse
+:func:`stage_tasks`): ``FIRST``, then the last passed fraction plus a step that halves when a pose stalls
+(:func:`next_fractions`; by default every pose at its own pace, ``PACE``). Stage 0 searches from scratch
+(restarts, sigma ~ U[10, 1000]); every later stage continues from the previous stage's theta (``WARM_SIGMA``,
+elitism, selection by tasks solved), each attempt from a fresh seed; the last stage is the grid itself, for at
+least ``FINAL_SHARE`` of the budget. The sparse
 reward gives no signal until a task is solved; near-goal poses are solved at once, and each stage starts from a
 controller that already parks from the poses behind it.
 """
@@ -66,6 +67,9 @@ RACE_CHUNKS = 3  # slices of the tasks the candidates are raced over (:func:`rac
 FINAL_SHARE = 0.25  # the least share of the budget the last stage (the grid) gets
 TRIES = 2  # attempts (fresh seeds from the same theta) at a fraction before it is halved back
 MIN_STEP = 0.0125  # the shortest step along the paths a stalled stage is halved to
+#: how the start poses walk out (:func:`train_curriculum`): one shared fraction, or each pose at its own pace
+PACES = ("together", "own")
+PACE = "own"
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -197,12 +201,15 @@ def figure(problem: Problem, trajs: list[dict], rows: list[dict], path: Path, ti
     fig.savefig(path, dpi=120)
 
 
-def stage_tasks(problem: Problem, paths: list[np.ndarray], fraction: float) -> list[Task]:
+def stage_tasks(problem: Problem, paths: list[np.ndarray], fraction) -> list[Task]:
     """Every task of ``problem`` started at rest from the pose at ``fraction`` of its own approach path (``paths``,
-    one per task) measured from the goal; ``fraction`` 1.0 is the task itself."""
-    if fraction >= 1.0:
-        return list(problem.tasks)
-    return [curriculum_task(problem, k, path, fraction) for k, path in enumerate(paths)]
+    one per task) measured from the goal; ``fraction`` 1.0 is the task itself. ``fraction``: one number for every
+    task, or one per task."""
+    fs = np.broadcast_to(np.asarray(fraction, dtype=np.float64), (problem.n_tasks,))
+    return [
+        problem.tasks[k] if f >= 1.0 else curriculum_task(problem, k, path, float(f))
+        for k, (path, f) in enumerate(zip(paths, fs, strict=True))
+    ]
 
 
 def raced_evaluator(stage: Problem, state, chunks: int = RACE_CHUNKS):
@@ -247,6 +254,21 @@ def raced_evaluator(stage: Problem, state, chunks: int = RACE_CHUNKS):
     return ev
 
 
+def next_fractions(f, f_done, step, fails, ok):
+    """One step of the walk, per start pose: a pose that passed at fraction ``f`` (``ok``) keeps it as done and
+    grows its step by ``GROW`` (up to ``STEP``); one that did not counts a failed attempt, and its ``TRIES``-th
+    halves its step (down to ``MIN_STEP``). The next fraction is the done one plus the step, at most 1.0 (the
+    grid). Returns ``(f, f_done, step, fails)``, new arrays."""
+    ok = np.asarray(ok, dtype=bool)
+    f_done = np.where(ok, f, f_done)
+    step = np.where(ok, np.minimum(STEP, GROW * step), step)
+    fails = np.where(ok, 0, fails + 1)
+    halve = fails >= TRIES
+    step = np.where(halve, np.maximum(MIN_STEP, 0.5 * step), step)
+    fails = np.where(halve, 0, fails)
+    return np.minimum(1.0, np.round(f_done + step, 6)), f_done, step, fails
+
+
 def train_curriculum(
     problem: Problem,
     pre: float,
@@ -257,34 +279,42 @@ def train_curriculum(
     stage_s: float = STAGE_S,
     log=None,
     report: bool = True,
+    pace: str = PACE,
 ) -> tuple[np.ndarray, list[dict], Problem]:
     """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
     per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem (``problem`` itself).
     ``budget_s`` bounds the whole run; the walk to the grid stops after ``1 - FINAL_SHARE`` of it, so the grid stage
     has at least ``FINAL_SHARE`` of the budget.
 
-    Each stage trains on every task started from one fraction of its own approach path (:func:`stage_tasks`): first
+    Each stage trains on every task started from a fraction of its own approach path (:func:`stage_tasks`): first
     ``first`` (``>= 1``: the grid at once), then the last passed fraction plus a step, ``STEP`` at first. An attempt
-    ends when all its tasks are solved, after ``stage_s`` seconds or after ``PATIENCE_S`` without a new best; the
-    stage is passed when at least ``PASS`` of its tasks are solved, and then the step grows by ``GROW`` (up to
-    ``STEP``). A stage not passed in ``TRIES`` attempts (fresh seeds from the same theta) halves the step (down to
-    ``MIN_STEP``), so a too-long step does not stall the walk.
+    ends when all its tasks are solved, after ``stage_s`` seconds or after ``PATIENCE_S`` without a new best. A
+    passed step grows by ``GROW`` (up to ``STEP``); one not passed in ``TRIES`` attempts (fresh seeds from the same
+    theta) halves (down to ``MIN_STEP``), so a too-long step does not stall the walk.
+
+    ``pace``: ``"together"``: all poses share one fraction, and a stage is passed when at least ``PASS`` of its
+    tasks are solved (a stage not passed keeps the theta it started from). ``"own"``: every pose has its own
+    fraction and step; a pose whose task the attempt's theta solves passes, and the theta is always kept (elitism
+    from the stage's start theta: it solves at least as many of the stage's tasks).
     """
     from tshc.algorithm import init
 
+    if pace not in PACES:
+        raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     t_start = time.perf_counter()
     r_min = problem.model.r_min
+    nt = problem.n_tasks
     paths = [approach_path(t.start[:3], t.goal[:3], r_min, pre) for t in problem.tasks]
     theta: np.ndarray | None = None
     rows: list[dict] = []
-    f_done, step, fails = 0.0, STEP, 0
-    f = min(1.0, float(first))
+    f = np.full(nt, min(1.0, float(first)))
+    f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
     while True:
-        if f < 1.0 and time.perf_counter() - t_start > walk_s:
-            f = 1.0  # the walk's time is up: straight to the grid
-        last = f >= 1.0
+        if np.any(f < 1.0) and time.perf_counter() - t_start > walk_s:
+            f[:] = 1.0  # the walk's time is up: straight to the grid
+        last = bool(np.all(f >= 1.0))
         stage = dataclasses.replace(problem, tasks=TaskSet(stage_tasks(problem, paths, f)))
         sigma = SigmaRule(mode="random", lo=10.0, hi=1000.0) if theta is None else SigmaRule(**WARM_SIGMA)
         config = TSHCConfig(
@@ -316,9 +346,11 @@ def train_curriculum(
                 return True
             return it.state.n_star >= nt or now - t0 > cap
 
-        def row(r, si=si, f=f) -> None:
+        fm = round(float(f.mean()), 6)
+
+        def row(r, si=si, fm=fm) -> None:
             if log is not None:
-                log({**r, "stage": si, "fraction": f})
+                log({**r, "stage": si, "fraction": fm})
 
         res = run_tshc(
             stage,
@@ -330,16 +362,28 @@ def train_curriculum(
             on_iteration=stop,
             report=report,
         )
-        passed = res.n_solved >= need
-        if last or passed or theta is None:
-            theta = res.theta if res.theta is not None else theta
+        if pace == "own":
+            if res.theta is not None:
+                theta = res.theta
+            ok = (
+                evaluate(stage, theta[None], precision="float32").solved[0]
+                if theta is not None
+                else np.zeros(nt, dtype=bool)
+            )
+            kept = True
+        else:
+            kept = bool(last or res.n_solved >= need)
+            if kept or theta is None:
+                theta = res.theta if res.theta is not None else theta
+            ok = np.full(nt, kept)
         rows.append(
             {
                 "stage": si,
-                "fraction": f,
+                "fraction": fm,
+                "fraction_min": float(f.min()),
                 "tasks": stage.n_tasks,
                 "solved_search": int(res.n_solved),
-                "kept": bool(last or passed),
+                "kept": kept,
                 "iterations": len(res.history),
                 "wall_time_s": time.perf_counter() - t0,
             }
@@ -347,13 +391,7 @@ def train_curriculum(
         si += 1
         if last:
             break
-        if passed:
-            f_done, step, fails = f, min(STEP, GROW * step), 0
-        else:  # a stalled hill climb: the same fraction again from the same theta and a new seed, then a shorter step
-            fails += 1
-            if fails >= TRIES:
-                step, fails = max(MIN_STEP, 0.5 * step), 0
-        f = min(1.0, round(f_done + step, 6))
+        f, f_done, step, fails = next_fractions(f, f_done, step, fails, ok)
     assert theta is not None
     return theta, rows, stage
 
@@ -369,6 +407,7 @@ def reproduce(
     t_max: int = T_MAX,
     stage_s: float = STAGE_S,
     partition: int = 1,
+    pace: str = PACE,
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
@@ -403,13 +442,22 @@ def reproduce(
 
                 tm = time.perf_counter()
                 theta, st, final = train_curriculum(
-                    member, PRE_GOAL[name], seed + 1000 * m, budget_s, n, stage_s=stage_s, log=mlog, report=not quiet
+                    member,
+                    PRE_GOAL[name],
+                    seed + 1000 * m,
+                    budget_s,
+                    n,
+                    stage_s=stage_s,
+                    log=mlog,
+                    report=not quiet,
+                    pace=pace,
                 )
                 training = {
                     "tasks": list(g),  # the partition's task indices of this member's first tasks
                     "seed": seed + 1000 * m,
                     "wall_time_s": time.perf_counter() - tm,
                     "curriculum": {
+                        "pace": pace,
                         "first": FIRST,
                         "step": STEP,
                         "grow": GROW,
