@@ -254,6 +254,21 @@ def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     assert all("clearance" in t["result"] and t["obstacles"] for t in doc["tasks"])
 
 
+@pytest.mark.slow
+def test_partition_members_train_in_worker_processes(tmp_path) -> None:
+    """Two members in two worker processes give a verified partition file, each member's log rows and stages."""
+    pytest.importorskip("rsplan")
+    s = exp6.reproduce(
+        tmp_path, budget_s=5, n=8, scenarios=("bay",), nx=2, ny=1, t_max=200, partition=2, workers=2, figures=False
+    )
+    b = s["scenarios"]["bay"]
+    assert b["tasks"] == 6 and b["networks"] == 2 and b["verify_ok"] and len(b["stages"]) == 2
+    rows = [json.loads(line) for line in (tmp_path / "bay" / "log.jsonl").read_text().splitlines()]
+    assert {r["member"] for r in rows} == {0, 1}
+    with pytest.raises(ValueError, match="workers"):
+        exp6.reproduce(tmp_path / "w", scenarios=("bay",), workers=0)
+
+
 def test_curriculum_search_parks_from_near_goal_poses() -> None:
     """A small learning test: the first two curriculum poses of the bay (10 % and 20 % of the centre start pose's
     approach path from the goal) are both parked, certified in float64, by one search from scratch. The search stops

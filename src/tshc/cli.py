@@ -234,6 +234,13 @@ def reproduce_exp5(
     "partition file dispatched by the nearest start pose.",
 )
 @click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Partition members trained at once, each in its own process (at most --partition).",
+)
+@click.option(
     "--pace",
     type=click.Choice(["own", "together"]),
     default="own",
@@ -260,6 +267,7 @@ def reproduce_exp6(
     stage_s: float,
     partition: int,
     pace: str,
+    workers: int,
     scenarios,
     nx: int,
     ny: int,
@@ -287,6 +295,7 @@ def reproduce_exp6(
             stage_s=stage_s,
             partition=partition,
             pace=pace,
+            workers=workers,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,
             ny=ny,

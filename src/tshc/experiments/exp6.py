@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -396,6 +398,18 @@ def train_curriculum(
     return theta, rows, stage
 
 
+def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict]]:
+    """One partition member's curriculum: ``(theta, stage rows, wall time, logged rows)``; the logged rows are
+    collected only without ``log`` (a worker process)."""
+    member, pre, seed, budget_s, n, stage_s, pace, report = job
+    logged: list[dict] = []
+    t0 = time.perf_counter()
+    theta, st, _ = train_curriculum(
+        member, pre, seed, budget_s, n, stage_s=stage_s, log=log or logged.append, report=report, pace=pace
+    )
+    return theta, st, time.perf_counter() - t0, logged
+
+
 def reproduce(
     out_dir: str | os.PathLike,
     seed: int = 0,
@@ -408,14 +422,20 @@ def reproduce(
     stage_s: float = STAGE_S,
     partition: int = 1,
     pace: str = PACE,
+    workers: int = 1,
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
 ) -> dict:
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
     certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
-    ``budget_s`` each), one partition file dispatched by the nearest start pose. Writes
-    ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
+    ``budget_s`` each), one partition file dispatched by the nearest start pose; ``workers`` of the members train
+    at once, in their own processes. ``pace``: :func:`train_curriculum`. Writes ``<scenario>/controller.json``,
+    ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
+    if pace not in PACES:
+        raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     out = prepare_out(out_dir, overwrite, marker="summary.json")
     say = announcer(quiet)
     summary: dict[str, Any] = {"experiment": "exp6", "seed": seed, "budget_s": budget_s, "n": n, "scenarios": {}}
@@ -433,29 +453,27 @@ def reproduce(
         stages: list[list[dict]] = []
         rows: list[dict] = [{} for _ in range(problem.n_tasks)]
         trajs: list[dict] = [{} for _ in range(problem.n_tasks)]
+        members = [dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in g])) for g in groups]
+        jobs = [
+            (mp, PRE_GOAL[name], seed + 1000 * m, budget_s, n, stage_s, pace, not quiet and workers == 1)
+            for m, mp in enumerate(members)
+        ]
         with jsonl_log(d / "log.jsonl", ()) as log:
-            for m, g in enumerate(groups):
-                member = dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in g]))
-
-                def mlog(r, m=m) -> None:
-                    log({**r, "member": m})
-
-                tm = time.perf_counter()
-                theta, st, final = train_curriculum(
-                    member,
-                    PRE_GOAL[name],
-                    seed + 1000 * m,
-                    budget_s,
-                    n,
-                    stage_s=stage_s,
-                    log=mlog,
-                    report=not quiet,
-                    pace=pace,
-                )
+            if workers == 1 or len(jobs) == 1:
+                trained = [_member_job(j, lambda r, m=m: log({**r, "member": m})) for m, j in enumerate(jobs)]
+            else:
+                # spawn: a forked child of a process whose numba thread pool already ran can abort
+                ctx = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+                    trained = list(pool.map(_member_job, jobs))
+                for m, t in enumerate(trained):
+                    for r in t[3]:
+                        log({**r, "member": m})
+            for m, (g, final, (theta, st, wall_m, _)) in enumerate(zip(groups, members, trained, strict=True)):
                 training = {
                     "tasks": list(g),  # the partition's task indices of this member's first tasks
                     "seed": seed + 1000 * m,
-                    "wall_time_s": time.perf_counter() - tm,
+                    "wall_time_s": wall_m,
                     "curriculum": {
                         "pace": pace,
                         "first": FIRST,
