@@ -180,8 +180,8 @@ def test_stage_tasks_take_one_fraction_per_pose() -> None:
 
 def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
     """With each pose at its own pace on a 2 x 1 bay grid (12 s, 2 s attempts), the stages follow
-    :func:`exp6.next_fractions`: every theta is kept, every pose stays at least MIN_STEP out, the walk starts at
-    FIRST and the grid comes last."""
+    :func:`exp6.next_fractions`: every pose stays at least MIN_STEP out, the walk starts at FIRST and the grid
+    comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
@@ -189,7 +189,7 @@ def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
         pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=12.0, n=8, stage_s=2.0, report=False, pace="own"
     )
     assert rows[0]["fraction"] == exp6.FIRST and rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks
-    assert all(r["kept"] for r in rows)
+    assert rows[0]["kept"]  # stage 0 searches from scratch: its theta is the first one
     assert all(exp6.MIN_STEP - 1e-9 <= r["fraction_min"] <= r["fraction"] <= 1.0 for r in rows)
 
 

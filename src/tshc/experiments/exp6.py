@@ -296,8 +296,9 @@ def train_curriculum(
 
     ``pace``: ``"together"``: all poses share one fraction, and a stage is passed when at least ``PASS`` of its
     tasks are solved (a stage not passed keeps the theta it started from). ``"own"``: every pose has its own
-    fraction and step; a pose whose task the attempt's theta solves passes, and the theta is always kept (elitism
-    from the stage's start theta: it solves at least as many of the stage's tasks).
+    fraction and step; a pose whose task the kept theta solves passes. The attempt's theta is kept when it solves
+    more of the stage's tasks than the theta the stage started from (elitism never solves fewer, but at equal
+    counts the theta drifts on ties, and it may lose what it solved at the poses behind).
     """
     from tshc.algorithm import init
 
@@ -330,9 +331,11 @@ def train_curriculum(
             elitism=True,
         )
         state = init(config, stage.n_params, stage.n_tasks, seed + si, theta)
+        start_solved = -1
         if theta is not None:  # the stage starts from the previous controller, scored on this stage's tasks
             r0 = evaluate(stage, theta[None], precision="float32")
-            state.adopt(theta, int(r0.solved.sum()), float(r0.path.sum()), float(r0.ret.sum()))
+            start_solved = int(r0.solved.sum())
+            state.adopt(theta, start_solved, float(r0.path.sum()), float(r0.ret.sum()))
         t0 = time.perf_counter()
         left = budget_s - (t0 - t_start)
         cap = left if last else min(stage_s, walk_s - (t0 - t_start))
@@ -365,14 +368,15 @@ def train_curriculum(
             report=report,
         )
         if pace == "own":
-            if res.theta is not None:
+            # elitism keeps N >= the start theta's, but at equal N the theta drifts on ties: only a gain is kept
+            kept = res.theta is not None and (theta is None or res.n_solved > start_solved)
+            if kept:
                 theta = res.theta
             ok = (
                 evaluate(stage, theta[None], precision="float32").solved[0]
                 if theta is not None
                 else np.zeros(nt, dtype=bool)
             )
-            kept = True
         else:
             kept = bool(last or res.n_solved >= need)
             if kept or theta is None:
