@@ -247,7 +247,7 @@ def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:
 @pytest.mark.slow
 def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     pytest.importorskip("rsplan")
-    s = exp6.reproduce(tmp_path, budget_s=5, n=8, scenarios=("bay",), nx=2, ny=1, t_max=200, figures=False)
+    s = exp6.reproduce(tmp_path, budget_s=5, n=8, scenarios=("bay",), nx=2, ny=1, t_max=200, partition=1, figures=False)
     b = s["scenarios"]["bay"]
     assert b["tasks"] == 6 and b["verify_ok"]
     doc = json.loads((tmp_path / "bay" / "controller.json").read_text())

@@ -212,9 +212,9 @@ def reproduce_exp5(
 @click.option(
     "--budget-s",
     type=click.FloatRange(min=1.0),
-    default=1800.0,
+    default=450.0,
     show_default=True,
-    help="Wall-time budget of the search per scenario, the whole curriculum (s); the grid stage gets at least a "
+    help="Wall-time budget of the search per network, the whole curriculum (s); the grid stage gets at least a "
     "quarter of it.",
 )
 @click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
@@ -228,7 +228,7 @@ def reproduce_exp5(
 @click.option(
     "--partition",
     type=click.IntRange(1, 4),
-    default=1,
+    default=4,
     show_default=True,
     help="Networks per scenario (1 to 4): K > 1 trains one per group of start poses, --budget-s each, and writes a "
     "partition file dispatched by the nearest start pose.",
@@ -275,7 +275,8 @@ def reproduce_exp6(
     overwrite: bool,
     quiet: bool,
 ) -> None:
-    """Experiment 6 (ours): one network per parking scenario, certified per start pose (docs/experiments.md)."""
+    """Experiment 6 (ours): up to four networks per parking scenario (a partition by start pose), certified per
+    start pose (docs/experiments.md)."""
     from tshc.experiments import exp6
 
     try:
@@ -750,7 +751,8 @@ def reproduce_compare(
     type=click.FloatRange(min=0.0, min_open=True),
     default=1800.0,
     show_default=True,
-    help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's budget per scenario).",
+    help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's most per scenario: "
+    "4 networks x 450 s).",
 )
 @click.option("--seeds", default="0,1,2", show_default=True, help="Comma-separated seeds.")
 @click.option(

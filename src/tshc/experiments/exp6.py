@@ -1,7 +1,8 @@
-"""Experiment 6 (ours): one tiny network per parking scenario, certified per start pose (tshc.parking).
+"""Experiment 6 (ours): up to four tiny networks per parking scenario, certified per start pose (tshc.parking).
 
-For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) TSHC searches one
-MLP for every start pose of the aisle grid under a wall-time budget, then certifies the best theta
+For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) the start poses of
+the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each,
+then certifies the best theta
 (controller.json: float64 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
 solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the
 Reeds-Shepp length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
@@ -72,6 +73,9 @@ MIN_STEP = 0.0125  # the shortest step along the paths a stalled stage is halved
 #: how the start poses walk out (:func:`train_curriculum`): one shared fraction, or each pose at its own pace
 PACES = ("together", "own")
 PACE = "own"
+#: networks per scenario (groups of start poses, ``tshc.partition.split_by_start``) and seconds per network
+PARTITION = 4
+BUDGET_S = 450.0
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -417,14 +421,14 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
 def reproduce(
     out_dir: str | os.PathLike,
     seed: int = 0,
-    budget_s: float = 1800.0,
+    budget_s: float = BUDGET_S,
     n: int = 50,
     scenarios: tuple[str, ...] = tuple(SCENARIOS),
     nx: int = 5,
     ny: int = 5,
     t_max: int = T_MAX,
     stage_s: float = STAGE_S,
-    partition: int = 1,
+    partition: int = PARTITION,
     pace: str = PACE,
     workers: int = 1,
     figures: bool = True,
