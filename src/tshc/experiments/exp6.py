@@ -2,8 +2,8 @@
 
 For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) the start poses of
 the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each,
-then certifies the best theta
-(controller.json: float64 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
+then certifies the best theta (controller.json: float64 re-simulation, collisions and clearance re-checked by
+``verify``) and measures per task:
 solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the
 Reeds-Shepp length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
 ``tshc[parking]``). Figures draw the footprint along the paths, the parked cars and walls.
@@ -16,9 +16,8 @@ path, measured from the goal (a pose in collision moves along the path to the ne
 (:func:`next_fractions`; by default every pose at its own pace, ``PACE``). Stage 0 searches from scratch
 (restarts, sigma ~ U[10, 1000]); every later stage continues from the previous stage's theta (``WARM_SIGMA``,
 elitism, selection by tasks solved), each attempt from a fresh seed; the last stage is the grid itself, for at
-least ``FINAL_SHARE`` of the budget. The sparse
-reward gives no signal until a task is solved; near-goal poses are solved at once, and each stage starts from a
-controller that already parks from the poses behind it.
+least ``FINAL_SHARE`` of the budget. The sparse reward gives no signal until a task is solved; near-goal poses
+are solved at once, and each stage starts from a controller that already parks from the poses behind it.
 """
 
 from __future__ import annotations
