@@ -148,21 +148,30 @@ def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> Non
         assert b["fraction"] <= a["fraction"] or a["kept"]  # never further out after a failed attempt
 
 
-def test_next_fractions_by_hand() -> None:
+def test_next_fractions_by_hand(monkeypatch) -> None:
     """Per pose: a passed pose keeps its fraction and grows its step by GROW (capped at STEP); a failed one keeps
     its step until its TRIES-th failure, which halves it (floored at MIN_STEP); the next fraction never passes
     1.0."""
-    assert (exp6.STEP, exp6.GROW, exp6.TRIES, exp6.MIN_STEP) == (0.1, 1.5, 2, 0.0125)
-    f = np.array([0.3, 0.3, 0.3, 0.95, 0.2])
-    done = np.array([0.2, 0.2, 0.2, 0.9, 0.19])
-    step = np.array([0.04, 0.1, 0.1, 0.05, 0.0125])
-    fails = np.array([0, 0, 1, 0, 1])
-    ok = np.array([True, False, False, True, False])
+    assert (exp6.STEP, exp6.GROW, exp6.TRIES, exp6.MIN_STEP) == (0.05, 1.5, 1, 0.0125)
+    f = np.array([0.3, 0.3, 0.95, 0.2, 0.5])
+    done = np.array([0.2, 0.25, 0.9, 0.19, 0.4])
+    step = np.array([0.02, 0.05, 0.05, 0.0125, 0.04])
+    fails = np.zeros(5, dtype=np.int64)
+    ok = np.array([True, False, True, False, True])
     f2, done2, step2, fails2 = exp6.next_fractions(f, done, step, fails, ok)
-    np.testing.assert_allclose(done2, [0.3, 0.2, 0.2, 0.95, 0.19])
-    np.testing.assert_allclose(step2, [0.06, 0.1, 0.05, 0.075, 0.0125])
-    assert fails2.tolist() == [0, 1, 0, 0, 0]
-    np.testing.assert_allclose(f2, [0.36, 0.3, 0.25, 1.0, 0.2025])
+    np.testing.assert_allclose(done2, [0.3, 0.25, 0.95, 0.19, 0.5])
+    np.testing.assert_allclose(step2, [0.03, 0.025, 0.05, 0.0125, 0.05])  # a first failure halves at once
+    assert fails2.tolist() == [0, 0, 0, 0, 0]
+    np.testing.assert_allclose(f2, [0.33, 0.275, 1.0, 0.2025, 0.55])
+    # with two tries, the first failure keeps the step and counts; the second halves it
+    monkeypatch.setattr(exp6, "TRIES", 2)
+    f3, done3, step3, fails3 = exp6.next_fractions(f2, done2, step2, fails2, [False, False, True, False, True])
+    np.testing.assert_allclose(step3, [0.03, 0.025, 0.05, 0.0125, 0.05])
+    assert fails3.tolist() == [1, 1, 0, 1, 0]
+    np.testing.assert_allclose(f3, [0.33, 0.275, 1.0, 0.2025, 0.6])
+    _, _, step4, fails4 = exp6.next_fractions(f3, done3, step3, fails3, [False, True, True, False, False])
+    np.testing.assert_allclose(step4, [0.015, 0.0375, 0.05, 0.0125, 0.05])
+    assert fails4.tolist() == [0, 0, 0, 0, 1]
 
 
 def test_stage_tasks_take_one_fraction_per_pose() -> None:
@@ -242,6 +251,31 @@ def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:
     assert all(np.array_equal(a, b) for a, b in zip(th_full, th_race, strict=True))
     assert evaluate(stage, warm[None], precision="float32").solved.sum() >= near.n_tasks
     assert s_race < s_full
+
+
+def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) -> None:
+    """Budget pooling by hand: groups of 5, 2 and 3 poses with 100 s each start in the order 1, 2, 0; member 1
+    uses 30 s and hands 70 s to member 2 (budget 170 s), which uses all of it; member 0 gets its own 100 s."""
+    from types import SimpleNamespace
+
+    used = {2: 30.0, 3: 170.0, 5: 40.0}  # seconds used, by group size
+    calls = []
+
+    def fake(job, log=None):
+        member, budget = job[0], job[3]
+        calls.append((member.n_tasks, budget))
+        log({"stage": 0})
+        return (None, [], used[member.n_tasks], [])
+
+    monkeypatch.setattr(exp6, "_member_job", fake)
+    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False) for k in (5, 2, 3)]
+    assert exp6.member_order(jobs) == [1, 2, 0]
+    logged = []
+    trained, budgets = exp6.train_members(jobs, 1, logged.append)
+    assert calls == [(2, 100.0), (3, 170.0), (5, 100.0)]
+    assert budgets == [100.0, 100.0, 170.0]
+    assert [t[2] for t in trained] == [40.0, 30.0, 170.0]
+    assert [r["member"] for r in logged] == [1, 2, 0]
 
 
 @pytest.mark.slow

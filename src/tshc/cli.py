@@ -230,8 +230,9 @@ def reproduce_exp5(
     type=click.IntRange(1, 4),
     default=4,
     show_default=True,
-    help="Networks per scenario (1 to 4): K > 1 trains one per group of start poses, --budget-s each, and writes a "
-    "partition file dispatched by the nearest start pose.",
+    help="Networks per scenario (1 to 4): K > 1 trains one per group of start poses, --budget-s each (a network "
+    "that finishes early hands its unused seconds to the next), and writes a partition file dispatched by the "
+    "nearest start pose.",
 )
 @click.option(
     "--workers",

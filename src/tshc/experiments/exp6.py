@@ -1,11 +1,11 @@
 """Experiment 6 (ours): up to four tiny networks per parking scenario, certified per start pose (tshc.parking).
 
 For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) the start poses of
-the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each,
-then certifies the best theta (controller.json: float64 re-simulation, collisions and clearance re-checked by
-``verify``) and measures per task:
-solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the
-Reeds-Shepp length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
+the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each
+(a group that finishes early hands its unused seconds to the next), then certifies the best theta
+(controller.json: float64 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
+solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the Reeds-Shepp
+length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
 ``tshc[parking]``). Figures draw the footprint along the paths, the parked cars and walls.
 
 Training is a start-pose curriculum (ours; the paper trains on the final task set at once). Every start pose has
@@ -27,7 +27,7 @@ import math
 import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,7 @@ T_MAX = 400  # 40 s at ts = 0.1 s
 #: curriculum (module doc): the first fraction of the approach paths, from the goal, and the longest step; 1.0 is
 #: the grid
 FIRST = 0.1
-STEP = 0.1
+STEP = 0.05
 GROW = 1.5  # a passed stage lengthens the step by this factor (up to STEP)
 #: scenario -> pre-goal pose of the approach paths (:func:`approach_path`). Bay: 2.5 m out of the bay along the
 #: parked heading, below where a quarter circle from the aisle ends, so no path needs a direction change.
@@ -62,12 +62,12 @@ PRE_GOAL: dict[str, Any] = {"parallel": (-0.8, 0.0, math.radians(3.0)), "bay": 2
 STAGE_S = 150.0  # the most seconds a stage attempt before the last may take
 PASS = 0.85  # the share of a stage's tasks that must be solved to go on
 #: a stage attempt before the last ends after this many seconds without a new best: (passed, not passed)
-PATIENCE_S = (10.0, 40.0)
+PATIENCE_S = (10.0, 20.0)
 #: sigma of the stages that continue from a theta (docs/experiments.md)
 WARM_SIGMA: dict[str, Any] = {"mode": "random", "lo": 1.0, "hi": 300.0, "per": "iteration"}
 RACE_CHUNKS = 3  # slices of the tasks the candidates are raced over (:func:`raced_evaluator`)
 FINAL_SHARE = 0.25  # the least share of the budget the last stage (the grid) gets
-TRIES = 2  # attempts (fresh seeds from the same theta) at a fraction before it is halved back
+TRIES = 1  # attempts (fresh seeds from the same theta) at a fraction before it is halved back
 MIN_STEP = 0.0125  # the shortest step along the paths a stalled stage is halved to
 #: how the start poses walk out (:func:`train_curriculum`): one shared fraction, or each pose at its own pace
 PACES = ("together", "own")
@@ -417,6 +417,53 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
     return theta, st, time.perf_counter() - t0, logged
 
 
+def member_order(jobs: list[tuple]) -> list[int]:
+    """The order members start in: fewest start poses first (ties: the lower index), so the groups likeliest to
+    stop early hand their unused seconds to the larger ones (:func:`train_members`)."""
+    return sorted(range(len(jobs)), key=lambda m: (jobs[m][0].n_tasks, m))
+
+
+def train_members(jobs: list[tuple], workers: int, log) -> tuple[list[tuple], list[float]]:
+    """Train every member's curriculum (:func:`_member_job`), ``workers`` at a time, in :func:`member_order`. The
+    budgets are pooled: a member that finishes in less than its budget (every pose solved on the grid) passes the
+    seconds it left to the next member to start, so the scenario never takes more than the sum of the budgets.
+    Returns the results in member order and each member's budget (its own plus what it was handed)."""
+    order = member_order(jobs)
+    trained: list[Any] = [None] * len(jobs)
+    budgets = [0.0] * len(jobs)
+    spare = 0.0
+
+    def start(m: int) -> tuple:
+        nonlocal spare
+        budgets[m] = jobs[m][3] + spare
+        spare = 0.0
+        return (*jobs[m][:3], budgets[m], *jobs[m][4:])
+
+    if workers == 1 or len(jobs) == 1:
+        for m in order:
+            trained[m] = _member_job(start(m), lambda r, m=m: log({**r, "member": m}))
+            spare += max(0.0, budgets[m] - trained[m][2])
+        return trained, budgets
+    # spawn: a forked child of a process whose numba thread pool already ran can abort
+    ctx = multiprocessing.get_context("spawn")
+    queue = list(order)
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        running: dict[Any, int] = {}
+        while queue or running:
+            while queue and len(running) < workers:
+                m = queue.pop(0)
+                running[pool.submit(_member_job, start(m))] = m
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                m = running.pop(fut)
+                trained[m] = fut.result()
+                spare += max(0.0, budgets[m] - trained[m][2])
+    for m, t in enumerate(trained):
+        for r in t[3]:
+            log({**r, "member": m})
+    return trained, budgets
+
+
 def reproduce(
     out_dir: str | os.PathLike,
     seed: int = 0,
@@ -436,9 +483,10 @@ def reproduce(
 ) -> dict:
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
     certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
-    ``budget_s`` each), one partition file dispatched by the nearest start pose; ``workers`` of the members train
-    at once, in their own processes. ``pace``: :func:`train_curriculum`. Writes ``<scenario>/controller.json``,
-    ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
+    ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
+    nearest start pose; ``workers`` of the members train at once, in their own processes. ``pace``:
+    :func:`train_curriculum`. Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png``
+    and ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
@@ -466,20 +514,12 @@ def reproduce(
             for m, mp in enumerate(members)
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
-            if workers == 1 or len(jobs) == 1:
-                trained = [_member_job(j, lambda r, m=m: log({**r, "member": m})) for m, j in enumerate(jobs)]
-            else:
-                # spawn: a forked child of a process whose numba thread pool already ran can abort
-                ctx = multiprocessing.get_context("spawn")
-                with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-                    trained = list(pool.map(_member_job, jobs))
-                for m, t in enumerate(trained):
-                    for r in t[3]:
-                        log({**r, "member": m})
+            trained, budgets = train_members(jobs, workers, log)
             for m, (g, final, (theta, st, wall_m, _)) in enumerate(zip(groups, members, trained, strict=True)):
                 training = {
                     "tasks": list(g),  # the partition's task indices of this member's first tasks
                     "seed": seed + 1000 * m,
+                    "budget_s": budgets[m],
                     "wall_time_s": wall_m,
                     "curriculum": {
                         "pace": pace,
