@@ -86,6 +86,37 @@ def test_parallel_approach_path_runs_through_the_pre_goal_pose_at_the_back_of_th
     assert all(geo.touching(pb.model, t.obstacles, *q) is None for q in path)
 
 
+def test_guides_through_a_via_pose_clear_the_opposite_wall() -> None:
+    """On a 2 x 2 parallel grid the paths from (5.5 m, 5.3 m, +-4 deg) swing the nose into the opposite wall;
+    their guides go through the clear grid pose (5.5 m, 4.3 m, 0 deg) instead. Checked with shapely: every guide
+    starts at its start pose and ends at the goal, a routed guide keeps the clearance of the end (the pre-goal pose
+    at the back of the slot, 0.15 m), which its own path does not, and a kept path is the task's own."""
+    pytest.importorskip("rsplan")
+    shapely = pytest.importorskip("shapely")
+    from tshc.geometry import footprint_polygon
+
+    pb = exp6.build_problem("parallel", nx=2, ny=2)
+    obstacles = [shapely.Polygon(part) for ob in pb.tasks[0].obstacles for part in ob.parts]
+
+    def clearance(path) -> float:
+        return min(shapely.Polygon(footprint_polygon(*q, pb.model)).distance(o) for q in path for o in obstacles)
+
+    pre = exp6.PRE_GOAL["parallel"]
+    paths, via = exp6.guide_paths(pb, pre)
+    centre = next(j for j, t in enumerate(pb.tasks) if t.start[:3] == (5.5, 4.3, 0.0))
+    for k, t in enumerate(pb.tasks):
+        own = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, pre)
+        assert np.allclose(paths[k][0], t.start[:3]) and np.allclose(paths[k][-1], t.goal[:3], atol=1e-6)
+        if t.start[:2] == (5.5, 5.3) and t.start[2] != 0.0:
+            assert via[k] == centre
+            assert clearance(own) < 0.01 and clearance(paths[k]) >= 0.15
+        if via[k] is None:
+            np.testing.assert_array_equal(paths[k], own)
+        else:
+            assert clearance(paths[k]) >= 0.15 > clearance(own)
+    assert via[centre] is None and sum(v is not None for v in via) >= 3
+
+
 def test_bay_approach_paths_reverse_all_the_way() -> None:
     """From every bay start pose the approach path is one reverse move: the motion along the path, the step
     projected on the heading, never turns forward."""
@@ -268,7 +299,7 @@ def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) ->
         return (None, [], used[member.n_tasks], [])
 
     monkeypatch.setattr(exp6, "_member_job", fake)
-    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False) for k in (5, 2, 3)]
+    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False, None) for k in (5, 2, 3)]
     assert exp6.member_order(jobs) == [1, 2, 0]
     logged = []
     trained, budgets = exp6.train_members(jobs, 1, logged.append)

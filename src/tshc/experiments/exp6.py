@@ -126,6 +126,61 @@ def approach_path(start, goal, r_min: float, pre, step: float = 0.1) -> np.ndarr
     return np.array(pts, dtype=np.float64)
 
 
+def path_cusps(path: np.ndarray) -> int:
+    """Direction changes along a path of poses [m, 3]: sign changes of the step's projection on the heading."""
+    d = np.diff(path[:, :2], axis=0)
+    along = d[:, 0] * np.cos(path[:-1, 2]) + d[:, 1] * np.sin(path[:-1, 2])
+    sgn = np.sign(along[np.abs(along) > 1e-9])
+    return int(np.count_nonzero(sgn[1:] != sgn[:-1]))
+
+
+def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarray], list[int | None]]:
+    """One approach path per task (the curriculum's guides), clear of the obstacles where a clear one is found.
+
+    A task's own path (:func:`approach_path`) is kept unless it comes closer to an obstacle than its end does,
+    the stretch from the pre-goal pose into the goal, which every path shares (``- 1 mm``). Such a task is routed
+    through a via pose: one of the grid's start poses with the grid's middle heading whose own path is kept; the
+    path is the Reeds-Shepp path to the via pose, then the via pose's path. The via pose chosen is the one whose
+    path comes closest to the end's clearance (capped at it), then with the fewest direction changes, then the
+    shortest; a task without a clearer via keeps its own. Returns the paths and, per task, the via task's index
+    (``None``: its own path)."""
+    from rsplan import planner
+
+    from tshc.geometry import body_array, pack_obstacles, trajectory_clearance
+
+    p = problem.model
+    body = body_array(p)
+    packed = [pack_obstacles([t.obstacles]) for t in problem.tasks]
+    own = [approach_path(t.start[:3], t.goal[:3], p.r_min, pre, step) for t in problem.tasks]
+    clear = [trajectory_clearance(path, 0, packed[k], body) for k, path in enumerate(own)]
+    n_end = int(math.ceil(math.hypot(*(float(q) for q in np.atleast_1d(pre)[:2])) / step)) + 2
+    end = [trajectory_clearance(path[-n_end:], 0, packed[k], body) for k, path in enumerate(own)]
+    headings = sorted({t.start[2] for t in problem.tasks})
+    middle = headings[len(headings) // 2]
+    vias = [
+        j
+        for j, t in enumerate(problem.tasks)
+        if t.start[2] == middle and clear[j] >= end[j] - 1e-3 and t.goal == problem.tasks[0].goal
+    ]
+    paths, via_of = list(own), [None] * problem.n_tasks
+    for k, t in enumerate(problem.tasks):
+        if clear[k] >= end[k] - 1e-3:
+            continue
+        best: tuple | None = None
+        for j in vias:
+            if j == k or problem.tasks[j].goal != t.goal or problem.tasks[j].obstacles != t.obstacles:
+                continue
+            w = planner.path(tuple(t.start[:3]), tuple(problem.tasks[j].start[:3]), p.r_min, 0.0, step).waypoints()
+            path = np.vstack([np.array([(q.x, q.y, q.yaw) for q in w[:-1]]), own[j]])
+            c = min(trajectory_clearance(path, 0, packed[k], body), end[k])
+            key = (c, -path_cusps(path), -len(path))
+            if c > clear[k] and (best is None or key > best[0]):
+                best = (key, j, path)
+        if best is not None:
+            paths[k], via_of[k] = best[2], best[1]
+    return paths, via_of
+
+
 def curriculum_task(problem: Problem, k: int, path: np.ndarray, fraction: float) -> Task:
     """Task ``k`` started at rest from the pose at ``fraction`` of ``path`` measured from the goal (the nearest
     collision-free pose along the path when that one touches an obstacle)."""
@@ -285,6 +340,7 @@ def train_curriculum(
     log=None,
     report: bool = True,
     pace: str = PACE,
+    paths: list[np.ndarray] | None = None,
 ) -> tuple[np.ndarray, list[dict], Problem]:
     """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
     per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem (``problem`` itself).
@@ -310,7 +366,8 @@ def train_curriculum(
     t_start = time.perf_counter()
     r_min = problem.model.r_min
     nt = problem.n_tasks
-    paths = [approach_path(t.start[:3], t.goal[:3], r_min, pre) for t in problem.tasks]
+    if paths is None:
+        paths = [approach_path(t.start[:3], t.goal[:3], r_min, pre) for t in problem.tasks]
     theta: np.ndarray | None = None
     rows: list[dict] = []
     f = np.full(nt, min(1.0, float(first)))
@@ -408,11 +465,20 @@ def train_curriculum(
 def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict]]:
     """One partition member's curriculum: ``(theta, stage rows, wall time, logged rows)``; the logged rows are
     collected only without ``log`` (a worker process)."""
-    member, pre, seed, budget_s, n, stage_s, pace, report = job
+    member, pre, seed, budget_s, n, stage_s, pace, report, paths = job
     logged: list[dict] = []
     t0 = time.perf_counter()
     theta, st, _ = train_curriculum(
-        member, pre, seed, budget_s, n, stage_s=stage_s, log=log or logged.append, report=report, pace=pace
+        member,
+        pre,
+        seed,
+        budget_s,
+        n,
+        stage_s=stage_s,
+        log=log or logged.append,
+        report=report,
+        pace=pace,
+        paths=paths,
     )
     return theta, st, time.perf_counter() - t0, logged
 
@@ -509,9 +575,20 @@ def reproduce(
         rows: list[dict] = [{} for _ in range(problem.n_tasks)]
         trajs: list[dict] = [{} for _ in range(problem.n_tasks)]
         members = [dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in g])) for g in groups]
+        guides, via_of = guide_paths(problem, PRE_GOAL[name])
         jobs = [
-            (mp, PRE_GOAL[name], seed + 1000 * m, budget_s, n, stage_s, pace, not quiet and workers == 1)
-            for m, mp in enumerate(members)
+            (
+                mp,
+                PRE_GOAL[name],
+                seed + 1000 * m,
+                budget_s,
+                n,
+                stage_s,
+                pace,
+                not quiet and workers == 1,
+                [guides[k] for k in g],
+            )
+            for m, (g, mp) in enumerate(zip(groups, members, strict=True))
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
             trained, budgets = train_members(jobs, workers, log)
@@ -542,7 +619,7 @@ def reproduce(
                 tr = trajectories(final, theta)
                 measured = measure(final, tr, doc)
                 for i, k in enumerate(g):
-                    rows[k] = {**measured[i], "task": k, "member": m}
+                    rows[k] = {**measured[i], "task": k, "member": m, "guide_via": via_of[k]}
                     trajs[k] = tr[i]
                 docs.append(doc)
                 stages.append(st)
@@ -559,6 +636,7 @@ def reproduce(
         s = {
             "tasks": problem.n_tasks,
             "networks": len(groups),
+            "guides_via": sum(v is not None for v in via_of),
             "certified": len(solved),
             "certified_fraction": len(solved) / problem.n_tasks,
             "wall_time_s": wall,
