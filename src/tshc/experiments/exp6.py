@@ -157,12 +157,9 @@ def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarr
     end = [trajectory_clearance(path[-n_end:], 0, packed[k], body) for k, path in enumerate(own)]
     headings = sorted({t.start[2] for t in problem.tasks})
     middle = headings[len(headings) // 2]
-    vias = [
-        j
-        for j, t in enumerate(problem.tasks)
-        if t.start[2] == middle and clear[j] >= end[j] - 1e-3 and t.goal == problem.tasks[0].goal
-    ]
-    paths, via_of = list(own), [None] * problem.n_tasks
+    vias = [j for j, t in enumerate(problem.tasks) if t.start[2] == middle and clear[j] >= end[j] - 1e-3]
+    paths = list(own)
+    via_of: list[int | None] = [None] * problem.n_tasks
     for k, t in enumerate(problem.tasks):
         if clear[k] >= end[k] - 1e-3:
             continue
@@ -170,7 +167,7 @@ def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarr
         for j in vias:
             if j == k or problem.tasks[j].goal != t.goal or problem.tasks[j].obstacles != t.obstacles:
                 continue
-            w = planner.path(tuple(t.start[:3]), tuple(problem.tasks[j].start[:3]), p.r_min, 0.0, step).waypoints()
+            w = planner.path(_pose(t.start), _pose(problem.tasks[j].start), p.r_min, 0.0, step).waypoints()
             path = np.vstack([np.array([(q.x, q.y, q.yaw) for q in w[:-1]]), own[j]])
             c = min(trajectory_clearance(path, 0, packed[k], body), end[k])
             key = (c, -path_cusps(path), -len(path))
