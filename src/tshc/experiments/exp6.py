@@ -8,16 +8,17 @@ solved, direction changes (sign changes of the speed), minimum clearance, driven
 length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
 ``tshc[parking]``). Figures draw the footprint along the paths, the parked cars and walls.
 
-Training is a start-pose curriculum (ours; the paper trains on the final task set at once). Every start pose has
-its own approach path: the Reeds-Shepp path to a pre-goal pose (``PRE_GOAL``), then into the goal
-(:func:`approach_path`). Each stage trains on every task started at rest from the pose at a fraction of its own
-path, measured from the goal (a pose in collision moves along the path to the nearest free one;
-:func:`stage_tasks`): ``FIRST``, then the last passed fraction plus a step that halves when a pose stalls
-(:func:`next_fractions`; by default every pose at its own pace, ``PACE``). Stage 0 searches from scratch
-(restarts, sigma ~ U[10, 1000]); every later stage continues from the previous stage's theta (``WARM_SIGMA``,
-elitism, selection by tasks solved), each attempt from a fresh seed; the last stage is the grid itself, for at
-least ``FINAL_SHARE`` of the budget. The sparse reward gives no signal until a task is solved; near-goal poses
-are solved at once, and each stage starts from a controller that already parks from the poses behind it.
+Training is a start-pose curriculum (ours; the paper trains on the final task set at once). Every start pose has its
+own approach path: the Reeds-Shepp path to a pre-goal pose (``PRE_GOAL``), then into the goal
+(:func:`approach_path`), or through a clear via pose where that path touches (:func:`guide_paths`). Each stage
+trains on every task started at rest from the pose at a fraction of its own path, measured from the goal (a pose in
+collision moves along the path to the nearest free one; :func:`stage_tasks`): ``FIRST``, then the last passed
+fraction plus a step that halves when a pose stalls (:func:`next_fractions`; by default every pose at its own pace,
+``PACE``). Stage 0 searches from scratch (restarts, sigma ~ U[10, 1000]); every later stage continues from the
+previous stage's theta (``WARM_SIGMA``, elitism, selection by tasks solved), each attempt from a fresh seed; the
+last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The sparse reward gives no signal until a
+task is solved; near-goal poses are solved at once, and each stage starts from a controller that already parks from
+the poses behind it.
 """
 
 from __future__ import annotations
@@ -356,6 +357,9 @@ def train_curriculum(
     fraction and step; a pose whose task the kept theta solves passes. The attempt's theta is kept when it solves
     more of the stage's tasks than the theta the stage started from (elitism never solves fewer, but at equal
     counts the theta drifts on ties, and it may lose what it solved at the poses behind).
+
+    ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``); ``theta0``: the theta
+    stage 0 continues from instead of searching from scratch.
     """
     from tshc.algorithm import init
 
