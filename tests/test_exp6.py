@@ -293,40 +293,20 @@ def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) ->
     calls = []
 
     def fake(job, log=None):
-        member, budget, theta0 = job[0], job[3], job[9]
-        calls.append((member.n_tasks, budget, theta0))
+        member, budget = job[0], job[3]
+        calls.append((member.n_tasks, budget))
         log({"stage": 0})
-        return (member.n_tasks, [], used[member.n_tasks], [])  # the "theta" is the group size
+        return (None, [], used[member.n_tasks], [])
 
     monkeypatch.setattr(exp6, "_member_job", fake)
-    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False, None, None) for k in (5, 2, 3)]
+    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False, None) for k in (5, 2, 3)]
     assert exp6.member_order(jobs) == [1, 2, 0]
     logged = []
     trained, budgets = exp6.train_members(jobs, 1, logged.append)
-    assert calls == [(2, 100.0, None), (3, 170.0, None), (5, 100.0, None)]
+    assert calls == [(2, 100.0), (3, 170.0), (5, 100.0)]
     assert budgets == [100.0, 100.0, 170.0]
     assert [t[2] for t in trained] == [40.0, 30.0, 170.0]
     assert [r["member"] for r in logged] == [1, 2, 0]
-    # warm: each member after the first starts from the theta of the one trained just before it
-    calls.clear()
-    exp6.train_members(jobs, 1, logged.append, warm=True)
-    assert calls == [(2, 100.0, None), (3, 170.0, 2), (5, 100.0, 3)]
-    with pytest.raises(ValueError, match="warm"):
-        exp6.train_members(jobs, 2, logged.append, warm=True)
-
-
-def test_warm_start_needs_one_worker(tmp_path) -> None:
-    """``--warm-start`` with two workers is refused before any work, naming the option; nothing is written."""
-    from click.testing import CliRunner
-
-    from tshc.cli import cli
-
-    r = CliRunner().invoke(cli, ["reproduce", "exp6", "--out", str(tmp_path / "o"), "--warm-start", "--workers", "2"])
-    assert r.exit_code == 2 and "--warm-start" in r.output and "--workers 1" in r.output
-    assert not (tmp_path / "o").exists()
-    with pytest.raises(ValueError, match="warm"):
-        exp6.reproduce(tmp_path / "p", scenarios=("bay",), workers=2, warm=True)
-    assert not (tmp_path / "p").exists()
 
 
 @pytest.mark.slow

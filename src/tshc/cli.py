@@ -242,12 +242,6 @@ def reproduce_exp5(
     help="Partition members trained at once, each in its own process (at most --partition).",
 )
 @click.option(
-    "--warm-start",
-    is_flag=True,
-    help="Each partition member after the first starts its walk from the theta of the member trained before it "
-    "(needs --workers 1).",
-)
-@click.option(
     "--pace",
     type=click.Choice(["own", "together"]),
     default="own",
@@ -275,7 +269,6 @@ def reproduce_exp6(
     partition: int,
     pace: str,
     workers: int,
-    warm_start: bool,
     scenarios,
     nx: int,
     ny: int,
@@ -285,8 +278,6 @@ def reproduce_exp6(
 ) -> None:
     """Experiment 6 (ours): up to four networks per parking scenario (a partition by start pose), certified per
     start pose (docs/experiments.md)."""
-    if warm_start and workers != 1:
-        raise click.BadParameter(f"needs --workers 1, got {workers}", param_hint="--warm-start")
     from tshc.experiments import exp6
 
     try:
@@ -307,7 +298,6 @@ def reproduce_exp6(
             partition=partition,
             pace=pace,
             workers=workers,
-            warm=warm_start,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,
             ny=ny,

@@ -339,7 +339,6 @@ def train_curriculum(
     report: bool = True,
     pace: str = PACE,
     paths: list[np.ndarray] | None = None,
-    theta0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[dict], Problem]:
     """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
     per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem (``problem`` itself).
@@ -370,7 +369,7 @@ def train_curriculum(
     nt = problem.n_tasks
     if paths is None:
         paths = [approach_path(t.start[:3], t.goal[:3], r_min, pre) for t in problem.tasks]
-    theta: np.ndarray | None = None if theta0 is None else np.array(theta0, dtype=np.float64)
+    theta: np.ndarray | None = None
     rows: list[dict] = []
     f = np.full(nt, min(1.0, float(first)))
     f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
@@ -467,7 +466,7 @@ def train_curriculum(
 def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict]]:
     """One partition member's curriculum: ``(theta, stage rows, wall time, logged rows)``; the logged rows are
     collected only without ``log`` (a worker process)."""
-    member, pre, seed, budget_s, n, stage_s, pace, report, paths, theta0 = job
+    member, pre, seed, budget_s, n, stage_s, pace, report, paths = job
     logged: list[dict] = []
     t0 = time.perf_counter()
     theta, st, _ = train_curriculum(
@@ -481,7 +480,6 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
         report=report,
         pace=pace,
         paths=paths,
-        theta0=theta0,
     )
     return theta, st, time.perf_counter() - t0, logged
 
@@ -492,33 +490,27 @@ def member_order(jobs: list[tuple]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda m: (jobs[m][0].n_tasks, m))
 
 
-def train_members(jobs: list[tuple], workers: int, log, warm: bool = False) -> tuple[list[tuple], list[float]]:
+def train_members(jobs: list[tuple], workers: int, log) -> tuple[list[tuple], list[float]]:
     """Train every member's curriculum (:func:`_member_job`), ``workers`` at a time, in :func:`member_order`. The
     budgets are pooled: a member that finishes in less than its budget (every pose solved on the grid) passes the
     seconds it left to the next member to start, so the scenario never takes more than the sum of the budgets.
-    ``warm`` (one worker): every member after the first starts its walk from the theta of the member trained
-    just before it instead of from scratch. Returns the results in member order and each member's budget (its own
-    plus what it was handed)."""
+    Returns the results in member order and each member's budget (its own plus what it was handed)."""
     order = member_order(jobs)
     trained: list[Any] = [None] * len(jobs)
     budgets = [0.0] * len(jobs)
     spare = 0.0
 
-    def start(m: int, theta0=None) -> tuple:
+    def start(m: int) -> tuple:
         nonlocal spare
         budgets[m] = jobs[m][3] + spare
         spare = 0.0
-        return (*jobs[m][:3], budgets[m], *jobs[m][4:9], theta0)
+        return (*jobs[m][:3], budgets[m], *jobs[m][4:])
 
     if workers == 1 or len(jobs) == 1:
-        prev = None
         for m in order:
-            trained[m] = _member_job(start(m, prev), lambda r, m=m: log({**r, "member": m}))
+            trained[m] = _member_job(start(m), lambda r, m=m: log({**r, "member": m}))
             spare += max(0.0, budgets[m] - trained[m][2])
-            prev = trained[m][0] if warm else None
         return trained, budgets
-    if warm:
-        raise ValueError("warm: members start from each other's theta only with one worker")
     # spawn: a forked child of a process whose numba thread pool already ran can abort
     ctx = multiprocessing.get_context("spawn")
     queue = list(order)
@@ -552,7 +544,6 @@ def reproduce(
     partition: int = PARTITION,
     pace: str = PACE,
     workers: int = 1,
-    warm: bool = False,
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
@@ -560,16 +551,13 @@ def reproduce(
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
     certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
-    nearest start pose; ``workers`` of the members train at once, in their own processes; ``warm``: each member
-    after the first starts from the previous member's theta (:func:`train_members`). ``pace``:
+    nearest start pose; ``workers`` of the members train at once, in their own processes. ``pace``:
     :func:`train_curriculum`. Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png``
     and ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
-    if warm and workers != 1:
-        raise ValueError(f"warm: members start from each other's theta only with workers 1, not {workers}")
     out = prepare_out(out_dir, overwrite, marker="summary.json")
     say = announcer(quiet)
     summary: dict[str, Any] = {"experiment": "exp6", "seed": seed, "budget_s": budget_s, "n": n, "scenarios": {}}
@@ -604,13 +592,12 @@ def reproduce(
             for m, (g, mp) in enumerate(zip(groups, members, strict=True))
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
-            trained, budgets = train_members(jobs, workers, log, warm=warm)
+            trained, budgets = train_members(jobs, workers, log)
             for m, (g, final, (theta, st, wall_m, _)) in enumerate(zip(groups, members, trained, strict=True)):
                 training = {
                     "tasks": list(g),  # the partition's task indices of this member's first tasks
                     "seed": seed + 1000 * m,
                     "budget_s": budgets[m],
-                    "warm_start": warm and member_order(jobs)[0] != m,
                     "wall_time_s": wall_m,
                     "curriculum": {
                         "pace": pace,
