@@ -357,8 +357,7 @@ def train_curriculum(
     more of the stage's tasks than the theta the stage started from (elitism never solves fewer, but at equal
     counts the theta drifts on ties, and it may lose what it solved at the poses behind).
 
-    ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``); ``theta0``: the theta
-    stage 0 continues from instead of searching from scratch.
+    ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``).
     """
     from tshc.algorithm import init
 
