@@ -130,9 +130,7 @@ def approach_path(start, goal, r_min: float, pre, step: float = 0.1) -> np.ndarr
 def path_cusps(path: np.ndarray) -> int:
     """Direction changes along a path of poses [m, 3]: sign changes of the step's projection on the heading."""
     d = np.diff(path[:, :2], axis=0)
-    along = d[:, 0] * np.cos(path[:-1, 2]) + d[:, 1] * np.sin(path[:-1, 2])
-    sgn = np.sign(along[np.abs(along) > 1e-9])
-    return int(np.count_nonzero(sgn[1:] != sgn[:-1]))
+    return direction_changes(d[:, 0] * np.cos(path[:-1, 2]) + d[:, 1] * np.sin(path[:-1, 2]), eps=1e-9)
 
 
 def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarray], list[int | None]]:
