@@ -309,6 +309,23 @@ def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) ->
     assert [r["member"] for r in logged] == [1, 2, 0]
 
 
+def test_worker_processes_share_the_numba_threads_out() -> None:
+    """Workers get this process's numba thread count divided among them (at least one each), and a spawned worker
+    started with :func:`exp6._worker_threads` runs with that count."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import numba
+
+    total = int(numba.config.NUMBA_NUM_THREADS)
+    assert exp6.worker_threads(1) == total
+    assert exp6.worker_threads(2) == max(1, total // 2)
+    assert exp6.worker_threads(total + 1) == 1
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=ctx, initializer=exp6._worker_threads, initargs=(1,)) as pool:
+        assert pool.submit(numba.get_num_threads).result() == 1
+
+
 @pytest.mark.slow
 def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     pytest.importorskip("rsplan")

@@ -259,3 +259,29 @@ def test_auto_partition_on_a_subset_with_seed_offset():
         assert all(t["result"]["solved"] for t in doc["tasks"])
         seen |= tasks
     assert verify_partition(partition_doc(members, p)) == []
+
+
+def test_owners_by_certificate_by_hand():
+    """Six bay start poses (x 5.5 / 7.5 m, headings -4 / 0 / 4 deg: tasks 0-1, 2-3, 4-5). A pose stays with the
+    member trained on it when that member solves it or nobody does, else goes to the solver trained nearest."""
+    from tshc.parking import scenario_problem
+    from tshc.partition import owners_by_certificate
+
+    p = scenario_problem("bay", nx=2, ny=1)
+    assert [t.start[0] for t in p.tasks] == [5.5, 7.5] * 3
+    T, F = True, False
+    solved = np.array([[T, F, F, F, F, T], [F, T, T, F, F, F]])
+    assert owners_by_certificate(p, [[0, 2, 4], [1, 3, 5]], solved) == [[0, 4, 5], [1, 2, 3]]
+    # task 2 (5.5 m, 0 deg) fails in member 1 and is solved by members 0 and 2. Member 0 was trained on (7.5 m,
+    # -4 deg), 2.0 m away; member 2 on (5.5 m, -4 deg), 4 deg = 0.07 m away: member 2 gets it
+    solved = np.array([[F, T, T, F, F, F], [F, F, F, F, F, F], [T, F, T, F, F, F]])
+    assert owners_by_certificate(p, [[1], [2], [0, 3, 4, 5]], solved) == [[1], [], [0, 2, 3, 4, 5]]
+    # equally near solvers (4 deg either side): the lower member index
+    solved = np.array([[T, F, T, F, F, F], [F, F, F, F, F, F], [F, F, T, F, F, F]])
+    assert owners_by_certificate(p, [[0, 1], [2], [3, 4, 5]], solved) == [[0, 1, 2], [], [3, 4, 5]]
+    with pytest.raises(ValueError, match=r"solved: shape \(2, 6\)"):
+        owners_by_certificate(p, [[0, 1, 2], [3, 4, 5], []], np.zeros((2, 6), bool))
+    with pytest.raises(ValueError, match="task 2 is in groups 0 and 1"):
+        owners_by_certificate(p, [[0, 1, 2], [2, 3, 4, 5]], np.zeros((2, 6), bool))
+    with pytest.raises(ValueError, match=r"tasks \[5\] are in no group"):
+        owners_by_certificate(p, [[0, 1, 2], [3, 4]], np.zeros((2, 6), bool))

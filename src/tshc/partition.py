@@ -115,6 +115,46 @@ def split_by_start(
     return sorted((g for g in groups if g), key=lambda g: g[0])
 
 
+def owners_by_certificate(
+    problem: Problem, groups: Sequence[Sequence[int]], solved: np.ndarray, heading_weight: float = HEADING_WEIGHT
+) -> list[list[int]]:
+    """Start-pose groups after training, by what each member solves: ``solved[m, k]`` says whether member ``m``'s
+    network solves task ``k`` (a float64 re-simulation). A task stays with the member it was trained in
+    (``groups``) when that member solves it, or when no member does; otherwise it goes to a member that solves it,
+    the one that was trained on the start pose nearest to it (:func:`tshc.deploy.start_distance`; ties: the lower
+    member index). Members trained on neighbouring poses often solve some of each other's failures; with
+    dispatch by the nearest start pose, the owner is who drives a start pose, so ownership follows the
+    certificate. Returns one ascending task list per member (a member may end up with none)."""
+    n_members, n = len(groups), problem.n_tasks
+    solved = np.asarray(solved, dtype=bool)
+    if solved.shape != (n_members, n):
+        raise ValueError(f"solved: shape {solved.shape} must be (members, tasks) = ({n_members}, {n})")
+    home = np.full(n, -1)
+    for m, g in enumerate(groups):
+        for k in g:
+            if home[k] >= 0:
+                raise ValueError(f"groups: task {k} is in groups {home[k]} and {m}")
+            home[k] = m
+    if np.any(home < 0):
+        raise ValueError(f"groups: tasks {np.flatnonzero(home < 0).tolist()} are in no group")
+    pose = problem.plant.pose_states
+    if pose is None:
+        raise ValueError(f"problem: {problem.plant.name} has no pose states (x, y, heading) to dispatch on")
+    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
+    pts = [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in problem.tasks]
+    owner = home.copy()
+    for k in range(n):
+        if solved[home[k], k] or not solved[:, k].any():
+            continue
+        near = [
+            (nearest_start([pts[j] for j in groups[m]], pts[k], heading_weight)[1], m)
+            for m in range(n_members)
+            if solved[m, k] and groups[m]
+        ]
+        owner[k] = min(near)[1]
+    return [[k for k in range(n) if owner[k] == m] for m in range(n_members)]
+
+
 def _train_member(args: tuple) -> dict:
     """One member: Algorithm 1 on the subset; returns its controller document and training figures."""
     problem, indices, config, seed, backend, precision, prune = args

@@ -38,7 +38,13 @@ from tshc import parking
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import evaluate, trajectories
-from tshc.partition import partition_doc, split_by_start, verify_partition, write_partition
+from tshc.partition import (
+    owners_by_certificate,
+    partition_doc,
+    split_by_start,
+    verify_partition,
+    write_partition,
+)
 from tshc.problem import Problem
 from tshc.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
 from tshc.runner import run_tshc
@@ -481,6 +487,20 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
     return theta, st, time.perf_counter() - t0, logged
 
 
+def worker_threads(workers: int) -> int:
+    """Numba threads per worker process: this process's thread count shared out, at least one, so ``workers``
+    processes do not run more threads than there are cores (oversubscribed threads slow every process down)."""
+    import numba
+
+    return max(1, int(numba.config.NUMBA_NUM_THREADS) // workers)  # type: ignore[attr-defined]
+
+
+def _worker_threads(threads: int) -> None:
+    import numba
+
+    numba.set_num_threads(threads)
+
+
 def member_order(jobs: list[tuple]) -> list[int]:
     """The order members start in: fewest start poses first (ties: the lower index), so the groups likeliest to
     stop early hand their unused seconds to the larger ones (:func:`train_members`)."""
@@ -511,7 +531,10 @@ def train_members(jobs: list[tuple], workers: int, log) -> tuple[list[tuple], li
     # spawn: a forked child of a process whose numba thread pool already ran can abort
     ctx = multiprocessing.get_context("spawn")
     queue = list(order)
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+    pool_size = min(workers, len(jobs))
+    with ProcessPoolExecutor(
+        max_workers=pool_size, mp_context=ctx, initializer=_worker_threads, initargs=(worker_threads(pool_size),)
+    ) as pool:
         running: dict[Any, int] = {}
         while queue or running:
             while queue and len(running) < workers:
@@ -590,9 +613,18 @@ def reproduce(
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
             trained, budgets = train_members(jobs, workers, log)
-            for m, (g, final, (theta, st, wall_m, _)) in enumerate(zip(groups, members, trained, strict=True)):
+            owned = [list(g) for g in groups]
+            if len(groups) > 1:  # ownership by certificate: a pose goes to a member that solves it
+                thetas = np.array([t[0] for t in trained])
+                owned = owners_by_certificate(problem, groups, evaluate(problem, thetas, precision="float64").solved)
+            for m, (g, own, (theta, st, wall_m, _)) in enumerate(zip(groups, owned, trained, strict=True)):
+                stages.append(st)
+                if not own:  # every pose it was trained on is solved by another member, and it solves no other
+                    continue
+                final = dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in own]))
                 training = {
-                    "tasks": list(g),  # the partition's task indices of this member's first tasks
+                    "tasks": own,  # the task indices of the poses this member owns (in dispatch)
+                    "trained_tasks": list(g),  # ... and of the poses it was trained on
                     "seed": seed + 1000 * m,
                     "budget_s": budgets[m],
                     "wall_time_s": wall_m,
@@ -616,12 +648,18 @@ def reproduce(
                 doc = controller_dict(final, theta, training=training)
                 tr = trajectories(final, theta)
                 measured = measure(final, tr, doc)
-                for i, k in enumerate(g):
-                    rows[k] = {**measured[i], "task": k, "member": m, "guide_via": via_of[k]}
+                for i, k in enumerate(own):
+                    rows[k] = {
+                        **measured[i],
+                        "task": k,
+                        "member": len(docs),
+                        "trained_member": m,
+                        "guide_via": via_of[k],
+                    }
                     trajs[k] = tr[i]
                 docs.append(doc)
-                stages.append(st)
         wall = time.perf_counter() - t0
+        home = {k: m for m, g in enumerate(groups) for k in g}
         if len(groups) == 1:
             write_controller(d / "controller.json", docs[0])
             failures = verify(docs[0])
@@ -633,8 +671,11 @@ def reproduce(
         solved = [r for r in rows if r["solved"]]
         s = {
             "tasks": problem.n_tasks,
-            "networks": len(groups),
+            "networks": len(docs),
             "guides_via": sum(v is not None for v in via_of),
+            # poses certified by the member trained on them, and poses handed to another member that solves them
+            "certified_in_own_group": sum(r["solved"] and r["trained_member"] == home[k] for k, r in enumerate(rows)),
+            "owner_changed": sum(r["trained_member"] != home[k] for k, r in enumerate(rows)),
             "certified": len(solved),
             "certified_fraction": len(solved) / problem.n_tasks,
             "wall_time_s": wall,
@@ -654,7 +695,7 @@ def reproduce(
             figure(problem, trajs, rows, d / "path.png", f"exp6 {name}: {len(solved)}/{problem.n_tasks} certified")
         say(
             f"exp6 {name}: {len(solved)}/{problem.n_tasks} start poses certified in {wall:.0f} s "
-            f"({len(groups)} network(s)); min clearance {s['min_clearance_m']}; "
+            f"({len(docs)} network(s)); min clearance {s['min_clearance_m']}; "
             f"verify {'ok' if not failures else 'FAILED'}"
         )
     summary["machine"] = machine_info()
