@@ -309,6 +309,15 @@ def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) ->
     assert [r["member"] for r in logged] == [1, 2, 0]
 
 
+def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> None:
+    for bad in (0, -1.0, math.inf, True, "450"):
+        with pytest.raises(ValueError, match="budget_s"):
+            exp6.reproduce(tmp_path / "run", budget_s=bad, scenarios=("bay",))
+    with pytest.raises(ValueError, match="scenarios: 'garage'"):
+        exp6.reproduce(tmp_path / "run", scenarios=("garage",))
+    assert not (tmp_path / "run").exists()
+
+
 def test_worker_processes_share_the_numba_threads_out() -> None:
     """Workers get this process's numba thread count divided among them (at least one each), and a spawned worker
     started with :func:`exp6._worker_threads` runs with that count."""

@@ -578,6 +578,11 @@ def reproduce(
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
+    if not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and 0 < budget_s < math.inf):
+        raise ValueError(f"budget_s: {budget_s!r} must be a number of seconds > 0")
+    for name in scenarios:
+        if name not in SCENARIOS:
+            raise ValueError(f"scenarios: {name!r} is not one of {', '.join(SCENARIOS)}")
     out = prepare_out(out_dir, overwrite, marker="summary.json")
     say = announcer(quiet)
     summary: dict[str, Any] = {"experiment": "exp6", "seed": seed, "budget_s": budget_s, "n": n, "scenarios": {}}
