@@ -61,6 +61,15 @@ def split_by_heading(problem: Problem, k: int) -> list[list[int]]:
     return [list(map(int, part)) for part in np.array_split(np.array(order), k)]
 
 
+def start_poses(problem: Problem) -> list[tuple[float, float, float]]:
+    """Every task's start pose ``(x, y, psi)`` from the plant's pose states; ValueError for a plant without them."""
+    pose = problem.plant.pose_states
+    if pose is None:
+        raise ValueError(f"problem: {problem.plant.name} has no pose states (x, y, heading) to split start poses on")
+    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
+    return [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in problem.tasks]
+
+
 def split_by_start(
     problem: Problem, k: int, heading_weight: float = HEADING_WEIGHT, n_iter: int = 100
 ) -> list[list[int]]:
@@ -80,11 +89,7 @@ def split_by_start(
         raise ValueError(f"heading_weight: {heading_weight!r} must be a finite number >= 0 (metres per radian)")
     if not (isinstance(n_iter, int) and n_iter >= 1):
         raise ValueError(f"n_iter: {n_iter!r} must be an integer >= 1")
-    pose = problem.plant.pose_states
-    if pose is None:
-        raise ValueError(f"problem: {problem.plant.name} has no pose states (x, y, heading) to split start poses on")
-    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
-    pts = [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in problem.tasks]
+    pts = start_poses(problem)
     w = float(heading_weight)
     mean = (sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n, 0.0)
     first, _ = nearest_start(pts, mean, 0.0)
@@ -137,11 +142,7 @@ def owners_by_certificate(
             home[k] = m
     if np.any(home < 0):
         raise ValueError(f"groups: tasks {np.flatnonzero(home < 0).tolist()} are in no group")
-    pose = problem.plant.pose_states
-    if pose is None:
-        raise ValueError(f"problem: {problem.plant.name} has no pose states (x, y, heading) to dispatch on")
-    ix, iy, ip = (problem.plant.states.index(s) for s in pose)
-    pts = [(float(t.start[ix]), float(t.start[iy]), float(t.start[ip])) for t in problem.tasks]
+    pts = start_poses(problem)
     owner = home.copy()
     for k in range(n):
         if solved[home[k], k] or not solved[:, k].any():
@@ -151,7 +152,8 @@ def owners_by_certificate(
             for m in range(n_members)
             if solved[m, k] and groups[m]
         ]
-        owner[k] = min(near)[1]
+        if near:
+            owner[k] = min(near)[1]
     return [[k for k in range(n) if owner[k] == m] for m in range(n_members)]
 
 

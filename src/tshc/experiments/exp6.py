@@ -2,8 +2,9 @@
 
 For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) the start poses of
 the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each
-(a group that finishes early hands its unused seconds to the next), then certifies the best theta
-(controller.json: float64 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
+(a group that finishes early hands its unused seconds to the next), gives each start pose to a network that solves
+it (``tshc.partition.owners_by_certificate``), then certifies each network on its poses (controller.json: float64
+re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
 solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the Reeds-Shepp
 length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
 ``tshc[parking]``). Figures draw the footprint along the paths, the parked cars and walls.
@@ -571,9 +572,10 @@ def reproduce(
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
     certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
-    nearest start pose; ``workers`` of the members train at once, in their own processes. ``pace``:
-    :func:`train_curriculum`. Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png``
-    and ``summary.json``."""
+    nearest start pose, each pose owned by a member that solves it where one does
+    (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
+    processes. ``pace``: :func:`train_curriculum`. Writes ``<scenario>/controller.json``, ``log.jsonl``,
+    ``tasks.json``, ``path.png`` and ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
