@@ -43,6 +43,7 @@ from tshc.partition import (
     owners_by_certificate,
     partition_doc,
     split_by_start,
+    sub_problem,
     verify_partition,
     write_partition,
 )
@@ -602,7 +603,7 @@ def reproduce(
         stages: list[list[dict]] = []
         rows: list[dict] = [{} for _ in range(problem.n_tasks)]
         trajs: list[dict] = [{} for _ in range(problem.n_tasks)]
-        members = [dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in g])) for g in groups]
+        members = [sub_problem(problem, g) for g in groups]
         guides, via_of = guide_paths(problem, PRE_GOAL[name])
         jobs = [
             (
@@ -628,7 +629,7 @@ def reproduce(
                 stages.append(st)
                 if not own:  # every pose it was trained on is solved by another member, and it solves no other
                     continue
-                final = dataclasses.replace(problem, tasks=TaskSet([problem.tasks[k] for k in own]))
+                final = sub_problem(problem, own)
                 training = {
                     "tasks": own,  # the task indices of the poses this member owns (in dispatch)
                     "trained_tasks": list(g),  # ... and of the poses it was trained on
