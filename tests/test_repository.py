@@ -139,3 +139,17 @@ def test_no_import_cycles_and_no_library_imports_of_experiments() -> None:
 @pytest.mark.parametrize("name", ["LICENSE", "src/tshc/py.typed"])
 def test_packaging_files(name: str) -> None:
     assert (ROOT / name).is_file()
+
+
+def test_ci_runs_the_readme_commands() -> None:
+    """CI calls the README's two commands: the Experiment 4 run and the test command, with the same options."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    test = re.search(r"pip install -e '\.\[test\]' && (python -m pytest[^\n`]*)", readme)
+    assert test is not None, "README: no test command"
+    options = test.group(1).split()[3:]
+    assert any(
+        line.split()[:3] == ["python", "-m", "pytest"] and line.split()[3:] == ["-q", *options]
+        for line in ci.splitlines()
+    ), f".ci/run does not call the README's test command with {options}"
+    assert "python -m tshc reproduce exp4" in readme and "python -m tshc reproduce exp4" in ci
