@@ -27,6 +27,7 @@ from stable_baselines3 import DDPG, PPO, SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
+from tshc import validate
 from tshc.envs import _TshcEnv
 
 METHODS = ("ppo", "ddpg", "sac_her")
@@ -136,8 +137,7 @@ def train_wall_budget(method: str, env: gym.Env, seed: int, budget_s: float, tor
     Returns the model, env_steps (environment steps trained), episodes (complete training episodes),
     episodes_solved, wall_time_s (``learn`` only) and the parameter counts.
     """
-    if not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and 0 < budget_s < float("inf")):
-        raise ValueError(f"budget_s: {budget_s!r} must be a number of seconds > 0")
+    validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
     torch.set_num_threads(torch_threads)
     base = env.unwrapped
     assert isinstance(base, _TshcEnv)  # a tshc.envs environment

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc import parking
+from tshc import parking, validate
 from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import evaluate, trajectories
@@ -289,7 +289,7 @@ def raced_evaluator(stage: Problem, state, chunks: int = RACE_CHUNKS):
         raise ValueError("raced_evaluator: racing is exact only with elitism and selection by tasks")
     n_tasks = stage.n_tasks
     order = [np.arange(c, n_tasks, chunks) for c in range(min(chunks, n_tasks))]
-    subs = [dataclasses.replace(stage, tasks=TaskSet([stage.tasks[k] for k in idx])) for idx in order]
+    subs = [sub_problem(stage, idx.tolist()) for idx in order]
 
     def ev(thetas: np.ndarray):
         from tshc.engine.result import EvalResult
@@ -581,8 +581,7 @@ def reproduce(
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
-    if not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and 0 < budget_s < math.inf):
-        raise ValueError(f"budget_s: {budget_s!r} must be a number of seconds > 0")
+    validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
     for name in scenarios:
         if name not in SCENARIOS:
             raise ValueError(f"scenarios: {name!r} is not one of {', '.join(SCENARIOS)}")

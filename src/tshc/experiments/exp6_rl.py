@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from tshc import validate
 from tshc.experiments import exp6
 from tshc.problem import Problem
 from tshc.runfiles import announcer, machine_info, prepare_out, write_json
@@ -123,8 +124,7 @@ def reproduce(
     seeds = list(seeds)
     if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
-    if not (isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and 0 < budget_s < float("inf")):
-        raise ValueError(f"budget_s: {budget_s!r} must be a number of seconds > 0")
+    validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
     if not scenarios:
         raise ValueError(f"scenarios: needs at least one of {', '.join(SCENARIOS)}")
     for name in scenarios:
