@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tshc import parking
 from tshc.experiments import exp6
 
 DATA = Path(__file__).parent / "data" / "reeds_shepp_exp3_delta35.csv"
@@ -87,15 +88,16 @@ def test_parallel_approach_path_runs_through_the_pre_goal_pose_at_the_back_of_th
 
 
 def test_guides_through_a_via_pose_clear_the_opposite_wall() -> None:
-    """On a 2 x 2 parallel grid the paths from (5.5 m, 5.3 m, +-4 deg) swing the nose into the opposite wall;
-    their guides go through the clear grid pose (5.5 m, 4.3 m, 0 deg) instead. Checked with shapely: every guide
-    starts at its start pose and ends at the goal, a routed guide keeps the clearance of the end (the pre-goal pose
-    at the back of the slot, 0.15 m), which its own path does not, and a kept path is the task's own."""
+    """On a 2 x 2 parallel grid in a 5.5 m aisle the paths from (5.5 m, 5.3 m, +-4 deg) swing the nose into the
+    opposite wall; their guides go through the clear grid pose (5.5 m, 4.3 m, 0 deg) instead. Checked with shapely:
+    every guide starts at its start pose and ends at the goal, a routed guide keeps the clearance of the end (the
+    pre-goal pose at the back of the slot, 0.15 m), which its own path does not, and a kept path is the task's
+    own."""
     pytest.importorskip("rsplan")
     shapely = pytest.importorskip("shapely")
     from tshc.geometry import footprint_polygon
 
-    pb = exp6.build_problem("parallel", nx=2, ny=2)
+    pb = parking.scenario_problem("parallel", nx=2, ny=2, t_max=exp6.T_MAX, aisle=5.5)
     obstacles = [shapely.Polygon(part) for ob in pb.tasks[0].obstacles for part in ob.parts]
 
     def clearance(path) -> float:
@@ -115,6 +117,28 @@ def test_guides_through_a_via_pose_clear_the_opposite_wall() -> None:
         else:
             assert clearance(paths[k]) >= 0.15 > clearance(own)
     assert via[centre] is None and sum(v is not None for v in via) >= 3
+
+
+def test_default_aisle_leaves_room_for_every_own_path() -> None:
+    """In the default 6.0 m aisle no approach path from the parallel grid comes near the opposite wall: the body
+    stays >= 0.4 m below it (shapely; from the far row, 2.2 m beside the parked cars, the path swings the body up to
+    5.56 m beyond their side), and no guide of the far row needs a via pose."""
+    pytest.importorskip("rsplan")
+    shapely = pytest.importorskip("shapely")
+    from tshc.geometry import footprint_polygon
+
+    pb = exp6.build_problem("parallel")
+    wall = next(ob for ob in pb.tasks[0].obstacles if ob.name == "opposite wall")
+    wall_poly = shapely.Polygon(wall.parts[0])
+    far = max(t.start[1] for t in pb.tasks)
+    gaps = []
+    for t in pb.tasks:
+        own = exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["parallel"])
+        gaps.append(min(shapely.Polygon(footprint_polygon(*q, pb.model)).distance(wall_poly) for q in own[::2]))
+    # the wall's lower edge 2.15 + 6.0 = 8.15 m from the kerb, the body's highest point 7.71 m (the far row)
+    assert min(gaps) == pytest.approx(8.15 - 7.71, abs=0.01)
+    _, via = exp6.guide_paths(pb, exp6.PRE_GOAL["parallel"])
+    assert all(v is None for k, v in enumerate(via) if pb.tasks[k].start[1] == far)
 
 
 def test_bay_approach_paths_reverse_all_the_way() -> None:
@@ -315,6 +339,9 @@ def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> Non
             exp6.reproduce(tmp_path / "run", budget_s=bad, scenarios=("bay",))
     with pytest.raises(ValueError, match="scenarios: 'garage'"):
         exp6.reproduce(tmp_path / "run", scenarios=("garage",))
+    for bad, msg in ((3.5, r"aisle: 3.5 must lie in \[4.0, 10.0\] m"), ("6", "aisle: '6' must be a finite number")):
+        with pytest.raises(ValueError, match=msg):
+            exp6.reproduce(tmp_path / "run", aisle=bad, scenarios=("bay",))
     assert not (tmp_path / "run").exists()
 
 
@@ -378,3 +405,14 @@ def test_curriculum_search_parks_from_near_goal_poses() -> None:
     assert len(stages) == 1 and stages[0]["tasks"] == 2 and final.tasks == near.tasks
     res = evaluate(near, theta[None], precision="float64")
     assert bool(res.solved.all()), res.final_state
+
+
+def test_cli_aisle_out_of_range_exits_2_before_any_write(tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+
+    r = CliRunner().invoke(cli, ["reproduce", "exp6", "--out", str(tmp_path / "run"), "--aisle", "3.5"])
+    assert r.exit_code == 2
+    assert "--aisle" in r.output and "4.0<=x<=10.0" in r.output
+    assert not (tmp_path / "run").exists()

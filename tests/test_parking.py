@@ -61,6 +61,71 @@ def test_scenario_sizes_out_of_range(name, size) -> None:
         parking.scene(name, parking.park_params(), size)
 
 
+@pytest.mark.parametrize("aisle", [4.0, 5.5, 6.0, 10.0])
+def test_parallel_aisle_width_by_hand(aisle) -> None:
+    """The opposite wall stands ``aisle`` beyond the parked cars' outer side, and the workspace ends at it."""
+    p = parking.park_params()
+    sc = parking.parallel_scene(p, 2.0, aisle)
+    by = {o.name: np.array(o.parts[0]) for o in sc.obstacles}
+    wall = by["opposite wall"][:, 1].min()
+    assert wall - by["car in front"][:, 1].max() == pytest.approx(aisle, abs=1e-12)
+    assert wall - by["car behind"][:, 1].max() == pytest.approx(aisle, abs=1e-12)
+    assert sc.workspace[3] == pytest.approx(wall, abs=1e-12)
+    # the far row of the start grid, 2.2 m beside the parked cars: its left side 0.25 + 1.9 + 2.2 + 1.9 m from the kerb
+    far = max(t.start[1] for t in parking.scenario_tasks(sc))
+    assert wall - (far + p.body_width / 2) == pytest.approx(aisle - 4.1, abs=1e-9)
+
+
+def test_default_aisle_is_six_metres() -> None:
+    sc = parking.scene("parallel", parking.park_params())
+    assert parking.AISLE == 6.0 and sc == parking.parallel_scene(parking.park_params(), 2.0, 6.0)
+
+
+@pytest.mark.parametrize(
+    "name, aisle, msg",
+    [
+        ("parallel", 3.9, r"aisle: 3.9 must lie in \[4.0, 10.0\] m"),
+        ("parallel", 10.5, r"aisle: 10.5 must lie in"),
+        ("bay", 6.0, r"aisle: only the parallel scenario"),
+    ],
+)
+def test_aisle_out_of_range_or_for_the_bay(name, aisle, msg) -> None:
+    with pytest.raises(ValueError, match=msg):
+        parking.scene(name, parking.park_params(), None, aisle)
+
+
+@pytest.mark.parametrize(
+    "scenario, aisle, msg",
+    [
+        ("parallel", "3.0", r"tasks: aisle: 3.0 must lie in \[4.0, 10.0\] m"),
+        ("parallel", '"wide"', r"tasks\.aisle: 'wide' must be a number \(m\)"),
+        ("bay", "6.0", r"tasks: aisle: only the parallel scenario"),
+    ],
+)
+def test_config_aisle_refused_naming_the_field(tmp_path, scenario, aisle, msg) -> None:
+    from tshc.config import ConfigError
+
+    text = (ROOT / "examples" / "parking_parallel.toml").read_text()
+    text = text.replace('scenario = "parallel"', f'scenario = "{scenario}"\naisle = {aisle}')
+    if scenario == "bay":
+        text = text.replace("size = 2.0 ", "size = 1.4 ")
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=msg):
+        load_config(f)
+
+
+def test_config_aisle_sets_the_wall(tmp_path) -> None:
+    """``aisle = 5.5`` in the parallel config moves the opposite wall to 5.5 m beyond the parked cars."""
+    text = (ROOT / "examples" / "parking_parallel.toml").read_text()
+    f = tmp_path / "c.toml"
+    f.write_text(text.replace('scenario = "parallel"', 'scenario = "parallel"\naisle = 5.5'))
+    spec = load_config(f)
+    ref = parking.scenario_problem("parallel", aisle=5.5)
+    assert spec.problem.tasks[0].obstacles == ref.tasks[0].obstacles
+    assert spec.problem.tasks[0].obstacles != parking.scenario_problem("parallel").tasks[0].obstacles
+
+
 @pytest.mark.parametrize("toml", ["parking_parallel.toml", "parking_bay.toml"])
 def test_example_configs_load(toml) -> None:
     """The example configs are Experiment 6's scenes: the same start poses, goals and obstacles."""

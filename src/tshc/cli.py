@@ -257,6 +257,13 @@ def reproduce_exp5(
 )
 @click.option("--nx", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions along the aisle.")
 @click.option("--ny", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions across it.")
+@click.option(
+    "--aisle",
+    type=click.FloatRange(4.0, 10.0),
+    default=6.0,
+    show_default=True,
+    help="Parallel slot: metres from the parked cars' outer side to the opposite wall.",
+)
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing run in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary lines.")
@@ -272,6 +279,7 @@ def reproduce_exp6(
     scenarios,
     nx: int,
     ny: int,
+    aisle: float,
     no_figures: bool,
     overwrite: bool,
     quiet: bool,
@@ -304,6 +312,7 @@ def reproduce_exp6(
             figures=not no_figures,
             overwrite=overwrite,
             quiet=quiet,
+            aisle=aisle,
         )
     except FileExistsError as e:
         raise click.UsageError(str(e)) from None

@@ -57,7 +57,7 @@ TASK_KEYS = {
     "heading_grid": ("kind", "t_max", "t_goal", "step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
     "list": ("kind", "t_max", "t_goal", "task"),
     "cartpole": ("kind", "t_max", "t_goal", "names", "theta0_deg"),
-    "parking": ("kind", "t_max", "t_goal", "scenario", "size", "nx", "ny", "headings_deg"),
+    "parking": ("kind", "t_max", "t_goal", "scenario", "size", "aisle", "nx", "ny", "headings_deg"),
 }
 LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace", "obstacles")
 TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading_deg", "speed_kmh"), "cartpole": ("angle_deg",)}
@@ -338,12 +338,15 @@ def _parking_tasks(sec: dict, tol: dict, params: Any, t_max: int, t_goal: int) -
     size = sec.get("size")
     if size is not None and not _is_num(size):
         raise ConfigError(f"tasks.size: {size!r} must be a number (m)")
+    aisle = sec.get("aisle")
+    if aisle is not None and not _is_num(aisle):
+        raise ConfigError(f"tasks.aisle: {aisle!r} must be a number (m)")
     nx = _int(sec, "nx", "tasks", 5, 1, 50)
     ny = _int(sec, "ny", "tasks", 5, 1, 50)
     hd_deg = sec.get("headings_deg")
     hd = None if hd_deg is None else tuple(h * math.pi / 180.0 for h in _numbers(hd_deg, "tasks.headings_deg"))
     try:
-        sc = parking.scene(name, params, None if size is None else float(size))
+        sc = parking.scene(name, params, None if size is None else float(size), None if aisle is None else float(aisle))
         ts = parking.scenario_tasks(sc, nx=nx, ny=ny, t_max=t_max, t_goal=t_goal, headings=hd)
     except ValueError as e:
         raise ConfigError(f"tasks: {e}") from None

@@ -6,7 +6,8 @@ start pose into the slot and holds it there at a standstill. Tolerances (``PARK_
 |v| <= 0.1 m/s, held for ``t_goal`` consecutive steps (eq. 2). The reference point is the rear axle (semantics §1).
 
 Parallel parking: slot length = car length + ``margin`` (0.5 to 2.0 m), the kerb along y = 0, one parked car
-behind and one in front of the slot, the car parked heading 0 in the slot's middle. Reverse bay parking: bay width
+behind and one in front of the slot, the car parked heading 0 in the slot's middle, the opposite wall ``aisle``
+(default 6.0 m) beyond the parked cars' outer side. Reverse bay parking: bay width
 = car width + ``extra`` (0.45 to 1.4 m), the back wall behind the bay, a parked car in each neighbouring bay, the
 car parked nose out (heading +90 deg).
 """
@@ -30,6 +31,11 @@ SCENARIOS = ("parallel", "bay")
 DEFAULT_SIZE = {"parallel": 2.0, "bay": 1.4}
 #: ranges the builders accept (m)
 MARGIN_RANGE = (0.5, 2.0)
+#: parallel parking: the aisle's width from the parked cars' outer side to the opposite wall (m), default and range.
+#: 6.0 m leaves room for the textbook manoeuvre from every row of the start grid: from the row 2.2 m beside the
+#: parked cars, the Reeds-Shepp approach swings the body up to 5.56 m beyond the cars' side (docs/experiments.md)
+AISLE = 6.0
+AISLE_RANGE = (4.0, 10.0)
 EXTRA_RANGE = (0.45, 1.4)
 #: parking-speed limits and time step of the scenarios' vehicle (m/s, s)
 PARK_V = 5.0 * KMH
@@ -57,10 +63,13 @@ class Scene:
     workspace: tuple[float, float, float, float]
 
 
-def parallel_scene(params: BicycleParams, margin: float = 2.0) -> Scene:
-    """Parallel parking (module doc): slot of car length + ``margin`` between two parked cars at the kerb."""
+def parallel_scene(params: BicycleParams, margin: float = 2.0, aisle: float = AISLE) -> Scene:
+    """Parallel parking (module doc): slot of car length + ``margin`` between two parked cars at the kerb, the
+    opposite wall ``aisle`` metres beyond the parked cars' outer side."""
     if not MARGIN_RANGE[0] <= margin <= MARGIN_RANGE[1]:
         raise ValueError(f"margin: {margin} must lie in [{MARGIN_RANGE[0]}, {MARGIN_RANGE[1]}] m")
+    if not AISLE_RANGE[0] <= aisle <= AISLE_RANGE[1]:
+        raise ValueError(f"aisle: {aisle} must lie in [{AISLE_RANGE[0]}, {AISLE_RANGE[1]}] m")
     L, w = params.body_length, params.body_width
     slot = L + margin
     gap = 0.25  # parked cars stand 0.25 m from the kerb
@@ -68,7 +77,7 @@ def parallel_scene(params: BicycleParams, margin: float = 2.0) -> Scene:
         box(-slot / 2 - 2 * L, slot / 2 + 2 * L, -1.0, 0.0, "kerb"),
         box(-slot / 2 - L, -slot / 2, gap, gap + w, "car behind"),
         box(slot / 2, slot / 2 + L, gap, gap + w, "car in front"),
-        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, gap + w + 5.5, gap + w + 6.5, "opposite wall"),
+        box(-slot / 2 - 2 * L, slot / 2 + 2 * L, gap + w + aisle, gap + w + aisle + 1.0, "opposite wall"),
     )
     goal = ((params.body_rear - params.body_front) / 2, gap + w / 2, 0.0)
     y0 = gap + w + 1.2 + w / 2  # 1.2 m beside the parked cars
@@ -79,7 +88,7 @@ def parallel_scene(params: BicycleParams, margin: float = 2.0) -> Scene:
         x_range=(5.5, 7.5),
         y_range=(y0, y0 + 1.0),
         headings=(-4 * DEG, 0.0, 4 * DEG),
-        workspace=(-slot / 2 - 2 * L, slot / 2 + 2 * L, 0.0, gap + w + 5.5),
+        workspace=(-slot / 2 - 2 * L, slot / 2 + 2 * L, 0.0, gap + w + aisle),
     )
 
 
@@ -138,11 +147,14 @@ def scenario_tasks(
     return TaskSet(tasks)
 
 
-def scene(name: str, params: BicycleParams, size: float | None = None) -> Scene:
-    """The named scenario (``parallel``: ``size`` = margin; ``bay``: extra width; defaults :data:`DEFAULT_SIZE`)."""
+def scene(name: str, params: BicycleParams, size: float | None = None, aisle: float | None = None) -> Scene:
+    """The named scenario (``parallel``: ``size`` = margin; ``bay``: extra width; defaults :data:`DEFAULT_SIZE`).
+    ``aisle``: the parallel scene's aisle width (default :data:`AISLE`); the bay scene has none to set."""
     if name == "parallel":
-        return parallel_scene(params, DEFAULT_SIZE[name] if size is None else size)
+        return parallel_scene(params, DEFAULT_SIZE[name] if size is None else size, AISLE if aisle is None else aisle)
     if name == "bay":
+        if aisle is not None:
+            raise ValueError("aisle: only the parallel scenario takes an aisle width")
         return bay_scene(params, DEFAULT_SIZE[name] if size is None else size)
     raise ValueError(f"scenario: {name!r} is not one of {', '.join(SCENARIOS)}")
 
@@ -155,13 +167,19 @@ VVC_RADIUS = 3.0
 
 
 def scenario_problem(
-    name: str, nx: int = 5, ny: int = 5, t_max: int = 400, car: str = "default", size: float | None = None
+    name: str,
+    nx: int = 5,
+    ny: int = 5,
+    t_max: int = 400,
+    car: str = "default",
+    size: float | None = None,
+    aisle: float | None = None,
 ) -> Problem:
-    """The problem of a named scenario: its ``nx`` x ``ny`` x 3 start poses, the scenarios' vehicle
+    """The problem of a named scenario (:func:`scene`): its ``nx`` x ``ny`` x 3 start poses, the scenarios' vehicle
     (:func:`park_params`) and controller (:data:`LAYERS`, :data:`FEATURE_SCALE`, :data:`VVC_RADIUS`)."""
     p = park_params(car)
     return Problem(
-        tasks=scenario_tasks(scene(name, p, size), nx=nx, ny=ny, t_max=t_max),
+        tasks=scenario_tasks(scene(name, p, size, aisle), nx=nx, ny=ny, t_max=t_max),
         network=MLP(LAYERS),
         features=Features("goal_delta_steer", FEATURE_SCALE),
         model=p,

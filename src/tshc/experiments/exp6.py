@@ -107,9 +107,12 @@ def reeds_shepp_length(start: tuple[float, float, float], goal: tuple[float, flo
     return length
 
 
-def build_problem(name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default") -> Problem:
-    """The scenario's problem (:func:`tshc.parking.scenario_problem`): 5 x 5 x 3 start poses by default."""
-    return parking.scenario_problem(name, nx=nx, ny=ny, t_max=t_max, car=car, size=SCENARIOS[name])
+def build_problem(
+    name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default", aisle: float | None = None
+) -> Problem:
+    """The scenario's problem (:func:`tshc.parking.scenario_problem`): 5 x 5 x 3 start poses by default; ``aisle``:
+    the parallel slot's aisle width (default ``tshc.parking.AISLE``)."""
+    return parking.scenario_problem(name, nx=nx, ny=ny, t_max=t_max, car=car, size=SCENARIOS[name], aisle=aisle)
 
 
 def approach_path(start, goal, r_min: float, pre, step: float = 0.1) -> np.ndarray:
@@ -569,29 +572,38 @@ def reproduce(
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
+    aisle: float = parking.AISLE,
 ) -> dict:
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
     certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
     nearest start pose, each pose owned by a member that solves it where one does
     (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
-    processes. ``pace``: :func:`train_curriculum`. Writes ``<scenario>/controller.json``, ``log.jsonl``,
-    ``tasks.json``, ``path.png`` and ``summary.json``."""
+    processes. ``pace``: :func:`train_curriculum`. ``aisle``: the parallel slot's aisle width (m). Writes
+    ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
+    parking.parallel_scene(parking.park_params(), aisle=validate.number(aisle, "aisle"))  # its range, m
     for name in scenarios:
         if name not in SCENARIOS:
             raise ValueError(f"scenarios: {name!r} is not one of {', '.join(SCENARIOS)}")
     out = prepare_out(out_dir, overwrite, marker="summary.json")
     say = announcer(quiet)
-    summary: dict[str, Any] = {"experiment": "exp6", "seed": seed, "budget_s": budget_s, "n": n, "scenarios": {}}
+    summary: dict[str, Any] = {
+        "experiment": "exp6",
+        "seed": seed,
+        "budget_s": budget_s,
+        "n": n,
+        "aisle_m": aisle,  # the parallel slot's
+        "scenarios": {},
+    }
     for name in scenarios:
         d = out / name
         d.mkdir(parents=True, exist_ok=True)
-        problem = build_problem(name, nx=nx, ny=ny, t_max=t_max)
+        problem = build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle if name == "parallel" else None)
         groups = [list(range(problem.n_tasks))] if partition <= 1 else split_by_start(problem, partition)
         say(
             f"exp6 {name}: {problem.n_tasks} start poses, {len(groups)} network(s), n {n}, budget {budget_s:.0f} s"
