@@ -331,7 +331,7 @@ def test_cli_exp6_rl_writes_summary(tmp_path):
         )
     assert e.value.code in (0, None)
     s = json.loads((out / "summary.json").read_text())
-    assert s["finished"] and s["budget_s"] == 1.0 and list(s["scenarios"]) == ["bay"]
+    assert s["finished"] and s["budget_s"] == 1.0 and list(s["scenarios"]) == ["bay"] and s["aisle_m"] == 6.0
     run = s["scenarios"]["bay"]["runs"][0]
     assert run["tasks"] == 3 and run["wall_time_s"] >= 1.0
     for key in ("succeeded", "collisions", "env_steps", "wall_time_s", "per_task"):
@@ -353,7 +353,15 @@ def test_cli_exp6_rl_needs_the_baselines_extra(tmp_path, monkeypatch, capsys):
 def test_cli_exp6_rl_bad_input(tmp_path):
     from tshc.cli import main
 
-    for args in (["--budget-s", "0"], ["--seeds", "a,b"], ["--scenario", "garage"]):
+    for args in (["--budget-s", "0"], ["--seeds", "a,b"], ["--scenario", "garage"], ["--aisle", "3.5"]):
         with pytest.raises(SystemExit) as e:
             main(["reproduce", "exp6-rl", "--out", str(tmp_path / "y"), *args])
         assert e.value.code == 2
+
+
+def test_exp6_rl_bad_aisle_refused_before_any_write(tmp_path):
+    from tshc.experiments import exp6_rl
+
+    with pytest.raises(ValueError, match=r"aisle: 3.5 must lie in \[4.0, 10.0\] m"):
+        exp6_rl.reproduce(tmp_path / "z", aisle=3.5)
+    assert not (tmp_path / "z").exists()

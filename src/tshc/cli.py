@@ -45,6 +45,14 @@ plant_option = click.option(
     help="Load a user plant (its module's PLANT, or the attribute named after ':'); repeatable. Files and configs "
     "that name a user plant are honoured only for plants loaded this way (docs/plants.md).",
 )
+#: the parallel parking scene's aisle width (tshc.parking.AISLE, AISLE_RANGE)
+aisle_option = click.option(
+    "--aisle",
+    type=click.FloatRange(4.0, 10.0),
+    default=6.0,
+    show_default=True,
+    help="Parallel slot: metres from the parked cars' outer side to the opposite wall.",
+)
 
 
 def need_matplotlib(figures: bool = True, hint: str = ", or pass --no-figures") -> None:
@@ -257,13 +265,7 @@ def reproduce_exp5(
 )
 @click.option("--nx", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions along the aisle.")
 @click.option("--ny", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions across it.")
-@click.option(
-    "--aisle",
-    type=click.FloatRange(4.0, 10.0),
-    default=6.0,
-    show_default=True,
-    help="Parallel slot: metres from the parked cars' outer side to the opposite wall.",
-)
+@aisle_option
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures (no matplotlib needed).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing run in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final summary lines.")
@@ -774,10 +776,11 @@ def reproduce_compare(
 )
 @click.option("--nx", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions along the aisle.")
 @click.option("--ny", type=click.IntRange(1, 50), default=5, show_default=True, help="Start positions across it.")
+@aisle_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing summary.json in --out.")
 @click.option("--quiet", is_flag=True, help="Print only the final lines.")
 def reproduce_exp6_rl(
-    out: Path, budget_s: float, seeds: str, scenarios, nx: int, ny: int, overwrite: bool, quiet: bool
+    out: Path, budget_s: float, seeds: str, scenarios, nx: int, ny: int, aisle: float, overwrite: bool, quiet: bool
 ) -> None:
     """Experiment 6, RL side: SAC+HER on the parking goal env for --budget-s seconds per seed, then the exact
     parking test from every start pose (needs the baselines extra: pip install 'tshc[baselines]')."""
@@ -800,6 +803,7 @@ def reproduce_exp6_rl(
             ny=ny,
             overwrite=overwrite,
             quiet=quiet,
+            aisle=aisle,
         )
     except FileExistsError as e:
         raise click.BadParameter(str(e), param_hint="'--out'") from None

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc import validate
+from tshc import parking, validate
 from tshc.experiments import exp6
 from tshc.problem import Problem
 from tshc.runfiles import announcer, machine_info, prepare_out, write_json
@@ -118,13 +118,16 @@ def reproduce(
     overwrite: bool = False,
     quiet: bool = False,
     torch_threads: int = 1,
+    aisle: float = parking.AISLE,
 ) -> dict:
-    """Per scenario and seed: SAC+HER for ``budget_s`` s, then the exact test from every start pose. Writes
-    ``summary.json`` (per scenario and seed: start poses succeeded, collisions, env steps, wall time, per task)."""
+    """Per scenario and seed: SAC+HER for ``budget_s`` s, then the exact test from every start pose (``aisle``: the
+    parallel slot's aisle width, m). Writes ``summary.json`` (per scenario and seed: start poses succeeded,
+    collisions, env steps, wall time, per task)."""
     seeds = list(seeds)
     if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
+    parking.parallel_scene(parking.park_params(), aisle=validate.number(aisle, "aisle"))  # its range, m
     if not scenarios:
         raise ValueError(f"scenarios: needs at least one of {', '.join(SCENARIOS)}")
     for name in scenarios:
@@ -143,10 +146,11 @@ def reproduce(
         "budget_s": float(budget_s),
         "seeds": seeds,
         "collision_test": COLLISION,
+        "aisle_m": float(aisle),  # the parallel slot's
         "scenarios": {},
     }
     for name in scenarios:
-        problem = exp6.build_problem(name, nx=nx, ny=ny, t_max=t_max)
+        problem = exp6.build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle if name == "parallel" else None)
         runs = []
         for seed in seeds:
             say(f"exp6-rl {name} seed {seed}: SAC+HER for {budget_s:.0f} s on {problem.n_tasks} start poses")
