@@ -339,8 +339,8 @@ def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> Non
             exp6.reproduce(tmp_path / "run", budget_s=bad, scenarios=("bay",))
     with pytest.raises(ValueError, match="scenarios: 'garage'"):
         exp6.reproduce(tmp_path / "run", scenarios=("garage",))
-    for bad, msg in ((3.5, r"aisle: 3.5 must lie in \[4.0, 10.0\] m"), ("6", "aisle: '6' must be a finite number")):
-        with pytest.raises(ValueError, match=msg):
+    for bad, shown in ((3.5, "3.5"), ("6", "'6'"), (math.nan, "nan"), (True, "True")):
+        with pytest.raises(ValueError, match=rf"aisle: {shown} must be a number in \[4.0, 10.0\] m"):
             exp6.reproduce(tmp_path / "run", aisle=bad, scenarios=("bay",))
     assert not (tmp_path / "run").exists()
 
@@ -416,3 +416,16 @@ def test_cli_aisle_out_of_range_exits_2_before_any_write(tmp_path) -> None:
     assert r.exit_code == 2
     assert "--aisle" in r.output and "4.0<=x<=10.0" in r.output
     assert not (tmp_path / "run").exists()
+
+
+def test_cli_aisle_range_is_the_scenes() -> None:
+    """The CLI's --aisle (kept free of the scene module's imports) offers the scene's default and range."""
+    from tshc import parking
+    from tshc.cli import aisle_option
+
+    @aisle_option
+    def f(aisle: float) -> None: ...
+
+    opt = f.__click_params__[0]
+    assert opt.default == parking.AISLE
+    assert (opt.type.min, opt.type.max) == parking.AISLE_RANGE

@@ -84,8 +84,8 @@ def test_default_aisle_is_six_metres() -> None:
 @pytest.mark.parametrize(
     "name, aisle, msg",
     [
-        ("parallel", 3.9, r"aisle: 3.9 must lie in \[4.0, 10.0\] m"),
-        ("parallel", 10.5, r"aisle: 10.5 must lie in"),
+        ("parallel", 3.9, r"aisle: 3.9 must be a number in \[4.0, 10.0\] m"),
+        ("parallel", 10.5, r"aisle: 10.5 must be a number in"),
         ("bay", 6.0, r"aisle: only the parallel scenario"),
     ],
 )
@@ -97,7 +97,7 @@ def test_aisle_out_of_range_or_for_the_bay(name, aisle, msg) -> None:
 @pytest.mark.parametrize(
     "scenario, aisle, msg",
     [
-        ("parallel", "3.0", r"tasks: aisle: 3.0 must lie in \[4.0, 10.0\] m"),
+        ("parallel", "3.0", r"tasks: aisle: 3.0 must be a number in \[4.0, 10.0\] m"),
         ("parallel", '"wide"', r"tasks\.aisle: 'wide' must be a number \(m\)"),
         ("bay", "6.0", r"tasks: aisle: only the parallel scenario"),
     ],

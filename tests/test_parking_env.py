@@ -362,6 +362,6 @@ def test_cli_exp6_rl_bad_input(tmp_path):
 def test_exp6_rl_bad_aisle_refused_before_any_write(tmp_path):
     from tshc.experiments import exp6_rl
 
-    with pytest.raises(ValueError, match=r"aisle: 3.5 must lie in \[4.0, 10.0\] m"):
+    with pytest.raises(ValueError, match=r"aisle: 3.5 must be a number in \[4.0, 10.0\] m"):
         exp6_rl.reproduce(tmp_path / "z", aisle=3.5)
     assert not (tmp_path / "z").exists()

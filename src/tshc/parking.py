@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from tshc.constraints import KMH, VVC
 from tshc.features import Features
@@ -24,6 +25,7 @@ from tshc.models.bicycle import BicycleParams
 from tshc.networks import MLP
 from tshc.problem import Problem
 from tshc.tasks import DEG, Task, TaskSet
+from tshc.validate import is_num
 
 PARK_TOLERANCE = {"distance": 0.1, "heading": 1.0 * DEG, "speed": 0.1}
 SCENARIOS = ("parallel", "bay")
@@ -63,13 +65,19 @@ class Scene:
     workspace: tuple[float, float, float, float]
 
 
+def check_aisle(aisle: Any) -> float:
+    """The parallel scene's aisle width (m) as a float; a ValueError naming ``aisle`` and its range otherwise."""
+    if not is_num(aisle) or not AISLE_RANGE[0] <= aisle <= AISLE_RANGE[1]:
+        raise ValueError(f"aisle: {aisle!r} must be a number in [{AISLE_RANGE[0]}, {AISLE_RANGE[1]}] m")
+    return float(aisle)
+
+
 def parallel_scene(params: BicycleParams, margin: float = 2.0, aisle: float = AISLE) -> Scene:
     """Parallel parking (module doc): slot of car length + ``margin`` between two parked cars at the kerb, the
     opposite wall ``aisle`` metres beyond the parked cars' outer side."""
     if not MARGIN_RANGE[0] <= margin <= MARGIN_RANGE[1]:
         raise ValueError(f"margin: {margin} must lie in [{MARGIN_RANGE[0]}, {MARGIN_RANGE[1]}] m")
-    if not AISLE_RANGE[0] <= aisle <= AISLE_RANGE[1]:
-        raise ValueError(f"aisle: {aisle} must lie in [{AISLE_RANGE[0]}, {AISLE_RANGE[1]}] m")
+    aisle = check_aisle(aisle)
     L, w = params.body_length, params.body_width
     slot = L + margin
     gap = 0.25  # parked cars stand 0.25 m from the kerb

@@ -586,7 +586,7 @@ def reproduce(
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
-    parking.parallel_scene(parking.park_params(), aisle=validate.number(aisle, "aisle"))  # its range, m
+    aisle = parking.check_aisle(aisle)
     for name in scenarios:
         if name not in SCENARIOS:
             raise ValueError(f"scenarios: {name!r} is not one of {', '.join(SCENARIOS)}")

@@ -127,7 +127,7 @@ def reproduce(
     if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
-    parking.parallel_scene(parking.park_params(), aisle=validate.number(aisle, "aisle"))  # its range, m
+    aisle = parking.check_aisle(aisle)
     if not scenarios:
         raise ValueError(f"scenarios: needs at least one of {', '.join(SCENARIOS)}")
     for name in scenarios:
