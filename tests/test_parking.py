@@ -106,7 +106,9 @@ def test_config_aisle_refused_naming_the_field(tmp_path, scenario, aisle, msg) -
     from tshc.config import ConfigError
 
     text = (ROOT / "examples" / "parking_parallel.toml").read_text()
-    text = text.replace('scenario = "parallel"', f'scenario = "{scenario}"\naisle = {aisle}')
+    assert text.count("aisle = 6.0 ") == 1
+    text = text.replace('scenario = "parallel"', f'scenario = "{scenario}"')
+    text = text.replace("aisle = 6.0 ", f"aisle = {aisle} ")
     if scenario == "bay":
         text = text.replace("size = 2.0 ", "size = 1.4 ")
     f = tmp_path / "c.toml"
@@ -119,7 +121,7 @@ def test_config_aisle_sets_the_wall(tmp_path) -> None:
     """``aisle = 5.5`` in the parallel config moves the opposite wall to 5.5 m beyond the parked cars."""
     text = (ROOT / "examples" / "parking_parallel.toml").read_text()
     f = tmp_path / "c.toml"
-    f.write_text(text.replace('scenario = "parallel"', 'scenario = "parallel"\naisle = 5.5'))
+    f.write_text(text.replace("aisle = 6.0 ", "aisle = 5.5 "))
     spec = load_config(f)
     ref = parking.scenario_problem("parallel", aisle=5.5)
     assert spec.problem.tasks[0].obstacles == ref.tasks[0].obstacles
