@@ -111,7 +111,8 @@ def build_problem(
     name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default", aisle: float | None = None
 ) -> Problem:
     """The scenario's problem (:func:`tshc.parking.scenario_problem`): 5 x 5 x 3 start poses by default; ``aisle``:
-    the parallel slot's aisle width (default ``tshc.parking.AISLE``)."""
+    the parallel slot's aisle width (default ``tshc.parking.AISLE``; the bay has none, so it is not passed on)."""
+    aisle = aisle if name == "parallel" else None
     return parking.scenario_problem(name, nx=nx, ny=ny, t_max=t_max, car=car, size=SCENARIOS[name], aisle=aisle)
 
 
@@ -603,7 +604,7 @@ def reproduce(
     for name in scenarios:
         d = out / name
         d.mkdir(parents=True, exist_ok=True)
-        problem = build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle if name == "parallel" else None)
+        problem = build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle)
         groups = [list(range(problem.n_tasks))] if partition <= 1 else split_by_start(problem, partition)
         say(
             f"exp6 {name}: {problem.n_tasks} start poses, {len(groups)} network(s), n {n}, budget {budget_s:.0f} s"

@@ -150,7 +150,7 @@ def reproduce(
         "scenarios": {},
     }
     for name in scenarios:
-        problem = exp6.build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle if name == "parallel" else None)
+        problem = exp6.build_problem(name, nx=nx, ny=ny, t_max=t_max, aisle=aisle)
         runs = []
         for seed in seeds:
             say(f"exp6-rl {name} seed {seed}: SAC+HER for {budget_s:.0f} s on {problem.n_tasks} start poses")
