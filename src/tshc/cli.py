@@ -257,6 +257,13 @@ def reproduce_exp5(
     help="How the start poses walk out from the goal: each at its own pace, or all at one shared fraction.",
 )
 @click.option(
+    "--share/--no-share",
+    default=True,
+    show_default=True,
+    help="A network starts its walk and its grid stage from a network trained before it on other start poses "
+    "where that one solves more of its grid.",
+)
+@click.option(
     "--scenario",
     "scenarios",
     type=click.Choice(["parallel", "bay"]),
@@ -277,6 +284,7 @@ def reproduce_exp6(
     stage_s: float,
     partition: int,
     pace: str,
+    share: bool,
     workers: int,
     scenarios,
     nx: int,
@@ -307,6 +315,7 @@ def reproduce_exp6(
             stage_s=stage_s,
             partition=partition,
             pace=pace,
+            share=share,
             workers=workers,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,

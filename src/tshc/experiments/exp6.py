@@ -29,6 +29,7 @@ import math
 import multiprocessing
 import os
 import time
+from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -84,6 +85,8 @@ PACE = "own"
 #: networks per scenario (groups of start poses, ``tshc.partition.split_by_start``) and seconds per network
 PARTITION = 4
 BUDGET_S = 450.0
+#: members start from the networks of the members trained before them (:func:`train_members`)
+SHARE = True
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -349,6 +352,7 @@ def train_curriculum(
     report: bool = True,
     pace: str = PACE,
     paths: list[np.ndarray] | None = None,
+    donors: Sequence[tuple[int, np.ndarray]] = (),
 ) -> tuple[np.ndarray, list[dict], Problem]:
     """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
     per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem (``problem`` itself).
@@ -368,6 +372,12 @@ def train_curriculum(
     counts the theta drifts on ties, and it may lose what it solved at the poses behind).
 
     ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``).
+
+    ``donors``: ``(member, theta)`` of networks trained before on other start poses of the scene. The walk starts
+    from the donor that solves most of the grid's tasks (ties: most at ``first``) when it solves any of those or of
+    the tasks at ``first``, instead of from scratch; the grid stage starts from the theta, the walk's own or a
+    donor's, that solves most of the grid's tasks (ties: the walk's own). :func:`pick_start`; each stage row names
+    it (``warm_from``: the member, ``None``: this walk's own theta or from scratch).
     """
     from tshc.algorithm import init
 
@@ -378,9 +388,11 @@ def train_curriculum(
     nt = problem.n_tasks
     if paths is None:
         paths = [approach_path(t.start[:3], t.goal[:3], r_min, pre) for t in problem.tasks]
-    theta: np.ndarray | None = None
     rows: list[dict] = []
     f = np.full(nt, min(1.0, float(first)))
+    grid = problem
+    at_first = dataclasses.replace(grid, tasks=TaskSet(stage_tasks(grid, paths, f)))
+    warm_from, theta = pick_start(grid, at_first, None, donors)
     f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
@@ -389,6 +401,8 @@ def train_curriculum(
             f[:] = 1.0  # the walk's time is up: straight to the grid
         last = bool(np.all(f >= 1.0))
         stage = dataclasses.replace(problem, tasks=TaskSet(stage_tasks(problem, paths, f)))
+        if last and si > 0 and donors:  # the grid stage: from the theta that solves most of the grid's tasks
+            warm_from, theta = pick_start(grid, grid, theta, donors)
         sigma = SigmaRule(mode="random", lo=10.0, hi=1000.0) if theta is None else SigmaRule(**WARM_SIGMA)
         config = TSHCConfig(
             n_restarts=1000 if theta is None else 1,
@@ -457,6 +471,7 @@ def train_curriculum(
                 "stage": si,
                 "fraction": fm,
                 "fraction_min": float(f.min()),
+                "warm_from": warm_from,
                 "tasks": stage.n_tasks,
                 "solved_search": int(res.n_solved),
                 "kept": kept,
@@ -465,6 +480,7 @@ def train_curriculum(
             }
         )
         si += 1
+        warm_from = None
         if last:
             break
         f, f_done, step, fails = next_fractions(f, f_done, step, fails, ok)
@@ -472,10 +488,31 @@ def train_curriculum(
     return theta, rows, stage
 
 
+def pick_start(
+    grid: Problem, first: Problem, own: np.ndarray | None, donors: Sequence[tuple[int, np.ndarray]]
+) -> tuple[int | None, np.ndarray | None]:
+    """The theta a walk or its grid stage starts from (:func:`train_curriculum`): ``(member, theta)`` of the
+    donor that solves most of ``grid``'s tasks, ties broken by most of ``first``'s, then the lower member index;
+    ``(None, own)`` where ``own`` solves as many of ``grid``'s, or where that donor solves no task of either (float32,
+    as the search scores)."""
+    if not donors:
+        return None, own
+    thetas = np.array([th for _, th in donors])
+    on_grid = evaluate(grid, thetas, precision="float32").solved.sum(axis=1)
+    on_first = evaluate(first, thetas, precision="float32").solved.sum(axis=1)
+    best = max(range(len(donors)), key=lambda i: (on_grid[i], on_first[i], -donors[i][0]))
+    if on_grid[best] + on_first[best] == 0:
+        return None, own
+    if own is not None and evaluate(grid, own[None], precision="float32").solved.sum() >= on_grid[best]:
+        return None, own
+    return donors[best][0], np.array(thetas[best])
+
+
 def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict]]:
     """One partition member's curriculum: ``(theta, stage rows, wall time, logged rows)``; the logged rows are
-    collected only without ``log`` (a worker process)."""
-    member, pre, seed, budget_s, n, stage_s, pace, report, paths = job
+    collected only without ``log`` (a worker process). ``job``: the member's problem, pre-goal, seed, budget, n,
+    stage seconds, pace, report, guides and donors (:func:`train_curriculum`)."""
+    member, pre, seed, budget_s, n, stage_s, pace, report, paths, donors = job
     logged: list[dict] = []
     t0 = time.perf_counter()
     theta, st, _ = train_curriculum(
@@ -489,6 +526,7 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
         report=report,
         pace=pace,
         paths=paths,
+        donors=donors,
     )
     return theta, st, time.perf_counter() - t0, logged
 
@@ -513,11 +551,13 @@ def member_order(jobs: list[tuple]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda m: (jobs[m][0].n_tasks, m))
 
 
-def train_members(jobs: list[tuple], workers: int, log) -> tuple[list[tuple], list[float]]:
+def train_members(jobs: list[tuple], workers: int, log, share: bool = SHARE) -> tuple[list[tuple], list[float]]:
     """Train every member's curriculum (:func:`_member_job`), ``workers`` at a time, in :func:`member_order`. The
     budgets are pooled: a member that finishes in less than its budget (every pose solved on the grid) passes the
     seconds it left to the next member to start, so the scenario never takes more than the sum of the budgets.
-    Returns the results in member order and each member's budget (its own plus what it was handed)."""
+    ``share``: a member starts with the networks of the members finished by then as donors
+    (:func:`train_curriculum`). Returns the results in member order and each member's budget (its own plus what it
+    was handed)."""
     order = member_order(jobs)
     trained: list[Any] = [None] * len(jobs)
     budgets = [0.0] * len(jobs)
@@ -527,7 +567,8 @@ def train_members(jobs: list[tuple], workers: int, log) -> tuple[list[tuple], li
         nonlocal spare
         budgets[m] = jobs[m][3] + spare
         spare = 0.0
-        return (*jobs[m][:3], budgets[m], *jobs[m][4:])
+        donors = [(j, t[0]) for j, t in enumerate(trained) if share and t is not None and t[0] is not None]
+        return (*jobs[m][:3], budgets[m], *jobs[m][4:9], donors)
 
     if workers == 1 or len(jobs) == 1:
         for m in order:
@@ -569,6 +610,7 @@ def reproduce(
     stage_s: float = STAGE_S,
     partition: int = PARTITION,
     pace: str = PACE,
+    share: bool = SHARE,
     workers: int = 1,
     figures: bool = True,
     overwrite: bool = False,
@@ -580,10 +622,13 @@ def reproduce(
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
     nearest start pose, each pose owned by a member that solves it where one does
     (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
-    processes. ``pace``: :func:`train_curriculum`. ``aisle``: the parallel slot's aisle width (m). Writes
-    ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and ``summary.json``."""
+    processes. ``pace``: :func:`train_curriculum`. ``share``: :func:`train_members`. ``aisle``: the parallel slot's
+    aisle width (m). Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and
+    ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
+    if not isinstance(share, bool):
+        raise ValueError(f"share: {share!r} must be True or False")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
@@ -599,6 +644,7 @@ def reproduce(
         "budget_s": budget_s,
         "n": n,
         "aisle_m": aisle,  # the parallel slot's
+        "share": share,
         "scenarios": {},
     }
     for name in scenarios:
@@ -632,7 +678,7 @@ def reproduce(
             for m, (g, mp) in enumerate(zip(groups, members, strict=True))
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
-            trained, budgets = train_members(jobs, workers, log)
+            trained, budgets = train_members(jobs, workers, log, share=share)
             owned = [list(g) for g in groups]
             if len(groups) > 1:  # ownership by certificate: a pose goes to a member that solves it
                 thetas = np.array([t[0] for t in trained])
@@ -661,6 +707,7 @@ def reproduce(
                         "tries": TRIES,
                         "warm_sigma": WARM_SIGMA,
                         "n": n,
+                        "share": share,
                     },
                     "stages": st,
                     "history": "log.jsonl",
