@@ -333,6 +333,95 @@ def test_members_start_smallest_first_and_pass_on_unused_seconds(monkeypatch) ->
     assert [r["member"] for r in logged] == [1, 2, 0]
 
 
+def test_pick_start_by_hand(monkeypatch) -> None:
+    """The start theta by hand, with solved counts looked up per (problem, theta): the donor with most grid tasks
+    solved wins, ties go to most at the first fraction, then to the lower member index; the walk's own theta wins
+    ties on the grid; a donor that solves nothing of either is not taken."""
+    from types import SimpleNamespace
+
+    solved = {  # theta id -> tasks solved (of 5) on the grid and at the first fraction
+        "grid": {0: 3, 1: 3, 2: 3, 3: 0, 4: 0, 9: 3},
+        "first": {0: 1, 1: 4, 2: 4, 3: 0, 4: 2, 9: 5},
+    }
+
+    def fake(problem, thetas, precision):
+        assert precision == "float32"
+        counts = [solved[problem.name][int(th[0])] for th in thetas]
+        return SimpleNamespace(solved=np.array([[i < c for i in range(5)] for c in counts]))
+
+    monkeypatch.setattr(exp6, "evaluate", fake)
+    grid, first = SimpleNamespace(name="grid"), SimpleNamespace(name="first")
+
+    def th(i: int) -> np.ndarray:
+        return np.array([float(i)])
+
+    own = th(9)
+    assert exp6.pick_start(grid, first, own, []) == (None, own)
+    m, t = exp6.pick_start(grid, first, None, [(5, th(0)), (2, th(1))])
+    assert m == 2 and t[0] == 1.0  # equal on the grid, more at the first fraction
+    m, t = exp6.pick_start(grid, first, None, [(6, th(2)), (2, th(1))])
+    assert m == 2 and t[0] == 1.0  # equal on both: the lower member
+    assert exp6.pick_start(grid, first, own, [(2, th(1))]) == (None, own)  # own solves as many on the grid
+    assert exp6.pick_start(grid, first, None, [(1, th(3))]) == (None, None)  # solves nothing: from scratch
+    m, t = exp6.pick_start(grid, first, None, [(1, th(3)), (3, th(4))])
+    assert m == 3 and t[0] == 4.0  # none of the grid, but two at the first fraction
+    m, t = exp6.pick_start(grid, first, th(3), [(0, th(0))])
+    assert m == 0 and t[0] == 0.0  # three on the grid beat the walk's none
+
+
+def test_members_get_the_networks_of_the_members_finished_before_them(monkeypatch) -> None:
+    """With sharing, members (order 1, 2, 0) start with the networks of the members finished by then as donors;
+    a member that found no network gives none; without sharing, none has donors."""
+    from types import SimpleNamespace
+
+    seen: dict[int, list[int]] = {}
+
+    def fake(job, log=None):
+        member = job[0]
+        seen[member.n_tasks] = [m for m, _ in job[9]]
+        theta = None if member.n_tasks == 3 else np.full(2, float(member.n_tasks))
+        return (theta, [], 1.0, [])
+
+    monkeypatch.setattr(exp6, "_member_job", fake)
+    jobs = [(SimpleNamespace(n_tasks=k), 0.0, 0, 100.0, 8, 1.0, "own", False, None) for k in (5, 2, 4, 3)]
+    assert exp6.member_order(jobs) == [1, 3, 2, 0]
+    exp6.train_members(jobs, 1, lambda r: None)
+    assert seen == {2: [], 3: [1], 4: [1], 5: [1, 2]}  # member 3 (3 poses) found no network
+    exp6.train_members(jobs, 1, lambda r: None, share=False)
+    assert seen == {2: [], 3: [], 4: [], 5: []}
+
+
+def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
+    """On a 2 x 1 bay grid, a walk given a donor (a network trained on the same poses) starts from it where it
+    solves any task (``warm_from`` names it) and ends solving at least as many of the grid's tasks as the donor,
+    since its grid stage starts from the better of the two and keeps only a gain."""
+    pytest.importorskip("rsplan")
+    from tshc.engine import evaluate
+
+    pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
+    paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
+    near = dataclasses.replace(pb, tasks=exp6.TaskSet(exp6.stage_tasks(pb, paths, exp6.FIRST)))
+    donor, _, _ = exp6.train_curriculum(
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=8.0, n=8, stage_s=2.0, report=False, paths=paths
+    )
+    on_grid = int(evaluate(pb, donor[None], precision="float32").solved.sum())
+    on_first = int(evaluate(near, donor[None], precision="float32").solved.sum())
+    theta, rows, _ = exp6.train_curriculum(
+        pb,
+        exp6.PRE_GOAL["bay"],
+        seed=1,
+        budget_s=4.0,
+        n=8,
+        stage_s=1.0,
+        report=False,
+        paths=paths,
+        donors=[(7, donor)],
+    )
+    assert rows[0]["warm_from"] == (7 if on_grid + on_first > 0 else None)
+    assert all(r["warm_from"] in (None, 7) for r in rows)
+    assert int(evaluate(pb, theta[None], precision="float32").solved.sum()) >= on_grid
+
+
 def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> None:
     for bad in (0, -1.0, math.inf, True, "450"):
         with pytest.raises(ValueError, match="budget_s"):
@@ -342,6 +431,8 @@ def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> Non
     for bad, shown in ((3.5, "3.5"), ("6", "'6'"), (math.nan, "nan"), (True, "True")):
         with pytest.raises(ValueError, match=rf"aisle: {shown} must be a number in \[4.0, 10.0\] m"):
             exp6.reproduce(tmp_path / "run", aisle=bad, scenarios=("bay",))
+    with pytest.raises(ValueError, match="share: 'yes' must be True or False"):
+        exp6.reproduce(tmp_path / "run", share="yes", scenarios=("bay",))
     assert not (tmp_path / "run").exists()
 
 
