@@ -520,3 +520,24 @@ def test_cli_aisle_range_is_the_scenes() -> None:
     opt = f.__click_params__[0]
     assert opt.default == parking.AISLE
     assert (opt.type.min, opt.type.max) == parking.AISLE_RANGE
+
+
+def test_cli_share_flag_reaches_the_experiment(tmp_path, monkeypatch) -> None:
+    """--no-share trains every member on its own; sharing is the default."""
+    pytest.importorskip("rsplan")
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+
+    got = []
+
+    def fake(out, **kw):
+        got.append(kw["share"])
+        return {"scenarios": {}}
+
+    monkeypatch.setattr(exp6, "reproduce", fake)
+    for extra, want in (([], True), (["--no-share"], False), (["--share"], True)):
+        r = CliRunner().invoke(cli, ["reproduce", "exp6", "--out", str(tmp_path / "run"), "--no-figures", *extra])
+        assert r.exit_code == 0, r.output
+        assert got[-1] is want
+    assert exp6.SHARE is True
