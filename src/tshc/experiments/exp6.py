@@ -19,7 +19,8 @@ fraction plus a step that halves when a pose stalls (:func:`next_fractions`; by 
 previous stage's theta (``WARM_SIGMA``, elitism, selection by tasks solved), each attempt from a fresh seed; the
 last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The sparse reward gives no signal until a
 task is solved; near-goal poses are solved at once, and each stage starts from a controller that already parks from
-the poses behind it.
+the poses behind it. With ``SHARE``, a group's walk and grid stage start from the network of a group trained before
+it where that network solves more of the group's grid (:func:`pick_start`).
 """
 
 from __future__ import annotations
