@@ -392,8 +392,10 @@ def train_curriculum(
     rows: list[dict] = []
     f = np.full(nt, min(1.0, float(first)))
     grid = problem
-    at_first = dataclasses.replace(grid, tasks=TaskSet(stage_tasks(grid, paths, f)))
-    warm_from, theta = pick_start(grid, at_first, None, donors)
+    warm_from, theta = None, None
+    if donors:  # the walk: from the donor that solves most of the grid, where it solves anything
+        at_first = dataclasses.replace(grid, tasks=TaskSet(stage_tasks(grid, paths, f)))
+        warm_from, theta = pick_start(grid, at_first, None, donors)
     f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
