@@ -502,7 +502,7 @@ def pick_start(
         return None, own
     thetas = np.array([th for _, th in donors])
     on_grid = evaluate(grid, thetas, precision="float32").solved.sum(axis=1)
-    on_first = evaluate(first, thetas, precision="float32").solved.sum(axis=1)
+    on_first = on_grid if first is grid else evaluate(first, thetas, precision="float32").solved.sum(axis=1)
     best = max(range(len(donors)), key=lambda i: (on_grid[i], on_first[i], -donors[i][0]))
     if on_grid[best] + on_first[best] == 0:
         return None, own
