@@ -541,3 +541,24 @@ def test_cli_share_flag_reaches_the_experiment(tmp_path, monkeypatch) -> None:
         assert r.exit_code == 0, r.output
         assert got[-1] is want
     assert exp6.SHARE is True
+
+
+def test_a_stalled_grid_stage_lets_the_walk_resume(monkeypatch) -> None:
+    """With each pose at its own pace, a grid stage that finds no new best for GRID_PATIENCE_S while RESUME_S of
+    the budget is left hands the poses it did not solve back to the walk: on a 2 x 1 bay grid whose 5 s horizon
+    is too short to park from the grid, a grid stage is followed by walk stages, the run ends on the grid, and the
+    theta returned solves as many grid tasks as the best grid stage did."""
+    pytest.importorskip("rsplan")
+    from tshc.engine import evaluate
+
+    monkeypatch.setattr(exp6, "GRID_PATIENCE_S", 0.5)
+    monkeypatch.setattr(exp6, "RESUME_S", 1.5)  # the grid stage starts with 3 s left
+    pb = exp6.build_problem("bay", nx=2, ny=1, t_max=50)
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
+    theta, rows, final = exp6.train_curriculum(
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=12.0, n=8, stage_s=1.0, report=False, pace="own"
+    )
+    grids = [i for i, r in enumerate(rows) if r["fraction_min"] >= 1.0]
+    assert grids[-1] == len(rows) - 1 and final.tasks == pb.tasks
+    assert len(grids) >= 2 and rows[grids[0] + 1]["fraction_min"] < 1.0  # the walk resumed after the first
+    assert int(evaluate(pb, theta[None], precision="float32").solved.sum()) < pb.n_tasks

@@ -80,6 +80,11 @@ RACE_CHUNKS = 3  # slices of the tasks the candidates are raced over (:func:`rac
 FINAL_SHARE = 0.25  # the least share of the budget the last stage (the grid) gets
 TRIES = 1  # attempts (fresh seeds from the same theta) at a fraction before it is halved back
 MIN_STEP = 0.0125  # the shortest step along the paths a stalled stage is halved to
+#: with each pose at its own pace, a grid stage ends after GRID_PATIENCE_S without a new best while at least
+#: RESUME_S of the budget would be left; the walk then resumes for the poses the grid stage did not solve
+#: (:func:`train_curriculum`)
+GRID_PATIENCE_S = 30.0
+RESUME_S = 45.0
 #: how the start poses walk out (:func:`train_curriculum`): one shared fraction, or each pose at its own pace
 PACES = ("together", "own")
 PACE = "own"
@@ -372,6 +377,14 @@ def train_curriculum(
     more of the stage's tasks than the theta the stage started from (elitism never solves fewer, but at equal
     counts the theta drifts on ties, and it may lose what it solved at the poses behind).
 
+    ``pace="own"`` after a walk (``first < 1``): the grid stage may end early. After ``GRID_PATIENCE_S`` without a
+    new best, with at least ``RESUME_S`` of the budget left, it counts as a failed attempt of the poses it did not
+    solve (:func:`next_fractions`: they step back to their last passed fraction plus their halved step) and the
+    walk resumes for them, with the solved ones kept on the grid, for half the time left; then the grid stage
+    runs again. A grid stage that stalls rarely gains later (the search is stuck where the walk left it), while
+    the walk moves the unsolved poses closer to the grid. The theta returned is the one that solved most of the
+    grid's tasks in any grid stage (the first of equals).
+
     ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``).
 
     ``donors``: ``(member, theta)`` of networks trained before on other start poses of the scene. The walk starts
@@ -399,6 +412,7 @@ def train_curriculum(
     f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
+    best_theta, best_n = None, -1  # the theta that solved most grid tasks in a grid stage
     while True:
         if np.any(f < 1.0) and time.perf_counter() - t_start > walk_s:
             f[:] = 1.0  # the walk's time is up: straight to the grid
@@ -428,13 +442,28 @@ def train_curriculum(
         cap = left if last else min(stage_s, walk_s - (t0 - t_start))
         need = PASS * stage.n_tasks
         seen = {"best": -1, "since": t0}
+        resume_by = t_start + budget_s - RESUME_S  # a grid stage that stalls before this lets the walk resume
+        may_resume = last and pace == "own" and first < 1.0
 
-        def stop(it, t0=t0, cap=cap, nt=stage.n_tasks, need=need, seen=seen, last=last) -> bool:
+        def stop(
+            it,
+            t0=t0,
+            cap=cap,
+            nt=stage.n_tasks,
+            need=need,
+            seen=seen,
+            last=last,
+            may_resume=may_resume,
+            resume_by=resume_by,
+        ) -> bool:
             now = time.perf_counter()
             if it.state.n_star > seen["best"]:
                 seen["best"], seen["since"] = it.state.n_star, now
             stalled = now - seen["since"]
             if not last and stalled > (PATIENCE_S[0] if it.state.n_star >= need else PATIENCE_S[1]):
+                return True
+            if may_resume and stalled > GRID_PATIENCE_S and now < resume_by and it.state.n_star < nt:
+                seen["resume"] = True
                 return True
             return it.state.n_star >= nt or now - t0 > cap
 
@@ -485,10 +514,17 @@ def train_curriculum(
         si += 1
         warm_from = None
         if last:
-            break
+            n_grid = int(np.sum(ok)) if pace == "own" else int(res.n_solved)
+            if n_grid > best_n:
+                best_theta, best_n = theta, n_grid
+            if not (seen.get("resume") and n_grid < nt):
+                break
+            # the grid stage stalled: it counts as a failed attempt of the poses it did not solve, which step back
+            # to their last passed fraction plus their (halved) step; the solved ones stay on the grid
+            walk_s = time.perf_counter() - t_start + 0.5 * (budget_s - (time.perf_counter() - t_start))
         f, f_done, step, fails = next_fractions(f, f_done, step, fails, ok)
-    assert theta is not None
-    return theta, rows, stage
+    assert best_theta is not None
+    return best_theta, rows, stage
 
 
 def pick_start(
