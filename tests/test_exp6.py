@@ -175,23 +175,29 @@ def test_stage_tasks_walk_every_start_pose_out_from_the_goal(name) -> None:
     assert mean_dist[0] < mean_dist[1] < mean_dist[2]
 
 
+#: one iteration's rollouts on the 2 x 1 bay grid (8 candidates x 6 tasks x 200 steps) and the scoring of a
+#: theta, in seconds of work: how far past a cap a stage may run on the work clock
+SLACK_S = (8 + 2) * 6 * 200 / exp6.STEPS_PER_S
+
+
 def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> None:
-    """The walk stops after 1 - FINAL_SHARE of the budget: on a 2 x 1 bay grid with a 12 s budget and 2 s stage
-    attempts, every stage before the grid starts within the walk's 9 s, the stages run in the documented order
-    (each steps out from the last passed fraction; never further out after a failed attempt) and the grid comes
-    last."""
+    """The walk stops after 1 - FINAL_SHARE of the budget: on a 2 x 1 bay grid with a budget of 3 s of work and
+    attempts of 0.5 s, every stage before the grid starts within the walk's 2.25 s, the stages run in the
+    documented order (each steps out from the last passed fraction; never further out after a failed attempt)
+    and the grid comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
-    budget = 12.0
-    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
+    budget = 3.0
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=2.0, report=False, pace="together"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=0.5, report=False, pace="together"
     )
     assert rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks and theta.shape == (pb.n_params,)
     walk = rows[:-1]
-    started = np.cumsum([0.0] + [r["wall_time_s"] for r in walk])[:-1]
-    assert np.all(started <= (1.0 - exp6.FINAL_SHARE) * budget + 1.0)  # 1 s for the stage set-up
-    assert all(r["wall_time_s"] <= 2.0 + 1.0 for r in walk)
+    started = np.cumsum([0.0] + [r["clock_s"] for r in walk])[:-1]
+    assert np.all(started <= (1.0 - exp6.FINAL_SHARE) * budget + SLACK_S)
+    assert all(r["clock_s"] <= 0.5 + SLACK_S for r in walk)
+    assert sum(r["clock_s"] for r in rows) <= budget + 3 * SLACK_S
     assert walk[0]["fraction"] == exp6.FIRST
     done = 0.0
     for a, b in zip(walk, walk[1:] + rows[-1:], strict=True):
@@ -243,14 +249,14 @@ def test_stage_tasks_take_one_fraction_per_pose() -> None:
 
 
 def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
-    """With each pose at its own pace on a 2 x 1 bay grid (12 s, 2 s attempts), the stages follow
+    """With each pose at its own pace on a 2 x 1 bay grid (3 s of work, 0.5 s attempts), the stages follow
     :func:`exp6.next_fractions`: every pose stays at least MIN_STEP out, the walk starts at FIRST and the grid
     comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
-    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=12.0, n=8, stage_s=2.0, report=False, pace="own"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=3.0, n=8, stage_s=0.5, report=False, pace="own"
     )
     assert rows[0]["fraction"] == exp6.FIRST and rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks
     assert rows[0]["kept"]  # stage 0 searches from scratch: its theta is the first one
@@ -402,7 +408,7 @@ def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
     paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
     near = dataclasses.replace(pb, tasks=exp6.TaskSet(exp6.stage_tasks(pb, paths, exp6.FIRST)))
     donor, _, _ = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=8.0, n=8, stage_s=2.0, report=False, paths=paths
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=2.0, n=8, stage_s=0.5, report=False, paths=paths
     )
     on_grid = int(evaluate(pb, donor[None], precision="float32").solved.sum())
     on_first = int(evaluate(near, donor[None], precision="float32").solved.sum())
@@ -410,9 +416,9 @@ def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
         pb,
         exp6.PRE_GOAL["bay"],
         seed=1,
-        budget_s=4.0,
+        budget_s=1.0,
         n=8,
-        stage_s=1.0,
+        stage_s=0.25,
         report=False,
         paths=paths,
         donors=[(7, donor)],
@@ -433,6 +439,8 @@ def test_bad_budgets_and_scenarios_are_refused_before_any_write(tmp_path) -> Non
             exp6.reproduce(tmp_path / "run", aisle=bad, scenarios=("bay",))
     with pytest.raises(ValueError, match="share: 'yes' must be True or False"):
         exp6.reproduce(tmp_path / "run", share="yes", scenarios=("bay",))
+    with pytest.raises(ValueError, match="clock: 'sun' is not one of work, wall"):
+        exp6.reproduce(tmp_path / "run", clock="sun", scenarios=("bay",))
     assert not (tmp_path / "run").exists()
 
 
@@ -523,7 +531,8 @@ def test_cli_aisle_range_is_the_scenes() -> None:
 
 
 def test_cli_share_flag_reaches_the_experiment(tmp_path, monkeypatch) -> None:
-    """--no-share trains every member on its own; sharing is the default."""
+    """--no-share trains every member on its own, --clock wall measures the budgets on the wall clock; sharing
+    and the work clock are the defaults."""
     pytest.importorskip("rsplan")
     from click.testing import CliRunner
 
@@ -532,15 +541,18 @@ def test_cli_share_flag_reaches_the_experiment(tmp_path, monkeypatch) -> None:
     got = []
 
     def fake(out, **kw):
-        got.append(kw["share"])
+        got.append((kw["share"], kw["clock"]))
         return {"scenarios": {}}
 
     monkeypatch.setattr(exp6, "reproduce", fake)
-    for extra, want in (([], True), (["--no-share"], False), (["--share"], True)):
+    cases = (([], (True, "work")), (["--no-share"], (False, "work")), (["--share", "--clock", "wall"], (True, "wall")))
+    for extra, want in cases:
         r = CliRunner().invoke(cli, ["reproduce", "exp6", "--out", str(tmp_path / "run"), "--no-figures", *extra])
         assert r.exit_code == 0, r.output
-        assert got[-1] is want
-    assert exp6.SHARE is True
+        assert got[-1] == want
+    assert exp6.SHARE is True and exp6.CLOCK == "work"
+    r = CliRunner().invoke(cli, ["reproduce", "exp6", "--out", str(tmp_path / "run"), "--clock", "sun"])
+    assert r.exit_code == 2 and "--clock" in r.output
 
 
 def test_a_stalled_grid_stage_lets_the_walk_resume(monkeypatch) -> None:
@@ -551,14 +563,49 @@ def test_a_stalled_grid_stage_lets_the_walk_resume(monkeypatch) -> None:
     pytest.importorskip("rsplan")
     from tshc.engine import evaluate
 
-    monkeypatch.setattr(exp6, "GRID_PATIENCE_S", 0.5)
-    monkeypatch.setattr(exp6, "RESUME_S", 1.5)  # the grid stage starts with 3 s left
+    monkeypatch.setattr(exp6, "GRID_PATIENCE_S", 0.05)  # seconds of work
+    monkeypatch.setattr(exp6, "RESUME_S", 0.2)  # the grid stage starts with 0.5 s left
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=50)
-    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, first=1.0, report=False)  # compile
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=12.0, n=8, stage_s=1.0, report=False, pace="own"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=2.0, n=8, stage_s=0.2, report=False, pace="own"
     )
     grids = [i for i, r in enumerate(rows) if r["fraction_min"] >= 1.0]
     assert grids[-1] == len(rows) - 1 and final.tasks == pb.tasks
     assert len(grids) >= 2 and rows[grids[0] + 1]["fraction_min"] < 1.0  # the walk resumed after the first
     assert int(evaluate(pb, theta[None], precision="float32").solved.sum()) < pb.n_tasks
+
+
+def test_work_clock_counts_rollout_steps() -> None:
+    """The work clock is the rollout steps counted over STEPS_PER_S (by hand); a bad kind is refused."""
+    from types import SimpleNamespace
+
+    c = exp6.Clock("work")
+    assert c.now() == 0.0
+    c.add(np.int64(2_500_000))
+    c.add(7_500_000)
+    assert c.now() == 10_000_000 / exp6.STEPS_PER_S == 2.0
+    assert exp6.Clock("wall").now() >= 0.0
+    with pytest.raises(ValueError, match="clock: 'cpu' is not one of work, wall"):
+        exp6.Clock("cpu")
+    with pytest.raises(ValueError, match="clock"):
+        exp6.train_members([(SimpleNamespace(n_tasks=1), *[None] * 8)], 1, lambda r: None, clock="cpu")
+
+
+def test_a_curriculum_on_the_work_clock_is_the_same_run_twice() -> None:
+    """Same seed, same bits: on the work clock every cap of the schedule is a count of rollout steps, so two
+    walks on a 2 x 1 bay grid (2 s of work) give the same theta and the same stage rows (wall seconds aside),
+    whatever else the machine is doing; the clock ends within one iteration of the budget."""
+    pytest.importorskip("rsplan")
+    pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
+    exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
+    runs = []
+    for _ in range(2):
+        clock = exp6.Clock("work")
+        theta, rows, _ = exp6.train_curriculum(
+            pb, exp6.PRE_GOAL["bay"], seed=4, budget_s=2.0, n=8, stage_s=0.5, report=False, clock=clock
+        )
+        runs.append((theta, [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows], clock.now()))
+    (t1, r1, c1), (t2, r2, c2) = runs
+    assert np.array_equal(t1, t2) and r1 == r2 and c1 == c2
+    assert len(r1) > 2 and 2.0 - SLACK_S <= c1 <= 2.0 + 3 * SLACK_S

@@ -222,7 +222,7 @@ def reproduce_exp5(
     type=click.FloatRange(min=1.0),
     default=450.0,
     show_default=True,
-    help="Wall-time budget of the search per network, the whole curriculum (s); the grid stage gets at least a "
+    help="Budget of the search per network, the whole curriculum (s, on --clock); the grid stage gets at least a "
     "quarter of it.",
 )
 @click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
@@ -257,6 +257,14 @@ def reproduce_exp5(
     help="How the start poses walk out from the goal: each at its own pace, or all at one shared fraction.",
 )
 @click.option(
+    "--clock",
+    type=click.Choice(["work", "wall"]),
+    default="work",
+    show_default=True,
+    help="What --budget-s and --stage-s are measured in: seconds of work (5e6 rollout steps each, so a run gives "
+    "the same networks on every machine) or seconds on the wall clock.",
+)
+@click.option(
     "--share/--no-share",
     default=True,
     show_default=True,
@@ -285,6 +293,7 @@ def reproduce_exp6(
     partition: int,
     pace: str,
     share: bool,
+    clock: str,
     workers: int,
     scenarios,
     nx: int,
@@ -316,6 +325,7 @@ def reproduce_exp6(
             partition=partition,
             pace=pace,
             share=share,
+            clock=clock,
             workers=workers,
             scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
             nx=nx,

@@ -17,10 +17,11 @@ collision moves along the path to the nearest free one; :func:`stage_tasks`): ``
 fraction plus a step that halves when a pose stalls (:func:`next_fractions`; by default every pose at its own pace,
 ``PACE``). Stage 0 searches from scratch (restarts, sigma ~ U[10, 1000]); every later stage continues from the
 previous stage's theta (``WARM_SIGMA``, elitism, selection by tasks solved), each attempt from a fresh seed; the
-last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The sparse reward gives no signal until a
-task is solved; near-goal poses are solved at once, and each stage starts from a controller that already parks from
-the poses behind it. With ``SHARE``, a group's walk and grid stage start from the network of a group trained before
-it where that network solves more of the group's grid (:func:`pick_start`).
+last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The budgets are seconds of work by
+default (:class:`Clock`: rollout steps at ``STEPS_PER_S``), so a run is the same on every machine. The sparse reward
+gives no signal until a task is solved; near-goal poses are solved at once, and each stage starts from a controller
+that already parks from the poses behind it. With ``SHARE``, a group's walk and grid stage start from the network
+of a group trained before it where that network solves more of the group's grid (:func:`pick_start`).
 """
 
 from __future__ import annotations
@@ -93,6 +94,42 @@ PARTITION = 4
 BUDGET_S = 450.0
 #: members start from the networks of the members trained before them (:func:`train_members`)
 SHARE = True
+#: what the budgets and every other time of the schedule are measured in (:class:`Clock`): ``"work"``, seconds of
+#: rollout steps at ``STEPS_PER_S``, so a run takes the same path on every machine (same seed, same bits); or
+#: ``"wall"``, seconds on the wall clock, so a run depends on the machine's speed and load
+CLOCKS = ("work", "wall")
+CLOCK = "work"
+#: rollout steps in one second of work: about what a 2-core AMD EPYC runs per second on these scenes (4.3e6 to
+#: 6.1e6 per network, docs/benchmarks.md)
+STEPS_PER_S = 5e6
+
+
+class Clock:
+    """Seconds since the clock was made: on the wall clock, or of work, the rollout steps counted by :meth:`add`
+    over ``STEPS_PER_S``. The work clock makes the curriculum's budgets, stage caps and patience independent of
+    the machine: a run is a function of its seed and settings."""
+
+    def __init__(self, kind: str = CLOCK) -> None:
+        if kind not in CLOCKS:
+            raise ValueError(f"clock: {kind!r} is not one of {', '.join(CLOCKS)}")
+        self.kind = kind
+        self.steps = 0
+        self._t0 = time.perf_counter()
+
+    def add(self, steps) -> None:
+        """Count ``steps`` rollout steps of work."""
+        self.steps += int(steps)
+
+    def now(self) -> float:
+        if self.kind == "work":
+            return self.steps / STEPS_PER_S
+        return time.perf_counter() - self._t0
+
+    def evaluate(self, problem: Problem, thetas: np.ndarray):
+        """``evaluate`` in float32 (as the search scores), its rollout steps counted."""
+        r = evaluate(problem, thetas, precision="float32")
+        self.add(np.asarray(r.steps).sum())
+        return r
 
 
 def _pose(z: tuple[float, ...]) -> tuple[float, float, float]:
@@ -359,6 +396,7 @@ def train_curriculum(
     pace: str = PACE,
     paths: list[np.ndarray] | None = None,
     donors: Sequence[tuple[int, np.ndarray]] = (),
+    clock: Clock | None = None,
 ) -> tuple[np.ndarray, list[dict], Problem]:
     """The curriculum of the module doc on ``problem``'s start poses. Returns the last stage's best theta, one row
     per stage run (fraction, tasks, solved, iterations, wall time) and the last stage's problem (``problem`` itself).
@@ -387,6 +425,10 @@ def train_curriculum(
 
     ``paths``: one approach path per task (default: :func:`approach_path` with ``pre``).
 
+    ``clock``: what ``budget_s``, ``stage_s`` and the patience are measured on (default: a new :class:`Clock` of
+    kind ``CLOCK``, the work clock). Every rollout of the run counts on it, the search's and the scoring of
+    start thetas. Each stage row has its seconds on both clocks (``clock_s``, ``wall_time_s``).
+
     ``donors``: ``(member, theta)`` of networks trained before on other start poses of the scene. The walk starts
     from the donor that solves most of the grid's tasks (ties: most at ``first``) when it solves any of those or of
     the tasks at ``first``, instead of from scratch; the grid stage starts from the theta, the walk's own or a
@@ -397,7 +439,8 @@ def train_curriculum(
 
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
-    t_start = time.perf_counter()
+    clock = Clock() if clock is None else clock
+    t_start = clock.now()
     r_min = problem.model.r_min
     nt = problem.n_tasks
     if paths is None:
@@ -408,18 +451,18 @@ def train_curriculum(
     warm_from, theta = None, None
     if donors:  # the walk: from the donor that solves most of the grid, where it solves anything
         at_first = dataclasses.replace(grid, tasks=TaskSet(stage_tasks(grid, paths, f)))
-        warm_from, theta = pick_start(grid, at_first, None, donors)
+        warm_from, theta = pick_start(grid, at_first, None, donors, clock)
     f_done, step, fails = np.zeros(nt), np.full(nt, STEP), np.zeros(nt, dtype=np.int64)
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
     best_theta, best_n = None, -1  # the theta that solved most grid tasks in a grid stage
     while True:
-        if np.any(f < 1.0) and time.perf_counter() - t_start > walk_s:
+        if np.any(f < 1.0) and clock.now() - t_start > walk_s:
             f[:] = 1.0  # the walk's time is up: straight to the grid
         last = bool(np.all(f >= 1.0))
         stage = dataclasses.replace(problem, tasks=TaskSet(stage_tasks(problem, paths, f)))
         if last and si > 0 and donors:  # the grid stage: from the theta that solves most of the grid's tasks
-            warm_from, theta = pick_start(grid, grid, theta, donors)
+            warm_from, theta = pick_start(grid, grid, theta, donors, clock)
         sigma = SigmaRule(mode="random", lo=10.0, hi=1000.0) if theta is None else SigmaRule(**WARM_SIGMA)
         config = TSHCConfig(
             n_restarts=1000 if theta is None else 1,
@@ -434,10 +477,10 @@ def train_curriculum(
         state = init(config, stage.n_params, stage.n_tasks, seed + si, theta)
         start_solved = -1
         if theta is not None:  # the stage starts from the previous controller, scored on this stage's tasks
-            r0 = evaluate(stage, theta[None], precision="float32")
+            r0 = clock.evaluate(stage, theta[None])
             start_solved = int(r0.solved.sum())
             state.adopt(theta, start_solved, float(r0.path.sum()), float(r0.ret.sum()))
-        t0 = time.perf_counter()
+        t0, w0 = clock.now(), time.perf_counter()
         left = budget_s - (t0 - t_start)
         cap = left if last else min(stage_s, walk_s - (t0 - t_start))
         need = PASS * stage.n_tasks
@@ -456,7 +499,8 @@ def train_curriculum(
             may_resume=may_resume,
             resume_by=resume_by,
         ) -> bool:
-            now = time.perf_counter()
+            clock.add(it.steps)
+            now = clock.now()
             if it.state.n_star > seen["best"]:
                 seen["best"], seen["since"] = it.state.n_star, now
             stalled = now - seen["since"]
@@ -488,11 +532,7 @@ def train_curriculum(
             kept = res.theta is not None and (theta is None or res.n_solved > start_solved)
             if kept:
                 theta = res.theta
-            ok = (
-                evaluate(stage, theta[None], precision="float32").solved[0]
-                if theta is not None
-                else np.zeros(nt, dtype=bool)
-            )
+            ok = clock.evaluate(stage, theta[None]).solved[0] if theta is not None else np.zeros(nt, dtype=bool)
         else:
             kept = bool(last or res.n_solved >= need)
             if kept or theta is None:
@@ -508,7 +548,8 @@ def train_curriculum(
                 "solved_search": int(res.n_solved),
                 "kept": kept,
                 "iterations": len(res.history),
-                "wall_time_s": time.perf_counter() - t0,
+                "clock_s": clock.now() - t0,
+                "wall_time_s": time.perf_counter() - w0,
             }
         )
         si += 1
@@ -521,39 +562,47 @@ def train_curriculum(
                 break
             # the grid stage stalled: it counts as a failed attempt of the poses it did not solve, which step back
             # to their last passed fraction plus their (halved) step; the solved ones stay on the grid
-            walk_s = time.perf_counter() - t_start + 0.5 * (budget_s - (time.perf_counter() - t_start))
+            walk_s = clock.now() - t_start + 0.5 * (budget_s - (clock.now() - t_start))
         f, f_done, step, fails = next_fractions(f, f_done, step, fails, ok)
     assert best_theta is not None
     return best_theta, rows, stage
 
 
 def pick_start(
-    grid: Problem, first: Problem, own: np.ndarray | None, donors: Sequence[tuple[int, np.ndarray]]
+    grid: Problem,
+    first: Problem,
+    own: np.ndarray | None,
+    donors: Sequence[tuple[int, np.ndarray]],
+    clock: Clock | None = None,
 ) -> tuple[int | None, np.ndarray | None]:
     """The theta a walk or its grid stage starts from (:func:`train_curriculum`): ``(member, theta)`` of the
     donor that solves most of ``grid``'s tasks, ties broken by most of ``first``'s, then the lower member index;
     ``(None, own)`` where ``own`` solves as many of ``grid``'s, or where that donor solves no task of either (float32,
-    as the search scores)."""
+    as the search scores; the rollouts count on ``clock`` where one is given)."""
     if not donors:
         return None, own
+
+    def ev(problem: Problem, th: np.ndarray):
+        return evaluate(problem, th, precision="float32") if clock is None else clock.evaluate(problem, th)
+
     thetas = np.array([th for _, th in donors])
-    on_grid = evaluate(grid, thetas, precision="float32").solved.sum(axis=1)
-    on_first = on_grid if first is grid else evaluate(first, thetas, precision="float32").solved.sum(axis=1)
+    on_grid = ev(grid, thetas).solved.sum(axis=1)
+    on_first = on_grid if first is grid else ev(first, thetas).solved.sum(axis=1)
     best = max(range(len(donors)), key=lambda i: (on_grid[i], on_first[i], -donors[i][0]))
     if on_grid[best] + on_first[best] == 0:
         return None, own
-    if own is not None and evaluate(grid, own[None], precision="float32").solved.sum() >= on_grid[best]:
+    if own is not None and ev(grid, own[None]).solved.sum() >= on_grid[best]:
         return None, own
     return donors[best][0], np.array(thetas[best])
 
 
 def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict]]:
-    """One partition member's curriculum: ``(theta, stage rows, wall time, logged rows)``; the logged rows are
-    collected only without ``log`` (a worker process). ``job``: the member's problem, pre-goal, seed, budget, n,
-    stage seconds, pace, report, guides and donors (:func:`train_curriculum`)."""
-    member, pre, seed, budget_s, n, stage_s, pace, report, paths, donors = job
+    """One partition member's curriculum: ``(theta, stage rows, seconds used on its clock, logged rows)``; the
+    logged rows are collected only without ``log`` (a worker process). ``job``: the member's problem, pre-goal,
+    seed, budget, n, stage seconds, pace, report, guides, donors and clock kind (:func:`train_curriculum`)."""
+    member, pre, seed, budget_s, n, stage_s, pace, report, paths, donors, kind = job
     logged: list[dict] = []
-    t0 = time.perf_counter()
+    clock = Clock(kind)
     theta, st, _ = train_curriculum(
         member,
         pre,
@@ -566,8 +615,9 @@ def _member_job(job, log=None) -> tuple[np.ndarray, list[dict], float, list[dict
         pace=pace,
         paths=paths,
         donors=donors,
+        clock=clock,
     )
-    return theta, st, time.perf_counter() - t0, logged
+    return theta, st, clock.now(), logged
 
 
 def worker_threads(workers: int) -> int:
@@ -590,13 +640,18 @@ def member_order(jobs: list[tuple]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda m: (jobs[m][0].n_tasks, m))
 
 
-def train_members(jobs: list[tuple], workers: int, log, share: bool = SHARE) -> tuple[list[tuple], list[float]]:
+def train_members(
+    jobs: list[tuple], workers: int, log, share: bool = SHARE, clock: str = CLOCK
+) -> tuple[list[tuple], list[float]]:
     """Train every member's curriculum (:func:`_member_job`), ``workers`` at a time, in :func:`member_order`. The
     budgets are pooled: a member that finishes in less than its budget (every pose solved on the grid) passes the
     seconds it left to the next member to start, so the scenario never takes more than the sum of the budgets.
     ``share``: a member starts with the networks of the members finished by then as donors
-    (:func:`train_curriculum`). Returns the results in member order and each member's budget (its own plus what it
-    was handed)."""
+    (:func:`train_curriculum`). ``clock``: the kind of :class:`Clock` each member's budget is measured on (its
+    own, from zero). Returns the results in member order and each member's budget (its own plus what it was
+    handed)."""
+    if clock not in CLOCKS:
+        raise ValueError(f"clock: {clock!r} is not one of {', '.join(CLOCKS)}")
     order = member_order(jobs)
     trained: list[Any] = [None] * len(jobs)
     budgets = [0.0] * len(jobs)
@@ -607,7 +662,7 @@ def train_members(jobs: list[tuple], workers: int, log, share: bool = SHARE) -> 
         budgets[m] = jobs[m][3] + spare
         spare = 0.0
         donors = [(j, t[0]) for j, t in enumerate(trained) if share and t is not None and t[0] is not None]
-        return (*jobs[m][:3], budgets[m], *jobs[m][4:9], donors)
+        return (*jobs[m][:3], budgets[m], *jobs[m][4:9], donors, clock)
 
     if workers == 1 or len(jobs) == 1:
         for m in order:
@@ -651,6 +706,7 @@ def reproduce(
     pace: str = PACE,
     share: bool = SHARE,
     workers: int = 1,
+    clock: str = CLOCK,
     figures: bool = True,
     overwrite: bool = False,
     quiet: bool = False,
@@ -661,13 +717,16 @@ def reproduce(
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
     nearest start pose, each pose owned by a member that solves it where one does
     (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
-    processes. ``pace``: :func:`train_curriculum`. ``share``: :func:`train_members`. ``aisle``: the parallel slot's
-    aisle width (m). Writes ``<scenario>/controller.json``, ``log.jsonl``, ``tasks.json``, ``path.png`` and
-    ``summary.json``."""
+    processes. ``pace``: :func:`train_curriculum`. ``share``: :func:`train_members`. ``clock``: what the budgets
+    are measured on (:class:`Clock`; with ``"work"`` and one worker a run is the same on every machine).
+    ``aisle``: the parallel slot's aisle width (m). Writes ``<scenario>/controller.json``, ``log.jsonl``,
+    ``tasks.json``, ``path.png`` and ``summary.json``."""
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not isinstance(share, bool):
         raise ValueError(f"share: {share!r} must be True or False")
+    if clock not in CLOCKS:
+        raise ValueError(f"clock: {clock!r} is not one of {', '.join(CLOCKS)}")
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
@@ -684,6 +743,8 @@ def reproduce(
         "n": n,
         "aisle_m": aisle,  # the parallel slot's
         "share": share,
+        "clock": clock,
+        "steps_per_s": STEPS_PER_S,
         "scenarios": {},
     }
     for name in scenarios:
@@ -694,6 +755,7 @@ def reproduce(
         say(
             f"exp6 {name}: {problem.n_tasks} start poses, {len(groups)} network(s), n {n}, budget {budget_s:.0f} s"
             + (" per network" if len(groups) > 1 else "")
+            + (f" of work ({STEPS_PER_S:.3g} rollout steps a second)" if clock == "work" else " on the wall clock")
         )
         t0 = time.perf_counter()
         docs: list[dict] = []
@@ -717,12 +779,12 @@ def reproduce(
             for m, (g, mp) in enumerate(zip(groups, members, strict=True))
         ]
         with jsonl_log(d / "log.jsonl", ()) as log:
-            trained, budgets = train_members(jobs, workers, log, share=share)
+            trained, budgets = train_members(jobs, workers, log, share=share, clock=clock)
             owned = [list(g) for g in groups]
             if len(groups) > 1:  # ownership by certificate: a pose goes to a member that solves it
                 thetas = np.array([t[0] for t in trained])
                 owned = owners_by_certificate(problem, groups, evaluate(problem, thetas, precision="float64").solved)
-            for m, (g, own, (theta, st, wall_m, _)) in enumerate(zip(groups, owned, trained, strict=True)):
+            for m, (g, own, (theta, st, used_m, _)) in enumerate(zip(groups, owned, trained, strict=True)):
                 stages.append(st)
                 if not own:  # every pose it was trained on is solved by another member, and it solves no other
                     continue
@@ -732,7 +794,10 @@ def reproduce(
                     "trained_tasks": list(g),  # ... and of the poses it was trained on
                     "seed": seed + 1000 * m,
                     "budget_s": budgets[m],
-                    "wall_time_s": wall_m,
+                    "clock": clock,  # what budget_s and clock_s are measured on
+                    "steps_per_s": STEPS_PER_S,
+                    "clock_s": used_m,
+                    "wall_time_s": sum(r["wall_time_s"] for r in st),
                     "curriculum": {
                         "pace": pace,
                         "first": FIRST,
@@ -785,6 +850,7 @@ def reproduce(
             "certified": len(solved),
             "certified_fraction": len(solved) / problem.n_tasks,
             "wall_time_s": wall,
+            "clock_s": sum(t[2] for t in trained),  # the members' seconds on their clocks, summed
             "stages": stages,
             "verify_ok": not failures,
             "verify_failures": failures[:5],
