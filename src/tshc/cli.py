@@ -262,7 +262,7 @@ def reproduce_exp5(
     default="work",
     show_default=True,
     help="What --budget-s and --stage-s are measured in: seconds of work (5e6 rollout steps each, so a run gives "
-    "the same networks on every machine) or seconds on the wall clock.",
+    "the same networks however fast the machine is) or seconds on the wall clock.",
 )
 @click.option(
     "--share/--no-share",

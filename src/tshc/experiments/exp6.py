@@ -18,10 +18,11 @@ fraction plus a step that halves when a pose stalls (:func:`next_fractions`; by 
 ``PACE``). Stage 0 searches from scratch (restarts, sigma ~ U[10, 1000]); every later stage continues from the
 previous stage's theta (``WARM_SIGMA``, elitism, selection by tasks solved), each attempt from a fresh seed; the
 last stage is the grid itself, for at least ``FINAL_SHARE`` of the budget. The budgets are seconds of work by
-default (:class:`Clock`: rollout steps at ``STEPS_PER_S``), so a run is the same on every machine. The sparse reward
-gives no signal until a task is solved; near-goal poses are solved at once, and each stage starts from a controller
-that already parks from the poses behind it. With ``SHARE``, a group's walk and grid stage start from the network
-of a group trained before it where that network solves more of the group's grid (:func:`pick_start`).
+default (:class:`Clock`: rollout steps at ``STEPS_PER_S``), so a run does not depend on the machine's speed or
+load. The sparse reward gives no signal until a task is solved; near-goal poses are solved at once, and each stage
+starts from a controller that already parks from the poses behind it. With ``SHARE``, a group's walk and grid stage
+start from the network of a group trained before it where that network solves more of the group's grid
+(:func:`pick_start`).
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ BUDGET_S = 450.0
 #: members start from the networks of the members trained before them (:func:`train_members`)
 SHARE = True
 #: what the budgets and every other time of the schedule are measured in (:class:`Clock`): ``"work"``, seconds of
-#: rollout steps at ``STEPS_PER_S``, so a run takes the same path on every machine (same seed, same bits); or
+#: rollout steps at ``STEPS_PER_S``, so a run takes the same path however fast the machine is (same seed, same bits); or
 #: ``"wall"``, seconds on the wall clock, so a run depends on the machine's speed and load
 CLOCKS = ("work", "wall")
 CLOCK = "work"
@@ -562,7 +563,8 @@ def train_curriculum(
                 break
             # the grid stage stalled: it counts as a failed attempt of the poses it did not solve, which step back
             # to their last passed fraction plus their (halved) step; the solved ones stay on the grid
-            walk_s = clock.now() - t_start + 0.5 * (budget_s - (clock.now() - t_start))
+            spent = clock.now() - t_start
+            walk_s = spent + 0.5 * (budget_s - spent)
         f, f_done, step, fails = next_fractions(f, f_done, step, fails, ok)
     assert best_theta is not None
     return best_theta, rows, stage
@@ -718,7 +720,7 @@ def reproduce(
     nearest start pose, each pose owned by a member that solves it where one does
     (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
     processes. ``pace``: :func:`train_curriculum`. ``share``: :func:`train_members`. ``clock``: what the budgets
-    are measured on (:class:`Clock`; with ``"work"`` and one worker a run is the same on every machine).
+    are measured on (:class:`Clock`; with ``"work"`` and one worker a run does not depend on the machine's speed).
     ``aisle``: the parallel slot's aisle width (m). Writes ``<scenario>/controller.json``, ``log.jsonl``,
     ``tasks.json``, ``path.png`` and ``summary.json``."""
     if pace not in PACES:
