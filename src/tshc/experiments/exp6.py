@@ -111,9 +111,7 @@ class Clock:
     the machine: a run is a function of its seed and settings."""
 
     def __init__(self, kind: str = CLOCK) -> None:
-        if kind not in CLOCKS:
-            raise ValueError(f"clock: {kind!r} is not one of {', '.join(CLOCKS)}")
-        self.kind = kind
+        self.kind = validate.choice(kind, "clock", CLOCKS)
         self.steps = 0
         self._t0 = time.perf_counter()
 
@@ -457,6 +455,7 @@ def train_curriculum(
     si = 0
     walk_s = (1.0 - FINAL_SHARE) * budget_s
     best_theta, best_n = None, -1  # the theta that solved most grid tasks in a grid stage
+    resume_by = t_start + budget_s - RESUME_S  # a grid stage that stalls before this lets the walk resume
     while True:
         if np.any(f < 1.0) and clock.now() - t_start > walk_s:
             f[:] = 1.0  # the walk's time is up: straight to the grid
@@ -486,7 +485,6 @@ def train_curriculum(
         cap = left if last else min(stage_s, walk_s - (t0 - t_start))
         need = PASS * stage.n_tasks
         seen = {"best": -1, "since": t0}
-        resume_by = t_start + budget_s - RESUME_S  # a grid stage that stalls before this lets the walk resume
         may_resume = last and pace == "own" and first < 1.0
 
         def stop(
@@ -498,7 +496,6 @@ def train_curriculum(
             seen=seen,
             last=last,
             may_resume=may_resume,
-            resume_by=resume_by,
         ) -> bool:
             clock.add(it.steps)
             now = clock.now()
@@ -652,8 +649,7 @@ def train_members(
     (:func:`train_curriculum`). ``clock``: the kind of :class:`Clock` each member's budget is measured on (its
     own, from zero). Returns the results in member order and each member's budget (its own plus what it was
     handed)."""
-    if clock not in CLOCKS:
-        raise ValueError(f"clock: {clock!r} is not one of {', '.join(CLOCKS)}")
+    validate.choice(clock, "clock", CLOCKS)
     order = member_order(jobs)
     trained: list[Any] = [None] * len(jobs)
     budgets = [0.0] * len(jobs)
@@ -727,8 +723,7 @@ def reproduce(
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
     if not isinstance(share, bool):
         raise ValueError(f"share: {share!r} must be True or False")
-    if clock not in CLOCKS:
-        raise ValueError(f"clock: {clock!r} is not one of {', '.join(CLOCKS)}")
+    validate.choice(clock, "clock", CLOCKS)
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise ValueError(f"workers: {workers!r} must be an integer >= 1")
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
