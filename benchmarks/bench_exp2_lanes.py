@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from tshc.controller_file import problem_from_dict, read_controller
 from tshc.engine.numba_cpu import evaluate_numba_stats
 from tshc.experiments import exp2
+from tshc.files.controller_file import problem_from_dict, read_controller
 
 
 def main(argv: list[str] | None = None) -> int:

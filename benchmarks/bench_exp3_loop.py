@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from tshc.algorithm import init
 from tshc.engine import evaluate
 from tshc.experiments import exp3
+from tshc.search.algorithm import init
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Gymnasium plants: TSHC (tshc.gym_plant) against stable-baselines3 SAC and PPO on MountainCarContinuous-v0.
+"""Gymnasium plants: TSHC (tshc.gym.plant) against stable-baselines3 SAC and PPO on MountainCarContinuous-v0.
 
     python benchmarks/bench_gym.py [--budget 10000] [--seeds 0,1,2] [--methods tshc,sac,ppo] [--jobs 2]
                                    [--parking] [--out FILE]
@@ -85,17 +85,17 @@ PARKING = {
 
 
 def _eval_problem(layers: tuple[int, ...]):
-    from tshc.gym_plant import GymProblem, GymTask
-    from tshc.networks import MLP
+    from tshc.gym.plant import GymProblem, GymTask
+    from tshc.problem.networks import MLP
 
     return GymProblem(env_id=ENV_ID, tasks=tuple(GymTask(s) for s in EVAL_SEEDS), network=MLP(layers))
 
 
 def tshc_job(seed: int, budget: int) -> dict:
     """TSHC until ``budget`` env steps are spent; theta* evaluated on the evaluation seeds."""
-    from tshc.algorithm import SigmaRule, TSHCConfig, init
-    from tshc.gym_plant import GymEvaluator, GymProblem, GymTask, evaluate_gym
-    from tshc.networks import MLP
+    from tshc.gym.plant import GymEvaluator, GymProblem, GymTask, evaluate_gym
+    from tshc.problem.networks import MLP
+    from tshc.search.algorithm import SigmaRule, TSHCConfig, init
 
     problem = GymProblem(
         env_id=ENV_ID,
@@ -215,15 +215,15 @@ def parking_job(seed: int = 0) -> dict:
     """TSHC on highway-env's parking-v0 with the fixed budget :data:`PARKING` (rollouts = episodes)."""
     import highway_env  # noqa: F401 - registers parking-v0
 
-    from tshc.algorithm import SigmaRule, TSHCConfig, init
-    from tshc.gym_plant import (
+    from tshc.gym.plant import (
         GymEvaluator,
         GymProblem,
         GymTask,
         gym_controller_dict,
         verify_gym_dict,
     )
-    from tshc.networks import MLP
+    from tshc.problem.networks import MLP
+    from tshc.search.algorithm import SigmaRule, TSHCConfig, init
 
     c = PARKING
     problem = GymProblem(

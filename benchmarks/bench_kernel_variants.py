@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from tshc.constraints import VVC
 from tshc.engine.numba_cpu import WIDE_VECTORS, evaluate_numba
 from tshc.problem import Problem
-from tshc.tasks import heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.tasks import heading_grid
 
 
 def main() -> None:

@@ -9,7 +9,7 @@ for sd = 300 (the scale of trained weights: tanh mostly saturated) and sd = 1 (t
 
 Python: ``Controller.act(state, goal)`` for the bicycle; for the cart-pole, which has no ``Controller`` class,
 the same per-step path in Python: ``Features`` + ``MLP.forward`` + clip and affine force scaling (semantics §7).
-C: ``tshc_step`` of ``tshc export --format c`` (``tshc.export_c``), compiled with ``gcc -std=c99 -O2`` into a
+C: ``tshc_step`` of ``tshc export --format c`` (``tshc.export.c``), compiled with ``gcc -std=c99 -O2`` into a
 timing loop (clock_gettime, many passes per repeat). Reported: median over repeats of the time per step.
 """
 
@@ -28,17 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-from tshc.constraints import clip, scale_output
-from tshc.controller_file import controller_dict
-from tshc.deploy import Controller
 from tshc.experiments import exp3
-from tshc.export_c import export_c
-from tshc.features import Features
-from tshc.models import cartpole
-from tshc.models.cartpole import CartPoleParams
-from tshc.networks import MLP
+from tshc.export.c import export_c
+from tshc.files.controller_file import controller_dict
+from tshc.online.controller import Controller
+from tshc.plants import cartpole
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem import Problem
-from tshc.tasks import DEG, Task
+from tshc.problem.constraints import clip, scale_output
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, Task
 
 TIMER = r"""
 #define _POSIX_C_SOURCE 199309L

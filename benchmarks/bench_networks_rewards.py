@@ -21,8 +21,8 @@ import numpy as np
 
 from tshc.engine import evaluate
 from tshc.experiments import exp3
-from tshc.networks import MLP, RecurrentNet
-from tshc.runner import run_tshc
+from tshc.problem.networks import MLP, RecurrentNet
+from tshc.search.runner import run_tshc
 
 #: name -> (network, reward); parameter counts 66 (MLP [5, 8, 2]), 76 (LSTM [5, 2, 2]), 54 (GRU [5, 2, 2])
 VARIANTS = {

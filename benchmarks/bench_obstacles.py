@@ -1,12 +1,13 @@
 """Cost of the collision test: the same rollouts without obstacles, with the scene's walls and kerb as single
-boxes (the scenes' form), and with them in 2 m pieces (``tshc.geometry.wall``), measured in the same process.
+boxes (the scenes' form), and with them in 2 m pieces (``tshc.problem.geometry.wall``), measured in the same process.
 
     python benchmarks/bench_obstacles.py [--n 40] [--repeats 3] [--t-max 200] [--std 1.0]
 
-The parallel-parking scene of Experiment 6 (tshc.parking) with 75 start poses fixed here (5 x 5 x 3 over x 0.5 to
+The parallel-parking scene of Experiment 6 (tshc.problem.parking) with 75 start poses fixed here (5 x 5 x 3 over x 0.5
+to
 7.5 m in the aisle, so that the workload does not follow the experiment's grid), random MLP-[5, 16, 2] candidates
 (weights ~ N(0, std^2)); "no obstacles" is the same task set with the obstacles removed (the workspace stays);
-"walls in 2 m pieces" replaces every obstacle by ``tshc.geometry.wall`` pieces of the same region. Prints
+"walls in 2 m pieces" replaces every obstacle by ``tshc.problem.geometry.wall`` pieces of the same region. Prints
 rollout-steps/s of each (best of ``--repeats`` calls after a warm-up) and the ratios. Run it with
 ``PYTHONPATH=<other checkout>/src`` to measure another version's kernels on the same workload.
 """
@@ -21,8 +22,8 @@ import numpy as np
 
 from tshc.engine.numba_cpu import evaluate_numba_stats
 from tshc.experiments.exp6 import build_problem
-from tshc.geometry import wall
-from tshc.tasks import DEG
+from tshc.problem.geometry import wall
+from tshc.problem.tasks import DEG
 
 
 def rate(problem, thetas, repeats: int) -> tuple[float, int]:

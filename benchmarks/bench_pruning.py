@@ -4,7 +4,7 @@
 
 A TSHC run of ``--warm`` iterations (the exp3 settings, float32 search) first brings theta to a network that
 solves many tasks; then, for ``--iters`` further iterations, the same candidates are evaluated in full and with
-:class:`tshc.pruning.PrunedEvaluator` (order alternated), and i* is checked to be the same. Ratios are measured
+:class:`tshc.search.pruning.PrunedEvaluator` (order alternated), and i* is checked to be the same. Ratios are measured
 in one process, so they are comparable on a shared machine.
 """
 
@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from tshc.algorithm import init
 from tshc.engine import evaluate
 from tshc.experiments import exp3
-from tshc.pruning import PrunedEvaluator
+from tshc.search.algorithm import init
+from tshc.search.pruning import PrunedEvaluator
 
 
 def _i_star(res, selection: str) -> int:

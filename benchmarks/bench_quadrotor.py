@@ -37,13 +37,13 @@ def build(goals: int = 16):
     ``16 / goals``-th). Read here with tomllib, so the benchmark runs exactly what the TOML describes."""
     import tomllib
 
-    from tshc.algorithm import TSHCConfig
-    from tshc.constraints import VVC
-    from tshc.features import Features
-    from tshc.networks import MLP
-    from tshc.plant import load_plant_ref
+    from tshc.plants import load_plant_ref
     from tshc.problem import Problem
-    from tshc.tasks import Task
+    from tshc.problem.constraints import VVC
+    from tshc.problem.features import Features
+    from tshc.problem.networks import MLP
+    from tshc.problem.tasks import Task
+    from tshc.search.algorithm import TSHCConfig
 
     doc = tomllib.loads(CONFIG.read_text(encoding="utf-8"))
     plant = load_plant_ref(PLANT_REF)
@@ -83,7 +83,7 @@ def main() -> None:
     import numpy as np
 
     from tshc.engine import evaluate
-    from tshc.runner import run_tshc, tiny_problem
+    from tshc.search.runner import run_tshc, tiny_problem
 
     problem, cfg = build(a.goals)
     over = {"n_restarts": a.restarts, "n_iter": a.iters, "n": a.n}

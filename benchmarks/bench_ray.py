@@ -24,10 +24,10 @@ import time
 import numpy as np
 import ray
 
-from tshc.algorithm import SigmaRule, TSHCConfig, init
 from tshc.engine import evaluate
 from tshc.engine.ray_backend import RayEvaluator
 from tshc.experiments import exp3
+from tshc.search.algorithm import SigmaRule, TSHCConfig, init
 
 FIELDS = ("solved", "steps", "path", "ret", "final_state")
 

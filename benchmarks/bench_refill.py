@@ -30,16 +30,16 @@ import time
 import numba
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
 from tshc.engine.numba_cpu import evaluate_numba_stats
 from tshc.experiments import exp4
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
-from tshc.runner import run_tshc
-from tshc.tasks import KMH, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import KMH, heading_grid
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
 
 FIELDS = ("solved", "steps", "path", "ret", "final_state")
 

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments import exp3, exp4
+from tshc.files.controller_file import controller_dict, verify, write_controller
 from tshc.robust import evaluate_robust, load_spec, multiply_tasks
-from tshc.runner import run_tshc, tiny_problem
+from tshc.search.runner import run_tshc, tiny_problem
 
 SPEC = Path(__file__).resolve().parents[1] / "examples" / "robust_bicycle.toml"
 
@@ -48,7 +48,7 @@ def setups(args) -> dict:
 
 def by_delay(files: list[Path], heldout: int) -> None:
     """Held-out success of each controller file split by the instances' actuator delay (the same instances)."""
-    from tshc.controller_file import problem_from_dict, read_controller
+    from tshc.files.controller_file import problem_from_dict, read_controller
     from tshc.robust import sample, wilson
 
     for f in files:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from tshc.deploy import Controller
+from tshc.online.controller import Controller
 
 RULES = {"metres + radians (heading_weight 1 m/rad)": {"heading_weight": 1.0}, "tolerance-normalised": {}}
 

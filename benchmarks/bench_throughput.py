@@ -1,4 +1,4 @@
-"""Rollout throughput of the numba and numpy backends (see ``tshc.bench``); prints to stdout only.
+"""Rollout throughput of the numba and numpy backends (see ``tshc.engine.bench``); prints to stdout only.
 
 Usage: ``python benchmarks/bench_throughput.py [--json] [--candidates 1000] [--tasks 181] [--t-max 1000]
 [--repeat 3] [--numpy-candidates 20]`` (the same options as ``tshc bench``).

@@ -45,9 +45,9 @@ def golden_doc(golden_path: Path) -> dict:
 def turns_doc() -> dict:
     """A controller file trained once per test session on turns on the spot by 0, 30, 60 and 90 deg
     (Experiment 3's problem, TSHC with a float64 search, about 10 s); tests take deep copies."""
-    from tshc.controller_file import controller_dict
     from tshc.experiments import exp3
-    from tshc.runner import run_tshc
+    from tshc.files.controller_file import controller_dict
+    from tshc.search.runner import run_tshc
 
     prob = exp3.build_problem(psi_goal_deg=[0.0, 30.0, 60.0, 90.0], t_max=2000)
     res = run_tshc(prob, exp3.build_config(n=100, n_restarts=1, n_iter=20, early_break=True), seed=0)

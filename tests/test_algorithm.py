@@ -1,4 +1,4 @@
-"""Algorithm 1 (tshc.algorithm) and its loop (tshc.runner), mostly on hand-made evaluation matrices."""
+"""Algorithm 1 (tshc.search.algorithm) and its loop (tshc.search.runner), mostly on hand-made evaluation matrices."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tshc.algorithm import IterationRecord, SigmaRule, TSHCConfig, TSHCState, init
 from tshc.engine import EvalResult
-from tshc.runner import TSHCResult, run_tshc
+from tshc.search.algorithm import IterationRecord, SigmaRule, TSHCConfig, TSHCState, init
+from tshc.search.runner import TSHCResult, run_tshc
 
 NAN, INF = math.nan, math.inf
 
@@ -436,18 +436,20 @@ def _backend() -> str:
 
 
 def test_real_engine_learns_a_short_forward_drive():
-    import tshc.constraints
-    import tshc.networks
-    import tshc.tasks
+    import tshc.problem.constraints
+    import tshc.problem.networks
+    import tshc.problem.tasks
     from tshc.problem import Problem
 
-    task = tshc.tasks.Task(
+    task = tshc.problem.tasks.Task(
         start=(0, 0, 0, 0),
         goal=(2.0, 0, 0, 0),
         tolerance={"distance": 0.5, "heading": 0.5, "speed": 1.4},
         t_max=300,
     )
-    prob = Problem(tasks=[task], network=tshc.networks.MLP((5, 8, 2)), vvc=tshc.constraints.VVC("constant_margin"))
+    prob = Problem(
+        tasks=[task], network=tshc.problem.networks.MLP((5, 8, 2)), vvc=tshc.problem.constraints.VVC("constant_margin")
+    )
     c = TSHCConfig(n_restarts=1, n_iter=10, n=50, sigma=SigmaRule("constant", value=10.0), early_break=True)
     from tshc.engine import evaluate
 

@@ -12,13 +12,13 @@ import sys
 import numpy as np
 import pytest
 
-from tshc.constraints import VVC
 from tshc.engine import EvalResult
 from tshc.experiments.compare import mass_perturbations, wilson
-from tshc.models.bicycle import BicycleParams
-from tshc.models.bicycle import step as bicycle_step
-from tshc.models.cartpole import CartPoleParams, accelerations
-from tshc.tasks import DEG, KMH, Task, bicycle_tolerance
+from tshc.plants.bicycle import BicycleParams
+from tshc.plants.bicycle import step as bicycle_step
+from tshc.plants.cartpole import CartPoleParams, accelerations
+from tshc.problem.constraints import VVC
+from tshc.problem.tasks import DEG, KMH, Task, bicycle_tolerance
 
 # ------------------------------------------------------------------------------------------------ statistics
 
@@ -200,10 +200,10 @@ def test_swing_up_and_catch_solve_both_experiment2_tasks():
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 def test_c_timer_replays_the_closed_loop():
-    from tshc.controller_file import controller_dict
     from tshc.engine import trajectories
     from tshc.experiments import exp3
     from tshc.experiments.compare import time_c_controller
+    from tshc.files.controller_file import controller_dict
 
     prob = exp3.build_problem(psi_goal_deg=[30.0, 90.0], t_max=200)
     theta = np.random.default_rng(0).normal(0.0, 3.0, prob.n_params)

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc.controller_file import (
+from tshc.engine import evaluate
+from tshc.files.controller_file import (
     FORMAT,
     controller_dict,
     problem_from_dict,
@@ -20,9 +21,8 @@ from tshc.controller_file import (
     verify,
     write_controller,
 )
-from tshc.deploy import Controller, apply_controls
-from tshc.engine import evaluate
-from tshc.models.bicycle import reference_step
+from tshc.online.controller import Controller, apply_controls
+from tshc.plants.bicycle import reference_step
 
 _REPO = Path(__file__).resolve().parents[1]
 GOLDEN = _REPO / "tests" / "data" / "golden_results.json"  # provenance: tests/data/README.md

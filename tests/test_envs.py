@@ -12,10 +12,9 @@ gym = pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from tshc.constraints import VVC  # noqa: E402
 from tshc.engine import evaluate  # noqa: E402
 from tshc.engine.reference import rollout  # noqa: E402
-from tshc.envs import (  # noqa: E402
+from tshc.gym.envs import (  # noqa: E402
     EXP1_GOAL,
     CartPoleEnv,
     KinematicBicycleEnv,
@@ -23,13 +22,14 @@ from tshc.envs import (  # noqa: E402
     cartpole_swing_up_problem,
     exp1_problem,
 )
-from tshc.features import Features  # noqa: E402
-from tshc.models.bicycle import BicycleParams  # noqa: E402
-from tshc.models.cartpole import CartPoleParams  # noqa: E402
-from tshc.networks import MLP  # noqa: E402
+from tshc.plants.bicycle import BicycleParams  # noqa: E402
+from tshc.plants.cartpole import CartPoleParams  # noqa: E402
 from tshc.problem import Problem  # noqa: E402
-from tshc.rewards import bicycle_goal_flag  # noqa: E402
-from tshc.tasks import Task, bicycle_tolerance, cartpole_tolerance, stabilise, swing_up  # noqa: E402
+from tshc.problem.constraints import VVC  # noqa: E402
+from tshc.problem.features import Features  # noqa: E402
+from tshc.problem.networks import MLP  # noqa: E402
+from tshc.problem.rewards import bicycle_goal_flag  # noqa: E402
+from tshc.problem.tasks import Task, bicycle_tolerance, cartpole_tolerance, stabilise, swing_up  # noqa: E402
 
 ENV_CLASSES = (KinematicBicycleEnv, CartPoleEnv, KinematicBicycleGoalEnv)
 #: Gymnasium warns about the unbounded Box entries of the feature vector (they are unbounded) and, for an env

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.algorithm import init as tshc_init
 from tshc.baselines.openai_es import ESConfig, ESState, centered_ranks
 from tshc.cli import cli
-from tshc.controller_file import read_controller, verify
 from tshc.engine import evaluate
 from tshc.experiments import exp1
+from tshc.files.controller_file import read_controller, verify
 from tshc.problem import Problem
-from tshc.tasks import Task, bicycle_tolerance
+from tshc.problem.tasks import Task, bicycle_tolerance
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.algorithm import init as tshc_init
 
 
 def test_problem_matches_the_paper():
@@ -208,8 +208,9 @@ def test_core_never_imports_torch_ray_or_the_compare_extra():
     import sys
 
     code = (
-        "import sys, tshc, tshc.cli, tshc.engine, tshc.train, tshc.envs, tshc.deploy, tshc.export_c, "
-        "tshc.experiments.exp1, tshc.experiments.exp3, tshc.experiments.compare, tshc.baselines.openai_es\n"
+        "import sys, tshc, tshc.cli, tshc.engine, tshc.search.train, tshc.gym.envs, tshc.online.controller, "
+        "tshc.export.c, tshc.experiments.exp1, tshc.experiments.exp3, tshc.experiments.compare, "
+        "tshc.baselines.openai_es\n"
         "from tshc.engine import evaluate\n"
         "from tshc.experiments.exp1 import build_problem\n"
         "import numpy as np\n"

@@ -13,19 +13,19 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import read_controller, verify
 from tshc.engine import evaluate
 from tshc.experiments import exp2
-from tshc.features import Features
-from tshc.models.cartpole import CartPoleParams, reference_step
-from tshc.tasks import DEG, Task, TaskSet, stabilise, swing_up
+from tshc.files.controller_file import read_controller, verify
+from tshc.plants.cartpole import CartPoleParams, reference_step
+from tshc.problem.features import Features
+from tshc.problem.tasks import DEG, Task, TaskSet, stabilise, swing_up
 
 G, MC, MP, L, MUC, MUP, TS = 9.8, 1.0, 0.1, 0.5, 0.0005, 0.000002, 0.02  # semantics §7
 
 
 # ---------------------------------------------------------------------------- 1. one step by hand (semantics §7)
 def _spec7_step(z: tuple[float, float, float, float], force: float) -> tuple[float, ...]:
-    """semantics §7 written out again here, independent of tshc.models.cartpole."""
+    """semantics §7 written out again here, independent of tshc.plants.cartpole."""
     x, xd, th, thd = z
     m = MC + MP
     sgn = 1.0 if xd > 0 else (-1.0 if xd < 0 else 0.0)
@@ -199,7 +199,7 @@ def test_ablation_draws_one_task_per_iteration() -> None:
         assert not r.solved[:, o].any() and (r.steps[:, o] == 0).all() and (r.ret[:, o] == 0).all()
     # the TSHC generator is untouched: study (c) perturbs exactly as study (b) with the same seed
     cfg = exp2.build_config(n_restarts=1, n_iter=2, n=8)
-    from tshc.algorithm import init
+    from tshc.search.algorithm import init
 
     sb, sc = init(cfg, problem.n_params, 2, 7), init(cfg, problem.n_params, 2, 7)
     assert np.array_equal(sb.ask(), sc.ask())

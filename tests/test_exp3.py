@@ -12,12 +12,12 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import controller_dict, read_controller, verify
-from tshc.deploy import Controller, mirror_state
 from tshc.engine import evaluate, trajectories
 from tshc.experiments import exp3
-from tshc.models.bicycle import BicycleParams
-from tshc.tasks import DEG
+from tshc.files.controller_file import controller_dict, read_controller, verify
+from tshc.online.controller import Controller, mirror_state
+from tshc.plants.bicycle import BicycleParams
+from tshc.problem.tasks import DEG
 
 # ---------------------------------------------------------------------------------------------- lower bound
 
@@ -305,11 +305,11 @@ def test_cli_verify_and_export(trained, tmp_path):
 
 def test_trajectories_record_the_cartpole_force():
     from tshc.engine.reference import rollout
-    from tshc.features import Features
-    from tshc.models.cartpole import CartPoleParams
-    from tshc.networks import MLP
+    from tshc.plants.cartpole import CartPoleParams
     from tshc.problem import Problem
-    from tshc.tasks import swing_up
+    from tshc.problem.features import Features
+    from tshc.problem.networks import MLP
+    from tshc.problem.tasks import swing_up
 
     prob = Problem(
         tasks=[swing_up(t_max=60, t_goal=10)],
@@ -330,7 +330,7 @@ def test_trajectories_record_the_cartpole_force():
 def test_act_with_a_setpoint_equals_drive(trained):
     """``act_setpoint`` (goal tuples + mirroring inside the step) reproduces ``drive`` for a mirrored setpoint, and
     a setpoint change mid-episode keeps the applied steering continuous across the mirror switch."""
-    from tshc.deploy import apply_controls
+    from tshc.online.controller import apply_controls
 
     c = trained
     sp = [0.0, 0.0, 320 * DEG, 0.0]  # -40 deg: mirrored, nearest tuple 30 deg

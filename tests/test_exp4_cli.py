@@ -12,10 +12,10 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import read_controller, verify
-from tshc.deploy import Controller
 from tshc.experiments import exp4
-from tshc.rewards import bicycle_goal_flag
+from tshc.files.controller_file import read_controller, verify
+from tshc.online.controller import Controller
+from tshc.problem.rewards import bicycle_goal_flag
 
 SUMMARY_KEYS = {
     "wall_time_s",
@@ -196,7 +196,7 @@ def test_plot_without_matplotlib_exit_2(tmp_path, monkeypatch) -> None:
 
 def test_interrupted_reproduce_keeps_its_log_and_resumes_bit_for_bit(tmp_path, monkeypatch) -> None:
     """Ctrl-C after iteration 3: log.jsonl holds the 3 rows; --resume ends where an uninterrupted run ends."""
-    from tshc.runner import RunCheckpoint
+    from tshc.search.runner import RunCheckpoint
 
     kw = dict(seed=3, n=8, n_restarts=2, n_iter=3, t_max=200, quiet=True)
     full = exp4.reproduce(tmp_path / "full", **kw)

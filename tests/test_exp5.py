@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from tshc.cli import cli
 from tshc.experiments import exp5
-from tshc.models import single_track as st
+from tshc.plants import single_track as st
 
 
 def test_tasks_and_windows_match_across_models():
@@ -41,7 +41,7 @@ def test_example_config_is_the_grid_run():
     """examples/exp5_grid.toml (``name = "single_track"``) builds exactly the grid_st problem and settings."""
     from pathlib import Path
 
-    from tshc.config import load_config
+    from tshc.files.config import load_config
 
     spec = load_config(Path(__file__).resolve().parents[1] / "examples" / "exp5_grid.toml")
     assert spec.problem == exp5.build_problem("grid", "single_track")
@@ -109,7 +109,7 @@ def test_small_reproduction_is_certified(tmp_path):
 
 def test_task_measures_by_hand():
     """A straight path 0.2 m right of a lane-change goal: finish-line error -0.2 m, 10 m past at the end."""
-    from tshc.tasks import Task
+    from tshc.problem.tasks import Task
 
     t = Task((0, 0, 0, 10), (40, 3.5, 0, 10), {"distance": 0.2, "heading": 0.01, "speed": 0.5}, 100)
     xs = np.linspace(0.0, 50.0, 51)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc import parking
 from tshc.experiments import exp6
+from tshc.problem import parking
 
 DATA = Path(__file__).parent / "data" / "reeds_shepp_exp3_delta35.csv"
 
@@ -46,7 +46,7 @@ def test_build_problem_sizes() -> None:
 
 def test_approach_path_ends_straight_in_the_slot_and_curriculum_poses_are_clear() -> None:
     pytest.importorskip("rsplan")
-    from tshc import geometry as geo
+    from tshc.problem import geometry as geo
 
     pb = exp6.build_problem("bay")
     c = exp6.centre_task(pb)
@@ -73,7 +73,7 @@ def test_parallel_approach_path_runs_through_the_pre_goal_pose_at_the_back_of_th
     """The parallel pre-goal pose lies 0.8 m behind the goal, turned 3 deg: the path passes through it, ends at the
     goal, every pose of it is clear of the obstacles from the grid's centre, and the last leg is a forward move."""
     pytest.importorskip("rsplan")
-    from tshc import geometry as geo
+    from tshc.problem import geometry as geo
 
     pb = exp6.build_problem("parallel")
     t = pb.tasks[exp6.centre_task(pb)]
@@ -95,7 +95,7 @@ def test_guides_through_a_via_pose_clear_the_opposite_wall() -> None:
     own."""
     pytest.importorskip("rsplan")
     shapely = pytest.importorskip("shapely")
-    from tshc.geometry import footprint_polygon
+    from tshc.problem.geometry import footprint_polygon
 
     pb = parking.scenario_problem("parallel", nx=2, ny=2, t_max=exp6.T_MAX, aisle=5.5)
     obstacles = [shapely.Polygon(part) for ob in pb.tasks[0].obstacles for part in ob.parts]
@@ -125,7 +125,7 @@ def test_default_aisle_leaves_room_for_every_own_path() -> None:
     5.56 m beyond their side), and no guide of the far row needs a via pose."""
     pytest.importorskip("rsplan")
     shapely = pytest.importorskip("shapely")
-    from tshc.geometry import footprint_polygon
+    from tshc.problem.geometry import footprint_polygon
 
     pb = exp6.build_problem("parallel")
     wall = next(ob for ob in pb.tasks[0].obstacles if ob.name == "opposite wall")
@@ -158,7 +158,7 @@ def test_stage_tasks_walk_every_start_pose_out_from_the_goal(name) -> None:
     """Each stage holds one task per start pose, at rest on that pose's own approach path, clear of the obstacles,
     with the task's goal; the poses move out from the goal as the fraction grows; fraction 1.0 is the grid."""
     pytest.importorskip("rsplan")
-    from tshc import geometry as geo
+    from tshc.problem import geometry as geo
 
     pb = exp6.build_problem(name)
     paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL[name]) for t in pb.tasks]
@@ -269,10 +269,10 @@ def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:
     as scoring every candidate on every task, and the same theta after every iteration, with fewer rollout
     steps."""
     pytest.importorskip("rsplan")
-    from tshc.algorithm import SigmaRule, TSHCConfig, init
     from tshc.engine import evaluate
-    from tshc.runner import run_tshc
-    from tshc.tasks import TaskSet
+    from tshc.problem.tasks import TaskSet
+    from tshc.search.algorithm import SigmaRule, TSHCConfig, init
+    from tshc.search.runner import run_tshc
 
     pb = exp6.build_problem("bay", nx=3, ny=2, t_max=300)
     paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
@@ -493,7 +493,7 @@ def test_curriculum_search_parks_from_near_goal_poses() -> None:
     the outcome does not depend on the machine's load."""
     pytest.importorskip("rsplan")
     from tshc.engine import evaluate
-    from tshc.tasks import TaskSet
+    from tshc.problem.tasks import TaskSet
 
     pb = exp6.build_problem("bay")
     c = exp6.centre_task(pb)
@@ -519,8 +519,8 @@ def test_cli_aisle_out_of_range_exits_2_before_any_write(tmp_path) -> None:
 
 def test_cli_aisle_range_is_the_scenes() -> None:
     """The CLI's --aisle (kept free of the scene module's imports) offers the scene's default and range."""
-    from tshc import parking
     from tshc.cli import aisle_option
+    from tshc.problem import parking
 
     @aisle_option
     def f(aisle: float) -> None: ...

@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc.constraints import VVC, clip, scale_output
-from tshc.controller_file import controller_dict, problem_from_dict, write_controller
-from tshc.deploy import Controller, mirror_state
-from tshc.export_c import c_double, export_c, main_export
-from tshc.features import Features
-from tshc.models import cartpole
-from tshc.models.bicycle import BicycleParams
-from tshc.models.cartpole import CartPoleParams
-from tshc.networks import MLP
+from tshc.export.c import c_double, export_c, main_export
+from tshc.files.controller_file import controller_dict, problem_from_dict, write_controller
+from tshc.online.controller import Controller, mirror_state
+from tshc.plants import cartpole
+from tshc.plants.bicycle import BicycleParams
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem import Problem
-from tshc.tasks import DEG, Task, heading_grid
+from tshc.problem.constraints import VVC, clip, scale_output
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, Task, heading_grid
 
 GCC = shutil.which("gcc")
 pytestmark = pytest.mark.skipif(GCC is None, reason="gcc not installed")
@@ -99,7 +99,7 @@ int main(int argc, char **argv)
             fwrite(out, sizeof(double), 7, fo);
         }
     } else if (strcmp(argv[1], "drive") == 0) {
-        /* closed loop on the kinematic bicycle (explicit Euler, as tshc.models.bicycle.step): start, goal,
+        /* closed loop on the kinematic bicycle (explicit Euler, as tshc.plants.bicycle.step): start, goal,
          * mirror, wheelbase; per step the state after it and m.done */
         double z[4], goal[4], mw[2];
         tshc_memory m;

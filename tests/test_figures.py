@@ -18,7 +18,7 @@ SCRIPT = textwrap.dedent(
         raise AssertionError("a library figure switched the backend")
     matplotlib.use = no_switch
     from tshc.experiments import exp1, exp2
-    from tshc import plots
+    from tshc.plots import figures as plots
     t = np.linspace(0.0, 1.0, 51)
     pr = {"t": t, "theta": np.pi * (1 - t), "x": 0.1 * t, "force": np.sign(np.sin(9 * t[1:])) * 10.0,
           "upright_from_s": 0.8, "goal_time_s": 0.9}
@@ -63,7 +63,7 @@ def test_time_series_of_states_and_controls_draw_into_given_axes() -> None:
     from matplotlib.figure import Figure
 
     from tshc.experiments import exp3
-    from tshc.plot_run import time_series_figure
+    from tshc.plots.run import time_series_figure
 
     problem = exp3.build_problem(step_deg=90.0, t_max=10)
     mine = Figure()

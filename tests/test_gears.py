@@ -12,18 +12,18 @@ import copy
 import numpy as np
 import pytest
 
-from tshc.constraints import KMH, VVC
-from tshc.controller_file import controller_dict, problem_from_dict, verify
-from tshc.deploy import Controller
 from tshc.engine import evaluate, trajectories
 from tshc.engine.numba_cpu import evaluate_numba
 from tshc.engine.reference import rollout
-from tshc.export_c import export_c
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP, RecurrentNet
+from tshc.export.c import export_c
+from tshc.files.controller_file import controller_dict, problem_from_dict, verify
+from tshc.online.controller import Controller
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
-from tshc.tasks import Task, TaskSet, heading_grid
+from tshc.problem.constraints import KMH, VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP, RecurrentNet
+from tshc.problem.tasks import Task, TaskSet, heading_grid
 
 #: reverse, low, high
 GEARS = ((-10 * KMH, 0.0), (0.0, 15 * KMH), (10 * KMH, 50 * KMH))

@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from tshc import geometry as geo
 from tshc.engine import clearances, evaluate
 from tshc.engine.numba_cpu import evaluate_numba
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
-from tshc.tasks import Task
+from tshc.problem import geometry as geo
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import Task
 
 TOL = {"distance": 0.1, "heading": math.radians(1.0), "speed": 0.1}
 
@@ -339,7 +339,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
     """Without obstacles the generated kernel holds no collision code (its throughput and bits are the
     obstacle-free kernel's); with them the geometry functions and their arrays are threaded through."""
     from tshc.engine import codegen
-    from tshc.plant import get_plant
+    from tshc.plants import get_plant
 
     plant = get_plant("kinematic_bicycle")
     args = (plant, "goal_delta_steer", codegen.NET_MLP, False, False, "float64", True)
@@ -356,7 +356,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
 
 
 def test_certificate_records_clearance_and_verify_rechecks_it(tmp_path) -> None:
-    from tshc.controller_file import controller_dict, read_controller, verify, write_controller
+    from tshc.files.controller_file import controller_dict, read_controller, verify, write_controller
 
     p = BicycleParams()
     box = geo.box(8.0, 12.0, 2.0, 3.5, name="parked")

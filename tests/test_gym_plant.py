@@ -14,11 +14,10 @@ import pytest
 from click.testing import CliRunner
 from gymnasium import spaces
 
-from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.cli import cli
-from tshc.config import ConfigError, load_config, parse_config
 from tshc.engine import EvalResult
-from tshc.gym_plant import (
+from tshc.files.config import ConfigError, load_config, parse_config
+from tshc.gym.plant import (
     GYM_FORMAT,
     GymEvaluator,
     GymFileError,
@@ -33,9 +32,10 @@ from tshc.gym_plant import (
     verify_gym_file,
     write_gym_controller,
 )
-from tshc.networks import MLP, RecurrentNet
-from tshc.runner import run_tshc
-from tshc.train import train
+from tshc.problem.networks import MLP, RecurrentNet
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
+from tshc.search.train import train
 
 REPO = Path(__file__).resolve().parents[1]
 TOY_ID = "tshc-test/PointMass-v0"
@@ -277,7 +277,7 @@ def test_missing_gymnasium_message(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_core_imports_without_gymnasium() -> None:
     code = (
         "import sys; sys.modules['gymnasium'] = None\n"
-        "import tshc.gym_plant, tshc.config, tshc.train, tshc.cli, tshc.runner\n"
+        "import tshc.gym.plant, tshc.files.config, tshc.search.train, tshc.cli, tshc.search.runner\n"
         "print('ok')\n"
     )
     env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))

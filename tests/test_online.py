@@ -12,9 +12,9 @@ import shutil
 import numpy as np
 import pytest
 
-from tshc.deploy import Controller, SetpointError, apply_controls, mirror_state
 from tshc.engine.reference import goal_flag
-from tshc.tasks import DEG
+from tshc.online.controller import Controller, SetpointError, apply_controls, mirror_state
+from tshc.problem.tasks import DEG
 
 HOLD_S = 10.0
 

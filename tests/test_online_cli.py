@@ -19,7 +19,8 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import (
+from tshc.experiments import exp3
+from tshc.files.controller_file import (
     IntegrityError,
     claims_sha256,
     controller_dict,
@@ -29,10 +30,9 @@ from tshc.controller_file import (
     verify,
     write_controller,
 )
-from tshc.deploy import Controller
-from tshc.experiments import exp3
-from tshc.runner import run_tshc
-from tshc.tasks import DEG
+from tshc.online.controller import Controller
+from tshc.problem.tasks import DEG
+from tshc.search.runner import run_tshc
 
 REPO = Path(__file__).resolve().parents[1]
 PLANT_FILE = REPO / "tests" / "plants" / "point_mass.py"
@@ -252,7 +252,7 @@ def test_ctrl_c_during_kernel_compilation_exits_130_and_writes_nothing(tmp_path:
 
 def test_auto_backend_decision(monkeypatch) -> None:
     import tshc.engine.numba_cpu as nc
-    from tshc.controller_file import AUTO_NUMPY_MAX_STEPS, AUTO_NUMPY_TASK_STEPS, auto_backend
+    from tshc.files.controller_file import AUTO_NUMPY_MAX_STEPS, AUTO_NUMPY_TASK_STEPS, auto_backend
 
     small = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=AUTO_NUMPY_MAX_STEPS)
     long = exp3.build_problem(psi_goal_deg=[0.0], t_max=AUTO_NUMPY_MAX_STEPS + 1)
@@ -265,7 +265,7 @@ def test_auto_backend_decision(monkeypatch) -> None:
     assert auto_backend(long)[0] == "numba" and "pays off" in auto_backend(long)[1]
     assert auto_backend(many)[0] == "numba"
     # a small task set with obstacles: numpy has no collision test, so numba, whatever compiling costs
-    from tshc import parking
+    from tshc.problem import parking
 
     parked = parking.scenario_problem("bay", nx=1, ny=1, t_max=100)
     assert parked.n_tasks * 100 <= AUTO_NUMPY_TASK_STEPS

@@ -1,4 +1,5 @@
-"""Parking scenarios (tshc.parking): geometry by hand, every start pose clear, the TOML configs, and bad obstacle
+"""Parking scenarios (tshc.problem.parking): geometry by hand, every start pose clear, the TOML configs, and bad
+obstacle
 input refused before any work (exit 2, naming the task and obstacle)."""
 
 from __future__ import annotations
@@ -10,14 +11,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tshc import geometry as geo
-from tshc import parking
 from tshc.cli import cli
-from tshc.config import load_config
-from tshc.constraints import VVC
-from tshc.features import Features
-from tshc.networks import MLP
-from tshc.problem import Problem
+from tshc.files.config import load_config
+from tshc.problem import Problem, parking
+from tshc.problem import geometry as geo
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,7 +103,7 @@ def test_aisle_out_of_range_or_for_the_bay(name, aisle, msg) -> None:
     ],
 )
 def test_config_aisle_refused_naming_the_field(tmp_path, scenario, aisle, msg) -> None:
-    from tshc.config import ConfigError
+    from tshc.files.config import ConfigError
 
     text = (ROOT / "examples" / "parking_parallel.toml").read_text()
     assert text.count("aisle = 6.0 ") == 1

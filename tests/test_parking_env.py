@@ -11,15 +11,14 @@ import pytest
 
 gym = pytest.importorskip("gymnasium")
 
-from tshc import parking  # noqa: E402
-from tshc.constraints import VVC  # noqa: E402
 from tshc.engine import reference  # noqa: E402
-from tshc.envs import ParkingGoalEnv, parking_problem  # noqa: E402
 from tshc.experiments import exp6  # noqa: E402
-from tshc.features import Features  # noqa: E402
-from tshc.networks import MLP  # noqa: E402
-from tshc.problem import Problem  # noqa: E402
-from tshc.tasks import DEG, Task  # noqa: E402
+from tshc.gym.envs import ParkingGoalEnv, parking_problem  # noqa: E402
+from tshc.problem import Problem, parking  # noqa: E402
+from tshc.problem.constraints import VVC  # noqa: E402
+from tshc.problem.features import Features  # noqa: E402
+from tshc.problem.networks import MLP  # noqa: E402
+from tshc.problem.tasks import DEG, Task  # noqa: E402
 
 COLLISIONS = ("reference", "numba")
 

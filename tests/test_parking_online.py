@@ -15,20 +15,19 @@ import subprocess
 import numpy as np
 import pytest
 
-from tshc import parking
-from tshc.constraints import KMH, VVC
-from tshc.controller_file import controller_dict, write_controller
-from tshc.deploy import Controller, PartitionedController, check_partition, nearest_start, start_distance
 from tshc.engine import clearances
 from tshc.engine import reference as ref
 from tshc.experiments import exp6
-from tshc.export_c import export_partition_c
-from tshc.features import Features
-from tshc.geometry import box, pack_obstacles, trajectory_clearance
-from tshc.networks import MLP
-from tshc.partition import partition_doc, split_by_start, sub_problem, write_partition
-from tshc.problem import Problem
-from tshc.tasks import DEG, Task, TaskSet, bicycle_tolerance
+from tshc.export.c import export_partition_c
+from tshc.files.controller_file import controller_dict, write_controller
+from tshc.online.controller import Controller, PartitionedController, check_partition, nearest_start, start_distance
+from tshc.problem import Problem, parking
+from tshc.problem.constraints import KMH, VVC
+from tshc.problem.features import Features
+from tshc.problem.geometry import box, pack_obstacles, trajectory_clearance
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, Task, TaskSet, bicycle_tolerance
+from tshc.search.partition import partition_doc, split_by_start, sub_problem, write_partition
 
 GCC = shutil.which("gcc")
 
@@ -98,7 +97,7 @@ def test_obstacles_passed_explicitly_replace_the_tasks(bay, theta_wander) -> Non
 
 
 def _body(problem: Problem) -> np.ndarray:
-    from tshc.geometry import body_array
+    from tshc.problem.geometry import body_array
 
     return body_array(problem.model)
 

@@ -11,13 +11,15 @@ import subprocess
 import numpy as np
 import pytest
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
-from tshc.deploy import PartitionedController, check_partition, load_any, read_partition
-from tshc.export_c import export_partition_c
-from tshc.features import Features
-from tshc.networks import MLP
-from tshc.partition import (
+from tshc.export.c import export_partition_c
+from tshc.online.controller import PartitionedController, check_partition, load_any, read_partition
+from tshc.problem import Problem
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import bicycle_tolerance, heading_grid
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.partition import (
     auto_partition,
     partition_doc,
     split_by_heading,
@@ -25,8 +27,6 @@ from tshc.partition import (
     verify_partition,
     write_partition,
 )
-from tshc.problem import Problem
-from tshc.tasks import bicycle_tolerance, heading_grid
 
 
 def _problem() -> Problem:
@@ -192,7 +192,7 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     from click.testing import CliRunner
 
     from tshc.cli import cli
-    from tshc.deploy import Controller
+    from tshc.online.controller import Controller
 
     out = tmp_path / "p"
     args = ["reproduce", "exp3", "--out", str(out), "--step-deg", "30", "--n", "40", "--t-max", "150"]
@@ -264,8 +264,8 @@ def test_auto_partition_on_a_subset_with_seed_offset():
 def test_owners_by_certificate_by_hand():
     """Six bay start poses (x 5.5 / 7.5 m, headings -4 / 0 / 4 deg: tasks 0-1, 2-3, 4-5). A pose stays with the
     member trained on it when that member solves it or nobody does, else goes to the solver trained nearest."""
-    from tshc.parking import scenario_problem
-    from tshc.partition import owners_by_certificate
+    from tshc.problem.parking import scenario_problem
+    from tshc.search.partition import owners_by_certificate
 
     p = scenario_problem("bay", nx=2, ny=1)
     assert [t.start[0] for t in p.tasks] == [5.5, 7.5] * 3

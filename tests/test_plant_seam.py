@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc.controller_file import controller_dict, problem_from_dict, verify
 from tshc.engine import evaluate, trajectories
 from tshc.engine.codegen import PlantCodeError, plant_function_source
-from tshc.features import Features
-from tshc.networks import MLP
-from tshc.plant import PlantError, get_plant, load_plant_ref
+from tshc.files.controller_file import controller_dict, problem_from_dict, verify
+from tshc.plants import PlantError, get_plant, load_plant_ref
 from tshc.problem import Problem
-from tshc.tasks import Task
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import Task
 
 HERE = Path(__file__).parent
 PLANT_FILE = HERE / "plants" / "point_mass.py"
@@ -49,7 +49,7 @@ def problem(plant_ref: str, tasks=None) -> Problem:
         features=Features("delta"),
         model=plant.params(),
         model_name=plant.name,
-        vvc=__import__("tshc.constraints", fromlist=["VVC"]).VVC("none"),
+        vvc=__import__("tshc.problem.constraints", fromlist=["VVC"]).VVC("none"),
     )
 
 
@@ -126,7 +126,7 @@ def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
 
 
 def test_cli_verify_needs_plant_option(tmp_path: Path, plant_copy: Path) -> None:
-    from tshc.controller_file import write_controller
+    from tshc.files.controller_file import write_controller
 
     ref = f"{plant_copy}:PLANT"
     p = problem(ref)
@@ -174,13 +174,13 @@ def test_unknown_plant_named() -> None:
 CACHE_CHILD = """
 import sys, time
 import numpy as np
-from tshc.plant import load_plant_ref
+from tshc.plants import load_plant_ref
 from tshc.engine import evaluate
 from tshc.engine import kernel_cache
-from tshc.features import Features
-from tshc.networks import MLP
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
 from tshc.problem import Problem
-from tshc.tasks import Task
+from tshc.problem.tasks import Task
 pl = load_plant_ref(sys.argv[1])
 p = Problem(tasks=[Task(start=(0.0, 0.0), goal=(1.0, 0.0), tolerance={"x": 0.1, "v": 0.1}, t_max=20)],
             network=MLP((3, 2, 1)), features=Features("delta"), model=pl.params(), model_name=pl.name)
@@ -224,7 +224,7 @@ def test_plant_env_is_the_reference_rollout() -> None:
     from gymnasium.utils.env_checker import check_env
 
     from tshc.engine.reference import rollout
-    from tshc.envs import PlantEnv
+    from tshc.gym.envs import PlantEnv
 
     p = problem(f"{PLANT_FILE}:PLANT")
     theta = np.random.default_rng(5).standard_normal(p.n_params)
@@ -283,9 +283,9 @@ int main(void) {
 @pytest.mark.parametrize("kind", ["mlp", "gru"])
 def test_c_export_of_a_user_plant_matches_the_controller(tmp_path: Path, kind: str) -> None:
     """The plant's feature function translated to C: tshc_step equals deploy.Controller.act step by step."""
-    from tshc.deploy import Controller
-    from tshc.export_c import export_c
-    from tshc.networks import RecurrentNet
+    from tshc.export.c import export_c
+    from tshc.online.controller import Controller
+    from tshc.problem.networks import RecurrentNet
 
     p = problem(f"{PLANT_FILE}:PLANT")
     if kind == "gru":
@@ -332,12 +332,12 @@ def test_c_export_translates_window_hooks(tmp_path: Path, vvc: str) -> None:
     sets a state, the steering feature): tshc_step equals Controller.act."""
     import dataclasses
 
-    from tshc.constraints import VVC
-    from tshc.deploy import Controller
-    from tshc.export_c import export_c
-    from tshc.models.bicycle import BicycleParams
-    from tshc.plant import register
-    from tshc.tasks import heading_grid
+    from tshc.export.c import export_c
+    from tshc.online.controller import Controller
+    from tshc.plants import register
+    from tshc.plants.bicycle import BicycleParams
+    from tshc.problem.constraints import VVC
+    from tshc.problem.tasks import heading_grid
 
     clone = register(dataclasses.replace(get_plant("kinematic_bicycle"), name="bicycle_clone", _hash=[]))
     p = Problem(
@@ -411,7 +411,7 @@ def test_time_series_figure_of_a_user_plant(tmp_path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    from tshc.plot_run import plot_time_series
+    from tshc.plots.run import plot_time_series
 
     p = problem(f"{PLANT_FILE}:PLANT")
     trajs = trajectories(p, np.random.default_rng(0).standard_normal(p.n_params))
@@ -424,7 +424,7 @@ def test_trace_kernel_equals_the_numpy_twin_on_the_bicycle() -> None:
     """The generated trace kernel (what trajectories uses for user plants) gives the built-in bicycle's numpy-twin
     trajectories bit for bit."""
     from tshc.engine.numba_cpu import trace_numba
-    from tshc.tasks import heading_grid
+    from tshc.problem.tasks import heading_grid
 
     p = Problem(tasks=heading_grid(step_deg=45.0, t_max=300), network=MLP((5, 8, 2)))
     theta = np.random.default_rng(6).standard_normal(p.n_params) * 3.0

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from tshc import plots  # noqa: E402
+from tshc.plots import figures as plots  # noqa: E402
 
 
 def _trajs(n: int) -> tuple[list[dict], list[float], list[list[float]]]:

@@ -10,16 +10,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.algorithm import init as tshc_init
-from tshc.constraints import VVC
 from tshc.engine import evaluate
-from tshc.features import Features
-from tshc.networks import MLP
 from tshc.problem import Problem
-from tshc.pruning import PrunedEvaluator
-from tshc.runner import run_tshc
-from tshc.tasks import bicycle_tolerance, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import bicycle_tolerance, heading_grid
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.algorithm import init as tshc_init
+from tshc.search.pruning import PrunedEvaluator
+from tshc.search.runner import run_tshc
 
 
 def _problem(step_deg: float = 45.0, t_max: int = 120, reward: str = "sparse", tolerance=None) -> Problem:
@@ -68,8 +68,8 @@ def test_pruning_never_changes_the_selected_candidate(seed, sigma, selection, ch
 
 def test_pruning_on_a_hand_made_case(monkeypatch):
     """Four candidates x three tasks with known results (t_max 10, sparse: J = -steps, -10 when unsolved)."""
-    from tshc import pruning
     from tshc.engine import EvalResult
+    from tshc.search import pruning
 
     p = _problem(step_deg=90.0, t_max=10)  # 3 tasks
     table_solved = np.array([[1, 1, 0], [0, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=bool)

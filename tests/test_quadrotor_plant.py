@@ -12,15 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
 from tshc.engine import evaluate
-from tshc.features import Features
-from tshc.networks import MLP
-from tshc.plant import load_plant_ref
+from tshc.plants import load_plant_ref
 from tshc.problem import Problem
-from tshc.runner import run_tshc
-from tshc.tasks import Task
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import Task
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
 
 REPO = Path(__file__).resolve().parents[1]
 PLANT_FILE = REPO / "examples" / "plants" / "quadrotor2d.py"

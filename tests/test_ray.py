@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tshc.algorithm import CandidateSpec, SigmaRule, TSHCConfig, TSHCState, candidate_rows, init, noise_key
 from tshc.cli import cli
-from tshc.config import ConfigError, parse_config
 from tshc.engine import evaluate
-from tshc.runner import run_tshc
-from tshc.train import train
+from tshc.files.config import ConfigError, parse_config
+from tshc.search.algorithm import CandidateSpec, SigmaRule, TSHCConfig, TSHCState, candidate_rows, init, noise_key
+from tshc.search.runner import run_tshc
+from tshc.search.train import train
 
 #: 3 headings x 300 steps (as tests/test_train.py's TINY), counter noise.
 TINY = """\

@@ -18,19 +18,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tshc.algorithm import TSHCConfig, TSHCState
-from tshc.algorithm import init as tshc_init
-from tshc.constraints import VVC
-from tshc.controller_file import controller_dict, problem_from_dict, read_controller, verify, write_controller
-from tshc.deploy import Controller
 from tshc.engine import evaluate
 from tshc.engine.numba_cpu import evaluate_numba
-from tshc.export_c import export_c
-from tshc.features import Features
-from tshc.models.cartpole import CartPoleParams
-from tshc.networks import FORGET_BIAS_MEAN, INIT_STD, MLP, RecurrentNet, make_network
+from tshc.export.c import export_c
+from tshc.files.controller_file import controller_dict, problem_from_dict, read_controller, verify, write_controller
+from tshc.online.controller import Controller
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem import Problem
-from tshc.tasks import DEG, Task, TaskSet, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import FORGET_BIAS_MEAN, INIT_STD, MLP, RecurrentNet, make_network
+from tshc.problem.tasks import DEG, Task, TaskSet, heading_grid
+from tshc.search.algorithm import TSHCConfig, TSHCState
+from tshc.search.algorithm import init as tshc_init
 
 GCC = shutil.which("gcc")
 

@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from tshc.algorithm import TSHCConfig, TSHCState
-from tshc.constraints import VVC
 from tshc.engine import evaluate
 from tshc.engine.numba_cpu import evaluate_numba
-from tshc.features import Features
-from tshc.networks import MLP, RecurrentNet
 from tshc.problem import Problem
-from tshc.rewards import rich_reward
-from tshc.tasks import Task, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP, RecurrentNet
+from tshc.problem.rewards import rich_reward
+from tshc.problem.tasks import Task, heading_grid
+from tshc.search.algorithm import TSHCConfig, TSHCState
 
 TOL = {"distance": 1e-6, "heading": 1e-6, "speed": 1e-6}  # never reached here
 ALPHA = (1.0, 2.0, 3.0, 4.0)

@@ -13,16 +13,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.cli import cli
-from tshc.constraints import VVC
-from tshc.controller_file import controller_dict, problem_from_dict, read_controller, verify, write_controller
 from tshc.engine import evaluate
 from tshc.engine.reference import noise_draw, rollout
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
+from tshc.files.controller_file import controller_dict, problem_from_dict, read_controller, verify, write_controller
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, KMH, Perturbation, Task, bicycle_tolerance
 from tshc.robust import (
     Z95,
     evaluate_robust,
@@ -34,8 +34,8 @@ from tshc.robust import (
     wilson,
     write_report,
 )
-from tshc.runner import run_tshc
-from tshc.tasks import DEG, KMH, Perturbation, Task, bicycle_tolerance
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FULL = {
@@ -327,7 +327,7 @@ def test_cli_verify_robust(trained, tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_cartpole_kernel_matches_reference() -> None:
     """A second plant through the robust kernel (masses, delay, noise on theta), against the reference."""
-    from tshc.controller_file import problem_from_dict as pfd
+    from tshc.files.controller_file import problem_from_dict as pfd
 
     golden = json.loads((Path(__file__).parent / "data" / "golden_results.json").read_text())["cases"]
     case = next(c for c in golden if c["model"]["name"] == "cartpole")
@@ -358,7 +358,7 @@ def test_robust_module_needs_no_plot_extra() -> None:
 
 
 def test_cartpole_example_spec() -> None:
-    from tshc.plant import get_plant
+    from tshc.plants import get_plant
 
     spec = load_spec(EXAMPLES / "robust_cartpole.toml", get_plant("cartpole"))
     assert [p.fields for p in spec.params] == [("mass_cart",), ("mass_pole",)] and spec.delay == (0, 1)

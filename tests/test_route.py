@@ -1,4 +1,4 @@
-"""Receding operation (tshc.route): a route of setpoints, re-planned in the car's frame at every reset."""
+"""Receding operation (tshc.online.route): a route of setpoints, re-planned in the car's frame at every reset."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.controller_file import write_controller
-from tshc.deploy import Controller
-from tshc.route import Leg, Route, load_route, parse_route, run_route, to_frame
-from tshc.tasks import DEG
-from tshc.validate import ValidationError
+from tshc.files.controller_file import write_controller
+from tshc.files.validate import ValidationError
+from tshc.online.controller import Controller
+from tshc.online.route import Leg, Route, load_route, parse_route, run_route, to_frame
+from tshc.problem.tasks import DEG
 
 
 @pytest.fixture(scope="module")

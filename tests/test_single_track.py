@@ -11,8 +11,8 @@ import random
 import numpy as np
 import pytest
 
-from tshc.models import single_track as st
-from tshc.plant import function_ast, get_plant
+from tshc.plants import function_ast, get_plant
+from tshc.plants import single_track as st
 
 vm = pytest.importorskip("vehiclemodels", reason="commonroad-vehicle-models (the test extra) is not installed")
 from vehiclemodels import vehicle_dynamics_st as vd_st_module  # noqa: E402
@@ -204,7 +204,7 @@ def test_vehicle_presets_and_overrides():
 
 def test_config_selects_vehicle(tmp_path):
     """``plant = single_track`` in a TOML config: vehicle by name, fields overridden; bad ones named."""
-    from tshc.config import ConfigError, load_config
+    from tshc.files.config import ConfigError, load_config
 
     text = """
 [model]
@@ -276,8 +276,8 @@ def test_plant_and_exp5_import_without_vehiclemodels():
     src = Path(__file__).resolve().parents[1] / "src"
     code = (
         "import sys; sys.modules['vehiclemodels'] = None\n"
-        "import tshc.models.single_track, tshc.experiments.exp5, tshc.cli\n"
-        "from tshc.plant import get_plant; get_plant('single_track'); print('ok')\n"
+        "import tshc.plants.single_track, tshc.experiments.exp5, tshc.cli\n"
+        "from tshc.plants import get_plant; get_plant('single_track'); print('ok')\n"
     )
     env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)

@@ -16,10 +16,10 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
-from tshc.config import ConfigError, apply_overrides, load_config, parse_config
-from tshc.plant import load_plant_ref
-from tshc.runner import run_tshc
-from tshc.train import CHECKPOINT_FORMAT, format_progress, read_checkpoint, train
+from tshc.files.config import ConfigError, apply_overrides, load_config, parse_config
+from tshc.plants import load_plant_ref
+from tshc.search.runner import run_tshc
+from tshc.search.train import CHECKPOINT_FORMAT, format_progress, read_checkpoint, train
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -440,7 +440,7 @@ def test_plot_refuses_a_directory_without_controller(tmp_path: Path) -> None:
 
 def test_config_chooses_recurrent_network_rich_reward_and_gears() -> None:
     """network.kind, reward = "rich" with rich_weights, and a gear channel, all from the config file."""
-    from tshc.networks import RecurrentNet
+    from tshc.problem.networks import RecurrentNet
 
     doc = apply_overrides(BASE, ["network.kind=gru", "network.layers=[5, 3, 2]", "reward=rich"])
     doc["rich_weights"] = [1.0, 2.0, 0.5, 0.0]

@@ -1,4 +1,4 @@
-"""The shared checks of tshc.validate: the field named, the allowed range, the nearest key suggested."""
+"""The shared checks of tshc.files.validate: the field named, the allowed range, the nearest key suggested."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from tshc.runfiles import json_safe, write_json
-from tshc.validate import ValidationError, choice, did_you_mean, integer, keys, number, numbers
+from tshc.files.runfiles import json_safe, write_json
+from tshc.files.validate import ValidationError, choice, did_you_mean, integer, keys, number, numbers
 
 
 def test_unknown_key_names_the_nearest_allowed_one() -> None:

@@ -19,7 +19,7 @@ Tolerance keys: ``distance`` (m, planar distance to the goal position), ``angle`
 
 from dataclasses import dataclass
 
-from tshc.plant import Channel, Feature, Plant, sincos, sqrt, wrap
+from tshc.plants import Channel, Feature, Plant, sincos, sqrt, wrap
 
 
 @dataclass(frozen=True)

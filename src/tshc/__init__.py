@@ -7,9 +7,9 @@ __all__ = ["Controller", "__version__"]
 
 
 def __getattr__(name: str):
-    """``tshc.Controller`` (the online controller, :class:`tshc.deploy.Controller`), imported on first use."""
+    """``tshc.Controller`` (the online controller, :class:`tshc.Controller`), imported on first use."""
     if name == "Controller":
-        from tshc.deploy import Controller
+        from tshc.online.controller import Controller
 
         return Controller
     raise AttributeError(f"module 'tshc' has no attribute {name!r}")

@@ -4,7 +4,7 @@ A robustness spec (TOML, docs/usage.md "Robustness") declares a distribution of 
 plant's parameter record (relative or absolute, uniform, normal or fixed), an actuator delay of 0-3 steps,
 additive measurement noise on what the controller sees, and offsets of the start state. :func:`sample` draws N
 instances per task from one ``numpy.random.Generator(PCG64(seed))``; each instance is a task with a
-:class:`tshc.tasks.Perturbation` (and its start moved), so the rollouts run through the same engine as training,
+:class:`tshc.problem.tasks.Perturbation` (and its start moved), so the rollouts run through the same engine as training,
 in parallel over samples (the robust variant of the generated kernel, tshc.engine.codegen.ROBUST_DOC), or through
 the plain-Python reference.
 
@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from tshc.plant import wrap
+from tshc.plants import wrap
 from tshc.problem import Problem
-from tshc.tasks import DELAY_MAX, NOISE_DISTS, Perturbation, Task, TaskSet
+from tshc.problem.tasks import DELAY_MAX, NOISE_DISTS, Perturbation, Task, TaskSet
 
 REPORT_FORMAT = "tshc-robustness/1"
 #: z of the two-sided 95% interval (the 0.975 quantile of the standard normal)
@@ -366,7 +366,7 @@ def robustness_of_file(doc: dict, spec: RobustSpec, backend: str = "numba", sour
     """The robustness report (``tshc-robustness/1``) of a controller document: every task of the file on the
     spec's instances; the file's own claims are the nominal outcomes. ``source``: the file's path (recorded with
     its sha256 by :func:`write_report` callers)."""
-    from tshc.controller_file import problem_from_dict
+    from tshc.files.controller_file import problem_from_dict
 
     problem, theta = problem_from_dict(doc)
     # a robust-trained file also lists perturbed instances; the spec's instances are drawn for its plain tasks
@@ -400,7 +400,7 @@ def write_report(report: dict, path: str | Path, figure: bool = True) -> dict[st
     (same name, ``.png``): per-task success rate with its Wilson interval, and the worst final errors."""
     import json
 
-    from tshc.controller_file import _json_default, write_text_atomic
+    from tshc.files.controller_file import _json_default, write_text_atomic
 
     path = Path(path)
     sec = report["robustness"]
@@ -414,7 +414,7 @@ def write_report(report: dict, path: str | Path, figure: bool = True) -> dict[st
 
 def plot_report(sec: dict, path: Path) -> Path:
     """Success rate per task with 95% Wilson intervals (nominal failures marked), and the worst final errors."""
-    from tshc.plots import new_axes_column
+    from tshc.plots.figures import new_axes_column
 
     tasks = sec["tasks"]
     k = np.arange(len(tasks))

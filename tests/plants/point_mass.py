@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass
 
-from tshc.plant import Channel, Feature, Plant
+from tshc.plants import Channel, Feature, Plant
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@
   - k_x x - k_v x_dot`` (energy pumping, since ``dE/dt = -m_p l theta_d cos(theta) x_dd`` without friction, plus a
   spring that keeps the cart on the track), applied as ``F = M x_dd*`` clipped to the force limits.
 
-The closed loop runs the plant's own step (:func:`tshc.models.cartpole.step`), crash test and goal test
+The closed loop runs the plant's own step (:func:`tshc.plants.cartpole.step`), crash test and goal test
 (``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps before ``t_max``), exactly as a TSHC controller is
 scored.
 """
@@ -25,10 +25,10 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
-from tshc.models.cartpole import CartPoleParams
-from tshc.models.cartpole import step as plant_step
-from tshc.plant import wrap
-from tshc.tasks import DEG, Task
+from tshc.plants import wrap
+from tshc.plants.cartpole import CartPoleParams
+from tshc.plants.cartpole import step as plant_step
+from tshc.problem.tasks import DEG, Task
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ TSHC network (needs ``pip install 'tshc[compare]'``).
 Prediction model: the plant of semantics §1-2 with the speed and steering *rates* ``(a_k, w_k)`` as decision
 variables, held over ``N`` move-blocked intervals of ``m`` plant steps each. Inside an interval the state
 advances by the plant's explicit Euler step: ``v <- v + h a``, ``delta <- delta + h w``, then ``x, y, psi`` with the
-new ``v, delta`` exactly as :func:`tshc.models.bicycle.step`, with ``h = substeps ts`` (``substeps = 1``: the
+new ``v, delta`` exactly as :func:`tshc.plants.bicycle.step`, with ``h = substeps ts`` (``substeps = 1``: the
 plant itself, step for step; the default 10 predicts with 0.1 s Euler steps, ten times cheaper, and the closed
 loop corrects the small discretisation error). Rates inside ``[dv_min, dv_max] x [ddelta_min, ddelta_max]`` and
 node bounds ``v in [lo_v, hi_v]`` (the absolute limits intersected with a constant-margin VVC box),
@@ -14,7 +14,7 @@ linear, so bounds at the nodes bound every step).
 Closed loop (:func:`run_task`): every ``solve_every`` plant steps the NLP is solved from the measured state and the
 applied steering, and the plan's first rates are applied, one plant step at a time, until the next solve (each
 applied control is clipped to the plant's window, a no-op up to rounding). The plant runs with
-:mod:`tshc.models.bicycle`'s step and the task's goal test (eq. 1, ``t_goal`` consecutive flags), as a TSHC
+:mod:`tshc.plants.bicycle`'s step and the task's goal test (eq. 1, ``t_goal`` consecutive flags), as a TSHC
 controller is scored.
 
 Cost (goal ``g``, heading error through ``1 - cos`` so that it is smooth and 2 pi periodic):
@@ -38,12 +38,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from tshc.constraints import VVC, clip, rate_window, vvc_bounds
-from tshc.models.bicycle import BicycleParams
-from tshc.models.bicycle import goal as plant_goal
-from tshc.models.bicycle import path as plant_path
-from tshc.models.bicycle import step as plant_step
-from tshc.tasks import Task
+from tshc.plants.bicycle import BicycleParams
+from tshc.plants.bicycle import goal as plant_goal
+from tshc.plants.bicycle import path as plant_path
+from tshc.plants.bicycle import step as plant_step
+from tshc.problem.constraints import VVC, clip, rate_window, vvc_bounds
+from tshc.problem.tasks import Task
 
 #: first-solve initial guesses: (speed rate as a fraction of the limit, steering rate as a fraction of the limit)
 INITIAL_GUESSES = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))

@@ -1,7 +1,8 @@
 """OpenAI-ES (Salimans et al. 2017), the weighted-averaging update the paper contrasts with hill climbing
 (Sect. III-E): ``theta <- theta + alpha / (n sigma) * sum_i F_i zeta_i``.
 
-Written as a small ask/tell optimiser over an explicit state, like :mod:`tshc.algorithm`; rollouts are done by the
+Written as a small ask/tell optimiser over an explicit state, like :mod:`tshc.search.algorithm`; rollouts are done by
+the
 caller (Experiment 1 uses the same numba engine as TSHC). Salimans et al.'s choices are kept: mirrored sampling
 (``zeta`` and ``-zeta``), the centred-rank fitness shaping ``F_i = rank_i / (n - 1) - 0.5``, Adam on the gradient
 estimate and an L2 weight decay. With the sparse reward every unsolved rollout has the same return, so the ranks of

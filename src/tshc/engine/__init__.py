@@ -111,7 +111,7 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
 def clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
     """Per task: the smallest footprint-obstacle distance along ``theta``'s closed-loop trajectory (semantics §10;
     ``None`` for a task without obstacles), from the kernel's own trace."""
-    from tshc.geometry import trajectory_clearance
+    from tshc.problem.geometry import trajectory_clearance
 
     if not problem.has_obstacles:
         return [None] * problem.n_tasks

@@ -20,7 +20,7 @@ import ast
 import math
 from typing import Any
 
-from tshc.plant import BUILTINS, ELEMENTARY, Plant, function_ast
+from tshc.plants import BUILTINS, ELEMENTARY, Plant, function_ast
 
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 
@@ -157,7 +157,7 @@ def dense_out(W, off, X, xoff, n_in, n_out, hout):
 
 @njit(inline="always", error_model="numpy", nogil=True)
 def lstm_forward(W, layers, h0, h1, hs, gs):
-    """LSTM with peepholes, gates i, f, g, o (tshc.networks.RecurrentNet), then the tanh dense layer."""
+    """LSTM with peepholes, gates i, f, g, o (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
     B = h0.shape[1]
     n_rec = layers.shape[0] - 2
     off = 0
@@ -201,7 +201,7 @@ def lstm_forward(W, layers, h0, h1, hs, gs):
 
 @njit(inline="always", error_model="numpy", nogil=True)
 def gru_forward(W, layers, h0, h1, hs, gs):
-    """GRU, gates r, z, n (tshc.networks.RecurrentNet), then the tanh dense layer."""
+    """GRU, gates r, z, n (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
     B = h0.shape[1]
     n_rec = layers.shape[0] - 2
     off = 0
@@ -278,7 +278,7 @@ def net_forward(W, layers, h0, h1, hs, gs):
 DELAY_MAX = 3
 
 ROBUST_DOC = """Robust variant (``generate(..., robust=True)``): every rollout carries its own perturbed plant instance
-(tshc.tasks.Perturbation). The plant side (step, path, crash, the channels' absolute and rate limits) reads the
+(tshc.problem.tasks.Perturbation). The plant side (step, path, crash, the channels' absolute and rate limits) reads the
 rollout's own parameter row; the controller side (features, window hooks, the goal test) reads the nominal one.
 What the controller sees is the state plus counter-based measurement noise (:func:`nz_draw`, the same stream as
 tshc.engine.reference.noise_draw); the plant gets each command ``delay`` steps later (a delay line of
@@ -413,7 +413,7 @@ class _Rewrite(ast.NodeTransformer):
             if f.id not in self.allowed:
                 raise PlantCodeError(
                     f"plant function {self.fn_name}: calls {f.id}(); a plant function may call only "
-                    f"{', '.join(sorted(self.allowed))} (tshc.plant's elementary functions and builtins)"
+                    f"{', '.join(sorted(self.allowed))} (tshc.plants.plant's elementary functions and builtins)"
                 )
         elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math":
             if f.attr in ("sqrt", "floor", "tanh", "sin", "cos"):
@@ -497,7 +497,7 @@ def generate(
     """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time.
 
     ``robust``: the perturbed variant (:data:`ROBUST_DOC`); ``obstacles``: add the footprint collision test of
-    :mod:`tshc.geometry` (semantics §10) and its arrays. Without either the source is the nominal kernel's."""
+    :mod:`tshc.problem.geometry` (semantics §10) and its arrays. Without either the source is the nominal kernel's."""
     if obstacles and plant.pose_states is None:
         raise ValueError(f"obstacles: plant {plant.name} has no pose_states, so no footprint to test")
     single = precision == "float32"
@@ -753,10 +753,11 @@ def generate(
 
 
 def _geometry_source() -> str:
-    """The collision functions of :mod:`tshc.geometry`, copied into the kernel module (so its hash covers them)."""
+    """The collision functions of :mod:`tshc.problem.geometry`, copied into the kernel module (so its hash covers
+    them)."""
     import inspect
 
-    from tshc import geometry
+    from tshc.problem import geometry
 
     parts = []
     for fn in geometry.KERNEL_FUNCTIONS:

@@ -25,7 +25,7 @@ from typing import Any
 import numba
 
 import tshc.engine.codegen as codegen
-from tshc.plant import Plant
+from tshc.plants import Plant
 
 log = logging.getLogger("tshc")
 _MODULES: dict[tuple, ModuleType] = {}

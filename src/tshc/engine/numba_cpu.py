@@ -22,7 +22,7 @@ Two variants are compiled from the same source: ``fast=True`` (default) uses the
 functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
 Both are float64; tests hold them and the plain-Python reference together to 1e-9.
 
-Recurrent controllers (LSTM with peepholes, GRU; ``tshc.networks.RecurrentNet``), the rich reward and the
+Recurrent controllers (LSTM with peepholes, GRU; ``tshc.problem.networks.RecurrentNet``), the rich reward and the
 gear channel are compile-time variants of the generated kernel (:func:`get_kernel_module`'s key). A recurrent
 lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when the lane is loaded with a rollout
 (Alg. 1 step 11); ``gs`` holds the gate pre-activations.
@@ -38,9 +38,9 @@ import numpy as np
 from tshc.engine._numba_setup import WIDE_VECTORS  # noqa: F401  (must run before any @njit)
 from tshc.engine.kernel_cache import call_first, kernel_module
 from tshc.engine.result import EvalResult
-from tshc.plant import Plant, get_plant
+from tshc.plants import Plant, get_plant
 from tshc.problem import NET_MLP, Problem
-from tshc.rewards import REWARD_RICH
+from tshc.problem.rewards import REWARD_RICH
 
 BLOCK = 128
 

@@ -14,13 +14,13 @@ from typing import Any, cast
 
 import numpy as np
 
-from tshc.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.engine import fastmath, fastmath32
 from tshc.engine.result import EvalResult
-from tshc.models import bicycle as B
-from tshc.models import cartpole
+from tshc.plants import bicycle as B
+from tshc.plants import cartpole
 from tshc.problem import NET_LSTM, NET_MLP, Problem
-from tshc.rewards import REWARD_RICH
+from tshc.problem.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
+from tshc.problem.rewards import REWARD_RICH
 
 TWO_PI = 2.0 * np.pi
 

@@ -5,9 +5,9 @@ Needs the optional extra (``pip install 'tshc[ray]'``); nothing else in tshc imp
 - **Workers**: a pool of actors (``num_cpus=cpus_per_worker`` each, numba limited to as many threads) is created
   once per Ray session and grown on demand; a :class:`RayEvaluator` uses ``workers`` of them. The problem goes to
   the object store once per evaluator and is cached in each actor.
-- **What is shipped**: for a :class:`tshc.algorithm.CandidateSpec` (``TSHCConfig(noise="counter")``) each chunk
+- **What is shipped**: for a :class:`tshc.search.algorithm.CandidateSpec` (``TSHCConfig(noise="counter")``) each chunk
   call gets the spec (theta, sigma, stream key, n: a few hundred bytes) and its rows [j0, j1), and the actor
-  materialises those rows itself (:func:`tshc.algorithm.candidate_rows`); for a plain matrix (``evaluate``, or
+  materialises those rows itself (:func:`tshc.search.algorithm.candidate_rows`); for a plain matrix (``evaluate``, or
   ``noise="pcg"``) each chunk gets its rows.
 - **Determinism**: every rollout's result is the kernel's for that rollout alone (semantics §2; ``numba_cpu`` module
   doc) and the rows are regenerated bit for bit, so the assembled :class:`EvalResult` equals
@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 import ray
 
-from tshc.algorithm import CandidateSpec, candidate_rows
 from tshc.engine.result import EvalResult
 from tshc.problem import Problem
-from tshc.tasks import TaskSet
+from tshc.problem.tasks import TaskSet
+from tshc.search.algorithm import CandidateSpec, candidate_rows
 
 FAULT_ENV = "TSHC_RAY_FAULT_FILE"
 PRECISIONS = ("float64", "float32")

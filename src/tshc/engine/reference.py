@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from tshc.constraints import clip, rate_window, scale_output
-from tshc.plant import wrap
+from tshc.plants import wrap
 from tshc.problem import Problem
+from tshc.problem.constraints import clip, rate_window, scale_output
 
 
 def plant_context(problem: Problem) -> dict[str, Any]:
@@ -82,11 +82,11 @@ def apply(ctx: dict, z, goal, u_prev, u_raw) -> tuple[float, ...]:
 
 
 def obstacle_context(problem: Problem, task_index: int) -> tuple | None:
-    """The arrays :func:`tshc.geometry.sweep_hits` reads for one task (``None`` without obstacles)."""
+    """The arrays :func:`tshc.problem.geometry.sweep_hits` reads for one task (``None`` without obstacles)."""
     task = problem.tasks[task_index]
     if not task.obstacles:
         return None
-    from tshc import geometry
+    from tshc.problem import geometry
 
     ov, on, oc, npo = geometry.pack_obstacles([task.obstacles])
     pose = problem.plant.pose_states
@@ -99,7 +99,7 @@ def hits_obstacle(obst: tuple | None, z, zn) -> bool:
     """semantics §10: the footprint touches an obstacle on the step from ``z`` to ``zn``."""
     if obst is None:
         return False
-    from tshc.geometry import sweep_hits
+    from tshc.problem.geometry import sweep_hits
 
     (ix, iy, ip), (ov, on, oc, npo, body, corners) = obst
     return bool(sweep_hits(z[ix], z[iy], z[ip], zn[ix], zn[iy], zn[ip], 0, ov, on, oc, npo, body, corners))
@@ -192,7 +192,7 @@ def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool =
     applied controls) and, for a task with a perturbation, ``commands`` [steps, n_control] (what the controller
     sent; the plant applies each ``delay`` steps later). A plant without a path hook has P = 0.
 
-    A task's :class:`tshc.tasks.Perturbation` (tshc.engine.codegen.ROBUST_DOC): the plant side (step, path,
+    A task's :class:`tshc.problem.tasks.Perturbation` (tshc.engine.codegen.ROBUST_DOC): the plant side (step, path,
     crash, the channels' limits) uses the perturbed record, the controller side (features, window hooks, goal
     test) the nominal one and the measured state.
     """

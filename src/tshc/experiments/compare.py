@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from tshc.runfiles import announcer, finite_or_none, machine_info, prepare_out, warm_up, write_json
+from tshc.files.runfiles import announcer, finite_or_none, machine_info, prepare_out, warm_up, write_json
 
 #: the optional packages this module needs, by import name (PyPI name in the install hint)
 EXTRA = {"casadi": "casadi", "cma": "cma", "control": "control"}
@@ -206,7 +206,7 @@ def time_c_controller(doc: dict, trajs: list[dict], tasks, repeats: int, gcc: st
     with ``clock_gettime`` (median, p99; the timer's own cost measured the same way and reported beside it) and
     whole untimed passes (mean per step). The first pass's controls are held against the trajectories' applied
     controls (``max_abs_diff_controls``)."""
-    from tshc.export_c import export_c
+    from tshc.export.c import export_c
 
     gcc = gcc or shutil.which("gcc")
     if gcc is None:
@@ -251,7 +251,7 @@ def time_c_controller(doc: dict, trajs: list[dict], tasks, repeats: int, gcc: st
 # ------------------------------------------------------------------------------------------------ TSHC / CMA-ES
 def _tshc_run(problem, seed: int, selection: str, say, overrides: dict) -> dict:
     from tshc.experiments import exp3
-    from tshc.runner import run_tshc
+    from tshc.search.runner import run_tshc
 
     config = exp3.build_config(selection=selection, **overrides)
     curve: list[dict] = []
@@ -293,7 +293,7 @@ def _cma_run(problem, seed: int, objective: str, budget: int, say, cma_opts: dic
 
 def _resim(problem, theta) -> dict:
     """Float64 re-simulation of ``theta`` (the certificate's semantics): tasks solved, total path of the solved."""
-    from tshc.controller_file import evaluate_float64
+    from tshc.files.controller_file import evaluate_float64
 
     if theta is None:
         return {"tasks_solved": 0, "total_path_m": None, "solved": [False] * problem.n_tasks}
@@ -354,9 +354,9 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
     """Closed-loop MPC on every task of each problem in ``tasks_by_name`` beside the TSHC controller of
     ``tshc_docs`` (the same name): per task, solved / steps / path; per problem, the per-step times."""
     from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
-    from tshc.controller_file import problem_from_dict
     from tshc.engine import trajectories
     from tshc.experiments.exp3 import heading_lower_bound
+    from tshc.files.controller_file import problem_from_dict
 
     cfg = MPCConfig(**mpc_opts)
     out: dict[str, Any] = {"config": cfg.to_dict(), "problems": {}}
@@ -440,7 +440,7 @@ def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed
     from tshc.baselines.lqr import SwingUpLQR, lqr_gain, run_task
     from tshc.engine import evaluate
     from tshc.experiments import exp2
-    from tshc.runner import run_tshc, tiny_problem
+    from tshc.search.runner import run_tshc, tiny_problem
 
     problem = exp2.build_problem("b")
     config = exp2.build_config(**tshc_overrides)
@@ -504,7 +504,7 @@ def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed
 # ------------------------------------------------------------------------------------------------ figure
 def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
     """Tasks solved by the anytime best against wall time, one line per method, objective and seed."""
-    from tshc.plots import new_axes
+    from tshc.plots.figures import new_axes
 
     fig, ax = new_axes(None, (8, 5))
     styles = {"tshc": "-", "cma-es": "--"}
@@ -554,9 +554,9 @@ def reproduce(
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
     out = prepare_out(out_dir, overwrite, marker="summary.json")
-    from tshc.controller_file import controller_dict, write_controller
     from tshc.experiments import exp3, exp4
-    from tshc.runner import run_tshc
+    from tshc.files.controller_file import controller_dict, write_controller
+    from tshc.search.runner import run_tshc
 
     say = announcer(quiet)
 

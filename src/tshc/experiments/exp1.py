@@ -24,14 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
 from tshc.baselines.openai_es import ESConfig, ESState
-from tshc.controller_file import controller_dict, read_controller, verify, write_controller
 from tshc.engine import EvalResult, evaluate
+from tshc.files.controller_file import controller_dict, read_controller, verify, write_controller
+from tshc.files.runfiles import announcer, machine_info, prepare_out, warm_up, write_json
 from tshc.problem import Problem
-from tshc.runfiles import announcer, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import run_tshc
-from tshc.scenarios import (
+from tshc.problem.scenarios import (
     EXP1_GOAL,
     EXP1_LAYERS,
     EXP1_SCALE,
@@ -42,6 +40,8 @@ from tshc.scenarios import (
     EXP1_VVC_RADIUS,
     exp1_problem,
 )
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
 
 METHODS = ("tshc", "ppo", "ddpg", "sac_her", "openai_es")
 SB3_METHODS = ("ppo", "ddpg", "sac_her")
@@ -83,7 +83,7 @@ CONFIG: dict[str, dict[str, Any]] = {
 
 
 def build_problem(t_max: int | None = None) -> Problem:
-    """The Experiment 1 problem with our tolerances, VVC radius and feature scales (``tshc.scenarios``)."""
+    """The Experiment 1 problem with our tolerances, VVC radius and feature scales (``tshc.problem.scenarios``)."""
     return exp1_problem(t_max=t_max)
 
 
@@ -203,7 +203,7 @@ def run_es_exp1(problem: Problem, seed: int, budget: int) -> dict:
 def run_sb3_exp1(method: str, problem: Problem, seed: int, budget: int) -> dict:
     """PPO / DDPG on ``KinematicBicycleEnv``, SAC+HER on ``KinematicBicycleGoalEnv`` (the ``baselines`` extra)."""
     from tshc.baselines import sb3
-    from tshc.envs import KinematicBicycleEnv, KinematicBicycleGoalEnv
+    from tshc.gym.envs import KinematicBicycleEnv, KinematicBicycleGoalEnv
 
     env = KinematicBicycleGoalEnv(problem) if method == "sac_her" else KinematicBicycleEnv(problem)
     out = sb3.run(method, env, seed, budget)

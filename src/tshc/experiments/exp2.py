@@ -1,6 +1,6 @@
 """Experiment 2 (paper Sect. IV-B): the inverted pendulum on a cart (semantics §7) with an MLP-[5,64,64,1].
 
-Two tasks (``tshc.tasks``): ``swing_up`` (start hanging at rest, theta = pi) and ``stabilise`` (start upright at
+Two tasks (``tshc.problem.tasks``): ``swing_up`` (start hanging at rest, theta = pi) and ``stabilise`` (start upright at
 rest with a 2 deg offset). Both are solved when ``|wrap(theta)| <= 12 deg`` holds for ``t_goal`` consecutive
 steps (eq. 2) before ``t_max``; leaving the track ``|x| <= 2.4 m`` is a crash (eq. 3, r = -inf).
 
@@ -45,18 +45,18 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.controller_file import controller_dict, evaluate_float64, verify, write_controller
 from tshc.engine import EvalResult
 from tshc.experiments.settings import experiment_settings
-from tshc.features import Features
-from tshc.models.cartpole import CartPoleParams
-from tshc.networks import MLP
+from tshc.files.controller_file import controller_dict, evaluate_float64, verify, write_controller
+from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem import Problem
-from tshc.rewards import wrap_angle
-from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import Iteration, run_tshc
-from tshc.tasks import Task, TaskSet, stabilise, swing_up
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.rewards import wrap_angle
+from tshc.problem.tasks import Task, TaskSet, stabilise, swing_up
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import Iteration, run_tshc
 
 
 def _config() -> dict[str, dict[str, Any]]:
@@ -227,7 +227,7 @@ def search(
     monitor: Callable[[np.ndarray], np.ndarray] | None = None,
     on_row: Callable[[dict], None] | None = None,
 ) -> dict:
-    """Algorithm 1 (``tshc.runner.run_tshc``), keeping every restart's solution.
+    """Algorithm 1 (``tshc.search.runner.run_tshc``), keeping every restart's solution.
 
     Without ``monitor`` a restart is solved when N_{i*} = N_tasks (step 24), and its solution is that theta_{i*}.
     With ``monitor(theta) -> solved per task`` (study c) a restart is solved when the monitor says every task is

@@ -24,18 +24,18 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
-from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
+from tshc.files.controller_file import controller_dict, verify, write_controller
+from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
-from tshc.pruning import PrunedEvaluator
-from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import RunCheckpoint, run_tshc
-from tshc.tasks import DEG, KMH, bicycle_tolerance, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, KMH, bicycle_tolerance, heading_grid
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.pruning import PrunedEvaluator
+from tshc.search.runner import RunCheckpoint, run_tshc
 
 
 def _config() -> dict[str, dict[str, Any]]:
@@ -92,7 +92,7 @@ def build_problem(
 
 #: Named search variants: the TSHCConfig options each sets. "paper" is Algorithm 1 as published;
 #: "best" is the variant the ablation in docs/benchmarks.md found best.
-#: ``prune`` evaluates with :class:`tshc.pruning.PrunedEvaluator`: the same run, bit for bit, with less work.
+#: ``prune`` evaluates with :class:`tshc.search.pruning.PrunedEvaluator`: the same run, bit for bit, with less work.
 VARIANTS: dict[str, dict[str, Any]] = {
     "paper": {"selection": "return", "elitism": False, "prune": False},
     "pruned": {"selection": "return", "elitism": False, "prune": True},
@@ -180,7 +180,7 @@ def path_ratios(problem: Problem, path: np.ndarray, solved: np.ndarray) -> dict:
 def interpolation(problem: Problem, theta: np.ndarray, backend: str = "numba", offset_deg: float = 0.5) -> dict:
     """Feed goal headings that were not trained on (the grid shifted by ``offset_deg``) straight to the network
     and count how many are reached within the same tolerances (float64), the paper's "natural interpolation"."""
-    from tshc.controller_file import evaluate_float64
+    from tshc.files.controller_file import evaluate_float64
 
     grid = sorted({round(t.goal[2] / DEG, 9) for t in problem.tasks})
     step = grid[1] - grid[0] if len(grid) > 1 else 1.0
@@ -234,8 +234,8 @@ def _restart_table(history: list[dict], n_tasks: int) -> list[dict]:
 
 def write_figures(out: Path, problem: Problem, theta: np.ndarray, history: list[dict]) -> dict[str, str]:
     """The four figures of the issue from a float64 re-simulation of ``theta`` (engine arithmetic)."""
-    from tshc import plots
     from tshc.engine import trajectories
+    from tshc.plots import figures as plots
 
     trajs = trajectories(problem, theta)
     heads = [t.goal[2] / DEG for t in problem.tasks]
@@ -447,8 +447,8 @@ def reproduce_partitioned(
     """Task partitioning on Experiment 3: ``k`` heading ranges (or ``"auto"``: peel off what one
     network encodes, at most 8 members), one network each, trained with ``variant``; writes partition.json
     (``tshc-partition/1``) and summary.json. Member m uses seed ``seed + m``. ``repair``: after the k ranges,
-    up to that many extra members peel the tasks no range encoded (:func:`tshc.partition.auto_partition`)."""
-    from tshc.partition import (
+    up to that many extra members peel the tasks no range encoded (:func:`tshc.search.partition.auto_partition`)."""
+    from tshc.search.partition import (
         auto_partition,
         partition_doc,
         split_by_heading,

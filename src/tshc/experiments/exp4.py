@@ -17,17 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
-from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
-from tshc.features import Features
-from tshc.models.bicycle import BicycleParams
-from tshc.networks import MLP
+from tshc.files.controller_file import controller_dict, verify, write_controller
+from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
-from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import RunCheckpoint, run_tshc
-from tshc.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import RunCheckpoint, run_tshc
 
 
 def _config() -> dict[str, dict[str, Any]]:

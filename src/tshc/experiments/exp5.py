@@ -29,16 +29,16 @@ from typing import Any
 
 import numpy as np
 
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.constraints import VVC
-from tshc.controller_file import controller_dict, evaluate_float64, verify, write_controller
-from tshc.features import Features
-from tshc.models import single_track as st
-from tshc.networks import MLP
+from tshc.files.controller_file import controller_dict, evaluate_float64, verify, write_controller
+from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.plants import single_track as st
 from tshc.problem import Problem
-from tshc.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.runner import run_tshc
-from tshc.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance, heading_grid
+from tshc.problem.constraints import VVC
+from tshc.problem.features import Features
+from tshc.problem.networks import MLP
+from tshc.problem.tasks import DEG, KMH, Task, TaskSet, bicycle_tolerance, heading_grid
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.runner import run_tshc
 
 CONFIG: dict[str, Any] = {
     # one vehicle for both models: CommonRoad vehicle 2 with these controller windows (semantics §2)

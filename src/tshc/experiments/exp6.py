@@ -1,9 +1,10 @@
-"""Experiment 6 (ours): up to four tiny networks per parking scenario, certified per start pose (tshc.parking).
+"""Experiment 6 (ours): up to four tiny networks per parking scenario, certified per start pose (tshc.problem.parking).
 
-For each scenario (parallel parking, reverse bay parking; :func:`tshc.parking.scenario_problem`) the start poses of
+For each scenario (parallel parking, reverse bay parking; :func:`tshc.problem.parking.scenario_problem`) the start
+poses of
 the aisle grid are split into ``PARTITION`` groups; TSHC searches one MLP per group under a wall-time budget each
 (a group that finishes early hands its unused seconds to the next), gives each start pose to a network that solves
-it (``tshc.partition.owners_by_certificate``), then certifies each network on its poses (controller.json: float64
+it (``tshc.search.partition.owners_by_certificate``), then certifies each network on its poses (controller.json: float64
 re-simulation, collisions and clearance re-checked by ``verify``) and measures per task:
 solved, direction changes (sign changes of the speed), minimum clearance, driven path length, and the Reeds-Shepp
 length from the same start (a lower bound that ignores obstacles, PyPI ``rsplan``, extra
@@ -39,11 +40,14 @@ from typing import Any
 
 import numpy as np
 
-from tshc import parking, validate
-from tshc.algorithm import SigmaRule, TSHCConfig
-from tshc.controller_file import controller_dict, verify, write_controller
 from tshc.engine import evaluate, trajectories
-from tshc.partition import (
+from tshc.files import validate
+from tshc.files.controller_file import controller_dict, verify, write_controller
+from tshc.files.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
+from tshc.problem import Problem, parking
+from tshc.problem.tasks import Task, TaskSet
+from tshc.search.algorithm import SigmaRule, TSHCConfig
+from tshc.search.partition import (
     owners_by_certificate,
     partition_doc,
     split_by_start,
@@ -51,10 +55,7 @@ from tshc.partition import (
     verify_partition,
     write_partition,
 )
-from tshc.problem import Problem
-from tshc.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
-from tshc.runner import run_tshc
-from tshc.tasks import Task, TaskSet
+from tshc.search.runner import run_tshc
 
 #: scenario -> its size parameter (parallel: slot margin, bay: extra width; m)
 SCENARIOS = dict(parking.DEFAULT_SIZE)
@@ -90,7 +91,7 @@ RESUME_S = 45.0
 #: how the start poses walk out (:func:`train_curriculum`): one shared fraction, or each pose at its own pace
 PACES = ("together", "own")
 PACE = "own"
-#: networks per scenario (groups of start poses, ``tshc.partition.split_by_start``) and seconds per network
+#: networks per scenario (groups of start poses, ``tshc.search.partition.split_by_start``) and seconds per network
 PARTITION = 4
 BUDGET_S = 450.0
 #: members start from the networks of the members trained before them (:func:`train_members`)
@@ -155,8 +156,9 @@ def reeds_shepp_length(start: tuple[float, float, float], goal: tuple[float, flo
 def build_problem(
     name: str, nx: int = 5, ny: int = 5, t_max: int = T_MAX, car: str = "default", aisle: float | None = None
 ) -> Problem:
-    """The scenario's problem (:func:`tshc.parking.scenario_problem`): 5 x 5 x 3 start poses by default; ``aisle``:
-    the parallel slot's aisle width (default ``tshc.parking.AISLE``; the bay has none, so it is not passed on)."""
+    """The scenario's problem (:func:`tshc.problem.parking.scenario_problem`): 5 x 5 x 3 start poses by default;
+    ``aisle``: the parallel slot's aisle width (default ``tshc.problem.parking.AISLE``; the bay has none, so it is
+    not passed on)."""
     aisle = aisle if name == "parallel" else None
     return parking.scenario_problem(name, nx=nx, ny=ny, t_max=t_max, car=car, size=SCENARIOS[name], aisle=aisle)
 
@@ -202,7 +204,7 @@ def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarr
     (``None``: its own path)."""
     from rsplan import planner
 
-    from tshc.geometry import body_array, pack_obstacles, trajectory_clearance
+    from tshc.problem.geometry import body_array, pack_obstacles, trajectory_clearance
 
     p = problem.model
     body = body_array(p)
@@ -237,7 +239,7 @@ def guide_paths(problem: Problem, pre, step: float = 0.1) -> tuple[list[np.ndarr
 def curriculum_task(problem: Problem, k: int, path: np.ndarray, fraction: float) -> Task:
     """Task ``k`` started at rest from the pose at ``fraction`` of ``path`` measured from the goal (the nearest
     collision-free pose along the path when that one touches an obstacle)."""
-    from tshc import geometry
+    from tshc.problem import geometry
 
     t = problem.tasks[k]
     i = int(round((1.0 - fraction) * (len(path) - 1)))
@@ -289,7 +291,7 @@ def figure(problem: Problem, trajs: list[dict], rows: list[dict], path: Path, ti
     ``tshc.engine.trajectories`` dicts)."""
     from matplotlib.figure import Figure
 
-    from tshc.geometry import footprint_polygon
+    from tshc.problem.geometry import footprint_polygon
 
     p = problem.model
     show = [r["task"] for r in rows if r["solved"]] or [r["task"] for r in rows]
@@ -326,10 +328,10 @@ def stage_tasks(problem: Problem, paths: list[np.ndarray], fraction) -> list[Tas
 
 
 def raced_evaluator(stage: Problem, state, chunks: int = RACE_CHUNKS):
-    """``evaluate(thetas)`` for :func:`tshc.runner.run_tshc` that races the candidates over ``chunks`` interleaved
-    slices of the tasks: after each slice a candidate is dropped once it has failed more tasks than one that can
-    still replace the current theta may fail (elitism with selection by tasks: it needs N >= the current theta's
-    N; a full solver as theta needs every task). A dropped candidate reports its untested tasks unsolved with
+    """``evaluate(thetas)`` for :func:`tshc.search.runner.run_tshc` that races the candidates over ``chunks``
+    interleaved slices of the tasks: after each slice a candidate is dropped once it has failed more tasks than one
+    that can still replace the current theta may fail (elitism with selection by tasks: it needs N >= the current
+    theta's N; a full solver as theta needs every task). A dropped candidate reports its untested tasks unsolved with
     J = -inf. The search takes the same path as with every candidate on every task: each candidate that elitism
     could select is fully evaluated, and a dropped one has fewer tasks solved than the current theta, so it is
     neither selected nor stored as the best. Only the logged N and J of an iteration whose best candidate falls
@@ -434,7 +436,7 @@ def train_curriculum(
     donor's, that solves most of the grid's tasks (ties: the walk's own). :func:`pick_start`; each stage row names
     it (``warm_from``: the member, ``None``: this walk's own theta or from scratch).
     """
-    from tshc.algorithm import init
+    from tshc.search.algorithm import init
 
     if pace not in PACES:
         raise ValueError(f"pace: {pace!r} is not one of {', '.join(PACES)}")
@@ -711,10 +713,11 @@ def reproduce(
     aisle: float = parking.AISLE,
 ) -> dict:
     """Run Experiment 6: per scenario one curriculum search (module doc) of at most ``budget_s`` seconds, then
-    certify and measure. ``partition`` K > 1: K networks on groups of start poses (``tshc.partition.split_by_start``,
+    certify and measure. ``partition`` K > 1: K networks on groups of start poses
+    (``tshc.search.partition.split_by_start``,
     ``budget_s`` each, unused seconds passed on: :func:`train_members`), one partition file dispatched by the
     nearest start pose, each pose owned by a member that solves it where one does
-    (:func:`tshc.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
+    (:func:`tshc.search.partition.owners_by_certificate`); ``workers`` of the members train at once, in their own
     processes. ``pace``: :func:`train_curriculum`. ``share``: :func:`train_members`. ``clock``: what the budgets
     are measured on (:class:`Clock`; with ``"work"`` and one worker a run does not depend on the machine's speed).
     ``aisle``: the parallel slot's aisle width (m). Writes ``<scenario>/controller.json``, ``log.jsonl``,

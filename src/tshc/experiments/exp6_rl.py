@@ -2,7 +2,7 @@
 
 For a parking scenario (:data:`tshc.experiments.exp6.SCENARIOS`) SB3's SAC with a ``HerReplayBuffer`` (the
 Experiment 1 settings, :data:`tshc.baselines.sb3.HYPERPARAMS` ``sac_her``) trains on
-:class:`tshc.envs.ParkingGoalEnv`, which draws one start pose of the scenario's task set per episode, for
+:class:`tshc.gym.envs.ParkingGoalEnv`, which draws one start pose of the scenario's task set per episode, for
 ``budget_s`` seconds of wall time per seed (the budget TSHC gets per scenario). Then the deterministic policy
 drives the car from every start pose of the task set (default 5 x 5 x 3 = 75) and each episode is judged by the
 certificate's test: within 0.1 m, 1 deg and 0.1 m/s of the parked pose for ``t_goal`` consecutive steps, no
@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from tshc import parking, validate
 from tshc.experiments import exp6
-from tshc.problem import Problem
-from tshc.runfiles import announcer, machine_info, prepare_out, write_json
+from tshc.files import validate
+from tshc.files.runfiles import announcer, machine_info, prepare_out, write_json
+from tshc.problem import Problem, parking
 
 INSTALL_HINT = "pip install 'tshc[baselines]'"
 #: the baselines extra: import name -> distribution name
@@ -47,7 +47,7 @@ def _check_scenario(scenario: str) -> None:
 def evaluate_all(model: Any, problem: Problem, collision: str = COLLISION) -> list[dict]:
     """The deterministic policy of ``model`` from every start pose of ``problem``: per task solved (the exact
     test), crashed, steps. The episodes run side by side, one batched policy call per time step."""
-    from tshc.envs import ParkingGoalEnv
+    from tshc.gym.envs import ParkingGoalEnv
 
     envs = [ParkingGoalEnv(problem, task_index=k, collision=collision) for k in range(problem.n_tasks)]
     obs = [env.reset(seed=k)[0] for k, env in enumerate(envs)]
@@ -78,7 +78,7 @@ def evaluate_all(model: Any, problem: Problem, collision: str = COLLISION) -> li
 def run_seed(problem: Problem, seed: int, budget_s: float, torch_threads: int = 1) -> dict:
     """Train SAC+HER on ``problem`` for ``budget_s`` s of wall time with ``seed``, then evaluate every start pose."""
     from tshc.baselines import sb3
-    from tshc.envs import ParkingGoalEnv
+    from tshc.gym.envs import ParkingGoalEnv
 
     env = ParkingGoalEnv(problem, collision=COLLISION)
     env.reset(seed=seed)

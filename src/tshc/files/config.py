@@ -1,0 +1,572 @@
+"""Training configuration files for ``tshc train`` (TOML, read with :mod:`tomllib`).
+
+A config describes the problem (model and parameters, tasks, tolerances, VVC, features, network, reward), the
+TSHC hyper-parameters and the run settings. Everything is validated before any training starts; every error is a
+:class:`ConfigError` whose message starts with the dotted field name and says what is allowed.
+
+Units: ``model.params`` are SI (as :class:`tshc.plants.bicycle.BicycleParams` and
+:class:`tshc.plants.cartpole.CartPoleParams`); tolerances and the VVC margin use the paper's units
+(``distance`` m, ``heading_deg`` deg, ``speed_kmh`` km/h, ``angle_deg`` deg, ``margin_kmh`` km/h, ``radius`` m);
+explicit task lists give ``start`` / ``goal`` as SI state vectors (bicycle ``[x m, y m, psi rad, v m/s]``,
+cart-pole ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``). See ``docs/usage.md`` for every key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from tshc.files.validate import ValidationError, choice, number, numbers
+from tshc.files.validate import check_finite as _check_finite
+from tshc.files.validate import int_field as _int
+from tshc.files.validate import is_num as _is_num
+from tshc.files.validate import keys as _keys
+from tshc.files.validate import section as _section
+from tshc.plants import BUILTIN_PLANTS, PlantError, get_plant
+from tshc.problem import MODELS, Problem
+from tshc.problem.constraints import KMH, VVC, VVC_KINDS
+from tshc.problem.features import FEATURES, Features
+from tshc.problem.networks import MLP, RECURRENT_KINDS, RecurrentNet
+from tshc.problem.rewards import REWARD_KINDS
+from tshc.problem.tasks import Task, TaskSet, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+from tshc.search.algorithm import TSHCConfig
+
+if TYPE_CHECKING:
+    from tshc.gym.plant import GymTrainSpec
+
+BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
+PRECISIONS = ("float32", "float64")
+TASK_KINDS = ("heading_grid", "list", "cartpole", "parking")
+CARTPOLE_TASKS = ("swing_up", "stabilise")
+T_MAX_RANGE = (1, 10_000_000)
+
+TOP_KEYS = ("reward", "rich_weights", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
+SECTION_KEYS = {
+    "model": ("name", "params", "plant"),
+    "vvc": ("kind", "margin_kmh", "radius"),
+    "features": ("name", "scale"),
+    "network": ("kind", "layers"),
+    "run": ("seed", "backend", "precision"),
+}
+TASK_KEYS = {
+    "heading_grid": ("kind", "t_max", "t_goal", "step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
+    "list": ("kind", "t_max", "t_goal", "task"),
+    "cartpole": ("kind", "t_max", "t_goal", "names", "theta0_deg"),
+    "parking": ("kind", "t_max", "t_goal", "scenario", "size", "aisle", "nx", "ny", "headings_deg"),
+}
+LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace", "obstacles")
+TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading_deg", "speed_kmh"), "cartpole": ("angle_deg",)}
+TOLERANCE_UNITS = {"distance": "m", "heading_deg": "deg", "speed_kmh": "km/h", "angle_deg": "deg"}
+DEFAULT_TOLERANCE = {"distance": 0.25, "heading_deg": 1.0, "speed_kmh": 5.0, "angle_deg": 12.0}
+PARAM_PAIRS = {
+    "kinematic_bicycle": (
+        ("v_min", "v_max"),
+        ("dv_min", "dv_max"),
+        ("delta_min", "delta_max"),
+        ("ddelta_min", "ddelta_max"),
+    ),
+    "cartpole": (("force_min", "force_max"),),
+}
+
+#: The embedded default of ``tshc train`` without a config: Experiment 3 on its 10 deg grid (19 tasks), the paper's
+#: sigma rule and refinement, with a budget (3 restarts x 20 iterations, n = 400) that finishes in about a minute on
+#: two cores (kernel compile included). ``tshc.experiments.exp3.build_problem(step_deg=10)`` builds the same
+#: problem (tested).
+DEFAULT_CONFIG_TOML = """\
+# tshc train default: Experiment 3 (paper Sect. IV-C) on a 10 deg heading grid, 19 tasks, small budget.
+reward = "sparse"
+
+[model]
+name = "kinematic_bicycle"
+params = { ts = 0.01 }
+
+[vvc]
+kind = "constant_margin"
+margin_kmh = 5.0
+
+[features]
+name = "goal_delta_steer"
+scale = [0.05, 0.05, 3.141592653589793, 1.3888888888888888]  # sx, sy [m], spsi [rad], sv [m/s]
+
+[network]
+layers = [5, 8, 2]
+
+[tasks]
+kind = "heading_grid"
+step_deg = 10.0
+lo_deg = 0.0
+hi_deg = 180.0
+t_max = 4000
+
+[tolerance]
+distance = 0.25
+heading_deg = 1.0
+speed_kmh = 5.0
+
+[tshc]
+n_restarts = 3
+n_iter = 20
+n = 400
+early_break = false
+
+[tshc.sigma]
+mode = "random"
+lo = 10.0
+hi = 1000.0
+per = "iteration"
+
+[run]
+seed = 0
+backend = "numba"
+precision = "float32"
+"""
+
+
+#: configs raise the shared validation error (its message starts with the dotted field)
+ConfigError = ValidationError
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """A validated training run: the problem, Algorithm 1's settings and how to run it."""
+
+    problem: Problem
+    tshc: TSHCConfig
+    seed: int
+    backend: str
+    precision: str
+    raw: dict
+    source: str
+
+    def fingerprint(self) -> dict:
+        """What a resumed run must agree on (JSON): the parsed config and the resolved run settings."""
+        return {"config": self.raw, "seed": self.seed, "backend": self.backend, "precision": self.precision}
+
+
+# ----------------------------------------------------------------------------------------------------- helpers
+def _num(d: dict, key: str, path: str, default: float, lo: float | None = None, lo_open: bool = False) -> float:
+    return number(d.get(key, default), f"{path}.{key}", lo=lo, lo_open=lo_open)
+
+
+def _choice(d: dict, key: str, path: str, default: str, choices: tuple[str, ...]) -> str:
+    return choice(d.get(key, default), f"{path}.{key}", choices)
+
+
+def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
+    return numbers(v, where, n)
+
+
+# ----------------------------------------------------------------------------------------------------- parts
+def _user_plant(sec: dict, name: str):
+    """The user plant ``name`` a config names (``[model] name``; ``plant`` = its import path, for the reader):
+    honoured only when the user loaded it (``--plant`` on the command line, or an installed ``tshc.plants`` entry
+    point)."""
+    ref = sec.get("plant")
+    if ref is not None and not isinstance(ref, str):
+        raise ConfigError(f"model.plant: {ref!r} must be a string 'module:PLANT' or 'file.py:PLANT'")
+    try:
+        plant = get_plant(name)
+    except PlantError:
+        hint = f" --plant {ref}" if ref else " --plant module:PLANT (or file.py:PLANT)"
+        raise ConfigError(
+            f"model.name: {name!r} is not a built-in plant (built-in: {', '.join(BUILTIN_PLANTS)}); tshc runs plant "
+            f"code only when you name it on the command line: add{hint}"
+        ) from None
+    return plant
+
+
+def _model(doc: dict):
+    sec = _section(doc, "model", SECTION_KEYS["model"])
+    name = sec.get("name", "kinematic_bicycle")
+    if not isinstance(name, str):
+        raise ConfigError(f"model.name: {name!r} must be a plant name (built-in: {', '.join(BUILTIN_PLANTS)})")
+    if name not in MODELS:
+        plant = _user_plant(sec, name)
+        params = sec.get("params", {})
+        if not isinstance(params, dict):
+            raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
+        if hasattr(plant.params, "from_config"):  # a record with presets (single_track: vehicle = 1, 2, 3)
+            try:
+                return name, plant.params.from_config(params)
+            except (TypeError, ValueError) as e:
+                raise ConfigError(str(e)) from None
+        # every field of the record: the packed parameters and those the kernel does not pack (a footprint)
+        _keys(params, "model.params", [f.name for f in dataclasses.fields(plant.params) if f.name != "gears"])
+        for k, v in params.items():
+            if not _is_num(v):
+                raise ConfigError(f"model.params.{k}: {v!r} must be a number")
+        try:
+            return name, plant.params(**{k: float(v) for k, v in params.items()})
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"model.params: {e}") from None
+    if "plant" in sec:
+        raise ConfigError(f"model.plant: {name} is a built-in plant; leave plant out")
+    cls = MODELS[name][0]
+    params = sec.get("params", {})
+    if not isinstance(params, dict):
+        raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
+    known = tuple(f.name for f in dataclasses.fields(cls))
+    _keys(params, "model.params", known)
+    params = dict(params)
+    gears = params.pop("gears", None)
+    for k, v in params.items():
+        if not _is_num(v):
+            raise ConfigError(f"model.params.{k}: {v!r} must be a number")
+    merged: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(cls)} | {
+        k: float(v) for k, v in params.items()
+    }
+    for lo, hi in PARAM_PAIRS[name]:
+        if not merged[lo] < merged[hi]:
+            raise ConfigError(
+                f"model.params.{lo}: {merged[lo]!r} must be < model.params.{hi} = {merged[hi]!r} (allowed: {lo} < {hi})"
+            )
+    kw: dict[str, Any] = {k: float(v) for k, v in params.items()}
+    if gears is not None:  # the gear channel: one speed range [v_lo, v_hi] (m/s) per gear
+        if not isinstance(gears, list) or not gears:
+            raise ConfigError(f"model.params.gears: {gears!r} must be a non-empty list of [v_lo, v_hi] pairs (m/s)")
+        kw["gears"] = tuple(tuple(numbers(g, f"model.params.gears[{i}]", 2)) for i, g in enumerate(gears))
+    try:
+        return name, cls(**kw)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _vvc(doc: dict, model_name: str) -> VVC:
+    sec = _section(doc, "vvc", SECTION_KEYS["vvc"])
+    default_kind = "constant_margin" if model_name == "kinematic_bicycle" else "none"
+    kind = _choice(sec, "kind", "vvc", default_kind, VVC_KINDS)
+    margin = _num(sec, "margin_kmh", "vvc", 5.0, lo=0.0, lo_open=True)
+    radius = _num(sec, "radius", "vvc", 5.0, lo=0.0, lo_open=True)
+    return VVC(kind, margin=margin * KMH, radius=radius)
+
+
+def _features(doc: dict, model_name: str) -> Features:
+    sec = _section(doc, "features", SECTION_KEYS["features"])
+    if model_name not in MODELS:
+        plant = get_plant(model_name)
+        name = _choice(sec, "name", "features", next(iter(plant.features)), tuple(plant.features))
+        scale = sec.get("scale")
+        if scale is not None:
+            scale = _numbers(scale, "features.scale", plant.features[name].n_scaled)
+            if not all(v > 0 for v in scale):
+                raise ConfigError(f"features.scale: {scale} entries must be > 0")
+        return Features(name=name, scale=tuple(scale) if scale is not None else plant.features[name].scale)
+    fitting = MODELS[model_name][2]
+    name = _choice(
+        sec, "name", "features", fitting[-1] if model_name == "kinematic_bicycle" else fitting[0], tuple(FEATURES)
+    )
+    scale = sec.get("scale")
+    if scale is not None:
+        n = FEATURES[name][1]
+        scale = _numbers(scale, "features.scale", n)
+        bad = [s for s in scale if not s > 0]
+        if bad:
+            raise ConfigError(f"features.scale: {scale} entries must be > 0")
+    try:
+        return Features(name=name, scale=None if scale is None else tuple(scale))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _network(doc: dict, features: Features, model_name: str, params: Any) -> MLP | RecurrentNet:
+    sec = _section(doc, "network", SECTION_KEYS["network"])
+    kind = _choice(sec, "kind", "network", "mlp", ("mlp", *RECURRENT_KINDS))
+    if model_name in MODELS:
+        n_in, n_out = features.n_inputs, MODELS[model_name][1] + len(getattr(params, "gears", ()) or ())
+    else:
+        plant = get_plant(model_name)
+        n_in, n_out = plant.features[features.name].n, plant.n_control
+    default = [n_in, 64, 64, n_out] if model_name == "cartpole" else [n_in, 8, n_out]
+    layers = sec.get("layers", default)
+    if (
+        not isinstance(layers, list)
+        or len(layers) < (2 if kind == "mlp" else 3)
+        or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in layers)
+    ):
+        need = 2 if kind == "mlp" else 3
+        raise ConfigError(f"network.layers: {layers!r} must list >= {need} integer layer sizes, each >= 1 ({kind})")
+    if layers[0] != n_in:
+        raise ConfigError(
+            f"network.layers: the first size must be {n_in}, the length of the {features.name} feature vector "
+            f"(got {layers[0]})"
+        )
+    if layers[-1] != n_out:
+        raise ConfigError(
+            f"network.layers: the last size must be {n_out}, the {model_name} controls (got {layers[-1]})"
+        )
+    return MLP(tuple(layers)) if kind == "mlp" else RecurrentNet(kind, tuple(layers))
+
+
+def _tolerance(doc: dict, model_name: str) -> dict:
+    if model_name not in MODELS:  # a user plant: its own keys, SI units, all required
+        keys = get_plant(model_name).tolerance_keys
+        sec = _section(doc, "tolerance", keys)
+        out = {}
+        for k in keys:
+            v = sec.get(k)
+            if not _is_num(v) or v < 0:
+                raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 (SI units of the plant)")
+            out[k] = float(v)
+        return out
+    keys = TOLERANCE_KEYS[model_name]
+    sec = _section(doc, "tolerance", keys)
+    vals = {}
+    for k in keys:
+        v = sec.get(k, DEFAULT_TOLERANCE[k])
+        if not _is_num(v) or v < 0:
+            raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 ({TOLERANCE_UNITS[k]})")
+        vals[k] = float(v)
+    if model_name == "cartpole":
+        if not 0 < vals["angle_deg"] < 180:
+            raise ConfigError(f"tolerance.angle_deg: {vals['angle_deg']!r} must lie in (0, 180) deg")
+        return cartpole_tolerance(vals["angle_deg"])
+    return bicycle_tolerance(vals["distance"], vals["heading_deg"], vals["speed_kmh"])
+
+
+def _parking_tasks(sec: dict, tol: dict, params: Any, t_max: int, t_goal: int) -> list[Task]:
+    """``kind = "parking"``: a scenario of :mod:`tshc.problem.parking` on the configured car (its footprint)."""
+    from tshc.problem import parking
+
+    name = sec.get("scenario")
+    if name not in parking.SCENARIOS:
+        raise ConfigError(f"tasks.scenario: {name!r} must be one of {', '.join(parking.SCENARIOS)}")
+    size = sec.get("size")
+    if size is not None and not _is_num(size):
+        raise ConfigError(f"tasks.size: {size!r} must be a number (m)")
+    aisle = sec.get("aisle")
+    if aisle is not None and not _is_num(aisle):
+        raise ConfigError(f"tasks.aisle: {aisle!r} must be a number (m)")
+    nx = _int(sec, "nx", "tasks", 5, 1, 50)
+    ny = _int(sec, "ny", "tasks", 5, 1, 50)
+    hd_deg = sec.get("headings_deg")
+    hd = None if hd_deg is None else tuple(h * math.pi / 180.0 for h in _numbers(hd_deg, "tasks.headings_deg"))
+    try:
+        sc = parking.scene(name, params, None if size is None else float(size), None if aisle is None else float(aisle))
+        ts = parking.scenario_tasks(sc, nx=nx, ny=ny, t_max=t_max, t_goal=t_goal, headings=hd)
+    except ValueError as e:
+        raise ConfigError(f"tasks: {e}") from None
+    return [dataclasses.replace(t, tolerance=dict(tol)) for t in ts]
+
+
+def _tasks(doc: dict, model_name: str, tol: dict, params: Any = None) -> list[Task]:
+    sec = doc.get("tasks", {})
+    if not isinstance(sec, dict):
+        raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
+    default_kind = {"kinematic_bicycle": "heading_grid", "cartpole": "cartpole"}.get(model_name, "list")
+    kind = _choice(sec, "kind", "tasks", default_kind, TASK_KINDS)
+    if model_name not in MODELS and kind != "list":
+        raise ConfigError(f"tasks.kind: {kind!r} does not fit the user plant {model_name}; use list")
+    n_state = get_plant(model_name).n_state
+    if (kind == "cartpole") != (model_name == "cartpole") and kind not in ("list", "parking"):
+        fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
+        raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
+    _keys(sec, "tasks", TASK_KEYS[kind])
+    cp = model_name == "cartpole"
+    t_max = _int(sec, "t_max", "tasks", 500 if cp else 3000, *T_MAX_RANGE)
+    t_goal = _int(sec, "t_goal", "tasks", 250 if cp else 1, 1, t_max)
+    if kind == "heading_grid":
+        step = _num(sec, "step_deg", "tasks", 1.0, lo=0.0, lo_open=True)
+        lo = _num(sec, "lo_deg", "tasks", 0.0)
+        hi = _num(sec, "hi_deg", "tasks", 180.0)
+        if hi < lo:
+            raise ConfigError(f"tasks.hi_deg: {hi!r} must be >= tasks.lo_deg = {lo!r}")
+        psi = sec.get("psi_goal_deg")
+        if psi is not None:
+            psi = _numbers(psi, "tasks.psi_goal_deg")
+            if not psi:
+                raise ConfigError("tasks.psi_goal_deg: must list at least one heading (deg)")
+        ts = heading_grid(psi_goal_deg=psi, step_deg=step, lo_deg=lo, hi_deg=hi, tolerance=tol, t_max=t_max)
+        return [t if t_goal == 1 else dataclasses.replace(t, t_goal=t_goal) for t in ts]
+    if kind == "parking":
+        if model_name != "kinematic_bicycle":
+            raise ConfigError(f"tasks.kind: 'parking' needs model kinematic_bicycle, got {model_name}")
+        return _parking_tasks(sec, tol, params, t_max, t_goal)
+    if kind == "cartpole":
+        names = sec.get("names", list(CARTPOLE_TASKS))
+        if not isinstance(names, list) or not names or any(n not in CARTPOLE_TASKS for n in names):
+            raise ConfigError(f"tasks.names: {names!r} must be a non-empty list of {', '.join(CARTPOLE_TASKS)}")
+        angle = tol["angle"] * 180.0 / math.pi
+        theta0 = _num(sec, "theta0_deg", "tasks", 2.0)
+        if not abs(theta0) < angle:
+            raise ConfigError(f"tasks.theta0_deg: {theta0!r} must lie in (-{angle:g}, {angle:g}) deg (the goal band)")
+        out = []
+        for name in names:
+            if name == "swing_up":
+                out.append(swing_up(t_max=t_max, t_goal=t_goal, angle_deg=angle))
+            else:
+                out.append(stabilise(theta0_deg=theta0, t_max=t_max, t_goal=t_goal, angle_deg=angle))
+        # the helpers recompute the tolerance from degrees; keep exactly the one given
+        return [dataclasses.replace(t, tolerance=dict(tol)) for t in out]
+    rows = sec.get("task")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError("tasks.task: kind 'list' needs at least one [[tasks.task]] table")
+    out = []
+    for k, row in enumerate(rows):
+        where = f"tasks.task[{k}]"
+        if not isinstance(row, dict):
+            raise ConfigError(f"{where}: expected a table, got {type(row).__name__}")
+        _keys(row, where, LIST_TASK_KEYS)
+        for req in ("start", "goal"):
+            if req not in row:
+                raise ConfigError(f"{where}.{req}: missing; give {n_state} numbers (SI state)")
+        start = _numbers(row["start"], f"{where}.start", n_state)
+        goal = _numbers(row["goal"], f"{where}.goal", n_state)
+        tm = _int(row, "t_max", where, t_max, *T_MAX_RANGE)
+        tg = _int(row, "t_goal", where, min(t_goal, tm), 1, tm)
+        ws = row.get("workspace")
+        if ws is not None:
+            ws = _numbers(ws, f"{where}.workspace", 4)
+            if not (ws[0] < ws[1] and ws[2] < ws[3]):
+                raise ConfigError(f"{where}.workspace: {ws} must be [x_min, x_max, y_min, y_max] with min < max")
+        obs = row.get("obstacles", [])
+        if not isinstance(obs, list):
+            raise ConfigError(f"{where}.obstacles: must be a list of obstacle tables (name, polygon or parts)")
+        try:
+            from tshc.problem.geometry import obstacle_from
+
+            rect = None if ws is None else (ws[0], ws[1], ws[2], ws[3])
+            obs = [obstacle_from(o, f"{where}.obstacles[{i}]") for i, o in enumerate(obs)]
+            out.append(
+                Task(
+                    start=tuple(start),
+                    goal=tuple(goal),
+                    tolerance=dict(tol),
+                    t_max=tm,
+                    t_goal=tg,
+                    workspace=rect,
+                    obstacles=tuple(obs),
+                )
+            )
+        except ValueError as e:
+            raise ConfigError(str(e) if "obstacles[" in str(e) else f"{where}: {e}") from None
+    return out
+
+
+def _tshc(doc: dict) -> TSHCConfig:
+    sec = doc.get("tshc", {})
+    if not isinstance(sec, dict):
+        raise ConfigError(f"tshc: expected a table, got {type(sec).__name__}")
+    try:
+        return TSHCConfig.from_dict(sec)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e)) from None
+
+
+# ----------------------------------------------------------------------------------------------------- entry
+def parse_config(
+    doc: dict,
+    source: str = "<dict>",
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+    allow_import: tuple[str, ...] | list[str] = (),
+) -> TrainSpec | GymTrainSpec:
+    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``.
+
+    A config with a ``[gym]`` section is a Gymnasium plant, parsed by :func:`tshc.gym.plant.parse_gym_config`
+    (``allow_import``: the success predicates it may import, docs/gym.md)."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config: expected a table, got {type(doc).__name__}")
+    if "gym" in doc:  # Gymnasium plant (docs/gym.md)
+        from tshc.gym.plant import parse_gym_config
+
+        return parse_gym_config(
+            doc, source=source, seed=seed, backend=backend, precision=precision, allow_import=allow_import
+        )
+    if allow_import:
+        raise ConfigError("--allow-import: applies to configs with a [gym] section only")
+    _check_finite(doc, "")
+    _keys(doc, "config", TOP_KEYS)
+    model_name, params = _model(doc)
+    reward = doc.get("reward", "sparse")
+    if reward not in REWARD_KINDS:
+        raise ConfigError(f"reward: {reward!r} is not one of {', '.join(REWARD_KINDS)}")
+    vvc = _vvc(doc, model_name)
+    features = _features(doc, model_name)
+    network = _network(doc, features, model_name, params)
+    tol = _tolerance(doc, model_name)
+    tasks = _tasks(doc, model_name, tol, params)
+    tshc = _tshc(doc)
+    run = _section(doc, "run", SECTION_KEYS["run"])
+    run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed
+    if not (isinstance(run_seed, int) and run_seed >= 0):
+        raise ConfigError(f"seed: {run_seed!r} must be an integer >= 0")
+    be = _choice(run, "backend", "run", "numba", BACKENDS) if backend is None else backend
+    pr = _choice(run, "precision", "run", "float64", PRECISIONS) if precision is None else precision
+    if be not in BACKENDS:
+        raise ConfigError(f"backend: {be!r} is not one of {', '.join(BACKENDS)}")
+    if pr not in PRECISIONS:
+        raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
+    try:
+        rich = doc.get("rich_weights")
+        if rich is not None:
+            rich = tuple(numbers(rich, "rich_weights"))
+        problem = Problem(
+            tasks=TaskSet(tasks),
+            network=network,
+            features=features,
+            model=params,
+            vvc=vvc,
+            reward=reward,
+            model_name=model_name,
+            rich_weights=rich,
+        )
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    raw = json.loads(json.dumps(doc))
+    return TrainSpec(problem=problem, tshc=tshc, seed=int(run_seed), backend=be, precision=pr, raw=raw, source=source)
+
+
+def apply_overrides(doc: dict, overrides: list[str] | tuple[str, ...]) -> dict:
+    """``doc`` with ``KEY=VALUE`` overrides applied (``tshc.n=50``, ``tasks.step_deg=45``); VALUE is read as a
+    TOML value (``10``, ``1e-3``, ``false``, ``[5, 8, 2]``, ``"numpy"``), a bare word as a string. The result is
+    validated like any config, so an unknown KEY is refused there."""
+    doc = json.loads(json.dumps(doc))
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        parts = key.split(".")
+        if not sep or not key or any(not p for p in parts):
+            raise ConfigError(f"--set: {item!r} must be KEY=VALUE with a dotted KEY, e.g. tshc.n=50")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        node = doc
+        for k, p in enumerate(parts[:-1]):
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set: {'.'.join(parts[: k + 1])} is not a table; cannot set {key}")
+        node[parts[-1]] = value
+    return doc
+
+
+def load_config(
+    path: str | Path | None = None,
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+    overrides: list[str] | tuple[str, ...] = (),
+    allow_import: tuple[str, ...] | list[str] = (),
+) -> TrainSpec | GymTrainSpec:
+    """Read and validate a TOML config (``None``: the embedded :data:`DEFAULT_CONFIG_TOML`), with ``--set``
+    style ``overrides`` (:func:`apply_overrides`); ``allow_import`` goes to :func:`parse_config`."""
+    if path is None:
+        text, source = DEFAULT_CONFIG_TOML, "<default>"
+    else:
+        try:
+            text, source = Path(path).read_text(encoding="utf-8"), str(path)
+        except OSError as e:
+            raise ConfigError(f"config: cannot read {path}: {e.strerror}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config: {source} is not valid TOML: {e}") from None
+    if overrides:
+        doc = apply_overrides(doc, overrides)
+    return parse_config(doc, source=source, seed=seed, backend=backend, precision=precision, allow_import=allow_import)

@@ -1,0 +1,103 @@
+"""Which plants tshc knows: the built-in ones, those a user registered in this process and installed ones.
+
+A user plant's code runs only when the user names it: ``--plant REF`` on the command line, :func:`load_plant_ref`,
+:func:`register`, or an installed distribution's entry point in the group ``tshc.plants``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+
+from tshc.plants.plant import Plant
+
+#: built-in plants: name -> module defining ``PLANT``
+BUILTIN_PLANTS = {
+    "kinematic_bicycle": "tshc.plants.bicycle",
+    "cartpole": "tshc.plants.cartpole",
+    "single_track": "tshc.plants.single_track",
+}
+_USER_PLANTS: dict[str, Plant] = {}
+
+
+class PlantError(ValueError):
+    """A plant that cannot be used: unknown, not allowed by the user, or changed since a file recorded it."""
+
+
+def register(plant: Plant) -> Plant:
+    """Make a user plant known by its name for this process (``Problem(model_name=plant.name)``)."""
+    if plant.name in BUILTIN_PLANTS:
+        raise PlantError(f"plant.name: {plant.name!r} is a built-in plant's name; choose another")
+    _USER_PLANTS[plant.name] = plant
+    return plant
+
+
+def load_plant_ref(ref: str) -> Plant:
+    """Import a plant named ``module:ATTR`` or ``path/to/file.py:ATTR`` (``ATTR`` defaults to ``PLANT``) and
+    register it. Only call this for a reference the user chose (command line or their own config)."""
+    mod_part, _, attr = ref.partition(":")
+    attr = attr or "PLANT"
+    if mod_part.endswith(".py"):
+        path = Path(mod_part).expanduser().resolve()
+        if not path.is_file():
+            raise PlantError(f"plant: no file {path}")
+        name = "tshc_user_plant_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    else:
+        try:
+            module = importlib.import_module(mod_part)
+        except ImportError as e:
+            raise PlantError(f"plant: cannot import {mod_part!r}: {e}") from None
+    plant = getattr(module, attr, None)
+    if not isinstance(plant, Plant):
+        raise PlantError(f"plant: {ref!r} does not name a tshc.plants.plant.Plant (attribute {attr!r})")
+    if plant.name not in BUILTIN_PLANTS:
+        register(plant)
+    return plant
+
+
+#: entry-point group through which an installed package offers plants (name = the plant's name)
+ENTRY_POINT_GROUP = "tshc.plants"
+
+
+def _installed(name: str) -> Plant | None:
+    """The plant an installed distribution offers as entry point ``name`` in :data:`ENTRY_POINT_GROUP` (the user
+    chose that code by installing it), loaded and registered; None when there is none."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            plant = ep.load()
+            if not isinstance(plant, Plant) or plant.name != name:
+                raise PlantError(f"plant: entry point {ep.value!r} ({ENTRY_POINT_GROUP}) is not a Plant named {name!r}")
+            _USER_PLANTS[name] = plant
+            return plant
+    return None
+
+
+def get_plant(name: str) -> Plant:
+    """The plant called ``name``: a built-in, a user plant registered in this process, or an installed one
+    (entry point group ``tshc.plants``)."""
+    if name in BUILTIN_PLANTS:
+        return importlib.import_module(BUILTIN_PLANTS[name]).PLANT
+    if name in _USER_PLANTS:
+        return _USER_PLANTS[name]
+    plant = _installed(name) if isinstance(name, str) else None
+    if plant is not None:
+        return plant
+    known = list(BUILTIN_PLANTS) + list(_USER_PLANTS)
+    raise PlantError(
+        f"model.name: {name!r} is not a known plant ({', '.join(known)}); a user plant must be named on the "
+        "command line (--plant module:PLANT or file.py:PLANT) or registered with tshc.plants.plant.register"
+    )
+
+
+def plant_names() -> tuple[str, ...]:
+    return tuple(BUILTIN_PLANTS) + tuple(_USER_PLANTS)
