@@ -8,9 +8,13 @@ A plant module imports what it needs from here::
 
 from tshc.plants.plant import (
     BUILTINS,
+    DEG,
     ELEMENTARY,
+    KMH,
+    UNITS,
     Channel,
     Feature,
+    Mirror,
     Plant,
     cos,
     floor,
@@ -33,11 +37,15 @@ from tshc.plants.registry import (
 
 __all__ = [
     "BUILTINS",
+    "DEG",
+    "KMH",
     "BUILTIN_PLANTS",
     "ELEMENTARY",
     "ENTRY_POINT_GROUP",
     "Channel",
     "Feature",
+    "Mirror",
+    "UNITS",
     "Plant",
     "PlantError",
     "cos",

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tshc.plants import Channel, Feature, Plant, sincos, sqrt, wrap
-from tshc.problem.constraints import KMH, VVC, clip, rate_window, scale_output, vvc_bounds
+from tshc.plants import KMH, Channel, Feature, Mirror, Plant, sincos, sqrt, wrap
+
+if TYPE_CHECKING:
+    from tshc.problem.constraints import VVC
 
 DEG = math.pi / 180.0
 
@@ -199,6 +201,8 @@ def windows(
 ) -> tuple[float, float, float, float]:
     """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (semantics §2 step 3); ``gear``: the
     selected gear's speed range is intersected in (the gear range wins where they are disjoint; module doc)."""
+    from tshc.problem.constraints import rate_window, vvc_bounds
+
     x, y, _, v = z
     e_d = math.hypot(x - goal[0], y - goal[1])
     vmin_t, vmax_t = vvc_bounds(vvc, params.v_min, params.v_max, goal[3], e_d)
@@ -231,6 +235,8 @@ def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VV
 
     ``u`` is the network output in [-1, 1]^2 (then the gear outputs, if any), ``dp`` the (negative) path increment.
     """
+    from tshc.problem.constraints import clip, scale_output
+
     gear = params.gear_of(u) if params.gears else None
     lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc, gear)
     v_t = scale_output(clip(u[0], -1.0, 1.0), lo_v, hi_v)
@@ -293,8 +299,21 @@ def goal_delta_steer(z, g, a, p):
     return (g[0] - z[0], g[1] - z[1], g[2] - z[2], g[3] - z[3], a[1])
 
 
+def errors(z, g, p):
+    """Distance to the goal position, wrapped heading error and speed error (the tolerances' order)."""
+    gx, gy = z[0] - g[0], z[1] - g[1]
+    return (sqrt(gx * gx + gy * gy), abs(wrap(z[2] - g[2])), abs(z[3] - g[3]))
+
+
 def _vvc_values(problem) -> tuple[float, float, float]:
-    vvc = problem.vvc if problem is not None else VVC()
+    if problem is None:
+        from tshc.problem.constraints import VVC
+
+        return _vvc_values_of(VVC())
+    return _vvc_values_of(problem.vvc)
+
+
+def _vvc_values_of(vvc) -> tuple[float, float, float]:
     return float(vvc.code), vvc.margin, vvc.radius
 
 
@@ -302,7 +321,7 @@ PLANT = Plant(
     name="kinematic_bicycle",
     states=("x", "y", "psi", "v"),
     controls=(
-        Channel("v", "v_min", "v_max", "dv_min", "dv_max", prev_state="v", window=vvc_window, gears=True),
+        Channel("v", "v_min", "v_max", "dv_min", "dv_max", prev_state="v", window=vvc_window, gears=True, hold=0.0),
         Channel("delta", "delta_min", "delta_max", "ddelta_min", "ddelta_max"),
     ),
     params=BicycleParams,
@@ -319,5 +338,8 @@ PLANT = Plant(
     },
     extra_params=("vvc_kind", "vvc_margin", "vvc_radius"),
     pack_extra=_vvc_values,
+    mirror=Mirror(states=("y", "psi"), controls=("delta",), by="psi"),
+    errors=errors,
+    units={"psi": "deg", "v": "km/h", "heading": "deg", "speed": "km/h"},
     doc="Kinematic bicycle (paper Sect. II-B): x, y, heading, speed; commanded speed and steering angle.",
 )

@@ -10,7 +10,6 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from tshc.plants import Channel, Feature, Plant, sincos, wrap
-from tshc.problem.constraints import clip, scale_output
 
 
 @dataclass(frozen=True)
@@ -99,6 +98,8 @@ def accelerations(z, force: float, p: CartPoleParams) -> tuple[float, float]:
 
 def reference_step(z, u, p: CartPoleParams):
     """One semantics §7 step in plain Python: returns ``(z_next, force)``; explicit Euler on the old values."""
+    from tshc.problem.constraints import clip, scale_output
+
     force = scale_output(clip(float(u[0]), -1.0, 1.0), p.force_min, p.force_max)
     x, xd, th, thd = (float(c) for c in z)
     xdd, thdd = accelerations(z, force, p)

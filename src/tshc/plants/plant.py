@@ -85,6 +85,9 @@ class Channel:
     read from the state; otherwise the engine keeps the previously applied value, 0 at a task start.
     ``window``: optional state-dependent window hook ``window(z, g, p) -> (lo, hi)``.
     ``gears``: this channel takes the gear ranges of ``params.gears`` (one extra network output per gear).
+    ``hold``: the value the online controller applies on this channel once its episode is done (the bicycle's
+    speed: 0, a standstill); a plant holds once done when any channel has a hold value, and its other channels
+    then keep their last applied value. ``None`` on every channel: the network keeps acting after ``done``.
     """
 
     name: str
@@ -95,10 +98,36 @@ class Channel:
     prev_state: str | None = None
     window: Callable | None = None
     gears: bool = False
+    hold: float | None = None
 
     @property
     def rate_limited(self) -> bool:
         return self.rate_lo is not None
+
+
+@dataclass(frozen=True)
+class Mirror:
+    """A reflection the plant's dynamics are symmetric under (the bicycle's: about the x axis, paper Sect. IV-C).
+
+    Reflecting a state or a goal negates the entries named in ``states``; a controller trained on half of the goals
+    then serves the other half: the measured state and the goal are reflected before the network and the applied
+    controls named in ``controls`` are negated after it (the actuator memory stays in the network's frame).
+    ``by``: the angle state whose wrapped goal value below 0 puts a setpoint in the reflected half.
+    """
+
+    states: tuple[str, ...]
+    controls: tuple[str, ...]
+    by: str
+
+
+#: one km/h in m/s
+KMH = 1.0 / 3.6
+#: one degree in rad
+DEG = math.pi / 180.0
+
+#: units a plant may give its states, tolerances and parameters (``Plant.units``): name -> (factor to SI, the suffix
+#: of a config key in that unit); values are always SI inside tshc
+UNITS = {"deg": (DEG, "deg"), "km/h": (KMH, "kmh")}
 
 
 @dataclass(frozen=True)
@@ -145,6 +174,15 @@ class Plant:
     pose_states: tuple[str, str, str] | None = None
     extra_params: tuple[str, ...] = ()
     pack_extra: Callable[[Any], tuple[float, ...]] | None = None
+    #: optional symmetry: control mirroring of setpoints (:class:`Mirror`)
+    mirror: Mirror | None = None
+    #: optional ``errors(z, g, p) -> tuple``: one error per tolerance key, each >= 0, of state ``z`` from goal
+    #: ``g`` (what an online setpoint's error and a goal tuple's fit are reported in); default: the absolute
+    #: difference per state, angles wrapped
+    errors: Callable | None = None
+    #: units of states, tolerances and parameters where they are not SI in the paper or a user's config
+    #: (:data:`UNITS`): ``{"psi": "deg", "heading": "deg", "speed": "km/h"}`` reads ``tolerance.heading_deg``
+    units: dict[str, str] = field(default_factory=dict)
     doc: str = ""
     _hash: list = field(default_factory=list, compare=False, repr=False)
 
@@ -183,6 +221,19 @@ class Plant:
             raise ValueError("plant.features: a plant needs at least one named feature vector")
         if self.goal is not None and self.tolerances is None:
             raise ValueError("plant.tolerances: a goal hook needs the names of the tolerances it reads")
+        if self.mirror is not None:
+            m = self.mirror
+            for s in (*m.states, m.by):
+                if s not in self.states:
+                    raise ValueError(f"plant.mirror: {s!r} is not a state")
+            if m.by not in self.angles:
+                raise ValueError(f"plant.mirror.by: {m.by!r} must be one of the plant's angles")
+            for c in m.controls:
+                if c not in [ch.name for ch in self.controls]:
+                    raise ValueError(f"plant.mirror.controls: {c!r} is not a control channel")
+        for name, unit in self.units.items():
+            if unit not in UNITS:
+                raise ValueError(f"plant.units[{name}]: {unit!r} is not one of {', '.join(UNITS)}")
         if self.extra_params and self.pack_extra is None:
             raise ValueError("plant.pack_extra: extra_params need a function that fills them")
 

@@ -57,9 +57,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-from tshc.plants import Channel, Feature, Plant, sincos, sqrt, wrap
+from tshc.plants import KMH, Channel, Feature, Plant, sincos, sqrt, wrap
 from tshc.plants.bicycle import BicycleParams, _vvc_values, vvc_window
-from tshc.problem.constraints import KMH
 
 # CommonRoad vehicle parameters (vehiclemodels 3.0.2, parameters/parameters_vehicle{1,2,3}.yaml and
 # parameters_tire.yaml): a, b [m], m [kg], I_z [kg m^2], h_s [m], steering min/max [rad], steering v_min/v_max

@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from tshc.plants import KMH
+
 VVC_KINDS = ("none", "constant_margin", "spatial")
 VVC_NONE, VVC_CONSTANT_MARGIN, VVC_SPATIAL = 0, 1, 2
-
-KMH = 1.0 / 3.6
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,9 @@ from typing import Any, Self
 
 import numpy as np
 
+from tshc.plants import KMH
+
 DEG = math.pi / 180.0
-KMH = 1.0 / 3.6
 
 #: Tolerance keys each model understands (semantics §8: ``distance``, ``heading``, ``speed``; cart-pole ``angle``).
 TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading", "speed"), "cartpole": ("angle",)}
