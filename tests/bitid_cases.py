@@ -13,12 +13,12 @@ import math
 import numpy as np
 
 from tshc.plants.bicycle import BicycleParams
-from tshc.plants.cartpole import CartPoleParams
+from tshc.plants.cartpole import CartPoleParams, stabilise, swing_up
 from tshc.problem import Problem
 from tshc.problem.constraints import KMH, VVC
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP, RecurrentNet
-from tshc.problem.tasks import Task, TaskSet, heading_grid, stabilise, swing_up
+from tshc.problem.tasks import Task, TaskSet, heading_grid
 
 GEARS = ((-10 * KMH, 0.0), (0.0, 15 * KMH), (10 * KMH, 50 * KMH))
 

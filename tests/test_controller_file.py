@@ -274,7 +274,7 @@ def test_act_matches_reference_step() -> None:
     z, d_prev, u_prev = task.start, 0.0, 0.0
     ctl.reset(z)
     for _ in range(200):
-        u = p.network.forward(th, p.features(z, task.goal, u_prev))
+        u = p.network.forward(th, p.feature_vector(z, task.goal, (0.0, u_prev)))
         z_ref, d_prev, v_t, dp_ref = reference_step(z, d_prev, u, task.goal, p.model, p.vvc)
         a = ctl.act(z, task.goal)
         assert (a[0], a[1]) == (v_t, d_prev)

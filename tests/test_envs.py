@@ -23,13 +23,18 @@ from tshc.gym.envs import (  # noqa: E402
     exp1_problem,
 )
 from tshc.plants.bicycle import BicycleParams  # noqa: E402
-from tshc.plants.cartpole import CartPoleParams  # noqa: E402
+from tshc.plants.cartpole import (  # noqa: E402
+    CartPoleParams,  # noqa: E402
+    stabilise,
+    swing_up,
+)
+from tshc.plants.cartpole import tolerance as cartpole_tolerance  # noqa: E402
 from tshc.problem import Problem  # noqa: E402
 from tshc.problem.constraints import VVC  # noqa: E402
 from tshc.problem.features import Features  # noqa: E402
 from tshc.problem.networks import MLP  # noqa: E402
 from tshc.problem.rewards import bicycle_goal_flag  # noqa: E402
-from tshc.problem.tasks import Task, bicycle_tolerance, cartpole_tolerance, stabilise, swing_up  # noqa: E402
+from tshc.problem.tasks import Task, bicycle_tolerance  # noqa: E402
 
 ENV_CLASSES = (KinematicBicycleEnv, CartPoleEnv, KinematicBicycleGoalEnv)
 #: Gymnasium warns about the unbounded Box entries of the feature vector (they are unbounded) and, for an env

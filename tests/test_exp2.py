@@ -16,9 +16,9 @@ from tshc.cli import cli
 from tshc.engine import evaluate
 from tshc.experiments import exp2
 from tshc.files.controller_file import read_controller, verify
-from tshc.plants.cartpole import CartPoleParams, reference_step
+from tshc.plants.cartpole import CartPoleParams, reference_step, stabilise, swing_up
 from tshc.problem.features import Features
-from tshc.problem.tasks import DEG, Task, TaskSet, stabilise, swing_up
+from tshc.problem.tasks import DEG, Task, TaskSet
 
 G, MC, MP, L, MUC, MUP, TS = 9.8, 1.0, 0.1, 0.5, 0.0005, 0.000002, 0.02  # semantics §7
 

@@ -305,11 +305,10 @@ def test_cli_verify_and_export(trained, tmp_path):
 
 def test_trajectories_record_the_cartpole_force():
     from tshc.engine.reference import rollout
-    from tshc.plants.cartpole import CartPoleParams
+    from tshc.plants.cartpole import CartPoleParams, swing_up
     from tshc.problem import Problem
     from tshc.problem.features import Features
     from tshc.problem.networks import MLP
-    from tshc.problem.tasks import swing_up
 
     prob = Problem(
         tasks=[swing_up(t_max=60, t_goal=10)],

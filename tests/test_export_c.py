@@ -340,7 +340,7 @@ CARTPOLES = [n for n in CONTROLLERS if n.startswith("cartpole")]
 
 def python_cartpole_force(problem: Problem, theta: np.ndarray, z) -> float:
     """semantics §7 force from the Python pieces: features, MLP.forward, clip and affine scaling."""
-    u = problem.network.forward(theta, problem.features(z, None))
+    u = problem.network.forward(theta, problem.feature_vector(z, None))
     return scale_output(clip(float(u[0]), -1.0, 1.0), problem.model.force_min, problem.model.force_max)
 
 
@@ -354,7 +354,7 @@ def test_cartpole_step_matches_python(built, name: str) -> None:
         z = task.start
         for _ in range(200):
             states.append(z)
-            z, _force = cartpole.reference_step(z, problem.network.forward(theta, problem.features(z, None)), p)
+            z, _force = cartpole.reference_step(z, problem.network.forward(theta, problem.feature_vector(z, None)), p)
             if not all(math.isfinite(c) for c in z):
                 break
     rng = np.random.default_rng(11)

@@ -91,7 +91,7 @@ def test_gear_argmax_and_speed_range_in_every_applied_control() -> None:
             r = rollout(prob, theta, k, record=True)
             for t in range(r["steps"]):
                 z = r["states"][t]
-                u = net.forward(theta, prob.features(z, task.goal))
+                u = net.forward(theta, prob.feature_vector(z, task.goal))
                 softmax = np.exp(u[2:]) / np.exp(u[2:]).sum()
                 g = int(np.argmax(softmax))
                 assert g == m.gear_of(u) == int(np.argmax(u[2:]))

@@ -21,6 +21,7 @@ from tshc.engine import fastmath as fm
 from tshc.engine.numba_cpu import BLOCK, evaluate_numba
 from tshc.engine.reference import rollout
 from tshc.files.controller_file import problem_from_dict
+from tshc.plants.bicycle import PLANT as BICYCLE
 from tshc.plants.bicycle import BicycleParams, reference_step, windows
 from tshc.problem import Problem
 from tshc.problem.constraints import KMH, VVC, VVC_KINDS, clip, rate_window, scale_output, vvc_bounds
@@ -498,7 +499,7 @@ AGREEMENT_PARAMS = [(i, *c) for i, c in enumerate(AGREEMENT_CONFIGS)]
 
 def _agreement(tasks: TaskSet, seed: int, kind: str, feat: str, layers, sigmas) -> None:
     features = Features(feat)
-    net = MLP(layers or (features.n_inputs, 8, 2))
+    net = MLP(layers or (BICYCLE.features[features.name].n, 8, 2))
     prob = Problem(tasks=tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
     thetas = random_thetas(net.n_params, seed, sigmas)
     ref = evaluate(prob, thetas, "numpy")
@@ -529,7 +530,7 @@ def test_numba_equals_numpy_large_weights_long_horizon(
 ) -> None:
     """Bang-bang controllers (sigma 10 and 1000) over 400 steps: the regime TSHC searches in. Both precisions."""
     features = Features(feat)
-    net = MLP(layers or (features.n_inputs, 8, 2))
+    net = MLP(layers or (BICYCLE.features[features.name].n, 8, 2))
     prob = Problem(tasks=agreement_tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
     thetas = random_thetas(net.n_params, 300 + seed, (10.0, 1000.0))
     ref = evaluate(prob, thetas, "numpy", precision)
@@ -705,7 +706,7 @@ def test_applied_controls_respect_limits(seed, log_scale, v0, vg, kind, feat) ->
     task = Task(start=start, goal=goal, tolerance=bicycle_tolerance(), t_max=250)
     features = Features(feat)
     vvc = VVC(kind, radius=3.0)
-    prob = Problem(tasks=[task], network=MLP((features.n_inputs, 6, 2)), features=features, vvc=vvc)
+    prob = Problem(tasks=[task], network=MLP((BICYCLE.features[features.name].n, 6, 2)), features=features, vvc=vvc)
     theta = rng.normal(0.0, 10.0**log_scale, prob.n_params)
     rec = rollout(prob, theta, 0, record=True)
     v, d = rec["controls"][:, 0], rec["controls"][:, 1]
@@ -759,7 +760,7 @@ def _problem(**kw) -> Problem:
         ("vvc.margin", lambda: VVC("constant_margin", margin=-1.0)),
         ("vvc.radius", lambda: VVC("spatial", radius=0.0)),
         ("features.name", lambda: _problem(features=Features("pixels"))),
-        ("features.scale", lambda: Features("goal_delta", scale=(1.0, 1.0))),
+        ("features.scale", lambda: _problem(features=Features("goal_delta", scale=(1.0, 1.0)))),
         ("features.scale", lambda: Features("goal_delta", scale=(1.0, 1.0, 0.0, 1.0))),
         ("task.start", lambda: _task(start=(0, 0, 0))),
         ("task.t_max", lambda: _task(t_max=0)),
@@ -768,7 +769,7 @@ def _problem(**kw) -> Problem:
         ("task.workspace", lambda: _task(workspace=(1.0, -1.0, 0.0, 1.0))),
         ("task.tolerance", lambda: _problem(tasks=[_task(tolerance={"distance": 0.1})])),
         ("tasks[0].goal[3]", lambda: _problem(tasks=[_task(goal=(1, 0, 0, 20.0))])),
-        ("model.name", lambda: _problem(model_name="cartpole")),
+        ("model.name", lambda: _problem(model_name="cartpole", model=BicycleParams())),
         ("network.layers", lambda: _problem(network=MLP((4, 8, 2)))),  # default features need 5 inputs
         ("network.layers", lambda: _problem(network=MLP((5, 8, 3)))),
         ("features.name", lambda: _problem(features=Features("cartpole_sincos"), network=MLP((5, 2)))),

@@ -7,6 +7,7 @@ source hash and is refused when the plant's code changed; kernels are cached on 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shutil
@@ -27,6 +28,7 @@ from tshc.problem.networks import MLP
 from tshc.problem.tasks import Task
 
 HERE = Path(__file__).parent
+ROOT = HERE.parent
 PLANT_FILE = HERE / "plants" / "point_mass.py"
 
 
@@ -435,3 +437,95 @@ def test_trace_kernel_equals_the_numpy_twin_on_the_bicycle() -> None:
         assert np.array_equal(tr["states"], states[: n + 1, :, k]) and np.array_equal(
             tr["controls"], controls[:n, :, k]
         )
+
+
+def _declared_quadrotor():
+    """The example quadrotor with the declarations a built-in makes: units, bounds, defaults, a task kind, a
+    figure (registered under a name of its own)."""
+    from tshc.plants import Defaults, TaskKind, load_plant_ref, register
+    from tshc.problem.tasks import Task
+
+    quad = load_plant_ref(str(ROOT / "examples/plants/quadrotor2d.py"))
+
+    def hover(options, tol, t_max, t_goal):
+        h = float(options.get("height", 3.0))
+        return [Task(start=(0, h, 0, 0, 0, 0), goal=(1.0, h, 0, 0, 0, 0), tolerance=tol, t_max=t_max, t_goal=t_goal)]
+
+    def figure(trajs, problem, axes=None):
+        from tshc.plots.figures import new_axes_column
+
+        fig, axes = new_axes_column(1, axes, (4, 3))
+        for tr in trajs:
+            axes[0].plot(tr["states"][:, 0])
+        return fig
+
+    return register(
+        dataclasses.replace(
+            quad,
+            name="quad_declared",
+            units={"angle": "deg"},
+            tolerance_bounds={"angle": (0.0, 90.0)},
+            defaults=Defaults(hidden=(4, 3), tasks="hover", t_max=80, t_goal=5, tolerance={"angle": 5.0}),
+            task_kinds={"hover": TaskKind(hover, keys=("height",))},
+            figures={"x": figure},
+        )
+    )
+
+
+def test_a_user_plant_gets_what_it_declares_in_a_config() -> None:
+    from tshc.files.config import ConfigError, parse_config
+
+    _declared_quadrotor()
+    tol = {"distance": 0.1, "speed": 0.2, "rate": 0.5}
+    spec = parse_config({"model": {"name": "quad_declared"}, "tolerance": tol, "tasks": {"height": 2.0}})
+    pr = spec.problem
+    assert pr.network.layers == (6, 4, 3, 2)  # the feature length, the declared hidden layers, two channels
+    (t,) = pr.tasks
+    assert t.start == (0, 2.0, 0, 0, 0, 0) and (t.t_max, t.t_goal) == (80, 5)
+    assert t.tolerance == {**tol, "angle": 5.0 * math.pi / 180.0}  # angle_deg, its declared default, in rad
+    spec = parse_config({"model": {"name": "quad_declared"}, "tolerance": {**tol, "angle_deg": 30.0}})
+    assert spec.problem.tasks[0].tolerance["angle"] == 30.0 * math.pi / 180.0
+    with pytest.raises(ConfigError, match=r"tolerance\.angle_deg: 90\.0 must lie in \(0, 90\) deg"):
+        parse_config({"model": {"name": "quad_declared"}, "tolerance": {**tol, "angle_deg": 90.0}})
+    with pytest.raises(ConfigError, match=r"tasks: unknown key\(s\) \['theta0_deg'\]"):
+        parse_config({"model": {"name": "quad_declared"}, "tolerance": tol, "tasks": {"theta0_deg": 1.0}})
+    with pytest.raises(ConfigError, match="tasks.kind: 'heading_grid' needs a plant with pose_states"):
+        parse_config({"model": {"name": "quad_declared"}, "tolerance": tol, "tasks": {"kind": "heading_grid"}})
+
+
+def test_plant_declarations_are_checked() -> None:
+    from tshc.plants import Defaults, TaskKind
+
+    quad = load_plant_ref(str(ROOT / "examples/plants/quadrotor2d.py"))
+    bad = {
+        "plant.defaults.feature: 'nope'": {"defaults": Defaults(feature="nope")},
+        "plant.defaults.hidden": {"defaults": Defaults(hidden=())},
+        "plant.defaults: t_max 5 and t_goal 6": {"defaults": Defaults(t_max=5, t_goal=6)},
+        "plant.defaults.tolerance: 'heading'": {"defaults": Defaults(tolerance={"heading": 1.0})},
+        r"plant.tolerance_bounds\[angle\]": {"tolerance_bounds": {"angle": (1.0, 1.0)}},
+        "plant.task_kinds: 'list'": {"task_kinds": {"list": TaskKind(lambda *a: [])}},
+        "plant.defaults.tasks: 'heading_grid'": {"defaults": Defaults(tasks="heading_grid")},
+    }
+    for msg, kw in bad.items():
+        with pytest.raises(ValueError, match=msg):
+            dataclasses.replace(quad, **kw)
+
+
+def test_plot_writes_the_figures_a_plant_declares(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from tshc.files.config import parse_config
+    from tshc.files.controller_file import write_controller
+    from tshc.plots.run import plot_run
+
+    _declared_quadrotor()
+    tol = {"distance": 0.1, "speed": 0.2, "rate": 0.5}
+    pr = parse_config({"model": {"name": "quad_declared"}, "tolerance": tol}).problem
+    theta = np.zeros(pr.n_params)
+    write_controller(
+        tmp_path / "controller.json", controller_dict(pr, theta, results=evaluate(pr, theta[None], "python"))
+    )
+    assert plot_run(tmp_path) == {"x": tmp_path / "x.png"}
+    assert (tmp_path / "x.png").stat().st_size > 1000

@@ -515,6 +515,6 @@ int main(int argc, char **argv)
     state, want = net.initial_state(), []
     m = prob.model
     for z in Z:
-        u, state = net.step(theta, prob.features(z, (0.0,) * 4), state)
+        u, state = net.step(theta, prob.feature_vector(z, (0.0,) * 4), state)
         want.append(m.force_min + (min(max(u[0], -1.0), 1.0) + 1.0) * 0.5 * (m.force_max - m.force_min))
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)

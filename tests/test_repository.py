@@ -153,3 +153,21 @@ def test_ci_runs_the_readme_commands() -> None:
         for line in ci.splitlines()
     ), f".ci/run does not call the README's test command with {options}"
     assert "python -m tshc reproduce exp4" in readme and "python -m tshc reproduce exp4" in ci
+
+
+#: the built-in plants' names; outside ``tshc.plants`` and the experiments only a registration or an experiment's
+#: choice of plant may spell one
+PLANT_NAME = re.compile(r"kinematic_bicycle|cartpole|single_track")
+PLANT_NAME_LINES_MAX = 5
+
+
+def test_nothing_outside_the_plants_knows_a_plant_by_name() -> None:
+    hits = []
+    for p in sorted(SRC.rglob("*.py")):
+        rel = p.relative_to(SRC)
+        if rel.parts[0] in ("plants", "experiments"):
+            continue
+        for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+            if PLANT_NAME.search(line):
+                hits.append(f"src/tshc/{rel}:{n}: {line.strip()[:100]}")
+    assert len(hits) <= PLANT_NAME_LINES_MAX, f"{len(hits)} lines name a built-in plant:\n" + "\n".join(hits)

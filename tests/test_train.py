@@ -90,7 +90,7 @@ def _with(path: str, value) -> dict:
         (_with("tasks.stepdeg", 3), "tasks: unknown key(s) ['stepdeg']", "did you mean 'step_deg' for 'stepdeg'?"),
         (_with("model.params.wheelbse", 3.0), "model.params: unknown", "did you mean 'wheelbase' for 'wheelbse'"),
         (_with("run.backend", "numbaa"), "run.backend: 'numbaa'", "did you mean 'numba' for 'numbaa'"),
-        (_with("tolerance.distance", -0.1), "tolerance.distance: -0.1", ">= 0 (m)"),
+        (_with("tolerance.distance", -0.1), "tolerance.distance: -0.1", ">= 0 (SI units"),
         (_with("tolerance.heading_deg", -1), "tolerance.heading_deg: -1", ">= 0 (deg)"),
         (_with("tasks.t_max", 0), "tasks.t_max: 0", "integer in [1, 10000000]"),
         (_with("tasks.t_max", -5), "tasks.t_max: -5", "integer in [1, 10000000]"),
@@ -101,7 +101,7 @@ def _with(path: str, value) -> dict:
         (_with("network.layers", "[4, 8, 2]"), "network.layers: the first size must be 5", "goal_delta_steer"),
         (_with("network.layers", "[5, 8, 1]"), "network.layers: the last size must be 2", "kinematic_bicycle"),
         (_with("tshc.n", 0), "tshc.n: 0", "integer >= 1"),
-        (_with("tasks.kind", "cartpole"), "tasks.kind: 'cartpole' does not fit", "heading_grid or list"),
+        (_with("tasks.kind", "cartpole"), "tasks.kind: 'cartpole' does not fit", "list or heading_grid or parking"),
     ],
 )
 def test_validation_names_field_and_range(doc: dict, field: str, allowed: str) -> None:

@@ -12,7 +12,7 @@
   - k_x x - k_v x_dot`` (energy pumping, since ``dE/dt = -m_p l theta_d cos(theta) x_dd`` without friction, plus a
   spring that keeps the cart on the track), applied as ``F = M x_dd*`` clipped to the force limits.
 
-The closed loop runs the plant's own step (:func:`tshc.plants.cartpole.step`), crash test and goal test
+The closed loop runs the plant's own step (the cart-pole module's ``step``), crash test and goal test
 (``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps before ``t_max``), exactly as a TSHC controller is
 scored.
 """
@@ -25,9 +25,8 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
+from tshc.plants import cartpole as cp
 from tshc.plants import wrap
-from tshc.plants.cartpole import CartPoleParams
-from tshc.plants.cartpole import step as plant_step
 from tshc.problem.tasks import DEG, Task
 
 
@@ -59,7 +58,7 @@ class SwingUpConfig:
         return asdict(self)
 
 
-def linearise(p: CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
+def linearise(p: cp.CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of the continuous-time linearisation at the upright rest state (module doc)."""
     M = p.mass_cart + p.mass_pole
     ml = p.mass_pole * p.half_length
@@ -78,7 +77,7 @@ def linearise(p: CartPoleParams) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def lqr_gain(p: CartPoleParams, config: SwingUpConfig | None = None) -> np.ndarray:
+def lqr_gain(p: cp.CartPoleParams, config: SwingUpConfig | None = None) -> np.ndarray:
     """``K`` [1, 4] of ``control.lqr`` on :func:`linearise` with ``Q = diag(q)``, ``R = r``."""
     c = config or SwingUpConfig()
     A, B = linearise(p)
@@ -86,7 +85,7 @@ def lqr_gain(p: CartPoleParams, config: SwingUpConfig | None = None) -> np.ndarr
     return np.asarray(K, dtype=np.float64).reshape(1, 4)
 
 
-def pole_energy(z, p: CartPoleParams) -> float:
+def pole_energy(z, p: cp.CartPoleParams) -> float:
     """``E`` of the module doc: 0 upright at rest, ``-2 m_p g l`` hanging at rest."""
     inertia = 4.0 / 3.0 * p.mass_pole * p.half_length**2
     return 0.5 * inertia * z[3] ** 2 + p.mass_pole * p.gravity * p.half_length * (math.cos(z[2]) - 1.0)
@@ -95,7 +94,7 @@ def pole_energy(z, p: CartPoleParams) -> float:
 class SwingUpLQR:
     """The controller: gains designed once on ``design`` parameters (the nominal model), then ``force(z)``."""
 
-    def __init__(self, design: CartPoleParams, config: SwingUpConfig | None = None) -> None:
+    def __init__(self, design: cp.CartPoleParams, config: SwingUpConfig | None = None) -> None:
         self.p, self.config = design, config or SwingUpConfig()
         self.K = lqr_gain(design, self.config)
 
@@ -114,7 +113,7 @@ class SwingUpLQR:
         return min(max(f, p.force_min), p.force_max)
 
 
-def run_task(ctrl: SwingUpLQR, task: Task, plant: CartPoleParams, record: bool = False) -> dict:
+def run_task(ctrl: SwingUpLQR, task: Task, plant: cp.CartPoleParams, record: bool = False) -> dict:
     """Closed loop on ``plant`` (possibly not the design model) with semantics §7's step, crash and goal tests."""
     z = tuple(task.start)
     tol = task.tolerance["angle"]
@@ -122,7 +121,7 @@ def run_task(ctrl: SwingUpLQR, task: Task, plant: CartPoleParams, record: bool =
     states = [z]
     for _t in range(task.t_max):
         f = ctrl.force(z)
-        z = tuple(float(v) for v in plant_step(z, (f,), plant, plant.ts))
+        z = tuple(float(v) for v in cp.step(z, (f,), plant, plant.ts))
         steps += 1
         if record:
             states.append(z)

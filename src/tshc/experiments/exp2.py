@@ -1,7 +1,7 @@
 """Experiment 2 (paper Sect. IV-B): the inverted pendulum on a cart (semantics §7) with an MLP-[5,64,64,1].
 
-Two tasks (``tshc.problem.tasks``): ``swing_up`` (start hanging at rest, theta = pi) and ``stabilise`` (start upright at
-rest with a 2 deg offset). Both are solved when ``|wrap(theta)| <= 12 deg`` holds for ``t_goal`` consecutive
+Two tasks (``tshc.plants.cartpole``): ``swing_up`` (start hanging at rest, theta = pi) and ``stabilise`` (start
+upright at rest with a 2 deg offset). Both are solved when ``|wrap(theta)| <= 12 deg`` holds for ``t_goal`` consecutive
 steps (eq. 2) before ``t_max``; leaving the track ``|x| <= 2.4 m`` is a crash (eq. 3, r = -inf).
 
 Three studies, each with the paper's TSHC settings (N_restarts, N_iter, n, T_max, beta, sigma_max) =
@@ -49,12 +49,12 @@ from tshc.engine import EvalResult
 from tshc.experiments.settings import experiment_settings
 from tshc.files.controller_file import controller_dict, evaluate_float64, verify, write_controller
 from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
-from tshc.plants.cartpole import CartPoleParams
+from tshc.plants.cartpole import CartPoleParams, stabilise, swing_up
 from tshc.problem import Problem
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
 from tshc.problem.rewards import wrap_angle
-from tshc.problem.tasks import Task, TaskSet, stabilise, swing_up
+from tshc.problem.tasks import Task, TaskSet
 from tshc.search.algorithm import SigmaRule, TSHCConfig
 from tshc.search.runner import Iteration, run_tshc
 
@@ -318,7 +318,7 @@ def profile(
         states = trajectories(ext, theta)[0]["states"]
         # the force of each step from the network on the recorded states (the trace's control slots carry no
         # force for the cart-pole); |u| >= 0.99 is insensitive to rounding-level differences
-        feats = np.array([problem.features(z, task.goal) for z in states[:-1]]).reshape(-1, problem.network.n_in)
+        feats = np.array([problem.feature_vector(z, task.goal) for z in states[:-1]]).reshape(-1, problem.network.n_in)
         net = problem.network
         assert isinstance(net, MLP)  # Experiment 2's network (build_problem)
         u_net = net.forward(theta[None, :], feats)[:, 0] if len(feats) else np.zeros(0)

@@ -4,11 +4,12 @@ A config describes the problem (model and parameters, tasks, tolerances, VVC, fe
 TSHC hyper-parameters and the run settings. Everything is validated before any training starts; every error is a
 :class:`ConfigError` whose message starts with the dotted field name and says what is allowed.
 
-Units: ``model.params`` are SI (as :class:`tshc.plants.bicycle.BicycleParams` and
-:class:`tshc.plants.cartpole.CartPoleParams`); tolerances and the VVC margin use the paper's units
-(``distance`` m, ``heading_deg`` deg, ``speed_kmh`` km/h, ``angle_deg`` deg, ``margin_kmh`` km/h, ``radius`` m);
-explicit task lists give ``start`` / ``goal`` as SI state vectors (bicycle ``[x m, y m, psi rad, v m/s]``,
-cart-pole ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``). See ``docs/usage.md`` for every key.
+Everything plant-specific comes from what the plant declares (:class:`tshc.plants.Plant`, docs/plants.md): its
+parameter record, feature vectors, tolerance keys and their units, task kinds and the defaults of what a config
+leaves out. Units: ``model.params`` are SI (the fields of the plant's parameter record); a tolerance key is named
+with the unit the plant declares for it (the bicycle's ``heading_deg``, ``speed_kmh``) and is SI otherwise; the VVC
+margin is ``margin_kmh`` km/h, its ``radius`` m; explicit task lists give ``start`` / ``goal`` as SI state vectors
+in the plant's state order. See ``docs/usage.md`` for every key.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ from tshc.files.validate import int_field as _int
 from tshc.files.validate import is_num as _is_num
 from tshc.files.validate import keys as _keys
 from tshc.files.validate import section as _section
-from tshc.plants import BUILTIN_PLANTS, PlantError, get_plant
-from tshc.problem import MODELS, Problem
+from tshc.plants import BUILTIN_PLANTS, DEFAULT_PLANT, UNITS, Plant, PlantError, get_plant
+from tshc.plants.plant import GENERIC_TASK_KINDS
+from tshc.problem import Problem
 from tshc.problem.constraints import KMH, VVC, VVC_KINDS
-from tshc.problem.features import FEATURES, Features
+from tshc.problem.features import Features
 from tshc.problem.networks import MLP, RECURRENT_KINDS, RecurrentNet
 from tshc.problem.rewards import REWARD_KINDS
-from tshc.problem.tasks import Task, TaskSet, bicycle_tolerance, cartpole_tolerance, heading_grid, stabilise, swing_up
+from tshc.problem.tasks import Task, TaskSet, heading_grid
 from tshc.search.algorithm import TSHCConfig
 
 if TYPE_CHECKING:
@@ -41,8 +43,6 @@ if TYPE_CHECKING:
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
-TASK_KINDS = ("heading_grid", "list", "cartpole", "parking")
-CARTPOLE_TASKS = ("swing_up", "stabilise")
 T_MAX_RANGE = (1, 10_000_000)
 
 TOP_KEYS = ("reward", "rich_weights", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
@@ -53,37 +53,25 @@ SECTION_KEYS = {
     "network": ("kind", "layers"),
     "run": ("seed", "backend", "precision"),
 }
+#: the keys of each generic task kind besides kind, t_max and t_goal (a plant's own kinds name theirs)
 TASK_KEYS = {
-    "heading_grid": ("kind", "t_max", "t_goal", "step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
-    "list": ("kind", "t_max", "t_goal", "task"),
-    "cartpole": ("kind", "t_max", "t_goal", "names", "theta0_deg"),
-    "parking": ("kind", "t_max", "t_goal", "scenario", "size", "aisle", "nx", "ny", "headings_deg"),
+    "heading_grid": ("step_deg", "lo_deg", "hi_deg", "psi_goal_deg"),
+    "list": ("task",),
+    "parking": ("scenario", "size", "aisle", "nx", "ny", "headings_deg"),
 }
 LIST_TASK_KEYS = ("start", "goal", "t_max", "t_goal", "workspace", "obstacles")
-TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading_deg", "speed_kmh"), "cartpole": ("angle_deg",)}
-TOLERANCE_UNITS = {"distance": "m", "heading_deg": "deg", "speed_kmh": "km/h", "angle_deg": "deg"}
-DEFAULT_TOLERANCE = {"distance": 0.25, "heading_deg": 1.0, "speed_kmh": 5.0, "angle_deg": 12.0}
-PARAM_PAIRS = {
-    "kinematic_bicycle": (
-        ("v_min", "v_max"),
-        ("dv_min", "dv_max"),
-        ("delta_min", "delta_max"),
-        ("ddelta_min", "ddelta_max"),
-    ),
-    "cartpole": (("force_min", "force_max"),),
-}
 
 #: The embedded default of ``tshc train`` without a config: Experiment 3 on its 10 deg grid (19 tasks), the paper's
 #: sigma rule and refinement, with a budget (3 restarts x 20 iterations, n = 400) that finishes in about a minute on
 #: two cores (kernel compile included). ``tshc.experiments.exp3.build_problem(step_deg=10)`` builds the same
 #: problem (tested).
-DEFAULT_CONFIG_TOML = """\
+DEFAULT_CONFIG_TOML = f"""\
 # tshc train default: Experiment 3 (paper Sect. IV-C) on a 10 deg heading grid, 19 tasks, small budget.
 reward = "sparse"
 
 [model]
-name = "kinematic_bicycle"
-params = { ts = 0.01 }
+name = "{DEFAULT_PLANT}"
+params = {{ ts = 0.01 }}
 
 [vvc]
 kind = "constant_margin"
@@ -162,56 +150,44 @@ def _numbers(v: Any, where: str, n: int | None = None) -> list[float]:
 
 
 # ----------------------------------------------------------------------------------------------------- parts
-def _user_plant(sec: dict, name: str):
-    """The user plant ``name`` a config names (``[model] name``; ``plant`` = its import path, for the reader):
-    honoured only when the user loaded it (``--plant`` on the command line, or an installed ``tshc.plants`` entry
-    point)."""
+def _plant(sec: dict, name: str) -> Plant:
+    """The plant ``name`` a config names (``[model] name``; ``plant`` = a user plant's import path, for the reader).
+    A user plant is honoured only when the user loaded it (``--plant`` on the command line, or an installed
+    ``tshc.plants`` entry point)."""
     ref = sec.get("plant")
+    if name in BUILTIN_PLANTS and ref is not None:
+        raise ConfigError(f"model.plant: {name} is a built-in plant; leave plant out")
     if ref is not None and not isinstance(ref, str):
         raise ConfigError(f"model.plant: {ref!r} must be a string 'module:PLANT' or 'file.py:PLANT'")
     try:
-        plant = get_plant(name)
+        return get_plant(name)
     except PlantError:
         hint = f" --plant {ref}" if ref else " --plant module:PLANT (or file.py:PLANT)"
         raise ConfigError(
             f"model.name: {name!r} is not a built-in plant (built-in: {', '.join(BUILTIN_PLANTS)}); tshc runs plant "
             f"code only when you name it on the command line: add{hint}"
         ) from None
-    return plant
 
 
-def _model(doc: dict):
+def _model(doc: dict) -> tuple[Plant, Any]:
+    """``[model]``: the plant and its parameter record (SI; a record with presets reads them with its own
+    ``from_config``; every channel's limits and rate limits in order, ``lo < hi``)."""
     sec = _section(doc, "model", SECTION_KEYS["model"])
-    name = sec.get("name", "kinematic_bicycle")
+    name = sec.get("name", DEFAULT_PLANT)
     if not isinstance(name, str):
         raise ConfigError(f"model.name: {name!r} must be a plant name (built-in: {', '.join(BUILTIN_PLANTS)})")
-    if name not in MODELS:
-        plant = _user_plant(sec, name)
-        params = sec.get("params", {})
-        if not isinstance(params, dict):
-            raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
-        if hasattr(plant.params, "from_config"):  # a record with presets (single_track: vehicle = 1, 2, 3)
-            try:
-                return name, plant.params.from_config(params)
-            except (TypeError, ValueError) as e:
-                raise ConfigError(str(e)) from None
-        # every field of the record: the packed parameters and those the kernel does not pack (a footprint)
-        _keys(params, "model.params", [f.name for f in dataclasses.fields(plant.params) if f.name != "gears"])
-        for k, v in params.items():
-            if not _is_num(v):
-                raise ConfigError(f"model.params.{k}: {v!r} must be a number")
-        try:
-            return name, plant.params(**{k: float(v) for k, v in params.items()})
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"model.params: {e}") from None
-    if "plant" in sec:
-        raise ConfigError(f"model.plant: {name} is a built-in plant; leave plant out")
-    cls = MODELS[name][0]
+    plant = _plant(sec, name)
+    cls = plant.params
     params = sec.get("params", {})
     if not isinstance(params, dict):
         raise ConfigError(f"model.params: expected a table, got {type(params).__name__}")
-    known = tuple(f.name for f in dataclasses.fields(cls))
-    _keys(params, "model.params", known)
+    if hasattr(cls, "from_config"):  # a record with presets (a vehicle number)
+        try:
+            return plant, cls.from_config(params)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(str(e)) from None
+    # every field of the record: the packed parameters and those the kernel does not pack (a footprint)
+    _keys(params, "model.params", tuple(f.name for f in dataclasses.fields(cls)))
     params = dict(params)
     gears = params.pop("gears", None)
     for k, v in params.items():
@@ -220,69 +196,50 @@ def _model(doc: dict):
     merged: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(cls)} | {
         k: float(v) for k, v in params.items()
     }
-    for lo, hi in PARAM_PAIRS[name]:
-        if not merged[lo] < merged[hi]:
-            raise ConfigError(
-                f"model.params.{lo}: {merged[lo]!r} must be < model.params.{hi} = {merged[hi]!r} (allowed: {lo} < {hi})"
-            )
+    for c in plant.controls:
+        for lo, hi in ((c.lo, c.hi), (c.rate_lo, c.rate_hi)):
+            if lo is not None and hi is not None and not merged[lo] < merged[hi]:
+                raise ConfigError(
+                    f"model.params.{lo}: {merged[lo]!r} must be < model.params.{hi} = {merged[hi]!r} "
+                    f"(allowed: {lo} < {hi})"
+                )
     kw: dict[str, Any] = {k: float(v) for k, v in params.items()}
     if gears is not None:  # the gear channel: one speed range [v_lo, v_hi] (m/s) per gear
         if not isinstance(gears, list) or not gears:
             raise ConfigError(f"model.params.gears: {gears!r} must be a non-empty list of [v_lo, v_hi] pairs (m/s)")
         kw["gears"] = tuple(tuple(numbers(g, f"model.params.gears[{i}]", 2)) for i, g in enumerate(gears))
     try:
-        return name, cls(**kw)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+        return plant, cls(**kw)
+    except (TypeError, ValueError) as e:
+        msg = str(e)
+        raise ConfigError(msg if msg.startswith("model.params") else f"model.params: {msg}") from None
 
 
-def _vvc(doc: dict, model_name: str) -> VVC:
+def _vvc(doc: dict, plant: Plant) -> VVC:
     sec = _section(doc, "vvc", SECTION_KEYS["vvc"])
-    default_kind = "constant_margin" if model_name == "kinematic_bicycle" else "none"
-    kind = _choice(sec, "kind", "vvc", default_kind, VVC_KINDS)
+    kind = _choice(sec, "kind", "vvc", plant.defaults.vvc, VVC_KINDS)
     margin = _num(sec, "margin_kmh", "vvc", 5.0, lo=0.0, lo_open=True)
     radius = _num(sec, "radius", "vvc", 5.0, lo=0.0, lo_open=True)
     return VVC(kind, margin=margin * KMH, radius=radius)
 
 
-def _features(doc: dict, model_name: str) -> Features:
+def _features(doc: dict, plant: Plant) -> Features:
     sec = _section(doc, "features", SECTION_KEYS["features"])
-    if model_name not in MODELS:
-        plant = get_plant(model_name)
-        name = _choice(sec, "name", "features", next(iter(plant.features)), tuple(plant.features))
-        scale = sec.get("scale")
-        if scale is not None:
-            scale = _numbers(scale, "features.scale", plant.features[name].n_scaled)
-            if not all(v > 0 for v in scale):
-                raise ConfigError(f"features.scale: {scale} entries must be > 0")
-        return Features(name=name, scale=tuple(scale) if scale is not None else plant.features[name].scale)
-    fitting = MODELS[model_name][2]
-    name = _choice(
-        sec, "name", "features", fitting[-1] if model_name == "kinematic_bicycle" else fitting[0], tuple(FEATURES)
-    )
+    name = _choice(sec, "name", "features", plant.default_feature, tuple(plant.features))
     scale = sec.get("scale")
     if scale is not None:
-        n = FEATURES[name][1]
-        scale = _numbers(scale, "features.scale", n)
-        bad = [s for s in scale if not s > 0]
-        if bad:
+        scale = _numbers(scale, "features.scale", plant.features[name].n_scaled)
+        if not all(v > 0 for v in scale):
             raise ConfigError(f"features.scale: {scale} entries must be > 0")
-    try:
-        return Features(name=name, scale=None if scale is None else tuple(scale))
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    return Features(name=name, scale=None if scale is None else tuple(scale))
 
 
-def _network(doc: dict, features: Features, model_name: str, params: Any) -> MLP | RecurrentNet:
+def _network(doc: dict, features: Features, plant: Plant, params: Any) -> MLP | RecurrentNet:
     sec = _section(doc, "network", SECTION_KEYS["network"])
     kind = _choice(sec, "kind", "network", "mlp", ("mlp", *RECURRENT_KINDS))
-    if model_name in MODELS:
-        n_in, n_out = features.n_inputs, MODELS[model_name][1] + len(getattr(params, "gears", ()) or ())
-    else:
-        plant = get_plant(model_name)
-        n_in, n_out = plant.features[features.name].n, plant.n_control
-    default = [n_in, 64, 64, n_out] if model_name == "cartpole" else [n_in, 8, n_out]
-    layers = sec.get("layers", default)
+    n_in = plant.features[features.name].n
+    n_out = plant.n_control + len(getattr(params, "gears", ()) or ())  # gear outputs follow the channels
+    layers = sec.get("layers", [n_in, *plant.defaults.hidden, n_out])
     if (
         not isinstance(layers, list)
         or len(layers) < (2 if kind == "mlp" else 3)
@@ -297,35 +254,34 @@ def _network(doc: dict, features: Features, model_name: str, params: Any) -> MLP
         )
     if layers[-1] != n_out:
         raise ConfigError(
-            f"network.layers: the last size must be {n_out}, the {model_name} controls (got {layers[-1]})"
+            f"network.layers: the last size must be {n_out}, the {plant.name} controls (got {layers[-1]})"
         )
     return MLP(tuple(layers)) if kind == "mlp" else RecurrentNet(kind, tuple(layers))
 
 
-def _tolerance(doc: dict, model_name: str) -> dict:
-    if model_name not in MODELS:  # a user plant: its own keys, SI units, all required
-        keys = get_plant(model_name).tolerance_keys
-        sec = _section(doc, "tolerance", keys)
-        out = {}
-        for k in keys:
-            v = sec.get(k)
-            if not _is_num(v) or v < 0:
-                raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 (SI units of the plant)")
-            out[k] = float(v)
-        return out
-    keys = TOLERANCE_KEYS[model_name]
-    sec = _section(doc, "tolerance", keys)
-    vals = {}
-    for k in keys:
-        v = sec.get(k, DEFAULT_TOLERANCE[k])
+def tolerance_keys(plant: Plant) -> tuple[str, ...]:
+    """The ``[tolerance]`` keys of a plant: its tolerance keys in the units it declares (``heading_deg``)."""
+    return tuple(plant.config_key(k) for k in plant.tolerance_keys)
+
+
+def _tolerance(doc: dict, plant: Plant) -> dict:
+    """``[tolerance]``: one value per tolerance key of the plant, in its declared unit (SI where it declares
+    none), the plant's default where it has one; returned in SI."""
+    sec = _section(doc, "tolerance", tolerance_keys(plant))
+    out = {}
+    for k in plant.tolerance_keys:
+        key, unit = plant.config_key(k), plant.units.get(k)
+        v = sec.get(key, plant.defaults.tolerance.get(k))
         if not _is_num(v) or v < 0:
-            raise ConfigError(f"tolerance.{k}: {v!r} must be a finite number >= 0 ({TOLERANCE_UNITS[k]})")
-        vals[k] = float(v)
-    if model_name == "cartpole":
-        if not 0 < vals["angle_deg"] < 180:
-            raise ConfigError(f"tolerance.angle_deg: {vals['angle_deg']!r} must lie in (0, 180) deg")
-        return cartpole_tolerance(vals["angle_deg"])
-    return bicycle_tolerance(vals["distance"], vals["heading_deg"], vals["speed_kmh"])
+            raise ConfigError(
+                f"tolerance.{key}: {v!r} must be a finite number >= 0 ({unit or 'SI units of the plant'})"
+            )
+        if k in plant.tolerance_bounds:
+            lo, hi = plant.tolerance_bounds[k]
+            if not lo < v < hi:
+                raise ConfigError(f"tolerance.{key}: {v!r} must lie in ({lo:g}, {hi:g}) {unit or ''}".rstrip())
+        out[k] = float(v) * UNITS[unit][0] if unit is not None else float(v)
+    return out
 
 
 def _parking_tasks(sec: dict, tol: dict, params: Any, t_max: int, t_goal: int) -> list[Task]:
@@ -353,22 +309,31 @@ def _parking_tasks(sec: dict, tol: dict, params: Any, t_max: int, t_goal: int) -
     return [dataclasses.replace(t, tolerance=dict(tol)) for t in ts]
 
 
-def _tasks(doc: dict, model_name: str, tol: dict, params: Any = None) -> list[Task]:
+def _tasks(doc: dict, plant: Plant, tol: dict, params: Any = None) -> list[Task]:
     sec = doc.get("tasks", {})
     if not isinstance(sec, dict):
         raise ConfigError(f"tasks: expected a table, got {type(sec).__name__}")
-    default_kind = {"kinematic_bicycle": "heading_grid", "cartpole": "cartpole"}.get(model_name, "list")
-    kind = _choice(sec, "kind", "tasks", default_kind, TASK_KINDS)
-    if model_name not in MODELS and kind != "list":
-        raise ConfigError(f"tasks.kind: {kind!r} does not fit the user plant {model_name}; use list")
-    n_state = get_plant(model_name).n_state
-    if (kind == "cartpole") != (model_name == "cartpole") and kind not in ("list", "parking"):
-        fits = "cartpole" if model_name == "cartpole" else "heading_grid or list"
-        raise ConfigError(f"tasks.kind: {kind!r} does not fit model {model_name}; use {fits}")
-    _keys(sec, "tasks", TASK_KEYS[kind])
-    cp = model_name == "cartpole"
-    t_max = _int(sec, "t_max", "tasks", 500 if cp else 3000, *T_MAX_RANGE)
-    t_goal = _int(sec, "t_goal", "tasks", 250 if cp else 1, 1, t_max)
+    kinds = plant.task_kind_names
+    kind = sec.get("kind", plant.defaults.tasks)
+    if kind in GENERIC_TASK_KINDS and kind not in kinds:
+        raise ConfigError(
+            f"tasks.kind: {kind!r} needs a plant with pose_states (x, y, heading); {plant.name} has none, "
+            f"use {' or '.join(kinds)}"
+        )
+    if isinstance(kind, str) and kind not in kinds:
+        raise ConfigError(f"tasks.kind: {kind!r} does not fit model {plant.name}; use {' or '.join(kinds)}")
+    kind = choice(kind, "tasks.kind", kinds)
+    own = plant.task_kinds.get(kind)
+    _keys(sec, "tasks", ("kind", "t_max", "t_goal", *(own.keys if own is not None else TASK_KEYS[kind])))
+    n_state = plant.n_state
+    t_max = _int(sec, "t_max", "tasks", plant.defaults.t_max, *T_MAX_RANGE)
+    t_goal = _int(sec, "t_goal", "tasks", min(plant.defaults.t_goal, t_max), 1, t_max)
+    if own is not None:
+        options = {k: v for k, v in sec.items() if k in own.keys}
+        try:
+            return list(own.build(options, tol, t_max, t_goal))
+        except ValueError as e:
+            raise ConfigError(str(e) if str(e).startswith("tasks") else f"tasks: {e}") from None
     if kind == "heading_grid":
         step = _num(sec, "step_deg", "tasks", 1.0, lo=0.0, lo_open=True)
         lo = _num(sec, "lo_deg", "tasks", 0.0)
@@ -380,28 +345,11 @@ def _tasks(doc: dict, model_name: str, tol: dict, params: Any = None) -> list[Ta
             psi = _numbers(psi, "tasks.psi_goal_deg")
             if not psi:
                 raise ConfigError("tasks.psi_goal_deg: must list at least one heading (deg)")
-        ts = heading_grid(psi_goal_deg=psi, step_deg=step, lo_deg=lo, hi_deg=hi, tolerance=tol, t_max=t_max)
+        heading = plant.states.index(plant.pose_states[2])  # type: ignore[index]
+        ts = heading_grid(psi, step, lo, hi, tolerance=tol, t_max=t_max, n_state=n_state, heading=heading)
         return [t if t_goal == 1 else dataclasses.replace(t, t_goal=t_goal) for t in ts]
     if kind == "parking":
-        if model_name != "kinematic_bicycle":
-            raise ConfigError(f"tasks.kind: 'parking' needs model kinematic_bicycle, got {model_name}")
         return _parking_tasks(sec, tol, params, t_max, t_goal)
-    if kind == "cartpole":
-        names = sec.get("names", list(CARTPOLE_TASKS))
-        if not isinstance(names, list) or not names or any(n not in CARTPOLE_TASKS for n in names):
-            raise ConfigError(f"tasks.names: {names!r} must be a non-empty list of {', '.join(CARTPOLE_TASKS)}")
-        angle = tol["angle"] * 180.0 / math.pi
-        theta0 = _num(sec, "theta0_deg", "tasks", 2.0)
-        if not abs(theta0) < angle:
-            raise ConfigError(f"tasks.theta0_deg: {theta0!r} must lie in (-{angle:g}, {angle:g}) deg (the goal band)")
-        out = []
-        for name in names:
-            if name == "swing_up":
-                out.append(swing_up(t_max=t_max, t_goal=t_goal, angle_deg=angle))
-            else:
-                out.append(stabilise(theta0_deg=theta0, t_max=t_max, t_goal=t_goal, angle_deg=angle))
-        # the helpers recompute the tolerance from degrees; keep exactly the one given
-        return [dataclasses.replace(t, tolerance=dict(tol)) for t in out]
     rows = sec.get("task")
     if not isinstance(rows, list) or not rows:
         raise ConfigError("tasks.task: kind 'list' needs at least one [[tasks.task]] table")
@@ -482,15 +430,15 @@ def parse_config(
         raise ConfigError("--allow-import: applies to configs with a [gym] section only")
     _check_finite(doc, "")
     _keys(doc, "config", TOP_KEYS)
-    model_name, params = _model(doc)
+    plant, params = _model(doc)
     reward = doc.get("reward", "sparse")
     if reward not in REWARD_KINDS:
         raise ConfigError(f"reward: {reward!r} is not one of {', '.join(REWARD_KINDS)}")
-    vvc = _vvc(doc, model_name)
-    features = _features(doc, model_name)
-    network = _network(doc, features, model_name, params)
-    tol = _tolerance(doc, model_name)
-    tasks = _tasks(doc, model_name, tol, params)
+    vvc = _vvc(doc, plant)
+    features = _features(doc, plant)
+    network = _network(doc, features, plant, params)
+    tol = _tolerance(doc, plant)
+    tasks = _tasks(doc, plant, tol, params)
     tshc = _tshc(doc)
     run = _section(doc, "run", SECTION_KEYS["run"])
     run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed
@@ -513,7 +461,7 @@ def parse_config(
             model=params,
             vvc=vvc,
             reward=reward,
-            model_name=model_name,
+            model_name=plant.name,
             rich_weights=rich,
         )
     except ValueError as e:

@@ -31,7 +31,7 @@ from tshc.files.validate import is_int as _is_int
 from tshc.files.validate import keys as _keys
 from tshc.files.validate import numbers as _numbers
 from tshc.plants import BUILTIN_PLANTS, Plant, PlantError, get_plant
-from tshc.problem import MODELS, Problem
+from tshc.problem import Problem
 from tshc.problem.constraints import VVC, VVC_KINDS
 from tshc.problem.features import Features
 from tshc.problem.geometry import obstacle_from
@@ -144,25 +144,19 @@ def _model(doc: dict):
     m = _obj(doc["model"], "model")
     _keys(m, "model", ("name", "params", "plant"), ("name", "params"))
     plant = _plant(m)
-    name = plant.name
     p = _obj(m["params"], "model.params")
     params_cls = plant.params
-    if name not in MODELS:
-        known = list(plant.param_names)
-        # fields the kernel does not pack (a footprint, semantics §10) are optional
-        other = [f.name for f in dataclasses.fields(params_cls) if f.name not in known and f.name != "gears"]
-        _keys(p, "model.params", known + other, known)
-        return params_cls(**{k: _number(v, f"model.params.{k}") for k, v in p.items()})
-    known = [f for f in params_cls.__dataclass_fields__]
-    optional = ("gears", "body_front", "body_rear", "body_width")  # absent: no gear channel, the default body
-    _keys(p, "model.params", known, [k for k in known if k not in optional])
+    known = list(plant.param_names)
+    # fields the kernel does not pack (a footprint, semantics §10) and the gear ranges are optional
+    other = [f.name for f in dataclasses.fields(params_cls) if f.name not in known]
+    _keys(p, "model.params", known + other, known)
     vals: dict[str, Any] = {k: _number(v, f"model.params.{k}") for k, v in p.items() if k != "gears"}
     if "gears" in p:
         g = p["gears"]
         if not isinstance(g, list):
             raise ValueError(f"model.params.gears: must be a list of [v_lo, v_hi] pairs, got {type(g).__name__}")
         vals["gears"] = [_numbers(pair, f"model.params.gears[{i}]", 2) for i, pair in enumerate(g)]
-    return params_cls.from_dict(vals)
+    return params_cls.from_dict(vals) if hasattr(params_cls, "from_dict") else params_cls(**vals)
 
 
 def _vvc(doc: dict) -> VVC:

@@ -1,7 +1,7 @@
 """Gymnasium environments with exactly the semantics §2 / semantics §7 semantics.
 
 * ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`, default: the Experiment 1 task.
-* ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.problem.tasks.swing_up`).
+* ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`, default: the swing-up task (:func:`tshc.plants.cartpole.swing_up`).
 * ``tshc/KinematicBicycleGoal-v0`` -- :class:`KinematicBicycleGoalEnv`, the goal-conditioned variant for HER.
 * ``tshc/Plant-v0`` -- :class:`PlantEnv`, one task of a problem on any plant (sizes from the plant).
 * ``tshc/ParkingGoal-v0`` -- :class:`ParkingGoalEnv`, goal-conditioned parking among obstacles (start poses of a
@@ -31,7 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tshc.plants import bicycle, cartpole
-from tshc.plants.cartpole import CartPoleParams
+from tshc.plants.cartpole import CartPoleParams, swing_up
 from tshc.problem import Problem
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
@@ -45,7 +45,7 @@ from tshc.problem.rewards import (
     wrap_angle,
 )
 from tshc.problem.scenarios import EXP1_GOAL, EXP1_START, EXP1_T_MAX, exp1_problem
-from tshc.problem.tasks import TaskSet, swing_up
+from tshc.problem.tasks import TaskSet
 
 __all__ = [
     "EXP1_GOAL",
@@ -191,14 +191,15 @@ class _TshcEnv(gym.Env):
 class KinematicBicycleEnv(_TshcEnv):
     """One task of a kinematic-bicycle problem (semantics §1-4); default: the Experiment 1 task (:func:`exp1_problem`).
 
-    Observation: ``problem.features(z, goal, u_prev_steer)`` (float64, 4 or 5 entries); action ``[u_v, u_delta]``.
+    Observation: ``problem.feature_vector(z, goal, (0, u_prev_steer))`` (float64, 4 or 5 entries); action
+    ``[u_v, u_delta]``.
     """
 
     _model_name = "kinematic_bicycle"
 
     def __init__(self, problem: Problem | None = None, task_index: int = 0, crash_reward: float | None = None) -> None:
         super().__init__(exp1_problem() if problem is None else problem, task_index, crash_reward)
-        n = self.problem.features.n_inputs
+        n = self.problem.network.n_in
         low = np.full(n, -np.inf)
         high = np.full(n, np.inf)
         if self.problem.features.name == "goal_delta_steer":
@@ -225,7 +226,7 @@ class KinematicBicycleEnv(_TshcEnv):
 
     def _obs(self) -> np.ndarray:
         # a non-finite state only occurs on a crash (the terminal observation); keep the observation in the space
-        s = self.problem.features(self._z, self.task.goal, self._u_prev_steer)
+        s = self.problem.feature_vector(self._z, self.task.goal, (0.0, self._u_prev_steer))
         return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
 
 
@@ -256,7 +257,7 @@ class CartPoleEnv(_TshcEnv):
         return cartpole_goal_flag(z, self.task.tolerance)
 
     def _obs(self) -> np.ndarray:
-        s = self.problem.features(self._z, self.task.goal)
+        s = self.problem.feature_vector(self._z, self.task.goal)
         return np.nan_to_num(s, nan=0.0, posinf=1e300, neginf=-1e300)
 
 

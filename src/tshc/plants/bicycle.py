@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tshc.plants import KMH, Channel, Feature, Mirror, Plant, sincos, sqrt, wrap
+from tshc.plants import KMH, Channel, Defaults, Feature, Mirror, Plant, sincos, sqrt, wrap
 
 if TYPE_CHECKING:
     from tshc.problem.constraints import VVC
@@ -340,6 +340,12 @@ PLANT = Plant(
     pack_extra=_vvc_values,
     mirror=Mirror(states=("y", "psi"), controls=("delta",), by="psi"),
     errors=errors,
-    units={"psi": "deg", "v": "km/h", "heading": "deg", "speed": "km/h"},
+    units={"psi": "deg", "v": "km/h", "delta": "deg", "heading": "deg", "speed": "km/h"},
+    defaults=Defaults(
+        feature="goal_delta_steer",
+        vvc="constant_margin",
+        tasks="heading_grid",
+        tolerance={"distance": 0.25, "heading": 1.0, "speed": 5.0},
+    ),
     doc="Kinematic bicycle (paper Sect. II-B): x, y, heading, speed; commanded speed and steering angle.",
 )

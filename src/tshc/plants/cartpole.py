@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
-from tshc.plants import Channel, Feature, Plant, sincos, wrap
+from tshc.plants import DEG, Channel, Defaults, Feature, Plant, TaskKind, sincos, wrap
 
 
 @dataclass(frozen=True)
@@ -143,6 +144,110 @@ def sincos_features(z, g, a, p):
     return (z[0], z[1], s, c, z[3])
 
 
+# ------------------------------------------------------------------------------------------------ the tasks
+def tolerance(angle_deg: float = 12.0) -> dict:
+    """The goal tolerance (semantics §7, key ``angle``, radians) from degrees; the paper uses +-12 deg."""
+    if not (math.isfinite(angle_deg) and 0.0 < angle_deg < 180.0):
+        raise ValueError(f"angle_deg: {angle_deg!r} must be a number in (0, 180) degrees")
+    return {"angle": angle_deg * DEG}
+
+
+def stabilise(theta0_deg: float = 2.0, t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0):
+    """Paper Sect. IV-B, first basic problem: keep the pole upright, starting at rest near the top.
+
+    Start ``[0, 0, theta0, 0]`` with a small offset ``theta0`` (default 2 deg, so that doing nothing is not a
+    solution); solved when ``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps (eq. 2, semantics §7).
+    """
+    from tshc.problem.tasks import Task
+
+    if not (math.isfinite(theta0_deg) and abs(theta0_deg) < angle_deg):
+        raise ValueError(
+            f"theta0_deg: {theta0_deg!r} must lie strictly inside the goal band (-{angle_deg}, {angle_deg}) degrees"
+        )
+    return Task(
+        start=(0.0, 0.0, theta0_deg * DEG, 0.0),
+        goal=(0.0, 0.0, 0.0, 0.0),
+        tolerance=tolerance(angle_deg),
+        t_max=t_max,
+        t_goal=t_goal,
+    )
+
+
+def swing_up(t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0):
+    """Paper Sect. IV-B, second basic problem: swing the pole up from hanging at rest (theta = pi, semantics §7) and
+    hold it within ``angle`` of upright for ``t_goal`` consecutive steps (eq. 2)."""
+    from tshc.problem.tasks import Task
+
+    return Task(
+        start=(0.0, 0.0, math.pi, 0.0),
+        goal=(0.0, 0.0, 0.0, 0.0),
+        tolerance=tolerance(angle_deg),
+        t_max=t_max,
+        t_goal=t_goal,
+    )
+
+
+#: the named tasks of the config task kind ``cartpole``
+TASKS = ("swing_up", "stabilise")
+
+
+def config_tasks(options: dict, tol: dict, t_max: int, t_goal: int) -> list:
+    """``[tasks] kind = "cartpole"``: ``names`` (default both of :data:`TASKS`) and the stabilise start offset
+    ``theta0_deg`` (default 2), inside the goal band; every task keeps exactly the tolerance given."""
+    from dataclasses import replace
+
+    from tshc.files.validate import number
+
+    names = options.get("names", list(TASKS))
+    if not isinstance(names, list) or not names or any(n not in TASKS for n in names):
+        raise ValueError(f"tasks.names: {names!r} must be a non-empty list of {', '.join(TASKS)}")
+    angle = tol["angle"] * 180.0 / math.pi
+    theta0 = number(options.get("theta0_deg", 2.0), "tasks.theta0_deg")
+    if not abs(theta0) < angle:
+        raise ValueError(f"tasks.theta0_deg: {theta0!r} must lie in (-{angle:g}, {angle:g}) deg (the goal band)")
+    out = [
+        swing_up(t_max=t_max, t_goal=t_goal, angle_deg=angle)
+        if name == "swing_up"
+        else stabilise(theta0_deg=theta0, t_max=t_max, t_goal=t_goal, angle_deg=angle)
+        for name in names
+    ]
+    # the task builders recompute the tolerance from degrees; keep exactly the one given
+    return [replace(t, tolerance=dict(tol)) for t in out]
+
+
+# ------------------------------------------------------------------------------------------------ the figure
+def figure(trajs: list[dict], problem: Any, axes: Any = None) -> Any:
+    """Pole angle [deg] (wrapped, with the goal band), cart position [m] (with the track limits) and applied
+    force [N] against time [s], one line per task; into three given axes or a new figure (``tshc plot``)."""
+    from tshc.plots.figures import new_axes_column
+    from tshc.problem.rewards import wrap_angle
+
+    ts = problem.model.ts
+    fig, axes = new_axes_column(3, axes, (8, 7.5))
+    for k, tr in enumerate(trajs):
+        st = tr["states"]
+        t = np.arange(len(st)) * ts
+        ang = np.array([wrap_angle(a) for a in st[:, 2]]) / DEG
+        label = f"task {k}: start {st[0, 2] / DEG:g} deg, {'solved' if tr['solved'] else 'not solved'}"
+        axes[0].plot(t, ang, lw=1, label=label)
+        axes[1].plot(t, st[:, 0], lw=1)
+        axes[2].plot(t[1:], tr["controls"][:, 0], lw=0.8)
+    band = problem.tasks[0].tolerance["angle"] / DEG
+    for s in (-band, band):
+        axes[0].axhline(s, color="k", ls=":", lw=0.8)
+    for s in (-problem.model.track_limit, problem.model.track_limit):
+        axes[1].axhline(s, color="r", ls=":", lw=0.8)
+    axes[0].set_ylabel("pole angle [deg]")
+    axes[1].set_ylabel("cart position [m]")
+    axes[2].set_ylabel("force [N]")
+    axes[2].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7, loc="best")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 PLANT = Plant(
     name="cartpole",
     states=("x", "x_dot", "theta", "theta_dot"),
@@ -154,5 +259,10 @@ PLANT = Plant(
     tolerances=("angle",),
     angles=("theta",),
     features={"cartpole_sincos": Feature(sincos_features, 5, (2.4, 2.0, 1.0, 1.0, 4.0))},
+    units={"angle": "deg"},
+    tolerance_bounds={"angle": (0.0, 180.0)},
+    defaults=Defaults(hidden=(64, 64), tasks="cartpole", t_max=500, t_goal=250, tolerance={"angle": 12.0}),
+    task_kinds={"cartpole": TaskKind(config_tasks, keys=("names", "theta0_deg"))},
+    figures={"cartpole": figure},
     doc="Cart-pole with friction (paper Sect. IV-B): x, x_dot, theta, theta_dot; force on the cart.",
 )

@@ -146,6 +146,43 @@ class Feature:
 
 
 @dataclass(frozen=True)
+class TaskKind:
+    """A named task generator a plant offers configs (``[tasks] kind = NAME``, docs/plants.md).
+
+    ``build(options, tolerance, t_max, t_goal) -> list of Task``: ``options`` are the ``[tasks]`` keys besides
+    ``kind``, ``t_max`` and ``t_goal`` (only those named in ``keys``), ``tolerance`` the parsed tolerances (SI);
+    a ValueError whose message starts with the dotted field (``tasks.names: ...``) reaches the user as it is.
+    """
+
+    build: Callable
+    keys: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Defaults:
+    """What a config leaves out of ``[features]``, ``[network]``, ``[vvc]``, ``[tasks]`` and ``[tolerance]``.
+
+    ``feature``: the feature vector (default: the plant's first); ``hidden``: the hidden layer sizes of the default
+    MLP; ``vvc``: the VVC kind (one of :data:`tshc.problem.constraints.VVC_KINDS`; not ``none`` only for a plant
+    with the VVC's ``extra_params``); ``tasks``: the task kind; ``t_max`` / ``t_goal``: the horizons;
+    ``tolerance``: a default per tolerance key in the unit the plant declares for it (``Plant.units``), keys
+    without one must be given.
+    """
+
+    feature: str | None = None
+    hidden: tuple[int, ...] = (8,)
+    vvc: str = "none"
+    tasks: str = "list"
+    t_max: int = 3000
+    t_goal: int = 1
+    tolerance: dict[str, float] = field(default_factory=dict)
+
+
+#: the task kinds every plant may use (``list``) and those a plant with ``pose_states`` may use
+GENERIC_TASK_KINDS = ("list", "heading_grid", "parking")
+
+
+@dataclass(frozen=True)
 class Plant:
     """A machine tshc can train controllers for (module doc). ``params`` is a frozen dataclass with a float field
     ``ts`` (the time step) and float fields for every limit the channels name.
@@ -180,9 +217,19 @@ class Plant:
     #: ``g`` (what an online setpoint's error and a goal tuple's fit are reported in); default: the absolute
     #: difference per state, angles wrapped
     errors: Callable | None = None
-    #: units of states, tolerances and parameters where they are not SI in the paper or a user's config
+    #: units of states, control channels, tolerances and parameters where they are not SI in the paper or a config
     #: (:data:`UNITS`): ``{"psi": "deg", "heading": "deg", "speed": "km/h"}`` reads ``tolerance.heading_deg``
     units: dict[str, str] = field(default_factory=dict)
+    #: open bounds ``(lo, hi)`` of a tolerance key, in its declared unit (default: any value >= 0)
+    tolerance_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: what a config leaves out (:class:`Defaults`)
+    defaults: Defaults = field(default_factory=Defaults)
+    #: named task generators a config may choose (:class:`TaskKind`) besides :data:`GENERIC_TASK_KINDS`
+    task_kinds: dict[str, TaskKind] = field(default_factory=dict)
+    #: the plant's own figures for ``tshc plot``: name -> ``figure(trajs, problem, axes=None) -> matplotlib figure``,
+    #: written as ``NAME.png`` (default: the x-y trajectory figures for a plant with ``pose_states``, every state
+    #: and control against time for any other)
+    figures: dict[str, Callable] = field(default_factory=dict)
     doc: str = ""
     _hash: list = field(default_factory=list, compare=False, repr=False)
 
@@ -234,6 +281,25 @@ class Plant:
         for name, unit in self.units.items():
             if unit not in UNITS:
                 raise ValueError(f"plant.units[{name}]: {unit!r} is not one of {', '.join(UNITS)}")
+        d = self.defaults
+        if d.feature is not None and d.feature not in self.features:
+            raise ValueError(f"plant.defaults.feature: {d.feature!r} is not one of {', '.join(self.features)}")
+        if not d.hidden or not all(isinstance(n, int) and n >= 1 for n in d.hidden):
+            raise ValueError(f"plant.defaults.hidden: {d.hidden!r} must be one or more layer sizes >= 1")
+        if not (isinstance(d.t_max, int) and isinstance(d.t_goal, int) and 1 <= d.t_goal <= d.t_max):
+            raise ValueError(f"plant.defaults: t_max {d.t_max!r} and t_goal {d.t_goal!r} need 1 <= t_goal <= t_max")
+        for what, keys in (("defaults.tolerance", d.tolerance), ("tolerance_bounds", self.tolerance_bounds)):
+            for k in keys:
+                if k not in self.tolerance_keys:
+                    raise ValueError(f"plant.{what}: {k!r} is not a tolerance key ({', '.join(self.tolerance_keys)})")
+        for k, (lo, hi) in self.tolerance_bounds.items():
+            if not 0 <= lo < hi:
+                raise ValueError(f"plant.tolerance_bounds[{k}]: ({lo}, {hi}) must satisfy 0 <= lo < hi")
+        for k in self.task_kinds:
+            if k in GENERIC_TASK_KINDS:
+                raise ValueError(f"plant.task_kinds: {k!r} is a task kind of every plant; choose another name")
+        if d.tasks not in self.task_kind_names:
+            raise ValueError(f"plant.defaults.tasks: {d.tasks!r} is not one of {', '.join(self.task_kind_names)}")
         if self.extra_params and self.pack_extra is None:
             raise ValueError("plant.pack_extra: extra_params need a function that fills them")
 
@@ -263,6 +329,23 @@ class Plant:
     @property
     def tolerance_keys(self) -> tuple[str, ...]:
         return self.tolerances if self.tolerances is not None else self.states
+
+    @property
+    def default_feature(self) -> str:
+        """The feature vector a config or a Problem without one uses."""
+        return self.defaults.feature if self.defaults.feature is not None else next(iter(self.features))
+
+    @property
+    def task_kind_names(self) -> tuple[str, ...]:
+        """The task kinds a config may choose: ``list``, the pose kinds when there are ``pose_states``, then
+        the plant's own."""
+        pose = GENERIC_TASK_KINDS[1:] if self.pose_states is not None else ()
+        return ("list", *pose, *self.task_kinds)
+
+    def config_key(self, name: str) -> str:
+        """A tolerance key or parameter as a config names it: ``heading`` in deg is ``heading_deg`` (:data:`UNITS`)."""
+        unit = self.units.get(name)
+        return name if unit is None else f"{name}_{UNITS[unit][1]}"
 
     def angle_index(self) -> tuple[int, ...]:
         return tuple(self.states.index(a) for a in self.angles)

@@ -20,6 +20,8 @@ BUILTIN_PLANTS = {
     "cartpole": "tshc.plants.cartpole",
     "single_track": "tshc.plants.single_track",
 }
+#: the plant a config or a Problem that names none trains for
+DEFAULT_PLANT = "kinematic_bicycle"
 _USER_PLANTS: dict[str, Plant] = {}
 
 

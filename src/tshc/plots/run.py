@@ -1,11 +1,11 @@
 """``tshc plot DIR``: the figures of a run from its ``controller.json`` and ``log.jsonl``.
 
 Every figure comes from a float64 re-simulation of the controller file's theta with the engine's own arithmetic
-(``tshc.engine.trajectories``). Kinematic bicycle: all tasks' paths (``trajectories.png``, paper Fig. 5 left) and
-the solved task with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6).
-and every state and applied control (speed, steering) against time (``time_series.png``: every task when there are
-at most 10, else that longest one). Cart-pole: pole angle, cart position and force against time for every task
-(``cartpole.png``). Any other plant: every state and applied control against time (``time_series.png``). All:
+(``tshc.engine.trajectories``). A plant that declares its own figures (``Plant.figures``): each as ``NAME.png``.
+Otherwise a plant with ``pose_states``: all tasks' paths (``trajectories.png``, paper Fig. 5 left), the solved task
+with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6), and every state
+and applied control against time (``time_series.png``: every task when there are at most 10, else that longest
+one); any other plant: every state and applied control against time (``time_series.png``). All:
 ``learning_curve.png`` (tasks solved by i* per iteration) when ``log.jsonl`` is there.
 """
 
@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from tshc.files.controller_file import problem_from_dict, read_controller
+from tshc.plants import UNITS
 from tshc.plots.figures import new_axes_column
 from tshc.problem import Problem
-from tshc.problem.rewards import wrap_angle
 from tshc.problem.tasks import DEG
 
 
@@ -88,54 +88,21 @@ def time_series_figure(
 
 
 def _display_units(problem: Problem) -> dict[str, tuple[float, str]]:
-    """Factor and label suffix per state and control (``control:<name>``): the bicycle's angles in degrees and
-    speeds in km/h, everything else as the plant states it (SI)."""
-    out: dict[str, tuple[float, str]] = {}
+    """Factor and label suffix per state and control (``control:<name>``): in the unit the plant declares for the
+    name (``Plant.units``: the bicycle's angles in degrees, speeds in km/h), the pose's x and y in m, everything
+    else as the plant states it (SI)."""
     plant = problem.plant
-    for name in plant.states:
-        out[name] = (1.0, "")
-    for ch in plant.controls:
-        out[f"control:{ch.name}"] = (1.0, "")
-    if problem.model_name == "kinematic_bicycle":
-        out.update({"x": (1.0, " [m]"), "y": (1.0, " [m]"), "psi": (1 / DEG, " [deg]"), "v": (3.6, " [km/h]")})
-        out.update({"control:v": (3.6, " [km/h]"), "control:delta": (1 / DEG, " [deg]")})
+    metres = plant.pose_states[:2] if plant.pose_states is not None else ()
+
+    def unit(name: str) -> tuple[float, str]:
+        u = plant.units.get(name)
+        if u is not None:
+            return 1.0 / UNITS[u][0], f" [{u}]"
+        return (1.0, " [m]") if name in metres else (1.0, "")
+
+    out = {name: unit(name) for name in plant.states}
+    out.update({f"control:{ch.name}": unit(ch.name) for ch in plant.controls})
     return out
-
-
-def plot_cartpole(trajs: list[dict], problem: Problem, path: str | os.PathLike) -> Path:
-    """:func:`cartpole_figure` as a PNG."""
-    fig = cartpole_figure(trajs, problem)
-    fig.savefig(path, dpi=120)
-    return Path(path)
-
-
-def cartpole_figure(trajs: list[dict], problem: Problem, axes: Any = None) -> Any:
-    """Pole angle [deg] (wrapped, with the goal band), cart position [m] (with the track limits) and applied
-    force [N] against time [s], one line per task; into three given axes or a new figure."""
-    ts = problem.model.ts
-    fig, axes = new_axes_column(3, axes, (8, 7.5))
-    for k, tr in enumerate(trajs):
-        st = tr["states"]
-        t = np.arange(len(st)) * ts
-        ang = np.array([wrap_angle(a) for a in st[:, 2]]) / DEG
-        label = f"task {k}: start {st[0, 2] / DEG:g} deg, {'solved' if tr['solved'] else 'not solved'}"
-        axes[0].plot(t, ang, lw=1, label=label)
-        axes[1].plot(t, st[:, 0], lw=1)
-        axes[2].plot(t[1:], tr["controls"][:, 0], lw=0.8)
-    band = problem.tasks[0].tolerance["angle"] / DEG
-    for s in (-band, band):
-        axes[0].axhline(s, color="k", ls=":", lw=0.8)
-    for s in (-problem.model.track_limit, problem.model.track_limit):
-        axes[1].axhline(s, color="r", ls=":", lw=0.8)
-    axes[0].set_ylabel("pole angle [deg]")
-    axes[1].set_ylabel("cart position [m]")
-    axes[2].set_ylabel("force [N]")
-    axes[2].set_xlabel("time [s]")
-    axes[0].legend(fontsize=7, loc="best")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    return fig
 
 
 def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, Path]:
@@ -159,14 +126,20 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     trajs = trajectories(problem, theta)
     files: dict[str, Path] = {}
     n_ok = sum(t["solved"] for t in trajs)
-    if problem.model_name == "cartpole":
-        files["cartpole"] = plot_cartpole(trajs, problem, out / "cartpole.png")
-    elif problem.model_name != "kinematic_bicycle":
+    plant = problem.plant
+    if plant.figures:
+        for name, figure in plant.figures.items():
+            figure(trajs, problem).savefig(out / f"{name}.png", dpi=120)
+            files[name] = out / f"{name}.png"
+    elif plant.pose_states is None:
         files["time_series"] = plot_time_series(trajs, problem, out / "time_series.png")
     else:
-        heads = [t.goal[2] / DEG for t in problem.tasks]
+        pose = [plant.states.index(s) for s in plant.pose_states]
+        ip = pose[2]
+        heads = [t.goal[ip] / DEG for t in problem.tasks]
+        goals = [tuple(t.goal[i] for i in pose) for t in problem.tasks]
         files["trajectories"] = plots.plot_trajectories(
-            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved", [t.goal for t in problem.tasks]
+            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved", goals
         )
         solved = [k for k, t in enumerate(trajs) if t["solved"]] or list(range(len(trajs)))
         k = max(solved, key=lambda i: (-trajs[i]["path_length"], trajs[i]["steps"]))
@@ -178,7 +151,7 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
             f"task {k} (goal heading {heads[k]:g} deg): {length:.1f} m, {tr['steps']} steps"
             f"{'' if tr['solved'] else ', not solved'}",
             direction=True,
-            goal=problem.tasks[k].goal,
+            goal=goals[k],
         )
         # speed and steering (and the states) against time: every task when there are few, else the longest one
         few = len(trajs) <= plots.DISCRETE_TASKS

@@ -11,21 +11,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tshc.plants import Plant, get_plant
-from tshc.plants.bicycle import BicycleParams
-from tshc.plants.cartpole import CartPoleParams
+from tshc.plants import DEFAULT_PLANT, Plant, get_plant
 from tshc.problem.constraints import VVC
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP, RecurrentNet
 from tshc.problem.rewards import REWARD_KINDS, RICH_WEIGHTS_DEFAULT
 from tshc.problem.tasks import TaskSet
 
-#: model name -> (parameter record, network outputs, feature vectors that fit it), for the kinematic bicycle and the
-#: cart-pole (the built-ins with their own config keys; single_track goes the way of any plant)
-MODELS = {
-    "kinematic_bicycle": (BicycleParams, 2, ("goal_delta", "goal_delta_steer")),
-    "cartpole": (CartPoleParams, 1, ("cartpole_sincos",)),
-}
 #: network codes the kernels switch on (compile-time: one kernel per code)
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 NET_CODES = {"mlp": NET_MLP, "lstm": NET_LSTM, "gru": NET_GRU}
@@ -70,15 +62,19 @@ class RobustArrays(NamedTuple):
 
 @dataclass(frozen=True)
 class Problem:
-    """Everything Algorithm 1 takes as input except its own hyper-parameters (Alg. 1 step 1)."""
+    """Everything Algorithm 1 takes as input except its own hyper-parameters (Alg. 1 step 1).
+
+    Left out, ``network``, ``features`` and ``model`` come from the plant ``model_name``: the MLP with its default
+    hidden layers (``Plant.defaults``), its default feature vector and the default parameter record.
+    """
 
     tasks: TaskSet
-    network: MLP | RecurrentNet = field(default_factory=lambda: MLP((5, 8, 2)))
-    features: Features = field(default_factory=Features)
-    model: Any = field(default_factory=BicycleParams)  # the plant's parameter record
+    network: MLP | RecurrentNet = None  # type: ignore[assignment]
+    features: Features = None  # type: ignore[assignment]
+    model: Any = None  # the plant's parameter record
     vvc: VVC = field(default_factory=VVC)
     reward: str = "sparse"
-    model_name: str = "kinematic_bicycle"
+    model_name: str = DEFAULT_PLANT
     #: alpha of eq. (rt_rich), one weight >= 0 per state component; only with ``reward="rich"`` (default all 1)
     rich_weights: tuple[float, ...] | None = None
 
@@ -87,12 +83,24 @@ class Problem:
             object.__setattr__(self, "tasks", TaskSet(self.tasks))
         plant = self.plant
         params_cls, feature_names = plant.params, tuple(plant.features)
-        n_out = plant.n_control + getattr(self.model, "n_gears", 0)  # gear outputs follow the channels
+        if self.model is None:
+            object.__setattr__(self, "model", params_cls())
         if not isinstance(self.model, params_cls):
             raise ValueError(
                 f"model.name: {self.model_name!r} needs {params_cls.__name__} parameters, "
                 f"got {type(self.model).__name__}"
             )
+        n_out = plant.n_control + getattr(self.model, "n_gears", 0)  # gear outputs follow the channels
+        if self.features is None:
+            object.__setattr__(self, "features", Features(plant.default_feature))
+        if self.features.name not in feature_names:
+            raise ValueError(
+                f"features.name: {self.features.name!r} does not fit {self.model_name}; "
+                f"use {' or '.join(feature_names)}"
+            )
+        if self.network is None:
+            n_in = plant.features[self.features.name].n
+            object.__setattr__(self, "network", MLP((n_in, *plant.defaults.hidden, n_out)))
         if self.reward not in REWARD_KINDS:
             raise ValueError(f"reward: {self.reward!r} is not one of {', '.join(REWARD_KINDS)}")
         if self.reward != "rich" and self.rich_weights is not None:
@@ -114,11 +122,6 @@ class Problem:
             object.__setattr__(self, "rich_weights", w)
         if not isinstance(self.network, (MLP, RecurrentNet)):
             raise ValueError(f"network: expected an MLP or a RecurrentNet, got {type(self.network).__name__}")
-        if self.features.name not in feature_names:
-            raise ValueError(
-                f"features.name: {self.features.name!r} does not fit {self.model_name}; "
-                f"use {' or '.join(feature_names)}"
-            )
         feat = plant.features[self.features.name]
         if self.features.scale is None:
             object.__setattr__(self, "features", Features(self.features.name, feat.scale))
@@ -189,6 +192,18 @@ class Problem:
     def plant(self) -> Plant:
         """The plant this problem trains a controller for (``model_name``: a built-in or a registered plant)."""
         return get_plant(self.model_name)
+
+    def feature_vector(self, z, goal, a_prev=None) -> np.ndarray:
+        """The network input at state ``z`` for ``goal`` in plain Python: the plant's feature function, its first
+        ``n_scale`` entries divided by this problem's scale; ``a_prev``: the previous raw network outputs
+        (default: zeros)."""
+        plant = self.plant
+        feat = plant.features[self.features.name]
+        a = tuple(a_prev) if a_prev is not None else (0.0,) * self.network.n_out
+        raw = feat.fn(tuple(z), goal, a, plant.record(self.model, self))
+        sc = self.features.scale
+        assert sc is not None
+        return np.array([v / sc[i] if i < feat.n_scaled else v for i, v in enumerate(raw)], dtype=np.float64)
 
     @property
     def n_params(self) -> int:

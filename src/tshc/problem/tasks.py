@@ -14,10 +14,6 @@ from tshc.plants import KMH
 
 DEG = math.pi / 180.0
 
-#: Tolerance keys each model understands (semantics §8: ``distance``, ``heading``, ``speed``; cart-pole ``angle``).
-TOLERANCE_KEYS = {"kinematic_bicycle": ("distance", "heading", "speed"), "cartpole": ("angle",)}
-
-
 #: the longest actuator delay a perturbation may carry (steps)
 DELAY_MAX = 3
 NOISE_DISTS = ("normal", "uniform")
@@ -253,8 +249,11 @@ def heading_grid(
     hi_deg: float = 180.0,
     tolerance: dict | None = None,
     t_max: int = 3000,
+    n_state: int = 4,
+    heading: int = 2,
 ) -> TaskSet:
-    """Experiment 3's tasks: (0,0,0,0) -> (0,0,psi_goal,0) for psi_goal on a degree grid (inclusive)."""
+    """Experiment 3's tasks: (0,0,0,0) -> (0,0,psi_goal,0) for psi_goal on a degree grid (inclusive); for a plant
+    of ``n_state`` states the start is all zeros and the goal all zeros but the state ``heading``."""
     if psi_goal_deg is None:
         if not step_deg > 0:
             raise ValueError(f"step_deg: {step_deg} must be > 0")
@@ -262,44 +261,11 @@ def heading_grid(
         psi_goal_deg = [lo_deg + k * step_deg for k in range(n)]
     tol = bicycle_tolerance() if tolerance is None else tolerance
     return TaskSet(
-        Task(start=(0, 0, 0, 0), goal=(0, 0, p * DEG, 0), tolerance=tol, t_max=t_max, t_goal=1) for p in psi_goal_deg
+        Task(start=(0,) * n_state, goal=_with(n_state, heading, p * DEG), tolerance=tol, t_max=t_max, t_goal=1)
+        for p in psi_goal_deg
     )
 
 
-# ---------------------------------------------------------------------------------------------- cart-pole tasks
-def cartpole_tolerance(angle_deg: float = 12.0) -> dict:
-    """The cart-pole goal tolerance (semantics §7, key ``angle``, radians) from degrees; the paper uses +-12 deg."""
-    if not (math.isfinite(angle_deg) and 0.0 < angle_deg < 180.0):
-        raise ValueError(f"angle_deg: {angle_deg!r} must be a number in (0, 180) degrees")
-    return {"angle": angle_deg * DEG}
-
-
-def stabilise(theta0_deg: float = 2.0, t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0) -> Task:
-    """Paper Sect. IV-B, first basic problem: keep the pole upright, starting at rest near the top.
-
-    Start ``[0, 0, theta0, 0]`` with a small offset ``theta0`` (default 2 deg, so that doing nothing is not a
-    solution); solved when ``|wrap(theta)| <= angle`` for ``t_goal`` consecutive steps (eq. 2, semantics §7).
-    """
-    if not (math.isfinite(theta0_deg) and abs(theta0_deg) < angle_deg):
-        raise ValueError(
-            f"theta0_deg: {theta0_deg!r} must lie strictly inside the goal band (-{angle_deg}, {angle_deg}) degrees"
-        )
-    return Task(
-        start=(0.0, 0.0, theta0_deg * DEG, 0.0),
-        goal=(0.0, 0.0, 0.0, 0.0),
-        tolerance=cartpole_tolerance(angle_deg),
-        t_max=t_max,
-        t_goal=t_goal,
-    )
-
-
-def swing_up(t_max: int = 500, t_goal: int = 250, angle_deg: float = 12.0) -> Task:
-    """Paper Sect. IV-B, second basic problem: swing the pole up from hanging at rest (theta = pi, semantics §7) and
-    hold it within ``angle`` of upright for ``t_goal`` consecutive steps (eq. 2)."""
-    return Task(
-        start=(0.0, 0.0, math.pi, 0.0),
-        goal=(0.0, 0.0, 0.0, 0.0),
-        tolerance=cartpole_tolerance(angle_deg),
-        t_max=t_max,
-        t_goal=t_goal,
-    )
+def _with(n: int, i: int, value: float) -> tuple:
+    """``n`` zeros with ``value`` at index ``i``."""
+    return (0,) * i + (value,) + (0,) * (n - i - 1)
