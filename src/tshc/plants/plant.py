@@ -35,6 +35,10 @@ network output in [-1, 1] affinely onto it. Optional hooks, each a function of t
   before the rate limits (the paper's virtual velocity constraints);
 - ``features``: named feature vectors ``f(z, g, a, p) -> tuple`` (``a``: the previous raw network outputs), the
   first ``n_scale`` entries divided by the feature scale.
+
+What a config and ``tshc plot`` read besides (all optional, docs/plants.md): ``units`` of states, channels and
+tolerance keys, ``tolerance_bounds``, the :class:`Defaults` of what a config leaves out, named task generators
+(:class:`TaskKind`) and the plant's own ``figures``.
 """
 
 from __future__ import annotations
