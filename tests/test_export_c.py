@@ -1,14 +1,19 @@
-"""C export: the generated C99 header, compiled with gcc, against the Python controller.
+"""C export: the generated C99 header, compiled with gcc, against the Python controller and recorded outputs.
 
 The network ``<prefix>_act`` is held against ``MLP.forward`` on 10,000 random float32 feature vectors (max abs
-difference < 1e-5, the issue's bound); ``<prefix>_step`` against ``Controller.act`` along closed-loop
-trajectories (to 1e-9), ``<prefix>_plan`` against ``Controller.plan``, and the cart-pole step against
-features + ``MLP.forward`` + the semantics §7 force scaling.
+difference < 1e-5); ``<prefix>_step`` against ``Controller.act`` along closed-loop trajectories (to 1e-9: the
+network's sums run in another order in numpy), ``<prefix>_plan`` against ``Controller.plan``, and the cart-pole
+step against features + ``MLP.forward`` + the semantics §7 force scaling. Bit for bit: the closed loops of
+``data/export_c`` (the Experiment 3 and 4 controllers, a cart-pole, a spatial-VVC bicycle) reproduce the recorded
+outputs of C written by hand for the bicycle and the cart-pole, and a user's car plant that declares what the
+bicycle declares gets C that reproduces them too.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import math
 import os
 import shutil
@@ -19,7 +24,7 @@ import numpy as np
 import pytest
 
 from tshc.export.c import c_double, export_c, main_export
-from tshc.files.controller_file import controller_dict, problem_from_dict, write_controller
+from tshc.files.controller_file import controller_dict, problem_from_dict, read_controller, write_controller
 from tshc.online.controller import Controller, mirror_state
 from tshc.plants import cartpole
 from tshc.plants.bicycle import BicycleParams
@@ -501,3 +506,145 @@ def test_main_export_writes_atomically_and_never_clobbers(built, tmp_path) -> No
     with pytest.raises(ValueError, match=r"format: 'rust' is not supported \(allowed: c\)"):
         main_export(src, tmp_path / "x.rs", fmt="rust")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.h", "controller.json"]  # no temp files
+
+
+# ------------------------------------------------------------------------------- recorded closed loops (bit for bit)
+REFERENCE = Path(__file__).parent / "data" / "export_c"
+RECORDED = json.loads((REFERENCE / "reference.json").read_text())
+
+
+def drive_recorded(header: str, cases: str, cartpole_plant: bool, workdir: Path) -> str:
+    """Compile ``data/export_c/driver.c`` against ``header``; its output (hex floats) on ``cases``."""
+    (workdir / "controller.h").write_text(header)
+    exe = workdir / "driver"
+    flags = [*CFLAGS, *(["-DCARTPOLE"] if cartpole_plant else [])]
+    res = subprocess.run(
+        [GCC, *flags, "-I", str(workdir), str(REFERENCE / "driver.c"), "-o", str(exe), "-lm"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, f"gcc failed:\n{res.stderr}"
+    return subprocess.run([str(exe)], input=cases, capture_output=True, text=True, check=True).stdout
+
+
+@pytest.mark.parametrize("name", sorted(RECORDED))
+def test_closed_loops_reproduce_the_recorded_outputs(name: str, tmp_path: Path) -> None:
+    """Every tshc_step output of every closed loop (each certified task, plain and mirrored, and the goals tshc_plan
+    picks for setpoints) and every tshc_plan result equals, as a hex float, what the recording gave."""
+    doc = read_controller(REFERENCE / f"{name}.json")
+    cases = (REFERENCE / f"{name}.cases").read_text()
+    out = drive_recorded(export_c(doc), cases, doc["model"]["name"] == "cartpole", tmp_path)
+    assert out.count("\n") == RECORDED[name]["output_lines"]
+    assert hashlib.sha256(out.encode()).hexdigest() == RECORDED[name]["outputs_sha256"]
+    if name == "exp4":  # the recording covers a certified task, mirrored loops and plan lookups
+        assert cases.count("drive") >= 3 and cases.count("plan") >= 50
+        assert " 1 3000 " in cases  # a mirrored 3000-step loop
+
+
+# A user's car: the bicycle's declarations (mirror, hold, pose_states, errors, a speed window) under another name,
+# its functions written with locals named like the generated C's own names and C keywords.
+USER_CAR = """
+import math
+from dataclasses import dataclass
+
+from tshc.plants import KMH, Channel, Feature, Mirror, Plant, sincos, sqrt, wrap
+
+
+@dataclass(frozen=True)
+class Params:
+    ts: float = 0.01
+    wheelbase: float = 3.5
+    v_min: float = -10.0 * KMH
+    v_max: float = 50.0 * KMH
+    dv_min: float = -4.0
+    dv_max: float = 2.5
+    delta_min: float = -35.0 * math.pi / 180.0
+    delta_max: float = 35.0 * math.pi / 180.0
+    ddelta_min: float = -60.0 * math.pi / 180.0
+    ddelta_max: float = 60.0 * math.pi / 180.0
+    margin: float = MARGIN
+
+
+def step(z, u, p, ts):
+    x, y, psi, _ = z
+    v, delta = u
+    sp, cp = sincos(psi)
+    sd, cd = sincos(delta)
+    return (x + ts * v * cp, y + ts * v * sp, psi + ts / p.wheelbase * v * (sd / cd), v)
+
+
+def window(z, g, p):
+    lo, hi = g[3] - p.margin, g[3] + p.margin
+    return lo, hi
+
+
+def goal(z, g, tol, p):
+    s, f = z[0] - g[0], z[1] - g[1]
+    double = wrap(z[2] - g[2])
+    return (sqrt(s * s + f * f) <= tol[0]) & (abs(double) <= tol[1]) & (abs(z[3] - g[3]) <= tol[2])
+
+
+def errors(z, g, p):
+    u, a = z[0] - g[0], z[1] - g[1]
+    return (sqrt(u * u + a * a), abs(wrap(z[2] - g[2])), abs(z[3] - g[3]))
+
+
+def features(z, g, a, p):
+    m = g[0] - z[0]
+    k = g[1] - z[1]
+    int = g[2] - z[2]
+    zs = g[3] - z[3]
+    return (m, k, int, zs, a[1])
+
+
+PLANT = Plant(
+    name="my_car",
+    states=("x", "y", "psi", "v"),
+    controls=(
+        Channel("v", "v_min", "v_max", "dv_min", "dv_max", prev_state="v", window=window, hold=0.0),
+        Channel("delta", "delta_min", "delta_max", "ddelta_min", "ddelta_max"),
+    ),
+    params=Params,
+    step=step,
+    goal=goal,
+    tolerances=("distance", "heading", "speed"),
+    angles=("psi",),
+    pose_states=("x", "y", "psi"),
+    features={"steer": Feature(features, 5, (1.0, 1.0, math.pi, 5.0 / 3.6), n_scale=4)},
+    mirror=Mirror(states=("y", "psi"), controls=("delta",), by="psi"),
+    errors=errors,
+)
+"""
+
+
+def user_car_doc(doc: dict, tmp_path: Path) -> dict:
+    """The controller ``doc`` (a constant-margin bicycle) on the user car: same tasks, theta and goal tuples."""
+    from tshc.plants.registry import load_plant_ref
+
+    bike, theta = problem_from_dict(doc)
+    assert bike.vvc.kind == "constant_margin"
+    path = tmp_path / "my_car.py"
+    path.write_text(USER_CAR.replace("MARGIN", repr(bike.vvc.margin)))
+    car = load_plant_ref(f"{path}:PLANT")
+    problem = Problem(
+        tasks=bike.tasks,
+        network=bike.network,
+        features=Features("steer", scale=bike.features.scale),
+        model=car.params(),
+        model_name=car.name,
+    )
+    out = controller_dict(problem, theta, backend="python")
+    out["goal_tuples"] = copy.deepcopy(doc["goal_tuples"])
+    return out
+
+
+def test_a_user_car_plant_gets_the_same_c(tmp_path: Path) -> None:
+    """The Experiment 4 controller on a user's car plant: its header reproduces the recorded bicycle outputs bit for
+    bit (done and standstill, mirroring, plan), and no plant local clashes with the generated names."""
+    doc = read_controller(REFERENCE / "exp4.json")
+    header = export_c(user_car_doc(doc, tmp_path))
+    for local in ("s", "f", "double", "u", "a", "m", "k", "int", "zs"):
+        assert f"double l_{local} = " in header
+    assert "kinematic_bicycle" not in header and "my_car" in header
+    out = drive_recorded(header, (REFERENCE / "exp4.cases").read_text(), False, tmp_path)
+    assert hashlib.sha256(out.encode()).hexdigest() == RECORDED["exp4"]["outputs_sha256"]

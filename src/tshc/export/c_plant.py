@@ -2,15 +2,20 @@
 
 The plant functions are the ones the kernel is generated from (:mod:`tshc.plants.plant`): arithmetic, comparisons,
 conditional expressions, ``abs/min/max``, the elementary functions and tuple unpacking. Each becomes a C function
-with ``z``, ``goal`` and ``a_prev`` arrays for its state, goal and previous-output arguments; ``p.field`` becomes
-the parameter's value as a literal (the file's parameters are fixed). The step function keeps the actuator
-memory of :meth:`tshc.online.controller.Controller.act`: the last applied controls and the last raw network outputs.
+whose array arguments stand for the Python function's state, goal, tolerance and previous-output arguments;
+``p.field`` becomes the parameter's value as a literal (the file's parameters are fixed) and every local variable
+``name`` becomes ``l_name``, so no plant's names clash with the generated C. What a plant declares beyond its
+functions shapes the rest: the goal hook (or the default goal test) gives ``done``, ``Channel.hold`` the values
+held once done, ``Plant.mirror`` the control mirroring of an episode and of a setpoint, ``Plant.errors`` (or the
+default per-state errors) the fit of a goal tuple in ``<prefix>_plan``. The step function keeps the actuator memory
+of :meth:`tshc.online.controller.Controller.act`: the last applied controls and the last raw network outputs.
 """
 
 from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from tshc.plants import Plant, function_ast
@@ -49,6 +54,12 @@ class _Fn:
         self.locals: set[str] = set()
         self.where = f"{fn.__module__}.{fn.__qualname__}"
 
+    def local(self, name: str) -> str:
+        """The C name of a local variable: ``l_`` + its Python name (no generated name starts so)."""
+        if not (name.isascii() and name.isidentifier()):
+            raise self.fail(f"the local name {name!r} (C needs ASCII letters, digits and '_')")
+        return f"l_{name}"
+
     def fail(self, what: str) -> CTranslationError:
         return CTranslationError(f"plant function {self.where}: {what} cannot be exported to C")
 
@@ -62,7 +73,7 @@ class _Fn:
             raise self.fail(f"the constant {e.value!r}")
         if isinstance(e, ast.Name):
             if e.id in self.locals:
-                return e.id
+                return self.local(e.id)
             raise self.fail(f"the name {e.id!r}")
         if isinstance(e, ast.Attribute):
             if isinstance(e.value, ast.Name) and e.value.id == self.p_arg and e.attr in self.params:
@@ -124,7 +135,7 @@ class _Fn:
             decl = "" if target.id in self.locals else "double "
             code = self.expr(value)
             self.locals.add(target.id)
-            out.append(f"    {decl}{target.id} = {code};")
+            out.append(f"    {decl}{self.local(target.id)} = {code};")
             return
         if isinstance(target, ast.Tuple) and all(isinstance(t, ast.Name) for t in target.elts):
             names = [t.id for t in target.elts]  # type: ignore[attr-defined]
@@ -147,12 +158,12 @@ class _Fn:
                     continue
                 decl = "" if n in self.locals else "double "
                 self.locals.add(n)
-                out.append(f"    {decl}{n} = {t};")
+                out.append(f"    {decl}{self.local(n)} = {t};")
             return
         raise self.fail(f"the assignment target {ast.unparse(target)}")
 
-    def body(self, out_name: str) -> list[str]:
-        """C statements; the returned tuple is written to ``out_name[0..]``."""
+    def body(self, out_name: str | None) -> list[str]:
+        """C statements; the returned tuple is written to ``out_name[0..]`` (``None``: one value, returned)."""
         out: list[str] = []
         stmts = list(self.node.body)
         if stmts and isinstance(stmts[0], ast.Expr) and isinstance(stmts[0].value, ast.Constant):
@@ -160,6 +171,10 @@ class _Fn:
         for s in stmts:
             if isinstance(s, ast.Assign) and len(s.targets) == 1:
                 self.assign(s.targets[0], s.value, out)
+            elif isinstance(s, ast.Return) and s.value is not None and out_name is None:
+                if isinstance(s.value, ast.Tuple):
+                    raise self.fail("a tuple returned where one value is expected")
+                out.append(f"    return {self.expr(s.value)};")
             elif isinstance(s, ast.Return) and s.value is not None:
                 vals = s.value.elts if isinstance(s.value, ast.Tuple) else [s.value]
                 for i, v in enumerate(vals):
@@ -170,18 +185,91 @@ class _Fn:
         return out
 
 
-def plant_code(p: str, P: str, problem, params: dict) -> tuple[str, str]:
-    """``(memory typedef, C functions)`` of a controller on ``problem``'s plant: features, windows, reset, step."""
+def c_array(values, per_line: int = 4, indent: str = "    ") -> str:
+    """A C initializer ``{...}`` of doubles (:func:`c_double`), ``per_line`` to a line."""
+    items = [c_double(v) for v in values]
+    rows = [", ".join(items[k : k + per_line]) for k in range(0, len(items), per_line)]
+    return "{\n" + ",\n".join(indent + r for r in rows) + "\n}"
+
+
+def c_matrix(rows) -> str:
+    """A C initializer ``{{...}, ...}`` of rows of doubles."""
+    return "{\n" + ",\n".join("    " + c_array(r, indent="        ").replace("\n}", "\n    }") for r in rows) + "\n}"
+
+
+def can_plan(plant: Plant) -> bool:
+    """Whether a setpoint's fit can be written: an errors hook, or the default errors (one per state)."""
+    return plant.errors is not None or plant.tolerances is None
+
+
+def _goal_code(p: str, plant: Plant, params: dict) -> str:
+    """``<p>__goal(z, g, tol)``: the plant's goal hook, or every state within its tolerance (angles wrapped)."""
+    ns, nt = plant.n_state, len(plant.tolerance_keys)
+    head = f"static inline int {p}__goal(const double z[{ns}], const double g[{ns}], const double tol[{nt}])"
+    if plant.goal is not None:
+        body = _Fn("goal", plant.goal, {0: "z", 1: "g", 2: "tol"}, 3, params, p).body(None)
+        unused = ["    (void)z;", "    (void)g;", "    (void)tol;"]
+        return f"/* the plant's goal test (its goal hook) */\n{head}\n{{\n" + "\n".join(unused + body) + "\n}"
+    angles = set(plant.angle_index())
+    terms = [
+        f"(fabs({p}__wrap_pi(z[{i}] - g[{i}])) <= tol[{i}])" if i in angles else f"(fabs(z[{i}] - g[{i}]) <= tol[{i}])"
+        for i in range(ns)
+    ]
+    return (
+        f"/* the default goal test: every state within its tolerance, angles wrapped */\n{head}\n{{\n"
+        f"    return {' && '.join(terms)};\n}}"
+    )
+
+
+def _errors_code(p: str, plant: Plant, params: dict) -> str:
+    """``<p>__errors(z, g, e)``: the plant's errors hook, or |z - g| per state (angles wrapped)."""
+    ns, nt = plant.n_state, len(plant.tolerance_keys)
+    head = f"static inline void {p}__errors(const double z[{ns}], const double g[{ns}], double e[{nt}])"
+    if plant.errors is not None:
+        body = ["    (void)z;", "    (void)g;", *_Fn("errors", plant.errors, {0: "z", 1: "g"}, 2, params, p).body("e")]
+        what = "the plant's errors hook"
+    else:
+        angles = set(plant.angle_index())
+        body = [
+            f"    e[{i}] = fabs({p}__wrap_pi(z[{i}] - g[{i}]));"
+            if i in angles
+            else f"    e[{i}] = fabs(z[{i}] - g[{i}]);"
+            for i in range(ns)
+        ]
+        what = "|z - g| per state, angles wrapped"
+    comment = f"/* the errors of state z from goal g, one per tolerance ({what}) */"
+    return f"{comment}\n{head}\n{{\n" + "\n".join(body) + "\n}"
+
+
+def _mirror_lines(plant: Plant, arrays: tuple[str, ...], indent: str = "    ") -> list[str]:
+    """Negate the mirrored states of each array (Plant.mirror)."""
+    assert plant.mirror is not None
+    idx = [plant.states.index(s) for s in plant.mirror.states]
+    return [f"{indent}{a}[{i}] = -{a}[{i}];" for a in arrays for i in idx]
+
+
+def plant_code(p: str, P: str, problem, params: dict, goal_tuples: Sequence[dict] = ()) -> tuple[list[str], str, str]:
+    """``(#defines, typedefs, C functions)`` of a controller on ``problem``'s plant: features, windows, the goal
+    test of ``done``, reset, step and (where the plant's errors can be written) the setpoint lookup ``plan``."""
     plant: Plant = problem.plant
-    ns, nc = plant.n_state, plant.n_control
+    ns, nc, nt = plant.n_state, plant.n_control, len(plant.tolerance_keys)
     feat = plant.features[problem.features.name]
     sc = problem.features.scale
-    f = _Fn("features", feat.fn, {0: "z", 1: "goal", 2: "a_prev"}, 3, params, p)
-    lines = f.body("f")
+    mirror = plant.mirror
+    holds = any(c.hold is not None for c in plant.controls)
+    plan = can_plan(plant)
+    lines = _Fn("features", feat.fn, {0: "z", 1: "goal", 2: "a_prev"}, 3, params, p).body("f")
     n_sc = feat.n_scaled
     scaled = "\n".join(
         f"    s[{i}] = f[{i}] / {c_double(sc[i])};" if i < n_sc else f"    s[{i}] = f[{i}];" for i in range(feat.n)
     )
+    tasks = problem.tasks
+    done_tol = [min(t.tolerance[k] for t in tasks) for k in plant.tolerance_keys]
+    defines = [
+        f"#define {P}_N_CONTROL {nc}",
+        f"#define {P}_N_TOL {nt}",
+        f"#define {P}_DONE_T_GOAL {max(t.t_goal for t in tasks)}",
+    ]
     code = [
         f"""/* wrap to [-pi, pi): a - 2 pi floor((a + pi) / 2 pi), the plant functions' wrap() */
 static inline double {p}__wrap_pi(double a) {{ return a - {c_double(2 * math.pi)} * floor((a + {c_double(math.pi)})
@@ -203,14 +291,17 @@ static inline double {p}__wrap_rem(double a)
 {chr(10).join(lines)}
 {scaled}
 }}""",
+        _goal_code(p, plant, params),
+        f"/* the goal test of done: the tightest tolerance of the tasks per key "
+        f"({', '.join(plant.tolerance_keys)}), the largest t_goal */\n"
+        f"static const double {p}__done_tol[{nt}] = {{{', '.join(c_double(v) for v in done_tol)}}};",
     ]
     win_calls = []
     for k, c in enumerate(plant.controls):
         lo, hi = c_double(params[c.lo]), c_double(params[c.hi])
         w = [f"    /* channel {k}: {c.name} */", f"    lo_a = {lo};", f"    hi_a = {hi};"]
         if c.window is not None:
-            fw = _Fn(f"window_{k}", c.window, {0: "zm", 1: "goal"}, 2, params, p)
-            body = fw.body("ww")
+            body = _Fn(f"window_{k}", c.window, {0: "zm", 1: "goal"}, 2, params, p).body("ww")
             code.append(
                 f"""/* window hook of channel {c.name} */
 static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}], double ww[2])
@@ -221,7 +312,7 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
 }}"""
             )
             w += [
-                f"    {p}__window_{k}(zm, gw, ww);",
+                f"    {p}__window_{k}(zm, gs, ww);",
                 f"    lo_a = {p}__max(ww[0], lo_a);",
                 f"    hi_a = {p}__min(ww[1], hi_a);",
             ]
@@ -251,47 +342,181 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
     for i, (branch_lo, branch_hi) in _angle_branches(problem).items():
         lo_c, pi_c = c_double(branch_lo), c_double(math.pi)
         goal_wrap.append(
-            f"    if (!({lo_c} < gw[{i}] && gw[{i}] <= {c_double(branch_hi)})) gw[{i}] = ({lo_c} + {pi_c}) + "
-            f"{p}__wrap_rem((gw[{i}] - {lo_c}) - {pi_c});"
+            f"    if (!({lo_c} < gs[{i}] && gs[{i}] <= {c_double(branch_hi)})) gs[{i}] = ({lo_c} + {pi_c}) + "
+            f"{p}__wrap_rem((gs[{i}] - {lo_c}) - {pi_c});"
         )
     zm_fix = [
         f"    zm[{plant.states.index(c.prev_state)}] = m->u_prev[{k}];"
         for k, c in enumerate(plant.controls)
         if c.prev_state is not None
     ]
+    mirrored_controls = [k for k, c in enumerate(plant.controls) if mirror and c.name in mirror.controls]
+    unmirror = (
+        ["    if (m->mirror) {", *(f"        a[{k}] = -a[{k}];" for k in mirrored_controls), "    }"]
+        if mirrored_controls
+        else []
+    )
+    mirror_in = ["    if (m->mirror) {", *_mirror_lines(plant, ("zs", "gs"), "        "), "    }"] if mirror else []
+    hold = []
+    if holds:
+        what = ", ".join(f"{c.name} {c.hold:g}" if c.hold is not None else f"{c.name} held" for c in plant.controls)
+        hold = [
+            f"    if (m->done) {{ /* done: {what} (Channel.hold); the network does not run */",
+            *(
+                f"        m->u_prev[{k}] = {c_double(c.hold)};"
+                for k, c in enumerate(plant.controls)
+                if c.hold is not None
+            ),
+            f"        for (k = 0; k < {nc}; ++k) a[k] = m->u_prev[k];",
+            *("    " + ln for ln in unmirror),
+            "        return;",
+            "    }",
+        ]
     code.append(
         f"""{P}_API void {p}_reset({p}_memory *m, const double start[{ns}], int mirror)
 {{
     int k;
     (void)start;
-    (void)mirror;
+{"    m->mirror = mirror != 0;" if mirror else "    (void)mirror;"}
 {chr(10).join(reset)}
     for (k = 0; k < {nc}; ++k) m->a_prev[k] = 0.0;
+    m->done = 0;
+    m->run = 0;
+    m->acted = 0;
+    m->has_goal = 0;
+    for (k = 0; k < {ns}; ++k) m->goal[k] = 0.0;
 }}
 
 {P}_API void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}])
 {{
-    double s[{P}_N_IN], u[{P}_N_OUT], zm[{ns}], gw[{ns}], ww[2], lo_a, hi_a, lo, hi, r_lo, r_hi;
-    int k;
-    (void)ww;
+    double s[{P}_N_IN], u[{P}_N_OUT], zs[{ns}], gs[{ns}], zm[{ns}], ww[2], lo_a, hi_a, lo, hi, r_lo, r_hi;
+    int k, same = m->has_goal;
     (void)zm;
+    (void)ww;
     (void)r_lo;
     (void)r_hi;
-    for (k = 0; k < {ns}; ++k) gw[k] = goal[k];
-{chr(10).join(goal_wrap)}
-    {p}_features(z, gw, m->a_prev, s);
+    for (k = 0; k < {ns}; ++k) same = same && goal[k] == m->goal[k];
+    if (!same) {{ /* a different goal: done is cleared */
+        m->done = 0;
+        m->run = 0;
+        m->has_goal = 1;
+        for (k = 0; k < {ns}; ++k) m->goal[k] = goal[k];
+    }}
+    for (k = 0; k < {ns}; ++k) {{
+        zs[k] = z[k];
+        gs[k] = goal[k];
+    }}
+{chr(10).join(mirror_in + goal_wrap)}
+    if (m->acted && !m->done) {{ /* the goal test applies to states a step produced (eq. 2) */
+        m->run = {p}__goal(zs, gs, {p}__done_tol) ? m->run + 1 : 0;
+        m->done = m->run >= {P}_DONE_T_GOAL;
+    }}
+    m->acted = 1;
+{chr(10).join(hold)}
+    {p}_features(zs, gs, m->a_prev, s);
     {p}_act_d(s, u);
-    for (k = 0; k < {ns}; ++k) zm[k] = z[k];
+    for (k = 0; k < {ns}; ++k) zm[k] = zs[k];
 {chr(10).join(zm_fix)}
 {chr(10).join(win_calls)}
     for (k = 0; k < {nc}; ++k) {{
         m->u_prev[k] = a[k];
         m->a_prev[k] = u[k];
     }}
+{chr(10).join(unmirror)}
 }}"""
     )
     memory = (
-        "/* actuator memory of tshc.Controller: the last applied controls, the last raw network outputs */\n"
-        f"typedef struct {{\n    double u_prev[{nc}];\n    double a_prev[{nc}];\n}} {p}_memory;"
+        "/* actuator memory of tshc.Controller: the last applied controls and the last raw network outputs (in the\n"
+        " * network's frame), the goal test's run of hits and done (latched until reset or a different goal) */\n"
+        f"typedef struct {{\n    double u_prev[{nc}];\n    double a_prev[{nc}];\n"
+        + ("    int mirror;\n" if mirror else "")
+        + f"    int done, run, acted, has_goal;\n    double goal[{ns}];\n}} {p}_memory;"
     )
-    return memory, "\n\n".join(code)
+    if plan:
+        defines.append(f"#define {P}_N_GOAL_TUPLES {len(goal_tuples)}")
+        memory += (
+            f"\n\n/* what {p}_plan chose: the serving task, whether its reached goal lies within the task's\n"
+            f" * tolerances of the setpoint, and that reached goal's errors ({', '.join(plant.tolerance_keys)}) */\n"
+            f"typedef struct {{\n    int task;\n    int certified;\n    double error[{nt}];\n}} {p}_plan_info;"
+        )
+        code.append(_plan_code(p, P, problem, params, list(goal_tuples)))
+    return defines, memory, "\n\n".join(code)
+
+
+def _plan_code(p: str, P: str, problem, params: dict, goal_tuples: list[dict]) -> str:
+    """``<p>_plan``: the goal tuple that serves a setpoint (tshc.online.controller.Controller.plan)."""
+    plant: Plant = problem.plant
+    ns, nt = plant.n_state, len(plant.tolerance_keys)
+    head = (
+        f"{P}_API int {p}_plan(const double setpoint[{ns}], const double weights[{nt}], double goal[{ns}], "
+        f"{p}_plan_info *info)"
+    )
+    n = len(goal_tuples)
+    if not n:
+        return f"""/* no goal tuples: no task of the file was solved */
+{head}
+{{
+    (void)setpoint;
+    (void)weights;
+    (void)goal;
+    if (info) info->task = -1;
+    return -1;
+}}"""
+    tasks = []
+    for g in goal_tuples:
+        k = g.get("task")
+        if k is None:  # the task whose goal the tuple names
+            k = next(j for j, t in enumerate(problem.tasks) if list(t.goal) == list(g["intended"]))
+        tasks.append(int(k))
+    keys = plant.tolerance_keys
+    tols = [problem.tasks[k].tolerance for k in tasks]
+    tol_rows = [[float(t[q]) for q in keys] for t in tols]
+    inv_rows = [[1.0 / t[q] if t[q] > 0 else math.inf for q in keys] for t in tols]
+    mirror = plant.mirror
+    by = plant.states.index(mirror.by) if mirror else None
+    m_set = ["    if (mirror) {", *_mirror_lines(plant, ("zz",), "        "), "    }"] if mirror else []
+    m_goal = ["    if (mirror) {", *_mirror_lines(plant, ("goal",), "        "), "    }"] if mirror else []
+    when = f" (mirrored when its {mirror.by} wraps below 0; returns 1 then)" if mirror else ""
+    return f"""/* goal tuples (intended goal, reached goal, task); the tolerances of their tasks and the inverses */
+static const double {p}__gt_intended[{n}][{ns}] = {c_matrix([g["intended"] for g in goal_tuples])};
+static const double {p}__gt_reached[{n}][{ns}] = {c_matrix([g["reached"] for g in goal_tuples])};
+static const int {p}__gt_task[{n}] = {{{", ".join(str(k) for k in tasks)}}};
+static const double {p}__gt_tol[{n}][{nt}] = {c_matrix(tol_rows)};
+static const double {p}__gt_inv_tol[{n}][{nt}] = {c_matrix(inv_rows)};
+
+{_errors_code(p, plant, params)}
+
+/* the goal to feed {p}_step for a setpoint{when}:
+ * a tuple whose reached goal the task's tolerances certify first, then the smallest normalised error */
+{head}
+{{
+    int mirror = {f"{p}__wrap_rem(setpoint[{by}]) < 0.0" if mirror else "0"};
+    double zz[{ns}], e[{nt}], cbest = 0.0;
+    int k, q, best = -1, cert_best = 0;
+    for (k = 0; k < {ns}; ++k) zz[k] = setpoint[k];
+{chr(10).join(m_set)}
+    for (k = 0; k < {P}_N_GOAL_TUPLES; ++k) {{
+        const double *w = weights ? weights : {p}__gt_inv_tol[k];
+        double acc = 0.0, c;
+        int cert = {p}__goal({p}__gt_reached[k], zz, {p}__gt_tol[k]);
+        {p}__errors({p}__gt_reached[k], zz, e);
+        for (q = 0; q < {nt}; ++q) {{
+            double t = e[q] == 0.0 ? 0.0 : w[q] * e[q];
+            acc += t * t;
+        }}
+        c = sqrt(acc);
+        if (best < 0 || (cert && !cert_best) || (cert == cert_best && c < cbest)) {{
+            best = k;
+            cbest = c;
+            cert_best = cert;
+        }}
+    }}
+    for (k = 0; k < {ns}; ++k) goal[k] = {p}__gt_intended[best][k];
+{chr(10).join(m_goal)}
+    if (info) {{
+        info->task = {p}__gt_task[best];
+        info->certified = cert_best;
+        {p}__errors({p}__gt_reached[best], zz, info->error);
+    }}
+    return mirror;
+}}"""
