@@ -638,13 +638,14 @@ def user_car_doc(doc: dict, tmp_path: Path) -> dict:
     return out
 
 
-def test_a_user_car_plant_gets_the_same_c(tmp_path: Path) -> None:
-    """The Experiment 4 controller on a user's car plant: its header reproduces the recorded bicycle outputs bit for
-    bit (done and standstill, mirroring, plan), and no plant local clashes with the generated names."""
-    doc = read_controller(REFERENCE / "exp4.json")
+@pytest.mark.parametrize("name", ["exp4", "exp3"])
+def test_a_user_car_plant_gets_the_same_c(name: str, tmp_path: Path) -> None:
+    """The Experiment 3 and 4 controllers on a user's car plant: its header reproduces the recorded bicycle outputs
+    bit for bit (done and standstill, mirroring, plan), and no plant local clashes with the generated names."""
+    doc = read_controller(REFERENCE / f"{name}.json")
     header = export_c(user_car_doc(doc, tmp_path))
     for local in ("s", "f", "double", "u", "a", "m", "k", "int", "zs"):
         assert f"double l_{local} = " in header
     assert "kinematic_bicycle" not in header and "my_car" in header
-    out = drive_recorded(header, (REFERENCE / "exp4.cases").read_text(), False, tmp_path)
-    assert hashlib.sha256(out.encode()).hexdigest() == RECORDED["exp4"]["outputs_sha256"]
+    out = drive_recorded(header, (REFERENCE / f"{name}.cases").read_text(), False, tmp_path)
+    assert hashlib.sha256(out.encode()).hexdigest() == RECORDED[name]["outputs_sha256"]

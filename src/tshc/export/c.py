@@ -273,21 +273,24 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         f"  void {p}_reset({p}_memory *m, const double start[{ns}], int mirror);",
         "      Start an episode at state start"
         + (
-            f"; mirror != 0 serves it by control mirroring ({', '.join(mirror.states)} negated"
-            f" before the network, {', '.join(mirror.controls)} after it)."
+            f"; mirror != 0 serves it by control mirroring ({', '.join(mirror.states)} negated before the"
             if mirror
             else " (mirror is unused: the plant declares no symmetry)."
         ),
+        *([f"      network, {', '.join(mirror.controls)} after it)."] if mirror else []),
         f"  void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}]);",
         "      One sampling step (tshc.Controller.act): measured state and goal -> the controls to apply,",
         "      each inside its channel's window (absolute limits, window hook, rate limits); the memory advances.",
         f"      m.done latches after {P}_DONE_T_GOAL consecutive goal hits (until reset or a different goal)"
-        + (
-            "; then the step holds "
-            + ", ".join(f"{c.name} at {c.hold:g}" for c in held)
-            + " and keeps the other controls, without running the network."
+        + (";" if held else "."),
+        *(
+            [
+                "      then the step holds "
+                + ", ".join(f"{c.name} at {c.hold:g}" for c in held)
+                + " and keeps the other controls, without running the network."
+            ]
             if held
-            else "."
+            else []
         ),
     ]
     if can_plan(plant):
