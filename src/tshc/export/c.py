@@ -279,8 +279,9 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         ),
         *([f"      network, {', '.join(mirror.controls)} after it)."] if mirror else []),
         f"  void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}]);",
-        "      One sampling step (tshc.Controller.act): measured state and goal -> the controls to apply,",
-        "      each inside its channel's window (absolute limits, window hook, rate limits); the memory advances.",
+        "      One sampling step (tshc.Controller.act): measured state and goal (NULL: all zero) -> the controls",
+        "      to apply, each inside its channel's window (absolute limits, window hook, rate limits); the memory",
+        "      advances.",
         f"      m.done latches after {P}_DONE_T_GOAL consecutive goal hits (until reset or a different goal)"
         + (";" if held else "."),
         *(

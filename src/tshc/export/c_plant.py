@@ -389,8 +389,11 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
 
 {P}_API void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}])
 {{
+    static const double zero_goal[{ns}] = {{{", ".join(["0.0"] * ns)}}};
     double s[{P}_N_IN], u[{P}_N_OUT], zs[{ns}], gs[{ns}], zm[{ns}], ww[2], lo_a, hi_a, lo, hi, r_lo, r_hi;
-    int k, same = m->has_goal;
+    int k, same;
+    if (!goal) goal = zero_goal; /* NULL: the goal at the origin of every state */
+    same = m->has_goal;
     (void)zm;
     (void)ww;
     (void)r_lo;
