@@ -141,7 +141,7 @@ def cartpole_case(sd: float, steps: int, seed: int = 0) -> tuple[dict, np.ndarra
     z, states = task.start, []
     for _ in range(steps):  # the episode is not cut at a crash: latency needs states, not a score
         states.append(z)
-        z, _ = cartpole.reference_step(z, net.forward(theta, feat(z, None)), p)
+        z = cartpole.PLANT.step(z, (python_step(z),), cartpole.PLANT.record(p), p.ts)
     states = np.array(states)
 
     def python_pass() -> list[float]:

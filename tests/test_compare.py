@@ -11,12 +11,13 @@ import sys
 
 import numpy as np
 import pytest
+from oracles.cartpole import accelerations
 
 from tshc.engine import EvalResult
 from tshc.experiments.compare import mass_perturbations, wilson
 from tshc.plants.bicycle import BicycleParams
 from tshc.plants.bicycle import step as bicycle_step
-from tshc.plants.cartpole import CartPoleParams, accelerations
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem.constraints import VVC
 from tshc.problem.tasks import DEG, KMH, Task, bicycle_tolerance
 

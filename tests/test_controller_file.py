@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles.bicycle import apply_controls, reference_step
 
 from tshc.engine import evaluate
 from tshc.files.controller_file import (
@@ -21,8 +22,7 @@ from tshc.files.controller_file import (
     verify,
     write_controller,
 )
-from tshc.online.controller import Controller, apply_controls
-from tshc.plants.bicycle import reference_step
+from tshc.online.controller import Controller
 
 _REPO = Path(__file__).resolve().parents[1]
 GOLDEN = _REPO / "tests" / "data" / "golden_results.json"  # provenance: tests/data/README.md

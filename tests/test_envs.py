@@ -11,6 +11,7 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
+from oracles.bicycle import bicycle_goal_flag  # noqa: E402
 
 from tshc.engine import evaluate  # noqa: E402
 from tshc.engine.reference import rollout  # noqa: E402
@@ -19,6 +20,7 @@ from tshc.gym.envs import (  # noqa: E402
     CartPoleEnv,
     KinematicBicycleEnv,
     KinematicBicycleGoalEnv,
+    PlantEnv,
     cartpole_swing_up_problem,
     exp1_problem,
 )
@@ -28,7 +30,6 @@ from tshc.problem import Problem  # noqa: E402
 from tshc.problem.constraints import VVC  # noqa: E402
 from tshc.problem.features import Features  # noqa: E402
 from tshc.problem.networks import MLP  # noqa: E402
-from tshc.problem.rewards import bicycle_goal_flag  # noqa: E402
 from tshc.problem.tasks import Task, bicycle_tolerance, cartpole_tolerance, stabilise, swing_up  # noqa: E402
 
 ENV_CLASSES = (KinematicBicycleEnv, CartPoleEnv, KinematicBicycleGoalEnv)
@@ -145,7 +146,8 @@ def _thetas(problem: Problem, n: int, seed: int) -> np.ndarray:
     ids=["bicycle", "cartpole", "exp1"],
 )
 def test_episode_matches_engine(make_problem, env_cls):
-    """The env driven by theta gives the reference rollout's states (1e-12), steps, solved, P, J; numba agrees."""
+    """The env driven by theta gives the reference rollout's states and controls bit for bit, steps, solved, P, J;
+    numba agrees."""
     problem = make_problem()
     thetas = _thetas(problem, 8, seed=6)
     engine = evaluate(problem, thetas, "numba")
@@ -157,12 +159,12 @@ def test_episode_matches_engine(make_problem, env_cls):
             ep = run_env(env, problem, theta)
             info = ep["info"]
             assert ep["states"].shape == ref["states"].shape
-            np.testing.assert_allclose(ep["states"], ref["states"], rtol=0, atol=1e-12)
-            np.testing.assert_allclose(ep["controls"], ref["controls"], rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(ep["states"], ref["states"])
+            np.testing.assert_array_equal(ep["controls"], ref["controls"])
             assert info["steps"] == ref["steps"] == engine.steps[i, k]
             assert info["solved"] == ref["solved"] == engine.solved[i, k]
             assert info["spec_return"] == ref["ret"] == engine.ret[i, k]
-            assert info["path_length"] == pytest.approx(ref["path_length"], abs=1e-12)
+            assert info["path_length"] == ref["path_length"]
             assert info["path_length"] == pytest.approx(engine.path[i, k], rel=1e-9, abs=1e-9)
             crashed = info["crashed"]
             assert ep["terminated"] == (crashed or info["solved"])
@@ -243,8 +245,8 @@ def test_action_clipped_and_validated():
 def test_constructor_errors():
     with pytest.raises(ValueError, match=r"task_index: 3 must be an integer in \[0, 2\]"):
         KinematicBicycleEnv(bicycle_problem(), task_index=3)
-    with pytest.raises(ValueError, match="problem.model_name: CartPoleEnv needs 'cartpole'"):
-        CartPoleEnv(bicycle_problem())
+    with pytest.raises(TypeError, match="problem: PlantEnv needs a tshc.problem.Problem"):
+        PlantEnv()
     with pytest.raises(ValueError, match="crash_reward: inf must be a finite number <= 0"):
         CartPoleEnv(crash_reward=math.inf)
     env = CartPoleEnv(cartpole_problem(), task_index=1)
@@ -278,3 +280,94 @@ def test_goal_env_trains_with_sb3_her():
     rewards = model.replay_buffer.sample(512).rewards.numpy().ravel()
     assert set(np.unique(rewards)) <= {0.0, -1.0}
     assert (rewards == 0.0).any() and (rewards == -1.0).any()  # relabelled goals reached, original goal not
+
+
+# The registered ids on the reference helpers: one episode per id from reset(seed=0), driven by 100+ uniform draws in
+# [-1.3, 1.3] (clipped) or by a network (theta ~ N(0, 0.3^2), seed 5). Per episode: steps, the sha256 prefix of the
+# rewards and (terminated, truncated, goal_flag, crashed, solved) flags, the final state. The rewards, flags and
+# step counts are those of the envs' hand-written steps they replace; the bicycle's final state differs from theirs
+# by at most 4.5e-16 (tan against sin/cos of the steering), the cart-pole's not at all.
+REGISTERED_EPISODES = {
+    ("tshc/KinematicBicycle-v0", 1): (
+        100,
+        "e2df26f87bb3fe0d",
+        [-17.768701285921892, 10.563806672123041, -0.8593151661717595, -2.7721067991805013],
+    ),
+    ("tshc/KinematicBicycle-v0", 2): (
+        100,
+        "e2df26f87bb3fe0d",
+        [-7.168054162015822, 0.38082782736031334, -0.2579596858951676, 2.13393545179457],
+    ),
+    ("tshc/CartPole-v0", 1): (
+        204,
+        "4889af93a76eb07f",
+        [2.400841876455763, 0.7716492410277737, 2.4194572176270053, 0.03846928284739959],
+    ),
+    ("tshc/CartPole-v0", 2): (
+        44,
+        "2ad8bc91eb05aa0d",
+        [-2.445905835399787, -6.353959507458874, 1.713475236134894, 0.5533340304514482],
+    ),
+    ("tshc/KinematicBicycleGoal-v0", 1): (
+        100,
+        "e2df26f87bb3fe0d",
+        [-17.768701285921892, 10.563806672123041, -0.8593151661717595, -2.7721067991805013],
+    ),
+}
+#: sha256 prefixes of every observation, reward, state, applied control, path increment and flag of the episodes
+#: above (random actions, then the network where there is one): the reference helpers' bits
+REGISTERED_DIGESTS = {
+    "tshc/KinematicBicycle-v0": ("0c38301233e0fd2b", "7c713597b5b0d219"),
+    "tshc/CartPole-v0": ("251fcbf5ff0c5092", "0a2ad8c8d648e3d3"),
+    "tshc/KinematicBicycleGoal-v0": ("df0805fa7fd70652",),
+}
+
+
+def _registered_episode(env, seed: int, policy=None) -> tuple[int, str, str, list[float]]:
+    import hashlib
+
+    full, short = hashlib.sha256(), hashlib.sha256()
+
+    def put(o) -> None:
+        if isinstance(o, dict):
+            for k in sorted(o):
+                put(o[k])
+        else:
+            full.update(np.asarray(o, dtype=np.float64).tobytes())
+
+    obs, info = env.reset(seed=0)
+    put(obs)
+    put(info["state"])
+    rng = np.random.default_rng(seed)
+    rewards, flags = [], []
+    while True:
+        a = rng.uniform(-1.3, 1.3, env.action_space.shape[0]) if policy is None else policy(obs)
+        obs, r, term, trunc, info = env.step(a)
+        for v in (obs, r, info["state"], info["control"], info["path_increment"]):
+            put(v)
+        f = (term, trunc, info["goal_flag"], info["crashed"], info["solved"])
+        full.update(bytes(f))
+        rewards.append(r)
+        flags.append(f)
+        if term or trunc:
+            break
+    short.update(np.array(rewards).tobytes() + repr(flags).encode())
+    return len(rewards), short.hexdigest()[:16], full.hexdigest()[:16], info["state"].tolist()
+
+
+@pytest.mark.parametrize("env_id", sorted(REGISTERED_DIGESTS))
+def test_registered_ids_give_the_recorded_episodes(env_id):
+    """Each registered id gives the recorded steps, rewards and flags exactly, the recorded final state to 4.5e-16
+    and the recorded digest of every value bit for bit."""
+    env = gym.make(env_id).unwrapped
+    p = env.problem
+    theta = np.random.default_rng(5).normal(0, 0.3, p.n_params)
+    for i, want in enumerate(REGISTERED_DIGESTS[env_id]):
+        seed = i + 1
+        policy = None if seed == 1 else (lambda o: p.network.forward(theta, o))
+        steps, short, full, final = _registered_episode(env, seed, policy)
+        if seed == 1 or "Goal" not in env_id:
+            n, rewards, state = REGISTERED_EPISODES[(env_id, seed)]
+            assert (steps, short) == (n, rewards)
+            np.testing.assert_allclose(final, state, rtol=0, atol=4.5e-16)
+        assert full == want

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from oracles.cartpole import reference_step
 
 from tshc.cli import cli
 from tshc.engine import evaluate
 from tshc.experiments import exp2
 from tshc.files.controller_file import read_controller, verify
-from tshc.plants.cartpole import CartPoleParams, reference_step
+from tshc.plants.cartpole import CartPoleParams
 from tshc.problem.features import Features
 from tshc.problem.tasks import DEG, Task, TaskSet, stabilise, swing_up
 

@@ -10,12 +10,13 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from oracles.bicycle import mirror_state
 
 from tshc.cli import cli
 from tshc.engine import evaluate, trajectories
 from tshc.experiments import exp3
 from tshc.files.controller_file import controller_dict, read_controller, verify
-from tshc.online.controller import Controller, mirror_state
+from tshc.online.controller import Controller
 from tshc.plants.bicycle import BicycleParams
 from tshc.problem.tasks import DEG
 
@@ -330,7 +331,7 @@ def test_trajectories_record_the_cartpole_force():
 def test_act_with_a_setpoint_equals_drive(trained):
     """``act_setpoint`` (goal tuples + mirroring inside the step) reproduces ``drive`` for a mirrored setpoint, and
     a setpoint change mid-episode keeps the applied steering continuous across the mirror switch."""
-    from tshc.online.controller import apply_controls
+    from oracles.bicycle import apply_controls
 
     c = trained
     sp = [0.0, 0.0, 320 * DEG, 0.0]  # -40 deg: mirrored, nearest tuple 30 deg

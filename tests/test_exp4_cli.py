@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from oracles.bicycle import bicycle_goal_flag
 
 from tshc.cli import cli
 from tshc.experiments import exp4
 from tshc.files.controller_file import read_controller, verify
 from tshc.online.controller import Controller
-from tshc.problem.rewards import bicycle_goal_flag
 
 SUMMARY_KEYS = {
     "wall_time_s",

@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles import cartpole
+from oracles.bicycle import mirror_state
 
 from tshc.export.c import c_double, export_c, main_export
 from tshc.files.controller_file import controller_dict, problem_from_dict, write_controller
-from tshc.online.controller import Controller, mirror_state
-from tshc.plants import cartpole
+from tshc.online.controller import Controller
 from tshc.plants.bicycle import BicycleParams
 from tshc.plants.cartpole import CartPoleParams
 from tshc.problem import Problem

@@ -15,18 +15,19 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from oracles.bicycle import bicycle_goal_flag, crash_flag, reference_step, windows
 
 from tshc.engine import EvalResult, evaluate
 from tshc.engine import fastmath as fm
 from tshc.engine.numba_cpu import BLOCK, evaluate_numba
 from tshc.engine.reference import rollout
 from tshc.files.controller_file import problem_from_dict
-from tshc.plants.bicycle import BicycleParams, reference_step, windows
+from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
 from tshc.problem.constraints import KMH, VVC, VVC_KINDS, clip, rate_window, scale_output, vvc_bounds
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
-from tshc.problem.rewards import GoalCounter, bicycle_goal_flag, crash_flag, wrap_angle
+from tshc.problem.rewards import GoalCounter, wrap_angle
 from tshc.problem.tasks import Task, TaskSet, bicycle_tolerance, heading_grid
 
 DEG = math.pi / 180.0
@@ -132,7 +133,9 @@ def test_golden_cartpole_reproduced(golden_doc: dict, case: int, backend: str) -
 
 def test_cartpole_reference_step_by_hand() -> None:
     """semantics §7 at theta = 0.1 rad, at rest, F = +5 N (u = 0.5), computed here term by term."""
-    from tshc.plants.cartpole import CartPoleParams, reference_step
+    from oracles.cartpole import reference_step
+
+    from tshc.plants.cartpole import CartPoleParams
 
     p = CartPoleParams()
     th, F = 0.1, 5.0

@@ -11,9 +11,10 @@ import shutil
 
 import numpy as np
 import pytest
+from oracles.bicycle import apply_controls, mirror_state
 
 from tshc.engine.reference import goal_flag
-from tshc.online.controller import Controller, SetpointError, apply_controls, mirror_state
+from tshc.online import Controller, SetpointError
 from tshc.problem.tasks import DEG
 
 HOLD_S = 10.0

@@ -30,7 +30,7 @@ from tshc.files.controller_file import (
     verify,
     write_controller,
 )
-from tshc.online.controller import Controller
+from tshc.online import Controller
 from tshc.problem.tasks import DEG
 from tshc.search.runner import run_tshc
 

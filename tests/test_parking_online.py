@@ -20,7 +20,7 @@ from tshc.engine import reference as ref
 from tshc.experiments import exp6
 from tshc.export.c import export_partition_c
 from tshc.files.controller_file import controller_dict, write_controller
-from tshc.online.controller import Controller, PartitionedController, check_partition, nearest_start, start_distance
+from tshc.online import Controller, PartitionedController, check_partition, nearest_start, start_distance
 from tshc.problem import Problem, parking
 from tshc.problem.constraints import KMH, VVC
 from tshc.problem.features import Features
@@ -136,7 +136,7 @@ def test_an_off_grid_start_pose_drives_through_the_nearest_training_start(bay, t
     assert d["steps"] <= bay.tasks[3].t_max and not d["parked"]
     # three numbers: standing
     assert ctl.drive_from(start[:3])["steps"] == d["steps"]
-    with pytest.raises(ValueError, match=r"start: .* must be 3 or 4 finite numbers"):
+    with pytest.raises(ValueError, match=r"start: .* must be 3 finite numbers \(the pose x, y, psi\) or 4"):
         ctl.drive_from((1.0, 2.0))
     with pytest.raises(ValueError, match="start"):
         ctl.drive_from((1.0, 2.0, math.nan))

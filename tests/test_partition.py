@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from tshc.export.c import export_partition_c
-from tshc.online.controller import PartitionedController, check_partition, load_any, read_partition
+from tshc.online import PartitionedController, check_partition, load_any, read_partition
 from tshc.problem import Problem
 from tshc.problem.constraints import VVC
 from tshc.problem.features import Features
@@ -192,7 +192,7 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     from click.testing import CliRunner
 
     from tshc.cli import cli
-    from tshc.online.controller import Controller
+    from tshc.online import Controller
 
     out = tmp_path / "p"
     args = ["reproduce", "exp3", "--out", str(out), "--step-deg", "30", "--n", "40", "--t-max", "150"]

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from oracles.bicycle import rich_reward
 
 from tshc.engine import evaluate
 from tshc.engine.numba_cpu import evaluate_numba
@@ -13,7 +14,6 @@ from tshc.problem import Problem
 from tshc.problem.constraints import VVC
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP, RecurrentNet
-from tshc.problem.rewards import rich_reward
 from tshc.problem.tasks import Task, heading_grid
 from tshc.search.algorithm import TSHCConfig, TSHCState
 

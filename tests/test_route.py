@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from tshc.cli import cli
 from tshc.files.controller_file import write_controller
 from tshc.files.validate import ValidationError
-from tshc.online.controller import Controller
+from tshc.online import Controller
 from tshc.online.route import Leg, Route, load_route, parse_route, run_route, to_frame
 from tshc.problem.tasks import DEG
 

@@ -28,7 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 from tshc.files import validate
-from tshc.gym.envs import _TshcEnv
+from tshc.gym.envs import PlantEnv
 
 METHODS = ("ppo", "ddpg", "sac_her")
 
@@ -140,7 +140,7 @@ def train_wall_budget(method: str, env: gym.Env, seed: int, budget_s: float, tor
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
     torch.set_num_threads(torch_threads)
     base = env.unwrapped
-    assert isinstance(base, _TshcEnv)  # a tshc.gym.envs environment
+    assert isinstance(base, PlantEnv)  # a tshc.gym.envs environment
     t_max = max(int(t.t_max) for t in base.problem.tasks)
     rec = EpisodeRecorder(env)
     model = make_model(method, rec, seed, t_max)
@@ -243,7 +243,7 @@ def run(method: str, env: gym.Env, seed: int, budget: int, torch_threads: int = 
         raise ValueError(f"budget: {budget!r} must be an integer >= 1 (rollouts)")
     torch.set_num_threads(torch_threads)
     base = env.unwrapped
-    assert isinstance(base, _TshcEnv)  # a tshc.gym.envs environment: one task of a problem
+    assert isinstance(base, PlantEnv)  # a tshc.gym.envs environment: one task of a problem
     t_max = int(base.task.t_max)
     rec = EpisodeRecorder(env)
     model = make_model(method, rec, seed, t_max)

@@ -1160,7 +1160,7 @@ def verify_cmd(
     need_matplotlib(robust is not None and not no_figure, ", or pass --no-figure")
 
     from tshc.files.controller_file import read_controller, verify
-    from tshc.online.controller import is_partition
+    from tshc.online.partitions import is_partition
     from tshc.search.partition import verify_partition
 
     try:
@@ -1436,7 +1436,7 @@ def drive_cmd(
     import math
 
     from tshc.files.controller_file import IntegrityError
-    from tshc.online.controller import Controller, SetpointError
+    from tshc.online import Controller, SetpointError
 
     if route_path is not None and (setpoint is not None or start is not None or obstacles_path is not None):
         raise click.UsageError(
@@ -1497,7 +1497,7 @@ DRIVE_KEYS = ("steps", "path_length", "final_state", "crashed", "collision", "mi
 
 def _read_obstacles(path: Path) -> tuple:
     """``--obstacles FILE``: a JSON list of obstacles (or ``{"obstacles": [...]}``)."""
-    from tshc.online.controller import obstacles_from
+    from tshc.online import obstacles_from
 
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
@@ -1585,7 +1585,7 @@ def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_
 
     from tshc.files.controller_file import IntegrityError
     from tshc.files.runfiles import write_json
-    from tshc.online.controller import Controller, SetpointError
+    from tshc.online import Controller, SetpointError
     from tshc.online.route import load_route, route_figure, run_route, summary
 
     if out is not None:

@@ -16,11 +16,15 @@ import numpy as np
 
 from tshc.engine import fastmath, fastmath32
 from tshc.engine.result import EvalResult
-from tshc.plants import bicycle as B
-from tshc.plants import cartpole
 from tshc.problem import NET_LSTM, NET_MLP, Problem
 from tshc.problem.constraints import VVC_CONSTANT_MARGIN, VVC_NONE
 from tshc.problem.rewards import REWARD_RICH
+
+# The packed parameter vectors this backend reads (``Plant.pack``: the record's kernel fields, then the extra
+# parameters, then the gear ranges): the kinematic bicycle's, then the cart-pole's.
+P_TS, P_L, P_VMIN, P_VMAX, P_DVMIN, P_DVMAX, P_DMIN, P_DMAX, P_DDMIN, P_DDMAX, P_VVC, P_MARGIN, P_RADIUS = range(13)
+P_NGEARS, P_GEAR0 = 13, 14
+C_TS, C_G, C_MC, C_MP, C_L, C_MUC, C_MUP, C_FMAX, C_FMIN, C_TRACK = range(10)
 
 TWO_PI = 2.0 * np.pi
 
@@ -88,36 +92,36 @@ def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_si
     """semantics §2 steps 3-8 for all rollouts: next state, applied steering, dp, crash and goal flags."""
     xg, yg, psig, vg = goal_t
     R = x.shape[0]
-    ts = mp[B.P_TS]
-    vmin_abs, vmax_abs = mp[B.P_VMIN], mp[B.P_VMAX]
-    vvc = int(mp[B.P_VVC])
+    ts = mp[P_TS]
+    vmin_abs, vmax_abs = mp[P_VMIN], mp[P_VMAX]
+    vvc = int(mp[P_VVC])
     # 3. windows (VVC on speed, measured before the step)
     if vvc == VVC_NONE:
         vlo, vhi = np.full(R, vmin_abs), np.full(R, vmax_abs)
     elif vvc == VVC_CONSTANT_MARGIN:
-        vlo, vhi = vg - mp[B.P_MARGIN], vg + mp[B.P_MARGIN]
+        vlo, vhi = vg - mp[P_MARGIN], vg + mp[P_MARGIN]
     else:
         ex, ey = x - xg, y - yg
         e_d = np.sqrt(ex * ex + ey * ey)
-        f = e_d / mp[B.P_RADIUS]
-        inside = e_d < mp[B.P_RADIUS]
+        f = e_d / mp[P_RADIUS]
+        inside = e_d < mp[P_RADIUS]
         vlo = np.where(inside, vg + (vmin_abs - vg) * f, vmin_abs)
         vhi = np.where(inside, vg + (vmax_abs - vg) * f, vmax_abs)
     vlo, vhi = np.maximum(vlo, vmin_abs), np.minimum(vhi, vmax_abs)
-    if mp.shape[0] > B.P_NGEARS:  # gear channel: argmax of the gear outputs (strict >, lowest index on ties)
-        n_g = int(mp[B.P_NGEARS])
+    if mp.shape[0] > P_NGEARS:  # gear channel: argmax of the gear outputs (strict >, lowest index on ties)
+        n_g = int(mp[P_NGEARS])
         g = np.zeros(R, dtype=np.int64)
         best = h[:, 2]
         for q in range(1, n_g):
             up = h[:, 2 + q] > best
             best = np.where(up, h[:, 2 + q], best)
             g = np.where(up, q, g)
-        g_lo, g_hi = mp[B.P_GEAR0 + 2 * g], mp[B.P_GEAR0 + 2 * g + 1]
+        g_lo, g_hi = mp[P_GEAR0 + 2 * g], mp[P_GEAR0 + 2 * g + 1]
         lo_g, hi_g = np.maximum(vlo, g_lo), np.minimum(vhi, g_hi)
         disjoint = lo_g > hi_g
         vlo, vhi = np.where(disjoint, g_lo, lo_g), np.where(disjoint, g_hi, hi_g)
-    lo_v, hi_v = _rate_window(v, vlo, vhi, mp[B.P_DVMIN], mp[B.P_DVMAX], ts)
-    lo_d, hi_d = _rate_window(d_prev, mp[B.P_DMIN], mp[B.P_DMAX], mp[B.P_DDMIN], mp[B.P_DDMAX], ts)
+    lo_v, hi_v = _rate_window(v, vlo, vhi, mp[P_DVMIN], mp[P_DVMAX], ts)
+    lo_d, hi_d = _rate_window(d_prev, mp[P_DMIN], mp[P_DMAX], mp[P_DDMIN], mp[P_DDMAX], ts)
     # 4. affine scaling
     v_t = lo_v + (h[:, 0] + 1.0) * 0.5 * (hi_v - lo_v)
     d_t = lo_d + (h[:, 1] + 1.0) * 0.5 * (hi_d - lo_d)
@@ -144,9 +148,8 @@ def _bicycle_step(x, y, psi, v, d_prev, h, mp, goal_t, tol, ws, ts_over_L, np_si
 
 def _cartpole_step(x, xd, th, thd, u0, mp, tol, np_sincos):
     """semantics §7 for all rollouts, in the numba kernel's operation order; the cart-pole has no path (dp = 0)."""
-    C = cartpole
-    ts, g, mc, mpole, hl = mp[C.C_TS], mp[C.C_G], mp[C.C_MC], mp[C.C_MP], mp[C.C_L]
-    muc, mup, fmax, fmin, track = mp[C.C_MUC], mp[C.C_MUP], mp[C.C_FMAX], mp[C.C_FMIN], mp[C.C_TRACK]
+    ts, g, mc, mpole, hl = mp[C_TS], mp[C_G], mp[C_MC], mp[C_MP], mp[C_L]
+    muc, mup, fmax, fmin, track = mp[C_MUC], mp[C_MUP], mp[C_FMAX], mp[C_FMIN], mp[C_TRACK]
     m = mc + mpole
     mpl = mpole * hl
     force = fmin + (u0 + 1.0) * 0.5 * (fmax - fmin)
@@ -204,7 +207,7 @@ def evaluate_numpy(
     J = np.zeros(R, dtype=FT)
     neg_inf = FT(-np.inf)
     cart = pk.plant == "cartpole"
-    ts_over_L = None if cart else mp[B.P_TS] / mp[B.P_L]
+    ts_over_L = None if cart else mp[P_TS] / mp[P_L]
     # Alg. 1 step 11: recurrent state zero at every task start
     rows = 2 if pk.net == NET_LSTM else 1
     net_state = [[np.zeros((R, H), dtype=FT)] * rows for H in getattr(problem.network, "hidden", ())]

@@ -736,7 +736,7 @@ def main_export(
         raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
     import json
 
-    from tshc.online.controller import is_partition
+    from tshc.online.partitions import is_partition
 
     with open(controller_path, encoding="utf-8") as f:
         try:
@@ -775,7 +775,7 @@ def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
     partition (``dispatch.rule = nearest_start``) also gets ``<prefix>_dispatch_start``, the member that owns the
     training start pose nearest to a start pose (:meth:`PartitionedController.dispatch_start`)."""
     from tshc.files.controller_file import problem_from_dict
-    from tshc.online.controller import HEADING_WEIGHT, check_partition
+    from tshc.online import HEADING_WEIGHT, check_partition
 
     check_partition(doc)
     p, P = name_prefix, name_prefix.upper()

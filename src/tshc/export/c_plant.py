@@ -245,10 +245,10 @@ static inline void {p}__window_{k}(const double zm[{ns}], const double goal[{ns}
         else f"    m->u_prev[{k}] = 0.0;"
         for k, c in enumerate(plant.controls)
     ]
-    from tshc.online.controller import _angle_branches
+    from tshc.online.controller import angle_branches
 
     goal_wrap = []  # each angle of the goal moved by whole turns into the tasks' range (Controller.wrap_goal)
-    for i, (branch_lo, branch_hi) in _angle_branches(problem).items():
+    for i, (branch_lo, branch_hi) in angle_branches(problem).items():
         lo_c, pi_c = c_double(branch_lo), c_double(math.pi)
         goal_wrap.append(
             f"    if (!({lo_c} < gw[{i}] && gw[{i}] <= {c_double(branch_hi)})) gw[{i}] = ({lo_c} + {pi_c}) + "

@@ -1,11 +1,12 @@
 """Receding operation with target resets: a controller driven through a sequence of setpoints (a route).
 
-The kinematic bicycle is invariant to where it stands and which way it faces, so each leg is planned in the frame
-of the pose the car has when the leg begins: the next setpoint (given in the route's frame, the start pose's) is
-expressed relative to that pose, :meth:`tshc.online.controller.Controller.plan` picks the goal tuple and mirroring for
-it, and
-the controller sees its state in that frame until the leg ends. The plant itself is simulated in the route's frame,
-optionally with other parameters than the controller was trained on (``params``: a perturbed machine).
+Routes are for a plant with a pose (``Plant.pose_states``: x, y, heading) whose dynamics do not depend on where it
+stands and which way it faces (its other states are body-frame quantities, like the bicycle's speed), so each leg
+is planned in the frame of the pose the car has when the leg begins: the next setpoint (given in the route's frame,
+the start pose's) is expressed relative to that pose, :meth:`tshc.online.Controller.plan` picks the goal tuple and
+mirroring for it, and the controller sees its state in that frame until the leg ends. The plant itself is simulated
+in the route's frame, optionally with other parameters than the controller was trained on (``params``: a perturbed
+machine).
 
 A leg ends when the intended goal is reached (the goal test of training, eq. 1-2, where ``done`` latches), on a
 crash, after its ``switch_after_s`` (the setpoint moves on, done or not: "the setpoint moved every 2 s") or after
@@ -27,7 +28,9 @@ import numpy as np
 
 from tshc.engine import reference as ref
 from tshc.files.validate import ValidationError, keys, number, table
-from tshc.online.controller import BICYCLE_TOLERANCES, Controller, setpoint_errors
+from tshc.online.controller import Controller
+from tshc.online.poses import pose_index
+from tshc.online.setpoints import setpoint_errors
 from tshc.problem.tasks import DEG, KMH
 
 ROUTE_KEYS = ("start", "setpoint", "params", "weights", "strict")
@@ -116,23 +119,34 @@ def load_route(path: str | Path, controller: Controller | None = None) -> Route:
     return parse_route(doc, controller)
 
 
-def to_frame(z: Sequence[float], origin: Sequence[float]) -> tuple[float, float, float, float]:
-    """State ``z`` (x, y, psi, v) seen from the pose ``origin`` (x0, y0, psi0): translated, then rotated by -psi0."""
-    dx, dy = z[0] - origin[0], z[1] - origin[1]
-    c, s = math.cos(origin[2]), math.sin(origin[2])
-    return (c * dx + s * dy, -s * dx + c * dy, z[2] - origin[2], z[3])
+def to_frame(z: Sequence[float], origin: Sequence[float], pose: tuple[int, int, int] = (0, 1, 2)) -> tuple[float, ...]:
+    """State ``z`` seen from the pose of state ``origin``: its pose (the states at the indices ``pose``: x, y,
+    heading; the bicycle's (0, 1, 2)) translated by the origin's, then rotated by minus its heading; the other
+    states as they are."""
+    ix, iy, ip = pose
+    dx, dy = z[ix] - origin[ix], z[iy] - origin[iy]
+    c, s = math.cos(origin[ip]), math.sin(origin[ip])
+    out = [float(v) for v in z]
+    out[ix], out[iy], out[ip] = c * dx + s * dy, -s * dx + c * dy, z[ip] - origin[ip]
+    return tuple(out)
 
 
 def run_route(ctl: Controller, route: Route) -> dict:
-    """Drive ``route`` with ``ctl`` (kinematic bicycle) in simulation; one record per leg and the totals.
+    """Drive ``route`` with ``ctl`` (a plant with a pose, module doc) in simulation; one record per leg and the
+    totals.
 
     Each leg: ``setpoint`` (route frame), the serving ``task``, ``certified``, ``mirror``, ``done`` (the intended
     goal reached), ``solved`` (the final state within the serving task's tolerances of the *requested* setpoint),
-    ``error`` (final state against the setpoint: distance m, wrapped heading rad, speed m/s), ``steps``,
-    ``time_s``, ``path_length`` (m, positive), ``crashed`` and ``ended_by`` (done | switch | max_s | crash).
+    ``error`` (final state against the setpoint, one per tolerance key: the bicycle's distance m, wrapped heading
+    rad, speed m/s), ``steps``, ``time_s``, ``path_length`` (positive), ``crashed`` and ``ended_by`` (done |
+    switch | max_s | crash).
     """
-    if ctl.plant.name != "kinematic_bicycle":
-        raise ValueError(f"route: routes are defined for kinematic_bicycle, not {ctl.plant.name}")
+    pose = pose_index(ctl.plant, "route")
+    if ctl.plant.n_state != 4:
+        raise ValueError(
+            f"route: a route's setpoints are [x, y, psi, v]; {ctl.plant.name} has {ctl.plant.n_state} states "
+            f"({', '.join(ctl.plant.states)})"
+        )
     problem = ctl.problem
     sim_problem = dataclasses.replace(problem, model=dataclasses.replace(problem.model, **route.params))
     sim = ref.plant_context(sim_problem)  # the simulated machine (perturbed where params say so)
@@ -143,10 +157,10 @@ def run_route(ctl: Controller, route: Route) -> dict:
     u_prev: list[float] | None = None
     for k, leg in enumerate(route.legs):
         origin = z
-        local_sp = to_frame(leg.setpoint, origin)
+        local_sp = to_frame(leg.setpoint, origin, pose)
         p = ctl.plan(local_sp, route.weights, route.strict)
         task = problem.tasks[p.task]
-        ctl.reset(to_frame(z, origin), mirror=p.mirror)
+        ctl.reset(to_frame(z, origin, pose), mirror=p.mirror)
         if u_prev is not None:  # the actuators carry over (module doc)
             ctl.u_prev = list(u_prev)
         if leg.switch_after_s is not None:
@@ -158,7 +172,7 @@ def run_route(ctl: Controller, route: Route) -> dict:
         ended, crashed, steps, path, run = why, False, 0, 0.0, 0
         goal_local = tuple(float(c) for c in p.goal)
         for _t in range(limit):
-            u = tuple(float(c) for c in ctl.act(to_frame(z, origin), goal_local))
+            u = tuple(float(c) for c in ctl.act(to_frame(z, origin, pose), goal_local))
             zn = tuple(float(c) for c in plant.step(z, u, sim["p"], sim["ts"]))
             if plant.path is not None:
                 path -= float(plant.path(z, u, zn, sim["p"], sim["ts"]))
@@ -171,13 +185,14 @@ def run_route(ctl: Controller, route: Route) -> dict:
                 ended, crashed = "crash", True
                 break
             # the goal test of training (eq. 1-2) on the intended goal, as Controller.drive ends an episode
-            run = run + 1 if ref.goal_flag(ctl.ctx, to_frame(z, origin), goal_local, task.tolerance) else 0
+            run = run + 1 if ref.goal_flag(ctl.ctx, to_frame(z, origin, pose), goal_local, task.tolerance) else 0
             if run >= task.t_goal and leg.switch_after_s is None:
                 ended = "done"
                 break
         u_prev = list(ctl.u_prev)
-        err = setpoint_errors(z, leg.setpoint)
+        err = setpoint_errors(ctl.ctx, z, leg.setpoint)
         tol = dict(task.tolerance)
+        keys = ctl.plant.tolerance_keys
         legs.append(
             {
                 "leg": k,
@@ -186,8 +201,8 @@ def run_route(ctl: Controller, route: Route) -> dict:
                 "certified": p.certified,
                 "mirror": p.mirror,
                 "done": ended == "done" or run >= task.t_goal,
-                "solved": (not crashed) and all(e <= tol[c] for e, c in zip(err, BICYCLE_TOLERANCES, strict=True)),
-                "error": dict(zip(BICYCLE_TOLERANCES, err, strict=True)),
+                "solved": (not crashed) and all(e <= tol[c] for e, c in zip(err, keys, strict=True)),
+                "error": dict(zip(keys, err, strict=True)),
                 "steps": steps,
                 "time_s": steps * ts,
                 "path_length": path,

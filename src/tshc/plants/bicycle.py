@@ -15,14 +15,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
+from typing import Any
 
 from tshc.plants import KMH, Channel, Feature, Mirror, Plant, sincos, sqrt, wrap
-
-if TYPE_CHECKING:
-    from tshc.problem.constraints import VVC
 
 DEG = math.pi / 180.0
 
@@ -165,84 +160,6 @@ def _check_gears(gears, v_min: float, v_max: float) -> tuple[tuple[float, float]
                 f"(v_min, v_max = {v_min}, {v_max} m/s)"
             )
     return out
-
-
-# Index layout of the packed parameter vector the kernels read (see pack()); with a gear channel it goes on with
-# P_NGEARS (n) and the ranges lo_0, hi_0, lo_1, hi_1, ... from P_GEAR0.
-P_TS, P_L, P_VMIN, P_VMAX, P_DVMIN, P_DVMAX, P_DMIN, P_DMAX, P_DDMIN, P_DDMAX, P_VVC, P_MARGIN, P_RADIUS = range(13)
-P_NGEARS, P_GEAR0 = 13, 14
-
-
-def pack(params: BicycleParams, vvc: VVC) -> np.ndarray:
-    """Model and VVC parameters as one float64 vector for the kernels (layout: the ``P_*`` indices)."""
-    return np.array(
-        [
-            params.ts,
-            params.wheelbase,
-            params.v_min,
-            params.v_max,
-            params.dv_min,
-            params.dv_max,
-            params.delta_min,
-            params.delta_max,
-            params.ddelta_min,
-            params.ddelta_max,
-            float(vvc.code),
-            vvc.margin,
-            vvc.radius,
-            *([float(params.n_gears)] + [x for g in params.gears for x in g] if params.gears else []),
-        ],
-        dtype=np.float64,
-    )
-
-
-def windows(
-    z, delta_prev: float, goal, params: BicycleParams, vvc: VVC, gear: int | None = None
-) -> tuple[float, float, float, float]:
-    """Speed and steering windows ``(lo_v, hi_v, lo_d, hi_d)`` at this step (semantics §2 step 3); ``gear``: the
-    selected gear's speed range is intersected in (the gear range wins where they are disjoint; module doc)."""
-    from tshc.problem.constraints import rate_window, vvc_bounds
-
-    x, y, _, v = z
-    e_d = math.hypot(x - goal[0], y - goal[1])
-    vmin_t, vmax_t = vvc_bounds(vvc, params.v_min, params.v_max, goal[3], e_d)
-    vmin_t, vmax_t = max(vmin_t, params.v_min), min(vmax_t, params.v_max)
-    if gear is not None and params.gears:
-        g_lo, g_hi = params.gears[gear]
-        lo_g, hi_g = max(vmin_t, g_lo), min(vmax_t, g_hi)
-        vmin_t, vmax_t = (g_lo, g_hi) if lo_g > hi_g else (lo_g, hi_g)
-    lo_v, hi_v = rate_window(v, vmin_t, vmax_t, params.dv_min, params.dv_max, params.ts)
-    lo_d, hi_d = rate_window(
-        delta_prev, params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max, params.ts
-    )
-    return lo_v, hi_v, lo_d, hi_d
-
-
-def euler_step(z, v_t: float, delta_t: float, params: BicycleParams):
-    """semantics §2 steps 5-6 with the applied controls: returns ``(z_next, dp)``.
-
-    cos/sin use the heading before the update; ``dp`` is the (negative) path increment of the paper.
-    """
-    x, y, psi, _ = z
-    dx = params.ts * v_t * math.cos(psi)
-    dy = params.ts * v_t * math.sin(psi)
-    psi_n = psi + params.ts * v_t / params.wheelbase * math.tan(delta_t)
-    return (x + dx, y + dy, psi_n, v_t), -math.sqrt(dx * dx + dy * dy)
-
-
-def reference_step(z, delta_prev: float, u, goal, params: BicycleParams, vvc: VVC):
-    """One semantics §2 step (3-6) in plain Python: returns ``(z_next, delta_t, v_t, dp)``.
-
-    ``u`` is the network output in [-1, 1]^2 (then the gear outputs, if any), ``dp`` the (negative) path increment.
-    """
-    from tshc.problem.constraints import clip, scale_output
-
-    gear = params.gear_of(u) if params.gears else None
-    lo_v, hi_v, lo_d, hi_d = windows(z, delta_prev, goal, params, vvc, gear)
-    v_t = scale_output(clip(u[0], -1.0, 1.0), lo_v, hi_v)
-    delta_t = scale_output(clip(u[1], -1.0, 1.0), lo_d, hi_d)
-    z_next, dp = euler_step(z, v_t, delta_t, params)
-    return z_next, delta_t, v_t, dp
 
 
 # ------------------------------------------------------------------------------------------------ the plant

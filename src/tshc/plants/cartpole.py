@@ -7,8 +7,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
-import numpy as np
-
 from tshc.plants import Channel, Feature, Plant, sincos, wrap
 
 
@@ -54,56 +52,6 @@ class CartPoleParams:
             hint = did_you_mean(sorted(unknown), sorted(known))
             raise ValueError(f"model.params: unknown field(s) {sorted(unknown)}{hint}; allowed: {sorted(known)}")
         return cls(**{k: float(v) for k, v in d.items()})
-
-
-# Index layout of the packed parameter vector the kernels read.
-(C_TS, C_G, C_MC, C_MP, C_L, C_MUC, C_MUP, C_FMAX, C_FMIN, C_TRACK) = range(10)
-
-
-def pack(params: CartPoleParams) -> np.ndarray:
-    return np.array(
-        [
-            params.ts,
-            params.gravity,
-            params.mass_cart,
-            params.mass_pole,
-            params.half_length,
-            params.friction_cart,
-            params.friction_pole,
-            params.force_max,
-            params.force_min,
-            params.track_limit,
-        ],
-        dtype=np.float64,
-    )
-
-
-def _sgn(a: float) -> float:
-    return 1.0 if a > 0 else (-1.0 if a < 0 else 0.0)
-
-
-def accelerations(z, force: float, p: CartPoleParams) -> tuple[float, float]:
-    """``(x_ddot, theta_ddot)`` of semantics §7 (sgn(0) = 0)."""
-    _, xd, th, thd = z
-    m = p.mass_cart + p.mass_pole
-    s, c = math.sin(th), math.cos(th)
-    thdd = (
-        p.gravity * s
-        + c * (-force - p.mass_pole * p.half_length * thd * thd * s + p.friction_cart * _sgn(xd)) / m
-        - p.friction_pole * thd / (p.mass_pole * p.half_length)
-    ) / (p.half_length * (4.0 / 3.0 - p.mass_pole * c * c / m))
-    xdd = (force + p.mass_pole * p.half_length * (thd * thd * s - thdd * c) - p.friction_cart * _sgn(xd)) / m
-    return xdd, thdd
-
-
-def reference_step(z, u, p: CartPoleParams):
-    """One semantics §7 step in plain Python: returns ``(z_next, force)``; explicit Euler on the old values."""
-    from tshc.problem.constraints import clip, scale_output
-
-    force = scale_output(clip(float(u[0]), -1.0, 1.0), p.force_min, p.force_max)
-    x, xd, th, thd = (float(c) for c in z)
-    xdd, thdd = accelerations(z, force, p)
-    return (x + p.ts * xd, xd + p.ts * xdd, th + p.ts * thd, thd + p.ts * thdd), force
 
 
 # ------------------------------------------------------------------------------------------------ the plant

@@ -13,9 +13,8 @@ tasks, served through one dispatcher.
   document with its own tasks, results and goal tuples) and the ``dispatch`` rule ``nearest_reached_goal``: a
   setpoint is mirrored as for one network, then served by the member that holds the reached goal nearest to it
   (the cost of :meth:`tshc.Controller.for_setpoint`, over all members' goal tuples; ties to the first).
-* :func:`verify_partition` re-simulates every member. :class:`tshc.online.controller.PartitionedController` (beside the
-  controller it dispatches to, with the file's reader) has the online interface of
-  :class:`tshc.online.controller.Controller`;
+* :func:`verify_partition` re-simulates every member. :class:`tshc.online.partitions.PartitionedController` (with
+  the file's reader) has the online interface of :class:`tshc.online.Controller`;
   :func:`tshc.export.c.export_partition_c` writes one C99 header with every member under its own prefix and a
   dispatcher.
 """
@@ -31,13 +30,8 @@ from typing import Any
 import numpy as np
 
 from tshc.files.controller_file import controller_dict, tshc_version, verify, write_text_atomic
-from tshc.online.controller import (  # the file format and the online side live with the online controller
-    DISPATCH_RULES,
-    HEADING_WEIGHT,
-    PARTITION_FORMAT,
-    check_partition,
-    nearest_start,
-)
+from tshc.online.partitions import DISPATCH_RULES, PARTITION_FORMAT, check_partition  # the file's reader
+from tshc.online.poses import HEADING_WEIGHT, nearest_start
 from tshc.problem import Problem
 from tshc.problem.rewards import wrap_angle
 from tshc.problem.tasks import TaskSet
@@ -75,7 +69,7 @@ def split_by_start(
     problem: Problem, k: int, heading_weight: float = HEADING_WEIGHT, n_iter: int = 100
 ) -> list[list[int]]:
     """At most ``k`` groups of tasks by start pose: k-means on the poses ``(x, y, psi)`` under the dispatcher's
-    metric (:func:`tshc.online.controller.start_distance`: heading difference wrapped, ``heading_weight`` m/rad).
+    metric (:func:`tshc.online.poses.start_distance`: heading difference wrapped, ``heading_weight`` m/rad).
 
     Deterministic: the first centre is the task start nearest to the mean position (ties: the first task), each
     further one the start farthest from the centres so far (ties: the first task); then Lloyd iterations (each
@@ -127,7 +121,7 @@ def owners_by_certificate(
     """Start-pose groups after training, by what each member solves: ``solved[m, k]`` says whether member ``m``'s
     network solves task ``k`` (a float64 re-simulation). A task stays with the member it was trained in
     (``groups``) when that member solves it, or when no member does; otherwise it goes to a member that solves it,
-    the one that was trained on the start pose nearest to it (:func:`tshc.online.controller.start_distance`; ties: the
+    the one that was trained on the start pose nearest to it (:func:`tshc.online.poses.start_distance`; ties: the
     lower
     member index). Members trained on neighbouring poses often solve some of each other's failures; with
     dispatch by the nearest start pose, the owner is who drives a start pose, so ownership follows the
