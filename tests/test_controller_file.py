@@ -98,7 +98,7 @@ def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
         assert sim["steps"] == t["result"]["steps"] and sim["solved"] == t["result"]["solved"]
         assert sim["controls"].shape == (sim["steps"], 1)
         assert np.allclose(sim["final_state"], t["result"]["final_state"], rtol=1e-9, atol=1e-9)
-    with pytest.raises(ValueError, match=r"mirror: control mirroring is defined for kinematic_bicycle"):
+    with pytest.raises(ValueError, match=r"mirror: cartpole declares no symmetry"):
         ctl.reset(problem.tasks[0].start, mirror=True)
 
 

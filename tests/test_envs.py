@@ -21,8 +21,8 @@ from tshc.gym.envs import (  # noqa: E402
     KinematicBicycleEnv,
     KinematicBicycleGoalEnv,
     PlantEnv,
-    cartpole_swing_up_problem,
     exp1_problem,
+    swing_up_problem,
 )
 from tshc.plants.bicycle import BicycleParams  # noqa: E402
 from tshc.plants.cartpole import CartPoleParams  # noqa: E402
@@ -131,7 +131,7 @@ def test_default_problems():
     # goal_delta at z0 with scales (20 m, 20 m, pi/8, 10 km/h): (20/20, 0, (pi/4)/(pi/8), 0)
     np.testing.assert_array_equal(obs, [1.0, 0.0, 2.0, 0.0])
     cp = CartPoleEnv()
-    assert cp.task == swing_up() and cp.problem == cartpole_swing_up_problem()
+    assert cp.task == swing_up() and cp.problem == swing_up_problem()
     obs, _ = cp.reset()
     np.testing.assert_allclose(obs, [0.0, 0.0, math.sin(math.pi), -1.0, 0.0], rtol=0, atol=0)
 

@@ -111,9 +111,9 @@ def test_a_partition_of_user_car_members_is_checked_by_capability(car) -> None:
 
 
 def test_a_plant_without_a_pose_or_a_symmetry_is_refused_by_capability() -> None:
-    from tshc.gym.envs import cartpole_swing_up_problem
+    from tshc.gym.envs import swing_up_problem
 
-    problem = cartpole_swing_up_problem(layers=(5, 4, 1))
+    problem = swing_up_problem(layers=(5, 4, 1))
     ctl = Controller(problem, np.zeros(problem.n_params))
     with pytest.raises(ValueError, match=r"mirror: cartpole declares no symmetry \(Plant.mirror\)"):
         ctl.reset((0.0, 0.0, math.pi, 0.0), mirror=True)

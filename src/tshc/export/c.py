@@ -893,7 +893,7 @@ static const double {p}__start_goal[{n}][4] = {{
 /* The member to drive from start pose start = (x m, y m, psi rad, v m/s): the one that owns the training start
    pose nearest to it by the distance sqrt(dx^2 + dy^2 + (heading_weight * wrap(dpsi))^2), with the heading
    difference wrapped into (-pi, pi] and heading_weight in metres per radian ({P}_HEADING_WEIGHT: the file's);
-   ties to the first member, then its first pose (tshc.online.controller.PartitionedController.dispatch_start, bit for
+   ties to the first member, then its first pose (tshc.online.PartitionedController.dispatch_start, bit for
    bit).
    goal (if not NULL) receives the goal of that pose's task, to feed {p}_step; no mirroring: call
    {p}_reset(&mem, member, start, 0). */

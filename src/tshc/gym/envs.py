@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tshc.engine import reference as ref
-from tshc.plants.cartpole import CartPoleParams
+from tshc.plants import get_plant
 from tshc.problem import Problem
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
@@ -52,20 +52,22 @@ __all__ = [
     "ParkingGoalEnv",
     "PlantEnv",
     "PlantGoalEnv",
-    "cartpole_swing_up_problem",
     "exp1_problem",
     "parking_problem",
+    "swing_up_problem",
 ]
 
 
-def cartpole_swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
-    """The swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with ``cartpole_sincos`` features."""
+def swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
+    """The cart-pole's swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with the plant's
+    feature vector (sin and cos of the pole angle)."""
+    plant = get_plant("cartpole")
     return Problem(
         tasks=TaskSet([swing_up()]),
         network=MLP(layers),
-        features=Features(name="cartpole_sincos"),
-        model=CartPoleParams(),
-        model_name="cartpole",
+        features=Features(name=next(iter(plant.features))),
+        model=plant.params(),
+        model_name=plant.name,
     )
 
 
@@ -231,11 +233,11 @@ class KinematicBicycleEnv(PlantEnv):
 
 
 class CartPoleEnv(PlantEnv):
-    """``tshc/CartPole-v0``: :class:`PlantEnv`, by default on swing-up (:func:`cartpole_swing_up_problem`)."""
+    """``tshc/CartPole-v0``: :class:`PlantEnv`, by default on swing-up (:func:`swing_up_problem`)."""
 
     @classmethod
     def default_problem(cls) -> Problem:
-        return cartpole_swing_up_problem()
+        return swing_up_problem()
 
 
 def _crash_mask(info) -> bool | np.ndarray:
