@@ -345,7 +345,7 @@ def test_act_with_a_setpoint_equals_drive(trained):
         states.append(z)
     assert c.mirror and np.max(np.abs(np.array(states) - d["states"])) <= 1e-12
     # switch to an unmirrored setpoint: the memory moves frames, the steering rate limit still holds
-    before = c.delta_prev
+    before = c.u_prev[1]  # the steering memory (network frame)
     v, delta = c.act_setpoint(z, [0.0, 0.0, 40 * DEG, 0.0])
     assert not c.mirror
     assert abs(delta - (-before)) <= c.problem.model.ddelta_max * c.ts + 1e-12  # real-frame steering was -before
