@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles.bicycle import apply_controls, reference_step
 
 from tshc.engine import evaluate
 from tshc.files.controller_file import (
@@ -21,8 +22,7 @@ from tshc.files.controller_file import (
     verify,
     write_controller,
 )
-from tshc.online.controller import Controller, apply_controls
-from tshc.plants.bicycle import reference_step
+from tshc.online.controller import Controller
 
 _REPO = Path(__file__).resolve().parents[1]
 GOLDEN = _REPO / "tests" / "data" / "golden_results.json"  # provenance: tests/data/README.md
@@ -98,7 +98,7 @@ def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
         assert sim["steps"] == t["result"]["steps"] and sim["solved"] == t["result"]["solved"]
         assert sim["controls"].shape == (sim["steps"], 1)
         assert np.allclose(sim["final_state"], t["result"]["final_state"], rtol=1e-9, atol=1e-9)
-    with pytest.raises(ValueError, match=r"mirror: control mirroring is defined for kinematic_bicycle"):
+    with pytest.raises(ValueError, match=r"mirror: cartpole declares no symmetry"):
         ctl.reset(problem.tasks[0].start, mirror=True)
 
 

@@ -379,7 +379,7 @@ def main_export(
         raise ValueError(f"format: {fmt!r} is not supported (allowed: {', '.join(EXPORT_FORMATS)})")
     import json
 
-    from tshc.online.controller import is_partition
+    from tshc.online.partitions import is_partition
 
     with open(controller_path, encoding="utf-8") as f:
         try:
@@ -418,7 +418,7 @@ def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
     partition (``dispatch.rule = nearest_start``) also gets ``<prefix>_dispatch_start``, the member that owns the
     training start pose nearest to a start pose (:meth:`PartitionedController.dispatch_start`)."""
     from tshc.files.controller_file import problem_from_dict
-    from tshc.online.controller import HEADING_WEIGHT, check_partition
+    from tshc.online import HEADING_WEIGHT, check_partition
 
     check_partition(doc)
     p, P = name_prefix, name_prefix.upper()
@@ -555,7 +555,7 @@ static const double {p}__start_goal[{n}][{ns}] = {{
 /* The member to drive from start state start: the one that owns the training start pose ({x}, {y}, {h})
    nearest to it by the distance sqrt(dx^2 + dy^2 + (heading_weight * wrap(dpsi))^2), with the heading
    difference wrapped into (-pi, pi] and heading_weight in metres per radian ({P}_HEADING_WEIGHT: the file's);
-   ties to the first member, then its first pose (tshc.online.controller.PartitionedController.dispatch_start, bit for
+   ties to the first member, then its first pose (tshc.online.PartitionedController.dispatch_start, bit for
    bit).
    goal (if not NULL) receives the goal of that pose's task, to feed {p}_step; no mirroring: call
    {p}_reset(&mem, member, start, 0). */
