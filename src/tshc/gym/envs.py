@@ -3,7 +3,7 @@
 * ``tshc/Plant-v0`` -- :class:`PlantEnv`, one task of a problem on any plant (sizes from the plant).
 * ``tshc/KinematicBicycle-v0`` -- :class:`KinematicBicycleEnv`: :class:`PlantEnv` on the Experiment 1 task.
 * ``tshc/CartPole-v0`` -- :class:`CartPoleEnv`: :class:`PlantEnv` on the swing-up task
-  (:func:`tshc.plants.cartpole.swing_up`).
+  (`swing_up` of the cart-pole plant).
 * ``tshc/PlantGoal-v0`` -- :class:`PlantGoalEnv`, the goal-conditioned variant for HER, on any plant.
 * ``tshc/KinematicBicycleGoal-v0`` -- :class:`KinematicBicycleGoalEnv`: :class:`PlantGoalEnv` on the Experiment 1
   task.
@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tshc.engine import reference as ref
-from tshc.plants import cartpole
+from tshc.plants import cartpole as pole  # the swing-up env's plant
 from tshc.problem import Problem
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
@@ -61,9 +61,9 @@ __all__ = [
 def swing_up_problem(layers: tuple[int, ...] = (5, 64, 64, 1)) -> Problem:
     """The cart-pole's swing-up task (semantics §7 defaults: t_max 500, t_goal 250, 12 deg) with the plant's
     feature vector (sin and cos of the pole angle)."""
-    plant = cartpole.PLANT
+    plant = pole.PLANT
     return Problem(
-        tasks=TaskSet([cartpole.swing_up()]),
+        tasks=TaskSet([pole.swing_up()]),
         network=MLP(layers),
         features=Features(name=next(iter(plant.features))),
         model=plant.params(),
