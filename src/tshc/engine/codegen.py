@@ -18,9 +18,12 @@ from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from tshc.plants import BUILTINS, ELEMENTARY, Plant, function_ast
+from tshc.plants.plant import module_constant, module_helper
 
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 
@@ -317,44 +320,70 @@ def nz_draw(key, t, i, n, dist):
 '''
 
 
-def _robust_kernel_source(src: str, plant: Plant, n_kp: int) -> str:
-    """The nominal kernel's source with the robust rows allocated, loaded per rollout and passed on."""
-    ns, nc = plant.n_state, plant.n_control
-    alloc = (
-        f"        XQ = np.zeros(({n_kp}, B), dtype=FT)\n"
-        f"        XM = np.zeros(({ns}, B), dtype=FT)\n"
-        f"        XS = np.zeros(({ns}, B), dtype=FT)\n"
-        f"        XB = np.zeros(({nc * DELAY_MAX}, B), dtype=FT)\n"
-        "        xdl = np.zeros(B, dtype=np.int64)\n"
-        "        xnd = np.zeros(B, dtype=np.int64)\n"
-        "        xnk = np.zeros(B, dtype=np.uint64)\n"
-    )
+@dataclass
+class Extras:
+    """What a kernel variant adds to ``kernel()`` and ``trace()`` at their explicit insertion points: arguments after
+    the workspace (``task_args``) and after the reward weights (``rollout_args``), per-item arrays after the lane
+    arrays (``alloc``), per-rollout loads after the step counters (``load``), and ``run_block``'s extra arguments
+    (``block_args``). ``trace_*``: the same for ``trace()`` (one lane per task, lane ``j`` runs task ``j``)."""
+
+    task_args: list[str] = field(default_factory=list)
+    rollout_args: list[str] = field(default_factory=list)
+    alloc: list[str] = field(default_factory=list)
+    load: list[str] = field(default_factory=list)
+    block_args: list[str] = field(default_factory=list)
+    trace_alloc: list[str] = field(default_factory=list)
+    trace_block_args: list[str] = field(default_factory=list)
+
+    def add(self, other: Extras) -> Extras:
+        return Extras(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(Extras)))
+
+
+def _robust_extras(plant: Plant, n_kp: int) -> Extras:
+    """The robust variant: each rollout's perturbed parameters, noise scales and stream, actuator delay line."""
+    ns = plant.n_state
+    alloc = [
+        f"XQ = np.zeros(({n_kp}, B), dtype=FT)",
+        f"XM = np.zeros(({ns}, B), dtype=FT)",
+        f"XS = np.zeros(({ns}, B), dtype=FT)",
+        f"XB = np.zeros(({plant.n_control * DELAY_MAX}, B), dtype=FT)",
+        "xdl = np.zeros(B, dtype=np.int64)",
+        "xnd = np.zeros(B, dtype=np.int64)",
+        "xnk = np.zeros(B, dtype=np.uint64)",
+    ]
     load = [
-        f"                    for i in range({n_kp}):",
-        "                        XQ[i, j] = rmp[k, i]",
-        f"                    for i in range({ns}):",
-        "                        XS[i, j] = rsig[k, i]",
-        "                        XM[i, j] = start[k, i]",
+        f"for i in range({n_kp}):",
+        "    XQ[i, j] = rmp[k, i]",
+        f"for i in range({ns}):",
+        "    XS[i, j] = rsig[k, i]",
+        "    XM[i, j] = start[k, i]",
     ]
     for q, c in enumerate(plant.controls):
         init = f"start[k, {plant.states.index(c.prev_state)}]" if c.prev_state is not None else "ZERO"
-        for m in range(DELAY_MAX):
-            load.append(f"                    XB[{q * DELAY_MAX + m}, j] = {init}")
-    load.append("                    xdl[j], xnd[j], xnk[j] = rdelay[k], rdist[k], rkey[k]")
-    edits = (
-        ("rw, lanes, chunk, stride,", "rw, rmp, rdelay, rsig, rdist, rkey, lanes, chunk, stride,"),
-        ("        slot = np.full(B, -1, dtype=np.int64)\n", "        slot = np.full(B, -1, dtype=np.int64)\n" + alloc),
-        (
-            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
-            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n" + "\n".join(load) + "\n",
-        ),
-        ("rw, low_now)", "rw, low_now, xdl, xnd, xnk)"),
+        load += [f"XB[{q * DELAY_MAX + m}, j] = {init}" for m in range(DELAY_MAX)]
+    load.append("xdl[j], xnd[j], xnk[j] = rdelay[k], rdist[k], rkey[k]")
+    return Extras(
+        rollout_args=["rmp", "rdelay", "rsig", "rdist", "rkey"],
+        alloc=alloc,
+        load=load,
+        block_args=["xdl", "xnd", "xnk"],
     )
-    for old, new in edits:
-        if src.count(old) != 1:
-            raise AssertionError(f"robust kernel: anchor {old!r} not found once in the kernel source")
-        src = src.replace(old, new)
-    return src
+
+
+#: the obstacle arrays (``tshc.problem.geometry``'s packed obstacles and the footprint), after the workspace
+OBSTACLE_ARGS = ["ov", "on", "oc", "npo", "body"]
+
+
+def _obstacle_extras() -> Extras:
+    """The footprint collision test (semantics §10): each lane's task index and the obstacle arrays."""
+    return Extras(
+        task_args=OBSTACLE_ARGS,
+        alloc=["tk = np.zeros(B, dtype=np.int64)", "corners = np.zeros((4, 2))"],
+        load=["tk[j] = k"],
+        block_args=["tk", *OBSTACLE_ARGS, "corners"],
+        trace_alloc=["tk = np.arange(B, dtype=np.int64)", "corners = np.zeros((4, 2))"],
+        trace_block_args=["tk", *OBSTACLE_ARGS, "corners"],
+    )
 
 
 # ------------------------------------------------------------------------------------------------ AST rewriting
@@ -362,18 +391,21 @@ class PlantCodeError(ValueError):
     """A plant function the generator cannot compile; names the function and what to change."""
 
 
-def _fold(node: ast.AST) -> float | None:
-    """The value of a constant expression (numbers, math.pi/math.e, + - * / ** of them), else None."""
+def _fold(node: ast.AST, names: Callable[[str], float | None] = lambda _: None) -> float | None:
+    """The value of a constant expression (numbers, math.pi/math.e, the numeric constants ``names`` resolves,
+    + - * / ** of them), else None."""
     if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
         return float(node.value)
+    if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+        return names(node.id)
     if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "math":
         if node.attr in ("pi", "e", "tau", "inf"):
             return float(getattr(math, node.attr))
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-        v = _fold(node.operand)
+        v = _fold(node.operand, names)
         return None if v is None else (-v if isinstance(node.op, ast.USub) else v)
     if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)):
-        a, b = _fold(node.left), _fold(node.right)
+        a, b = _fold(node.left, names), _fold(node.right, names)
         if a is None or b is None:
             return None
         try:
@@ -385,51 +417,100 @@ def _fold(node: ast.AST) -> float | None:
     return None
 
 
-class _Rewrite(ast.NodeTransformer):
-    """``p.field`` -> ``mp[i]``; numeric constants -> ``FT(value)`` (folded); checks the names called."""
+#: the prefix of a helper function's copy in the kernel module (``rhs`` -> ``ph_rhs``)
+HELPER_PREFIX = "ph_"
 
-    def __init__(self, fn_name: str, p_arg: str | None, index: dict[str, int], allowed_calls: set[str]) -> None:
-        self.fn_name, self.p_arg, self.index, self.allowed = fn_name, p_arg, index, allowed_calls
+
+class _Rewrite(ast.NodeTransformer):
+    """``p.field`` -> ``mp[i]``; numeric constants (literals and the module's numbers) -> ``FT(value)`` (folded);
+    calls of the module's helpers -> their kernel copies; refuses every other call and module-level name.
+
+    ``helpers`` collects the helpers called: name -> (function, position of the parameter record or None)."""
+
+    def __init__(self, plant: Plant, fn: Callable, p_arg: str | None) -> None:
+        self.fn, self.p_arg = fn, p_arg
+        self.where = f"{plant.name}.{fn.__name__}"
+        self.index = {n: i for i, n in enumerate(plant.kernel_param_names)}
+        self.allowed = set(ELEMENTARY) | set(BUILTINS)
+        self.local: set[str] = set()
+        self.helpers: dict[str, tuple[Callable, int | None]] = {}
+
+    def constant(self, name: str) -> float | None:
+        return None if name in self.local else module_constant(self.fn, name)
+
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> ast.AST:
+        self.local = {a.arg for a in node.args.args} | {
+            n.id for n in ast.walk(node) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+        }
+        return self.generic_visit(node)
 
     def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
         node.value = self.visit(node.value)  # the index stays an integer
         return node
 
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        if isinstance(node.ctx, ast.Store) or node.id in self.local:
+            return node
+        v = self.constant(node.id)
+        if v is None:
+            raise PlantCodeError(
+                f"plant function {self.where}: reads {node.id!r}, which is neither an argument, a local nor a "
+                "numeric constant of the plant's module"
+            )
+        return _ft(v)
+
     def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
         if self.p_arg is not None and isinstance(node.value, ast.Name) and node.value.id == self.p_arg:
             if node.attr not in self.index:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: p.{node.attr} is not a parameter (known: {', '.join(self.index)})"
+                    f"plant function {self.where}: p.{node.attr} is not a parameter (known: {', '.join(self.index)})"
                 )
             return ast.Subscript(value=ast.Name(self.p_arg, ast.Load()), slice=ast.Constant(self.index[node.attr]))
-        v = _fold(node)
+        v = _fold(node, self.constant)
         if v is not None:
             return _ft(v)
-        return self.generic_visit(node)
+        raise PlantCodeError(f"plant function {self.where}: the attribute {ast.unparse(node)} is not available")
 
     def visit_Call(self, node: ast.Call) -> ast.AST:
         f = node.func
-        if isinstance(f, ast.Name):
-            if f.id not in self.allowed:
+        if isinstance(f, ast.Name) and f.id not in self.allowed:
+            helper = module_helper(self.fn, f.id)
+            if helper is None:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: calls {f.id}(); a plant function may call only "
-                    f"{', '.join(sorted(self.allowed))} (tshc.plants.plant's elementary functions and builtins)"
+                    f"plant function {self.where}: calls {f.id}(); a plant function may call only "
+                    f"{', '.join(sorted(self.allowed))} (tshc.plants.plant's elementary functions and builtins) "
+                    "and functions of its own module"
                 )
+            self._add_helper(f.id, helper, node)
+            node.func = ast.Name(HELPER_PREFIX + f.id, ast.Load())
         elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math":
             if f.attr in ("sqrt", "floor", "tanh", "sin", "cos"):
                 node.func = ast.Name(f.attr, ast.Load())
             else:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: math.{f.attr}() is not available in the kernel; use "
+                    f"plant function {self.where}: math.{f.attr}() is not available in the kernel; use "
                     f"{', '.join(ELEMENTARY)}"
                 )
-        else:
-            raise PlantCodeError(f"plant function {self.fn_name}: only plain function calls are allowed")
+        elif not isinstance(f, ast.Name):
+            raise PlantCodeError(f"plant function {self.where}: only plain function calls are allowed")
+        if node.keywords:
+            raise PlantCodeError(f"plant function {self.where}: calls with keyword arguments are not allowed")
         node.args = [self.visit(a) for a in node.args]
         return node
 
+    def _add_helper(self, name: str, helper: Callable, call: ast.Call) -> None:
+        """Record a helper call; the parameter record is the argument the caller passes its own ``p`` as."""
+        at = [i for i, a in enumerate(call.args) if isinstance(a, ast.Name) and a.id == self.p_arg]
+        p_pos = at[0] if at else None
+        known = self.helpers.get(name)
+        if len(at) > 1 or (known is not None and known[1] != p_pos):
+            raise PlantCodeError(
+                f"plant function {self.where}: {name}() must get the parameter record at one argument position"
+            )
+        self.helpers[name] = (helper, p_pos)
+
     def _fold_or_visit(self, node: ast.AST) -> ast.AST:
-        v = _fold(node)
+        v = _fold(node, self.constant)
         if v is not None:
             return _ft(v)
         return self.generic_visit(node)
@@ -449,21 +530,46 @@ def _ft(v: float) -> ast.AST:
     return ast.Call(func=ast.Name("FT", ast.Load()), args=[ast.Constant(float(v))], keywords=[])
 
 
-def plant_function_source(plant: Plant, fn: Any, new_name: str, p_pos: int | None) -> str:
-    """The numba source of one plant function: renamed, ``p.field`` -> ``mp[i]``, literals in the lane type."""
+def _translate(plant: Plant, fn: Callable, new_name: str, p_pos: int | None) -> tuple[str, _Rewrite]:
     node = function_ast(fn)
     args = [a.arg for a in node.args.args]
     p_arg = args[p_pos] if p_pos is not None and p_pos < len(args) else None
-    index = {n: i for i, n in enumerate(plant.kernel_param_names)}
-    allowed = set(ELEMENTARY) | set(BUILTINS)
-    node = _Rewrite(f"{plant.name}.{fn.__name__}", p_arg, index, allowed).visit(node)
+    rw = _Rewrite(plant, fn, p_arg)
+    node = rw.visit(node)
     node.name = new_name
     node.decorator_list = [ast.parse('njit(inline="always", error_model="numpy", nogil=True)', mode="eval").body]
     node.returns = None
     for a in node.args.args:
         a.annotation = None
     ast.fix_missing_locations(node)
-    return ast.unparse(node)
+    return ast.unparse(node), rw
+
+
+def plant_function_source(plant: Plant, fn: Callable, new_name: str, p_pos: int | None) -> str:
+    """The numba source of one plant function: renamed, ``p.field`` -> ``mp[i]``, literals in the lane type."""
+    return _translate(plant, fn, new_name, p_pos)[0]
+
+
+def plant_functions_source(plant: Plant, roles: list[tuple[Callable, str, int | None]]) -> str:
+    """The numba source of the plant functions ``(function, kernel name, position of p)`` and of every helper
+    they call (directly or through other helpers), each helper once."""
+    parts: list[str] = []
+    done: dict[str, int | None] = {}
+    todo = list(roles)
+    while todo:
+        fn, name, p_pos = todo.pop(0)
+        src, rw = _translate(plant, fn, name, p_pos)
+        parts.append("\n" + src + "\n")
+        for h, (hfn, hp) in rw.helpers.items():
+            if h in done:
+                if done[h] != hp:
+                    raise PlantCodeError(
+                        f"plant {plant.name}: helper {h}() must get the parameter record at one argument position"
+                    )
+                continue
+            done[h] = hp
+            todo.append((hfn, HELPER_PREFIX + h, hp))
+    return "".join(parts)
 
 
 def uses_arg(fn: Any, pos: int) -> bool:
@@ -474,6 +580,19 @@ def uses_arg(fn: Any, pos: int) -> bool:
         return False
     name = args[pos]
     return any(isinstance(n, ast.Name) and n.id == name for n in ast.walk(node) if n is not node)
+
+
+def kernel_roles(plant: Plant, feature: str) -> list[tuple[Callable, str, int | None]]:
+    """The plant functions a kernel with this feature vector compiles: (function, kernel name, position of p)."""
+    roles: list[tuple[Callable, str, int | None]] = [
+        (plant.step, "p_step", 2),
+        (plant.features[feature].fn, "p_features", 3),
+    ]
+    for fn, name, p_pos in ((plant.goal, "p_goal", 3), (plant.crash, "p_crash", 1), (plant.path, "p_path", 3)):
+        if fn is not None:
+            roles.append((fn, name, p_pos))
+    roles += [(c.window, f"p_window_{k}", 2) for k, c in enumerate(plant.controls) if c.window is not None]
+    return roles
 
 
 # ------------------------------------------------------------------------------------------------ step loop
@@ -527,18 +646,7 @@ def generate(
     out.append(ELEM_COMMON)
     out.append(NETWORKS)
     out.append(NET_FORWARD[net])
-    # the plant's functions
-    out.append("\n" + plant_function_source(plant, plant.step, "p_step", 2) + "\n")
-    out.append("\n" + plant_function_source(plant, feat.fn, "p_features", 3) + "\n")
-    if plant.goal is not None:
-        out.append("\n" + plant_function_source(plant, plant.goal, "p_goal", 3) + "\n")
-    if plant.crash is not None:
-        out.append("\n" + plant_function_source(plant, plant.crash, "p_crash", 1) + "\n")
-    if plant.path is not None:
-        out.append("\n" + plant_function_source(plant, plant.path, "p_path", 3) + "\n")
-    for k, c in enumerate(plant.controls):
-        if c.window is not None:
-            out.append("\n" + plant_function_source(plant, c.window, f"p_window_{k}", 2) + "\n")
+    out.append(plant_functions_source(plant, kernel_roles(plant, feature)))
     if robust:
         out.append(NOISE_SOURCE)
     if obstacles:
@@ -558,7 +666,6 @@ def generate(
     XM = [f"xm{i}" for i in range(ns)] if robust else []
     XS = [f"xs{i}" for i in range(ns)] if robust else []
     XB = [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)] if robust else []
-    lane_2d = ["S", "G", "TL", "WS", "UP", "AR", "UA"]
     L: list[str] = []
     a = L.append
     a("")
@@ -739,16 +846,15 @@ def generate(
     a("        if n_alive < low:")
     a("            return n_steps")
     out.append("\n".join(L) + "\n")
-    ksrc = _kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA))
+    ext = Extras()
     if robust:
-        ksrc = _robust_kernel_source(ksrc, plant, n_kp)
-    out.append(ksrc.replace("{BIND}", bind.format(ind=" " * 8)).replace("{ROWS}", row_args))
-    if trace:
-        out.append(TRACE_SOURCE.replace("{BIND}", bind.format(ind=" " * 4)).replace("{ROWS}", row_args))
-    del lane_2d
-    src = "".join(out)
+        ext = ext.add(_robust_extras(plant, n_kp))
     if obstacles:
-        src = _with_obstacle_arrays(src, robust)
+        ext = ext.add(_obstacle_extras())
+    out.append(_kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA), bind.format(ind=" " * 8), row_args, ext))
+    if trace:
+        out.append(_trace_source(bind.format(ind=" " * 4), row_args, ext))
+    src = "".join(out)
     return src.replace("@njit(", "@njit(cache=True, ")
 
 
@@ -765,45 +871,19 @@ def _geometry_source() -> str:
     return "".join(parts) + "\n"
 
 
-#: (anchor, replacement) edits that thread the obstacle arrays through kernel() and trace(); each anchor occurs
-#: in the obstacle-free source exactly as written
-_OBSTACLE_EDITS = (
-    ("tmax, tgoal, ws, n_hs,", "tmax, tgoal, ws, ov, on, oc, npo, body, n_hs,"),
-    (
-        "        slot = np.full(B, -1, dtype=np.int64)\n",
-        "        slot = np.full(B, -1, dtype=np.int64)\n        tk = np.zeros(B, dtype=np.int64)\n"
-        "        corners = np.zeros((4, 2))\n",
-    ),
-    (
-        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
-        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n                    tk[j] = k\n",
-    ),
-    ("rw, low_now)", "rw, low_now, tk, ov, on, oc, npo, body, corners)"),
-    (
-        "    alive = np.ones(B, dtype=IT)\n",
-        "    alive = np.ones(B, dtype=IT)\n    tk = np.arange(B, dtype=np.int64)\n    corners = np.zeros((4, 2))\n",
-    ),
-    ("hs, gs, rw, B + 1)", "hs, gs, rw, B + 1, tk, ov, on, oc, npo, body, corners)"),
-)
-
-
-def _with_obstacle_arrays(src: str, robust: bool) -> str:
-    for i, (old, new) in enumerate(_OBSTACLE_EDITS):
-        if i >= 4 and "def trace(" not in src:
-            continue  # the last two edits are trace()'s
-        if robust and i == 3:  # the robust kernel passes its arrays first (run_block's argument order)
-            old, new = old[:-1] + ", xdl, xnd, xnk)", new[:-1].replace("low_now,", "low_now, xdl, xnd, xnk,") + ")"
-        if old not in src:
-            raise AssertionError(f"codegen: obstacle anchor {old!r} missing from the generated kernel")
-        src = src.replace(old, new)
-    return src
-
-
-def _kernel_source(ns: int, n_tol: int, n_ws: int, n_up: int, n_ar: int, n_ua: int) -> str:
+def _kernel_source(
+    ns: int, n_tol: int, n_ws: int, n_up: int, n_ar: int, n_ua: int, bind: str, rows: str, ext: Extras
+) -> str:
+    """``kernel()``: the work items' queues, lane loads and stores around :func:`generate`'s ``run_block``."""
+    task, rollout = "".join(f"{x}, " for x in ext.task_args), "".join(f"{x}, " for x in ext.rollout_args)
+    alloc = "".join(f"        {x}\n" for x in ext.alloc)
+    load = "".join(f"                    {x}\n" for x in ext.load)
+    block = "".join(f", {x}" for x in ext.block_args)
+    args = f"tmax, tgoal, ws, {task}n_hs, n_scratch, rw, {rollout}lanes, chunk, stride,"
     return f'''
 
 @njit(parallel=True, error_model="numpy", nogil=True)
-def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_scratch, rw, lanes, chunk, stride,
+def kernel(thetas, layers, mp, fscale, start, goal, tol, {args}
            qmax, low, o_solved, o_steps, o_path, o_ret, o_final, o_lane_steps):
     """Work item g owns the queue of rollouts ``g * chunk + i * stride`` < R (r = c * n_tasks + k: candidate c on
     task k) and runs them on ``lanes`` lanes, refilling ended lanes whenever fewer than ``low`` are alive."""
@@ -841,7 +921,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
         hs = np.zeros((n_hs, B), dtype=FT)
         gs = np.zeros((n_scratch, B), dtype=FT)
         slot = np.full(B, -1, dtype=np.int64)
-{{BIND}}        nxt = 0
+{alloc}{bind}        nxt = 0
         busy = 0
         work = 0
         while True:
@@ -879,7 +959,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
                     for i in range({n_ua}):
                         UA[i, j] = ZERO
                     tm[j], tgl[j] = tmax[k], tgoal[k]
-                    for q in range(n_hs):
+{load}                    for q in range(n_hs):
                         hs[q, j] = ZERO
                     P[j] = ZERO
                     J[j] = ZERO
@@ -892,17 +972,22 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
             if busy == 0:
                 break
             low_now = low if nxt < n_q else 1
-            n_steps = run_block(W, layers, mp, fscale, {{ROWS}}, tm, tgl, P, J, run, steps, alive,
-                                solved, h0, h1, hs, gs, rw, low_now)
+            n_steps = run_block(W, layers, mp, fscale, {rows}, tm, tgl, P, J, run, steps, alive,
+                                solved, h0, h1, hs, gs, rw, low_now{block})
             work += B * n_steps
         o_lane_steps[g] = work
 '''
 
 
-TRACE_SOURCE = '''
+def _trace_source(bind: str, rows: str, ext: Extras) -> str:
+    """``trace()``: one lane per task, every step's state and applied controls recorded."""
+    task = "".join(f"{x}, " for x in ext.task_args)
+    alloc = "".join(f"    {x}\n" for x in ext.trace_alloc)
+    block = "".join(f", {x}" for x in ext.trace_block_args)
+    return f'''
 
 @njit(error_model="numpy", nogil=True)
-def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_scratch, rw, o_states, o_controls,
+def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, {task}n_hs, n_scratch, rw, o_states, o_controls,
           o_steps, o_solved, o_path):
     """One candidate on every task, one lane per task, the state and applied controls recorded after each step:
     ``o_states`` [t_max + 1, n_state, T], ``o_controls`` [t_max, n_control, T]."""
@@ -927,12 +1012,12 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
     run = np.zeros(B, dtype=IT)
     steps = np.zeros(B, dtype=IT)
     alive = np.ones(B, dtype=IT)
-    solved = np.zeros(B, dtype=IT)
+{alloc}    solved = np.zeros(B, dtype=IT)
     h0 = np.zeros((width, B), dtype=FT)
     h1 = np.zeros((width, B), dtype=FT)
     hs = np.zeros((n_hs, B), dtype=FT)
     gs = np.zeros((n_scratch, B), dtype=FT)
-{BIND}    for j in range(B):
+{bind}    for j in range(B):
         for p in range(n_par):
             W[p, j] = theta[p]
         for i in range(ns):
@@ -951,8 +1036,8 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
             n += alive[j]
         if n == 0:
             break
-        run_block(W, layers, mp, fscale, {ROWS}, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
-                  hs, gs, rw, B + 1)
+        run_block(W, layers, mp, fscale, {rows}, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
+                  hs, gs, rw, B + 1{block})
         t += 1
         for j in range(B):
             for i in range(ns):

@@ -1,9 +1,11 @@
 """Compile a plant's kernel once per machine: generated modules on disk, numba's machine-code cache beside them.
 
 The cache lives in ``$TSHC_CACHE_DIR`` (default: ``$XDG_CACHE_HOME/tshc`` or ``~/.cache/tshc``), under
-``kernels/``. A kernel module's file name is a hash of its generated source (which contains the plant's functions),
-the plant module's source hash, the numba version and the engine's own sources, so any change of the plant, the
-generator or numba gives a new module and the old one is never used again. numba keys its cached machine code on
+``kernels/``. A kernel module's file name is a hash of its generated source (which contains the plant functions
+the kernel uses, their helpers and the module constants they read), the numba version and the engine's own
+sources, so any change of what the kernel runs, of the generator or of numba gives a new module and the old one is
+never used again; an edit elsewhere in the plant's module (a comment, a function the kernel does not call) keeps
+the compiled kernel. numba keys its cached machine code on
 the CPU and its features too. The first compilation of a combination is announced on the ``tshc`` logger.
 """
 
@@ -85,7 +87,7 @@ def kernel_module(
     src = codegen.generate(
         plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, robust=robust, obstacles=obstacles
     )
-    digest = hashlib.sha256((src + plant.source_hash() + _ENGINE).encode()).hexdigest()[:24]
+    digest = hashlib.sha256((src + _ENGINE).encode()).hexdigest()[:24]
     d = cache_dir() / "kernels"
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"k_{digest}.py"

@@ -20,8 +20,9 @@ From that one definition the engine derives the vectorised numba kernel (:mod:`t
 functions' source into a generated module, turns ``p.field`` into reads of the packed parameter vector and binds
 the elementary functions below to vectorisable versions), the plain-Python reference (the same functions called
 with the record and libm), the online controller and the controller file. The functions may use arithmetic,
-comparisons, conditional expressions, ``abs``/``min``/``max``, tuple unpacking, local assignments and the
-elementary functions of this module; they must not call other functions of the plant's module.
+comparisons, conditional expressions, ``abs``/``min``/``max``, tuple unpacking, local assignments, the
+elementary functions of this module, helper functions of the plant's own module (of the same kind) and its numeric
+constants (docs/plants.md, "What a plant function may contain").
 
 Every control channel has absolute limits and optionally rate limits (both named as fields of the parameter
 record); each step the engine forms the channel's window (docs/semantics.md, "actuator windows") and maps the
@@ -304,8 +305,9 @@ class Plant:
         return out
 
     def source_hash(self) -> str:
-        """sha256 of the source of the module that defines the plant's step (what the kernel cache and the
-        controller file record; any edit of the plant's module changes it)."""
+        """sha256 of the source of the module that defines the plant's step (what the controller file records;
+        any edit of the plant's module changes it). The kernel cache keys on the generated kernel instead, which
+        holds only the functions, helpers and constants the kernel uses."""
         if not self._hash:
             mod = sys.modules.get(self.step.__module__)
             src = inspect.getsource(mod) if mod is not None else inspect.getsource(self.step)
@@ -339,3 +341,19 @@ def function_ast(fn: Callable) -> ast.FunctionDef:
         raise ValueError(f"plant: {fn.__qualname__} must be a plain 'def' function")
     node.decorator_list = []
     return node
+
+
+def module_helper(fn: Callable, name: str) -> Callable | None:
+    """The function ``name`` of the module that defines ``fn`` (a helper a plant function may call), else None."""
+    obj = getattr(fn, "__globals__", {}).get(name)
+    if inspect.isfunction(obj) and obj.__module__ == fn.__module__:
+        return obj
+    return None
+
+
+def module_constant(fn: Callable, name: str) -> float | None:
+    """The value of the module-level number ``name`` (int or float, not bool) that ``fn`` reads, else None."""
+    obj = getattr(fn, "__globals__", {}).get(name)
+    if isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        return float(obj)
+    return None
