@@ -22,12 +22,20 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 from tshc.engine import evaluate
-from tshc.engine.bench import bench_problem
-from tshc.problem.features import Features
-from tshc.plants.cartpole import CartPoleParams
-from tshc.problem.networks import MLP
-from tshc.problem import Problem
-from tshc.problem.tasks import Task
+try:  # one folder per layer
+    from tshc.engine.bench import bench_problem
+    from tshc.problem.features import Features
+    from tshc.plants.cartpole import CartPoleParams
+    from tshc.problem.networks import MLP
+    from tshc.problem import Problem
+    from tshc.problem.tasks import Task
+except ImportError:  # a checkout with flat modules
+    from tshc.bench import bench_problem
+    from tshc.features import Features
+    from tshc.models.cartpole import CartPoleParams
+    from tshc.networks import MLP
+    from tshc.problem import Problem
+    from tshc.tasks import Task
 
 workload, precision, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 if workload == "bicycle":

@@ -157,9 +157,9 @@ def wall_problem():
         )
         for s in (0.0, 0.05, 0.13, 1.0, 3.0)
     ]
-    prob = Problem(tasks=tasks, network=MLP((4, 2)), features=Features("goal_delta"), model=p)
+    prob = Problem(tasks=tasks, network=MLP((5, 2)), features=Features("goal_delta_steer"), model=p)
     theta = np.zeros(prob.n_params)
-    theta[8] = 20.0  # bias of the speed output: u0 = tanh(20) = 1 -> v_max
+    theta[10] = 20.0  # bias of the speed output: u0 = tanh(20) = 1 -> v_max
     return prob, theta
 
 
@@ -178,7 +178,7 @@ def test_clearance_of_a_straight_pass_equals_the_gap() -> None:
     p = BicycleParams()
     box = geo.box(8.0, 12.0, 2.0, 3.5, name="parked")
     t = Task(start=(0.0, 0.0, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=900, obstacles=[box])
-    prob = Problem(tasks=[t], network=MLP((4, 2)), features=Features("goal_delta"), model=p)
+    prob = Problem(tasks=[t], network=MLP((5, 2)), features=Features("goal_delta_steer"), model=p)
     theta = np.zeros(prob.n_params)
     (cl,) = clearances(prob, theta)
     assert cl == pytest.approx(2.0 - 0.5 * p.body_width, abs=1e-9)
@@ -244,9 +244,9 @@ def test_kernel_collision_equals_shapely_on_random_one_step_tasks() -> None:
         Task(start=(x, y, s, v), goal=(30.0, 30.0, 0.0, 0.0), tolerance=TOL, t_max=1, obstacles=_scene())
         for (x, y, s), v in zip(poses, v0, strict=True)
     ]
-    prob = Problem(tasks=tasks, network=MLP((4, 2)), features=Features("goal_delta"), model=p)
+    prob = Problem(tasks=tasks, network=MLP((5, 2)), features=Features("goal_delta_steer"), model=p)
     theta = np.zeros(prob.n_params)
-    theta[9] = 0.3  # a constant steering output, so the heading turns during the step
+    theta[11] = 0.3  # a constant steering output, so the heading turns during the step
     r = evaluate_numba(prob, theta[None])
     crashed = r.ret[0] == -np.inf
     # the tested poses: m = ceil(max corner displacement / SUBSTEP) points of the straight (x, y, psi) interpolation
@@ -342,7 +342,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
     from tshc.plants import get_plant
 
     plant = get_plant("kinematic_bicycle")
-    args = (plant, "goal_delta_steer", codegen.NET_MLP, False, False, "float64", True)
+    args = (plant, "goal_delta_steer", codegen.NET_MLP, False, "float64", True)
     plain = codegen.generate(*args, trace=trace)
     obst = codegen.generate(*args, trace=trace, obstacles=True)
     for name in ("sweep_hits", "sat_overlap", "corners", "npo"):
@@ -351,7 +351,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
     assert obst.count("ov, on, oc, npo, body") >= (4 if trace else 2)
     with pytest.raises(ValueError, match="pose_states"):
         codegen.generate(
-            get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, False, "float64", True, obstacles=True
+            get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, "float64", True, obstacles=True
         )
 
 
@@ -364,7 +364,7 @@ def test_certificate_records_clearance_and_verify_rechecks_it(tmp_path) -> None:
         Task(start=(0.0, y, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=300, obstacles=[box])
         for y in (0.0, -0.5)
     ] + [Task(start=(0.0, 0.0, 0.0, 5.0), goal=(40, 0, 0, 0), tolerance=TOL, t_max=300)]
-    prob = Problem(tasks=tasks, network=MLP((4, 2)), features=Features("goal_delta"), model=p)
+    prob = Problem(tasks=tasks, network=MLP((5, 2)), features=Features("goal_delta_steer"), model=p)
     theta = np.zeros(prob.n_params)
     doc = controller_dict(prob, theta)
     cl = [t["result"].get("clearance") for t in doc["tasks"]]

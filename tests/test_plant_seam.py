@@ -171,51 +171,136 @@ def test_unknown_plant_named() -> None:
         get_plant("nope")
 
 
+#: the point mass with its force law in a helper that reads a module constant, and a function the kernel never uses
+HELPER_PLANT = """
+from dataclasses import dataclass
+
+from tshc.plants import Channel, Feature, Plant
+
+GAIN = 1.0
+
+
+@dataclass(frozen=True)
+class Params:
+    ts: float = 0.05
+    mass: float = 2.0
+    f_min: float = -1.0
+    f_max: float = 1.0
+    df_min: float = -4.0
+    df_max: float = 4.0
+
+
+def accel(f, p):
+    return GAIN * f / p.mass
+
+
+def step(z, u, p, ts):
+    x, v = z
+    return (x + ts * v, v + ts * accel(u[0], p))
+
+
+def delta(z, g, a, p):
+    return (g[0] - z[0], g[1] - z[1], a[0])
+
+
+def describe():
+    return "a point mass"
+
+
+PLANT = Plant(name="point_mass_h", states=("x", "v"),
+              controls=(Channel("force", "f_min", "f_max", "df_min", "df_max"),), params=Params, step=step,
+              features={"delta": Feature(delta, 3, (1.0, 1.0), n_scale=2)})
+"""
+
 CACHE_CHILD = """
-import sys, time
+import sys
 import numpy as np
 from tshc.plants import load_plant_ref
 from tshc.engine import evaluate
 from tshc.engine import kernel_cache
+from tshc.engine.numba_cpu import kernel_is_compiled
 from tshc.problem.features import Features
 from tshc.problem.networks import MLP
 from tshc.problem import Problem
 from tshc.problem.tasks import Task
 pl = load_plant_ref(sys.argv[1])
-p = Problem(tasks=[Task(start=(0.0, 0.0), goal=(1.0, 0.0), tolerance={"x": 0.1, "v": 0.1}, t_max=20)],
+p = Problem(tasks=[Task(start=(0.0, 0.5), goal=(1.0, 0.0), tolerance={"x": 0.1, "v": 0.1}, t_max=20)],
             network=MLP((3, 2, 1)), features=Features("delta"), model=pl.params(), model_name=pl.name)
-evaluate(p, np.zeros((1, p.n_params)), "numba")
-print(kernel_cache.COMPILE_S[0])
+if sys.argv[2] == "compiled?":
+    print(kernel_is_compiled(p))
+else:
+    th = np.full((1, p.n_params), 0.3)
+    a, b = evaluate(p, th, "numba"), evaluate(p, th, "python")
+    print(repr(float(np.abs(a.final_state - b.final_state).max())), a.final_state[0, 0, 0] != 0.5)
+    print(kernel_cache.COMPILE_S[0])
 """
 
 
-def test_compile_cache_hit_and_invalidation(tmp_path: Path, plant_copy: Path) -> None:
-    """First process compiles (announced), a second one loads from the disk cache; an edit of the plant's
-    source gives a new kernel module."""
-    env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
-    ref = f"{plant_copy}:PLANT"
+LOGGING = "import logging; logging.basicConfig(level=logging.INFO)\n"
 
-    def child() -> tuple[float, str]:
+
+def test_compile_cache_hit_and_invalidation(tmp_path: Path) -> None:
+    """First process compiles (announced) a kernel that calls a helper reading a module constant, equal to the
+    reference; a second one loads it from the disk cache. Editing a function the kernel does not use keeps the
+    compiled kernel; editing the constant or the helper gives a new kernel module."""
+    env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
+    plant_file = tmp_path / "point_mass_h.py"
+    plant_file.write_text(HELPER_PLANT)
+    ref = f"{plant_file}:PLANT"
+
+    def child(mode: str) -> tuple[list[str], str]:
         r = subprocess.run(
-            [sys.executable, "-c", "import logging; logging.basicConfig(level=logging.INFO)\n" + CACHE_CHILD, ref],
+            [
+                sys.executable,
+                "-c",
+                "import logging; logging.basicConfig(level=logging.INFO)\n" + CACHE_CHILD,
+                ref,
+                mode,
+            ],
             capture_output=True,
             text=True,
             env=env,
             check=True,
         )
-        return float(r.stdout.strip().splitlines()[-1]), r.stderr
+        return r.stdout.strip().splitlines(), r.stderr
 
-    first, err1 = child()
+    def kernels() -> int:
+        return len(list((tmp_path / "cache" / "kernels").glob("k_*.py")))
+
+    out1, err1 = child("run")
     assert "once per machine" in err1
-    kernels = sorted((tmp_path / "cache" / "kernels").glob("k_*.py"))
-    assert len(kernels) == 1
-    second, err2 = child()
-    assert "once per machine" not in err2
-    assert second < first / 3
-    plant_copy.write_text(plant_copy.read_text() + "\n# an edit\n")
-    third, err3 = child()
-    assert "once per machine" in err3
-    assert len(sorted((tmp_path / "cache" / "kernels").glob("k_*.py"))) == 2
+    assert out1[0] == "0.0 True"  # kernel == reference exactly (a constant network, no elementary functions)
+    assert kernels() == 1
+    out2, err2 = child("run")
+    assert "once per machine" not in err2 and out2[0] == out1[0]
+    assert float(out2[-1]) < float(out1[-1]) / 3
+    text = HELPER_PLANT.replace('"a point mass"', '"a point mass on a line"') + "\n# an edit\n"
+    plant_file.write_text(text)
+    assert child("compiled?")[0] == ["True"]
+    assert kernels() == 1
+    for old, new in (("GAIN = 1.0", "GAIN = 1.5"), ("return GAIN * f / p.mass", "return GAIN * f / p.mass / 2.0")):
+        plant_file.write_text(text.replace(old, new))
+        assert child("compiled?")[0] == ["False"]
+    assert kernels() == 3
+
+
+def test_helpers_and_constants_are_copied(tmp_path: Path) -> None:
+    """A helper becomes a kernel function of its own (``ph_`` prefix, ``p`` rewritten where the caller passes
+    it); a module constant becomes a literal of the lane type, folded with its neighbours."""
+    from tshc.engine.codegen import kernel_roles, plant_functions_source
+
+    (tmp_path / "point_mass_h2.py").write_text(HELPER_PLANT.replace("GAIN * f", "2.0 * GAIN * f"))
+    plant = load_plant_ref(f"{tmp_path / 'point_mass_h2.py'}:PLANT")
+    src = plant_functions_source(plant, kernel_roles(plant, "delta"))
+    assert "ph_accel(u[0], p)" in src
+    assert "def ph_accel(f, p):\n    return FT(2.0) * f / p[1]" in src
+    assert "describe" not in src
+
+    def reads_a_tuple(z, u, p, ts):
+        return (z[0] + SCALE,)  # noqa: F821
+
+    with pytest.raises(PlantCodeError, match=r"reads 'SCALE', which is neither"):
+        plant_function_source(plant, reads_a_tuple, "x", 2)
 
 
 def test_plant_env_is_the_reference_rollout() -> None:

@@ -3,7 +3,6 @@ steady state, the integrator's order, and the generated kernel against the plain
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import math
 import random
@@ -11,7 +10,7 @@ import random
 import numpy as np
 import pytest
 
-from tshc.plants import function_ast, get_plant
+from tshc.plants import get_plant
 from tshc.plants import single_track as st
 
 vm = pytest.importorskip("vehiclemodels", reason="commonroad-vehicle-models (the test extra) is not installed")
@@ -100,14 +99,20 @@ def test_vehicles_1_and_3(vid, ref):
     assert prm.mu == cr.tire.p_dy1 and prm.C_Sf == -cr.tire.p_ky1 / cr.tire.p_dy1
 
 
-def test_step_holds_the_rhs_statements():
-    """A plant function cannot call another, so ``step`` repeats ``rhs``'s statements: the same, in order."""
-    body_rhs = function_ast(st.rhs).body[1:-1]  # without the docstring and the return
-    body_step = function_ast(st.step).body
-    dump = [ast.dump(s) for s in body_step]
-    want = [ast.dump(s) for s in body_rhs]
-    i = dump.index(want[0])
-    assert dump[i : i + len(want)] == want
+def test_step_is_euler_on_the_rhs_outside_the_lateral_modes():
+    """``step`` and ``rhs`` share one right-hand side (the helper ``dynamics``): x, y, delta, v, psi advance by
+    ``ts * rhs(z, w)`` exactly, ``w`` the inputs the applied commands imply, in both regimes."""
+    params = st.vehicle(2)
+    p, ts = _record(params), params.ts
+    rnd = random.Random(3)
+    for v in (-0.05, 0.05, 2.0, 15.0):
+        for _ in range(50):
+            z = (rnd.uniform(-5, 5), rnd.uniform(-5, 5), rnd.uniform(-0.5, 0.5), v) + tuple(
+                rnd.uniform(-1, 1) for _ in range(3)
+            )
+            u = (v + rnd.uniform(-0.05, 0.05), z[2] + rnd.uniform(-0.005, 0.005))
+            f = st.rhs(z, ((u[1] - z[2]) / ts, (u[0] - z[3]) / ts), p)
+            assert st.step(z, u, p, ts)[:5] == tuple(z[i] + ts * f[i] for i in range(5))
 
 
 def _steady_yaw_gain(params, v: float, delta: float = 0.02, seconds: float = 30.0) -> float:

@@ -20,6 +20,7 @@ import ast
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from tshc.plants import BUILTINS, ELEMENTARY, Plant, function_ast
@@ -64,207 +65,22 @@ def sincos(x):
     return math.sin(x), math.cos(x)
 """
 
-ELEM_COMMON = """
-tanh = tanh_
+
+def _lib_sections() -> dict[str, str]:
+    """The ``# section: name`` parts of :mod:`tshc.engine.kernel_lib`, each copied into the kernel modules as
+    written."""
+    text = (Path(__file__).parent / "kernel_lib.py").read_text(encoding="utf-8")
+    parts = text.split("# section: ")[1:]
+    return {part.split("\n", 1)[0]: part.split("\n", 1)[1].rstrip("\n") + "\n" for part in parts}
 
 
-@njit(inline="always", error_model="numpy", nogil=True)
-def sin(x):
-    return sincos(x)[0]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def cos(x):
-    return sincos(x)[1]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def sqrt(x):
-    return math.sqrt(x)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def floor(x):
-    return np.floor(x)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def wrap(e):
-    return e - TWO_PI * np.floor((e + PI) / TWO_PI)
-"""
-
-NETWORKS = '''
-@njit(inline="always", error_model="numpy", nogil=True)
-def mlp_forward(W, layers, h0, h1):
-    """Alg. 1 step 14 for a block: tanh MLP of the inputs in ``h0``; returns the buffer holding the outputs."""
-    B = h0.shape[1]
-    n_layers = layers.shape[0] - 1
-    off = 0
-    for li in range(n_layers):
-        n_in, n_out = layers[li], layers[li + 1]
-        hin = h0 if li % 2 == 0 else h1
-        hout = h1 if li % 2 == 0 else h0
-        boff = off + n_in * n_out
-        for o in range(n_out):
-            acc = hout[o]
-            bo = W[boff + o]
-            for j in range(B):
-                acc[j] = bo[j]
-            wo = off + o * n_in
-            i = 0
-            while i + 4 <= n_in:
-                wa, wb, wc, wd = W[wo + i], W[wo + i + 1], W[wo + i + 2], W[wo + i + 3]
-                ha, hb, hc, hd = hin[i], hin[i + 1], hin[i + 2], hin[i + 3]
-                for j in range(B):
-                    acc[j] = (((acc[j] + wa[j] * ha[j]) + wb[j] * hb[j]) + wc[j] * hc[j]) + wd[j] * hd[j]
-                i += 4
-            while i < n_in:
-                w = W[wo + i]
-                hi = hin[i]
-                for j in range(B):
-                    acc[j] += w[j] * hi[j]
-                i += 1
-            for j in range(B):
-                acc[j] = tanh_(acc[j])
-        off = boff + n_out
-    return h1 if n_layers % 2 == 1 else h0
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def sigmoid(a):
-    return HALF + HALF * tanh_(HALF * a)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def accumulate(acc, W, wrow, X, xoff, n, B):
-    for i in range(n):
-        w = W[wrow + i]
-        xi = X[xoff + i]
-        for j in range(B):
-            acc[j] += w[j] * xi[j]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def dense_out(W, off, X, xoff, n_in, n_out, hout):
-    B = hout.shape[1]
-    boff = off + n_in * n_out
-    for o in range(n_out):
-        acc = hout[o]
-        bo = W[boff + o]
-        for j in range(B):
-            acc[j] = bo[j]
-        accumulate(acc, W, off + o * n_in, X, xoff, n_in, B)
-        for j in range(B):
-            acc[j] = tanh_(acc[j])
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def lstm_forward(W, layers, h0, h1, hs, gs):
-    """LSTM with peepholes, gates i, f, g, o (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
-    B = h0.shape[1]
-    n_rec = layers.shape[0] - 2
-    off = 0
-    so = 0
-    X = h0
-    xoff = 0
-    for li in range(n_rec):
-        n_in, H = layers[li], layers[li + 1]
-        G = 4 * H
-        uo = off + G * n_in
-        bo = uo + G * H
-        po = bo + G
-        for q in range(G):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, hs, so + H, H, B)
-        for k in range(H):
-            c = hs[so + k]
-            h = hs[so + H + k]
-            ai, af, ag, ao = gs[k], gs[H + k], gs[2 * H + k], gs[3 * H + k]
-            pi, pf, pO = W[po + k], W[po + H + k], W[po + 2 * H + k]
-            for j in range(B):
-                cp = c[j]
-                ig = sigmoid(ai[j] + pi[j] * cp)
-                fg = sigmoid(af[j] + pf[j] * cp)
-                gg = tanh_(ag[j])
-                cn = fg * cp + ig * gg
-                og = sigmoid(ao[j] + pO[j] * cn)
-                c[j] = cn
-                h[j] = og * tanh_(cn)
-        off = po + 3 * H
-        X = hs
-        xoff = so + H
-        so += 2 * H
-    dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
-    return h1
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def gru_forward(W, layers, h0, h1, hs, gs):
-    """GRU, gates r, z, n (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
-    B = h0.shape[1]
-    n_rec = layers.shape[0] - 2
-    off = 0
-    so = 0
-    X = h0
-    xoff = 0
-    for li in range(n_rec):
-        n_in, H = layers[li], layers[li + 1]
-        G = 3 * H
-        uo = off + G * n_in
-        bo = uo + G * H
-        for q in range(2 * H):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, hs, so, H, B)
-        for k in range(H):
-            rh = gs[3 * H + k]
-            ar = gs[k]
-            h = hs[so + k]
-            for j in range(B):
-                rh[j] = sigmoid(ar[j]) * h[j]
-        for q in range(2 * H, 3 * H):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, gs, 3 * H, H, B)
-        for k in range(H):
-            h = hs[so + k]
-            az, an = gs[H + k], gs[2 * H + k]
-            for j in range(B):
-                z = sigmoid(az[j])
-                h[j] = z * h[j] + (ONE - z) * tanh_(an[j])
-        off = bo + G
-        X = hs
-        xoff = so
-        so += H
-    dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
-    return h1
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm):
-    """Steps 7-9 bookkeeping of one lane (reward r, F with t_goal, counters); returns 1 if the lane goes on."""
-    rn = run[j] + I1 if (flag & ok) else I0
-    reached = ok & (rn >= tgl[j])
-    a = alive[j] != I0
-    J[j] = (J[j] + r if ok else NEG_INF) if a else J[j]
-    run[j] = rn if a else run[j]
-    t1 = steps[j] + (I1 if a else I0)
-    steps[j] = t1
-    solved[j] = I1 if (a & reached) else solved[j]
-    still = a & ok & (not reached) & (t1 < tm[j])
-    alive[j] = I1 if still else I0
-    return 1 if still else 0
-'''
+_LIB = _lib_sections()
+#: wrappers every kernel shares: sin, cos, sqrt, floor, wrap over the variant's ``sincos`` and ``tanh_``
+ELEM_COMMON = "\n" + _LIB["elementary"]
+#: MLP, LSTM and GRU forward passes and the end-of-step bookkeeping
+NETWORKS = "\n" + _LIB["networks"]
+#: the counter-based measurement noise of the robust variant (tshc.engine.reference.noise_draw's stream)
+NOISE_SOURCE = "\n" + _LIB["noise"]
 
 NET_FORWARD = {
     NET_MLP: """
@@ -287,37 +103,6 @@ What the controller sees is the state plus counter-based measurement noise (:fun
 tshc.engine.reference.noise_draw); the plant gets each command ``delay`` steps later (a delay line of
 ``DELAY_MAX`` slots per channel, filled at a task start with the actuator's initial value). With no perturbation
 the arithmetic is the nominal kernel's, bit for bit."""
-
-NOISE_SOURCE = '''
-U64 = np.uint64
-NZ_GOLDEN, NZ_M1, NZ_M2 = U64(0x9E3779B97F4A7C15), U64(0xBF58476D1CE4E5B9), U64(0x94D049BB133111EB)
-NZ_ULP = 1.0 / 9007199254740992.0
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_mix(key, c):
-    """splitmix64 of counter ``c`` in the stream ``key`` (wrapping uint64 arithmetic)."""
-    z = key + (c + U64(1)) * NZ_GOLDEN
-    z = (z ^ (z >> U64(30))) * NZ_M1
-    z = (z ^ (z >> U64(27))) * NZ_M2
-    return z ^ (z >> U64(31))
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_unit(key, c):
-    return (np.float64(nz_mix(key, c) >> U64(11)) + 0.5) * NZ_ULP
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_draw(key, t, i, n, dist):
-    """Noise of state ``i`` at step ``t``: standard normal (Box-Muller, libm) for dist 0, U(-1, 1) otherwise."""
-    c = U64(2 * (t * n + i))
-    u1 = nz_unit(key, c)
-    u2 = nz_unit(key, c + U64(1))
-    if dist == 0:
-        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-    return 2.0 * u1 - 1.0
-'''
 
 
 @dataclass
@@ -600,11 +385,72 @@ def _tuple(names: list[str]) -> str:
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
 
 
+@dataclass(frozen=True)
+class Combination:
+    """One kernel combination and the names its source is written with (:func:`generate`'s arguments)."""
+
+    plant: Plant
+    feature: str
+    net: int
+    gears: bool
+    precision: str
+    fast: bool
+    trace: bool
+    robust: bool
+    obstacles: bool
+
+    @property
+    def single(self) -> bool:
+        return self.precision == "float32"
+
+    @property
+    def n_kp(self) -> int:
+        return len(self.plant.kernel_param_names)
+
+    @property
+    def pidx(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.plant.kernel_param_names)}
+
+    @property
+    def gear_channel(self) -> int | None:
+        return next((k for k, c in enumerate(self.plant.controls) if c.gears), None) if self.gears else None
+
+    @property
+    def uses_a(self) -> bool:
+        """Whether the feature vector reads the previous raw network outputs."""
+        return uses_arg(self.plant.features[self.feature].fn, 2)
+
+    def lane_rows(self) -> list[tuple[str, str, int]]:
+        """Every per-lane quantity as (row name, 2-D array, row): states s*, goals g*, tolerances t*, workspace w*,
+        previous controls up*, previous raw outputs ar*, applied controls ua* (trace only); robust: perturbed
+        parameters xq*, measured state xm*, noise scales xs*, delay line xb<k>_<m>."""
+        plant, ns, nc = self.plant, self.plant.n_state, self.plant.n_control
+        groups = [
+            ("S", [f"s{i}" for i in range(ns)]),
+            ("G", [f"g{i}" for i in range(ns)]),
+            ("TL", [f"t{i}" for i in range(len(plant.tolerance_keys))]),
+            ("WS", [f"w{i}" for i in range(4)] if plant.workspace_states is not None else []),
+            ("UP", [f"up{k}" for k, c in enumerate(plant.controls) if c.rate_limited and c.prev_state is None]),
+            ("AR", [f"ar{k}" for k in range(nc)] if self.uses_a else []),
+            ("UA", [f"ua{k}" for k in range(nc)] if self.trace else []),
+        ]
+        if self.robust:
+            groups += [
+                ("XQ", [f"xq{i}" for i in range(self.n_kp)]),
+                ("XM", [f"xm{i}" for i in range(ns)]),
+                ("XS", [f"xs{i}" for i in range(ns)]),
+                ("XB", [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)]),
+            ]
+        return [(nm, arr, q) for arr, names in groups for q, nm in enumerate(names)]
+
+    def count(self, arr: str) -> int:
+        return sum(1 for _, a, _ in self.lane_rows() if a == arr)
+
+
 def generate(
     plant: Plant,
     feature: str,
     net: int,
-    rich: bool | None,
     gears: bool,
     precision: str,
     fast: bool,
@@ -613,184 +459,204 @@ def generate(
     robust: bool = False,
     obstacles: bool = False,
 ) -> str:
-    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time.
+    """The whole kernel module's source (see the module doc); the reward (sparse or rich) is chosen at run time.
 
     ``robust``: the perturbed variant (:data:`ROBUST_DOC`); ``obstacles``: add the footprint collision test of
     :mod:`tshc.problem.geometry` (semantics §10) and its arrays. Without either the source is the nominal kernel's."""
     if obstacles and plant.pose_states is None:
         raise ValueError(f"obstacles: plant {plant.name} has no pose_states, so no footprint to test")
-    single = precision == "float32"
-    if single and not fast:
+    if precision == "float32" and not fast:
         raise ValueError("precision: float32 is only available with the vectorised elementary functions")
-    if robust and (single or trace):
+    if robust and (precision == "float32" or trace):
         raise ValueError("robust kernels are float64 and without trace (perturbed rollouts are certified in float64)")
-    ns, nc = plant.n_state, plant.n_control
-    feat = plant.features[feature]
-    pidx = {n: i for i, n in enumerate(plant.kernel_param_names)}
-    n_kp = len(plant.kernel_param_names)
-    ang = set(plant.angle_index())
-    ws = plant.workspace_states
-    gear_ch = next((k for k, c in enumerate(plant.controls) if c.gears), None) if gears else None
-    if gears and gear_ch is None:
+    if gears and not any(c.gears for c in plant.controls):
         raise ValueError(f"model.params.gears: plant {plant.name} has no channel that takes gears")
-    uses_a = uses_arg(feat.fn, 2)
-    n_tol = len(plant.tolerance_keys)
-    RICH_AT_RUN = rich is None
-
-    out = [
-        HEADER.format(
-            plant=plant.name, key=key, ft="float32" if single else "float64", it="int32" if single else "int64"
-        )
-    ]
-    out.append((ELEM_FAST32 if single else ELEM_FAST64) if fast else ELEM_LIBM)
-    out.append(ELEM_COMMON)
-    out.append(NETWORKS)
-    out.append(NET_FORWARD[net])
-    out.append(plant_functions_source(plant, kernel_roles(plant, feature)))
-    if robust:
-        out.append(NOISE_SOURCE)
-    if obstacles:
-        out.append(_geometry_source())
-
-    # per-lane arrays: states s*, goals g*, tolerances t*, workspace w*, previous controls up*, previous raw
-    # outputs ar*, applied controls ua* (trace only)
-    S = [f"s{i}" for i in range(ns)]
-    G = [f"g{i}" for i in range(ns)]
-    T = [f"t{i}" for i in range(n_tol)]
-    Wn = [f"w{i}" for i in range(4)] if ws is not None else []
-    UP = [f"up{k}" for k, c in enumerate(plant.controls) if c.rate_limited and c.prev_state is None]
-    AR = [f"ar{k}" for k in range(nc)] if uses_a else []
-    UA = [f"ua{k}" for k in range(nc)] if trace else []
-    # robust variant: perturbed parameters xq*, measured state xm*, noise scales xs*, delay line xb<k>_<m>
-    XQ = [f"xq{i}" for i in range(n_kp)] if robust else []
-    XM = [f"xm{i}" for i in range(ns)] if robust else []
-    XS = [f"xs{i}" for i in range(ns)] if robust else []
-    XB = [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)] if robust else []
-    L: list[str] = []
-    a = L.append
-    a("")
-    a("")
-    a('@njit(error_model="numpy", nogil=True)')
-    # every lane row is its own 1-D argument (as separate arrays LLVM checks them for overlap once per call)
-    rows = [
-        (nm, arr, q)
-        for names, arr in ((S, "S"), (G, "G"), (T, "TL"), (Wn, "WS"), (UP, "UP"), (AR, "AR"), (UA, "UA"))
-        + (((XQ, "XQ"), (XM, "XM"), (XS, "XS"), (XB, "XB")) if robust else ())
-        for q, nm in enumerate(names)
-    ]
+    cb = Combination(plant, feature, net, gears, precision, fast, trace, robust, obstacles)
+    rows = cb.lane_rows()
     row_args = ", ".join(nm for nm, _, _ in rows)
     bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
-    a(
+    ext = Extras()
+    if robust:
+        ext = ext.add(_robust_extras(plant, cb.n_kp))
+    if obstacles:
+        ext = ext.add(_obstacle_extras())
+    counts = (plant.n_state, len(plant.tolerance_keys), cb.count("WS"), cb.count("UP"), cb.count("AR"), cb.count("UA"))
+    out = [
+        _module_head(cb, key),
+        "\n".join(_run_block(cb, row_args)) + "\n",
+        _kernel_source(*counts, bind.format(ind=" " * 8), row_args, ext),
+    ]
+    if trace:
+        out.append(_trace_source(bind.format(ind=" " * 4), row_args, ext))
+    return "".join(out).replace("@njit(", "@njit(cache=True, ")
+
+
+def _module_head(cb: Combination, key: str) -> str:
+    """Everything before ``run_block``: imports and lane constants, elementary functions, networks, the plant's
+    functions and helpers, the noise stream (robust) and the collision test (obstacles)."""
+    single = cb.single
+    out = [
+        HEADER.format(
+            plant=cb.plant.name, key=key, ft="float32" if single else "float64", it="int32" if single else "int64"
+        ),
+        (ELEM_FAST32 if single else ELEM_FAST64) if cb.fast else ELEM_LIBM,
+        ELEM_COMMON,
+        NETWORKS,
+        NET_FORWARD[cb.net],
+        plant_functions_source(cb.plant, kernel_roles(cb.plant, cb.feature)),
+    ]
+    if cb.robust:
+        out.append(NOISE_SOURCE)
+    if cb.obstacles:
+        out.append(_geometry_source())
+    return "".join(out)
+
+
+RUN_BLOCK_DOC = "Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."
+
+
+def _run_block(cb: Combination, row_args: str) -> list[str]:
+    """``run_block``: the step loop over a block of lanes (module doc), as lines."""
+    plant, ns = cb.plant, cb.plant.n_state
+    feat = plant.features[cb.feature]
+    L = ["", "", '@njit(error_model="numpy", nogil=True)']
+    # every lane row is its own 1-D argument (as separate arrays LLVM checks them for overlap once per call)
+    L.append(
         f"def run_block(W, layers, mp, fscale, {row_args}, tm, tgl, P, J, run, steps, alive, solved, "
         "h0, h1, hs, gs, rw, low"
-        + (", xdl, xnd, xnk" if robust else "")
-        + (", tk, ov, on, oc, npo, body, corners" if obstacles else "")
+        + (", xdl, xnd, xnk" if cb.robust else "")
+        + (", tk, ov, on, oc, npo, body, corners" if cb.obstacles else "")
         + "):"
     )
-    a('    """Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."""')
-    a(f"    B = {S[0]}.shape[0]")
+    L.append(f'    """{RUN_BLOCK_DOC}"""')
+    L.append("    B = s0.shape[0]")
     # the parameters as a tuple of scalars read once: inside the lane loops they are registers, not loads that
     # might alias the lane arrays (which would stop the vectoriser)
-    a(f"    mpt = {_tuple([f'mp[{i}]' for i in range(n_kp)])}")
-    a(f"    ts = mpt[{pidx['ts']}]")
-    for i in range(feat.n_scaled):
-        a(f"    isc{i} = ONE / fscale[{i}]")
-    if rich is not False:
-        for i in range(ns):
-            a(f"    rw{i} = rw[{i}]")
-        a(f"    use_rich = rw[{ns}] != ZERO")
-    if gear_ch is not None:
-        a(f"    n_gears = int(mp[{n_kp}])")
-    a("    n_steps = 0")
-    a("    while True:")
-    a("        for j in range(B):")
-    zt = _tuple([f"{s}[j]" for s in S])
-    gt = _tuple([f"{g}[j]" for g in G])
-    art = _tuple([f"{r}[j]" for r in AR]) if uses_a else _tuple(["ZERO"] * nc)
-    if robust:  # what the controller sees: the state plus measurement noise (semantics of tshc.robust)
-        a("            tj = steps[j]")
-        for i in range(ns):
-            a(
-                f"            xm{i}[j] = s{i}[j] + xs{i}[j] * nz_draw(xnk[j], tj, {i}, {ns}, xnd[j]) "
-                f"if xs{i}[j] != ZERO else s{i}[j]"
-            )
-    zf = _tuple([f"xm{i}[j]" for i in range(ns)]) if robust else zt
-    a(f"            f = p_features({zf}, {gt}, {art}, mpt)")
-    for i in range(feat.n):
-        a(f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]")
-    a("        hout = net_forward(W, layers, h0, h1, hs, gs)")
-    for k in range(nc):
-        a(f"        a{k} = hout[{k}]")
-    a("        n_alive = 0")
-    a("        for j in range(B):")
-    for i, s in enumerate(S):
-        a(f"            z{i} = {s}[j]")
-    a(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
-    a(f"            gt = {gt}")
-    pq, zw = "mpt", "zt"  # parameters of the plant side, state the windows see
-    if robust:
-        a(f"            qt = {_tuple([f'xq{i}[j]' for i in range(n_kp)])}")
-        a(f"            zmt = {_tuple([f'xm{i}[j]' for i in range(ns)])}")
-        pq, zw = "qt", "zmt"
+    L.append(f"    mpt = {_tuple([f'mp[{i}]' for i in range(cb.n_kp)])}")
+    L.append(f"    ts = mpt[{cb.pidx['ts']}]")
+    L += [f"    isc{i} = ONE / fscale[{i}]" for i in range(feat.n_scaled)]
+    L += [f"    rw{i} = rw[{i}]" for i in range(ns)]
+    L.append(f"    use_rich = rw[{ns}] != ZERO")
+    if cb.gear_channel is not None:
+        L.append(f"    n_gears = int(mp[{cb.n_kp}])")
+    L += ["    n_steps = 0", "    while True:"]
+    L += _features_and_network(cb)
+    L += ["        n_alive = 0", "        for j in range(B):"]
+    L += [f"            z{i} = s{i}[j]" for i in range(ns)]
+    L.append(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
+    L.append(f"            gt = {_tuple([f'g{i}[j]' for i in range(ns)])}")
+    if cb.robust:
+        L.append(f"            qt = {_tuple([f'xq{i}[j]' for i in range(cb.n_kp)])}")
+        L.append(f"            zmt = {_tuple([f'xm{i}[j]' for i in range(ns)])}")
     for k, c in enumerate(plant.controls):
-        lo_abs, hi_abs = f"{pq}[{pidx[c.lo]}]", f"{pq}[{pidx[c.hi]}]"
-        if c.window is not None:
-            a(f"            wl{k}, wh{k} = p_window_{k}({zw}, gt, mpt)")
-            a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
-            a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
-        else:
-            a(f"            lo_a{k} = {lo_abs}")
-            a(f"            hi_a{k} = {hi_abs}")
-        if k == gear_ch:
-            a("            gi = 0")
-            a(f"            gbest = hout[{nc}, j]")
-            a("            for q in range(1, n_gears):")
-            a(f"                uq = hout[{nc} + q, j]")
-            a("                if uq > gbest:")
-            a("                    gbest = uq")
-            a("                    gi = q")
-            a(f"            g_lo, g_hi = mp[{n_kp + 1} + 2 * gi], mp[{n_kp + 2} + 2 * gi]")
-            a(f"            lo_g, hi_g = max(lo_a{k}, g_lo), min(hi_a{k}, g_hi)")
-            a("            disjoint = lo_g > hi_g")
-            a(f"            lo_a{k} = g_lo if disjoint else lo_g")
-            a(f"            hi_a{k} = g_hi if disjoint else hi_g")
-        if c.rate_limited:
-            prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
-            if robust and c.prev_state is not None:
-                prev = f"xm{plant.states.index(c.prev_state)}[j]"
-            a(f"            pv{k} = {prev}")
-            rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]  # type: ignore[index]
-            a(f"            r_lo{k}, r_hi{k} = pv{k} + {pq}[{rlo}] * ts, pv{k} + {pq}[{rhi}] * ts")
-            a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
-            a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
-            a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
-            a(f"            em{k} = lo{k} > hi{k}")
-            a(f"            lo{k} = pn{k} if em{k} else lo{k}")
-            a(f"            hi{k} = pn{k} if em{k} else hi{k}")
-        else:
-            a(f"            lo{k}, hi{k} = lo_a{k}, hi_a{k}")
-        if robust:  # the command enters the actuator's delay line; the plant gets the one from xdl steps ago
-            a(f"            cm{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
-            a(
-                f"            u{k} = cm{k} if xdl[j] == 0 else (xb{k}_0[j] if xdl[j] == 1 else "
-                f"(xb{k}_1[j] if xdl[j] == 2 else xb{k}_2[j]))"
-            )
-        else:
-            a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
-    ut = _tuple([f"u{k}" for k in range(nc)])
-    a(f"            ut = {ut}")
+        L += _channel(cb, k, c)
+    L += _step_and_tests(cb)
+    L += _lane_stores(cb)
+    L += _reward(cb)
+    L.append("            n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)")
+    L += ["        n_steps += 1", "        if n_alive < low:", "            return n_steps"]
+    return L
+
+
+def _features_and_network(cb: Combination) -> list[str]:
+    """Alg. 1 step 14: every lane's feature vector (robust: of the measured state) into ``h0``, then the network."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    feat = plant.features[cb.feature]
+    L = ["        for j in range(B):"]
+    zt = _tuple([f"s{i}[j]" for i in range(ns)])
+    gt = _tuple([f"g{i}[j]" for i in range(ns)])
+    art = _tuple([f"ar{k}[j]" for k in range(nc)]) if cb.uses_a else _tuple(["ZERO"] * nc)
+    if cb.robust:  # what the controller sees: the state plus measurement noise (semantics of tshc.robust)
+        L.append("            tj = steps[j]")
+        L += [
+            f"            xm{i}[j] = s{i}[j] + xs{i}[j] * nz_draw(xnk[j], tj, {i}, {ns}, xnd[j]) "
+            f"if xs{i}[j] != ZERO else s{i}[j]"
+            for i in range(ns)
+        ]
+    zf = _tuple([f"xm{i}[j]" for i in range(ns)]) if cb.robust else zt
+    L.append(f"            f = p_features({zf}, {gt}, {art}, mpt)")
+    L += [
+        f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]"
+        for i in range(feat.n)
+    ]
+    L.append("        hout = net_forward(W, layers, h0, h1, hs, gs)")
+    L += [f"        a{k} = hout[{k}]" for k in range(nc)]
+    return L
+
+
+def _channel(cb: Combination, k: int, c: Any) -> list[str]:
+    """Channel ``k``'s window (absolute limits, window hook, gear range, rate limits with the empty-window rule)
+    and the applied control ``u<k>`` (robust: the delay line's output)."""
+    plant, nc, pidx = cb.plant, cb.plant.n_control, cb.pidx
+    pq, zw = ("qt", "zmt") if cb.robust else ("mpt", "zt")  # parameters of the plant side, state the windows see
+    L: list[str] = []
+    a = L.append
+    lo_abs, hi_abs = f"{pq}[{pidx[c.lo]}]", f"{pq}[{pidx[c.hi]}]"
+    if c.window is not None:
+        a(f"            wl{k}, wh{k} = p_window_{k}({zw}, gt, mpt)")
+        a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
+        a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
+    else:
+        a(f"            lo_a{k} = {lo_abs}")
+        a(f"            hi_a{k} = {hi_abs}")
+    if k == cb.gear_channel:
+        a("            gi = 0")
+        a(f"            gbest = hout[{nc}, j]")
+        a("            for q in range(1, n_gears):")
+        a(f"                uq = hout[{nc} + q, j]")
+        a("                if uq > gbest:")
+        a("                    gbest = uq")
+        a("                    gi = q")
+        a(f"            g_lo, g_hi = mp[{cb.n_kp + 1} + 2 * gi], mp[{cb.n_kp + 2} + 2 * gi]")
+        a(f"            lo_g, hi_g = max(lo_a{k}, g_lo), min(hi_a{k}, g_hi)")
+        a("            disjoint = lo_g > hi_g")
+        a(f"            lo_a{k} = g_lo if disjoint else lo_g")
+        a(f"            hi_a{k} = g_hi if disjoint else hi_g")
+    if c.rate_limited:
+        prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
+        if cb.robust and c.prev_state is not None:
+            prev = f"xm{plant.states.index(c.prev_state)}[j]"
+        a(f"            pv{k} = {prev}")
+        rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]
+        a(f"            r_lo{k}, r_hi{k} = pv{k} + {pq}[{rlo}] * ts, pv{k} + {pq}[{rhi}] * ts")
+        a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
+        a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
+        a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
+        a(f"            em{k} = lo{k} > hi{k}")
+        a(f"            lo{k} = pn{k} if em{k} else lo{k}")
+        a(f"            hi{k} = pn{k} if em{k} else hi{k}")
+    else:
+        a(f"            lo{k}, hi{k} = lo_a{k}, hi_a{k}")
+    if cb.robust:  # the command enters the actuator's delay line; the plant gets the one from xdl steps ago
+        a(f"            cm{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+        a(
+            f"            u{k} = cm{k} if xdl[j] == 0 else (xb{k}_0[j] if xdl[j] == 1 else "
+            f"(xb{k}_1[j] if xdl[j] == 2 else xb{k}_2[j]))"
+        )
+    else:
+        a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+    return L
+
+
+def _step_and_tests(cb: Combination) -> list[str]:
+    """The plant's step, path increment, crash test (non-finite state, workspace, footprint, crash hook) and the
+    goal test on the state after the step."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    pq = "qt" if cb.robust else "mpt"
+    L: list[str] = []
+    a = L.append
+    a(f"            ut = {_tuple([f'u{k}' for k in range(nc)])}")
     a(f"            zn = p_step(zt, ut, {pq}, ts)")
-    for i in range(ns):
-        a(f"            n{i} = zn[{i}]")
+    L += [f"            n{i} = zn[{i}]" for i in range(ns)]
     znt = _tuple([f"n{i}" for i in range(ns)])
     if plant.path is not None:
         a(f"            dpath = p_path(zt, ut, {znt}, {pq}, ts)")
-    ok = " & ".join(f"(abs(n{i}) < INF)" for i in range(ns))
-    a(f"            ok = {ok}")
+    a(f"            ok = {' & '.join(f'(abs(n{i}) < INF)' for i in range(ns))}")
+    ws = plant.workspace_states
     if ws is not None:
         iw0, iw1 = plant.states.index(ws[0]), plant.states.index(ws[1])
         a(f"            ok = ok & (n{iw0} >= w0[j]) & (n{iw0} <= w1[j]) & (n{iw1} >= w2[j]) & (n{iw1} <= w3[j])")
-    if obstacles:  # semantics §10: the footprint on the step's interpolated poses against the task's obstacles
+    if cb.obstacles:  # semantics §10: the footprint on the step's interpolated poses against the task's obstacles
         ix, iy, ip = (plant.states.index(q) for q in plant.pose_states)  # type: ignore[union-attr]
         a(
             f"            hit = (alive[j] != I0) and sweep_hits(z{ix}, z{iy}, z{ip}, n{ix}, n{iy}, n{ip}, tk[j], "
@@ -799,63 +665,58 @@ def generate(
         a("            ok = ok & (not hit)")
     if plant.crash is not None:
         a(f"            ok = ok & (not p_crash({znt}, {pq}))")
-    tt = _tuple([f"{t}[j]" for t in T])
+    n_tol = len(plant.tolerance_keys)
     if plant.goal is not None:
-        a(f"            flag = p_goal({znt}, gt, {tt}, mpt)")
+        a(f"            flag = p_goal({znt}, gt, {_tuple([f't{i}[j]' for i in range(n_tol)])}, mpt)")
     else:
+        ang = set(plant.angle_index())
         terms = []
         for i in range(ns):
-            a(f"            ge{i} = n{i} - {G[i]}[j]")
+            a(f"            ge{i} = n{i} - g{i}[j]")
             if i in ang:
                 a(f"            ge{i} = ge{i} - TWO_PI * np.floor((ge{i} + PI) / TWO_PI)")
-            terms.append(f"(abs(ge{i}) <= {T[i]}[j])")
+            terms.append(f"(abs(ge{i}) <= t{i}[j])")
         a(f"            flag = {' & '.join(terms)}")
-    a("            al = alive[j] != I0")
-    for i, s in enumerate(S):
-        a(f"            {s}[j] = n{i} if al else z{i}")
+    return L
+
+
+def _lane_stores(cb: Combination) -> list[str]:
+    """The lane's state, actuator memories and path after the step; an ended lane keeps its values."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    L = ["            al = alive[j] != I0"]
+    L += [f"            s{i}[j] = n{i} if al else z{i}" for i in range(ns)]
     for k, c in enumerate(plant.controls):
         if c.rate_limited and c.prev_state is None:
-            a(f"            up{k}[j] = {'cm' if robust else 'u'}{k} if al else up{k}[j]")
-    for k in range(nc) if robust else ():
-        for m in range(DELAY_MAX - 1, 0, -1):
-            a(f"            xb{k}_{m}[j] = xb{k}_{m - 1}[j] if al else xb{k}_{m}[j]")
-        a(f"            xb{k}_0[j] = cm{k} if al else xb{k}_0[j]")
-    for k in range(nc) if uses_a else ():
-        a(f"            ar{k}[j] = a{k}[j] if al else ar{k}[j]")
-    for k in range(nc) if trace else ():
-        a(f"            ua{k}[j] = u{k} if al else ua{k}[j]")
+            L.append(f"            up{k}[j] = {'cm' if cb.robust else 'u'}{k} if al else up{k}[j]")
+    for k in range(nc) if cb.robust else ():
+        L += [
+            f"            xb{k}_{m}[j] = xb{k}_{m - 1}[j] if al else xb{k}_{m}[j]" for m in range(DELAY_MAX - 1, 0, -1)
+        ]
+        L.append(f"            xb{k}_0[j] = cm{k} if al else xb{k}_0[j]")
+    L += [f"            ar{k}[j] = a{k}[j] if al else ar{k}[j]" for k in range(nc)] if cb.uses_a else []
+    L += [f"            ua{k}[j] = u{k} if al else ua{k}[j]" for k in range(nc)] if cb.trace else []
     if plant.path is not None:
-        a("            P[j] = P[j] + dpath if al else P[j]")
-    if rich is not False:
-        terms = []
-        for i in range(ns):
-            a(f"            re{i} = n{i} - {G[i]}[j]")
-            if i in ang:
-                a(f"            re{i} = re{i} - TWO_PI * np.floor((re{i} + PI) / TWO_PI)")
-            terms.append(f"rw{i} * (re{i} * re{i})")
-        expr = terms[0]
-        for t in terms[1:]:
-            expr = f"({expr} + {t})"
-        a(f"            r = -{expr}" if ns > 1 else f"            r = -({expr})")
-        if RICH_AT_RUN:
-            a("            r = r if use_rich else MINUS_ONE")
-    else:
-        a("            r = MINUS_ONE")
-    a("            n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)")
-    a("        n_steps += 1")
-    a("        if n_alive < low:")
-    a("            return n_steps")
-    out.append("\n".join(L) + "\n")
-    ext = Extras()
-    if robust:
-        ext = ext.add(_robust_extras(plant, n_kp))
-    if obstacles:
-        ext = ext.add(_obstacle_extras())
-    out.append(_kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA), bind.format(ind=" " * 8), row_args, ext))
-    if trace:
-        out.append(_trace_source(bind.format(ind=" " * 4), row_args, ext))
-    src = "".join(out)
-    return src.replace("@njit(", "@njit(cache=True, ")
+        L.append("            P[j] = P[j] + dpath if al else P[j]")
+    return L
+
+
+def _reward(cb: Combination) -> list[str]:
+    """Step 8's reward: the rich reward (weighted squared goal errors, angles wrapped) or -1, chosen at run time."""
+    ns = cb.plant.n_state
+    ang = set(cb.plant.angle_index())
+    L: list[str] = []
+    terms = []
+    for i in range(ns):
+        L.append(f"            re{i} = n{i} - g{i}[j]")
+        if i in ang:
+            L.append(f"            re{i} = re{i} - TWO_PI * np.floor((re{i} + PI) / TWO_PI)")
+        terms.append(f"rw{i} * (re{i} * re{i})")
+    expr = terms[0]
+    for t in terms[1:]:
+        expr = f"({expr} + {t})"
+    L.append(f"            r = -{expr}" if ns > 1 else f"            r = -({expr})")
+    L.append("            r = r if use_rich else MINUS_ONE")
+    return L
 
 
 def _geometry_source() -> str:

@@ -14,6 +14,7 @@ import math
 from typing import Any
 
 from tshc.plants import Plant, function_ast
+from tshc.plants.plant import module_constant, module_helper
 
 _FUNCS = {"sqrt": "sqrt", "sin": "sin", "cos": "cos", "tanh": "tanh", "floor": "floor", "abs": "fabs"}
 _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.BitAnd: "&", ast.BitOr: "|"}
@@ -41,7 +42,7 @@ class _Fn:
     """Translate one plant function: ``arrays`` maps its array arguments to C names, ``params`` the values."""
 
     def __init__(self, name: str, fn: Any, arrays: dict[int, str], p_pos: int | None, params: dict, prefix: str):
-        self.node = function_ast(fn)
+        self.node, self.fn = function_ast(fn), fn
         self.name, self.params, self.prefix = name, params, prefix
         args = [a.arg for a in self.node.args.args]
         self.arrays = {args[i]: c for i, c in arrays.items() if i < len(args)}
@@ -63,6 +64,9 @@ class _Fn:
         if isinstance(e, ast.Name):
             if e.id in self.locals:
                 return e.id
+            value = module_constant(self.fn, e.id)
+            if value is not None:
+                return c_double(value)
             raise self.fail(f"the name {e.id!r}")
         if isinstance(e, ast.Attribute):
             if isinstance(e.value, ast.Name) and e.value.id == self.p_arg and e.attr in self.params:
@@ -116,8 +120,17 @@ class _Fn:
                 return f"{p}__{f}({args[0]}, {args[1]})"
             if f == "wrap" and len(args) == 1:
                 return f"{p}__wrap_pi({args[0]})"
-            raise self.fail(f"the call {f}()")
+            raise self._call_error(f)
         raise self.fail(f"the expression {ast.unparse(e)}")
+
+    def _call_error(self, f: str) -> CTranslationError:
+        """Why a call is refused: helpers of the plant's module are not translated to C."""
+        if module_helper(self.fn, f) is not None:
+            return CTranslationError(
+                f"plant function {self.where}: calls the helper {f}() of its module; the C export translates only "
+                "the elementary functions, min and max: write the helper's statements into the function to export it"
+            )
+        return self.fail(f"the call {f}()")
 
     def assign(self, target: ast.AST, value: ast.AST, out: list[str]) -> None:
         if isinstance(target, ast.Name):
@@ -137,6 +150,8 @@ class _Fn:
                 vals = [f"{self.arrays[value.id]}[{i}]" for i in range(len(names))]
             elif isinstance(value, ast.Tuple) and len(value.elts) == len(names):
                 vals = [self.expr(v) for v in value.elts]
+            elif isinstance(value, ast.Call) and isinstance(value.func, ast.Name):
+                raise self._call_error(value.func.id)
             else:
                 raise self.fail(f"the assignment {ast.unparse(target)} = {ast.unparse(value)}")
             tmp = [f"{self.prefix}__t{len(out)}_{i}" for i in range(len(names))]

@@ -38,8 +38,8 @@ Integration (our choice): one linearly implicit Euler step. ``x, y, delta, v, ps
 Euler with the coefficients frozen at the step's start: ``(I - ts A) dz = ts f(z)``. First order like Euler, but
 stable at any speed: the lateral modes have eigenvalues of about ``-200 / v`` 1/s, so explicit Euler at ts = 0.01
 s diverges below about 1 m/s, the walking speeds of the heading-change tasks. In the kinematic regime every state
-is explicit Euler. The right-hand side itself is :func:`rhs`; ``step`` holds the same statements (a plant function
-cannot call another; tests/test_single_track.py checks that the two agree statement for statement).
+is explicit Euler. The right-hand side and the lateral block ``A`` come from one helper, :func:`dynamics`, which
+both :func:`rhs` and ``step`` call.
 
 Reversing (our deviation, parameter ``reverse_st``): the ST model's linear tyre slips assume forward motion; for
 ``v <= -0.1`` m/s its lateral modes are unstable (eigenvalues of about ``+200 / |v|`` 1/s: a reversing rollout
@@ -200,9 +200,11 @@ def kinematic_twin(p: SingleTrackParams, **overrides) -> BicycleParams:
 # then the VVC's kind code, margin and radius).
 
 
-def rhs(z, w, p):
-    """CommonRoad ``vehicle_dynamics_st(z, w)``: the ST right-hand side with the input constraints, for the inputs
-    ``w = (v_delta, a_long)`` before the constraints (module doc)."""
+def dynamics(z, w, p):
+    """The ST right-hand side for the inputs ``w = (v_delta, a_long)`` before the input constraints, and what the
+    implicit step needs: ``(f, kinematic, a11, a12, a21, a22)``, ``A = [[a11, a12], [a21, a22]]`` the lateral
+    modes' coefficients (``f``'s ``(psi_dot, beta)`` entries are ``A (psi_dot, beta) + b`` outside the kinematic
+    regime)."""
     x, y, delta, v, psi, r, beta = z
     sv_in, a_in = w
     sv_c = p.steer_v_min if sv_in <= p.steer_v_min else (p.steer_v_max if sv_in >= p.steer_v_max else sv_in)
@@ -238,7 +240,7 @@ def rhs(z, w, p):
     d_r = a11 * r + a12 * beta + c_r * p.a * ff * delta
     d_beta = a21 * r + a22 * beta + p.mu / (vs * lwb) * ff * delta
     spb, cpb = sincos(psi + beta)
-    return (
+    f = (
         k_x if kin else v * cpb,
         k_y if kin else v * spb,
         sv,
@@ -247,59 +249,34 @@ def rhs(z, w, p):
         k_r if kin else d_r,
         k_beta if kin else d_beta,
     )
+    return (f, kin, a11, a12, a21, a22)
+
+
+def rhs(z, w, p):
+    """CommonRoad ``vehicle_dynamics_st(z, w)``: the ST right-hand side with the input constraints, for the inputs
+    ``w = (v_delta, a_long)`` before the constraints (module doc)."""
+    f, kin, a11, a12, a21, a22 = dynamics(z, w, p)
+    return f
 
 
 def step(z, u, p, ts):
     """One linearly implicit Euler step of the ST model (module doc) with the applied speed and steering angle."""
-    w = ((u[1] - z[2]) / ts, (u[0] - z[3]) / ts)
     x, y, delta, v, psi, r, beta = z
-    sv_in, a_in = w
-    sv_c = p.steer_v_min if sv_in <= p.steer_v_min else (p.steer_v_max if sv_in >= p.steer_v_max else sv_in)
-    s_stop = ((delta <= p.steer_min) & (sv_in <= 0.0)) | ((delta >= p.steer_max) & (sv_in >= 0.0))
-    sv = 0.0 if s_stop else sv_c
-    v_hi = v if v > p.v_switch else p.v_switch
-    pos_lim = p.a_max * p.v_switch / v_hi if v > p.v_switch else p.a_max
-    a_stop = ((v <= p.long_v_min) & (a_in <= 0.0)) | ((v >= p.long_v_max) & (a_in >= 0.0))
-    acc = 0.0 if a_stop else (-p.a_max if a_in <= -p.a_max else (pos_lim if a_in >= pos_lim else a_in))
-    kin = (v < 0.1) & ((v > -0.1) | (p.reverse_st == 0.0))
-    lwb = p.a + p.b
-    sd, cd = sincos(delta)
-    td = sd / cd
-    tb = td * p.b / lwb
-    cbk = 1.0 / sqrt(1.0 + tb * tb)
-    sbk = tb * cbk
-    sp, cp = sincos(psi)
-    k_x = v * (cbk * cp - sbk * sp)
-    k_y = v * (sbk * cp + cbk * sp)
-    k_psi = v * cbk * td / lwb
-    tt = td * td * p.b / lwb
-    k_beta = p.b * sv / (lwb * cd * cd * (1.0 + tt * tt))
-    sb, cb = sincos(beta)
-    k_r = (acc * cb * td - v * sb * k_beta * td + v * cb * sv / (cd * cd)) / lwb
-    vs = 0.1 if kin else v
-    ff = p.C_Sf * (p.g * p.b - acc * p.h_s)
-    fr = p.C_Sr * (p.g * p.a + acc * p.h_s)
-    c_r = p.mu * p.m / (p.I_z * lwb)
-    a11 = -c_r / vs * (p.a * p.a * ff + p.b * p.b * fr)
-    a12 = c_r * (p.b * fr - p.a * ff)
-    a21 = p.mu / (vs * vs * lwb) * (fr * p.b - ff * p.a) - 1.0
-    a22 = -p.mu / (vs * lwb) * (fr + ff)
-    d_r = a11 * r + a12 * beta + c_r * p.a * ff * delta
-    d_beta = a21 * r + a22 * beta + p.mu / (vs * lwb) * ff * delta
-    spb, cpb = sincos(psi + beta)
+    f, kin, a11, a12, a21, a22 = dynamics(z, ((u[1] - delta) / ts, (u[0] - v) / ts), p)
+    dx, dy, ddelta, dv, dpsi, dr, dbeta = f
     # (I - ts A) (dr, dbeta) = ts (d_r, d_beta): implicit in the lateral modes; explicit in the kinematic regime
     m11, m12, m21, m22 = 1.0 - ts * a11, -ts * a12, -ts * a21, 1.0 - ts * a22
     det = m11 * m22 - m12 * m21
-    ir = ts * (m22 * d_r - m12 * d_beta) / det
-    ib = ts * (m11 * d_beta - m21 * d_r) / det
+    ir = ts * (m22 * dr - m12 * dbeta) / det
+    ib = ts * (m11 * dbeta - m21 * dr) / det
     return (
-        x + ts * (k_x if kin else v * cpb),
-        y + ts * (k_y if kin else v * spb),
-        delta + ts * sv,
-        v + ts * acc,
-        psi + ts * (k_psi if kin else r),
-        r + (ts * k_r if kin else ir),
-        beta + (ts * k_beta if kin else ib),
+        x + ts * dx,
+        y + ts * dy,
+        delta + ts * ddelta,
+        v + ts * dv,
+        psi + ts * dpsi,
+        r + (ts * dr if kin else ir),
+        beta + (ts * dbeta if kin else ib),
     )
 
 
