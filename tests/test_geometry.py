@@ -342,7 +342,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
     from tshc.plants import get_plant
 
     plant = get_plant("kinematic_bicycle")
-    args = (plant, "goal_delta_steer", codegen.NET_MLP, False, "float64", True)
+    args = (plant, "goal_delta_steer", codegen.NET_MLP, False, False, "float64", True)
     plain = codegen.generate(*args, trace=trace)
     obst = codegen.generate(*args, trace=trace, obstacles=True)
     for name in ("sweep_hits", "sat_overlap", "corners", "npo"):
@@ -351,7 +351,7 @@ def test_collision_code_only_in_obstacle_kernels(trace) -> None:
     assert obst.count("ov, on, oc, npo, body") >= (4 if trace else 2)
     with pytest.raises(ValueError, match="pose_states"):
         codegen.generate(
-            get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, "float64", True, obstacles=True
+            get_plant("cartpole"), "cartpole_sincos", codegen.NET_MLP, False, False, "float64", True, obstacles=True
         )
 
 

@@ -392,6 +392,7 @@ class Combination:
     plant: Plant
     feature: str
     net: int
+    rich: bool | None
     gears: bool
     precision: str
     fast: bool
@@ -451,6 +452,7 @@ def generate(
     plant: Plant,
     feature: str,
     net: int,
+    rich: bool | None,
     gears: bool,
     precision: str,
     fast: bool,
@@ -459,7 +461,9 @@ def generate(
     robust: bool = False,
     obstacles: bool = False,
 ) -> str:
-    """The whole kernel module's source (see the module doc); the reward (sparse or rich) is chosen at run time.
+    """The whole kernel module's source (see the module doc). ``rich``: the rich reward (True), the sparse one
+    (False), or either chosen at run time by the kernel's ``rw`` argument (None; a select per step, which costs the
+    sparse MLP kernels measurable throughput, so they compile the reward in).
 
     ``robust``: the perturbed variant (:data:`ROBUST_DOC`); ``obstacles``: add the footprint collision test of
     :mod:`tshc.problem.geometry` (semantics §10) and its arrays. Without either the source is the nominal kernel's."""
@@ -471,7 +475,7 @@ def generate(
         raise ValueError("robust kernels are float64 and without trace (perturbed rollouts are certified in float64)")
     if gears and not any(c.gears for c in plant.controls):
         raise ValueError(f"model.params.gears: plant {plant.name} has no channel that takes gears")
-    cb = Combination(plant, feature, net, gears, precision, fast, trace, robust, obstacles)
+    cb = Combination(plant, feature, net, rich, gears, precision, fast, trace, robust, obstacles)
     rows = cb.lane_rows()
     row_args = ", ".join(nm for nm, _, _ in rows)
     bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
@@ -535,8 +539,9 @@ def _run_block(cb: Combination, row_args: str) -> list[str]:
     L.append(f"    mpt = {_tuple([f'mp[{i}]' for i in range(cb.n_kp)])}")
     L.append(f"    ts = mpt[{cb.pidx['ts']}]")
     L += [f"    isc{i} = ONE / fscale[{i}]" for i in range(feat.n_scaled)]
-    L += [f"    rw{i} = rw[{i}]" for i in range(ns)]
-    L.append(f"    use_rich = rw[{ns}] != ZERO")
+    if cb.rich is not False:
+        L += [f"    rw{i} = rw[{i}]" for i in range(ns)]
+        L.append(f"    use_rich = rw[{ns}] != ZERO")
     if cb.gear_channel is not None:
         L.append(f"    n_gears = int(mp[{cb.n_kp}])")
     L += ["    n_steps = 0", "    while True:"]
@@ -701,7 +706,10 @@ def _lane_stores(cb: Combination) -> list[str]:
 
 
 def _reward(cb: Combination) -> list[str]:
-    """Step 8's reward: the rich reward (weighted squared goal errors, angles wrapped) or -1, chosen at run time."""
+    """Step 8's reward: the rich reward (weighted squared goal errors, angles wrapped) or -1 (``rich``: which, or
+    None: chosen at run time)."""
+    if cb.rich is False:
+        return ["            r = MINUS_ONE"]
     ns = cb.plant.n_state
     ang = set(cb.plant.angle_index())
     L: list[str] = []
@@ -715,7 +723,8 @@ def _reward(cb: Combination) -> list[str]:
     for t in terms[1:]:
         expr = f"({expr} + {t})"
     L.append(f"            r = -{expr}" if ns > 1 else f"            r = -({expr})")
-    L.append("            r = r if use_rich else MINUS_ONE")
+    if cb.rich is None:
+        L.append("            r = r if use_rich else MINUS_ONE")
     return L
 
 

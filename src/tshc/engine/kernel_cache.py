@@ -60,6 +60,7 @@ def kernel_module(
     plant: Plant,
     feature: str,
     net: int,
+    rich: bool | None,
     gears: bool,
     precision: str,
     fast: bool,
@@ -71,7 +72,7 @@ def kernel_module(
     ``robust``: the perturbed variant (``tshc.engine.codegen.ROBUST_DOC``); ``obstacles``: with the footprint
     collision test (semantics §10)."""
     key = (
-        (plant.name, plant.source_hash(), feature, net, gears, precision, fast, trace)
+        (plant.name, plant.source_hash(), feature, net, rich, gears, precision, fast, trace)
         + (("robust",) if robust else ())
         + (("obstacles",) if obstacles else ())
     )
@@ -80,11 +81,11 @@ def kernel_module(
         return mod
     label = (
         f"{plant.name}/{feature}/{('mlp', 'lstm', 'gru')[net]}/{precision}"
-        f"{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
+        f"{'/rich' if rich else ''}{'/gears' if gears else ''}{'' if fast else '/libm'}{'/trace' if trace else ''}"
         f"{'/robust' if robust else ''}{'/obstacles' if obstacles else ''}"
     )
     src = codegen.generate(
-        plant, feature, net, gears, precision, fast, trace=trace, key=label, robust=robust, obstacles=obstacles
+        plant, feature, net, rich, gears, precision, fast, trace=trace, key=label, robust=robust, obstacles=obstacles
     )
     digest = hashlib.sha256((src + _ENGINE).encode()).hexdigest()[:24]
     d = cache_dir() / "kernels"

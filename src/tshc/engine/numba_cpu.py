@@ -22,10 +22,10 @@ Two variants are compiled from the same source: ``fast=True`` (default) uses the
 functions of :mod:`tshc.engine.fastmath` (about 1 ulp from libm); ``fast=False`` calls libm (scalar code).
 Both are float64; tests hold them and the plain-Python reference together to 1e-9.
 
-Recurrent controllers (LSTM with peepholes, GRU; ``tshc.problem.networks.RecurrentNet``) and the gear channel are
-compile-time variants of the generated kernel (:func:`get_kernel_module`'s key); the reward (sparse or rich) is a
-run-time argument of every kernel. A recurrent lane keeps its state in ``hs`` (rows c and h, or h, per layer),
-zeroed when the lane is loaded with a rollout (Alg. 1 step 11); ``gs`` holds the gate pre-activations.
+Recurrent controllers (LSTM with peepholes, GRU; ``tshc.problem.networks.RecurrentNet``), the rich reward and the
+gear channel are compile-time variants of the generated kernel (:func:`get_kernel_module`'s key). A recurrent
+lane keeps its state in ``hs`` (rows c and h, or h, per layer), zeroed when the lane is loaded with a rollout
+(Alg. 1 step 11); ``gs`` holds the gate pre-activations.
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ def get_kernel_module(
     plant: Plant | str,
     feature: str,
     net: int = NET_MLP,
+    rich: bool = False,
     gears: bool = False,
     precision: str = "float64",
     fast: bool = True,
@@ -60,13 +61,15 @@ def get_kernel_module(
     obstacles: bool = False,
 ):
     """The generated kernel module for this combination (:mod:`tshc.engine.codegen`; compiled once per machine and
-    cached on disk, :mod:`tshc.engine.kernel_cache`); one kernel serves both rewards (chosen at run time)."""
+    cached on disk, :mod:`tshc.engine.kernel_cache`). MLPs get one kernel per reward; recurrent networks one kernel
+    for both (the reward chosen at run time)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
     if isinstance(plant, str):
         plant = get_plant(plant)
+    rich_key = bool(rich) if net == NET_MLP else None
     return kernel_module(
-        plant, feature, int(net), bool(gears), precision, fast, trace, robust=robust, obstacles=obstacles
+        plant, feature, int(net), rich_key, bool(gears), precision, fast, trace, robust=robust, obstacles=obstacles
     )
 
 
@@ -78,6 +81,7 @@ def kernel_is_compiled(problem: Problem, precision: str = "float64", fast: bool 
         problem.plant,
         pk.feature,
         pk.net,
+        pk.reward == REWARD_RICH,
         pk.gears,
         precision,
         fast,
@@ -175,7 +179,7 @@ def evaluate_numba_stats(
     if robust and precision != "float64":
         raise ValueError(f"precision: tasks with a perturbation are simulated in float64 only, not {precision!r}")
     mod = get_kernel_module(
-        plant, pk.feature, pk.net, pk.gears, precision, fast, robust=robust, obstacles=pk.obst is not None
+        plant, pk.feature, pk.net, rich, pk.gears, precision, fast, robust=robust, obstacles=pk.obst is not None
     )
     call_first(
         mod,
@@ -251,7 +255,7 @@ def trace_numba(problem: Problem, theta: np.ndarray, precision: str = "float64")
     T, t_max = problem.n_tasks, int(pk.t_max.max())
     rich = pk.reward == REWARD_RICH
     mod = get_kernel_module(
-        plant, pk.feature, pk.net, pk.gears, precision, True, trace=True, obstacles=pk.obst is not None
+        plant, pk.feature, pk.net, rich, pk.gears, precision, True, trace=True, obstacles=pk.obst is not None
     )
     o_states = np.zeros((t_max + 1, plant.n_state, T), dtype=FT)
     o_controls = np.zeros((t_max, plant.n_control, T), dtype=FT)
