@@ -1,8 +1,9 @@
 """Generate the rollout kernel of a plant: one Python module of numba functions per kernel combination.
 
 A kernel combination is (plant, feature vector, network kind, reward, gears, precision, elementary functions).
-The module holds the shared network code (MLP, LSTM, GRU), the plant's functions copied from its source with
-``p.field`` turned into ``mp[index]`` reads of the packed parameter vector and, in float32 kernels, every numeric
+The module holds the shared network code (MLP, LSTM, GRU; :mod:`tshc.engine.kernel_lib`), the plant's functions
+and the helpers they call copied from its source with ``p.field`` turned into ``mp[index]`` reads of the packed
+parameter vector, the module constants they read written in as literals and, in float32 kernels, every numeric
 literal cast to the lane type (constant sub-expressions folded first, in float64, as a hand-written kernel would),
 and a step loop written out for the plant's state and control sizes, one 1-D lane array per quantity, so LLVM
 vectorises it as it would a hand-written kernel. Because the functions live in a real file, numba caches their
@@ -11,7 +12,8 @@ machine code on disk (:mod:`tshc.engine.kernel_cache`).
 Per time step and lane (docs/semantics.md, "one step"): features, network, each channel's window (absolute
 limits, optional window hook, gear range, rate limits with the empty-window rule), affine scaling, the plant's
 step, path increment, crash test (non-finite state, workspace, crash hook), goal test, reward, then F with t_goal.
-Ended lanes are frozen by selects.
+Ended lanes are frozen by selects. The source is built by small emitters (:func:`generate` and the functions it
+calls); the robust and obstacle variants add their arguments, arrays and loads through :class:`Extras`.
 """
 
 from __future__ import annotations
