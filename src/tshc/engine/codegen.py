@@ -1,8 +1,9 @@
 """Generate the rollout kernel of a plant: one Python module of numba functions per kernel combination.
 
 A kernel combination is (plant, feature vector, network kind, reward, gears, precision, elementary functions).
-The module holds the shared network code (MLP, LSTM, GRU), the plant's functions copied from its source with
-``p.field`` turned into ``mp[index]`` reads of the packed parameter vector and, in float32 kernels, every numeric
+The module holds the shared network code (MLP, LSTM, GRU; :mod:`tshc.engine.kernel_lib`), the plant's functions
+and the helpers they call copied from its source with ``p.field`` turned into ``mp[index]`` reads of the packed
+parameter vector, the module constants they read written in as literals and, in float32 kernels, every numeric
 literal cast to the lane type (constant sub-expressions folded first, in float64, as a hand-written kernel would),
 and a step loop written out for the plant's state and control sizes, one 1-D lane array per quantity, so LLVM
 vectorises it as it would a hand-written kernel. Because the functions live in a real file, numba caches their
@@ -11,16 +12,21 @@ machine code on disk (:mod:`tshc.engine.kernel_cache`).
 Per time step and lane (docs/semantics.md, "one step"): features, network, each channel's window (absolute
 limits, optional window hook, gear range, rate limits with the empty-window rule), affine scaling, the plant's
 step, path increment, crash test (non-finite state, workspace, crash hook), goal test, reward, then F with t_goal.
-Ended lanes are frozen by selects.
+Ended lanes are frozen by selects. The source is built by small emitters (:func:`generate` and the functions it
+calls); the robust and obstacle variants add their arguments, arrays and loads through :class:`Extras`.
 """
 
 from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from tshc.plants import BUILTINS, ELEMENTARY, Plant, function_ast
+from tshc.plants.plant import module_constant, module_helper
 
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 
@@ -61,207 +67,22 @@ def sincos(x):
     return math.sin(x), math.cos(x)
 """
 
-ELEM_COMMON = """
-tanh = tanh_
+
+def _lib_sections() -> dict[str, str]:
+    """The ``# section: name`` parts of :mod:`tshc.engine.kernel_lib`, each copied into the kernel modules as
+    written."""
+    text = (Path(__file__).parent / "kernel_lib.py").read_text(encoding="utf-8")
+    parts = text.split("# section: ")[1:]
+    return {part.split("\n", 1)[0]: part.split("\n", 1)[1].rstrip("\n") + "\n" for part in parts}
 
 
-@njit(inline="always", error_model="numpy", nogil=True)
-def sin(x):
-    return sincos(x)[0]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def cos(x):
-    return sincos(x)[1]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def sqrt(x):
-    return math.sqrt(x)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def floor(x):
-    return np.floor(x)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def wrap(e):
-    return e - TWO_PI * np.floor((e + PI) / TWO_PI)
-"""
-
-NETWORKS = '''
-@njit(inline="always", error_model="numpy", nogil=True)
-def mlp_forward(W, layers, h0, h1):
-    """Alg. 1 step 14 for a block: tanh MLP of the inputs in ``h0``; returns the buffer holding the outputs."""
-    B = h0.shape[1]
-    n_layers = layers.shape[0] - 1
-    off = 0
-    for li in range(n_layers):
-        n_in, n_out = layers[li], layers[li + 1]
-        hin = h0 if li % 2 == 0 else h1
-        hout = h1 if li % 2 == 0 else h0
-        boff = off + n_in * n_out
-        for o in range(n_out):
-            acc = hout[o]
-            bo = W[boff + o]
-            for j in range(B):
-                acc[j] = bo[j]
-            wo = off + o * n_in
-            i = 0
-            while i + 4 <= n_in:
-                wa, wb, wc, wd = W[wo + i], W[wo + i + 1], W[wo + i + 2], W[wo + i + 3]
-                ha, hb, hc, hd = hin[i], hin[i + 1], hin[i + 2], hin[i + 3]
-                for j in range(B):
-                    acc[j] = (((acc[j] + wa[j] * ha[j]) + wb[j] * hb[j]) + wc[j] * hc[j]) + wd[j] * hd[j]
-                i += 4
-            while i < n_in:
-                w = W[wo + i]
-                hi = hin[i]
-                for j in range(B):
-                    acc[j] += w[j] * hi[j]
-                i += 1
-            for j in range(B):
-                acc[j] = tanh_(acc[j])
-        off = boff + n_out
-    return h1 if n_layers % 2 == 1 else h0
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def sigmoid(a):
-    return HALF + HALF * tanh_(HALF * a)
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def accumulate(acc, W, wrow, X, xoff, n, B):
-    for i in range(n):
-        w = W[wrow + i]
-        xi = X[xoff + i]
-        for j in range(B):
-            acc[j] += w[j] * xi[j]
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def dense_out(W, off, X, xoff, n_in, n_out, hout):
-    B = hout.shape[1]
-    boff = off + n_in * n_out
-    for o in range(n_out):
-        acc = hout[o]
-        bo = W[boff + o]
-        for j in range(B):
-            acc[j] = bo[j]
-        accumulate(acc, W, off + o * n_in, X, xoff, n_in, B)
-        for j in range(B):
-            acc[j] = tanh_(acc[j])
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def lstm_forward(W, layers, h0, h1, hs, gs):
-    """LSTM with peepholes, gates i, f, g, o (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
-    B = h0.shape[1]
-    n_rec = layers.shape[0] - 2
-    off = 0
-    so = 0
-    X = h0
-    xoff = 0
-    for li in range(n_rec):
-        n_in, H = layers[li], layers[li + 1]
-        G = 4 * H
-        uo = off + G * n_in
-        bo = uo + G * H
-        po = bo + G
-        for q in range(G):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, hs, so + H, H, B)
-        for k in range(H):
-            c = hs[so + k]
-            h = hs[so + H + k]
-            ai, af, ag, ao = gs[k], gs[H + k], gs[2 * H + k], gs[3 * H + k]
-            pi, pf, pO = W[po + k], W[po + H + k], W[po + 2 * H + k]
-            for j in range(B):
-                cp = c[j]
-                ig = sigmoid(ai[j] + pi[j] * cp)
-                fg = sigmoid(af[j] + pf[j] * cp)
-                gg = tanh_(ag[j])
-                cn = fg * cp + ig * gg
-                og = sigmoid(ao[j] + pO[j] * cn)
-                c[j] = cn
-                h[j] = og * tanh_(cn)
-        off = po + 3 * H
-        X = hs
-        xoff = so + H
-        so += 2 * H
-    dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
-    return h1
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def gru_forward(W, layers, h0, h1, hs, gs):
-    """GRU, gates r, z, n (tshc.problem.networks.RecurrentNet), then the tanh dense layer."""
-    B = h0.shape[1]
-    n_rec = layers.shape[0] - 2
-    off = 0
-    so = 0
-    X = h0
-    xoff = 0
-    for li in range(n_rec):
-        n_in, H = layers[li], layers[li + 1]
-        G = 3 * H
-        uo = off + G * n_in
-        bo = uo + G * H
-        for q in range(2 * H):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, hs, so, H, B)
-        for k in range(H):
-            rh = gs[3 * H + k]
-            ar = gs[k]
-            h = hs[so + k]
-            for j in range(B):
-                rh[j] = sigmoid(ar[j]) * h[j]
-        for q in range(2 * H, 3 * H):
-            acc = gs[q]
-            bq = W[bo + q]
-            for j in range(B):
-                acc[j] = bq[j]
-            accumulate(acc, W, off + q * n_in, X, xoff, n_in, B)
-            accumulate(acc, W, uo + q * H, gs, 3 * H, H, B)
-        for k in range(H):
-            h = hs[so + k]
-            az, an = gs[H + k], gs[2 * H + k]
-            for j in range(B):
-                z = sigmoid(az[j])
-                h[j] = z * h[j] + (ONE - z) * tanh_(an[j])
-        off = bo + G
-        X = hs
-        xoff = so
-        so += H
-    dense_out(W, off, X, xoff, layers[n_rec], layers[n_rec + 1], h1)
-    return h1
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm):
-    """Steps 7-9 bookkeeping of one lane (reward r, F with t_goal, counters); returns 1 if the lane goes on."""
-    rn = run[j] + I1 if (flag & ok) else I0
-    reached = ok & (rn >= tgl[j])
-    a = alive[j] != I0
-    J[j] = (J[j] + r if ok else NEG_INF) if a else J[j]
-    run[j] = rn if a else run[j]
-    t1 = steps[j] + (I1 if a else I0)
-    steps[j] = t1
-    solved[j] = I1 if (a & reached) else solved[j]
-    still = a & ok & (not reached) & (t1 < tm[j])
-    alive[j] = I1 if still else I0
-    return 1 if still else 0
-'''
+_LIB = _lib_sections()
+#: wrappers every kernel shares: sin, cos, sqrt, floor, wrap over the variant's ``sincos`` and ``tanh_``
+ELEM_COMMON = "\n" + _LIB["elementary"]
+#: MLP, LSTM and GRU forward passes and the end-of-step bookkeeping
+NETWORKS = "\n" + _LIB["networks"]
+#: the counter-based measurement noise of the robust variant (tshc.engine.reference.noise_draw's stream)
+NOISE_SOURCE = "\n" + _LIB["noise"]
 
 NET_FORWARD = {
     NET_MLP: """
@@ -285,76 +106,71 @@ tshc.engine.reference.noise_draw); the plant gets each command ``delay`` steps l
 ``DELAY_MAX`` slots per channel, filled at a task start with the actuator's initial value). With no perturbation
 the arithmetic is the nominal kernel's, bit for bit."""
 
-NOISE_SOURCE = '''
-U64 = np.uint64
-NZ_GOLDEN, NZ_M1, NZ_M2 = U64(0x9E3779B97F4A7C15), U64(0xBF58476D1CE4E5B9), U64(0x94D049BB133111EB)
-NZ_ULP = 1.0 / 9007199254740992.0
+
+@dataclass
+class Extras:
+    """What a kernel variant adds to ``kernel()`` and ``trace()`` at their explicit insertion points: arguments after
+    the workspace (``task_args``) and after the reward weights (``rollout_args``), per-item arrays after the lane
+    arrays (``alloc``), per-rollout loads after the step counters (``load``), and ``run_block``'s extra arguments
+    (``block_args``). ``trace_*``: the same for ``trace()`` (one lane per task, lane ``j`` runs task ``j``)."""
+
+    task_args: list[str] = field(default_factory=list)
+    rollout_args: list[str] = field(default_factory=list)
+    alloc: list[str] = field(default_factory=list)
+    load: list[str] = field(default_factory=list)
+    block_args: list[str] = field(default_factory=list)
+    trace_alloc: list[str] = field(default_factory=list)
+    trace_block_args: list[str] = field(default_factory=list)
+
+    def add(self, other: Extras) -> Extras:
+        return Extras(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(Extras)))
 
 
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_mix(key, c):
-    """splitmix64 of counter ``c`` in the stream ``key`` (wrapping uint64 arithmetic)."""
-    z = key + (c + U64(1)) * NZ_GOLDEN
-    z = (z ^ (z >> U64(30))) * NZ_M1
-    z = (z ^ (z >> U64(27))) * NZ_M2
-    return z ^ (z >> U64(31))
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_unit(key, c):
-    return (np.float64(nz_mix(key, c) >> U64(11)) + 0.5) * NZ_ULP
-
-
-@njit(inline="always", error_model="numpy", nogil=True)
-def nz_draw(key, t, i, n, dist):
-    """Noise of state ``i`` at step ``t``: standard normal (Box-Muller, libm) for dist 0, U(-1, 1) otherwise."""
-    c = U64(2 * (t * n + i))
-    u1 = nz_unit(key, c)
-    u2 = nz_unit(key, c + U64(1))
-    if dist == 0:
-        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-    return 2.0 * u1 - 1.0
-'''
-
-
-def _robust_kernel_source(src: str, plant: Plant, n_kp: int) -> str:
-    """The nominal kernel's source with the robust rows allocated, loaded per rollout and passed on."""
-    ns, nc = plant.n_state, plant.n_control
-    alloc = (
-        f"        XQ = np.zeros(({n_kp}, B), dtype=FT)\n"
-        f"        XM = np.zeros(({ns}, B), dtype=FT)\n"
-        f"        XS = np.zeros(({ns}, B), dtype=FT)\n"
-        f"        XB = np.zeros(({nc * DELAY_MAX}, B), dtype=FT)\n"
-        "        xdl = np.zeros(B, dtype=np.int64)\n"
-        "        xnd = np.zeros(B, dtype=np.int64)\n"
-        "        xnk = np.zeros(B, dtype=np.uint64)\n"
-    )
+def _robust_extras(plant: Plant, n_kp: int) -> Extras:
+    """The robust variant: each rollout's perturbed parameters, noise scales and stream, actuator delay line."""
+    ns = plant.n_state
+    alloc = [
+        f"XQ = np.zeros(({n_kp}, B), dtype=FT)",
+        f"XM = np.zeros(({ns}, B), dtype=FT)",
+        f"XS = np.zeros(({ns}, B), dtype=FT)",
+        f"XB = np.zeros(({plant.n_control * DELAY_MAX}, B), dtype=FT)",
+        "xdl = np.zeros(B, dtype=np.int64)",
+        "xnd = np.zeros(B, dtype=np.int64)",
+        "xnk = np.zeros(B, dtype=np.uint64)",
+    ]
     load = [
-        f"                    for i in range({n_kp}):",
-        "                        XQ[i, j] = rmp[k, i]",
-        f"                    for i in range({ns}):",
-        "                        XS[i, j] = rsig[k, i]",
-        "                        XM[i, j] = start[k, i]",
+        f"for i in range({n_kp}):",
+        "    XQ[i, j] = rmp[k, i]",
+        f"for i in range({ns}):",
+        "    XS[i, j] = rsig[k, i]",
+        "    XM[i, j] = start[k, i]",
     ]
     for q, c in enumerate(plant.controls):
         init = f"start[k, {plant.states.index(c.prev_state)}]" if c.prev_state is not None else "ZERO"
-        for m in range(DELAY_MAX):
-            load.append(f"                    XB[{q * DELAY_MAX + m}, j] = {init}")
-    load.append("                    xdl[j], xnd[j], xnk[j] = rdelay[k], rdist[k], rkey[k]")
-    edits = (
-        ("rw, lanes, chunk, stride,", "rw, rmp, rdelay, rsig, rdist, rkey, lanes, chunk, stride,"),
-        ("        slot = np.full(B, -1, dtype=np.int64)\n", "        slot = np.full(B, -1, dtype=np.int64)\n" + alloc),
-        (
-            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
-            "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n" + "\n".join(load) + "\n",
-        ),
-        ("rw, low_now)", "rw, low_now, xdl, xnd, xnk)"),
+        load += [f"XB[{q * DELAY_MAX + m}, j] = {init}" for m in range(DELAY_MAX)]
+    load.append("xdl[j], xnd[j], xnk[j] = rdelay[k], rdist[k], rkey[k]")
+    return Extras(
+        rollout_args=["rmp", "rdelay", "rsig", "rdist", "rkey"],
+        alloc=alloc,
+        load=load,
+        block_args=["xdl", "xnd", "xnk"],
     )
-    for old, new in edits:
-        if src.count(old) != 1:
-            raise AssertionError(f"robust kernel: anchor {old!r} not found once in the kernel source")
-        src = src.replace(old, new)
-    return src
+
+
+#: the obstacle arrays (``tshc.problem.geometry``'s packed obstacles and the footprint), after the workspace
+OBSTACLE_ARGS = ["ov", "on", "oc", "npo", "body"]
+
+
+def _obstacle_extras() -> Extras:
+    """The footprint collision test (semantics §10): each lane's task index and the obstacle arrays."""
+    return Extras(
+        task_args=OBSTACLE_ARGS,
+        alloc=["tk = np.zeros(B, dtype=np.int64)", "corners = np.zeros((4, 2))"],
+        load=["tk[j] = k"],
+        block_args=["tk", *OBSTACLE_ARGS, "corners"],
+        trace_alloc=["tk = np.arange(B, dtype=np.int64)", "corners = np.zeros((4, 2))"],
+        trace_block_args=["tk", *OBSTACLE_ARGS, "corners"],
+    )
 
 
 # ------------------------------------------------------------------------------------------------ AST rewriting
@@ -362,18 +178,21 @@ class PlantCodeError(ValueError):
     """A plant function the generator cannot compile; names the function and what to change."""
 
 
-def _fold(node: ast.AST) -> float | None:
-    """The value of a constant expression (numbers, math.pi/math.e, + - * / ** of them), else None."""
+def _fold(node: ast.AST, names: Callable[[str], float | None] = lambda _: None) -> float | None:
+    """The value of a constant expression (numbers, math.pi/math.e, the numeric constants ``names`` resolves,
+    + - * / ** of them), else None."""
     if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
         return float(node.value)
+    if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+        return names(node.id)
     if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "math":
         if node.attr in ("pi", "e", "tau", "inf"):
             return float(getattr(math, node.attr))
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-        v = _fold(node.operand)
+        v = _fold(node.operand, names)
         return None if v is None else (-v if isinstance(node.op, ast.USub) else v)
     if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)):
-        a, b = _fold(node.left), _fold(node.right)
+        a, b = _fold(node.left, names), _fold(node.right, names)
         if a is None or b is None:
             return None
         try:
@@ -385,51 +204,100 @@ def _fold(node: ast.AST) -> float | None:
     return None
 
 
-class _Rewrite(ast.NodeTransformer):
-    """``p.field`` -> ``mp[i]``; numeric constants -> ``FT(value)`` (folded); checks the names called."""
+#: the prefix of a helper function's copy in the kernel module (``rhs`` -> ``ph_rhs``)
+HELPER_PREFIX = "ph_"
 
-    def __init__(self, fn_name: str, p_arg: str | None, index: dict[str, int], allowed_calls: set[str]) -> None:
-        self.fn_name, self.p_arg, self.index, self.allowed = fn_name, p_arg, index, allowed_calls
+
+class _Rewrite(ast.NodeTransformer):
+    """``p.field`` -> ``mp[i]``; numeric constants (literals and the module's numbers) -> ``FT(value)`` (folded);
+    calls of the module's helpers -> their kernel copies; refuses every other call and module-level name.
+
+    ``helpers`` collects the helpers called: name -> (function, position of the parameter record or None)."""
+
+    def __init__(self, plant: Plant, fn: Callable, p_arg: str | None) -> None:
+        self.fn, self.p_arg = fn, p_arg
+        self.where = f"{plant.name}.{fn.__name__}"
+        self.index = {n: i for i, n in enumerate(plant.kernel_param_names)}
+        self.allowed = set(ELEMENTARY) | set(BUILTINS)
+        self.local: set[str] = set()
+        self.helpers: dict[str, tuple[Callable, int | None]] = {}
+
+    def constant(self, name: str) -> float | None:
+        return None if name in self.local else module_constant(self.fn, name)
+
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> ast.AST:
+        self.local = {a.arg for a in node.args.args} | {
+            n.id for n in ast.walk(node) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+        }
+        return self.generic_visit(node)
 
     def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
         node.value = self.visit(node.value)  # the index stays an integer
         return node
 
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        if isinstance(node.ctx, ast.Store) or node.id in self.local:
+            return node
+        v = self.constant(node.id)
+        if v is None:
+            raise PlantCodeError(
+                f"plant function {self.where}: reads {node.id!r}, which is neither an argument, a local nor a "
+                "numeric constant of the plant's module"
+            )
+        return _ft(v)
+
     def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
         if self.p_arg is not None and isinstance(node.value, ast.Name) and node.value.id == self.p_arg:
             if node.attr not in self.index:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: p.{node.attr} is not a parameter (known: {', '.join(self.index)})"
+                    f"plant function {self.where}: p.{node.attr} is not a parameter (known: {', '.join(self.index)})"
                 )
             return ast.Subscript(value=ast.Name(self.p_arg, ast.Load()), slice=ast.Constant(self.index[node.attr]))
-        v = _fold(node)
+        v = _fold(node, self.constant)
         if v is not None:
             return _ft(v)
-        return self.generic_visit(node)
+        raise PlantCodeError(f"plant function {self.where}: the attribute {ast.unparse(node)} is not available")
 
     def visit_Call(self, node: ast.Call) -> ast.AST:
         f = node.func
-        if isinstance(f, ast.Name):
-            if f.id not in self.allowed:
+        if isinstance(f, ast.Name) and f.id not in self.allowed:
+            helper = module_helper(self.fn, f.id)
+            if helper is None:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: calls {f.id}(); a plant function may call only "
-                    f"{', '.join(sorted(self.allowed))} (tshc.plants.plant's elementary functions and builtins)"
+                    f"plant function {self.where}: calls {f.id}(); a plant function may call only "
+                    f"{', '.join(sorted(self.allowed))} (tshc.plants.plant's elementary functions and builtins) "
+                    "and functions of its own module"
                 )
+            self._add_helper(f.id, helper, node)
+            node.func = ast.Name(HELPER_PREFIX + f.id, ast.Load())
         elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math":
             if f.attr in ("sqrt", "floor", "tanh", "sin", "cos"):
                 node.func = ast.Name(f.attr, ast.Load())
             else:
                 raise PlantCodeError(
-                    f"plant function {self.fn_name}: math.{f.attr}() is not available in the kernel; use "
+                    f"plant function {self.where}: math.{f.attr}() is not available in the kernel; use "
                     f"{', '.join(ELEMENTARY)}"
                 )
-        else:
-            raise PlantCodeError(f"plant function {self.fn_name}: only plain function calls are allowed")
+        elif not isinstance(f, ast.Name):
+            raise PlantCodeError(f"plant function {self.where}: only plain function calls are allowed")
+        if node.keywords:
+            raise PlantCodeError(f"plant function {self.where}: calls with keyword arguments are not allowed")
         node.args = [self.visit(a) for a in node.args]
         return node
 
+    def _add_helper(self, name: str, helper: Callable, call: ast.Call) -> None:
+        """Record a helper call; the parameter record is the argument the caller passes its own ``p`` as."""
+        at = [i for i, a in enumerate(call.args) if isinstance(a, ast.Name) and a.id == self.p_arg]
+        p_pos = at[0] if at else None
+        known = self.helpers.get(name)
+        if len(at) > 1 or (known is not None and known[1] != p_pos):
+            raise PlantCodeError(
+                f"plant function {self.where}: {name}() must get the parameter record at one argument position"
+            )
+        self.helpers[name] = (helper, p_pos)
+
     def _fold_or_visit(self, node: ast.AST) -> ast.AST:
-        v = _fold(node)
+        v = _fold(node, self.constant)
         if v is not None:
             return _ft(v)
         return self.generic_visit(node)
@@ -449,21 +317,46 @@ def _ft(v: float) -> ast.AST:
     return ast.Call(func=ast.Name("FT", ast.Load()), args=[ast.Constant(float(v))], keywords=[])
 
 
-def plant_function_source(plant: Plant, fn: Any, new_name: str, p_pos: int | None) -> str:
-    """The numba source of one plant function: renamed, ``p.field`` -> ``mp[i]``, literals in the lane type."""
+def _translate(plant: Plant, fn: Callable, new_name: str, p_pos: int | None) -> tuple[str, _Rewrite]:
     node = function_ast(fn)
     args = [a.arg for a in node.args.args]
     p_arg = args[p_pos] if p_pos is not None and p_pos < len(args) else None
-    index = {n: i for i, n in enumerate(plant.kernel_param_names)}
-    allowed = set(ELEMENTARY) | set(BUILTINS)
-    node = _Rewrite(f"{plant.name}.{fn.__name__}", p_arg, index, allowed).visit(node)
+    rw = _Rewrite(plant, fn, p_arg)
+    node = rw.visit(node)
     node.name = new_name
     node.decorator_list = [ast.parse('njit(inline="always", error_model="numpy", nogil=True)', mode="eval").body]
     node.returns = None
     for a in node.args.args:
         a.annotation = None
     ast.fix_missing_locations(node)
-    return ast.unparse(node)
+    return ast.unparse(node), rw
+
+
+def plant_function_source(plant: Plant, fn: Callable, new_name: str, p_pos: int | None) -> str:
+    """The numba source of one plant function: renamed, ``p.field`` -> ``mp[i]``, literals in the lane type."""
+    return _translate(plant, fn, new_name, p_pos)[0]
+
+
+def plant_functions_source(plant: Plant, roles: list[tuple[Callable, str, int | None]]) -> str:
+    """The numba source of the plant functions ``(function, kernel name, position of p)`` and of every helper
+    they call (directly or through other helpers), each helper once."""
+    parts: list[str] = []
+    done: dict[str, int | None] = {}
+    todo = list(roles)
+    while todo:
+        fn, name, p_pos = todo.pop(0)
+        src, rw = _translate(plant, fn, name, p_pos)
+        parts.append("\n" + src + "\n")
+        for h, (hfn, hp) in rw.helpers.items():
+            if h in done:
+                if done[h] != hp:
+                    raise PlantCodeError(
+                        f"plant {plant.name}: helper {h}() must get the parameter record at one argument position"
+                    )
+                continue
+            done[h] = hp
+            todo.append((hfn, HELPER_PREFIX + h, hp))
+    return "".join(parts)
 
 
 def uses_arg(fn: Any, pos: int) -> bool:
@@ -476,9 +369,85 @@ def uses_arg(fn: Any, pos: int) -> bool:
     return any(isinstance(n, ast.Name) and n.id == name for n in ast.walk(node) if n is not node)
 
 
+def kernel_roles(plant: Plant, feature: str) -> list[tuple[Callable, str, int | None]]:
+    """The plant functions a kernel with this feature vector compiles: (function, kernel name, position of p)."""
+    roles: list[tuple[Callable, str, int | None]] = [
+        (plant.step, "p_step", 2),
+        (plant.features[feature].fn, "p_features", 3),
+    ]
+    for fn, name, p_pos in ((plant.goal, "p_goal", 3), (plant.crash, "p_crash", 1), (plant.path, "p_path", 3)):
+        if fn is not None:
+            roles.append((fn, name, p_pos))
+    roles += [(c.window, f"p_window_{k}", 2) for k, c in enumerate(plant.controls) if c.window is not None]
+    return roles
+
+
 # ------------------------------------------------------------------------------------------------ step loop
 def _tuple(names: list[str]) -> str:
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One kernel combination and the names its source is written with (:func:`generate`'s arguments)."""
+
+    plant: Plant
+    feature: str
+    net: int
+    rich: bool | None
+    gears: bool
+    precision: str
+    fast: bool
+    trace: bool
+    robust: bool
+    obstacles: bool
+
+    @property
+    def single(self) -> bool:
+        return self.precision == "float32"
+
+    @property
+    def n_kp(self) -> int:
+        return len(self.plant.kernel_param_names)
+
+    @property
+    def pidx(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.plant.kernel_param_names)}
+
+    @property
+    def gear_channel(self) -> int | None:
+        return next((k for k, c in enumerate(self.plant.controls) if c.gears), None) if self.gears else None
+
+    @property
+    def uses_a(self) -> bool:
+        """Whether the feature vector reads the previous raw network outputs."""
+        return uses_arg(self.plant.features[self.feature].fn, 2)
+
+    def lane_rows(self) -> list[tuple[str, str, int]]:
+        """Every per-lane quantity as (row name, 2-D array, row): states s*, goals g*, tolerances t*, workspace w*,
+        previous controls up*, previous raw outputs ar*, applied controls ua* (trace only); robust: perturbed
+        parameters xq*, measured state xm*, noise scales xs*, delay line xb<k>_<m>."""
+        plant, ns, nc = self.plant, self.plant.n_state, self.plant.n_control
+        groups = [
+            ("S", [f"s{i}" for i in range(ns)]),
+            ("G", [f"g{i}" for i in range(ns)]),
+            ("TL", [f"t{i}" for i in range(len(plant.tolerance_keys))]),
+            ("WS", [f"w{i}" for i in range(4)] if plant.workspace_states is not None else []),
+            ("UP", [f"up{k}" for k, c in enumerate(plant.controls) if c.rate_limited and c.prev_state is None]),
+            ("AR", [f"ar{k}" for k in range(nc)] if self.uses_a else []),
+            ("UA", [f"ua{k}" for k in range(nc)] if self.trace else []),
+        ]
+        if self.robust:
+            groups += [
+                ("XQ", [f"xq{i}" for i in range(self.n_kp)]),
+                ("XM", [f"xm{i}" for i in range(ns)]),
+                ("XS", [f"xs{i}" for i in range(ns)]),
+                ("XB", [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)]),
+            ]
+        return [(nm, arr, q) for arr, names in groups for q, nm in enumerate(names)]
+
+    def count(self, arr: str) -> int:
+        return sum(1 for _, a, _ in self.lane_rows() if a == arr)
 
 
 def generate(
@@ -494,196 +463,207 @@ def generate(
     robust: bool = False,
     obstacles: bool = False,
 ) -> str:
-    """The whole kernel module's source (see the module doc). ``rich=None``: reward chosen at run time.
+    """The whole kernel module's source (see the module doc). ``rich``: the rich reward (True), the sparse one
+    (False), or either chosen at run time by the kernel's ``rw`` argument (None; a select per step, which costs the
+    sparse MLP kernels measurable throughput, so they compile the reward in).
 
     ``robust``: the perturbed variant (:data:`ROBUST_DOC`); ``obstacles``: add the footprint collision test of
     :mod:`tshc.problem.geometry` (semantics §10) and its arrays. Without either the source is the nominal kernel's."""
     if obstacles and plant.pose_states is None:
         raise ValueError(f"obstacles: plant {plant.name} has no pose_states, so no footprint to test")
-    single = precision == "float32"
-    if single and not fast:
+    if precision == "float32" and not fast:
         raise ValueError("precision: float32 is only available with the vectorised elementary functions")
-    if robust and (single or trace):
+    if robust and (precision == "float32" or trace):
         raise ValueError("robust kernels are float64 and without trace (perturbed rollouts are certified in float64)")
-    ns, nc = plant.n_state, plant.n_control
-    feat = plant.features[feature]
-    pidx = {n: i for i, n in enumerate(plant.kernel_param_names)}
-    n_kp = len(plant.kernel_param_names)
-    ang = set(plant.angle_index())
-    ws = plant.workspace_states
-    gear_ch = next((k for k, c in enumerate(plant.controls) if c.gears), None) if gears else None
-    if gears and gear_ch is None:
+    if gears and not any(c.gears for c in plant.controls):
         raise ValueError(f"model.params.gears: plant {plant.name} has no channel that takes gears")
-    uses_a = uses_arg(feat.fn, 2)
-    n_tol = len(plant.tolerance_keys)
-    RICH_AT_RUN = rich is None
-
-    out = [
-        HEADER.format(
-            plant=plant.name, key=key, ft="float32" if single else "float64", it="int32" if single else "int64"
-        )
-    ]
-    out.append((ELEM_FAST32 if single else ELEM_FAST64) if fast else ELEM_LIBM)
-    out.append(ELEM_COMMON)
-    out.append(NETWORKS)
-    out.append(NET_FORWARD[net])
-    # the plant's functions
-    out.append("\n" + plant_function_source(plant, plant.step, "p_step", 2) + "\n")
-    out.append("\n" + plant_function_source(plant, feat.fn, "p_features", 3) + "\n")
-    if plant.goal is not None:
-        out.append("\n" + plant_function_source(plant, plant.goal, "p_goal", 3) + "\n")
-    if plant.crash is not None:
-        out.append("\n" + plant_function_source(plant, plant.crash, "p_crash", 1) + "\n")
-    if plant.path is not None:
-        out.append("\n" + plant_function_source(plant, plant.path, "p_path", 3) + "\n")
-    for k, c in enumerate(plant.controls):
-        if c.window is not None:
-            out.append("\n" + plant_function_source(plant, c.window, f"p_window_{k}", 2) + "\n")
-    if robust:
-        out.append(NOISE_SOURCE)
-    if obstacles:
-        out.append(_geometry_source())
-
-    # per-lane arrays: states s*, goals g*, tolerances t*, workspace w*, previous controls up*, previous raw
-    # outputs ar*, applied controls ua* (trace only)
-    S = [f"s{i}" for i in range(ns)]
-    G = [f"g{i}" for i in range(ns)]
-    T = [f"t{i}" for i in range(n_tol)]
-    Wn = [f"w{i}" for i in range(4)] if ws is not None else []
-    UP = [f"up{k}" for k, c in enumerate(plant.controls) if c.rate_limited and c.prev_state is None]
-    AR = [f"ar{k}" for k in range(nc)] if uses_a else []
-    UA = [f"ua{k}" for k in range(nc)] if trace else []
-    # robust variant: perturbed parameters xq*, measured state xm*, noise scales xs*, delay line xb<k>_<m>
-    XQ = [f"xq{i}" for i in range(n_kp)] if robust else []
-    XM = [f"xm{i}" for i in range(ns)] if robust else []
-    XS = [f"xs{i}" for i in range(ns)] if robust else []
-    XB = [f"xb{k}_{m}" for k in range(nc) for m in range(DELAY_MAX)] if robust else []
-    lane_2d = ["S", "G", "TL", "WS", "UP", "AR", "UA"]
-    L: list[str] = []
-    a = L.append
-    a("")
-    a("")
-    a('@njit(error_model="numpy", nogil=True)')
-    # every lane row is its own 1-D argument (as separate arrays LLVM checks them for overlap once per call)
-    rows = [
-        (nm, arr, q)
-        for names, arr in ((S, "S"), (G, "G"), (T, "TL"), (Wn, "WS"), (UP, "UP"), (AR, "AR"), (UA, "UA"))
-        + (((XQ, "XQ"), (XM, "XM"), (XS, "XS"), (XB, "XB")) if robust else ())
-        for q, nm in enumerate(names)
-    ]
+    cb = Combination(plant, feature, net, rich, gears, precision, fast, trace, robust, obstacles)
+    rows = cb.lane_rows()
     row_args = ", ".join(nm for nm, _, _ in rows)
     bind = "".join(f"{{ind}}{nm} = {arr}[{q}]\n" for nm, arr, q in rows)
-    a(
+    ext = Extras()
+    if robust:
+        ext = ext.add(_robust_extras(plant, cb.n_kp))
+    if obstacles:
+        ext = ext.add(_obstacle_extras())
+    counts = (plant.n_state, len(plant.tolerance_keys), cb.count("WS"), cb.count("UP"), cb.count("AR"), cb.count("UA"))
+    out = [
+        _module_head(cb, key),
+        "\n".join(_run_block(cb, row_args)) + "\n",
+        _kernel_source(*counts, bind.format(ind=" " * 8), row_args, ext),
+    ]
+    if trace:
+        out.append(_trace_source(bind.format(ind=" " * 4), row_args, ext))
+    return "".join(out).replace("@njit(", "@njit(cache=True, ")
+
+
+def _module_head(cb: Combination, key: str) -> str:
+    """Everything before ``run_block``: imports and lane constants, elementary functions, networks, the plant's
+    functions and helpers, the noise stream (robust) and the collision test (obstacles)."""
+    single = cb.single
+    out = [
+        HEADER.format(
+            plant=cb.plant.name, key=key, ft="float32" if single else "float64", it="int32" if single else "int64"
+        ),
+        (ELEM_FAST32 if single else ELEM_FAST64) if cb.fast else ELEM_LIBM,
+        ELEM_COMMON,
+        NETWORKS,
+        NET_FORWARD[cb.net],
+        plant_functions_source(cb.plant, kernel_roles(cb.plant, cb.feature)),
+    ]
+    if cb.robust:
+        out.append(NOISE_SOURCE)
+    if cb.obstacles:
+        out.append(_geometry_source())
+    return "".join(out)
+
+
+RUN_BLOCK_DOC = "Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."
+
+
+def _run_block(cb: Combination, row_args: str) -> list[str]:
+    """``run_block``: the step loop over a block of lanes (module doc), as lines."""
+    plant, ns = cb.plant, cb.plant.n_state
+    feat = plant.features[cb.feature]
+    L = ["", "", '@njit(error_model="numpy", nogil=True)']
+    # every lane row is its own 1-D argument (as separate arrays LLVM checks them for overlap once per call)
+    L.append(
         f"def run_block(W, layers, mp, fscale, {row_args}, tm, tgl, P, J, run, steps, alive, solved, "
         "h0, h1, hs, gs, rw, low"
-        + (", xdl, xnd, xnk" if robust else "")
-        + (", tk, ov, on, oc, npo, body, corners" if obstacles else "")
+        + (", xdl, xnd, xnk" if cb.robust else "")
+        + (", tk, ov, on, oc, npo, body, corners" if cb.obstacles else "")
         + "):"
     )
-    a('    """Advance the lanes until fewer than ``low`` are alive (``low=1``: until all ended); returns the steps."""')
-    a(f"    B = {S[0]}.shape[0]")
+    L.append(f'    """{RUN_BLOCK_DOC}"""')
+    L.append("    B = s0.shape[0]")
     # the parameters as a tuple of scalars read once: inside the lane loops they are registers, not loads that
     # might alias the lane arrays (which would stop the vectoriser)
-    a(f"    mpt = {_tuple([f'mp[{i}]' for i in range(n_kp)])}")
-    a(f"    ts = mpt[{pidx['ts']}]")
-    for i in range(feat.n_scaled):
-        a(f"    isc{i} = ONE / fscale[{i}]")
-    if rich is not False:
-        for i in range(ns):
-            a(f"    rw{i} = rw[{i}]")
-        a(f"    use_rich = rw[{ns}] != ZERO")
-    if gear_ch is not None:
-        a(f"    n_gears = int(mp[{n_kp}])")
-    a("    n_steps = 0")
-    a("    while True:")
-    a("        for j in range(B):")
-    zt = _tuple([f"{s}[j]" for s in S])
-    gt = _tuple([f"{g}[j]" for g in G])
-    art = _tuple([f"{r}[j]" for r in AR]) if uses_a else _tuple(["ZERO"] * nc)
-    if robust:  # what the controller sees: the state plus measurement noise (semantics of tshc.robust)
-        a("            tj = steps[j]")
-        for i in range(ns):
-            a(
-                f"            xm{i}[j] = s{i}[j] + xs{i}[j] * nz_draw(xnk[j], tj, {i}, {ns}, xnd[j]) "
-                f"if xs{i}[j] != ZERO else s{i}[j]"
-            )
-    zf = _tuple([f"xm{i}[j]" for i in range(ns)]) if robust else zt
-    a(f"            f = p_features({zf}, {gt}, {art}, mpt)")
-    for i in range(feat.n):
-        a(f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]")
-    a("        hout = net_forward(W, layers, h0, h1, hs, gs)")
-    for k in range(nc):
-        a(f"        a{k} = hout[{k}]")
-    a("        n_alive = 0")
-    a("        for j in range(B):")
-    for i, s in enumerate(S):
-        a(f"            z{i} = {s}[j]")
-    a(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
-    a(f"            gt = {gt}")
-    pq, zw = "mpt", "zt"  # parameters of the plant side, state the windows see
-    if robust:
-        a(f"            qt = {_tuple([f'xq{i}[j]' for i in range(n_kp)])}")
-        a(f"            zmt = {_tuple([f'xm{i}[j]' for i in range(ns)])}")
-        pq, zw = "qt", "zmt"
+    L.append(f"    mpt = {_tuple([f'mp[{i}]' for i in range(cb.n_kp)])}")
+    L.append(f"    ts = mpt[{cb.pidx['ts']}]")
+    L += [f"    isc{i} = ONE / fscale[{i}]" for i in range(feat.n_scaled)]
+    if cb.rich is not False:
+        L += [f"    rw{i} = rw[{i}]" for i in range(ns)]
+        L.append(f"    use_rich = rw[{ns}] != ZERO")
+    if cb.gear_channel is not None:
+        L.append(f"    n_gears = int(mp[{cb.n_kp}])")
+    L += ["    n_steps = 0", "    while True:"]
+    L += _features_and_network(cb)
+    L += ["        n_alive = 0", "        for j in range(B):"]
+    L += [f"            z{i} = s{i}[j]" for i in range(ns)]
+    L.append(f"            zt = {_tuple([f'z{i}' for i in range(ns)])}")
+    L.append(f"            gt = {_tuple([f'g{i}[j]' for i in range(ns)])}")
+    if cb.robust:
+        L.append(f"            qt = {_tuple([f'xq{i}[j]' for i in range(cb.n_kp)])}")
+        L.append(f"            zmt = {_tuple([f'xm{i}[j]' for i in range(ns)])}")
     for k, c in enumerate(plant.controls):
-        lo_abs, hi_abs = f"{pq}[{pidx[c.lo]}]", f"{pq}[{pidx[c.hi]}]"
-        if c.window is not None:
-            a(f"            wl{k}, wh{k} = p_window_{k}({zw}, gt, mpt)")
-            a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
-            a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
-        else:
-            a(f"            lo_a{k} = {lo_abs}")
-            a(f"            hi_a{k} = {hi_abs}")
-        if k == gear_ch:
-            a("            gi = 0")
-            a(f"            gbest = hout[{nc}, j]")
-            a("            for q in range(1, n_gears):")
-            a(f"                uq = hout[{nc} + q, j]")
-            a("                if uq > gbest:")
-            a("                    gbest = uq")
-            a("                    gi = q")
-            a(f"            g_lo, g_hi = mp[{n_kp + 1} + 2 * gi], mp[{n_kp + 2} + 2 * gi]")
-            a(f"            lo_g, hi_g = max(lo_a{k}, g_lo), min(hi_a{k}, g_hi)")
-            a("            disjoint = lo_g > hi_g")
-            a(f"            lo_a{k} = g_lo if disjoint else lo_g")
-            a(f"            hi_a{k} = g_hi if disjoint else hi_g")
-        if c.rate_limited:
-            prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
-            if robust and c.prev_state is not None:
-                prev = f"xm{plant.states.index(c.prev_state)}[j]"
-            a(f"            pv{k} = {prev}")
-            rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]  # type: ignore[index]
-            a(f"            r_lo{k}, r_hi{k} = pv{k} + {pq}[{rlo}] * ts, pv{k} + {pq}[{rhi}] * ts")
-            a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
-            a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
-            a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
-            a(f"            em{k} = lo{k} > hi{k}")
-            a(f"            lo{k} = pn{k} if em{k} else lo{k}")
-            a(f"            hi{k} = pn{k} if em{k} else hi{k}")
-        else:
-            a(f"            lo{k}, hi{k} = lo_a{k}, hi_a{k}")
-        if robust:  # the command enters the actuator's delay line; the plant gets the one from xdl steps ago
-            a(f"            cm{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
-            a(
-                f"            u{k} = cm{k} if xdl[j] == 0 else (xb{k}_0[j] if xdl[j] == 1 else "
-                f"(xb{k}_1[j] if xdl[j] == 2 else xb{k}_2[j]))"
-            )
-        else:
-            a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
-    ut = _tuple([f"u{k}" for k in range(nc)])
-    a(f"            ut = {ut}")
+        L += _channel(cb, k, c)
+    L += _step_and_tests(cb)
+    L += _lane_stores(cb)
+    L += _reward(cb)
+    L.append("            n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)")
+    L += ["        n_steps += 1", "        if n_alive < low:", "            return n_steps"]
+    return L
+
+
+def _features_and_network(cb: Combination) -> list[str]:
+    """Alg. 1 step 14: every lane's feature vector (robust: of the measured state) into ``h0``, then the network."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    feat = plant.features[cb.feature]
+    L = ["        for j in range(B):"]
+    zt = _tuple([f"s{i}[j]" for i in range(ns)])
+    gt = _tuple([f"g{i}[j]" for i in range(ns)])
+    art = _tuple([f"ar{k}[j]" for k in range(nc)]) if cb.uses_a else _tuple(["ZERO"] * nc)
+    if cb.robust:  # what the controller sees: the state plus measurement noise (semantics of tshc.robust)
+        L.append("            tj = steps[j]")
+        L += [
+            f"            xm{i}[j] = s{i}[j] + xs{i}[j] * nz_draw(xnk[j], tj, {i}, {ns}, xnd[j]) "
+            f"if xs{i}[j] != ZERO else s{i}[j]"
+            for i in range(ns)
+        ]
+    zf = _tuple([f"xm{i}[j]" for i in range(ns)]) if cb.robust else zt
+    L.append(f"            f = p_features({zf}, {gt}, {art}, mpt)")
+    L += [
+        f"            h0[{i}, j] = f[{i}] * isc{i}" if i < feat.n_scaled else f"            h0[{i}, j] = f[{i}]"
+        for i in range(feat.n)
+    ]
+    L.append("        hout = net_forward(W, layers, h0, h1, hs, gs)")
+    L += [f"        a{k} = hout[{k}]" for k in range(nc)]
+    return L
+
+
+def _channel(cb: Combination, k: int, c: Any) -> list[str]:
+    """Channel ``k``'s window (absolute limits, window hook, gear range, rate limits with the empty-window rule)
+    and the applied control ``u<k>`` (robust: the delay line's output)."""
+    plant, nc, pidx = cb.plant, cb.plant.n_control, cb.pidx
+    pq, zw = ("qt", "zmt") if cb.robust else ("mpt", "zt")  # parameters of the plant side, state the windows see
+    L: list[str] = []
+    a = L.append
+    lo_abs, hi_abs = f"{pq}[{pidx[c.lo]}]", f"{pq}[{pidx[c.hi]}]"
+    if c.window is not None:
+        a(f"            wl{k}, wh{k} = p_window_{k}({zw}, gt, mpt)")
+        a(f"            lo_a{k} = max(wl{k}, {lo_abs})")
+        a(f"            hi_a{k} = min(wh{k}, {hi_abs})")
+    else:
+        a(f"            lo_a{k} = {lo_abs}")
+        a(f"            hi_a{k} = {hi_abs}")
+    if k == cb.gear_channel:
+        a("            gi = 0")
+        a(f"            gbest = hout[{nc}, j]")
+        a("            for q in range(1, n_gears):")
+        a(f"                uq = hout[{nc} + q, j]")
+        a("                if uq > gbest:")
+        a("                    gbest = uq")
+        a("                    gi = q")
+        a(f"            g_lo, g_hi = mp[{cb.n_kp + 1} + 2 * gi], mp[{cb.n_kp + 2} + 2 * gi]")
+        a(f"            lo_g, hi_g = max(lo_a{k}, g_lo), min(hi_a{k}, g_hi)")
+        a("            disjoint = lo_g > hi_g")
+        a(f"            lo_a{k} = g_lo if disjoint else lo_g")
+        a(f"            hi_a{k} = g_hi if disjoint else hi_g")
+    if c.rate_limited:
+        prev = f"z{plant.states.index(c.prev_state)}" if c.prev_state is not None else f"up{k}[j]"
+        if cb.robust and c.prev_state is not None:
+            prev = f"xm{plant.states.index(c.prev_state)}[j]"
+        a(f"            pv{k} = {prev}")
+        rlo, rhi = pidx[c.rate_lo], pidx[c.rate_hi]
+        a(f"            r_lo{k}, r_hi{k} = pv{k} + {pq}[{rlo}] * ts, pv{k} + {pq}[{rhi}] * ts")
+        a(f"            lo{k} = max(lo_a{k}, r_lo{k})")
+        a(f"            hi{k} = min(hi_a{k}, r_hi{k})")
+        a(f"            pn{k} = min(max(min(max(pv{k}, lo_a{k}), hi_a{k}), r_lo{k}), r_hi{k})")
+        a(f"            em{k} = lo{k} > hi{k}")
+        a(f"            lo{k} = pn{k} if em{k} else lo{k}")
+        a(f"            hi{k} = pn{k} if em{k} else hi{k}")
+    else:
+        a(f"            lo{k}, hi{k} = lo_a{k}, hi_a{k}")
+    if cb.robust:  # the command enters the actuator's delay line; the plant gets the one from xdl steps ago
+        a(f"            cm{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+        a(
+            f"            u{k} = cm{k} if xdl[j] == 0 else (xb{k}_0[j] if xdl[j] == 1 else "
+            f"(xb{k}_1[j] if xdl[j] == 2 else xb{k}_2[j]))"
+        )
+    else:
+        a(f"            u{k} = lo{k} + (a{k}[j] + ONE) * HALF * (hi{k} - lo{k})")
+    return L
+
+
+def _step_and_tests(cb: Combination) -> list[str]:
+    """The plant's step, path increment, crash test (non-finite state, workspace, footprint, crash hook) and the
+    goal test on the state after the step."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    pq = "qt" if cb.robust else "mpt"
+    L: list[str] = []
+    a = L.append
+    a(f"            ut = {_tuple([f'u{k}' for k in range(nc)])}")
     a(f"            zn = p_step(zt, ut, {pq}, ts)")
-    for i in range(ns):
-        a(f"            n{i} = zn[{i}]")
+    L += [f"            n{i} = zn[{i}]" for i in range(ns)]
     znt = _tuple([f"n{i}" for i in range(ns)])
     if plant.path is not None:
         a(f"            dpath = p_path(zt, ut, {znt}, {pq}, ts)")
-    ok = " & ".join(f"(abs(n{i}) < INF)" for i in range(ns))
-    a(f"            ok = {ok}")
+    a(f"            ok = {' & '.join(f'(abs(n{i}) < INF)' for i in range(ns))}")
+    ws = plant.workspace_states
     if ws is not None:
         iw0, iw1 = plant.states.index(ws[0]), plant.states.index(ws[1])
         a(f"            ok = ok & (n{iw0} >= w0[j]) & (n{iw0} <= w1[j]) & (n{iw1} >= w2[j]) & (n{iw1} <= w3[j])")
-    if obstacles:  # semantics §10: the footprint on the step's interpolated poses against the task's obstacles
+    if cb.obstacles:  # semantics §10: the footprint on the step's interpolated poses against the task's obstacles
         ix, iy, ip = (plant.states.index(q) for q in plant.pose_states)  # type: ignore[union-attr]
         a(
             f"            hit = (alive[j] != I0) and sweep_hits(z{ix}, z{iy}, z{ip}, n{ix}, n{iy}, n{ip}, tk[j], "
@@ -692,64 +672,62 @@ def generate(
         a("            ok = ok & (not hit)")
     if plant.crash is not None:
         a(f"            ok = ok & (not p_crash({znt}, {pq}))")
-    tt = _tuple([f"{t}[j]" for t in T])
+    n_tol = len(plant.tolerance_keys)
     if plant.goal is not None:
-        a(f"            flag = p_goal({znt}, gt, {tt}, mpt)")
+        a(f"            flag = p_goal({znt}, gt, {_tuple([f't{i}[j]' for i in range(n_tol)])}, mpt)")
     else:
+        ang = set(plant.angle_index())
         terms = []
         for i in range(ns):
-            a(f"            ge{i} = n{i} - {G[i]}[j]")
+            a(f"            ge{i} = n{i} - g{i}[j]")
             if i in ang:
                 a(f"            ge{i} = ge{i} - TWO_PI * np.floor((ge{i} + PI) / TWO_PI)")
-            terms.append(f"(abs(ge{i}) <= {T[i]}[j])")
+            terms.append(f"(abs(ge{i}) <= t{i}[j])")
         a(f"            flag = {' & '.join(terms)}")
-    a("            al = alive[j] != I0")
-    for i, s in enumerate(S):
-        a(f"            {s}[j] = n{i} if al else z{i}")
+    return L
+
+
+def _lane_stores(cb: Combination) -> list[str]:
+    """The lane's state, actuator memories and path after the step; an ended lane keeps its values."""
+    plant, ns, nc = cb.plant, cb.plant.n_state, cb.plant.n_control
+    L = ["            al = alive[j] != I0"]
+    L += [f"            s{i}[j] = n{i} if al else z{i}" for i in range(ns)]
     for k, c in enumerate(plant.controls):
         if c.rate_limited and c.prev_state is None:
-            a(f"            up{k}[j] = {'cm' if robust else 'u'}{k} if al else up{k}[j]")
-    for k in range(nc) if robust else ():
-        for m in range(DELAY_MAX - 1, 0, -1):
-            a(f"            xb{k}_{m}[j] = xb{k}_{m - 1}[j] if al else xb{k}_{m}[j]")
-        a(f"            xb{k}_0[j] = cm{k} if al else xb{k}_0[j]")
-    for k in range(nc) if uses_a else ():
-        a(f"            ar{k}[j] = a{k}[j] if al else ar{k}[j]")
-    for k in range(nc) if trace else ():
-        a(f"            ua{k}[j] = u{k} if al else ua{k}[j]")
+            L.append(f"            up{k}[j] = {'cm' if cb.robust else 'u'}{k} if al else up{k}[j]")
+    for k in range(nc) if cb.robust else ():
+        L += [
+            f"            xb{k}_{m}[j] = xb{k}_{m - 1}[j] if al else xb{k}_{m}[j]" for m in range(DELAY_MAX - 1, 0, -1)
+        ]
+        L.append(f"            xb{k}_0[j] = cm{k} if al else xb{k}_0[j]")
+    L += [f"            ar{k}[j] = a{k}[j] if al else ar{k}[j]" for k in range(nc)] if cb.uses_a else []
+    L += [f"            ua{k}[j] = u{k} if al else ua{k}[j]" for k in range(nc)] if cb.trace else []
     if plant.path is not None:
-        a("            P[j] = P[j] + dpath if al else P[j]")
-    if rich is not False:
-        terms = []
-        for i in range(ns):
-            a(f"            re{i} = n{i} - {G[i]}[j]")
-            if i in ang:
-                a(f"            re{i} = re{i} - TWO_PI * np.floor((re{i} + PI) / TWO_PI)")
-            terms.append(f"rw{i} * (re{i} * re{i})")
-        expr = terms[0]
-        for t in terms[1:]:
-            expr = f"({expr} + {t})"
-        a(f"            r = -{expr}" if ns > 1 else f"            r = -({expr})")
-        if RICH_AT_RUN:
-            a("            r = r if use_rich else MINUS_ONE")
-    else:
-        a("            r = MINUS_ONE")
-    a("            n_alive += end_step(j, ok, flag, r, J, run, steps, solved, alive, tgl, tm)")
-    a("        n_steps += 1")
-    a("        if n_alive < low:")
-    a("            return n_steps")
-    out.append("\n".join(L) + "\n")
-    ksrc = _kernel_source(ns, n_tol, len(Wn), len(UP), len(AR), len(UA))
-    if robust:
-        ksrc = _robust_kernel_source(ksrc, plant, n_kp)
-    out.append(ksrc.replace("{BIND}", bind.format(ind=" " * 8)).replace("{ROWS}", row_args))
-    if trace:
-        out.append(TRACE_SOURCE.replace("{BIND}", bind.format(ind=" " * 4)).replace("{ROWS}", row_args))
-    del lane_2d
-    src = "".join(out)
-    if obstacles:
-        src = _with_obstacle_arrays(src, robust)
-    return src.replace("@njit(", "@njit(cache=True, ")
+        L.append("            P[j] = P[j] + dpath if al else P[j]")
+    return L
+
+
+def _reward(cb: Combination) -> list[str]:
+    """Step 8's reward: the rich reward (weighted squared goal errors, angles wrapped) or -1 (``rich``: which, or
+    None: chosen at run time)."""
+    if cb.rich is False:
+        return ["            r = MINUS_ONE"]
+    ns = cb.plant.n_state
+    ang = set(cb.plant.angle_index())
+    L: list[str] = []
+    terms = []
+    for i in range(ns):
+        L.append(f"            re{i} = n{i} - g{i}[j]")
+        if i in ang:
+            L.append(f"            re{i} = re{i} - TWO_PI * np.floor((re{i} + PI) / TWO_PI)")
+        terms.append(f"rw{i} * (re{i} * re{i})")
+    expr = terms[0]
+    for t in terms[1:]:
+        expr = f"({expr} + {t})"
+    L.append(f"            r = -{expr}" if ns > 1 else f"            r = -({expr})")
+    if cb.rich is None:
+        L.append("            r = r if use_rich else MINUS_ONE")
+    return L
 
 
 def _geometry_source() -> str:
@@ -765,45 +743,19 @@ def _geometry_source() -> str:
     return "".join(parts) + "\n"
 
 
-#: (anchor, replacement) edits that thread the obstacle arrays through kernel() and trace(); each anchor occurs
-#: in the obstacle-free source exactly as written
-_OBSTACLE_EDITS = (
-    ("tmax, tgoal, ws, n_hs,", "tmax, tgoal, ws, ov, on, oc, npo, body, n_hs,"),
-    (
-        "        slot = np.full(B, -1, dtype=np.int64)\n",
-        "        slot = np.full(B, -1, dtype=np.int64)\n        tk = np.zeros(B, dtype=np.int64)\n"
-        "        corners = np.zeros((4, 2))\n",
-    ),
-    (
-        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n",
-        "                    tm[j], tgl[j] = tmax[k], tgoal[k]\n                    tk[j] = k\n",
-    ),
-    ("rw, low_now)", "rw, low_now, tk, ov, on, oc, npo, body, corners)"),
-    (
-        "    alive = np.ones(B, dtype=IT)\n",
-        "    alive = np.ones(B, dtype=IT)\n    tk = np.arange(B, dtype=np.int64)\n    corners = np.zeros((4, 2))\n",
-    ),
-    ("hs, gs, rw, B + 1)", "hs, gs, rw, B + 1, tk, ov, on, oc, npo, body, corners)"),
-)
-
-
-def _with_obstacle_arrays(src: str, robust: bool) -> str:
-    for i, (old, new) in enumerate(_OBSTACLE_EDITS):
-        if i >= 4 and "def trace(" not in src:
-            continue  # the last two edits are trace()'s
-        if robust and i == 3:  # the robust kernel passes its arrays first (run_block's argument order)
-            old, new = old[:-1] + ", xdl, xnd, xnk)", new[:-1].replace("low_now,", "low_now, xdl, xnd, xnk,") + ")"
-        if old not in src:
-            raise AssertionError(f"codegen: obstacle anchor {old!r} missing from the generated kernel")
-        src = src.replace(old, new)
-    return src
-
-
-def _kernel_source(ns: int, n_tol: int, n_ws: int, n_up: int, n_ar: int, n_ua: int) -> str:
+def _kernel_source(
+    ns: int, n_tol: int, n_ws: int, n_up: int, n_ar: int, n_ua: int, bind: str, rows: str, ext: Extras
+) -> str:
+    """``kernel()``: the work items' queues, lane loads and stores around :func:`generate`'s ``run_block``."""
+    task, rollout = "".join(f"{x}, " for x in ext.task_args), "".join(f"{x}, " for x in ext.rollout_args)
+    alloc = "".join(f"        {x}\n" for x in ext.alloc)
+    load = "".join(f"                    {x}\n" for x in ext.load)
+    block = "".join(f", {x}" for x in ext.block_args)
+    args = f"tmax, tgoal, ws, {task}n_hs, n_scratch, rw, {rollout}lanes, chunk, stride,"
     return f'''
 
 @njit(parallel=True, error_model="numpy", nogil=True)
-def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_scratch, rw, lanes, chunk, stride,
+def kernel(thetas, layers, mp, fscale, start, goal, tol, {args}
            qmax, low, o_solved, o_steps, o_path, o_ret, o_final, o_lane_steps):
     """Work item g owns the queue of rollouts ``g * chunk + i * stride`` < R (r = c * n_tasks + k: candidate c on
     task k) and runs them on ``lanes`` lanes, refilling ended lanes whenever fewer than ``low`` are alive."""
@@ -841,7 +793,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
         hs = np.zeros((n_hs, B), dtype=FT)
         gs = np.zeros((n_scratch, B), dtype=FT)
         slot = np.full(B, -1, dtype=np.int64)
-{{BIND}}        nxt = 0
+{alloc}{bind}        nxt = 0
         busy = 0
         work = 0
         while True:
@@ -879,7 +831,7 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
                     for i in range({n_ua}):
                         UA[i, j] = ZERO
                     tm[j], tgl[j] = tmax[k], tgoal[k]
-                    for q in range(n_hs):
+{load}                    for q in range(n_hs):
                         hs[q, j] = ZERO
                     P[j] = ZERO
                     J[j] = ZERO
@@ -892,17 +844,22 @@ def kernel(thetas, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, 
             if busy == 0:
                 break
             low_now = low if nxt < n_q else 1
-            n_steps = run_block(W, layers, mp, fscale, {{ROWS}}, tm, tgl, P, J, run, steps, alive,
-                                solved, h0, h1, hs, gs, rw, low_now)
+            n_steps = run_block(W, layers, mp, fscale, {rows}, tm, tgl, P, J, run, steps, alive,
+                                solved, h0, h1, hs, gs, rw, low_now{block})
             work += B * n_steps
         o_lane_steps[g] = work
 '''
 
 
-TRACE_SOURCE = '''
+def _trace_source(bind: str, rows: str, ext: Extras) -> str:
+    """``trace()``: one lane per task, every step's state and applied controls recorded."""
+    task = "".join(f"{x}, " for x in ext.task_args)
+    alloc = "".join(f"    {x}\n" for x in ext.trace_alloc)
+    block = "".join(f", {x}" for x in ext.trace_block_args)
+    return f'''
 
 @njit(error_model="numpy", nogil=True)
-def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_scratch, rw, o_states, o_controls,
+def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, {task}n_hs, n_scratch, rw, o_states, o_controls,
           o_steps, o_solved, o_path):
     """One candidate on every task, one lane per task, the state and applied controls recorded after each step:
     ``o_states`` [t_max + 1, n_state, T], ``o_controls`` [t_max, n_control, T]."""
@@ -927,12 +884,12 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
     run = np.zeros(B, dtype=IT)
     steps = np.zeros(B, dtype=IT)
     alive = np.ones(B, dtype=IT)
-    solved = np.zeros(B, dtype=IT)
+{alloc}    solved = np.zeros(B, dtype=IT)
     h0 = np.zeros((width, B), dtype=FT)
     h1 = np.zeros((width, B), dtype=FT)
     hs = np.zeros((n_hs, B), dtype=FT)
     gs = np.zeros((n_scratch, B), dtype=FT)
-{BIND}    for j in range(B):
+{bind}    for j in range(B):
         for p in range(n_par):
             W[p, j] = theta[p]
         for i in range(ns):
@@ -951,8 +908,8 @@ def trace(theta, layers, mp, fscale, start, goal, tol, tmax, tgoal, ws, n_hs, n_
             n += alive[j]
         if n == 0:
             break
-        run_block(W, layers, mp, fscale, {ROWS}, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
-                  hs, gs, rw, B + 1)
+        run_block(W, layers, mp, fscale, {rows}, tm, tgl, P, J, run, steps, alive, solved, h0, h1,
+                  hs, gs, rw, B + 1{block})
         t += 1
         for j in range(B):
             for i in range(ns):
