@@ -6,6 +6,7 @@ that alters what a config means changes them."""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def digest(spec) -> str:
     """The first 16 hex digits of a sha256 over everything the run is made of."""
+    if getattr(spec, "is_gym", False):
+        return gym_digest(spec)
     h = hashlib.sha256()
     for name, v in spec.problem.pack()._asdict().items():
         if isinstance(v, np.ndarray):
@@ -29,6 +32,37 @@ def digest(spec) -> str:
     h.update(repr(spec.problem).encode())
     h.update(repr(spec.tshc).encode())
     h.update(f"{spec.seed}|{spec.backend}|{spec.precision}".encode())
+    return h.hexdigest()[:16]
+
+
+def gym_digest(spec) -> str:
+    """:func:`digest` of a ``[gym]`` run: every field of the GymProblem (a callable success rule by its
+    module:qualname), the TSHC settings, the run settings, the workers and the config it records."""
+    p = spec.problem
+    success = p.success if isinstance(p.success, str) else f"{p.success.__module__}:{p.success.__qualname__}"
+    fields = (
+        p.env_id,
+        p.env_kwargs,
+        p.tasks,
+        p.network,
+        p.obs_scale,
+        success,
+        p.t_goal,
+        p.n_obs,
+        p.n_act,
+        p.action_low,
+        p.action_high,
+        p.action_dtype,
+        p.max_episode_steps,
+        p.n_params,
+    )
+    h = hashlib.sha256()
+    for v in fields:
+        h.update(f"{v!r}|".encode())
+    h.update(repr(spec.tshc).encode())
+    h.update(f"{spec.seed}|{spec.backend}|{spec.precision}|{spec.workers}|{spec.allow_import!r}".encode())
+    h.update(json.dumps(spec.raw, sort_keys=True).encode())
+    h.update(json.dumps(spec.fingerprint(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
@@ -56,6 +90,10 @@ DIGESTS = {
     "bike_park": "35d430bd9e80244e",
     "single_track": "f5ffd3feb4470fd3",
     "single_track_vvc": "1d1eafc3ed770105",
+    "examples/mountaincar.toml": "f767d05733526f17",
+    "gym_tasks": "49480573f4ec0484",
+    "gym_pendulum": "36e403b7e795e9ea",
+    "gym_callable": "5406447b0a38e41f",
 }
 
 DOCS = {
@@ -116,10 +154,47 @@ DOCS = {
     },
 }
 
+#: ``[gym]`` configs (Gymnasium's own envs): task lists with options, env defaults, recurrent networks, a callable
+#: success rule (its import allowed), each with ``allow_import`` as :func:`parse_config` gets it
+GYM_DOCS = {
+    "gym_tasks": (
+        {
+            "gym": {
+                "env_id": "MountainCarContinuous-v0",
+                "env_kwargs": {"goal_velocity": 0.0},
+                "tasks": [{"seed": 3, "options": {"low": -0.5, "high": -0.45}}, {"seed": 4, "max_steps": 300}],
+                "max_steps": 500,
+                "obs_scale": [1.0, 0.1],
+            },
+            "network": {"layers": [2, 3, 1]},
+            "tshc": {"n": 8, "n_iter": 2},
+            "run": {"seed": 7, "backend": "gym"},
+        },
+        (),
+    ),
+    "gym_pendulum": (
+        {
+            "gym": {"env_id": "Pendulum-v1", "seeds": [5, 6, 7], "success": "info:upright", "t_goal": 3, "workers": 3},
+            "network": {"kind": "gru", "layers": [3, 4, 2, 1]},
+        },
+        (),
+    ),
+    "gym_callable": (
+        {
+            "gym": {"env_id": "Pendulum-v1", "seeds": [0], "success": {"callable": "math:isfinite"}},
+            "network": {"layers": [3, 1]},
+            "run": {"precision": "float64"},
+        },
+        ("math:isfinite",),
+    ),
+}
+
 
 @pytest.mark.parametrize("name", [k for k in DIGESTS if k.endswith(".toml")])
 def test_example_config_parses_to_the_same_problem(name: str) -> None:
     load_plant_ref(str(REPO / "examples/plants/quadrotor2d.py"))
+    if "[gym]" in (REPO / name).read_text(encoding="utf-8"):
+        pytest.importorskip("gymnasium")
     assert digest(load_config(REPO / name)) == DIGESTS[name]
 
 
@@ -132,9 +207,16 @@ def test_plant_defaults_give_the_same_problem(name: str) -> None:
     assert digest(parse_config(DOCS[name])) == DIGESTS[name]
 
 
+@pytest.mark.parametrize("name", list(GYM_DOCS))
+def test_gym_configs_give_the_same_run(name: str) -> None:
+    pytest.importorskip("gymnasium")
+    doc, allow = GYM_DOCS[name]
+    assert digest(parse_config(doc, allow_import=allow)) == DIGESTS[name]
+
+
 def test_every_example_config_is_covered() -> None:
     found = {
         str(p.relative_to(REPO)) for p in (*REPO.glob("examples/*.toml"), *REPO.glob("src/tshc/experiments/*.toml"))
     }
-    skipped = {"examples/mountaincar.toml", "examples/robust_bicycle.toml", "examples/robust_cartpole.toml"}
+    skipped = {"examples/robust_bicycle.toml", "examples/robust_cartpole.toml"}
     assert found - skipped == {k for k in DIGESTS if k.endswith(".toml")}
