@@ -85,7 +85,7 @@ PARKING = {
 
 
 def _eval_problem(layers: tuple[int, ...]):
-    from tshc.gym.plant import GymProblem, GymTask
+    from tshc.gym import GymProblem, GymTask
     from tshc.problem.networks import MLP
 
     return GymProblem(env_id=ENV_ID, tasks=tuple(GymTask(s) for s in EVAL_SEEDS), network=MLP(layers))
@@ -93,7 +93,7 @@ def _eval_problem(layers: tuple[int, ...]):
 
 def tshc_job(seed: int, budget: int) -> dict:
     """TSHC until ``budget`` env steps are spent; theta* evaluated on the evaluation seeds."""
-    from tshc.gym.plant import GymEvaluator, GymProblem, GymTask, evaluate_gym
+    from tshc.gym import GymEvaluator, GymProblem, GymTask, evaluate_gym
     from tshc.problem.networks import MLP
     from tshc.search.algorithm import SigmaRule, TSHCConfig, init
 
@@ -215,7 +215,7 @@ def parking_job(seed: int = 0) -> dict:
     """TSHC on highway-env's parking-v0 with the fixed budget :data:`PARKING` (rollouts = episodes)."""
     import highway_env  # noqa: F401 - registers parking-v0
 
-    from tshc.gym.plant import (
+    from tshc.gym import (
         GymEvaluator,
         GymProblem,
         GymTask,

@@ -17,7 +17,7 @@ from gymnasium import spaces
 from tshc.cli import cli
 from tshc.engine import EvalResult
 from tshc.files.config import ConfigError, load_config, parse_config
-from tshc.gym.plant import (
+from tshc.gym import (
     GYM_FORMAT,
     GymEvaluator,
     GymFileError,

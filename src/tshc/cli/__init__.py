@@ -1292,7 +1292,7 @@ def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:
 
 def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> None:
     """``tshc verify`` of a gym controller file: re-simulate every task through the env."""
-    from tshc.gym.plant import GymnasiumMissingError, verify_gym_dict
+    from tshc.gym import GymnasiumMissingError, verify_gym_dict
 
     try:
         failures = verify_gym_dict(doc, allow_import=allow_import)

@@ -10,6 +10,10 @@ leaves out. Units: ``model.params`` are SI (the fields of the plant's parameter 
 with the unit the plant declares for it (the bicycle's ``heading_deg``, ``speed_kmh``) and is SI otherwise; the VVC
 margin is ``margin_kmh`` km/h, its ``radius`` m; explicit task lists give ``start`` / ``goal`` as SI state vectors
 in the plant's state order. See ``docs/usage.md`` for every key.
+
+A config with a ``[gym]`` table trains a controller for a Gymnasium environment (docs/gym.md): the gym package
+(:mod:`tshc.gym.config`) reads its ``[gym]`` and ``[network]`` tables, :func:`parse_config` the rest, as for every
+plant.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tshc.files.validate import ValidationError, choice, number, numbers
+from tshc.files.validate import ValidationError, choice, is_int, number, numbers
 from tshc.files.validate import check_finite as _check_finite
 from tshc.files.validate import int_field as _int
 from tshc.files.validate import is_num as _is_num
@@ -39,13 +43,15 @@ from tshc.problem.tasks import Task, TaskSet, heading_grid
 from tshc.search.algorithm import TSHCConfig
 
 if TYPE_CHECKING:
-    from tshc.gym.plant import GymTrainSpec
+    from tshc.gym.train import GymTrainSpec
 
 BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
 T_MAX_RANGE = (1, 10_000_000)
 
-TOP_KEYS = ("reward", "rich_weights", "model", "vvc", "features", "network", "tasks", "tolerance", "tshc", "run")
+#: the tables every config may have, whatever its plant
+RUN_TABLES = ("tshc", "run")
+TOP_KEYS = ("reward", "rich_weights", "model", "vvc", "features", "network", "tasks", "tolerance", *RUN_TABLES)
 SECTION_KEYS = {
     "model": ("name", "params", "plant"),
     "vvc": ("kind", "margin_kmh", "radius"),
@@ -405,31 +411,9 @@ def _tshc(doc: dict) -> TSHCConfig:
         raise ConfigError(str(e)) from None
 
 
-# ----------------------------------------------------------------------------------------------------- entry
-def parse_config(
-    doc: dict,
-    source: str = "<dict>",
-    seed: int | None = None,
-    backend: str | None = None,
-    precision: str | None = None,
-    allow_import: tuple[str, ...] | list[str] = (),
-) -> TrainSpec | GymTrainSpec:
-    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``.
-
-    A config with a ``[gym]`` section is a Gymnasium plant, parsed by :func:`tshc.gym.plant.parse_gym_config`
-    (``allow_import``: the success predicates it may import, docs/gym.md)."""
-    if not isinstance(doc, dict):
-        raise ConfigError(f"config: expected a table, got {type(doc).__name__}")
-    if "gym" in doc:  # Gymnasium plant (docs/gym.md)
-        from tshc.gym.plant import parse_gym_config
-
-        return parse_gym_config(
-            doc, source=source, seed=seed, backend=backend, precision=precision, allow_import=allow_import
-        )
-    if allow_import:
-        raise ConfigError("--allow-import: applies to configs with a [gym] section only")
-    _check_finite(doc, "")
-    _keys(doc, "config", TOP_KEYS)
+def _plant_problem(doc: dict) -> Problem:
+    """The tables a plant of :mod:`tshc.plants` reads: ``[model]``, ``reward``, ``[vvc]``, ``[features]``,
+    ``[network]``, ``[tolerance]``, ``[tasks]``, ``rich_weights``."""
     plant, params = _model(doc)
     reward = doc.get("reward", "sparse")
     if reward not in REWARD_KINDS:
@@ -439,22 +423,11 @@ def parse_config(
     network = _network(doc, features, plant, params)
     tol = _tolerance(doc, plant)
     tasks = _tasks(doc, plant, tol, params)
-    tshc = _tshc(doc)
-    run = _section(doc, "run", SECTION_KEYS["run"])
-    run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed
-    if not (isinstance(run_seed, int) and run_seed >= 0):
-        raise ConfigError(f"seed: {run_seed!r} must be an integer >= 0")
-    be = _choice(run, "backend", "run", "numba", BACKENDS) if backend is None else backend
-    pr = _choice(run, "precision", "run", "float64", PRECISIONS) if precision is None else precision
-    if be not in BACKENDS:
-        raise ConfigError(f"backend: {be!r} is not one of {', '.join(BACKENDS)}")
-    if pr not in PRECISIONS:
-        raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
     try:
         rich = doc.get("rich_weights")
         if rich is not None:
             rich = tuple(numbers(rich, "rich_weights"))
-        problem = Problem(
+        return Problem(
             tasks=TaskSet(tasks),
             network=network,
             features=features,
@@ -466,7 +439,66 @@ def parse_config(
         )
     except ValueError as e:
         raise ConfigError(str(e)) from None
+
+
+# ----------------------------------------------------------------------------------------------------- entry
+def parse_config(
+    doc: dict,
+    source: str = "<dict>",
+    seed: int | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+    allow_import: tuple[str, ...] | list[str] = (),
+) -> TrainSpec | GymTrainSpec:
+    """Validate a parsed config and build the run; ``seed`` / ``backend`` / ``precision`` override ``[run]``.
+
+    A config with a ``[gym]`` table is a Gymnasium plant (docs/gym.md): :mod:`tshc.gym.config` reads its
+    ``[gym]`` and ``[network]`` tables (``allow_import``: the success predicates it may import) and fixes its
+    backend and precision; every other config names a plant of :mod:`tshc.plants`. ``[tshc]`` and ``[run]`` are
+    read here for both."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config: expected a table, got {type(doc).__name__}")
+    gym = "gym" in doc
+    if allow_import and not gym:
+        raise ConfigError("--allow-import: applies to configs with a [gym] section only")
+    _check_finite(doc, "")
+    if gym:  # gymnasium is an optional extra: the gym package is imported for [gym] configs only
+        from tshc.gym.config import TABLES, gym_run_settings, read_gym_tables
+        from tshc.gym.train import GymTrainSpec
+
+        _keys(doc, "config", (*TABLES, *RUN_TABLES))
+        tables = read_gym_tables(doc, allow_import)
+    else:
+        _keys(doc, "config", TOP_KEYS)
+        problem = _plant_problem(doc)
+    tshc = _tshc(doc)
+    run = _section(doc, "run", SECTION_KEYS["run"])
+    run_seed = _int(run, "seed", "run", 0, 0) if seed is None else seed
+    if not (is_int(run_seed) and run_seed >= 0):
+        raise ConfigError(f"seed: {run_seed!r} must be an integer >= 0")
     raw = json.loads(json.dumps(doc))
+    if gym:
+        be, pr = gym_run_settings(
+            backend if backend is not None else run.get("backend"),
+            precision if precision is not None else run.get("precision"),
+        )
+        return GymTrainSpec(
+            problem=tables.problem,
+            tshc=tshc,
+            seed=int(run_seed),
+            raw=raw,
+            source=source,
+            workers=tables.workers,
+            allow_import=tables.allow_import,
+            backend=be,
+            precision=pr,
+        )
+    be = _choice(run, "backend", "run", "numba", BACKENDS) if backend is None else backend
+    pr = _choice(run, "precision", "run", "float64", PRECISIONS) if precision is None else precision
+    if be not in BACKENDS:
+        raise ConfigError(f"backend: {be!r} is not one of {', '.join(BACKENDS)}")
+    if pr not in PRECISIONS:
+        raise ConfigError(f"precision: {pr!r} is not one of {', '.join(PRECISIONS)}")
     return TrainSpec(problem=problem, tshc=tshc, seed=int(run_seed), backend=be, precision=pr, raw=raw, source=source)
 
 

@@ -46,7 +46,7 @@ from tshc.search.runner import (
 )
 
 if TYPE_CHECKING:
-    from tshc.gym.plant import GymTrainSpec
+    from tshc.gym.train import GymTrainSpec
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
@@ -111,7 +111,7 @@ def spec_from_checkpoint(
 ) -> TrainSpec | GymTrainSpec:
     """The run stored in ``out/checkpoint.json`` (for ``--resume`` without CONFIG); options override it as they
     would a config file, so a different value is then refused by :func:`train`. ``allow_import``: a gym
-    config's success predicate (:mod:`tshc.gym.plant`)."""
+    config's success predicate (:mod:`tshc.gym.config`)."""
     from tshc.files.config import ConfigError, apply_overrides, parse_config
 
     ck = read_checkpoint(out / "checkpoint.json")
@@ -155,7 +155,7 @@ def read_checkpoint(path: Path) -> dict:
 
 
 def _is_gym(spec: TrainSpec | GymTrainSpec) -> TypeGuard[GymTrainSpec]:
-    """Whether ``spec`` is a Gymnasium plant's run (:class:`tshc.gym.plant.GymTrainSpec`)."""
+    """Whether ``spec`` is a Gymnasium plant's run (:class:`tshc.gym.train.GymTrainSpec`)."""
     return getattr(spec, "is_gym", False)
 
 
@@ -279,7 +279,7 @@ def train(
         )
 
     checkpoint()
-    gym_spec = spec if _is_gym(spec) else None  # a Gymnasium plant (tshc.gym.plant.GymTrainSpec): its own evaluator
+    gym_spec = spec if _is_gym(spec) else None  # a Gymnasium plant (tshc.gym.train.GymTrainSpec): its own evaluator
     gym_eval = gym_spec.make_evaluator() if gym_spec is not None else None
     evaluate_state = (
         gym_eval if gym_eval is not None else StateEvaluator(problem, spec.backend, spec.precision, ray_options)
@@ -365,7 +365,7 @@ def _finish(
     spec: TrainSpec | GymTrainSpec, out: Path, state: TSHCState, book: dict, history: list[dict], compile_s: float
 ) -> dict:
     """Write controller.json (float64 re-simulation of theta*), verify it, and write summary.json."""
-    if _is_gym(spec):  # tshc.gym.plant.GymTrainSpec writes the gym controller file
+    if _is_gym(spec):  # tshc.gym.train.GymTrainSpec writes the gym controller file
         return spec.finish(out, state, book, history, compile_s)
     problem = spec.problem
     assert isinstance(problem, Problem)  # not a Gymnasium plant: a TrainSpec's problem
