@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from tshc.cli import bench
+from tshc.cli.bench import bench
 
 if __name__ == "__main__":
     bench.main(args=sys.argv[1:], prog_name="bench_throughput.py")

@@ -13,6 +13,8 @@ import pytest
 
 from tshc.experiments import exp6
 from tshc.problem import parking
+from tshc.problem.tasks import TaskSet
+from tshc.search import curriculum
 
 DATA = Path(__file__).parent / "data" / "reeds_shepp_exp3_delta35.csv"
 
@@ -195,7 +197,7 @@ def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> Non
     assert rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks and theta.shape == (pb.n_params,)
     walk = rows[:-1]
     started = np.cumsum([0.0] + [r["clock_s"] for r in walk])[:-1]
-    assert np.all(started <= (1.0 - exp6.FINAL_SHARE) * budget + SLACK_S)
+    assert np.all(started <= (1.0 - curriculum.FINAL_SHARE) * budget + SLACK_S)
     assert all(r["clock_s"] <= 0.5 + SLACK_S for r in walk)
     assert sum(r["clock_s"] for r in rows) <= budget + 3 * SLACK_S
     assert walk[0]["fraction"] == exp6.FIRST
@@ -213,24 +215,24 @@ def test_next_fractions_by_hand(monkeypatch) -> None:
     """Per pose: a passed pose keeps its fraction and grows its step by GROW (capped at STEP); a failed one keeps
     its step until its TRIES-th failure, which halves it (floored at MIN_STEP); the next fraction never passes
     1.0."""
-    assert (exp6.STEP, exp6.GROW, exp6.TRIES, exp6.MIN_STEP) == (0.05, 1.5, 1, 0.0125)
+    assert (curriculum.STEP, curriculum.GROW, curriculum.TRIES, curriculum.MIN_STEP) == (0.05, 1.5, 1, 0.0125)
     f = np.array([0.3, 0.3, 0.95, 0.2, 0.5])
     done = np.array([0.2, 0.25, 0.9, 0.19, 0.4])
     step = np.array([0.02, 0.05, 0.05, 0.0125, 0.04])
     fails = np.zeros(5, dtype=np.int64)
     ok = np.array([True, False, True, False, True])
-    f2, done2, step2, fails2 = exp6.next_fractions(f, done, step, fails, ok)
+    f2, done2, step2, fails2 = curriculum.next_fractions(f, done, step, fails, ok)
     np.testing.assert_allclose(done2, [0.3, 0.25, 0.95, 0.19, 0.5])
     np.testing.assert_allclose(step2, [0.03, 0.025, 0.05, 0.0125, 0.05])  # a first failure halves at once
     assert fails2.tolist() == [0, 0, 0, 0, 0]
     np.testing.assert_allclose(f2, [0.33, 0.275, 1.0, 0.2025, 0.55])
     # with two tries, the first failure keeps the step and counts; the second halves it
-    monkeypatch.setattr(exp6, "TRIES", 2)
-    f3, done3, step3, fails3 = exp6.next_fractions(f2, done2, step2, fails2, [False, False, True, False, True])
+    monkeypatch.setattr(curriculum, "TRIES", 2)
+    f3, done3, step3, fails3 = curriculum.next_fractions(f2, done2, step2, fails2, [False, False, True, False, True])
     np.testing.assert_allclose(step3, [0.03, 0.025, 0.05, 0.0125, 0.05])
     assert fails3.tolist() == [1, 1, 0, 1, 0]
     np.testing.assert_allclose(f3, [0.33, 0.275, 1.0, 0.2025, 0.6])
-    _, _, step4, fails4 = exp6.next_fractions(f3, done3, step3, fails3, [False, True, True, False, False])
+    _, _, step4, fails4 = curriculum.next_fractions(f3, done3, step3, fails3, [False, True, True, False, False])
     np.testing.assert_allclose(step4, [0.015, 0.0375, 0.05, 0.0125, 0.05])
     assert fails4.tolist() == [0, 0, 0, 0, 1]
 
@@ -250,7 +252,7 @@ def test_stage_tasks_take_one_fraction_per_pose() -> None:
 
 def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
     """With each pose at its own pace on a 2 x 1 bay grid (3 s of work, 0.5 s attempts), the stages follow
-    :func:`exp6.next_fractions`: every pose stays at least MIN_STEP out, the walk starts at FIRST and the grid
+    :func:`curriculum.next_fractions`: every pose stays at least MIN_STEP out, the walk starts at FIRST and the grid
     comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
@@ -286,7 +288,7 @@ def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:
         n_restarts=1,
         n_iter=40,
         n=16,
-        sigma=SigmaRule(**exp6.WARM_SIGMA),
+        sigma=SigmaRule(**curriculum.WARM_SIGMA),
         early_break=False,
         init_std=0.0,
         selection="tasks",
@@ -304,7 +306,9 @@ def test_raced_evaluation_takes_the_same_search_path_as_the_full_one() -> None:
             steps.append(it.steps)
             return False
 
-        ev = exp6.raced_evaluator(stage, state) if raced else (lambda th: evaluate(stage, th, precision="float32"))
+        ev = (
+            curriculum.raced_evaluator(stage, state) if raced else (lambda th: evaluate(stage, th, precision="float32"))
+        )
         res = run_tshc(stage, config, 3, evaluate=ev, state=state, on_iteration=keep, report=False)
         runs[raced] = (res, thetas, sum(steps))
     (full, th_full, s_full), (race, th_race, s_race) = runs[False], runs[True]
@@ -355,23 +359,23 @@ def test_pick_start_by_hand(monkeypatch) -> None:
         counts = [solved[problem.name][int(th[0])] for th in thetas]
         return SimpleNamespace(solved=np.array([[i < c for i in range(5)] for c in counts]))
 
-    monkeypatch.setattr(exp6, "evaluate", fake)
+    monkeypatch.setattr(curriculum, "evaluate", fake)
     grid, first = SimpleNamespace(name="grid"), SimpleNamespace(name="first")
 
     def th(i: int) -> np.ndarray:
         return np.array([float(i)])
 
     own = th(9)
-    assert exp6.pick_start(grid, first, own, []) == (None, own)
-    m, t = exp6.pick_start(grid, first, None, [(5, th(0)), (2, th(1))])
+    assert curriculum.pick_start(grid, first, own, []) == (None, own)
+    m, t = curriculum.pick_start(grid, first, None, [(5, th(0)), (2, th(1))])
     assert m == 2 and t[0] == 1.0  # equal on the grid, more at the first fraction
-    m, t = exp6.pick_start(grid, first, None, [(6, th(2)), (2, th(1))])
+    m, t = curriculum.pick_start(grid, first, None, [(6, th(2)), (2, th(1))])
     assert m == 2 and t[0] == 1.0  # equal on both: the lower member
-    assert exp6.pick_start(grid, first, own, [(2, th(1))]) == (None, own)  # own solves as many on the grid
-    assert exp6.pick_start(grid, first, None, [(1, th(3))]) == (None, None)  # solves nothing: from scratch
-    m, t = exp6.pick_start(grid, first, None, [(1, th(3)), (3, th(4))])
+    assert curriculum.pick_start(grid, first, own, [(2, th(1))]) == (None, own)  # own solves as many on the grid
+    assert curriculum.pick_start(grid, first, None, [(1, th(3))]) == (None, None)  # solves nothing: from scratch
+    m, t = curriculum.pick_start(grid, first, None, [(1, th(3)), (3, th(4))])
     assert m == 3 and t[0] == 4.0  # none of the grid, but two at the first fraction
-    m, t = exp6.pick_start(grid, first, th(3), [(0, th(0))])
+    m, t = curriculum.pick_start(grid, first, th(3), [(0, th(0))])
     assert m == 0 and t[0] == 0.0  # three on the grid beat the walk's none
 
 
@@ -406,7 +410,7 @@ def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
 
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
     paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
-    near = dataclasses.replace(pb, tasks=exp6.TaskSet(exp6.stage_tasks(pb, paths, exp6.FIRST)))
+    near = dataclasses.replace(pb, tasks=TaskSet(exp6.stage_tasks(pb, paths, exp6.FIRST)))
     donor, _, _ = exp6.train_curriculum(
         pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=2.0, n=8, stage_s=0.5, report=False, paths=paths
     )
@@ -519,7 +523,7 @@ def test_cli_aisle_out_of_range_exits_2_before_any_write(tmp_path) -> None:
 
 def test_cli_aisle_range_is_the_scenes() -> None:
     """The CLI's --aisle (kept free of the scene module's imports) offers the scene's default and range."""
-    from tshc.cli import aisle_option
+    from tshc.cli.options import aisle_option
     from tshc.problem import parking
 
     @aisle_option
@@ -563,8 +567,8 @@ def test_a_stalled_grid_stage_lets_the_walk_resume(monkeypatch) -> None:
     pytest.importorskip("rsplan")
     from tshc.engine import evaluate
 
-    monkeypatch.setattr(exp6, "GRID_PATIENCE_S", 0.05)  # seconds of work
-    monkeypatch.setattr(exp6, "RESUME_S", 0.2)  # the grid stage starts with 0.5 s left
+    monkeypatch.setattr(curriculum, "GRID_PATIENCE_S", 0.05)  # seconds of work
+    monkeypatch.setattr(curriculum, "RESUME_S", 0.2)  # the grid stage starts with 0.5 s left
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=50)
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(

@@ -275,7 +275,7 @@ def test_auto_backend_decision(monkeypatch) -> None:
 
 
 def test_final_line_says_how_long_compilation_took() -> None:
-    from tshc.cli import _final_line
+    from tshc.cli.train import final_line
 
     s = {
         "tasks_solved": 17,
@@ -287,12 +287,38 @@ def test_final_line_says_how_long_compilation_took() -> None:
         "rollout_steps_per_s": 4.1e7,
         "verify_ok": True,
     }
-    line = _final_line(s, Path("runs/x"), already_done=False)
+    line = final_line(s, Path("runs/x"), already_done=False)
     assert line == (
         "theta* solves 17/19 tasks (float64), unsolved tasks[4], tasks[18]; 20 iterations in 7.0 s "
         "(+ 67.2 s compiling or loading kernels), 4.1e+07 rollout-steps/s; verify ok; wrote runs/x"
     )
-    again = _final_line(s, Path("runs/x"), already_done=True)
+    again = final_line(s, Path("runs/x"), already_done=True)
     assert again.startswith("already complete, nothing trained or written: ") and "wrote" not in again
-    many = _final_line(dict(s, unsolved_tasks=list(range(12))), Path("r"), False)
+    many = final_line(dict(s, unsolved_tasks=list(range(12))), Path("r"), False)
     assert "tasks[9] ... (12 in all)" in many and "tasks[10]" not in many
+
+
+def test_help_an_experiment_or_a_plot_declares_is_read_when_a_command_shows_it(tmp_path: Path) -> None:
+    """``verify --plant-model``, ``reproduce compare --parts`` and ``plot`` show the choices, default and help
+    text the modules that own them declare; a plant model none declares is refused (exit 2); importing the
+    command line imports no experiment."""
+    from tshc.cli import cli
+    from tshc.experiments import compare, exp5
+    from tshc.plots.run import FIGURES_HELP
+
+    def words(s: str) -> str:
+        return "".join(s.split())  # click wraps at spaces and after hyphens
+
+    shown = words(CliRunner().invoke(cli, ["verify", "--help"]).output)
+    assert f"--plant-model[{'|'.join(exp5.PLANT_MODELS)}]" in shown
+    assert words(exp5.PLANT_MODEL_HELP) in shown and words(exp5.VEHICLE_HELP) in shown
+    shown = words(CliRunner().invoke(cli, ["reproduce", "compare", "--help"]).output)
+    assert words(compare.PARTS_HELP) in shown and f"[default:{','.join(compare.PARTS)}]" in shown
+    assert words(FIGURES_HELP) in words(CliRunner().invoke(cli, ["plot", "--help"]).output)
+    f = tmp_path / "c.json"
+    f.write_text("{}")
+    r = CliRunner().invoke(cli, ["verify", str(f), "--plant-model", "no_such_plant"])
+    assert r.exit_code == 2 and "no_such_plant" in r.output
+    code = "import sys, tshc.cli; print(sorted(m for m in sys.modules if m.startswith('tshc.experiments.')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

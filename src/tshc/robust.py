@@ -396,16 +396,15 @@ def file_sha256(path: str | Path) -> str:
 
 
 def write_report(report: dict, path: str | Path, figure: bool = True) -> dict[str, str]:
-    """Write the report as JSON at ``path`` and, with ``figure`` (matplotlib, extra ``plot``), a PNG beside it
-    (same name, ``.png``): per-task success rate with its Wilson interval, and the worst final errors."""
-    import json
-
-    from tshc.files.controller_file import _json_default, write_text_atomic
+    """Write the report as JSON at ``path`` (``tshc.files.runfiles.write_json``: a worst final error that is not
+    finite is written as null, the report's ``non_finite`` entry naming it) and, with ``figure`` (matplotlib,
+    extra ``plot``), a PNG beside it (same name, ``.png``): per-task success rate with its Wilson interval, and
+    the worst final errors."""
+    from tshc.files.runfiles import write_json
 
     path = Path(path)
     sec = report["robustness"]
-    doc = dict(report, robustness={k: v for k, v in sec.items() if k != "_raw"})
-    write_text_atomic(path, json.dumps(doc, indent=1, default=_json_default) + "\n")
+    write_json(path, dict(report, robustness={k: v for k, v in sec.items() if k != "_raw"}))
     out = {"json": str(path)}
     if figure:
         out["figure"] = str(plot_report(sec, path.with_suffix(".png")))

@@ -28,9 +28,19 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 from tshc.files import validate
-from tshc.gym.envs import _TshcEnv
+from tshc.problem import Problem
 
 METHODS = ("ppo", "ddpg", "sac_her")
+
+
+def tshc_env(env: gym.Env) -> Any:
+    """The tshc environment inside ``env`` (``tshc.gym.envs``: one task of a problem, with ``problem``, ``task``,
+    ``task_index``); ValueError naming ``env`` for any other environment."""
+    base = env.unwrapped
+    if not isinstance(getattr(base, "problem", None), Problem):
+        raise ValueError(f"env: {type(base).__name__} is not a tshc.gym.envs environment (it holds no tshc Problem)")
+    return base
+
 
 HYPERPARAMS: dict[str, dict[str, Any]] = {
     # Schulman et al. 2017, Table 3 (MuJoCo, 1M steps): horizon 2048, Adam 3e-4, 10 epochs, minibatch 64,
@@ -139,8 +149,7 @@ def train_wall_budget(method: str, env: gym.Env, seed: int, budget_s: float, tor
     """
     validate.number(budget_s, "budget_s", lo=0, lo_open=True)  # seconds
     torch.set_num_threads(torch_threads)
-    base = env.unwrapped
-    assert isinstance(base, _TshcEnv)  # a tshc.gym.envs environment
+    base = tshc_env(env)
     t_max = max(int(t.t_max) for t in base.problem.tasks)
     rec = EpisodeRecorder(env)
     model = make_model(method, rec, seed, t_max)
@@ -242,8 +251,7 @@ def run(method: str, env: gym.Env, seed: int, budget: int, torch_threads: int = 
     if not (isinstance(budget, int) and budget >= 1):
         raise ValueError(f"budget: {budget!r} must be an integer >= 1 (rollouts)")
     torch.set_num_threads(torch_threads)
-    base = env.unwrapped
-    assert isinstance(base, _TshcEnv)  # a tshc.gym.envs environment: one task of a problem
+    base = tshc_env(env)
     t_max = int(base.task.t_max)
     rec = EpisodeRecorder(env)
     model = make_model(method, rec, seed, t_max)

@@ -521,10 +521,19 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ reproduce
+#: the comparisons :func:`reproduce` runs (``tshc reproduce compare --parts``)
+PARTS = ("search", "mpc", "cartpole")
+DEFAULT_PARTS = ",".join(PARTS)
+PARTS_HELP = (
+    "Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (CasADi MPC vs the C controller), cartpole "
+    "(swing-up + LQR vs the Experiment 2 network)."
+)
+
+
 def reproduce(
     out_dir: str | os.PathLike,
     seeds: Sequence[int] | None = None,
-    parts: Sequence[str] = ("search", "mpc", "cartpole"),
+    parts: Sequence[str] = PARTS,
     quiet: bool = False,
     overwrite: bool = False,
     figures: bool = True,
@@ -546,10 +555,9 @@ def reproduce(
     defaults are :data:`CONFIG`. Checks the ``compare`` extra before any work (RuntimeError with the hint).
     """
     require_extra()
-    allowed = ("search", "mpc", "cartpole")
-    bad = [p for p in parts if p not in allowed]
+    bad = [p for p in parts if p not in PARTS]
     if bad or not parts:
-        raise ValueError(f"parts: {list(parts)!r} must be a non-empty subset of {', '.join(allowed)}")
+        raise ValueError(f"parts: {list(parts)!r} must be a non-empty subset of {', '.join(PARTS)}")
     seeds = list(CONFIG["seeds"] if seeds is None else seeds)
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
@@ -655,3 +663,29 @@ __all__ = [
     "time_c_controller",
     "wilson",
 ]
+
+
+def summary_lines(s: dict) -> list[str]:
+    """What ``tshc reproduce compare`` prints of a summary: one line per search run, MPC problem and the
+    cart-pole comparison."""
+    lines = [
+        f"{r['method']:7s} {r['objective']:6s} seed {r['seed']}: {r['float64']['tasks_solved']}/"
+        f"{s['n_grid_tasks']} tasks (float64), {r['wall_time_s']:.1f} s, {r['evaluations']} candidates"
+        for r in s.get("search", [])
+    ]
+    for name, pr in s.get("mpc", {}).get("problems", {}).items():
+        m = pr["summary"]
+        c = m["c"]
+        lines.append(
+            f"mpc {name}: {m['mpc_solved']}/{m['n_tasks']} solved (tshc {m['tshc_solved']}), per step median "
+            f"{1e3 * (m['mpc_per_step_median_s'] or 0):.2f} ms, p99 {1e3 * (m['mpc_per_step_p99_s'] or 0):.2f} ms; "
+            f"C controller median {1e9 * c.get('per_step_median_s', float('nan')):.0f} ns"
+        )
+    cp = s.get("cartpole")
+    if cp:
+        n = cp["n_perturb"]
+        lines.append(
+            f"cart-pole (both tasks, {n} perturbed models): swing-up+LQR {cp['lqr']['both']['perturbed']}/{n}, "
+            f"TSHC {cp['tshc']['both']['perturbed']}/{n}"
+        )
+    return lines

@@ -461,3 +461,44 @@ def reproduce(
                     t[k] = finite_or_none(v)
     write_json(out / "summary.json", summary)
     return summary
+
+
+def run_line(r: dict) -> str:
+    """The line ``tshc reproduce exp5`` prints for one run of the summary: tasks solved, seconds, throughput and,
+    for a kinematic run, the tasks its controller solves on the dynamic model."""
+    mm = r.get("on_single_track")
+    extra = f"  on single_track {mm['tasks_solved']}/{r['n_tasks']}" if mm else ""
+    return (
+        f"{r['run']:18s} {r['tasks_solved']:3d}/{r['n_tasks']} solved  {r['wall_time_s']:7.1f} s  "
+        f"{(r['rollout_steps_per_s'] or 0) / 1e6:6.2f} M steps/s{extra}"
+    )
+
+
+#: ``tshc verify FILE --plant-model MODEL``: the plants a controller file's theta runs on unchanged (model mismatch)
+PLANT_MODELS = ("single_track",)
+PLANT_MODEL_HELP = (
+    "Instead of checking the claims, run a kinematic_bicycle controller unchanged on this plant (model "
+    "mismatch) and report each task; exit 0."
+)
+VEHICLE_HELP = "With --plant-model single_track: the CommonRoad vehicle (the file's time step and windows are kept)."
+
+
+def on_plant_model(doc: dict, plant_model: str, vehicle: int, backend: str) -> tuple[Problem, Problem, Any, Any]:
+    """A controller file's theta on ``plant_model`` (one of ``PLANT_MODELS``; the CommonRoad ``vehicle`` with the
+    file's time step and channel windows), task by task, in float64: ``(problem, other, on_problem, on_other)``,
+    the file's problem, the same tasks on the other model and both results. ValueError when the file's plant
+    cannot run there."""
+    from tshc.files.controller_file import problem_from_dict
+
+    if plant_model not in PLANT_MODELS:
+        raise ValueError(f"plant_model: {plant_model!r} is not one of {', '.join(PLANT_MODELS)}")
+    problem, theta = problem_from_dict(doc)
+    keep = ("ts", "v_min", "v_max", "dv_min", "dv_max", "delta_min", "delta_max", "ddelta_min", "ddelta_max")
+    params = (
+        st.vehicle(vehicle, **{k: getattr(problem.model, k) for k in keep})
+        if hasattr(problem.model, "wheelbase")
+        else None
+    )
+    other = st.on_single_track(problem, params)
+    engine = "numba" if backend in ("numpy", "auto") else backend  # single_track has no numpy twin
+    return problem, other, evaluate_float64(problem, theta[None], engine), evaluate_float64(other, theta[None], engine)

@@ -27,8 +27,8 @@ from tshc.files.controller_file import (
     read_controller,
     require_integrity,
     tshc_version,
-    write_text_atomic,
 )
+from tshc.files.runfiles import write_text_atomic
 from tshc.problem.networks import GATES, MLP, RecurrentNet
 
 #: Formats ``main_export`` writes.

@@ -18,13 +18,13 @@ import math
 import os
 import re
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tshc.engine.reference import goal_flag, plant_context
+from tshc.files.runfiles import json_default, write_json
 from tshc.files.validate import ValidationError, number
 from tshc.files.validate import integer as _integer
 from tshc.files.validate import is_int as _is_int
@@ -515,7 +515,7 @@ def claims_sha256(doc: dict) -> str:
     claims = {k: doc[k] for k in CLAIM_KEYS if k in doc}
     if isinstance(claims.get("network"), dict):
         claims["network"] = {k: v for k, v in claims["network"].items() if k not in ("theta", "params")}
-    text = json.dumps(claims, sort_keys=True, separators=(",", ":"), default=_json_default)
+    text = json.dumps(claims, sort_keys=True, separators=(",", ":"), default=json_default)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
@@ -576,68 +576,13 @@ def _network_dict(net: MLP | RecurrentNet, theta: np.ndarray) -> dict:
     return d
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
-
-
-def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = None) -> Path:
-    """Write ``text`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
-
-    On any failure the temp file is removed and an existing file at ``path`` is left untouched. ``mode``: the
-    file's permissions; by default those of the file it replaces, else 0o644.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        if mode is None:
-            try:
-                mode = os.stat(path).st_mode & 0o777
-            except FileNotFoundError:
-                mode = 0o644
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            fd = -1
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if fd >= 0:
-            os.close(fd)
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename itself durable
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-    return path
-
-
 def write_controller(path: str | os.PathLike, doc: dict) -> Path:
     """Write ``doc`` to ``path`` atomically (:func:`write_text_atomic`): a failed write leaves an existing file
     untouched. Floats are written with ``repr`` and read back bit for bit. The file is valid JSON: a non-finite
     number (a crash on a non-finite state leaves NaN in ``final_state``) is written as null, and the top-level
     ``non_finite`` object records its place and value ({"tasks[3].result.final_state[0]": "nan"}), which
     :func:`read_controller` puts back."""
-    from tshc.files.runfiles import json_safe
-
-    plain = json.loads(json.dumps(doc, default=_json_default))  # arrays as lists, NaN / inf kept
-    safe, reasons = json_safe(plain)
-    if reasons:
-        safe["non_finite"] = reasons
-    return write_text_atomic(path, json.dumps(safe, indent=1, allow_nan=False) + "\n")
+    return write_json(path, doc)
 
 
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}

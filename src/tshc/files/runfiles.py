@@ -8,6 +8,7 @@ import logging
 import math
 import os
 import platform
+import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -102,15 +103,66 @@ def json_safe(doc: Any, path: str = "") -> tuple[Any, dict[str, str]]:
     return walk(doc, path), reasons
 
 
-def write_json(path: Path, doc: dict) -> None:
-    """Write a JSON document via a temp file and rename. Non-finite numbers are written as null, and the
-    document's ``non_finite`` entry says which fields they were and what they held (``json_safe``)."""
-    safe, reasons = json_safe(doc)
+def json_default(o: Any) -> Any:
+    """``json.dumps(..., default=json_default)``: numpy arrays as lists, numpy scalars as Python numbers."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
+
+
+def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = None) -> Path:
+    """Write ``text`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
+
+    On any failure the temp file is removed and an existing file at ``path`` is left untouched. ``mode``: the
+    file's permissions; by default those of the file it replaces, else 0o644.
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        if mode is None:
+            try:
+                mode = os.stat(path).st_mode & 0o777
+            except FileNotFoundError:
+                mode = 0o644
+        os.fchmod(fd, mode)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            fd = -1
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename itself durable
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    return path
+
+
+def write_json(path: str | os.PathLike, doc: dict) -> Path:
+    """Write a JSON document atomically (:func:`write_text_atomic`), indented, numpy arrays as lists. The file is
+    valid JSON: a non-finite number is written as null, and the document's ``non_finite`` entry says which fields
+    they were and what they held (``{"tasks[3].result.final_state[0]": "nan"}``, :func:`json_safe`). Floats are
+    written with ``repr`` and read back bit for bit."""
+    plain = json.loads(json.dumps(doc, default=json_default))  # arrays as lists, NaN / inf kept
+    safe, reasons = json_safe(plain)
     if reasons:
         safe["non_finite"] = reasons
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(safe, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    return write_text_atomic(path, json.dumps(safe, indent=1, allow_nan=False) + "\n")
 
 
 def training_doc(spec: Any, book: dict, interrupted: bool = False) -> dict:

@@ -642,7 +642,7 @@ def gym_controller_dict(
 
 def write_gym_controller(path: str | os.PathLike, doc: dict) -> Path:
     """Write ``doc`` atomically (floats with ``repr``: they read back bit for bit)."""
-    from tshc.files.controller_file import write_text_atomic
+    from tshc.files.runfiles import write_text_atomic
 
     return write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
 

@@ -25,6 +25,12 @@ from tshc.problem import Problem
 from tshc.problem.rewards import wrap_angle
 from tshc.problem.tasks import DEG
 
+#: the figures of :func:`plot_run` per plant, as ``tshc plot --help`` lists them
+FIGURES_HELP = (
+    "Bicycle: trajectories.png, longest_task.png; cart-pole: cartpole.png (angle, position, force against time); "
+    "both: learning_curve.png."
+)
+
 
 def read_log(path: Path) -> list[dict]:
     """The rows of a ``log.jsonl`` (blank lines skipped); ValueError naming the line when one is not JSON."""

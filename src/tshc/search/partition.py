@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from tshc.files.controller_file import controller_dict, tshc_version, verify, write_text_atomic
+from tshc.files.controller_file import controller_dict, tshc_version, verify
+from tshc.files.runfiles import write_text_atomic
 from tshc.online.controller import (  # the file format and the online side live with the online controller
     DISPATCH_RULES,
     HEADING_WEIGHT,

@@ -188,7 +188,7 @@ class RunCheckpoint:
         self.fingerprint = json.loads(json.dumps(json_safe(fingerprint)[0]))
 
     def save(self, state: TSHCState, history: Sequence[dict], wall_time_s: float, rollout_steps: int) -> None:
-        from tshc.files.runfiles import json_safe
+        from tshc.files.runfiles import json_safe, write_text_atomic
 
         doc = {
             "format": CHECKPOINT_FORMAT,
@@ -198,9 +198,7 @@ class RunCheckpoint:
             "wall_time_s": float(wall_time_s),
             "rollout_steps": int(rollout_steps),
         }
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(doc, allow_nan=False) + "\n", encoding="utf-8")
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, json.dumps(doc, allow_nan=False) + "\n")
 
     def load(self) -> Resumed:
         """The checkpointed run; ValueError (naming the fields) when it was started with other settings."""

@@ -31,7 +31,7 @@ import numpy as np
 
 from tshc.files.config import TrainSpec
 from tshc.files.controller_file import controller_dict, verify, write_controller
-from tshc.files.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json
+from tshc.files.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json, write_text_atomic
 from tshc.problem import Problem
 from tshc.search.algorithm import TSHCState, init
 from tshc.search.runner import (
@@ -128,17 +128,6 @@ def spec_from_checkpoint(
         )
     except ConfigError as e:
         raise TrainError(f"checkpoint.run: {e}") from None
-
-
-def _atomic_json(path: Path, doc: dict) -> None:
-    """Write JSON via a temp file in the same directory and ``os.replace`` (a reader never sees half a file)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(doc, f)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def read_checkpoint(path: Path) -> dict:
@@ -267,16 +256,14 @@ def train(
         log_path.write_text("", encoding="utf-8")
 
     def checkpoint() -> None:
-        _atomic_json(
-            ck_path,
-            {
-                "format": CHECKPOINT_FORMAT,
-                "source": spec.source,
-                "run": spec.fingerprint(),
-                "state": state.state_dict(),
-                "book": book,
-            },
-        )
+        doc = {
+            "format": CHECKPOINT_FORMAT,
+            "source": spec.source,
+            "run": spec.fingerprint(),
+            "state": state.state_dict(),
+            "book": book,
+        }
+        write_text_atomic(ck_path, json.dumps(doc) + "\n")
 
     checkpoint()
     gym_spec = spec if _is_gym(spec) else None  # a Gymnasium plant (tshc.gym.plant.GymTrainSpec): its own evaluator

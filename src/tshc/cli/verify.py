@@ -1,0 +1,219 @@
+"""``tshc verify CONTROLLER``: re-simulate a controller file and check its claims; ``--robust``: a robustness
+report; ``--plant-model``: the file's theta on another plant model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from tshc.cli.options import (
+    DeclaredCommand,
+    DeclaredOption,
+    allow_import_option,
+    backend_option,
+    need_matplotlib,
+    plant_option,
+)
+
+
+@click.command("verify", cls=DeclaredCommand)
+@plant_option
+@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@backend_option(
+    ["auto", "numba", "numpy", "python"],
+    "Engine for the float64 re-simulation (python: the plain libm reference, slow). auto: numba when its "
+    "kernel is compiled on this machine or the file is large, else numpy (no compilation).",
+    default="auto",
+)
+@allow_import_option("Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).")
+@click.option(
+    "--plant-model",
+    "plant_model",
+    cls=DeclaredOption,
+    declared={"choices": "tshc.experiments.exp5:PLANT_MODELS", "help": "tshc.experiments.exp5:PLANT_MODEL_HELP"},
+    default=None,
+)
+@click.option(
+    "--vehicle",
+    type=click.Choice(["1", "2", "3"]),
+    default="2",
+    show_default=True,
+    cls=DeclaredOption,
+    declared={"help": "tshc.experiments.exp5:VEHICLE_HELP"},
+)
+@click.option(
+    "--robust",
+    "robust",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Also re-simulate every task on perturbed plant instances drawn from this TOML spec (docs/usage.md, "
+    "Robustness) and write a separate robustness report.",
+)
+@click.option(
+    "--report",
+    "report",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Robustness report (JSON; a PNG figure beside it). Default: CONTROLLER's name + .robustness.json.",
+)
+@click.option("--no-figure", is_flag=True, help="Robustness report without the figure (no matplotlib needed).")
+def verify_cmd(
+    controller: Path,
+    backend: str,
+    allow_import: tuple[str, ...],
+    plant_model: str | None = None,
+    vehicle: str = "2",
+    robust: Path | None = None,
+    report: Path | None = None,
+    no_figure: bool = False,
+) -> None:
+    """Re-simulate every task of CONTROLLER in float64 and check each claim (docs/format.md).
+
+    With --robust, then re-simulate every task on the spec's perturbed instances and write the success rates
+    (95% Wilson intervals) and worst final errors to a separate report; the certificate is not touched.
+
+    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file or spec.
+    """
+    import json
+
+    if plant_model is not None:
+        _run_on_plant_model(controller, plant_model, int(vehicle), backend)
+        return
+    need_matplotlib(robust is not None and not no_figure, ", or pass --no-figure")
+
+    from tshc.files.controller_file import read_controller, verify
+    from tshc.online.controller import is_partition
+    from tshc.search.partition import verify_partition
+
+    try:
+        raw = json.loads(controller.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
+    if (
+        robust is not None
+        and isinstance(raw, dict)
+        and (raw.get("format") == "tshc-gym-controller/1" or is_partition(raw))
+    ):
+        raise click.BadParameter("robustness reports cover tshc-controller files only", param_hint="'--robust'")
+    if isinstance(raw, dict) and raw.get("format") == "tshc-gym-controller/1":  # a Gymnasium plant (docs/gym.md)
+        _verify_gym(controller, raw, allow_import)
+        return
+    if is_partition(raw):  # every member re-simulated
+        try:
+            failures = verify_partition(raw, backend="numba" if backend == "auto" else backend)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+        n = sum(len(m["tasks"]) for m in raw["members"])
+        _exit_on_failures(controller, failures, f"{len(raw['members'])} members")
+        click.echo(
+            f"{controller}: ok, {len(raw['members'])} members, {n} tasks re-simulated in float64, "
+            f"{len(raw.get('tasks_solved', []))} tasks solved as claimed"
+        )
+        return
+    try:
+        doc = read_controller(controller)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    backend = _verify_backend(doc, backend)
+    failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
+    if failures and failures[0].startswith("invalid controller file"):
+        raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
+    from tshc.files.controller_file import integrity_issues
+
+    failures = integrity_issues(doc) + failures  # an edit that leaves the behaviour as it was, too
+    n = len(doc.get("tasks") or [])
+    n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
+    _exit_on_failures(controller, failures, f"{n} tasks")
+    click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+    if robust is not None:
+        _robust_report(controller, doc, robust, report, backend, not no_figure)
+
+
+def _robust_report(
+    controller: Path, doc: dict, spec_path: Path, report: Path | None, backend: str, figure: bool
+) -> None:
+    """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
+    from tshc.files.controller_file import problem_from_dict
+    from tshc.robust import format_summary, load_spec, robustness_of_file, write_report
+
+    try:
+        spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'--robust'") from None
+    if backend == "numpy":
+        raise click.BadParameter("perturbed instances run on numba or python", param_hint="'--backend'")
+    if report is None:
+        report = controller.with_name(controller.stem + ".robustness.json")
+    rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))
+    paths = write_report(rep, report, figure=figure)
+    click.echo(format_summary(rep["robustness"]))
+    click.echo("wrote " + ", ".join(paths.values()))
+
+
+def _run_on_plant_model(controller: Path, plant_model: str, vehicle: int, backend: str) -> None:
+    """``tshc verify --plant-model MODEL``: the file's theta on another plant model, task by task
+    (tshc.experiments.exp5, the experiment of the model mismatch)."""
+    from tshc.experiments import exp5
+    from tshc.files.controller_file import read_controller
+
+    try:
+        problem, other, mine, res = exp5.on_plant_model(read_controller(controller), plant_model, vehicle, backend)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    for k in range(other.n_tasks):
+        click.echo(
+            f"task {k}: {problem.model_name} solved={bool(mine.solved[0, k])} steps={int(mine.steps[0, k])}; "
+            f"{plant_model} (vehicle {vehicle}) solved={bool(res.solved[0, k])} steps={int(res.steps[0, k])}"
+        )
+    click.echo(
+        f"{controller}: {int(res.solved.sum())}/{other.n_tasks} tasks solved on {plant_model} (vehicle {vehicle}), "
+        f"{int(mine.solved.sum())} on {problem.model_name}"
+    )
+
+
+def _verify_backend(doc: dict, backend: str) -> str:
+    """Resolve ``--backend auto`` and say on stderr what the re-simulation costs (numba may compile first)."""
+    from tshc.files.controller_file import auto_backend, problem_from_dict
+
+    try:
+        problem, _ = problem_from_dict(doc)
+    except ValueError:
+        return "numba" if backend == "auto" else backend  # verify names what is wrong
+    why = ""
+    if backend == "auto":
+        backend, why = auto_backend(problem)
+        why = f" (auto: {why})"
+    elif backend == "numba":
+        from tshc.engine.numba_cpu import kernel_is_compiled
+
+        if not kernel_is_compiled(problem):
+            why = " (compiling its kernel first, once per machine: tens of seconds)"
+    steps = sum(t.t_max for t in problem.tasks)
+    click.echo(f"verify: {problem.n_tasks} tasks, up to {steps} steps, float64 on {backend}{why}", err=True)
+    return backend
+
+
+def _exit_on_failures(controller: Path, failures: list[str], what: str) -> None:
+    """List the claims that do not hold on stderr and exit 1; nothing when every claim holds."""
+    if failures:
+        for f in failures:
+            click.echo(f"FAIL {f}", err=True)
+        click.echo(f"{controller}: {len(failures)} claim(s) do not hold ({what})")
+        raise SystemExit(1)
+
+
+def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> None:
+    """``tshc verify`` of a gym controller file: re-simulate every task through the env."""
+    from tshc.gym.plant import GymnasiumMissingError, verify_gym_dict
+
+    try:
+        failures = verify_gym_dict(doc, allow_import=allow_import)
+    except GymnasiumMissingError as e:
+        raise click.ClickException(str(e)) from None
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    n = len(doc["tasks"])
+    n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved") is True)
+    _exit_on_failures(controller, failures, f"{n} tasks")
+    click.echo(f"{controller}: ok, {n} tasks re-simulated through {doc['env']['id']}, {n_solved} solved as claimed")
