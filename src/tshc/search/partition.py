@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from tshc.files.controller_file import controller_dict, tshc_version, verify, write_text_atomic
+from tshc.files.controller_file import controller_dict, tshc_version, verify
+from tshc.files.runfiles import write_text_atomic
 from tshc.online.partitions import DISPATCH_RULES, PARTITION_FORMAT, check_partition  # the file's reader
 from tshc.online.poses import HEADING_WEIGHT, nearest_start
 from tshc.problem import Problem
