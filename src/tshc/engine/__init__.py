@@ -11,15 +11,15 @@ import numpy as np
 from tshc.engine.result import EvalResult
 from tshc.problem import Problem
 
-BACKENDS = ("numba", "numpy", "python", "ray")
+BACKENDS = ("numba", "python", "ray")
 
 
 def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", precision: str = "float64") -> EvalResult:
     """Simulate every candidate ``thetas[i]`` on every task.
 
-    The numba and numpy backends give identical bits at either precision. ``float64`` (default) is what
-    certificates use; ``float32`` is a faster search mode whose winners must be re-simulated in float64 (the
-    controller file always is). The ``python`` backend (libm, float64 only) is the independent reference. The
+    The numba kernel (generated from the plant's own functions) runs at either precision: ``float64`` (default)
+    is what certificates use; ``float32`` is a faster search mode whose winners must be re-simulated in float64
+    (the controller file always is). The ``python`` backend (libm, float64 only) is the independent reference. The
     ``ray`` backend (extra ``tshc[ray]``) splits the batch over Ray workers running the numba kernel, bitwise equal
     to ``numba`` (``tshc.engine.ray_backend``; a local Ray is started when none is initialised).
     """
@@ -29,18 +29,12 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
             f"thetas: each candidate needs {problem.n_params} parameters for network "
             f"{list(problem.network.layers)}, got {thetas.shape[1]}"
         )
-    if problem.has_obstacles and backend in ("numpy", "ray"):
+    if problem.has_obstacles and backend == "ray":
         raise ValueError(f"backend: {backend!r} has no obstacle test; tasks with obstacles use numba or python")
     if backend == "numba":
         from tshc.engine.numba_cpu import evaluate_numba
 
         return evaluate_numba(problem, thetas, precision=precision)
-    if backend == "numpy":
-        if any(t.perturbation is not None for t in problem.tasks):
-            raise ValueError("backend: 'numpy' has no perturbed plant instances; use numba or python")
-        from tshc.engine.numpy_ref import evaluate_numpy
-
-        return evaluate_numpy(problem, thetas, precision=precision)
     if backend == "ray":
         try:
             from tshc.engine.ray_backend import evaluate_ray
@@ -65,8 +59,8 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
 
 def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64") -> list[dict]:
     """The closed-loop trajectory of ``theta`` on every task, with the engine's own arithmetic (bit for bit the
-    rollouts :func:`evaluate` scores), for figures and analysis; works for every plant (the built-ins through their
-    numpy twins, any other plant through the generated kernel's trace variant).
+    rollouts :func:`evaluate` scores), for figures and analysis; every plant goes through the generated kernel's
+    trace variant.
 
     One dict per task: ``states`` [steps+1, n_state] (start first), ``controls`` [steps, n_control] (the applied
     controls, in the plant's channel order), ``solved``, ``steps``, ``path_length``.
@@ -88,8 +82,6 @@ def trajectories(problem: Problem, theta: np.ndarray, precision: str = "float64"
             }
             for r in rows
         ]
-    if problem.model_name in ("kinematic_bicycle", "cartpole") and not problem.has_obstacles:
-        return _trajectories_numpy(problem, theta, precision)
     from tshc.engine.numba_cpu import trace_numba
 
     states, controls, steps, solved, path = trace_numba(problem, theta, precision)
@@ -125,30 +117,4 @@ def clearances(problem: Problem, theta: np.ndarray) -> list[float | None]:
             out.append(None)
             continue
         out.append(trajectory_clearance(tr["states"][:, [ix, iy, ip]], k, pk.obst, pk.body))
-    return out
-
-
-def _trajectories_numpy(problem: Problem, theta: np.ndarray, precision: str) -> list[dict]:
-    """:func:`trajectories` of a built-in plant through its numpy twin (bit for bit the kernel's rollouts, and no
-    trace kernel to compile)."""
-    from tshc.engine.numpy_ref import evaluate_numpy
-
-    theta = np.asarray(theta, dtype=np.float64).reshape(1, -1)
-    trace: list = []
-    res = evaluate_numpy(problem, theta, precision=precision, trace=trace)
-    start = problem.pack().start
-    nc = problem.plant.n_control
-    tr = np.asarray(trace, dtype=np.float64)  # [steps, 6, n_tasks]: x, y, psi, v (or the cart-pole's), u0, u1
-    out = []
-    for k in range(problem.n_tasks):
-        n_k = int(res.steps[0, k])
-        out.append(
-            {
-                "states": np.concatenate([start[k][None, :], tr[:n_k, 0:4, k]], axis=0),
-                "controls": tr[:n_k, 4 : 4 + nc, k].copy(),
-                "solved": bool(res.solved[0, k]),
-                "steps": n_k,
-                "path_length": float(res.path[0, k]),
-            }
-        )
     return out

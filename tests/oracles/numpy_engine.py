@@ -1,11 +1,11 @@
-"""numpy backend: every rollout of the batch advanced together, one time step per loop turn.
-
-A readable vectorised reference for the numba kernel; the semantics §2 step numbers are in the comments.
+"""A vectorised numpy twin of the rollout engine for the kinematic bicycle and the cart-pole: every rollout of
+the batch advanced together, one time step per loop turn, written by hand (semantics §2 step numbers in the
+comments) for the tests to cross-check the generated numba kernel against.
 Finished rollouts are masked out (their state is frozen), so the result equals running each rollout alone.
 It uses the same elementary functions (``tshc.engine.fastmath``) and the same order of floating-point operations
 as the numba kernel, so both give identical bits: closed loops with large weights are chaotic (a 1-ulp
 difference grows ~10x every 5 steps), and only identical arithmetic keeps the two backends' selections, and so
-theta*, equal. The plain-Python backend (libm) is the independent check.
+theta*, equal. The plain-Python backend (libm) is the independent check of both.
 """
 
 from __future__ import annotations
@@ -175,7 +175,7 @@ def evaluate_numpy(
 
     ``trace``: a list that receives, per time step, the arrays ``(x, y, psi, v, u0, u1)`` of every rollout after
     the step (u0, u1: the applied controls ``v_t, delta_t``, or the force and 0 for the cart-pole); rollouts that
-    have ended repeat their last state. ``tshc.engine.trajectories`` turns it into per-task paths."""
+    have ended repeat their last state."""
     if precision not in ("float64", "float32"):
         raise ValueError(f"precision: {precision!r} is not one of float64, float32")
     FT: type[np.floating[Any]] = np.float32 if precision == "float32" else np.float64
@@ -184,10 +184,12 @@ def evaluate_numpy(
     pk = problem.pack()
     if pk.plant not in ("kinematic_bicycle", "cartpole"):
         raise ValueError(
-            f"backend: 'numpy' has hand-written twins of the built-in plants only, not {pk.plant!r}; use 'numba'"
+            f"problem: the numpy twin covers the kinematic bicycle and the cart-pole only, not {pk.plant!r}"
         )
+    if problem.has_obstacles or pk.robust is not None:
+        raise ValueError("problem: the numpy twin has no obstacle test and no perturbed plant instances")
     mp = pk.mp.astype(FT)
-    thetas = thetas.astype(FT)
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64)).astype(FT)
     n, T = thetas.shape[0], problem.n_tasks
     task = np.tile(np.arange(T), n)
     weights = problem.network.unflatten(np.repeat(thetas, T, axis=0))  # per-rollout (W, b)
