@@ -32,8 +32,8 @@ SUMMARY_KEYS = {
 }
 BENCH_KEYS = {
     "numba_rollout_steps_per_s",
-    "numpy_rollout_steps_per_s",
-    "ratio",
+    "numba_float32_rollout_steps_per_s",
+    "float32_over_float64",
     "candidates",
     "tasks",
     "t_max",
@@ -51,8 +51,8 @@ def test_bench_json() -> None:
     lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
     r = json.loads(lines[0])
-    assert BENCH_KEYS <= set(r)
-    for k in ("numba_rollout_steps_per_s", "numpy_rollout_steps_per_s", "ratio"):
+    assert BENCH_KEYS <= set(r) and not any(k.startswith("numpy") for k in r)
+    for k in ("numba_rollout_steps_per_s", "numba_float32_rollout_steps_per_s", "float32_over_float64"):
         assert math.isfinite(r[k]) and r[k] > 0
     assert (r["candidates"], r["tasks"], r["t_max"]) == (20, 19, 200)
     assert r["machine"]["cpu_count"] >= 1 and r["machine"]["platform"]

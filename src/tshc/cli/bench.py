@@ -1,4 +1,4 @@
-"""``tshc bench``: rollout throughput of the backends (tshc.engine.bench)."""
+"""``tshc bench``: rollout throughput of the numba kernel, float64 and float32 (tshc.engine.bench)."""
 
 from __future__ import annotations
 
@@ -39,19 +39,11 @@ from tshc.cli.options import json_option
     type=click.IntRange(min=1),
     default=3,
     show_default=True,
-    help="Timed calls per backend; the best counts.",
+    help="Timed calls per precision; the best counts.",
 )
-@click.option(
-    "--numpy-n",
-    "numpy_candidates",
-    type=click.IntRange(min=1),
-    default=20,
-    show_default=True,
-    help="Candidates evaluated by numpy (a subset; it is much slower).",
-)
-def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int, numpy_candidates: int) -> None:
-    """Rollout throughput (rollout-steps/s) of the numba and numpy backends."""
+def bench(as_json: bool, candidates: int, tasks: int, t_max: int, repeat: int) -> None:
+    """Rollout throughput (rollout-steps/s) of the numba kernel, float64 and float32."""
     from tshc.engine.bench import format_report, run_bench
 
-    r = run_bench(candidates=candidates, tasks=tasks, t_max=t_max, repeat=repeat, numpy_candidates=numpy_candidates)
+    r = run_bench(candidates=candidates, tasks=tasks, t_max=t_max, repeat=repeat)
     click.echo(json.dumps(r) if as_json else format_report(r))

@@ -28,7 +28,7 @@ from tshc.cli.options import (
 )
 @seed_option("Random seed (default: [run] seed, else 0).", default=None)
 @backend_option(
-    ["numba", "numpy", "ray"],
+    ["numba", "ray"],
     "Rollout engine (default: [run] backend); ray: the numba kernel on Ray workers, same result.",
 )
 @precision_option(

@@ -21,9 +21,10 @@ from tshc.cli.options import (
 @plant_option
 @click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @backend_option(
-    ["auto", "numba", "numpy", "python"],
-    "Engine for the float64 re-simulation (python: the plain libm reference, slow). auto: numba when its "
-    "kernel is compiled on this machine or the file is large, else numpy (no compilation).",
+    ["auto", "numba", "python"],
+    "Engine for the float64 re-simulation (python: the plain libm reference, about 10,000 steps/s). auto: numba "
+    "when its kernel is compiled on this machine or the file has more than 80,000 task-steps, else python (no "
+    "compilation).",
     default="auto",
 )
 @allow_import_option("Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).")
@@ -141,8 +142,6 @@ def _robust_report(
         spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'--robust'") from None
-    if backend == "numpy":
-        raise click.BadParameter("perturbed instances run on numba or python", param_hint="'--backend'")
     if report is None:
         report = controller.with_name(controller.stem + ".robustness.json")
     rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))

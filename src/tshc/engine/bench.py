@@ -1,11 +1,10 @@
-"""Rollout throughput of the engine backends (``tshc bench``): numba float64 (the default), numba float32
-(search mode) and numpy float64.
+"""Rollout throughput of the numba kernel (``tshc bench``): float64 (the default) and float32 (search mode).
 
 Workload: an MLP-[5,8,2] with ``goal_delta_steer`` features and the constant-margin VVC (5 km/h) on the
 Experiment 3 heading grid ((0,0,0,0) -> (0,0,psi,0), ``tasks`` headings evenly spaced over [0, 180] deg),
 candidates theta ~ N(0, 10^2) from a fixed seed. Throughput is rollout steps actually simulated
-(``EvalResult.rollout_steps``) per wall-clock second, best of ``repeat``; numba is timed after a warm-up call
-that compiles its kernel, numpy on a subset of the candidates (it is much slower) in the same run.
+(``EvalResult.rollout_steps``) per wall-clock second, best of ``repeat``, each precision timed after a warm-up
+call that compiles its kernel.
 """
 
 from __future__ import annotations
@@ -58,23 +57,21 @@ def run_bench(
     tasks: int = 181,
     t_max: int = 1000,
     repeat: int = 3,
-    numpy_candidates: int = 20,
     seed: int = SEED,
 ) -> dict[str, Any]:
-    """Measure numba and numpy throughput on the same workload; returns a JSON-ready dict."""
+    """Measure the numba kernel's float64 and float32 throughput on the same workload; returns a JSON-ready
+    dict."""
     for name, val, lo in (
         ("candidates", candidates, 1),
         ("tasks", tasks, 1),
         ("t_max", t_max, 1),
         ("repeat", repeat, 1),
-        ("numpy_candidates", numpy_candidates, 1),
     ):
         if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < lo:
             raise ValueError(f"{name}: {val!r} must be an integer >= {lo}")
     problem = bench_problem(tasks, t_max)
     rng = np.random.default_rng(seed)
     thetas = THETA_STD * rng.standard_normal((candidates, problem.n_params))
-    sub = thetas[: min(numpy_candidates, candidates)]
 
     t0 = time.perf_counter()
     evaluate(problem, thetas[:1], "numba")  # warm-up: compiles the kernel
@@ -82,7 +79,6 @@ def run_bench(
     nb_rate, nb_steps, nb_s = _best_rate(problem, thetas, "numba", repeat)
     evaluate(problem, thetas[:1], "numba", "float32")  # compiles the float32 kernel
     f32_rate, _, f32_s = _best_rate(problem, thetas, "numba", repeat, "float32")
-    np_rate, np_steps, np_s = _best_rate(problem, sub, "numpy", repeat)
     try:
         import numba
 
@@ -92,20 +88,15 @@ def run_bench(
         threads, numba_version = None, None
     return {
         "numba_rollout_steps_per_s": nb_rate,
-        "numpy_rollout_steps_per_s": np_rate,
-        "ratio": nb_rate / np_rate if np_rate > 0 else None,
         "numba_float32_rollout_steps_per_s": f32_rate,
         "float32_over_float64": f32_rate / nb_rate,
         "numba_float32_best_s": f32_s,
         "candidates": int(candidates),
-        "numpy_candidates": int(sub.shape[0]),
         "tasks": int(tasks),
         "t_max": int(t_max),
         "repeat": int(repeat),
         "numba_rollout_steps": int(nb_steps),
-        "numpy_rollout_steps": int(np_steps),
         "numba_best_s": nb_s,
-        "numpy_best_s": np_s,
         "numba_compile_s": compile_s,
         "theta_std": THETA_STD,
         "seed": int(seed),
@@ -131,9 +122,6 @@ def format_report(r: dict[str, Any]) -> str:
             f"numba: {r['numba_rollout_steps_per_s']:.3g} rollout-steps/s ({r['candidates']} candidates, "
             f"{r['numba_rollout_steps']} steps in {r['numba_best_s']:.3f} s; "
             f"compile {r['numba_compile_s']:.1f} s)",
-            f"numpy: {r['numpy_rollout_steps_per_s']:.3g} rollout-steps/s ({r['numpy_candidates']} candidates, "
-            f"{r['numpy_rollout_steps']} steps in {r['numpy_best_s']:.3f} s)",
-            f"ratio numba/numpy: {r['ratio']:.1f}x",
             f"numba float32 search mode: {r['numba_float32_rollout_steps_per_s']:.3g} rollout-steps/s "
             f"({r['float32_over_float64']:.2f}x float64)",
             f"machine: {m['platform']}, {m['cpu_count']} CPUs, numba threads {m['numba_threads']}",

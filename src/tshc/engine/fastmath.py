@@ -3,7 +3,7 @@
 numba from PyPI has no SVML, so a loop that calls ``math.tanh``/``sin``/``cos``/``tan`` is never vectorised.
 These replacements use only arithmetic, ``floor``, integer bit tests and selects, which LLVM vectorises; they are
 accurate to about one unit in the last place (tests hold them to 4e-16 relative against libm), so a rollout through
-them matches the libm-based numpy reference to ~1e-12 over thousands of steps.
+them matches the libm-based plain-Python reference to ~1e-12 over thousands of steps.
 
 - ``tanh(x) = expm1(2|x|) / (expm1(2|x|) + 2)`` with ``|x|`` clamped at 20 (tanh(20) rounds to 1 exactly);
   ``expm1`` by Cody-Waite reduction ``y = k ln2 + r`` and a degree-13 Taylor polynomial, ``2^k`` built from
@@ -107,8 +107,8 @@ def sincos(x: float) -> tuple[float, float]:
     return sin_x, cos_x
 
 
-# numpy twins: the same IEEE operations in the same order, so the numpy backend gives the numba kernel's results
-# bit for bit (elementwise +, -, *, /, floor and integer ops are exactly rounded in both).
+# numpy twins: the same IEEE operations in the same order, so a vectorised numpy rollout written with them gives
+# the numba kernel's results bit for bit (elementwise +, -, *, /, floor and integer ops are exactly rounded in both).
 def np_expm1_pos(y: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         k = (y * INV_LN2 + 0.5).astype(np.int64)

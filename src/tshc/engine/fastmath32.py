@@ -4,7 +4,7 @@ Same construction as :mod:`tshc.engine.fastmath`, sized for single precision: ``
 degree-7 Taylor polynomial after Cody-Waite reduction (|x| clamped at 9, where tanh rounds to 1 in float32),
 ``sin``/``cos`` with Cephes' single-precision kernels after a three-part reduction by pi/2. Every constant is a
 float32, so no operation is silently widened to float64, and the numpy twins repeat the same float32 operations
-in the same order: the numba and numpy float32 backends give identical bits.
+in the same order: a numpy rollout written with them gives the float32 kernel's bits.
 """
 
 from __future__ import annotations

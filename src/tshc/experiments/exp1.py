@@ -88,19 +88,16 @@ def build_problem(t_max: int | None = None) -> Problem:
 
 
 def _engine_paths(problem: Problem, thetas: np.ndarray) -> tuple[list[np.ndarray], list[bool]]:
-    """(x, y) of every candidate's rollout with the engine's arithmetic (numpy twin), start first; and solved."""
-    from tshc.engine.numpy_ref import evaluate_numpy
+    """(x, y) of every candidate's rollout with the engine's arithmetic (the kernel's trace), start first; and
+    solved."""
+    from tshc.engine import trajectories
 
-    trace: list = []
-    res = evaluate_numpy(problem, thetas, trace=trace)
-    x0, y0 = problem.tasks[0].start[:2]
-    xs = np.stack([t[0] for t in trace])  # [steps, n]
-    ys = np.stack([t[1] for t in trace])
-    out = []
-    for i in range(thetas.shape[0]):
-        k = int(res.steps[i, 0])
-        out.append(np.concatenate([[[x0, y0]], np.stack([xs[:k, i], ys[:k, i]], axis=1)]).astype(np.float32))
-    return out, [bool(s) for s in res.solved[:, 0]]
+    out, solved = [], []
+    for theta in thetas:
+        (tr,) = trajectories(problem, theta)
+        out.append(tr["states"][:, :2].astype(np.float32))
+        solved.append(bool(tr["solved"]))
+    return out, solved
 
 
 def run_tshc_exp1(problem: Problem, seed: int, budget: int, chunk: int | None = None) -> dict:

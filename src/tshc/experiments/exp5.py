@@ -500,5 +500,5 @@ def on_plant_model(doc: dict, plant_model: str, vehicle: int, backend: str) -> t
         else None
     )
     other = st.on_single_track(problem, params)
-    engine = "numba" if backend in ("numpy", "auto") else backend  # single_track has no numpy twin
+    engine = "numba" if backend == "auto" else backend
     return problem, other, evaluate_float64(problem, theta[None], engine), evaluate_float64(other, theta[None], engine)

@@ -45,7 +45,7 @@ from tshc.search.algorithm import TSHCConfig
 if TYPE_CHECKING:
     from tshc.gym.train import GymTrainSpec
 
-BACKENDS = ("numba", "numpy", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
+BACKENDS = ("numba", "ray")  # ray: the numba kernel on Ray workers, same bits (docs/distributed.md)
 PRECISIONS = ("float32", "float64")
 T_MAX_RANGE = (1, 10_000_000)
 
@@ -504,7 +504,7 @@ def parse_config(
 
 def apply_overrides(doc: dict, overrides: list[str] | tuple[str, ...]) -> dict:
     """``doc`` with ``KEY=VALUE`` overrides applied (``tshc.n=50``, ``tasks.step_deg=45``); VALUE is read as a
-    TOML value (``10``, ``1e-3``, ``false``, ``[5, 8, 2]``, ``"numpy"``), a bare word as a string. The result is
+    TOML value (``10``, ``1e-3``, ``false``, ``[5, 8, 2]``, ``"ray"``), a bare word as a string. The result is
     validated like any config, so an unknown KEY is refused there."""
     doc = json.loads(json.dumps(doc))
     for item in overrides:

@@ -388,44 +388,29 @@ def tshc_version() -> str:
 
 
 def evaluate_float64(problem: Problem, thetas: np.ndarray, backend: str = "numba"):
-    """``tshc.engine.evaluate`` with a fallback to ``numpy`` when the numba backend cannot be imported."""
+    """``tshc.engine.evaluate`` in float64, the precision every certificate is checked at."""
     from tshc.engine import evaluate
 
-    if backend == "numba":
-        try:
-            return evaluate(problem, thetas, "numba")
-        except ImportError:
-            backend = "numpy"
     return evaluate(problem, thetas, backend)
 
 
-#: ``verify --backend auto``: up to this many task-steps (tasks x t_max) the numpy backend re-simulates a file
-#: faster than the numba kernel compiles (numpy's time grows with t_max, hardly with the tasks: 181 tasks x 4000
-#: steps took 18.8 s, a cold compile 23-320 s on the 2-core machine; benchmarks/bench_verify_backend.py,
-#: docs/benchmarks.md).
-AUTO_NUMPY_TASK_STEPS = 750_000
-#: ... and its loop runs every step of the longest task: numpy only up to this t_max (about 5 ms a step).
-AUTO_NUMPY_MAX_STEPS = 4000
+#: ``verify --backend auto``: up to this many task-steps (the sum of the tasks' t_max) the plain-Python reference
+#: re-simulates a file faster than the numba kernel compiles: about 10,000 steps/s against a cold compile of
+#: 23 s (idle) to 170-285 s (loaded 2-core machine); docs/benchmarks.md, benchmarks/bench_verify_backend.py.
+AUTO_PYTHON_TASK_STEPS = 80_000
 
 
 def auto_backend(problem: Problem) -> tuple[str, str]:
     """``(backend, why)`` for re-simulating ``problem`` once: numba when its kernel is compiled on this machine or
-    the file is large, numpy (built-in plants only) when compiling would take longer than re-simulating."""
-    work = sum(t.t_max for t in problem.tasks)
-    try:
-        from tshc.engine.numba_cpu import kernel_is_compiled
+    the file is large, the plain-Python reference when compiling would take longer than re-simulating."""
+    from tshc.engine.numba_cpu import kernel_is_compiled
 
-        compiled = kernel_is_compiled(problem)
-    except ImportError:
-        return "numpy", "numba is not installed"
-    if compiled:
+    if kernel_is_compiled(problem):
         return "numba", "its kernel is compiled on this machine"
-    if problem.has_obstacles:
-        return "numba", "the tasks have obstacles, which the numpy backend does not test"
-    longest = max(t.t_max for t in problem.tasks)
-    if problem.plant.builtin and work <= AUTO_NUMPY_TASK_STEPS and longest <= AUTO_NUMPY_MAX_STEPS:
-        return "numpy", f"{work} task-steps, t_max {longest}: faster than compiling the numba kernel"
-    return "numba", f"{work} task-steps, t_max {longest}: compiling the numba kernel (once per machine) pays off"
+    work = sum(t.t_max for t in problem.tasks)
+    if work <= AUTO_PYTHON_TASK_STEPS:
+        return "python", f"{work} task-steps: faster than compiling the numba kernel"
+    return "numba", f"{work} task-steps: compiling the numba kernel (once per machine) pays off"
 
 
 def controller_dict(
