@@ -99,7 +99,7 @@ def bicycle_case(sd: float, steps: int, seed: int = 0) -> tuple[dict, np.ndarray
     """Exp. 3 MLP-[5,8,2] controller with N(0, sd^2) weights; states of one closed-loop episode."""
     prob = exp3.build_problem(psi_goal_deg=[90.0], t_max=steps)
     theta = np.random.default_rng(seed).normal(0.0, sd, prob.n_params)
-    doc = controller_dict(prob, theta, backend="numpy")
+    doc = controller_dict(prob, theta)
     ctl = Controller.from_dict(doc)
     sim = ctl.simulate(0)
     states = sim["states"][:-1]
@@ -131,7 +131,7 @@ def cartpole_case(sd: float, steps: int, seed: int = 0) -> tuple[dict, np.ndarra
         model_name="cartpole",
     )
     theta = np.random.default_rng(seed).normal(0.0, sd, prob.n_params)
-    doc = controller_dict(prob, theta, backend="numpy")
+    doc = controller_dict(prob, theta)
     p, net, feat = prob.model, prob.network, prob.features
 
     def python_step(z) -> float:

@@ -1,7 +1,8 @@
-"""Where ``tshc verify --backend auto`` switches from numpy to numba: the numpy backend's float64 re-simulation
-time against the numba kernel's first call on a machine that has not compiled it (compilation included).
+"""Where ``tshc verify --backend auto`` switches from python to numba: the plain-Python reference's float64
+re-simulation time against the numba kernel's first call on a machine that has not compiled it (compilation
+included).
 
-    python benchmarks/bench_verify_backend.py [--tasks 1,5,19] [--t-max 500,1000,3000]
+    python benchmarks/bench_verify_backend.py [--tasks 2,8] [--t-max 500,5000,10000]
 
 Problems: Experiment 3 heading grids (``tasks`` headings over [0, 180] deg, MLP-[5,8,2]) with theta = 0, which
 solves nothing, so every task runs its full ``t_max`` (the longest a file of that size can take). The numba
@@ -44,8 +45,8 @@ def _child(tasks: int, t_max: int, backend: str, cache: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tasks", default="1,5,19")
-    ap.add_argument("--t-max", default="500,1000,3000")
+    ap.add_argument("--tasks", default="2,8")
+    ap.add_argument("--t-max", default="500,5000,10000")
     a = ap.parse_args()
     tasks = [int(v) for v in a.tasks.split(",")]
     t_maxes = [int(v) for v in a.t_max.split(",")]
@@ -58,13 +59,13 @@ def main() -> None:
         )
         warm_s = _child(tasks[0], t_maxes[0], "numba", cold)
         print(f"numba, warm cache: {warm_s:.2f} s")
-    print("| tasks | t_max | tasks x t_max | numpy [s] | numba cold [s] |")
+    print("| tasks | t_max | tasks x t_max | python [s] | numba cold [s] |")
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as cache:
         for T in tasks:
             for t_max in t_maxes:
-                np_s = _child(T, t_max, "numpy", cache)
-                print(f"| {T} | {t_max} | {T * t_max} | {np_s:.2f} | {cold_s:.1f} |", flush=True)
+                py_s = _child(T, t_max, "python", cache)
+                print(f"| {T} | {t_max} | {T * t_max} | {py_s:.2f} | {cold_s:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

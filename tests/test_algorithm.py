@@ -425,16 +425,6 @@ def test_config_dict_round_trip_and_unknown_keys():
 # ---- one real learning run --------------------------------------------------------------------------------
 
 
-def _backend() -> str:
-    for name, mod in (("numba", "tshc.engine.numba_cpu"), ("numpy", "tshc.engine.numpy_ref")):
-        try:
-            __import__(mod)
-            return name
-        except ImportError:
-            continue
-    return "python"
-
-
 def test_real_engine_learns_a_short_forward_drive():
     import tshc.problem.constraints
     import tshc.problem.networks
@@ -455,7 +445,7 @@ def test_real_engine_learns_a_short_forward_drive():
 
     # theta near 0 (the restart init, N(0, 0.001^2)) commands v ~ 0 and cannot solve it; sigma = 10 can
     assert not evaluate(prob, np.zeros((1, prob.n_params)), "python").solved.any()
-    res = run_tshc(prob, c, seed=0, backend=_backend())  # ~0.01 s of rollouts, plus a one-off numba compile
+    res = run_tshc(prob, c, seed=0, backend="numba")  # ~0.01 s of rollouts, plus a one-off numba compile
     assert res.n_solved == 1 and res.restarts_solved[0]["solved"]
     assert res.theta is not None and res.theta.shape == (prob.n_params,)
     assert -3.0 < res.path <= -1.5  # a 2 m drive ending within 0.5 m of the goal: |P| >= 1.5 m

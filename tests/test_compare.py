@@ -208,7 +208,7 @@ def test_c_timer_replays_the_closed_loop():
 
     prob = exp3.build_problem(psi_goal_deg=[30.0, 90.0], t_max=200)
     theta = np.random.default_rng(0).normal(0.0, 3.0, prob.n_params)
-    doc = controller_dict(prob, theta, backend="numpy")
+    doc = controller_dict(prob, theta)
     trajs = trajectories(prob, theta)
     c = time_c_controller(doc, trajs, prob.tasks, repeats=2)
     assert c["steps_per_pass"] == sum(t["steps"] for t in trajs)

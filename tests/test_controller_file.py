@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -31,13 +30,7 @@ BICYCLE = [0, 1, 2]
 CARTPOLE = [3, 4]
 
 
-def _have_numba_backend() -> bool:
-    return (
-        importlib.util.find_spec("numba") is not None and importlib.util.find_spec("tshc.engine.numba_cpu") is not None
-    )
-
-
-BACKENDS = ["numpy"] + (["numba"] if _have_numba_backend() else [])
+BACKENDS = ["numba", "python"]
 
 
 def close(a, b, rtol: float = 1e-9) -> bool:
@@ -51,7 +44,7 @@ def golden(i: int) -> dict:
 
 @pytest.fixture(scope="module")
 def docs() -> dict[int, dict]:
-    """controller_dict of each golden bicycle case (numpy re-simulation)."""
+    """controller_dict of each golden bicycle case (numba re-simulation)."""
     out = {}
     for i in BICYCLE:
         problem, theta = problem_from_dict(golden(i))
@@ -59,7 +52,6 @@ def docs() -> dict[int, dict]:
             problem,
             theta,
             training={"seed": 0, "config": {"n": 1}, "wall_time_s": 1.5, "history": "log.jsonl"},
-            backend="numpy",
         )
     return out
 
@@ -82,7 +74,7 @@ def test_golden_reproduced(i: int, backend: str) -> None:
 def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
     problem, theta = problem_from_dict(golden(i))
     assert problem.model_name == "cartpole"
-    doc = controller_dict(problem, theta, backend="numpy")
+    doc = controller_dict(problem, theta)
     assert doc["model"]["name"] == "cartpole" and doc["vvc"] == {"kind": "none"}
     path = write_controller(tmp_path / "c.json", doc)
     back = read_controller(path)
@@ -103,7 +95,7 @@ def test_cartpole_file_round_trip_and_verify(i: int, tmp_path) -> None:
 
 
 def test_golden_doc_has_no_result_claims() -> None:
-    issues = verify(golden(0), backend="numpy")
+    issues = verify(golden(0))
     assert len(issues) == len(CASES[0]["tasks"])
     assert all("no result claim" in s for s in issues)
 
@@ -130,10 +122,10 @@ def test_document_contents(docs, i: int) -> None:
 
 def test_results_argument_is_used(docs) -> None:
     problem, theta = problem_from_dict(golden(0))
-    res = evaluate(problem, theta[None], "numpy")
+    res = evaluate(problem, theta[None], "numba")
     assert controller_dict(problem, theta, results=res)["tasks"] == docs[0]["tasks"]
     with pytest.raises(ValueError, match="results"):
-        controller_dict(problem, theta, results=evaluate(problem, np.stack([theta, theta]), "numpy"))
+        controller_dict(problem, theta, results=evaluate(problem, np.stack([theta, theta]), "numba"))
 
 
 @pytest.mark.parametrize("i", BICYCLE)
@@ -145,7 +137,7 @@ def test_round_trip(docs, tmp_path: Path, i: int) -> None:
     p1, th1 = problem_from_dict(back)
     assert p0 == p1
     assert np.array_equal(th0.view(np.uint64), th1.view(np.uint64))
-    r0, r1 = evaluate(p0, th0[None], "numpy"), evaluate(p1, th1[None], "numpy")
+    r0, r1 = evaluate(p0, th0[None], "numba"), evaluate(p1, th1[None], "numba")
     for name in ("solved", "steps", "path", "ret", "final_state"):
         assert np.array_equal(getattr(r0, name), getattr(r1, name)), name
 
@@ -182,10 +174,10 @@ def test_read_refuses_other_formats(tmp_path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- verify
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("i", BICYCLE)
 def test_verify_untampered(docs, i: int, backend: str) -> None:
-    assert verify(docs[i], backend=backend) == []  # "numba" falls back to numpy while it does not exist
+    assert verify(docs[i], backend=backend) == []
 
 
 def _solved_task(doc: dict) -> int:
@@ -195,10 +187,10 @@ def _solved_task(doc: dict) -> int:
 def test_verify_theta_changed(docs) -> None:
     doc = copy.deepcopy(docs[2])
     doc["network"]["theta"][0] += 1e-3
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert len(issues) == 1 and "network.params.W0" in issues[0]  # params no longer agree
     del doc["network"]["params"]
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert all(s.startswith("tasks[") for s in issues)
     assert {s.split(":")[0] for s in issues} == {f"tasks[{k}]" for k in range(8)}  # case 2: every task moves
 
@@ -207,7 +199,7 @@ def test_verify_tolerance_shrunk(docs) -> None:
     doc = copy.deepcopy(docs[0])
     k = _solved_task(doc)
     doc["tasks"][k]["tolerance"]["distance"] = 1e-6
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert any(s.startswith(f"tasks[{k}]") and "not within the tolerances" in s for s in issues)
     assert any(s.startswith(f"tasks[{k}]") and "solved=" in s for s in issues)
 
@@ -217,12 +209,12 @@ def test_verify_solved_flipped(docs, i: int) -> None:
     doc = copy.deepcopy(docs[i])
     k = _solved_task(doc)
     doc["tasks"][k]["result"]["solved"] = False
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert any(s.startswith(f"tasks[{k}]: claims solved=False") for s in issues)
     doc = copy.deepcopy(docs[i])
     k = next(k for k, t in enumerate(doc["tasks"]) if not t["result"]["solved"])
     doc["tasks"][k]["result"]["solved"] = True
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert any(s.startswith(f"tasks[{k}]: claims solved=True") for s in issues)
     assert any(s.startswith(f"tasks[{k}]: claims solved but") for s in issues)
 
@@ -232,22 +224,22 @@ def test_verify_small_changes(docs) -> None:
     doc["tasks"][3]["result"]["steps"] -= 1
     doc["tasks"][4]["result"]["path_length"] *= 1 + 1e-7
     doc["tasks"][5]["result"]["final_state"][2] += 1e-6
-    issues = verify(doc, backend="numpy")
+    issues = verify(doc)
     assert [s[:9] for s in issues] == ["tasks[3]:", "tasks[4]:", "tasks[5]:"]
     doc = copy.deepcopy(docs[2])
     doc["tasks"][4]["result"]["path_length"] *= 1 + 1e-12  # within 1e-9
-    assert verify(doc, backend="numpy") == []
+    assert verify(doc) == []
 
 
 def test_verify_goal_tuples(docs) -> None:
     doc = copy.deepcopy(docs[0])
     doc["goal_tuples"][0]["reached"][0] += 0.1
-    assert any(s.startswith("goal_tuples[0]") for s in verify(doc, backend="numpy"))
+    assert any(s.startswith("goal_tuples[0]") for s in verify(doc))
     doc = copy.deepcopy(docs[0])
     doc["goal_tuples"].append(
         {"task": 0, "intended": doc["tasks"][0]["goal"], "reached": doc["tasks"][0]["result"]["final_state"]}
     )
-    assert any("not solved" in s for s in verify(doc, backend="numpy"))
+    assert any("not solved" in s for s in verify(doc))
 
 
 # ----------------------------------------------------------------------------------------------- deploy
@@ -255,7 +247,7 @@ def test_verify_goal_tuples(docs) -> None:
 def test_controller_simulate_matches_engine(docs, tmp_path: Path, i: int) -> None:
     ctl = Controller.load(write_controller(tmp_path / "c.json", docs[i]))
     problem, theta = problem_from_dict(docs[i])
-    res = evaluate(problem, theta[None], "numpy")
+    res = evaluate(problem, theta[None], "numba")
     for k, t in enumerate(CASES[i]["tasks"]):
         out = ctl.simulate(k)
         assert (out["solved"], out["steps"]) == (bool(res.solved[0, k]), int(res.steps[0, k]))
@@ -372,7 +364,7 @@ def test_bad_input(docs, path: str, value, pattern: str) -> None:
     _set(path, value)(doc)
     with pytest.raises(ValueError, match=pattern):
         problem_from_dict(doc)
-    assert verify(doc, backend="numpy")[0].startswith("invalid controller file")
+    assert verify(doc)[0].startswith("invalid controller file")
 
 
 def test_params_must_agree_with_theta(docs) -> None:

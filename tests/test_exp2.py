@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from oracles.cartpole import reference_step
+from oracles.numpy_engine import evaluate_numpy
 
 from tshc.cli import cli
 from tshc.engine import evaluate
@@ -91,15 +92,14 @@ def _random_problem(scale, t_max: int, t_goal: int):
 
 def _agree(problem, thetas, rtol: float) -> None:
     ref = evaluate(problem, thetas, "python")
-    for backend in ("numba", "numpy"):
-        res = evaluate(problem, thetas, backend)
+    for backend, res in (("numba", evaluate(problem, thetas, "numba")), ("numpy", evaluate_numpy(problem, thetas))):
         np.testing.assert_array_equal(res.solved, ref.solved, err_msg=backend)
         np.testing.assert_array_equal(res.steps, ref.steps, err_msg=backend)
         np.testing.assert_array_equal(res.ret, ref.ret, err_msg=backend)
         err = np.abs(res.final_state - ref.final_state) / np.maximum(1.0, np.abs(ref.final_state))
         assert err.max() <= rtol, f"{backend}: final state differs by {err.max():.3g} relative"
-    # the two fast backends agree bit for bit
-    a, b = evaluate(problem, thetas, "numba"), evaluate(problem, thetas, "numpy")
+    # the numba kernel and the numpy oracle agree bit for bit
+    a, b = evaluate(problem, thetas, "numba"), evaluate_numpy(problem, thetas)
     assert np.array_equal(a.final_state.view(np.uint64), b.final_state.view(np.uint64))
 
 

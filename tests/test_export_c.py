@@ -221,7 +221,7 @@ def cartpole_problem(layers: tuple[int, ...] = (5, 64, 64, 1), t_max: int = 300)
 
 def make_doc(problem: Problem, sd: float, seed: int) -> dict:
     theta = np.random.default_rng(seed).normal(0.0, sd, problem.n_params)
-    return controller_dict(problem, theta, backend="numpy")
+    return controller_dict(problem, theta)
 
 
 CONTROLLERS = {
@@ -497,7 +497,7 @@ def test_main_export_writes_atomically_and_never_clobbers(built, tmp_path) -> No
     assert main_export(src, out) == out and os.stat(out).st_mtime_ns == mtime  # identical: left alone
     problem, theta = problem_from_dict(doc)
     theta[0] += 1.0
-    changed = controller_dict(problem, theta, backend="numpy")  # another controller, with its own hashes
+    changed = controller_dict(problem, theta)  # another controller, with its own hashes
     write_controller(src, changed)
     with pytest.raises(FileExistsError, match="force"):
         main_export(src, out)

@@ -11,6 +11,7 @@ import copy
 
 import numpy as np
 import pytest
+from oracles.numpy_engine import evaluate_numpy
 
 from tshc.engine import evaluate, trajectories
 from tshc.engine.numba_cpu import evaluate_numba
@@ -115,7 +116,7 @@ def test_gear_argmax_and_speed_range_in_every_applied_control() -> None:
 def test_gear_engine_agreement_and_trajectories() -> None:
     prob = gear_problem(vvc=VVC("constant_margin"))
     thetas = np.random.default_rng(1).normal(0.0, 1.0, (16, prob.n_params))
-    ref = evaluate(prob, thetas, "numpy")
+    ref = evaluate_numpy(prob, thetas)
     got = evaluate_numba(prob, thetas)
     for name in ("steps", "solved", "path", "ret", "final_state"):
         a, b = np.ascontiguousarray(getattr(ref, name)), np.ascontiguousarray(getattr(got, name))
@@ -135,7 +136,7 @@ def test_gear_engine_agreement_and_trajectories() -> None:
 def test_gear_recurrent_kernel_equals_numpy() -> None:
     prob = gear_problem(RecurrentNet("lstm", (4, 3, 5)))
     thetas = np.random.default_rng(2).normal(0.0, 1.0, (10, prob.n_params))
-    ref, got = evaluate(prob, thetas, "numpy"), evaluate_numba(prob, thetas)
+    ref, got = evaluate_numpy(prob, thetas), evaluate_numba(prob, thetas)
     assert np.array_equal(ref.final_state.view(np.uint64), got.final_state.view(np.uint64))
     assert np.array_equal(ref.steps, got.steps)
 
@@ -143,11 +144,11 @@ def test_gear_recurrent_kernel_equals_numpy() -> None:
 def test_gear_controller_file_verify_deploy_and_export() -> None:
     prob = gear_problem()
     theta = np.random.default_rng(3).normal(0.0, 1.0, prob.n_params)
-    doc = controller_dict(prob, theta, backend="numpy")
+    doc = controller_dict(prob, theta)
     assert doc["model"]["params"]["gears"] == [list(g) for g in GEARS]
     p2, th2 = problem_from_dict(doc)
     assert p2.model == MODEL and np.array_equal(th2, theta)
-    assert verify(doc, backend="numpy") == []
+    assert verify(doc) == []
     bad = copy.deepcopy(doc)
     bad["model"]["params"]["gears"][2] = [10 * KMH, 99.0]
     with pytest.raises(ValueError, match=r"model\.params\.gears\[2\]"):
@@ -157,11 +158,11 @@ def test_gear_controller_file_verify_deploy_and_export() -> None:
     with pytest.raises(ValueError, match=r"model\.params\.gears\[0\]: .* must be a list of 2 numbers"):
         problem_from_dict(bad)
     # a file without gears (every existing file) still loads: no gear channel
-    plain = controller_dict(Problem(tasks=heading_grid(step_deg=90.0, t_max=20)), np.zeros(66), backend="numpy")
+    plain = controller_dict(Problem(tasks=heading_grid(step_deg=90.0, t_max=20)), np.zeros(66))
     assert "gears" not in plain["model"]["params"] and problem_from_dict(plain)[0].model.gears == ()
     # deploy: the online controller applies the same gears
     ctl = Controller.from_dict(doc)
-    res = evaluate(prob, theta[None], "numpy")
+    res = evaluate(prob, theta[None], "numba")
     for k in range(prob.n_tasks):
         sim = ctl.simulate(k)
         assert sim["steps"] == res.steps[0, k]

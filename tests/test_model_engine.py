@@ -1,7 +1,7 @@
 """Model, constraints, rewards and rollout engine (semantics §1-5, 9).
 
 Golden results, hand-computed steps and windows, VVC formulas, goal flag and F, crash and t_max, agreement
-of the numba kernels (fast and libm) with the numpy and plain-Python references, fastmath accuracy, a property
+of the numba kernels (fast and libm) with the numpy oracle and the plain-Python reference, fastmath accuracy, a property
 test of the applied controls, determinism and input validation.
 """
 
@@ -16,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from oracles.bicycle import bicycle_goal_flag, crash_flag, reference_step, windows
+from oracles.numpy_engine import evaluate_numpy
 
 from tshc.engine import EvalResult, evaluate
 from tshc.engine import fastmath as fm
@@ -36,7 +37,8 @@ PAR = BicycleParams()  # semantics §1 defaults
 FAR = (100.0, 100.0, 0.0, 0.0)  # a goal that no test rollout reaches
 RTOL = 1e-9  # semantics §9
 
-#: every backend: the public ones plus both numba variants (fastmath and libm elementary functions)
+#: every engine: the numba kernel with fastmath and with libm elementary functions, the plain-Python reference and
+#: the numpy oracle (tests/oracles/numpy_engine.py)
 BACKENDS = ("numpy", "numba_fast", "numba_libm", "python")
 
 
@@ -46,6 +48,8 @@ def run(backend: str, problem: Problem, thetas) -> EvalResult:
         return evaluate_numba(problem, thetas, fast=True)
     if backend == "numba_libm":
         return evaluate_numba(problem, thetas, fast=False)
+    if backend == "numpy":
+        return evaluate_numpy(problem, thetas)
     return evaluate(problem, thetas, backend)
 
 
@@ -505,7 +509,7 @@ def _agreement(tasks: TaskSet, seed: int, kind: str, feat: str, layers, sigmas) 
     net = MLP(layers or (BICYCLE.features[features.name].n, 8, 2))
     prob = Problem(tasks=tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
     thetas = random_thetas(net.n_params, seed, sigmas)
-    ref = evaluate(prob, thetas, "numpy")
+    ref = evaluate_numpy(prob, thetas)
     assert ref.solved.shape == (40, len(tasks))
     # the comparison covers rollouts ending at a goal, in a crash and at t_max
     assert ref.solved.any() and np.isinf(ref.ret).any() and (ref.steps == tasks.t_max).any()
@@ -536,7 +540,7 @@ def test_numba_equals_numpy_large_weights_long_horizon(
     net = MLP(layers or (BICYCLE.features[features.name].n, 8, 2))
     prob = Problem(tasks=agreement_tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
     thetas = random_thetas(net.n_params, 300 + seed, (10.0, 1000.0))
-    ref = evaluate(prob, thetas, "numpy", precision)
+    ref = evaluate_numpy(prob, thetas, precision)
     assert (ref.steps == agreement_tasks.t_max).any() and np.isinf(ref.ret).any()
     assert_bitwise(evaluate(prob, thetas, "numba", precision), ref)
 
@@ -557,7 +561,7 @@ def test_precision_refused_where_unsupported() -> None:
     th = np.zeros((1, prob.n_params))
     for call, field in [
         (lambda: evaluate(prob, th, "numba", "float16"), "precision"),
-        (lambda: evaluate(prob, th, "numpy", "half"), "precision"),
+        (lambda: evaluate(prob, th, "numba", "half"), "precision"),
         (lambda: evaluate(prob, th, "python", "float32"), "precision"),
         (lambda: evaluate_numba(prob, th, fast=False, precision="float32"), "precision"),
         (lambda: evaluate_numba(prob, th, block=0), "block"),
@@ -777,8 +781,9 @@ def _problem(**kw) -> Problem:
         ("network.layers", lambda: _problem(network=MLP((5, 8, 3)))),
         ("features.name", lambda: _problem(features=Features("cartpole_sincos"), network=MLP((5, 2)))),
         ("reward", lambda: _problem(reward="dense")),
-        ("thetas", lambda: evaluate(_problem(), np.zeros((2, 7)), "numpy")),
+        ("thetas", lambda: evaluate(_problem(), np.zeros((2, 7)), "numba")),
         ("backend", lambda: evaluate(_problem(), np.zeros((1, 66)), "cuda")),
+        ("backend: 'numpy' is not one of numba, python, ray", lambda: evaluate(_problem(), np.zeros((1, 66)), "numpy")),
     ],
 )
 def test_validation_names_field(field: str, make) -> None:

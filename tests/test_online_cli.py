@@ -19,7 +19,9 @@ import pytest
 from click.testing import CliRunner
 
 from tshc.cli import cli
+from tshc.engine import evaluate
 from tshc.experiments import exp3
+from tshc.files.config import parse_config
 from tshc.files.controller_file import (
     IntegrityError,
     claims_sha256,
@@ -103,7 +105,7 @@ def test_an_edited_file_is_refused_by_load_export_and_verify(trained, tmp_path: 
     assert r.exit_code == 0 and header.is_file()
     r = runner.invoke(cli, ["drive", str(path), "--setpoint", "0,0,45"])
     assert r.exit_code == 2 and f"integrity.{field}" in r.output
-    r = runner.invoke(cli, ["verify", str(path), "--backend", "numpy"])
+    r = runner.invoke(cli, ["verify", str(path), "--backend", "python"])
     assert r.exit_code == 1 and f"FAIL integrity.{field}" in r.output
 
 
@@ -112,7 +114,7 @@ def test_a_saturated_weight_edit_changes_nothing_behavioural_but_the_hash(traine
     doc, _ = trained
     path = _edited(doc, tmp_path, "theta")
     bad = json.loads(path.read_text())
-    assert verify(bad, backend="numpy") == []  # every claim still holds on re-simulation
+    assert verify(bad) == []  # every claim still holds on re-simulation
     assert [s.split(":")[0] for s in integrity_issues(bad)] == ["integrity.theta_sha256"]
 
 
@@ -180,7 +182,7 @@ n_iter = 2
 n = 10
 [run]
 seed = 0
-backend = "numpy"
+backend = "numba"
 """
 
 
@@ -202,6 +204,18 @@ def test_verify_auto_says_which_backend_and_why(trained) -> None:
     r = CliRunner().invoke(cli, ["verify", str(path)])
     assert r.exit_code == 0, r.output
     assert "verify: 3 tasks, up to 4500 steps, float64 on" in r.output and "(auto: " in r.output
+
+
+def test_the_backends_offered_are_numba_python_and_ray(trained, tmp_path: Path) -> None:
+    _, path = trained
+    r = CliRunner().invoke(cli, ["verify", str(path), "--backend", "numpy"])
+    assert r.exit_code == 2 and "'--backend': 'numpy' is not one of 'auto', 'numba', 'python'" in r.output
+    r = CliRunner().invoke(cli, ["train", "--out", str(tmp_path / "run"), "--backend", "numpy"])
+    assert r.exit_code == 2 and "'--backend': 'numpy' is not one of 'numba', 'ray'" in r.output
+    with pytest.raises(ValueError, match=r"run\.backend: 'numpy' is not one of numba, ray"):
+        parse_config({"model": {"name": "kinematic_bicycle"}, "run": {"backend": "numpy"}})
+    with pytest.raises(ValueError, match=r"backend: 'numpy' is not one of numba, python, ray"):
+        evaluate(exp3.build_problem(psi_goal_deg=[0.0], t_max=5), np.zeros((1, 66)), "numpy")
 
 
 # ---------------------------------------------------------------------------------------------- Ctrl-C
@@ -252,26 +266,21 @@ def test_ctrl_c_during_kernel_compilation_exits_130_and_writes_nothing(tmp_path:
 
 def test_auto_backend_decision(monkeypatch) -> None:
     import tshc.engine.numba_cpu as nc
-    from tshc.files.controller_file import AUTO_NUMPY_MAX_STEPS, AUTO_NUMPY_TASK_STEPS, auto_backend
+    from tshc.files.controller_file import AUTO_PYTHON_TASK_STEPS, auto_backend
 
-    small = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=AUTO_NUMPY_MAX_STEPS)
-    long = exp3.build_problem(psi_goal_deg=[0.0], t_max=AUTO_NUMPY_MAX_STEPS + 1)
-    many = exp3.build_problem(
-        step_deg=180 / (AUTO_NUMPY_TASK_STEPS // AUTO_NUMPY_MAX_STEPS), t_max=AUTO_NUMPY_MAX_STEPS
-    )
-    assert many.n_tasks * AUTO_NUMPY_MAX_STEPS > AUTO_NUMPY_TASK_STEPS
+    assert AUTO_PYTHON_TASK_STEPS == 80_000
+    at = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=40_000)  # 2 x 40,000 task-steps: the threshold
+    over = exp3.build_problem(psi_goal_deg=[0.0, 90.0], t_max=40_001)
     monkeypatch.setattr(nc, "kernel_is_compiled", lambda p: False)
-    assert auto_backend(small)[0] == "numpy" and "faster than compiling" in auto_backend(small)[1]
-    assert auto_backend(long)[0] == "numba" and "pays off" in auto_backend(long)[1]
-    assert auto_backend(many)[0] == "numba"
-    # a small task set with obstacles: numpy has no collision test, so numba, whatever compiling costs
+    assert auto_backend(at) == ("python", "80000 task-steps: faster than compiling the numba kernel")
+    assert auto_backend(over) == ("numba", "80002 task-steps: compiling the numba kernel (once per machine) pays off")
+    # any plant, obstacles included: the plain-Python reference has them all
     from tshc.problem import parking
 
     parked = parking.scenario_problem("bay", nx=1, ny=1, t_max=100)
-    assert parked.n_tasks * 100 <= AUTO_NUMPY_TASK_STEPS
-    assert auto_backend(parked) == ("numba", "the tasks have obstacles, which the numpy backend does not test")
+    assert auto_backend(parked)[0] == "python"
     monkeypatch.setattr(nc, "kernel_is_compiled", lambda p: True)
-    assert auto_backend(small) == ("numba", "its kernel is compiled on this machine")
+    assert auto_backend(at) == ("numba", "its kernel is compiled on this machine")
 
 
 def test_final_line_says_how_long_compilation_took() -> None:

@@ -110,14 +110,14 @@ def test_counter_keys_differ_per_iteration_and_resume() -> None:
     problem = _problem()
     cfg = _config(n=6)
     st = init(cfg, problem.n_params, problem.n_tasks, seed=2)
-    st.tell(evaluate(problem, st.ask(), "numpy"))
+    st.tell(evaluate(problem, st.ask(), "numba"))
     spec = st.ask_spec()
     again = TSHCState.from_state_dict(json.loads(json.dumps(st.state_dict())))
     assert again.ask_spec().key == spec.key and again.ask_spec().sigma == spec.sigma
     np.testing.assert_array_equal(again.ask(), spec.rows(), strict=True)
     # tell() after ask_spec() alone (no matrix) selects the same theta as after ask()
     a, b = init(cfg, problem.n_params, problem.n_tasks, 2), init(cfg, problem.n_params, problem.n_tasks, 2)
-    res = evaluate(problem, a.ask(), "numpy")
+    res = evaluate(problem, a.ask(), "numba")
     b.ask_spec()
     a.tell(res), b.tell(res)
     np.testing.assert_array_equal(a.theta, b.theta, strict=True)
@@ -264,8 +264,8 @@ def test_resume_numba_run_on_ray(cluster: dict, tmp_path: Path) -> None:
     done = train(ray_spec, tmp_path / "cut", resume=True, ray_options={"workers": 2, "chunk": 5}).summary
     assert done is not None and done["resumes"] == 1 and done["backend"] == "ray"
     assert done["theta_star"] == full["theta_star"]
-    with pytest.raises(ValueError, match="--backend: 'numpy' differs from the checkpoint's 'ray'"):
-        train(parse_config(doc, backend="numpy"), tmp_path / "cut", resume=True)
+    with pytest.raises(ValueError, match="--backend: 'numba' differs from the checkpoint's 'ray'"):
+        train(parse_config(doc, backend="numba"), tmp_path / "cut", resume=True)
 
 
 # ------------------------------------------------------------------------------------------- faults (last)

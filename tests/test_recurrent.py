@@ -1,7 +1,7 @@
 """Recurrent controllers: LSTM with peepholes and GRU (paper Sect. III-A, semantics §5).
 
 The cell equations against hand-written numpy of the published equations; the numba kernel bitwise against the
-numpy backend and against the plain-Python reference over random parameters and tasks; the state reset at every
+numpy oracle and against the plain-Python reference over random parameters and tasks; the state reset at every
 task start (Alg. 1 step 11); the forget-gate bias initialisation at mean 1; the controller file round trip and
 ``verify``; ``deploy.Controller`` carrying the state; and the C export of an LSTM and a GRU controller against
 Python on 10,000 random input sequences.
@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles.numpy_engine import evaluate_numpy
 
 from tshc.engine import evaluate
 from tshc.engine.numba_cpu import evaluate_numba
@@ -221,7 +222,7 @@ def test_kernel_equals_numpy_and_reference(tasks, kind: str, layers, reward: str
     net = RecurrentNet(kind, layers)
     prob = Problem(tasks=tasks, network=net, features=Features(feat), vvc=VVC(vvc, radius=2.0), reward=reward)
     thetas = random_thetas(net, 10 + len(layers))
-    ref = evaluate(prob, thetas, "numpy")
+    ref = evaluate_numpy(prob, thetas)
     assert ref.solved.any() and np.isinf(ref.ret).any() and (ref.steps == tasks.t_max).any()
     assert_bitwise(evaluate_numba(prob, thetas), ref)
     # the reference uses libm (sigmoid as 1/(1+exp(-x))): single roundings, which chaotic closed loops amplify at
@@ -267,7 +268,7 @@ def test_cartpole_recurrent_numpy_matches_reference() -> None:
             reward=reward,
         )
         thetas = random_thetas(net, 2, n=6) * 3.0
-        ref, py = evaluate(prob, thetas, "numpy"), evaluate(prob, thetas, "python")
+        ref, py = evaluate_numpy(prob, thetas), evaluate(prob, thetas, "python")
         assert np.array_equal(ref.steps, py.steps) and np.array_equal(ref.solved, py.solved)
         np.testing.assert_allclose(ref.final_state, py.final_state, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(ref.ret, py.ret, rtol=1e-9, atol=1e-9)
@@ -290,7 +291,7 @@ def test_cartpole_recurrent_kernel_equals_numpy() -> None:
             reward=reward,
         )
         thetas = random_thetas(net, 4, n=10) * 3.0
-        assert_bitwise(evaluate_numba(prob, thetas), evaluate(prob, thetas, "numpy"))
+        assert_bitwise(evaluate_numba(prob, thetas), evaluate_numpy(prob, thetas))
 
 
 # ------------------------------------------------------------------------- controller file, verify, deploy
@@ -301,7 +302,7 @@ def recurrent_docs() -> dict:
         net = RecurrentNet(kind, layers)
         prob = Problem(tasks=heading_grid(psi_goal_deg=[20.0, 90.0, 175.0], t_max=200), network=net)
         theta = random_thetas(net, 21, n=1)[0] * 3.0
-        out[kind] = (prob, theta, controller_dict(prob, theta, backend="numpy"))
+        out[kind] = (prob, theta, controller_dict(prob, theta))
     return out
 
 
@@ -315,7 +316,7 @@ def test_controller_file_round_trip_and_verify(recurrent_docs, tmp_path: Path, k
     )
     p2, th2 = problem_from_dict(back)
     assert p2.network == prob.network and bits(th2).tolist() == bits(theta).tolist()
-    assert verify(back) == [] and verify(back, backend="numpy") == []
+    assert verify(back) == [] and verify(back, backend="python") == []
     # one changed weight (through theta and params alike) breaks the certificate
     bad = copy.deepcopy(back)
     bad["network"]["theta"][3] += 0.5
@@ -336,7 +337,7 @@ def test_controller_file_round_trip_and_verify(recurrent_docs, tmp_path: Path, k
 def test_deploy_controller_carries_and_resets_the_state(recurrent_docs, kind: str) -> None:
     prob, theta, doc = recurrent_docs[kind]
     ctl = Controller.from_dict(doc)
-    res = evaluate(prob, theta[None], "numpy")
+    res = evaluate(prob, theta[None], "numba")
     for k in range(prob.n_tasks):
         sim = ctl.simulate(k)  # reset() then act() per step: the state is carried between calls
         assert sim["steps"] == res.steps[0, k] and sim["solved"] == res.solved[0, k]
@@ -387,7 +388,7 @@ def test_c_export_matches_python_on_random_sequences(tmp_path: Path, kind: str, 
     net = RecurrentNet(kind, layers)
     prob = Problem(tasks=heading_grid(psi_goal_deg=[45.0], t_max=50), network=net)
     theta = random_thetas(net, 31, n=1)[0] * sd
-    doc = controller_dict(prob, theta, backend="numpy")
+    doc = controller_dict(prob, theta)
     (tmp_path / "controller.h").write_text(export_c(doc))
     (tmp_path / "harness.c").write_text(SEQ_HARNESS)
     exe = tmp_path / "harness"
@@ -463,7 +464,7 @@ def test_float32_and_libm_recurrent_kernels(tasks, kind: str) -> None:
     net = RecurrentNet(kind, (5, 4, 2))
     prob = Problem(tasks=tasks, network=net, reward="rich")
     thetas = random_thetas(net, 40, n=9)
-    assert_bitwise(evaluate_numba(prob, thetas, precision="float32"), evaluate(prob, thetas, "numpy", "float32"))
+    assert_bitwise(evaluate_numba(prob, thetas, precision="float32"), evaluate_numpy(prob, thetas, "float32"))
     sel = np.array([0, 1, 3, 4, 6, 7])
     libm, py = evaluate_numba(prob, thetas[sel], fast=False), evaluate(prob, thetas[sel], "python")
     assert np.array_equal(libm.steps, py.steps)
@@ -480,7 +481,7 @@ def test_c_export_cartpole_gru_compiles_and_steps(tmp_path: Path) -> None:
         tasks=tasks, network=net, features=Features("cartpole_sincos"), model=CartPoleParams(), model_name="cartpole"
     )
     theta = random_thetas(net, 8, n=1)[0] * 2.0
-    (tmp_path / "controller.h").write_text(export_c(controller_dict(prob, theta, backend="numpy")))
+    (tmp_path / "controller.h").write_text(export_c(controller_dict(prob, theta)))
     src = r"""
 #include <stdio.h>
 #include "controller.h"

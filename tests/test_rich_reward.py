@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from oracles.bicycle import rich_reward
+from oracles.numpy_engine import evaluate_numpy
 
 from tshc.engine import evaluate
 from tshc.engine.numba_cpu import evaluate_numba
@@ -63,14 +64,16 @@ def test_rich_reward_return_by_hand(backend: str) -> None:
         res = evaluate_numba(prob, np.zeros((1, prob.n_params)))
     else:
         prob = tiny_problem(MLP((4, 2)))
-        res = evaluate(prob, np.zeros((1, prob.n_params)), backend)
+        th = np.zeros((1, prob.n_params))
+        res = evaluate_numpy(prob, th) if backend == "numpy" else evaluate(prob, th, backend)
     assert res.steps.tolist() == [[2, 2]] and not res.solved.any()
     np.testing.assert_allclose(res.final_state[0, :, 0], [-2.25e-4, -2.25e-4 * math.cos(-3.0)], rtol=1e-12)
     np.testing.assert_allclose(res.ret[0], expected, rtol=1e-13)
     # the sparse reward on the same rollouts: -1 per step
     sparse = tiny_problem(prob.network, reward="sparse")
-    be = "numba" if backend == "numba_lstm" else backend
-    assert evaluate(sparse, np.zeros((1, prob.n_params)), be).ret.tolist() == [[-2.0, -2.0]]
+    th = np.zeros((1, prob.n_params))
+    res = evaluate_numpy(sparse, th) if backend == "numpy" else evaluate(sparse, th, backend.removesuffix("_lstm"))
+    assert res.ret.tolist() == [[-2.0, -2.0]]
 
 
 @pytest.mark.slow
@@ -80,7 +83,7 @@ def test_rich_reward_mlp_kernel_equals_numpy() -> None:
     np.testing.assert_array_equal(evaluate_numba(prob, np.zeros((1, prob.n_params))).ret[0], j_by_hand())
     big = Problem(tasks=heading_grid(step_deg=20.0, t_max=300), reward="rich", rich_weights=(0.5, 0.5, 2.0, 0.1))
     th = np.random.default_rng(0).normal(0, 3.0, (20, big.n_params))
-    a, b = evaluate_numba(big, th), evaluate(big, th, "numpy")
+    a, b = evaluate_numba(big, th), evaluate_numpy(big, th)
     assert np.array_equal(a.ret.view(np.uint64), b.ret.view(np.uint64))
     assert np.array_equal(a.final_state.view(np.uint64), b.final_state.view(np.uint64))
 
@@ -92,8 +95,8 @@ def test_rich_reward_function_and_crash() -> None:
     ws = (-1.0, 0.2, -1.0, 1.0)
     task = Task(start=(0.0, 0.0, 0.0, 5.0), goal=(9.0, 0.0, 0.0, 5.0), tolerance=TOL, t_max=50, workspace=ws)
     prob = Problem(tasks=[task], network=MLP((4, 2)), features=Features("goal_delta"), reward="rich")
-    for be in ("numpy", "python"):
-        res = evaluate(prob, np.zeros((1, prob.n_params)), be)
+    th = np.zeros((1, prob.n_params))
+    for res in (evaluate_numpy(prob, th), evaluate(prob, th, "python")):
         assert res.ret[0, 0] == -math.inf and not res.solved[0, 0]
 
 
@@ -118,7 +121,7 @@ def test_step_29_ranks_by_the_rich_return() -> None:
     prob = Problem(tasks=heading_grid(step_deg=45.0, t_max=60), reward="rich")
     st = TSHCState(TSHCConfig(n=30, n_restarts=1, n_iter=2), prob.n_params, prob.n_tasks, 3)
     thetas = st.ask()
-    res = evaluate(prob, thetas, "numpy")
+    res = evaluate(prob, thetas, "numba")
     rec = st.tell(res)
     assert res.n_solved.max() < prob.n_tasks
     J = res.total_ret

@@ -180,8 +180,6 @@ def test_perturbation_checks() -> None:
     with pytest.raises(ValueError, match=r"tasks\[0\]\.perturbation\.noise\.z"):
         arc_problem([bad])
     ok = arc_problem([dataclasses.replace(prob.tasks[0], perturbation=Perturbation(delay=1))])
-    with pytest.raises(ValueError, match="backend: 'numpy'"):
-        evaluate(ok, np.zeros((1, ok.n_params)), "numpy")
     with pytest.raises(ValueError, match="float64 only"):
         evaluate(ok, np.zeros((1, ok.n_params)), "numba", "float32")
 

@@ -24,7 +24,7 @@ from tshc.search.train import CHECKPOINT_FORMAT, format_progress, read_checkpoin
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
 
-#: 3 headings x 300 steps, numpy backend (no kernel compile in subprocesses), ~0.1 s per iteration.
+#: 3 headings x 300 steps on the numba kernel (compiled once per machine), ~0.1 s per iteration.
 TINY = """\
 [model]
 name = "kinematic_bicycle"
@@ -45,7 +45,7 @@ lo = 10.0
 hi = 1000.0
 [run]
 seed = 3
-backend = "numpy"
+backend = "numba"
 """
 
 
@@ -194,7 +194,7 @@ def test_train_loop_equals_run_tshc_and_writes_outputs(tmp_path: Path) -> None:
     spec = load_config(_tiny(tmp_path))
     outcome = train(spec, tmp_path / "run")
     s = outcome.summary
-    ref = run_tshc(spec.problem, spec.tshc, spec.seed, backend="numpy")
+    ref = run_tshc(spec.problem, spec.tshc, spec.seed, backend="numba")
     assert np.array_equal(_theta(tmp_path / "run"), ref.theta)
     assert np.array_equal(np.array(s["theta_star"]), ref.theta)
     assert s["iterations"] == len(ref.history) == 8
@@ -342,7 +342,7 @@ def test_ctrl_c_writes_anytime_best_then_resume(tmp_path: Path) -> None:
     doc = json.loads((out / "controller.json").read_text())
     assert doc["training"]["interrupted"] is True
     assert len(doc["network"]["theta"]) == load_config(cfg).problem.n_params
-    assert CliRunner().invoke(cli, ["verify", str(out / "controller.json"), "--backend", "numpy"]).exit_code == 0
+    assert CliRunner().invoke(cli, ["verify", str(out / "controller.json"), "--backend", "numba"]).exit_code == 0
     (out / ".checkpoint.json.999.tmp").write_text("{")  # as a kill during a checkpoint write leaves it
     r = subprocess.run(  # without CONFIG: --resume takes the checkpoint's
         [sys.executable, "-m", "tshc", "train", "--out", str(out), "--resume", "--quiet"],
@@ -419,7 +419,7 @@ def test_plot_cartpole_run(tmp_path: Path) -> None:
         "network": {"layers": [5, 4, 1]},
         "tasks": {"kind": "cartpole", "t_max": 60, "t_goal": 20},
         "tshc": {"n_restarts": 1, "n_iter": 2, "n": 4},
-        "run": {"backend": "numpy"},
+        "run": {"backend": "numba"},
     }
     out = tmp_path / "run"
     train(parse_config(doc), out)

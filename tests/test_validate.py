@@ -38,10 +38,8 @@ def test_ranges_are_named() -> None:
     assert numbers([1, 2.5], "scale", 2) == [1.0, 2.5]
     with pytest.raises(ValidationError, match=r"must be a list of 3 numbers"):
         numbers([1, 2], "scale", 3)
-    with pytest.raises(
-        ValidationError, match=r"'numbra' is not one of numba, numpy \(did you mean 'numba' for 'numbra'"
-    ):
-        choice("numbra", "run.backend", ["numba", "numpy"])
+    with pytest.raises(ValidationError, match=r"'numbra' is not one of numba, ray \(did you mean 'numba' for 'numbra'"):
+        choice("numbra", "run.backend", ["numba", "ray"])
 
 
 def test_json_safe_writes_null_with_the_reason(tmp_path) -> None:

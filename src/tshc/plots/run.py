@@ -27,8 +27,9 @@ from tshc.problem.tasks import DEG
 
 #: the figures of :func:`plot_run` per plant, as ``tshc plot --help`` lists them
 FIGURES_HELP = (
-    "Bicycle: trajectories.png, longest_task.png; cart-pole: cartpole.png (angle, position, force against time); "
-    "both: learning_curve.png."
+    "A plant's own figures under their names (Plant.figures); else, for a plant with pose states, "
+    "trajectories.png, longest_task.png and time_series.png, and for any other plant time_series.png; "
+    "learning_curve.png when the run has a log.jsonl."
 )
 
 
