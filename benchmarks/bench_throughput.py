@@ -1,7 +1,7 @@
-"""Rollout throughput of the numba and numpy backends (see ``tshc.engine.bench``); prints to stdout only.
+"""Rollout throughput of the numba kernel in float64 and float32 (see ``tshc.engine.bench``); prints to stdout only.
 
-Usage: ``python benchmarks/bench_throughput.py [--json] [--candidates 1000] [--tasks 181] [--t-max 1000]
-[--repeat 3] [--numpy-candidates 20]`` (the same options as ``tshc bench``).
+Usage: ``python benchmarks/bench_throughput.py [--json] [--n 1000] [--tasks 181] [--t-max 1000] [--repeat 3]``
+(the same options as ``tshc bench``).
 """
 
 from __future__ import annotations
