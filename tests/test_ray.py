@@ -132,7 +132,7 @@ def test_noise_and_backend_validation() -> None:
         parse_config(doc)
     doc = _doc()
     doc["run"]["backend"] = "dask"
-    with pytest.raises(ConfigError, match="run.backend: 'dask' is not one of numba, numpy, ray"):
+    with pytest.raises(ConfigError, match="run.backend: 'dask' is not one of numba, ray"):
         parse_config(doc)
     doc["run"]["backend"] = "ray"
     assert parse_config(doc).backend == "ray"
