@@ -183,22 +183,22 @@ SLACK_S = (8 + 2) * 6 * 200 / exp6.STEPS_PER_S
 
 
 def test_curriculum_schedule_keeps_a_quarter_of_the_budget_for_the_grid() -> None:
-    """The walk stops after 1 - FINAL_SHARE of the budget: on a 2 x 1 bay grid with a budget of 3 s of work and
-    attempts of 0.5 s, every stage before the grid starts within the walk's 2.25 s, the stages run in the
+    """The walk stops after 1 - FINAL_SHARE of the budget: on a 2 x 1 bay grid with a budget of 1 s of work and
+    attempts of 0.15 s, every stage before the grid starts within the walk's 0.75 s, the stages run in the
     documented order (each steps out from the last passed fraction; never further out after a failed attempt)
     and the grid comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
-    budget = 3.0
+    budget, stage_s = 1.0, 0.15
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=0.5, report=False, pace="together"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=budget, n=8, stage_s=stage_s, report=False, pace="together"
     )
     assert rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks and theta.shape == (pb.n_params,)
     walk = rows[:-1]
     started = np.cumsum([0.0] + [r["clock_s"] for r in walk])[:-1]
     assert np.all(started <= (1.0 - curriculum.FINAL_SHARE) * budget + SLACK_S)
-    assert all(r["clock_s"] <= 0.5 + SLACK_S for r in walk)
+    assert len(walk) >= 3 and all(r["clock_s"] <= stage_s + SLACK_S for r in walk)
     assert sum(r["clock_s"] for r in rows) <= budget + 3 * SLACK_S
     assert walk[0]["fraction"] == exp6.FIRST
     done = 0.0
@@ -251,16 +251,18 @@ def test_stage_tasks_take_one_fraction_per_pose() -> None:
 
 
 def test_own_pace_walk_moves_each_pose_from_its_last_pass() -> None:
-    """With each pose at its own pace on a 2 x 1 bay grid (3 s of work, 0.5 s attempts), the stages follow
+    """With each pose at its own pace on a 2 x 1 bay grid (1 s of work, 0.15 s attempts), the stages follow
     :func:`curriculum.next_fractions`: every pose stays at least MIN_STEP out, the walk starts at FIRST and the grid
     comes last."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=3.0, n=8, stage_s=0.5, report=False, pace="own"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=1.0, n=8, stage_s=0.15, report=False, pace="own"
     )
-    assert rows[0]["fraction"] == exp6.FIRST and rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks
+    assert (
+        len(rows) >= 3 and rows[0]["fraction"] == exp6.FIRST and rows[-1]["fraction"] == 1.0 and final.tasks == pb.tasks
+    )
     assert rows[0]["kept"]  # stage 0 searches from scratch: its theta is the first one
     assert all(exp6.MIN_STEP - 1e-9 <= r["fraction_min"] <= r["fraction"] <= 1.0 for r in rows)
 
@@ -412,7 +414,7 @@ def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
     paths = [exp6.approach_path(t.start[:3], t.goal[:3], pb.model.r_min, exp6.PRE_GOAL["bay"]) for t in pb.tasks]
     near = dataclasses.replace(pb, tasks=TaskSet(exp6.stage_tasks(pb, paths, exp6.FIRST)))
     donor, _, _ = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=2.0, n=8, stage_s=0.5, report=False, paths=paths
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.8, n=8, stage_s=0.2, report=False, paths=paths
     )
     on_grid = int(evaluate(pb, donor[None], precision="float32").solved.sum())
     on_first = int(evaluate(near, donor[None], precision="float32").solved.sum())
@@ -420,9 +422,9 @@ def test_a_walk_with_a_donor_ends_with_at_least_the_donors_grid() -> None:
         pb,
         exp6.PRE_GOAL["bay"],
         seed=1,
-        budget_s=1.0,
+        budget_s=0.4,
         n=8,
-        stage_s=0.25,
+        stage_s=0.1,
         report=False,
         paths=paths,
         donors=[(7, donor)],
@@ -567,12 +569,12 @@ def test_a_stalled_grid_stage_lets_the_walk_resume(monkeypatch) -> None:
     pytest.importorskip("rsplan")
     from tshc.engine import evaluate
 
-    monkeypatch.setattr(curriculum, "GRID_PATIENCE_S", 0.05)  # seconds of work
-    monkeypatch.setattr(curriculum, "RESUME_S", 0.2)  # the grid stage starts with 0.5 s left
+    monkeypatch.setattr(curriculum, "GRID_PATIENCE_S", 0.0125)  # seconds of work
+    monkeypatch.setattr(curriculum, "RESUME_S", 0.05)  # the grid stage starts with 0.125 s left
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=50)
     exp6.train_curriculum(pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.1, n=8, first=1.0, report=False)  # compile
     theta, rows, final = exp6.train_curriculum(
-        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=2.0, n=8, stage_s=0.2, report=False, pace="own"
+        pb, exp6.PRE_GOAL["bay"], seed=0, budget_s=0.5, n=8, stage_s=0.05, report=False, pace="own"
     )
     grids = [i for i, r in enumerate(rows) if r["fraction_min"] >= 1.0]
     assert grids[-1] == len(rows) - 1 and final.tasks == pb.tasks
@@ -598,7 +600,7 @@ def test_work_clock_counts_rollout_steps() -> None:
 
 def test_a_curriculum_on_the_work_clock_is_the_same_run_twice() -> None:
     """Same seed, same bits: on the work clock every cap of the schedule is a count of rollout steps, so two
-    walks on a 2 x 1 bay grid (2 s of work) give the same theta and the same stage rows (wall seconds aside),
+    walks on a 2 x 1 bay grid (0.8 s of work) give the same theta and the same stage rows (wall seconds aside),
     whatever else the machine is doing; the clock ends within one iteration of the budget."""
     pytest.importorskip("rsplan")
     pb = exp6.build_problem("bay", nx=2, ny=1, t_max=200)
@@ -607,9 +609,9 @@ def test_a_curriculum_on_the_work_clock_is_the_same_run_twice() -> None:
     for _ in range(2):
         clock = exp6.Clock("work")
         theta, rows, _ = exp6.train_curriculum(
-            pb, exp6.PRE_GOAL["bay"], seed=4, budget_s=2.0, n=8, stage_s=0.5, report=False, clock=clock
+            pb, exp6.PRE_GOAL["bay"], seed=4, budget_s=0.8, n=8, stage_s=0.2, report=False, clock=clock
         )
         runs.append((theta, [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows], clock.now()))
     (t1, r1, c1), (t2, r2, c2) = runs
     assert np.array_equal(t1, t2) and r1 == r2 and c1 == c2
-    assert len(r1) > 2 and 2.0 - SLACK_S <= c1 <= 2.0 + 3 * SLACK_S
+    assert len(r1) > 2 and 0.8 - SLACK_S <= c1 <= 0.8 + 3 * SLACK_S
