@@ -81,14 +81,12 @@ def test_reproduce_refuses_bad_parts(tmp_path):
         exp5.reproduce(tmp_path, parts=("lanes",))
 
 
-def test_small_reproduction_is_certified(tmp_path):
+def _small_reproduction(out, precision: list[str]) -> dict:
     """``reproduce exp5 --parts dyn`` with a tiny search: three runs, each controller file certified by ``tshc
     verify``; the kinematic one runs on single_track through ``verify --plant-model``; summary and figure written;
-    an existing summary is refused with exit 2. About 20 s once its kernels are cached (compiling them the first
-    time takes minutes on a slow machine)."""
-    out = tmp_path / "exp5"
+    an existing summary is refused with exit 2. Returns the summary."""
     args = ["reproduce", "exp5", "--out", str(out), "--parts", "dyn", "--n", "4", "--iterations", "2", "--restarts"]
-    r = CliRunner().invoke(cli, [*args, "1", "--quiet"])
+    r = CliRunner().invoke(cli, [*args, "1", *precision, "--quiet"])
     assert r.exit_code == 0, r.output
     s = json.loads((out / "summary.json").read_text())
     assert [x["run"] for x in s["runs"]] == ["dyn_kin", "dyn_st", "dyn_st_dynfeat"]
@@ -105,6 +103,28 @@ def test_small_reproduction_is_certified(tmp_path):
     assert s["throughput"]["dyn"]["ratio_kinematic_over_dynamic"] > 0
     again = CliRunner().invoke(cli, [*args, "1"])
     assert again.exit_code == 2 and "already exists" in again.output
+    return s
+
+
+def test_small_reproduction_is_certified(tmp_path):
+    """The small reproduction with a float64 search: the search, the certificates and the figures share their
+    kernels (three kernels and their trajectory recorders, about 20 s once they are cached)."""
+    s = _small_reproduction(tmp_path / "exp5", ["--precision", "float64"])
+    assert s["throughput"]["dyn"]["precision"] == "float64"
+    for run in s["runs"]:
+        doc = json.loads((tmp_path / "exp5" / run["controller"]).read_text())
+        assert doc["training"]["precision"] == "float64"
+
+
+@pytest.mark.slow
+def test_small_reproduction_in_the_default_float32_search_is_certified(tmp_path):
+    """The same with the experiment's float32 search (three more kernels to compile): every controller file is
+    still certified in float64."""
+    s = _small_reproduction(tmp_path / "exp5", [])
+    assert s["throughput"]["dyn"]["precision"] == "float32"
+    for run in s["runs"]:
+        doc = json.loads((tmp_path / "exp5" / run["controller"]).read_text())
+        assert doc["training"]["precision"] == "float32"
 
 
 def test_task_measures_by_hand():

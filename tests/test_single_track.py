@@ -241,14 +241,16 @@ goal = [40, 3.5, 0, 10, 0, 0, 0]
 
 
 # ------------------------------------------------------------------------------------------ kernel vs reference
-@pytest.fixture(scope="module")
-def mismatch_problem():
-    """Experiment 5's heading tasks (every 60 deg, short horizon) on single_track, MLP-[5,8,2]."""
+@pytest.fixture(scope="module", params=["st_goal_delta_steer", "st_goal_delta_dyn"])
+def mismatch_problem(request):
+    """Experiment 5's heading tasks (every 60 deg, short horizon) on single_track with the rich reward of its lane
+    changes, for both feature vectors (the kernels of test_exp5's reproduction; the tasks are data)."""
     from tshc.experiments import exp5
 
     cfg = dict(exp5.CONFIG)
-    cfg["grid"] = dict(cfg["grid"], step_deg=60.0)
-    return exp5.build_problem("grid", "single_track", cfg=cfg, t_max=600)
+    dyn = cfg["dyn"]
+    cfg["grid"] = dict(cfg["grid"], step_deg=60.0, reward=dyn["reward"], rich_weights=dyn["rich_weights"])
+    return exp5.build_problem("grid", "single_track", request.param, cfg=cfg, t_max=600)
 
 
 def test_kernel_trajectory_equals_reference(mismatch_problem):
@@ -258,6 +260,7 @@ def test_kernel_trajectory_equals_reference(mismatch_problem):
     from tshc.engine.reference import rollout
 
     pr = mismatch_problem
+    assert pr.reward == "rich"
     rng = np.random.default_rng(5)
     for theta in rng.normal(0.0, 0.5, (2, pr.n_params)):
         trs = trajectories(pr, theta)
