@@ -462,7 +462,7 @@ def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:
     env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
     code = CACHE_CHILD.replace("print(kernel_cache.COMPILE_S[0])", "print('went on')")
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, f"{PLANT_FILE}:PLANT"],
+        [sys.executable, "-c", code, f"{PLANT_FILE}:PLANT", "run"],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -470,7 +470,7 @@ def test_ctrl_c_during_compilation_is_honoured(tmp_path: Path) -> None:
     )
     deadline = time.time() + 120
     kernels = tmp_path / "cache" / "kernels"
-    while time.time() < deadline and not (kernels.exists() and any(kernels.glob("k_*.py"))):
+    while time.time() < deadline and proc.poll() is None and not (kernels.exists() and any(kernels.glob("k_*.py"))):
         time.sleep(0.2)
     time.sleep(1.0)  # inside the compilation
     proc.send_signal(signal.SIGINT)

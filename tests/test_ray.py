@@ -264,8 +264,9 @@ def test_resume_numba_run_on_ray(cluster: dict, tmp_path: Path) -> None:
     done = train(ray_spec, tmp_path / "cut", resume=True, ray_options={"workers": 2, "chunk": 5}).summary
     assert done is not None and done["resumes"] == 1 and done["backend"] == "ray"
     assert done["theta_star"] == full["theta_star"]
-    with pytest.raises(ValueError, match="--backend: 'numba' differs from the checkpoint's 'ray'"):
-        train(parse_config(doc, backend="numba"), tmp_path / "cut", resume=True)
+    # numba and ray give the same bits, so either may continue the other; another precision may not
+    with pytest.raises(ValueError, match="--precision: 'float32' differs from the checkpoint's 'float64'"):
+        train(parse_config(doc, precision="float32"), tmp_path / "cut", resume=True)
 
 
 # ------------------------------------------------------------------------------------------- faults (last)
