@@ -160,12 +160,15 @@ def trained(turns_doc) -> Controller:
     return Controller.from_dict(doc)
 
 
-def test_drive_all_360_headings(trained):
+@pytest.mark.parametrize("step", [3, pytest.param(1, marks=pytest.mark.slow)])
+def test_drive_headings_all_round(trained, step: int):
+    """Setpoints every ``step`` deg (every 3 deg by default: the trained headings, their mirror images and the
+    headings between them; every degree in the slow set)."""
     c = trained
     reached = {g["task"]: g["reached"] for g in c.goal_tuples}
     assert sorted(reached) == [0, 1, 2, 3]
     drives = {}
-    for h in range(360):
+    for h in range(0, 360, step):
         z = [0.0, 0.0, h * DEG, 0.0]
         d = c.drive(z)
         drives[h] = d
@@ -199,7 +202,7 @@ def test_drive_all_360_headings(trained):
         # it ends within tolerance of the intended goal it was given
         assert math.hypot(d["final_state"][0], d["final_state"][1]) <= 0.25
         assert abs(math.remainder(d["final_state"][2] - d["goal"][2], 2 * math.pi)) <= 1 * DEG
-    for h in range(1, 180):
+    for h in range(step, 180, step):
         a, b = drives[h], drives[360 - h]
         if b["mirror"]:
             ref = np.array([mirror_state(s) for s in a["states"]])

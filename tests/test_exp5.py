@@ -106,9 +106,27 @@ def _small_reproduction(out, precision: list[str]) -> dict:
     return s
 
 
+def test_a_single_track_run_is_certified(tmp_path):
+    """One run of the lane changes and the turn on the dynamic model with a tiny float64 search (the kernel and the
+    trajectory recorder of test_single_track's kernel check): its controller file is certified, by ``tshc verify``
+    too, and every task has its measures; ``verify --plant-model single_track`` refuses a file trained on it."""
+    row = exp5.train_run(tmp_path, "dyn", "single_track", None, 0, "float64", True, n=4, n_restarts=1, n_iter=2)
+    assert row["run"] == "dyn_st" and row["trained_on"] == "single_track" and row["verify_ok"]
+    assert row["n_tasks"] == 4 and len(row["per_task"]) == 4
+    assert all(np.isfinite(t["peak_lat_acc"]) for t in row["per_task"])
+    doc = json.loads((tmp_path / row["controller"]).read_text())
+    assert doc["training"]["precision"] == "float64" and doc["training"]["experiment"] == "exp5"
+    assert row["tasks_solved"] == sum(t["result"]["solved"] for t in doc["tasks"])
+    v = CliRunner().invoke(cli, ["verify", str(tmp_path / row["controller"])])
+    assert v.exit_code == 0 and "ok, 4 tasks" in v.output, v.output
+    bad = CliRunner().invoke(cli, ["verify", str(tmp_path / row["controller"]), "--plant-model", "single_track"])
+    assert bad.exit_code == 2 and "on_single_track takes a kinematic_bicycle" in bad.output
+
+
+@pytest.mark.slow
 def test_small_reproduction_is_certified(tmp_path):
     """The small reproduction with a float64 search: the search, the certificates and the figures share their
-    kernels (three kernels and their trajectory recorders, about 20 s once they are cached)."""
+    kernels (three kernels and their trajectory recorders, about 20 s each to compile)."""
     s = _small_reproduction(tmp_path / "exp5", ["--precision", "float64"])
     assert s["throughput"]["dyn"]["precision"] == "float64"
     for run in s["runs"]:

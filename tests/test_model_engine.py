@@ -38,8 +38,8 @@ FAR = (100.0, 100.0, 0.0, 0.0)  # a goal that no test rollout reaches
 RTOL = 1e-9  # semantics §9
 
 #: every engine: the numba kernel with fastmath and with libm elementary functions, the plain-Python reference and
-#: the numpy oracle (tests/oracles/numpy_engine.py)
-BACKENDS = ("numpy", "numba_fast", "numba_libm", "python")
+#: the numpy oracle (tests/oracles/numpy_engine.py); the libm kernels (two more to compile) run in the slow set
+BACKENDS = ("numpy", "numba_fast", pytest.param("numba_libm", marks=pytest.mark.slow), "python")
 
 
 def run(backend: str, problem: Problem, thetas) -> EvalResult:
@@ -504,7 +504,7 @@ AGREEMENT_CONFIGS.append(("spatial", "goal_delta_steer", (5, 16, 8, 2)))  # two 
 AGREEMENT_PARAMS = [(i, *c) for i, c in enumerate(AGREEMENT_CONFIGS)]
 
 
-def _agreement(tasks: TaskSet, seed: int, kind: str, feat: str, layers, sigmas) -> None:
+def _agreement(tasks: TaskSet, seed: int, kind: str, feat: str, layers, sigmas, libm: bool = False) -> None:
     features = Features(feat)
     net = MLP(layers or (BICYCLE.features[features.name].n, 8, 2))
     prob = Problem(tasks=tasks, network=net, features=features, vvc=VVC(kind, radius=3.0))
@@ -517,7 +517,8 @@ def _agreement(tasks: TaskSet, seed: int, kind: str, feat: str, layers, sigmas) 
     assert_bitwise(evaluate_numba(prob, thetas, fast=True), ref)
     # the libm kernel differs by single roundings, which chaotic closed loops amplify: 1e-9 holds for short
     # horizons or small weights only
-    assert_agree(evaluate_numba(prob, thetas, fast=False), ref, f"{kind}/{feat} sigmas {sigmas} fast=False")
+    if libm:
+        assert_agree(evaluate_numba(prob, thetas, fast=False), ref, f"{kind}/{feat} sigmas {sigmas} fast=False")
 
 
 @pytest.mark.parametrize(("seed", "kind", "feat", "layers"), AGREEMENT_PARAMS)
@@ -530,8 +531,23 @@ def test_numba_agrees_with_numpy_large_weights(short_tasks, seed: int, kind: str
     _agreement(short_tasks, 200 + seed, kind, feat, layers, (10.0, 1000.0))
 
 
-@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.slow
 @pytest.mark.parametrize(("seed", "kind", "feat", "layers"), AGREEMENT_PARAMS)
+@pytest.mark.parametrize(("sigmas", "which"), [((0.1, 0.3), "agreement_tasks"), ((10.0, 1000.0), "short_tasks")])
+def test_libm_kernel_agrees_with_numpy(request, seed: int, kind: str, feat: str, layers, sigmas, which) -> None:
+    """The libm kernel (``fast=False``) against the numpy oracle: 1e-9 for small weights or short horizons."""
+    _agreement(request.getfixturevalue(which), 100 + seed, kind, feat, layers, sigmas, libm=True)
+
+
+#: float32 on every configuration; those on goal_delta (a float32 kernel no search test compiles) in the slow set
+LONG_HORIZON_PARAMS = [
+    pytest.param(*c, pr, marks=[pytest.mark.slow] if pr == "float32" and c[2] == "goal_delta" else [])
+    for c in AGREEMENT_PARAMS
+    for pr in ("float64", "float32")
+]
+
+
+@pytest.mark.parametrize(("seed", "kind", "feat", "layers", "precision"), LONG_HORIZON_PARAMS)
 def test_numba_equals_numpy_large_weights_long_horizon(
     agreement_tasks, seed: int, kind: str, feat: str, layers, precision: str
 ) -> None:

@@ -207,8 +207,11 @@ def random_thetas(net, seed: int, n: int = 24) -> np.ndarray:
     return th if mean is None else th + mean
 
 
+#: one LSTM and one GRU kernel in the default run (the reward is a run-time choice of recurrent kernels); the
+#: LSTM on goal_delta_steer is a third kernel, in the slow set
 CASES = [
-    ("lstm", (5, 6, 2), "sparse", "goal_delta_steer", "constant_margin"),
+    pytest.param("lstm", (5, 6, 2), "sparse", "goal_delta_steer", "constant_margin", marks=pytest.mark.slow),
+    ("lstm", (4, 6, 2), "sparse", "goal_delta", "constant_margin"),
     ("lstm", (4, 5, 3, 2), "rich", "goal_delta", "spatial"),
     ("gru", (5, 6, 2), "rich", "goal_delta_steer", "none"),
     ("gru", (5, 4, 3, 2), "sparse", "goal_delta_steer", "spatial"),
@@ -240,13 +243,13 @@ def test_kernel_equals_numpy_and_reference(tasks, kind: str, layers, reward: str
 def test_state_is_reset_at_every_task_start(tasks) -> None:
     """Alg. 1 step 11: a rollout's result does not depend on what its lane ran before (lane refill reloads lanes
     mid-run), so each candidate on each task alone equals the batch; and the Python reference agrees."""
-    net = RecurrentNet("lstm", (5, 4, 2))
-    prob = Problem(tasks=tasks, network=net)
+    net, feat = RecurrentNet("lstm", (4, 4, 2)), Features("goal_delta")  # the LSTM kernel of the default run
+    prob = Problem(tasks=tasks, network=net, features=feat)
     thetas = random_thetas(net, 5, n=12)
     batch = evaluate_numba(prob, thetas, block=8)  # 8 lanes per work item: lanes are reused many times
     for c in (0, 4, 11):
         for k in (0, 3, len(tasks) - 1):
-            one = Problem(tasks=[tasks[k]], network=net)
+            one = Problem(tasks=[tasks[k]], network=net, features=feat)
             alone = evaluate_numba(one, thetas[c : c + 1])
             assert alone.steps[0, 0] == batch.steps[c, k]
             assert bits(alone.final_state[0, 0]).tolist() == bits(batch.final_state[c, k]).tolist()
@@ -298,11 +301,12 @@ def test_cartpole_recurrent_kernel_equals_numpy() -> None:
 @pytest.fixture(scope="module")
 def recurrent_docs() -> dict:
     out = {}
-    for kind, layers in (("lstm", (5, 6, 2)), ("gru", (5, 5, 4, 2))):
+    for kind, layers, feat in (("lstm", (4, 6, 2), "goal_delta"), ("gru", (5, 5, 4, 2), "goal_delta_steer")):
         net = RecurrentNet(kind, layers)
-        prob = Problem(tasks=heading_grid(psi_goal_deg=[20.0, 90.0, 175.0], t_max=200), network=net)
+        tasks = heading_grid(psi_goal_deg=[20.0, 90.0, 175.0], t_max=200)
+        prob = Problem(tasks=tasks, network=net, features=Features(feat))
         theta = random_thetas(net, 21, n=1)[0] * 3.0
-        out[kind] = (prob, theta, controller_dict(prob, theta))
+        out[kind] = (prob, theta, controller_dict(prob, theta, results=evaluate(prob, theta[None], "python")))
     return out
 
 
@@ -388,7 +392,7 @@ def test_c_export_matches_python_on_random_sequences(tmp_path: Path, kind: str, 
     net = RecurrentNet(kind, layers)
     prob = Problem(tasks=heading_grid(psi_goal_deg=[45.0], t_max=50), network=net)
     theta = random_thetas(net, 31, n=1)[0] * sd
-    doc = controller_dict(prob, theta)
+    doc = controller_dict(prob, theta, results=evaluate(prob, theta[None], "python"))
     (tmp_path / "controller.h").write_text(export_c(doc))
     (tmp_path / "harness.c").write_text(SEQ_HARNESS)
     exe = tmp_path / "harness"
@@ -481,7 +485,8 @@ def test_c_export_cartpole_gru_compiles_and_steps(tmp_path: Path) -> None:
         tasks=tasks, network=net, features=Features("cartpole_sincos"), model=CartPoleParams(), model_name="cartpole"
     )
     theta = random_thetas(net, 8, n=1)[0] * 2.0
-    (tmp_path / "controller.h").write_text(export_c(controller_dict(prob, theta)))
+    doc = controller_dict(prob, theta, results=evaluate(prob, theta[None], "python"))
+    (tmp_path / "controller.h").write_text(export_c(doc))
     src = r"""
 #include <stdio.h>
 #include "controller.h"

@@ -241,10 +241,13 @@ goal = [40, 3.5, 0, 10, 0, 0, 0]
 
 
 # ------------------------------------------------------------------------------------------ kernel vs reference
-@pytest.fixture(scope="module", params=["st_goal_delta_steer", "st_goal_delta_dyn"])
+@pytest.fixture(
+    scope="module", params=["st_goal_delta_steer", pytest.param("st_goal_delta_dyn", marks=pytest.mark.slow)]
+)
 def mismatch_problem(request):
     """Experiment 5's heading tasks (every 60 deg, short horizon) on single_track with the rich reward of its lane
-    changes, for both feature vectors (the kernels of test_exp5's reproduction; the tasks are data)."""
+    changes, for both feature vectors (the kernels of test_exp5's runs; the tasks are data; the second feature
+    vector's kernel in the slow set)."""
     from tshc.experiments import exp5
 
     cfg = dict(exp5.CONFIG)

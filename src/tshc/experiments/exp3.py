@@ -200,12 +200,12 @@ def interpolation(problem: Problem, theta: np.ndarray, backend: str = "numba", o
 
 
 def libm_agreement(problem: Problem, theta: np.ndarray, doc: dict) -> dict:
-    """Re-simulate with libm tanh/sin/cos instead of the kernel's own (``evaluate_numba(..., fast=False)``) and
+    """Re-simulate with libm tanh/sin/cos instead of the kernel's own (the plain-Python reference, float64) and
     count the tasks whose certified result it reproduces: bang-bang closed loops are chaotic, so this measures
     how robust each certified task is to rounding-level differences, as on a deployment target's libm."""
-    from tshc.engine.numba_cpu import evaluate_numba
+    from tshc.engine import evaluate
 
-    res = evaluate_numba(problem, np.asarray(theta, dtype=np.float64)[None], fast=False)
+    res = evaluate(problem, np.asarray(theta, dtype=np.float64)[None], "python")
     claims = [t["result"] for t in doc["tasks"]]
     same = [bool(res.solved[0, k]) == c["solved"] and int(res.steps[0, k]) == c["steps"] for k, c in enumerate(claims)]
     lost = [k for k, c in enumerate(claims) if c["solved"] and not res.solved[0, k]]
