@@ -561,7 +561,7 @@ def test_numba_equals_numpy_large_weights_long_horizon(
     assert_bitwise(evaluate(prob, thetas, "numba", precision), ref)
 
 
-@pytest.mark.parametrize("case", [0, 1, 2])
+@pytest.mark.parametrize("case", [0, pytest.param(1, marks=pytest.mark.slow), 2])  # 1: a goal_delta float32 kernel
 def test_golden_float32_search_mode_close_to_float64(golden_doc: dict, case: int) -> None:
     """float32 lanes: same solved/steps on the golden controllers, paths within 1e-5 (measured ~3.6e-6)."""
     problem, theta = problem_from_dict(golden_doc["cases"][case])

@@ -117,8 +117,12 @@ def test_bad_rich_reward_settings_named(kw: dict, pattern: str) -> None:
 
 
 def test_step_29_ranks_by_the_rich_return() -> None:
-    """No candidate solves every task: i* = argmax_i J_i (step 29), J the accumulated rich reward."""
-    prob = Problem(tasks=heading_grid(step_deg=45.0, t_max=60), reward="rich")
+    """No candidate solves every task: i* = argmax_i J_i (step 29), J the accumulated rich reward (an LSTM: its
+    kernel, with the reward chosen at run time, is the one the recurrent tests compile)."""
+    net = RecurrentNet("lstm", (4, 6, 2))
+    prob = Problem(
+        tasks=heading_grid(step_deg=45.0, t_max=60), network=net, features=Features("goal_delta"), reward="rich"
+    )
     st = TSHCState(TSHCConfig(n=30, n_restarts=1, n_iter=2), prob.n_params, prob.n_tasks, 3)
     thetas = st.ask()
     res = evaluate(prob, thetas, "numba")

@@ -614,9 +614,10 @@ def _close(claim: float, sim: float, rtol: float = RTOL) -> bool:
     return abs(claim - sim) <= rtol * max(1.0, abs(sim))
 
 
-def verify(doc: dict, backend: str = "numba") -> list[str]:
+def verify(doc: dict, backend: str = "auto") -> list[str]:
     """Re-simulate every task in float64 and list the claims that do not hold (docs/format.md); empty = certificate
-    holds.
+    holds. ``backend``: ``numba``, ``python`` or ``auto`` (:func:`auto_backend`: numba when its kernel is
+    compiled, else the plain-Python reference for small files).
 
     Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_length`` and
     ``final_state`` to ``RTOL`` (scaled by ``max(1, |value|)``); a solved claim's final state lies within the
@@ -627,6 +628,8 @@ def verify(doc: dict, backend: str = "numba") -> list[str]:
         problem, theta = problem_from_dict(doc)
     except ValueError as e:  # PlantError included: a plant that is not loaded or whose code changed
         return [f"invalid controller file: {e}"]
+    if backend == "auto":
+        backend = auto_backend(problem)[0]
     res = evaluate_float64(problem, theta[None], backend)
     ctx = plant_context(problem)
     issues: list[str] = []
