@@ -160,9 +160,9 @@ def trained(turns_doc) -> Controller:
     return Controller.from_dict(doc)
 
 
-@pytest.mark.parametrize("step", [3, pytest.param(1, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("step", [5, pytest.param(1, marks=pytest.mark.slow)])
 def test_drive_headings_all_round(trained, step: int):
-    """Setpoints every ``step`` deg (every 3 deg by default: the trained headings, their mirror images and the
+    """Setpoints every ``step`` deg (every 5 deg by default: the trained headings, their mirror images and the
     headings between them; every degree in the slow set)."""
     c = trained
     reached = {g["task"]: g["reached"] for g in c.goal_tuples}

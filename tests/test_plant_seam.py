@@ -93,8 +93,19 @@ def test_kernel_equals_reference_for_random_thetas() -> None:
     a, b = evaluate(p, th, "numba"), evaluate(p, th, "python")
     assert (a.solved == b.solved).all() and (a.steps == b.steps).all()
     np.testing.assert_allclose(a.final_state, b.final_state, rtol=1e-9, atol=1e-12)
-    f32 = evaluate(p, th, "numba", "float32")
-    assert f32.final_state.shape == (16, 3, 2)
+
+
+@pytest.mark.slow
+def test_float32_kernel_of_a_user_plant_follows_the_float64_one() -> None:
+    """The float32 search kernel of a user plant: the same shapes, final states within 1e-4 of the float64
+    kernel's where both end at the same step (the built-ins' float32 kernels run in the default set)."""
+    p = problem(f"{PLANT_FILE}:PLANT")
+    th = np.random.default_rng(3).standard_normal((16, p.n_params)) * 0.5  # unsaturated: no chaotic growth
+    a, f32 = evaluate(p, th, "numba"), evaluate(p, th, "numba", "float32")
+    assert f32.final_state.shape == a.final_state.shape == (16, 3, 2)
+    same = f32.steps == a.steps
+    assert same.mean() > 0.5
+    np.testing.assert_allclose(f32.final_state[same], a.final_state[same], rtol=1e-4, atol=1e-4)
 
 
 def test_controller_file_records_the_plant_and_refuses_a_changed_one(plant_copy: Path) -> None:
