@@ -113,7 +113,7 @@ def test_gear_argmax_and_speed_range_in_every_applied_control() -> None:
     assert seen_gears == {0, 1, 2} and unreachable > 0 and checked > 1000
 
 
-def test_gear_engine_agreement_and_trajectories() -> None:
+def test_gear_engine_agreement() -> None:
     prob = gear_problem(vvc=VVC("constant_margin"))
     thetas = np.random.default_rng(1).normal(0.0, 1.0, (16, prob.n_params))
     ref = evaluate_numpy(prob, thetas)
@@ -126,7 +126,13 @@ def test_gear_engine_agreement_and_trajectories() -> None:
     py = evaluate(prob, thetas[:6], "python")
     assert np.array_equal(py.steps, ref.steps[:6]) and np.array_equal(py.solved, ref.solved[:6])
     np.testing.assert_allclose(py.final_state, ref.final_state[:6], rtol=1e-9, atol=1e-9)
-    # the engine's applied speeds are the reference's, step by step
+
+
+@pytest.mark.slow
+def test_gear_trajectories_apply_the_references_speeds() -> None:
+    """The gear kernel's trace (one more kernel to compile): the applied speeds are the reference's, step by step."""
+    prob = gear_problem(vvc=VVC("constant_margin"))
+    thetas = np.random.default_rng(1).normal(0.0, 1.0, (16, prob.n_params))
     tr = trajectories(prob, thetas[2])
     for k in range(prob.n_tasks):
         np.testing.assert_allclose(tr[k]["controls"], rollout(prob, thetas[2], k, record=True)["controls"], atol=1e-9)

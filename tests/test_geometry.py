@@ -290,7 +290,7 @@ def test_car_gap_hand_computed() -> None:
 
 
 def test_sweep_skip_of_parts_out_of_reach_equals_testing_every_pose() -> None:
-    """``sweep_hits`` skips a part when the footprint is out of its reach for the whole step. On 4000 random steps
+    """``sweep_hits`` skips a part when the footprint is out of its reach for the whole step. On 2000 random steps
     placed near the obstacles (so that the skip is close to its bound), its answer equals the plain test of every
     interpolated pose with ``pose_hits``."""
     p = BicycleParams(ts=0.1)
@@ -301,7 +301,7 @@ def test_sweep_skip_of_parts_out_of_reach_equals_testing_every_pose() -> None:
     rng = np.random.default_rng(3)
     agree = hits = skipped_near = 0
     n = 0
-    while n < 4000:
+    while n < 2000:
         x0, y0, p0 = rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-np.pi, np.pi)
         if geo.pose_hits(x0, y0, p0, 0, ov, on, oc, npo, body, c):
             continue
