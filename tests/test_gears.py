@@ -2,7 +2,7 @@
 
 Validation with the field named; the argmax gear and its speed range in every applied control of the reference
 rollouts; numba == numpy bit for bit and both against the plain-Python reference; the controller file, verify and
-deploy.Controller; the C export refusing what it cannot write.
+tshc.online.Controller; the C export refusing what it cannot write.
 """
 
 from __future__ import annotations

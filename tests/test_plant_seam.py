@@ -253,36 +253,37 @@ LOGGING = "import logging; logging.basicConfig(level=logging.INFO)\n"
 
 
 def test_compile_cache_hit_and_invalidation(tmp_path: Path) -> None:
-    """First process compiles (announced) a kernel that calls a helper reading a module constant, equal to the
-    reference; a second one loads it from the disk cache. Editing a function the kernel does not use keeps the
-    compiled kernel; editing the constant or the helper gives a new kernel module."""
+    """Two processes started together need a kernel that calls a helper reading a module constant: one compiles it
+    (announced), the other waits and loads it; both equal the reference. A later process loads it from the disk
+    cache. Editing a function the kernel does not use keeps the compiled kernel; editing the constant or the helper
+    gives a new kernel module."""
     env = dict(os.environ, TSHC_CACHE_DIR=str(tmp_path / "cache"))
     plant_file = tmp_path / "point_mass_h.py"
     plant_file.write_text(HELPER_PLANT)
     ref = f"{plant_file}:PLANT"
 
-    def child(mode: str) -> tuple[list[str], str]:
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-c",
-                "import logging; logging.basicConfig(level=logging.INFO)\n" + CACHE_CHILD,
-                ref,
-                mode,
-            ],
-            capture_output=True,
-            text=True,
-            env=env,
-            check=True,
+    def start(mode: str) -> subprocess.Popen:
+        code = "import logging; logging.basicConfig(level=logging.INFO)\n" + CACHE_CHILD
+        return subprocess.Popen(
+            [sys.executable, "-c", code, ref, mode], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         )
-        return r.stdout.strip().splitlines(), r.stderr
+
+    def finish(proc: subprocess.Popen) -> tuple[list[str], str]:
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err
+        return out.strip().splitlines(), err
+
+    def child(mode: str) -> tuple[list[str], str]:
+        return finish(start(mode))
 
     def kernels() -> int:
         return len(list((tmp_path / "cache" / "kernels").glob("k_*.py")))
 
-    out1, err1 = child("run")
-    assert "once per machine" in err1
+    pair = [finish(p) for p in [start("run"), start("run")]]
+    assert sum("once per machine" in err for _, err in pair) == 1  # one compiled, the other waited for it
+    (out1, err1) = next(r for r in pair if "once per machine" in r[1])
     assert out1[0] == "0.0 True"  # kernel == reference exactly (a constant network, no elementary functions)
+    assert all(out[0] == out1[0] for out, _ in pair)
     assert kernels() == 1
     out2, err2 = child("run")
     assert "once per machine" not in err2 and out2[0] == out1[0]
@@ -380,7 +381,7 @@ int main(void) {
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 @pytest.mark.parametrize("kind", ["mlp", "gru"])
 def test_c_export_of_a_user_plant_matches_the_controller(tmp_path: Path, kind: str) -> None:
-    """The plant's feature function translated to C: tshc_step equals deploy.Controller.act step by step."""
+    """The plant's feature function translated to C: tshc_step equals tshc.online.Controller.act step by step."""
     from tshc.export.c import export_c
     from tshc.online.controller import Controller
     from tshc.problem.networks import RecurrentNet

@@ -3,7 +3,7 @@
 The cell equations against hand-written numpy of the published equations; the numba kernel bitwise against the
 numpy oracle and against the plain-Python reference over random parameters and tasks; the state reset at every
 task start (Alg. 1 step 11); the forget-gate bias initialisation at mean 1; the controller file round trip and
-``verify``; ``deploy.Controller`` carrying the state; and the C export of an LSTM and a GRU controller against
+``verify``; ``tshc.online.Controller`` carrying the state; and the C export of an LSTM and a GRU controller against
 Python on 10,000 random input sequences.
 """
 

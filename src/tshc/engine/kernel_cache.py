@@ -7,6 +7,10 @@ sources, so any change of what the kernel runs, of the generator or of numba giv
 never used again; an edit elsewhere in the plant's module (a comment, a function the kernel does not call) keeps
 the compiled kernel. numba keys its cached machine code on
 the CPU and its features too. The first compilation of a combination is announced on the ``tshc`` logger.
+
+Processes that need the same kernel at the same time compile it once: the first takes a lock file beside the
+module (``fcntl.flock``, where the platform has it) for its first call, the others wait for it and then load the
+machine code it wrote.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -125,26 +130,52 @@ def _uninterrupted(fn: Any, args: tuple[Any, ...]) -> Any:
     return out
 
 
+@contextmanager
+def _compile_lock(marker: Path):
+    """Hold an exclusive lock on ``marker``'s lock file while a kernel compiles, so that another process needing
+    the same kernel waits and then loads it instead of compiling it again. No lock where ``fcntl`` is missing or
+    the cache folder is read-only (then each process compiles, as without the lock)."""
+    try:
+        import fcntl
+
+        f = open(marker.with_suffix(".lock"), "a")  # noqa: SIM115 - closed below
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+    finally:
+        f.close()  # releases the lock
+
+
 def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
-    """Call a kernel function; the first call in a process is timed (compile or cache load) and, when the machine
-    has never compiled it, announced."""
+    """Call a kernel function; the first call in a process is timed (compile, wait for another process's compile,
+    or cache load) and, when the machine has never compiled it, announced."""
     fn = getattr(mod, fn_name)
     seen = mod.__dict__.setdefault("_tshc_called", set())
     if fn_name in seen:
         return fn(*args)
     marker: Path = mod.__dict__["_tshc_marker"].with_suffix(f".{fn_name}.compiled")
-    fresh = not marker.exists()
-    if fresh:
-        log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
     t0 = time.perf_counter()
-    out = _uninterrupted(fn, args)
-    dt = time.perf_counter() - t0
+    with _compile_lock(marker) if not marker.exists() else _no_lock():
+        fresh = not marker.exists()  # after the wait: another process may have compiled it meanwhile
+        if fresh:
+            log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
+        out = _uninterrupted(fn, args)
+        dt = time.perf_counter() - t0
+        if fresh:
+            try:
+                marker.touch()
+            except OSError:
+                pass
     COMPILE_S[0] += dt
     seen.add(fn_name)
     if fresh:
         log.info("compiled %s (%s) in %.1f s", mod.__dict__["_tshc_label"], fn_name, dt)
-        try:
-            marker.touch()
-        except OSError:
-            pass
     return out
+
+
+@contextmanager
+def _no_lock():
+    yield
