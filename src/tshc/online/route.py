@@ -227,7 +227,7 @@ def run_route(ctl: Controller, route: Route) -> dict:
 
 def route_figure(result: dict, ax: Any = None) -> Any:
     """The driven path, one colour per leg, each setpoint an arrow and each leg's end an x."""
-    from tshc.plots.figures import _car_axes, _heading_arrow, new_axes
+    from tshc.plots.figures import car_axes, heading_arrow, new_axes
 
     fig, ax = new_axes(ax, (7.5, 6))
     st, leg_of = result["states"], result["leg_of_step"]
@@ -239,10 +239,10 @@ def route_figure(result: dict, ax: Any = None) -> Any:
         status = "solved" if leg["solved"] else "not solved"
         ax.plot(pts[:, 0], pts[:, 1], color=c, lw=1.2, label=f"leg {k}: task {leg['task']}, {status}")
         ax.plot(pts[-1, 0], pts[-1, 1], "x", color=c)
-        _heading_arrow(ax, leg["setpoint"], c, length=1.0, lw=1.0)
+        heading_arrow(ax, leg["setpoint"], c, length=1.0, lw=1.0)
     ax.plot(st[0, 0], st[0, 1], "ko", ms=4, label="start")
     ax.legend(fontsize=7, loc="best")
-    _car_axes(ax, f"route: {result['legs_solved']}/{result['n_legs']} legs solved (arrows: setpoints, x: leg ends)")
+    car_axes(ax, f"route: {result['legs_solved']}/{result['n_legs']} legs solved (arrows: setpoints, x: leg ends)")
     fig.tight_layout()
     return fig
 

@@ -222,7 +222,7 @@ def errors(z, g, p):
     return (sqrt(gx * gx + gy * gy), abs(wrap(z[2] - g[2])), abs(z[3] - g[3]))
 
 
-def _vvc_values(problem) -> tuple[float, float, float]:
+def vvc_values(problem) -> tuple[float, float, float]:
     if problem is None:
         from tshc.problem.constraints import VVC
 
@@ -254,7 +254,7 @@ PLANT = Plant(
         "goal_delta_steer": Feature(goal_delta_steer, 5, (1.0, 1.0, math.pi, 5.0 / 3.6), n_scale=4),
     },
     extra_params=("vvc_kind", "vvc_margin", "vvc_radius"),
-    pack_extra=_vvc_values,
+    pack_extra=vvc_values,
     mirror=Mirror(states=("y", "psi"), controls=("delta",), by="psi"),
     errors=errors,
     units={"psi": "deg", "v": "km/h", "delta": "deg", "heading": "deg", "speed": "km/h"},

@@ -58,7 +58,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from tshc.plants import KMH, Channel, Feature, Plant, sincos, sqrt, wrap
-from tshc.plants.bicycle import BicycleParams, _vvc_values, vvc_window
+from tshc.plants.bicycle import BicycleParams, vvc_values, vvc_window
 
 # CommonRoad vehicle parameters (vehiclemodels 3.0.2, parameters/parameters_vehicle{1,2,3}.yaml and
 # parameters_tire.yaml): a, b [m], m [kg], I_z [kg m^2], h_s [m], steering min/max [rad], steering v_min/v_max
@@ -341,7 +341,7 @@ PLANT = Plant(
         "st_goal_delta_dyn": Feature(goal_delta_dyn, 7, SCALE + (0.5, 0.05), n_scale=6),
     },
     extra_params=("vvc_kind", "vvc_margin", "vvc_radius"),
-    pack_extra=_vvc_values,
+    pack_extra=vvc_values,
     doc="CommonRoad single-track model (ST, linear tyres, load transfer); commanded speed and steering angle.",
 )
 

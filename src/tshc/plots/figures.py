@@ -53,7 +53,7 @@ def _save(fig: Any, path: str | Path) -> Path:
     return Path(path)
 
 
-def _car_axes(ax, title: str) -> None:
+def car_axes(ax, title: str) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -94,7 +94,7 @@ def trajectory_figure(
         ax.plot(st[-1, 0], st[-1, 1], marker="x", color=c, ms=5, ls="")
         if goals is not None:
             g = goals[k]
-            _heading_arrow(ax, g, c, length=scale, lw=1.0)
+            heading_arrow(ax, g, c, length=scale, lw=1.0)
         if few:
             handles.append(
                 Line2D(
@@ -118,7 +118,7 @@ def trajectory_figure(
     if goals is not None:
         handles.append(Line2D([], [], color="0.3", marker=r"$\rightarrow$", ls="", ms=10, label="goal pose (heading)"))
     ax.legend(handles=handles, fontsize=7, loc="best")
-    _car_axes(ax, title)
+    car_axes(ax, title)
     fig.tight_layout()
     return fig
 
@@ -136,7 +136,7 @@ def plot_trajectories(
     return _save(trajectory_figure(trajs, labels_deg, title, goals), path)
 
 
-def _heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
+def heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
     ax.annotate(
         "",
         xy=(z[0] + length * math.cos(z[2]), z[1] + length * math.sin(z[2])),
@@ -169,13 +169,13 @@ def task_figure(
         ax.plot(st[:, 0], st[:, 1], color="tab:blue", lw=1.2, label="path")
     ax.plot(st[0, 0], st[0, 1], "ko", label="start pose (arrow: heading)")
     ax.plot(st[-1, 0], st[-1, 1], "ro", label="end pose (arrow: heading)")
-    _heading_arrow(ax, st[0], "k")
-    _heading_arrow(ax, st[-1], "r")
+    heading_arrow(ax, st[0], "k")
+    heading_arrow(ax, st[-1], "r")
     if goal is not None:
         ax.plot(goal[0], goal[1], "g+", ms=10, label="goal pose (arrow: heading)")
-        _heading_arrow(ax, goal, "g", length=1.0, lw=1.0)
+        heading_arrow(ax, goal, "g", length=1.0, lw=1.0)
     ax.legend(loc="best", fontsize=7)
-    _car_axes(ax, title)
+    car_axes(ax, title)
     fig.tight_layout()
     return fig
 
