@@ -16,6 +16,9 @@ from tshc.problem import parking
 from tshc.problem.tasks import TaskSet
 from tshc.search import curriculum
 
+#: with -n 2 this file's tests run on one worker: they share its kernels (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("exp6")
+
 DATA = Path(__file__).parent / "data" / "reeds_shepp_exp3_delta35.csv"
 
 

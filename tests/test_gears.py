@@ -26,6 +26,9 @@ from tshc.problem.features import Features
 from tshc.problem.networks import MLP, RecurrentNet
 from tshc.problem.tasks import Task, TaskSet, heading_grid
 
+#: with -n 2 this file's tests run on one worker: they share its kernels (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("gears")
+
 #: reverse, low, high
 GEARS = ((-10 * KMH, 0.0), (0.0, 15 * KMH), (10 * KMH, 50 * KMH))
 MODEL = BicycleParams(gears=GEARS)

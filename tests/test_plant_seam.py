@@ -27,6 +27,9 @@ from tshc.problem.features import Features
 from tshc.problem.networks import MLP
 from tshc.problem.tasks import Task
 
+#: with -n 2 this file's tests run on one worker: they share its kernels (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("plant_seam")
+
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 PLANT_FILE = HERE / "plants" / "point_mass.py"

@@ -33,6 +33,9 @@ from tshc.problem.tasks import DEG, Task, TaskSet, heading_grid
 from tshc.search.algorithm import TSHCConfig, TSHCState
 from tshc.search.algorithm import init as tshc_init
 
+#: with -n 2 this file's tests run on one worker: they share its kernels (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("recurrent")
+
 GCC = shutil.which("gcc")
 
 

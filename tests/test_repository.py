@@ -171,3 +171,19 @@ def test_nothing_outside_the_plants_knows_a_plant_by_name() -> None:
             if PLANT_NAME.search(line):
                 hits.append(f"src/tshc/{rel}:{n}: {line.strip()[:100]}")
     assert len(hits) <= PLANT_NAME_LINES_MAX, f"{len(hits)} lines name a built-in plant:\n" + "\n".join(hits)
+
+
+def test_no_private_names_imported_across_modules() -> None:
+    """A module of tshc imports no other module's private (underscore) names: what one part offers another is public."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "src" / "tshc").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("tshc"):
+                found += [
+                    f"{path.name}:{node.lineno} {a.name}"
+                    for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                ]
+    assert found == []
