@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -235,6 +236,19 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     # resuming with another seed is refused
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--seed", "4"])
     assert r.exit_code == 2 and "--seed: 4 differs from the checkpoint's 3" in r.output
+    assert "resume with --seed 3 or without --seed" in r.output
+    # another precision in the config is a difference of the config, named by its field
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--set", "run.precision=float32"])
+    assert r.exit_code == 2 and "run.precision: checkpoint (absent), now 'float32'" in r.output, r.output
+    assert "--precision:" not in r.output
+    # a checkpoint that lost its run table is refused by name, not with a traceback
+    lost = tmp_path / "lost"
+    shutil.copytree(out, lost)
+    ck = json.loads((lost / "checkpoint.json").read_text())
+    del ck["run"]
+    (lost / "checkpoint.json").write_text(json.dumps(ck))
+    r = runner.invoke(cli, ["train", "--out", str(lost), "--resume"])
+    assert r.exit_code == 2 and "checkpoint.run: missing" in r.output and "Traceback" not in r.output, r.output
     r = runner.invoke(cli, ["train", "--out", str(out), "--resume", "--set", "tshc.n=21"])
     assert r.exit_code == 2 and "CONFIG: differs from the config the checkpoint was started with" in r.output
     assert "in 1 field(s): tshc.n: checkpoint " in r.output and ", now 21;" in r.output

@@ -140,6 +140,12 @@ def read_checkpoint(path: Path) -> dict:
     if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
         fmt = doc.get("format") if isinstance(doc, dict) else None
         raise TrainError(f"checkpoint.format: {fmt!r} is not {CHECKPOINT_FORMAT!r}")
+    run = doc.get("run")
+    if not isinstance(run, dict):
+        raise TrainError(f"checkpoint.run: missing or not a table in {path}; the checkpoint cannot be resumed")
+    missing = [k for k in ("config", "seed", "backend", "precision") if k not in run]
+    if missing:
+        raise TrainError(f"checkpoint.run: lacks {', '.join(missing)} in {path}; the checkpoint cannot be resumed")
     return doc
 
 
@@ -151,14 +157,16 @@ def _is_gym(spec: TrainSpec | GymTrainSpec) -> TypeGuard[GymTrainSpec]:
 def _check_resume(ck: dict, spec: TrainSpec | GymTrainSpec) -> None:
     """Refuse to resume with settings other than the checkpoint's (the result would not be the same run)."""
     have, want = ck["run"], spec.fingerprint()
-    for key in ("seed", "backend", "precision"):
-        if key == "backend" and {have[key], want[key]} <= set(BITWISE_BACKENDS):
-            continue  # the same bits: a numba run may continue on ray and back
-        if have[key] != want[key]:
-            raise TrainError(
-                f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with the same"
-            )
-    if have["config"] != want["config"]:
+    if have["config"] == want["config"]:  # the same file: a difference comes from an option
+        for key in ("seed", "backend", "precision"):
+            if key == "backend" and {have[key], want[key]} <= set(BITWISE_BACKENDS):
+                continue  # the same bits: a numba run may continue on ray and back
+            if have[key] != want[key]:
+                raise TrainError(
+                    f"--{key}: {want[key]!r} differs from the checkpoint's {have[key]!r}; resume with "
+                    f"--{key} {have[key]} or without --{key}"
+                )
+    else:
         diffs = config_differences(have["config"], want["config"])
         shown = "; ".join(f"{k}: checkpoint {a}, now {b}" for k, a, b in diffs[:8])
         more = f" (and {len(diffs) - 8} more)" if len(diffs) > 8 else ""
