@@ -507,6 +507,15 @@ def test_main_export_writes_atomically_and_never_clobbers(built, tmp_path) -> No
     with pytest.raises(ValueError, match=r"format: 'rust' is not supported \(allowed: c\)"):
         main_export(src, tmp_path / "x.rs", fmt="rust")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.h", "controller.json"]  # no temp files
+    # on the command line, an --out in a missing folder (or a folder) is refused with exit 2, naming --out
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+
+    for bad, said in ((tmp_path / "missing" / "o.h", "does not exist"), (tmp_path, "is a directory")):
+        r = CliRunner().invoke(cli, ["export", str(src), "--out", str(bad)])
+        assert r.exit_code == 2 and "--out" in r.output and said in r.output, r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.h", "controller.json"]
 
 
 # ------------------------------------------------------------------------------- recorded closed loops (bit for bit)

@@ -316,6 +316,11 @@ def test_cli_verify_robust(trained, tmp_path: Path) -> None:
     r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--report", str(tmp_path / "o.json")])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o.png").stat().st_size > 1000
+    # a report in a missing folder, or a folder, is refused before the robustness run (exit 2, no traceback)
+    for bad, said in ((tmp_path / "missing" / "r.json", "does not exist"), (tmp_path, "is a directory")):
+        r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--report", str(bad)])
+        assert r.exit_code == 2 and "--report" in r.output and said in r.output, r.output
+        assert "perturbed rollouts" not in r.output
     spec.write_text("[params.mass]\nrel = 0.1\n")
     r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec)])
     assert r.exit_code == 2 and "robust.params.mass" in r.output

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from tshc.cli.options import no_check_hash_option, out_option, overwrite_option, plant_option
+from tshc.cli.options import no_check_hash_option, out_option, overwrite_option, plant_option, writable_file
 
 
 @click.command("export")
@@ -23,6 +23,7 @@ def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, 
     Exit code 2: CONTROLLER is not a valid controller file or does not match its recorded hashes."""
     from tshc.export.c import main_export
 
+    writable_file(out, "'--out'")
     try:
         path = main_export(controller, out, fmt=fmt, force=force, name_prefix=prefix, check_hash=not no_check_hash)
     except FileExistsError as e:

@@ -164,6 +164,15 @@ def floats(value: str, name: str, n: tuple[int, ...], fields: str = "") -> list[
     return items
 
 
+def writable_file(path: Path, hint: str) -> None:
+    """Refuse (exit 2, naming the option) before any work an output file whose folder does not exist or that is a
+    folder itself."""
+    if path.is_dir():
+        raise click.BadParameter(f"{path} is a folder; name the file to write", param_hint=hint)
+    if not path.parent.is_dir():
+        raise click.BadParameter(f"the folder {path.parent} does not exist; create it first", param_hint=hint)
+
+
 def need_matplotlib(figures: bool = True, hint: str = ", or pass --no-figures") -> None:
     """Refuse (exit 2) before any work when figures are asked for and matplotlib is not installed."""
     if not figures:

@@ -14,6 +14,7 @@ from tshc.cli.options import (
     backend_option,
     need_matplotlib,
     plant_option,
+    writable_file,
 )
 
 
@@ -91,6 +92,8 @@ def verify_cmd(
         raw = json.loads(controller.read_text(encoding="utf-8"))
     except (ValueError, UnicodeDecodeError) as e:
         raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
+    if robust is not None:  # before the re-simulation and the robustness run
+        writable_file(report or controller.with_name(controller.stem + ".robustness.json"), "'--report'")
     if (
         robust is not None
         and isinstance(raw, dict)
