@@ -118,6 +118,29 @@ def test_done_is_not_set_by_the_start_state(ctl) -> None:
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda c: c.act([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]), "state"),  # the pose only
+        (lambda c: c.act([0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]), "state"),  # one too many
+        (lambda c: c.act([0.0, float("nan"), 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]), "state"),
+        (lambda c: c.act([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, float("inf"), 0.0]), "goal"),
+        (lambda c: c.act("1234", [0.0, 0.0, 0.0, 0.0]), "state"),  # a string is not four numbers
+        (lambda c: c.reset([0.0, 0.0, float("nan"), 0.0]), "start_state"),
+        (lambda c: c.reset([0.0, 0.0, 0.0]), "start_state"),
+        (lambda c: c.plan("1234"), "setpoint"),
+        (lambda c: c.plan([1.0, 2.0, None, 0.0]), "setpoint"),
+    ],
+)
+def test_bad_states_are_refused_by_name(ctl, call, name: str) -> None:
+    """The online API checks what it is given: every state, finite numbers; a ValueError names the argument."""
+    ctl.reset([0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=rf"^{name}: .* must be 4 finite numbers \(x, y, psi, v\)"):
+        call(ctl)
+    ctl.reset([0.0, 0.0, 0.0, 0.0])  # still usable
+    assert np.all(np.isfinite(ctl.act([0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])))
+
+
 def test_done_latches_and_the_car_holds_still_for_10_s_in_c(ctl, doc, tmp_path) -> None:
     from test_export_c import CController
 

@@ -28,7 +28,7 @@ import numpy as np
 from tshc.engine import reference as ref
 from tshc.files.controller_file import problem_from_dict, read_controller
 from tshc.online.mirror import mirror_controls, mirror_obstacles, mirror_state, mirror_workspace, reflected_controls
-from tshc.online.poses import HEADING_WEIGHT, check_pose, nearest_start, obstacles_from, pose_index
+from tshc.online.poses import HEADING_WEIGHT, check_pose, check_state, nearest_start, obstacles_from, pose_index
 from tshc.online.setpoints import Plan, SetpointServing
 from tshc.problem import Problem
 from tshc.problem.rewards import wrap_angle
@@ -128,11 +128,7 @@ class Controller(SetpointServing):
         """
         if mirror:
             reflected_controls(self.plant)  # ValueError for a plant without a symmetry
-        if len(start_state) != self.plant.n_state:
-            raise ValueError(
-                f"start_state: {self.plant.name} has {self.plant.n_state} states ({', '.join(self.plant.states)}), "
-                f"got {len(start_state)} numbers"
-            )
+        start_state = check_state(start_state, self.plant, "start_state")
         nc = self.plant.n_control
         self.u_prev = [
             float(start_state[self.plant.states.index(c.prev_state)]) if c.prev_state is not None else 0.0
@@ -166,7 +162,8 @@ class Controller(SetpointServing):
         """
         if not self._ready:
             raise RuntimeError("Controller.act: call reset(start_state) first")
-        key = tuple(float(c) for c in goal)
+        state, goal = check_state(state, self.plant, "state"), check_state(goal, self.plant, "goal")
+        key = tuple(goal)
         if key != self._done_goal:
             self.done, self._run, self._done_goal = False, 0, key
         if self.mirror:

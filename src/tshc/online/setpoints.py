@@ -20,7 +20,7 @@ import numpy as np
 
 from tshc.engine import reference as ref
 from tshc.online.mirror import in_reflected_half, mirror_state, reflected_controls
-from tshc.online.poses import check_pose, pose_index
+from tshc.online.poses import check_pose, check_state, pose_index
 from tshc.plants import UNITS, Plant, wrap
 from tshc.problem.rewards import wrap_angle
 
@@ -226,11 +226,7 @@ class SetpointServing:
         :class:`SetpointError`.
         """
         pose_index(self.plant, "plan")  # ValueError for a plant without a pose
-        n = self.plant.n_state
-        sp = tuple(float(c) for c in setpoint)
-        if len(sp) != n or not all(math.isfinite(c) for c in sp):
-            names = ", ".join(self.plant.states)
-            raise ValueError(f"setpoint: {list(setpoint)!r} must be {n} finite numbers ({names})")
+        sp = tuple(check_state(setpoint, self.plant, "setpoint"))
         mirror = self.plant.mirror is not None and in_reflected_half(self.plant, sp)
         z = mirror_state(self.plant, sp) if mirror else list(sp)
         i = self._select(z, weights, heading_weight)
