@@ -280,9 +280,9 @@ class Plant:
                     raise ValueError(f"plant.mirror: {s!r} is not a state")
             if m.by not in self.angles:
                 raise ValueError(f"plant.mirror.by: {m.by!r} must be one of the plant's angles")
-            for c in m.controls:
-                if c not in [ch.name for ch in self.controls]:
-                    raise ValueError(f"plant.mirror.controls: {c!r} is not a control channel")
+            for name in m.controls:
+                if name not in [ch.name for ch in self.controls]:
+                    raise ValueError(f"plant.mirror.controls: {name!r} is not a control channel")
         for name, unit in self.units.items():
             if unit not in UNITS:
                 raise ValueError(f"plant.units[{name}]: {unit!r} is not one of {', '.join(UNITS)}")
