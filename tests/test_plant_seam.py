@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from tshc.cli import cli
 from tshc.engine import evaluate, trajectories
 from tshc.engine.codegen import PlantCodeError, plant_function_source
 from tshc.files.controller_file import controller_dict, problem_from_dict, verify
@@ -629,3 +631,49 @@ def test_plot_writes_the_figures_a_plant_declares(tmp_path: Path) -> None:
     )
     assert plot_run(tmp_path) == {"x": tmp_path / "x.png"}
     assert (tmp_path / "x.png").stat().st_size > 1000
+
+
+# ------------------------------------------------------------------------------------ a plant author's mistakes
+def _variant(tmp_path: Path, name: str, old: str, new: str) -> str:
+    text = PLANT_FILE.read_text().replace('name="point_mass"', f'name="{name}"')
+    assert old in text
+    path = tmp_path / f"{name}.py"
+    path.write_text(text.replace(old, new))
+    return f"{path}:PLANT"
+
+
+def test_a_plant_file_that_fails_to_load_is_named_with_its_line(tmp_path: Path) -> None:
+    """A channel without its limits (a TypeError while the module runs) is reported with the file and line, as a
+    PlantError; on the command line: exit 2, no traceback."""
+    ref = _variant(
+        tmp_path, "pm_nolimits", 'Channel("force", "f_min", "f_max", "df_min", "df_max")', 'Channel("force")'
+    )
+    line = next(i for i, s in enumerate(Path(ref[:-6]).read_text().splitlines(), 1) if 'Channel("force")' in s)
+    with pytest.raises(PlantError, match=rf"pm_nolimits\.py:{line} failed to load: TypeError: .*missing"):
+        load_plant_ref(ref)
+    r = CliRunner().invoke(cli, ["export", "--plant", ref, str(tmp_path / "none.json"), "--out", "o.h"])
+    assert r.exit_code == 2 and "failed to load: TypeError" in r.output and r.exception is not None
+    assert isinstance(r.exception, SystemExit)
+    bad = tmp_path / "pm_syntax.py"
+    bad.write_text("x = (\n")
+    with pytest.raises(PlantError, match=r"pm_syntax\.py:1 failed to load: SyntaxError"):
+        load_plant_ref(f"{bad}:PLANT")
+
+
+def test_inverted_limits_and_a_step_of_the_wrong_length_are_refused(tmp_path: Path) -> None:
+    """Limits read from the parameter record must be finite with lo <= hi; a step must return one value per
+    state. Both are refused when the problem is built, before any rollout."""
+    ref = _variant(
+        tmp_path,
+        "pm_inverted",
+        "f_min: float = -1.0\n    f_max: float = 1.0",
+        "f_min: float = 3.0\n    f_max: float = -3.0",
+    )
+    with pytest.raises(ValueError, match=r"model\.params\.f_min, model\.params\.f_max: channel 'force' needs finite"):
+        problem(ref)
+    ref = _variant(tmp_path, "pm_nanrate", "df_max: float = 4.0", 'df_max: float = float("nan")')
+    with pytest.raises(ValueError, match=r"model\.params\.df_min, model\.params\.df_max"):
+        problem(ref)
+    ref = _variant(tmp_path, "pm_three", "return (x + ts * v, v + ts * u[0] / p.mass)", "return (x + ts * v, v, 0.0)")
+    with pytest.raises(ValueError, match=r"plant 'pm_three': step returns 3 values for its 2 states \(x, v\)"):
+        problem(ref)

@@ -37,6 +37,19 @@ def register(plant: Plant) -> Plant:
     return plant
 
 
+def _where(e: BaseException, path: Path | None = None) -> str:
+    """``:LINE`` of the innermost frame of ``e``'s traceback in ``path`` (any file when ``path`` is None), or ''."""
+    import traceback
+
+    if isinstance(e, SyntaxError) and e.lineno:
+        return f":{e.lineno}"
+    frames = [f for f in traceback.extract_tb(e.__traceback__) if path is None or Path(f.filename) == path]
+    if not frames:
+        return ""
+    f = frames[-1]
+    return f":{f.lineno}" if path is not None else f" ({f.filename}:{f.lineno})"
+
+
 def load_plant_ref(ref: str) -> Plant:
     """Import a plant named ``module:ATTR`` or ``path/to/file.py:ATTR`` (``ATTR`` defaults to ``PLANT``) and
     register it. Only call this for a reference the user chose (command line or their own config)."""
@@ -51,12 +64,18 @@ def load_plant_ref(ref: str) -> Plant:
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
-        spec.loader.exec_module(module)
+        try:
+            spec.loader.exec_module(module)
+        except Exception as e:  # the plant author's code: say where, without a traceback
+            sys.modules.pop(name, None)
+            raise PlantError(f"plant: {path}{_where(e, path)} failed to load: {type(e).__name__}: {e}") from None
     else:
         try:
             module = importlib.import_module(mod_part)
         except ImportError as e:
             raise PlantError(f"plant: cannot import {mod_part!r}: {e}") from None
+        except Exception as e:
+            raise PlantError(f"plant: module {mod_part!r}{_where(e)} failed to load: {type(e).__name__}: {e}") from None
     plant = getattr(module, attr, None)
     if not isinstance(plant, Plant):
         raise PlantError(f"plant: {ref!r} does not name a tshc.plants.plant.Plant (attribute {attr!r})")

@@ -146,6 +146,7 @@ class Problem:
         if getattr(self.model, "n_gears", 0) and not any(c.gears for c in plant.controls):
             raise ValueError(f"model.params.gears: plant {self.model_name} has no channel that takes gears")
         m = self.model
+        self._check_limits()
         for k, t in enumerate(self.tasks):
             t.check_for(plant, k)
             if t.perturbation is not None:
@@ -165,6 +166,39 @@ class Problem:
                         )
         if self.has_obstacles:
             self._check_start_poses()
+
+    def _check_limits(self) -> None:
+        """Every channel's limits are finite numbers with lo <= hi (absolute and rate), read from the parameter
+        record; a plant's step returns one number per state (a wrong count would be simulated silently)."""
+        plant, m = self.plant, self.model
+        for c in plant.controls:
+            for a, b in ((c.lo, c.hi), (c.rate_lo, c.rate_hi)):
+                if a is None or b is None:
+                    continue
+                lo, hi = getattr(m, a, None), getattr(m, b, None)
+                if not (
+                    isinstance(lo, (int, float))
+                    and isinstance(hi, (int, float))
+                    and math.isfinite(lo)
+                    and math.isfinite(hi)
+                    and lo <= hi
+                ):
+                    raise ValueError(
+                        f"model.params.{a}, model.params.{b}: channel {c.name!r} needs finite limits with "
+                        f"{a} <= {b}, got {lo!r} and {hi!r}"
+                    )
+        if self.tasks:
+            z = tuple(float(v) for v in self.tasks[0].start)
+            u = tuple(0.0 for _ in plant.controls)
+            try:
+                out = plant.step(z, u, plant.record(m, self), float(m.ts))
+            except Exception:  # noqa: BLE001 - a step that fails here fails in the rollout, with its own message
+                return
+            if len(out) != plant.n_state:
+                raise ValueError(
+                    f"plant {plant.name!r}: step returns {len(out)} values for its {plant.n_state} states "
+                    f"({', '.join(plant.states)})"
+                )
 
     @property
     def has_obstacles(self) -> bool:
