@@ -88,10 +88,10 @@ def test_obstacles_passed_explicitly_replace_the_tasks(bay, theta_wander) -> Non
     np.testing.assert_array_equal(d["states"], r["states"][: d["steps"] + 1])  # the same run up to the crash
     before = trajectory_clearance(d["states"][:-1, :3], 0, pack_obstacles([[wall]]), _body(bay))
     assert 0.0 < before < 0.2  # the last pose before the crash was near the wall
-    # an obstacle under the car (file form): a crash on the first step
+    # an obstacle under the car (file form): the start is refused, as training refuses it (semantics §10)
     ring = [[x - 0.5, y - 0.5], [x + 0.5, y - 0.5], [x + 0.5, y + 0.5], [x - 0.5, y + 0.5], [x - 0.5, y - 0.5]]
-    hit = ctl.drive_from(bay.tasks[0].start, obstacles=[{"name": "box", "polygon": ring}])
-    assert hit["crashed"] and hit["collision"] and hit["steps"] == 1 and hit["min_clearance"] == 0.0
+    with pytest.raises(ValueError, match=r"^start: the footprint at the start pose .* touches obstacles\[0\] \(box\)"):
+        ctl.drive_from(bay.tasks[0].start, obstacles=[{"name": "box", "polygon": ring}])
     with pytest.raises(ValueError, match=r"obstacles\[0\]"):
         ctl.drive_from(bay.tasks[0].start, obstacles=[{"polygon": [[0, 0], [1, 0]]}])
 

@@ -355,7 +355,18 @@ class Controller(SetpointServing):
         task = self.problem.tasks[k]
         if t_max is not None and not (isinstance(t_max, (int, np.integer)) and t_max >= 1):
             raise ValueError(f"t_max: {t_max!r} must be an integer >= 1 (steps)")
-        out = self.closed_loop(z, g, task, False, task.t_max if t_max is None else int(t_max), obstacles)
+        obs = tuple(task.obstacles) if obstacles is None else obstacles_from(obstacles)
+        if obs:  # semantics §10: a start whose footprint touches an obstacle is refused, as in training
+            from tshc.problem.geometry import touching
+
+            ix, iy, ip = pose_index(self.plant, "start")
+            i = touching(self.problem.model, obs, z[ix], z[iy], z[ip])
+            if i is not None:
+                name = f" ({obs[i].name})" if obs[i].name else ""
+                raise ValueError(
+                    f"start: the footprint at the start pose ({z[ix]}, {z[iy]}, {z[ip]}) touches obstacles[{i}]{name}"
+                )
+        out = self.closed_loop(z, g, task, False, task.t_max if t_max is None else int(t_max), obs)
         out["parked"] = out["solved"]
         out.update({"task": k, "start_distance": dist, "start": list(z), "goal": list(g)})
         return out

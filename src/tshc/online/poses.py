@@ -62,17 +62,23 @@ def pose_of(plant: Plant, z: Sequence[float]) -> tuple[float, float, float]:
     return float(z[ix]), float(z[iy]), float(z[ip])
 
 
+def _finite_numbers(z: Any) -> list[float] | None:
+    """``z`` as a list of finite floats, or None (a string, a non-number, NaN or an infinity)."""
+    if isinstance(z, (str, bytes)):
+        return None
+    try:
+        vals = [float(c) for c in z]
+    except (TypeError, ValueError):
+        return None
+    return vals if all(math.isfinite(c) for c in vals) else None
+
+
 def check_state(z: Any, plant: Plant, name: str) -> list[float]:
     """Every state of ``plant`` from the caller, as finite floats; ValueError naming ``name`` for another length, a
     string, a non-number or a NaN / infinity (a measured state with them would give meaningless controls)."""
-    vals: list[float] = []
-    if not isinstance(z, (str, bytes)):
-        try:
-            vals = [float(c) for c in z]
-        except (TypeError, ValueError):
-            vals = []
+    vals = _finite_numbers(z)
     n = plant.n_state
-    if len(vals) != n or not all(math.isfinite(c) for c in vals):
+    if vals is None or len(vals) != n:
         raise ValueError(f"{name}: {z!r} must be {n} finite numbers ({', '.join(plant.states)})")
     return vals
 
@@ -81,14 +87,9 @@ def check_pose(z: Any, plant: Plant, name: str = "start") -> tuple[float, ...]:
     """A state from the caller: the 3 pose numbers (the other states 0: the bicycle standing) or every state,
     finite; ValueError naming ``name`` otherwise."""
     pose = pose_index(plant, name)
-    vals: list[float] = []
-    if not isinstance(z, (str, bytes)):
-        try:
-            vals = [float(c) for c in z]
-        except (TypeError, ValueError):
-            vals = []
+    vals = _finite_numbers(z)
     n = plant.n_state
-    if len(vals) not in (3, n) or not all(math.isfinite(c) for c in vals):
+    if vals is None or len(vals) not in (3, n):
         raise ValueError(
             f"{name}: {z!r} must be 3 finite numbers (the pose {', '.join(plant.pose_states or ())}) or {n} "
             f"({', '.join(plant.states)})"
