@@ -478,6 +478,10 @@ def test_tiny_exp6_run_writes_a_verified_certificate(tmp_path) -> None:
     assert b["tasks"] == 6 and b["verify_ok"]
     doc = json.loads((tmp_path / "bay" / "controller.json").read_text())
     assert all("clearance" in t["result"] and t["obstacles"] for t in doc["tasks"])
+    # the summary's minimum clearance is over the certified poses only (a crash has clearance 0)
+    rows = json.loads((tmp_path / "bay" / "tasks.json").read_text())["tasks"]
+    certified = [r["clearance_m"] for r in rows if r["solved"]]
+    assert b["min_clearance_m"] == (min(certified) if certified else None)
 
 
 @pytest.mark.slow

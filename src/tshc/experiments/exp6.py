@@ -573,7 +573,8 @@ def reproduce(
             "stages": stages,
             "verify_ok": not failures,
             "verify_failures": failures[:5],
-            "min_clearance_m": min((r["clearance_m"] for r in rows), default=None),
+            # over the certified poses: a crashed pose's clearance is 0 and says nothing of the controller's margin
+            "min_clearance_m": min((r["clearance_m"] for r in solved), default=None),
             "mean_direction_changes_solved": float(np.mean([r["direction_changes"] for r in solved]))
             if solved
             else None,
