@@ -127,8 +127,9 @@ def test_controller_file_records_the_plant_and_refuses_a_changed_one(plant_copy:
     # the plant's code changes: the same name now refers to other code
     plant_copy.write_text(plant_copy.read_text().replace("u[0] / p.mass", "u[0] / p.mass * 1.01"))
     load_plant_ref(ref)
-    with pytest.raises(PlantError, match=r"model\.plant\.source_sha256: .*code changed"):
+    with pytest.raises(PlantError, match=r"model\.plant\.source_sha256: .*code changed") as e:
         problem_from_dict(doc)
+    assert f"loaded from {plant_copy.resolve()} has" in str(e.value)  # the file, not an internal module name
     issues = verify(doc)
     assert len(issues) == 1 and issues[0].startswith("invalid controller file: model.plant.source_sha256")
 
@@ -139,8 +140,11 @@ def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
     theta = np.zeros(p.n_params)
     doc = controller_dict(p, theta, results=evaluate(p, theta[None], "python"))
     doc["model"]["name"] = "not_loaded_plant"
-    with pytest.raises(PlantError, match=r"nor a loaded one.*--plant"):
+    with pytest.raises(PlantError, match=r"nor a loaded one \(loaded now: .*point_mass.*\).*--plant") as e:
         problem_from_dict(doc)
+    # the path is the file's word: the message says that passing it runs that code, and whose hash it must have
+    sha = doc["model"]["plant"]["source_sha256"]
+    assert "the file says its plant's code is" in str(e.value) and f"begins {sha[:16]}" in str(e.value)
 
 
 def test_cli_verify_needs_plant_option(tmp_path: Path, plant_copy: Path) -> None:

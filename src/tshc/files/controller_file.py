@@ -30,7 +30,7 @@ from tshc.files.validate import integer as _integer
 from tshc.files.validate import is_int as _is_int
 from tshc.files.validate import keys as _keys
 from tshc.files.validate import numbers as _numbers
-from tshc.plants import BUILTIN_PLANTS, Plant, PlantError, get_plant
+from tshc.plants import BUILTIN_PLANTS, Plant, PlantError, get_plant, plant_names
 from tshc.problem import Problem
 from tshc.problem.constraints import VVC, VVC_KINDS
 from tshc.problem.features import Features
@@ -117,14 +117,23 @@ def _plant(m: dict) -> Plant:
         plant = get_plant(name)
     except PlantError:
         ref = rec.get("ref") if rec else None
+        loaded = [n for n in plant_names() if n not in BUILTIN_PLANTS]
+        have = f" (loaded now: {', '.join(loaded)})" if loaded else ""
+        if ref:  # the file's word only: say whose code that is before anyone runs it
+            sha = str(rec.get("source_sha256", ""))[:16] if rec else ""
+            advice = (
+                f"the file says its plant's code is {ref!r}; --plant {ref} would run that code, so check it is "
+                f"yours first (the file's source hash begins {sha})"
+            )
+        else:
+            advice = "pass --plant module:PLANT"
         raise PlantError(
-            f"model.name: {name!r} is neither a built-in plant ({', '.join(BUILTIN_PLANTS)}) nor a loaded one; tshc "
-            f"runs plant code only when you name it: pass --plant {ref or 'module:PLANT'} "
-            "(Python: tshc.plants.load_plant_ref)"
+            f"model.name: {name!r} is neither a built-in plant ({', '.join(BUILTIN_PLANTS)}) nor a loaded "
+            f"one{have}; tshc runs plant code only when you name it: {advice} (Python: tshc.plants.load_plant_ref)"
         ) from None
     if rec is not None and not plant.builtin and rec["source_sha256"] != plant.source_hash():
         raise PlantError(
-            f"model.plant.source_sha256: the plant {name!r} loaded from {plant.module} has source hash "
+            f"model.plant.source_sha256: the plant {name!r} loaded from {plant.source} has source hash "
             f"{plant.source_hash()[:16]}..., the file was made with {str(rec['source_sha256'])[:16]}...; the plant's "
             "code changed since the controller was certified, so its claims cannot be trusted"
         )

@@ -406,6 +406,12 @@ class Plant:
         return self.step.__module__
 
     @property
+    def source(self) -> str:
+        """Where the plant's code lives, for messages: its module's file, else the module's name."""
+        f = getattr(sys.modules.get(self.module), "__file__", None)
+        return str(f) if f else self.module
+
+    @property
     def builtin(self) -> bool:
         """Shipped with tshc (defined in the ``tshc.plants`` package)."""
         return self.module.startswith("tshc.plants.")
