@@ -85,7 +85,8 @@ def _config() -> dict[str, dict[str, Any]]:
             "sigma_min": sigma["sigma_min"],
             # numba lanes per work item (at most). Most candidates crash within ~100 steps and a few run all 500,
             # so an item's last long rollouts dominate; with 32 lanes they drain cheaply and a [4609 x 32] float64
-            # weight tile (1.2 MB) stays in L2. 1.1-3x faster than 128 (docs/benchmarks.md); results do not
+            # weight tile (1.2 MB) stays in L2. On TSHC's batches 2.7-3x faster than 128 in float64, 1.5-1.9x in
+            # float32 (docs/benchmarks.md, Experiment 2); results do not
             # depend on it.
             "block": 32,
             "precision": raw["run"]["precision"],  # search precision; every figure is a float64 re-simulation
