@@ -166,8 +166,11 @@ def test_numpy_scalars_serialise(docs, tmp_path: Path) -> None:
 
 def test_read_refuses_other_formats(tmp_path: Path) -> None:
     (tmp_path / "a.json").write_text(json.dumps({"format": "something/2"}))
-    with pytest.raises(ValueError, match="format"):
+    with pytest.raises(ValueError, match=r"^format: 'something/2' is not a tshc controller format; a tshc controller"):
         read_controller(tmp_path / "a.json")
+    (tmp_path / "n.json").write_text(json.dumps({"model": {}}))  # no format at all: said so, not "None"
+    with pytest.raises(ValueError, match=r"^format: missing; a tshc controller file has one of tshc-controller/"):
+        read_controller(tmp_path / "n.json")
     (tmp_path / "b.json").write_text("{not json")
     with pytest.raises(ValueError, match="not a JSON"):
         read_controller(tmp_path / "b.json")

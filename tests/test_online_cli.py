@@ -305,6 +305,7 @@ def test_final_line_says_how_long_compilation_took() -> None:
     assert again.startswith("already complete, nothing trained or written: ") and "wrote" not in again
     many = final_line(dict(s, unsolved_tasks=list(range(12))), Path("r"), False)
     assert "tasks[9] ... (12 in all)" in many and "tasks[10]" not in many
+    assert "; 1 iteration in 7.0 s" in final_line(dict(s, iterations=1), Path("r"), False)
 
 
 def test_help_an_experiment_or_a_plot_declares_is_read_when_a_command_shows_it(tmp_path: Path) -> None:

@@ -155,7 +155,8 @@ def final_line(s: dict, out: Path, already_done: bool) -> str:
     return (
         f"{head}theta* solves {s['tasks_solved']}/{s['n_tasks']} tasks (float64)"
         + (f", unsolved {names}" if unsolved else "")
-        + f"; {s['iterations']} iterations {took}, {s['rollout_steps_per_s'] or 0:.3g} rollout-steps/s; "
+        + f"; {s['iterations']} iteration{'' if s['iterations'] == 1 else 's'} {took}, "
+        f"{s['rollout_steps_per_s'] or 0:.3g} rollout-steps/s; "
         f"verify {'ok' if s['verify_ok'] else 'FAILED'}; " + (f"run in {out}" if already_done else f"wrote {out}")
     )
 

@@ -338,7 +338,8 @@ def check_format(doc: Any) -> dict:
     doc = _obj(doc, "document")
     fmt = doc.get("format")
     if fmt not in FORMATS:
-        raise ValueError(f"format: {fmt!r} is not a tshc controller file; expected one of {', '.join(FORMATS)}")
+        what = "missing" if fmt is None else f"{fmt!r} is not a tshc controller format"
+        raise ValueError(f"format: {what}; a tshc controller file has one of {', '.join(FORMATS)}")
     return doc
 
 
