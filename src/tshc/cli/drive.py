@@ -8,7 +8,15 @@ from pathlib import Path
 
 import click
 
-from tshc.cli.options import floats, json_option, need_matplotlib, no_check_hash_option, out_option, plant_option
+from tshc.cli.options import (
+    INPUT_FILE,
+    floats,
+    json_option,
+    need_matplotlib,
+    no_check_hash_option,
+    out_option,
+    plant_option,
+)
 
 #: the fields of a pose on the command line
 POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
@@ -16,7 +24,7 @@ POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
 
 @click.command("drive")
 @plant_option
-@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("controller", type=INPUT_FILE)
 @click.option(
     "--setpoint",
     default=None,
@@ -34,7 +42,7 @@ POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
 @click.option(
     "--obstacles",
     "obstacles_path",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=INPUT_FILE,
     default=None,
     help="Obstacles of this JSON file (a list of {'polygon': ring} / {'parts': [ring, ...]}, docs/format.md) "
     "instead of the tasks' own; an empty list drives without any.",
@@ -42,7 +50,7 @@ POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
 @click.option(
     "--route",
     "route_path",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=INPUT_FILE,
     default=None,
     help="Instead of one setpoint: drive the [[setpoint]] sequence of this TOML route, re-planning at each one "
     "(docs/usage.md, Routes).",

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import click
 
-from tshc.cli.options import no_check_hash_option, out_option, overwrite_option, plant_option, writable_file
+from tshc.cli.options import INPUT_FILE, no_check_hash_option, out_option, overwrite_option, plant_option, writable_file
 
 
 @click.command("export")
 @plant_option
-@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("controller", type=INPUT_FILE)
 @click.option("--format", "fmt", type=click.Choice(["c"]), default="c", show_default=True, help="Output language.")
 @out_option("Header file to write, e.g. controller.h.", directory=False)
 @click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")

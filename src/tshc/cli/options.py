@@ -164,6 +164,16 @@ def floats(value: str, name: str, n: tuple[int, ...], fields: str = "") -> list[
     return items
 
 
+#: an existing input file (not a folder), as a Path
+INPUT_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+def refuse_existing(path: Path, overwrite: bool, hint: str = "'--out'") -> None:
+    """Refuse (exit 2) before any work to replace an existing result file unless ``--overwrite`` was given."""
+    if path.exists() and not overwrite:
+        raise click.BadParameter(f"{path} already exists; pass --overwrite to replace it", param_hint=hint)
+
+
 def writable_file(path: Path, hint: str) -> None:
     """Refuse (exit 2, naming the option) before any work an output file whose folder does not exist or that is a
     folder itself."""

@@ -20,6 +20,7 @@ from tshc.cli.options import (
     overwrite_option,
     precision_option,
     quiet_option,
+    refuse_existing,
     resume_option,
     seed_option,
     seeds_option,
@@ -125,10 +126,7 @@ def reproduce_exp5(
     need_matplotlib(not no_figures)
     set_quiet(quiet)
     chosen = csv_choice(parts, exp5.PARTS, "--parts")
-    if (out / "summary.json").exists() and not overwrite:
-        raise click.BadParameter(
-            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-        )
+    refuse_existing(out / "summary.json", overwrite)
     summary = exp5.reproduce(
         out,
         seed=seed,
@@ -623,10 +621,7 @@ def reproduce_compare(
     set_quiet(quiet)
     part_list = csv_choice(parts, compare.PARTS, "'--parts'")
     seed_list = csv_ints(seeds, "'--seeds'")
-    if (out / "summary.json").exists() and not overwrite:
-        raise click.BadParameter(
-            f"{out / 'summary.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-        )
+    refuse_existing(out / "summary.json", overwrite)
     overrides = {k: v for k, v in (("n_restarts", restarts), ("n_iter", iterations)) if v is not None}
     s = compare.reproduce(
         out,

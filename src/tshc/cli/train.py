@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from tshc.cli.options import (
+    INPUT_FILE,
     allow_import_option,
     backend_option,
     out_option,
@@ -22,7 +23,7 @@ from tshc.cli.options import (
 
 @click.command("train")
 @plant_option
-@click.argument("config", required=False, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("config", required=False, type=INPUT_FILE)
 @out_option(
     "Run directory (created if missing): controller.json, log.jsonl, summary.json, checkpoint.json.",
 )

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from tshc.cli.options import (
+    INPUT_FILE,
     DeclaredCommand,
     DeclaredOption,
     allow_import_option,
@@ -20,7 +21,7 @@ from tshc.cli.options import (
 
 @click.command("verify", cls=DeclaredCommand)
 @plant_option
-@click.argument("controller", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("controller", type=INPUT_FILE)
 @backend_option(
     ["auto", "numba", "python"],
     "Engine for the float64 re-simulation (python: the plain libm reference, about 10,000 steps/s). auto: numba "
@@ -47,7 +48,7 @@ from tshc.cli.options import (
 @click.option(
     "--robust",
     "robust",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=INPUT_FILE,
     default=None,
     help="Also re-simulate every task on perturbed plant instances drawn from this TOML spec (docs/usage.md, "
     "Robustness) and write a separate robustness report.",

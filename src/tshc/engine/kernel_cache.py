@@ -24,7 +24,7 @@ import sys
 import tempfile
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -158,7 +158,7 @@ def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
         return fn(*args)
     marker: Path = mod.__dict__["_tshc_marker"].with_suffix(f".{fn_name}.compiled")
     t0 = time.perf_counter()
-    with _compile_lock(marker) if not marker.exists() else _no_lock():
+    with _compile_lock(marker) if not marker.exists() else nullcontext():
         fresh = not marker.exists()  # after the wait: another process may have compiled it meanwhile
         if fresh:
             log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
@@ -174,8 +174,3 @@ def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
     if fresh:
         log.info("compiled %s (%s) in %.1f s", mod.__dict__["_tshc_label"], fn_name, dt)
     return out
-
-
-@contextmanager
-def _no_lock():
-    yield
