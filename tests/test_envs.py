@@ -376,3 +376,19 @@ def test_registered_ids_give_the_recorded_episodes(env_id):
             assert (steps, short) == (n, rewards)
             np.testing.assert_allclose(final, state, rtol=0, atol=4.5e-16)
         assert full == want
+
+
+def test_ids_made_without_importing_tshc_first():
+    """Gymnasium 1.x has no plugin entry points; its ``module:id`` form imports the registering module itself."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gymnasium as gym\n"
+        "assert 'tshc' not in sys.modules\n"
+        "env = gym.make('tshc.gym.envs:tshc/KinematicBicycle-v0')\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(type(env.unwrapped).__name__, obs.shape[0])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["KinematicBicycleEnv", "4"]

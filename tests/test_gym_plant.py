@@ -32,6 +32,7 @@ from tshc.gym import (
     verify_gym_file,
     write_gym_controller,
 )
+from tshc.gym.success import check_env_id_import
 from tshc.problem.networks import MLP, RecurrentNet
 from tshc.search.algorithm import SigmaRule, TSHCConfig
 from tshc.search.runner import run_tshc
@@ -387,3 +388,30 @@ def test_train_cli_end_to_end_and_resume(tmp_path: Path) -> None:
     assert runner.invoke(cli, ["verify", str(b / "controller.json")]).exit_code == 0
     again = runner.invoke(cli, ["train", "--resume", "--out", str(b), "--quiet"])
     assert again.exit_code == 0 and "already complete" in again.output
+
+
+def test_an_env_id_that_imports_a_module_needs_consent(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``module:id`` makes gymnasium import the module: a file naming one is refused unless the user names the id."""
+    marker = tmp_path / "imported"
+    (tmp_path / "tshc_probe_envs.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    doc = gym_controller_dict(_toy(), np.zeros(3))
+    doc["env"]["id"] = "tshc_probe_envs:Toy-v0"
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(doc))
+    result = CliRunner().invoke(cli, ["verify", str(path)])
+    assert result.exit_code == 2, result.output
+    assert "env.id: 'tshc_probe_envs:Toy-v0' would import and run the module 'tshc_probe_envs'" in result.output
+    assert "--allow-import tshc_probe_envs:Toy-v0" in result.output
+    cfg = tmp_path / "toy.toml"
+    cfg.write_text(TOY_TOML)
+    with pytest.raises(ConfigError, match=r"^gym.env_id: 'tshc_probe_envs:Toy-v0' would import and run"):
+        load_config(cfg, overrides=['gym.env_id="tshc_probe_envs:Toy-v0"'])
+    assert not marker.exists()
+    with pytest.raises(GymImportRefused, match=r"^env.id: "):
+        verify_gym_file(path, allow_import="tshc_probe_envs:Other-v0")
+    assert not marker.exists()
+    check_env_id_import("tshc.gym.envs:tshc/KinematicBicycle-v0", False, "env.id")  # tshc's own: no consent needed
+    check_env_id_import("tshc_probe_envs:Toy-v0", ["tshc_probe_envs:Toy-v0"], "env.id")
+    with pytest.raises(GymImportRefused, match=r"^gym.env_id: "):
+        check_env_id_import("tshc_probe_envs:Toy-v0", False, "gym.env_id")

@@ -19,6 +19,7 @@ from tshc.gym.evaluator import evaluate_gym
 from tshc.gym.plant import MAX_STEPS_RANGE, GymnasiumMissingError, GymProblem, GymTask, require_gymnasium
 from tshc.gym.success import (
     GymImportRefused,
+    check_env_id_import,
     import_allowed,
     module_source_sha256,
     resolve_import_path,
@@ -185,6 +186,7 @@ def gym_problem_from_dict(doc: dict, allow_import: bool | str | Iterable[str] = 
     env = doc.get("env")
     if not isinstance(env, dict) or not isinstance(env.get("id"), str):
         raise GymFileError("env.id: missing; expected a table env with a string id")
+    check_env_id_import(env["id"], allow_import, "env.id")
     kwargs = env.get("kwargs", {})
     if not isinstance(kwargs, dict):
         raise GymFileError(f"env.kwargs: {kwargs!r} must be a table")

@@ -15,7 +15,7 @@ from typing import Any
 from tshc.files.validate import ValidationError as ConfigError
 from tshc.files.validate import int_field, is_int, keys, section
 from tshc.gym.plant import MAX_STEPS_RANGE, GymnasiumMissingError, GymProblem, GymTask, require_gymnasium
-from tshc.gym.success import import_allowed, resolve_import_path
+from tshc.gym.success import GymImportRefused, check_env_id_import, import_allowed, resolve_import_path
 from tshc.gym.train import BACKEND, PRECISION
 from tshc.problem.networks import NETWORK_KINDS, make_network
 
@@ -58,7 +58,8 @@ def _success(g: dict, allow_import: bool | str | Iterable[str]) -> str | Callabl
         raise ConfigError(
             f"gym.success: {success!r} must be 'terminated', 'info:KEY' or a table {{callable = \"module:qualname\"}}"
         )
-    if allow_import and allow_import is not True:
+    named = [allow_import] if isinstance(allow_import, str) else [] if isinstance(allow_import, bool) else allow_import
+    if allow_import and allow_import is not True and any(p != g.get("env_id") for p in named):
         raise ConfigError("--allow-import: the config's gym.success is not a callable; nothing to import")
     return success
 
@@ -111,6 +112,10 @@ def read_gym_tables(doc: dict, allow_import: bool | str | Iterable[str] = ()) ->
     env_id = g.get("env_id")
     if not isinstance(env_id, str) or not env_id:
         raise ConfigError(f"gym.env_id: {env_id!r} must be a non-empty string, a registered Gymnasium id")
+    try:
+        check_env_id_import(env_id, allow_import, "gym.env_id")
+    except GymImportRefused as e:
+        raise ConfigError(str(e)) from None
     kwargs = g.get("env_kwargs", {})
     if not isinstance(kwargs, dict):
         raise ConfigError(f"gym.env_kwargs: expected a table, got {type(kwargs).__name__}")

@@ -58,6 +58,25 @@ def module_source_sha256(module: str) -> tuple[str, str]:
     return hashlib.sha256(Path(origin).read_bytes()).hexdigest(), origin
 
 
+def env_id_module(env_id: str) -> str | None:
+    """The module ``gymnasium.make`` imports before it makes ``env_id`` (its ``module:id`` form), or None."""
+    mod, sep, _ = env_id.partition(":")
+    return mod if sep else None
+
+
+def check_env_id_import(env_id: str, allow_import: bool | str | Iterable[str], field: str) -> None:
+    """Refuse an id of the form ``module:id`` whose module is not tshc's own unless ``allow_import`` names the id:
+    making that env imports and runs the module (GymImportRefused naming ``field``)."""
+    mod = env_id_module(env_id)
+    if mod is None or mod == "tshc" or mod.startswith("tshc."):
+        return
+    if not import_allowed(env_id, allow_import):
+        raise GymImportRefused(
+            f"{field}: {env_id!r} would import and run the module {mod!r} before making the env; name it on the "
+            f"command line to allow it (--allow-import {env_id})"
+        )
+
+
 def check_success(success: Any) -> tuple[str, Any]:
     """``("terminated", None)``, ``("info", KEY)`` or ``("callable", fn)``; ValueError naming ``success``."""
     if isinstance(success, str):
