@@ -216,7 +216,8 @@ def test_train_loop_equals_run_tshc_and_writes_outputs(tmp_path: Path) -> None:
 def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     cfg, out = _tiny(tmp_path, n_iter=2), tmp_path / "run"
     runner = CliRunner()
-    assert runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--quiet"]).exit_code == 0
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--quiet"])
+    assert r.exit_code == 0 and r.output.startswith("theta* solves ") and r.output.count("\n") == 1  # the summary
     before = {f: (out / f).read_bytes() for f in ("controller.json", "log.jsonl", "summary.json")}
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--seed", "4"])
     assert r.exit_code == 2
@@ -233,14 +234,15 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     assert r.exit_code == 0 and "already complete, nothing trained or written" in r.output
     assert "wrote" not in r.output
     assert {f: (out / f).read_bytes() for f in before} == before
-    # resuming with another seed is refused
+    # resuming with another seed is refused, before the header that announces the resume
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--seed", "4"])
     assert r.exit_code == 2 and "--seed: 4 differs from the checkpoint's 3" in r.output
     assert "resume with --seed 3 or without --seed" in r.output
+    assert "tshc train:" not in r.output and "resuming" not in r.output
     # another precision in the config is a difference of the config, named by its field
     r = runner.invoke(cli, ["train", str(cfg), "--out", str(out), "--resume", "--set", "run.precision=float32"])
     assert r.exit_code == 2 and "run.precision: checkpoint (absent), now 'float32'" in r.output, r.output
-    assert "--precision:" not in r.output
+    assert "--precision:" not in r.output and "tshc train:" not in r.output
     # a checkpoint that lost its run table is refused by name, not with a traceback
     lost = tmp_path / "lost"
     shutil.copytree(out, lost)
@@ -249,6 +251,13 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
     (lost / "checkpoint.json").write_text(json.dumps(ck))
     r = runner.invoke(cli, ["train", "--out", str(lost), "--resume"])
     assert r.exit_code == 2 and "checkpoint.run: missing" in r.output and "Traceback" not in r.output, r.output
+    # a log shorter than the checkpoint counts is refused before the header too, and left as it is
+    short = tmp_path / "short"
+    shutil.copytree(out, short)
+    (short / "log.jsonl").write_text((out / "log.jsonl").read_text().splitlines()[0] + "\n")
+    r = runner.invoke(cli, ["train", str(cfg), "--out", str(short), "--resume"])
+    assert r.exit_code == 2 and "has 1 complete rows, the checkpoint counts 4" in r.output, r.output
+    assert "tshc train:" not in r.output and len((short / "log.jsonl").read_text().splitlines()) == 1
     r = runner.invoke(cli, ["train", "--out", str(out), "--resume", "--set", "tshc.n=21"])
     assert r.exit_code == 2 and "CONFIG: differs from the config the checkpoint was started with" in r.output
     assert "in 1 field(s): tshc.n: checkpoint " in r.output and ", now 21;" in r.output

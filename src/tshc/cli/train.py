@@ -89,7 +89,7 @@ def train_cmd(
     --resume).
     """
     from tshc.files.config import ConfigError, load_config
-    from tshc.search.train import TrainError, check_dir, progress_printer, spec_from_checkpoint, train
+    from tshc.search.train import TrainError, check_dir, check_resume, progress_printer, spec_from_checkpoint, train
 
     try:
         check_dir(out, resume, force)
@@ -101,6 +101,8 @@ def train_cmd(
             spec = load_config(
                 config, seed=seed, backend=backend, precision=precision, overrides=overrides, allow_import=allow_import
             )
+        if resume:  # every refusal of the resume before the header
+            check_resume(out, spec)
     except (ConfigError, TrainError) as e:
         raise click.UsageError(str(e)) from None
     ray_options: dict | None = None

@@ -198,20 +198,48 @@ def config_differences(a, b, prefix: str = "") -> list[tuple[str, str, str]]:
     return [] if a == b else [(prefix or "config", repr(a), repr(b))]
 
 
+def check_resume(out: str | os.PathLike, spec: TrainSpec | GymTrainSpec) -> tuple[dict, TSHCState]:
+    """Refuse (TrainError) to resume the run in ``out`` with ``spec``: a checkpoint that cannot be read, was
+    started with other settings or holds no valid state, or a ``log.jsonl`` with fewer rows than it counts.
+    Touches nothing; returns the checkpoint and its state."""
+    out = Path(out)
+    ck = read_checkpoint(out / "checkpoint.json")
+    _check_resume(ck, spec)
+    try:
+        state = TSHCState.from_state_dict(ck["state"])
+    except (KeyError, ValueError, TypeError) as e:
+        raise TrainError(f"checkpoint.state: not a valid TSHC state ({e})") from None
+    try:
+        n_log = int(ck["book"]["n_log"])
+    except (KeyError, ValueError, TypeError) as e:
+        raise TrainError(
+            f"checkpoint.book: lacks a row count n_log ({e!r}); the checkpoint cannot be resumed"
+        ) from None
+    _log_lines(out / "log.jsonl", n_log)
+    return ck, state
+
+
 # ------------------------------------------------------------------------------------------------ progress
 # ------------------------------------------------------------------------------------------------ the loop
-def _read_log(path: Path, n: int) -> list[dict]:
-    """The first ``n`` rows of ``log.jsonl``; the file is cut back to exactly those rows."""
-    rows: list[dict] = []
+def _log_lines(path: Path, n: int) -> list[bytes]:
+    """The first ``n`` rows of ``log.jsonl`` as lines; TrainError when it has fewer. Reads only."""
     if not path.exists():
         if n:
             raise TrainError(f"--resume: {path} is missing but the checkpoint counts {n} rows")
-        return rows
+        return []
     with open(path, "rb") as f:
         lines = f.read().split(b"\n")
     good = [ln for ln in lines if ln.strip()][:n]
     if len(good) < n:
         raise TrainError(f"--resume: {path} has {len(good)} complete rows, the checkpoint counts {n}")
+    return good
+
+
+def _read_log(path: Path, n: int) -> list[dict]:
+    """The first ``n`` rows of ``log.jsonl``; the file is cut back to exactly those rows."""
+    if not path.exists() and not n:
+        return []
+    good = _log_lines(path, n)
     rows = [json.loads(ln) for ln in good]
     with open(path, "wb") as f:
         f.write(b"".join(ln + b"\n" for ln in good))
@@ -245,12 +273,7 @@ def train(
     problem, T = spec.problem, spec.problem.n_tasks
     ck_path, log_path = out / "checkpoint.json", out / "log.jsonl"
     if resume:
-        ck = read_checkpoint(ck_path)
-        _check_resume(ck, spec)
-        try:
-            state = TSHCState.from_state_dict(ck["state"])
-        except (KeyError, ValueError, TypeError) as e:
-            raise TrainError(f"checkpoint.state: not a valid TSHC state ({e})") from None
+        ck, state = check_resume(out, spec)
         book = ck["book"]
         history = _read_log(log_path, int(book["n_log"]))
         book["resumes"] = int(book.get("resumes", 0)) + 1
