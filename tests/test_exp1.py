@@ -114,7 +114,7 @@ def test_reproduce_core_methods(tmp_path):
     part["complete"], part["records"] = False, part["records"][:-1]
     (out / "summary.json").write_text(json.dumps(part))
     kw = dict(seeds=[1, 0], methods=["tshc", "openai_es"], quiet=True, resume=True)
-    with pytest.raises(ValueError, match="used --budget 60, not 61"):
+    with pytest.raises(ValueError, match="used --budget-rollouts 60, not 61"):
         exp1.reproduce(out, budget=61, **kw)
     again = exp1.reproduce(out, budget=60, **kw)
 

@@ -102,7 +102,7 @@ def _small_reproduction(out, precision: list[str]) -> dict:
     assert bad.exit_code == 2 and "on_single_track takes a kinematic_bicycle" in bad.output
     assert s["throughput"]["dyn"]["ratio_kinematic_over_dynamic"] > 0
     again = CliRunner().invoke(cli, [*args, "1"])
-    assert again.exit_code == 2 and "already exists" in again.output
+    assert again.exit_code == 2 and f"{out / 'summary.json'}, " in again.output and "already exist;" in again.output
     return s
 
 

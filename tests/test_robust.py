@@ -306,23 +306,23 @@ def test_cli_verify_robust(trained, tmp_path: Path) -> None:
     spec = tmp_path / "r.toml"
     spec.write_text('samples = 3\nseed = 1\n[params.wheelbase]\ndist = "uniform"\nrel = 0.05\n[delay]\nmax = 1\n')
     runner = CliRunner()
-    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--no-figure"])
+    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--no-figures"])
     assert r.exit_code == 0, r.output
     assert "perturbed rollouts solved" in r.output
     rep = json.loads((tmp_path / "ctrl.robustness.json").read_text())
     assert rep["format"] == "tshc-robustness/1" and rep["robustness"]["total"]["rollouts"] == 6
     assert ctrl.read_bytes() == before  # the certificate is never touched
     pytest.importorskip("matplotlib")
-    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--report", str(tmp_path / "o.json")])
+    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--out", str(tmp_path / "o.json")])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o.png").stat().st_size > 1000
     # a report in a missing folder, or a folder, is refused before the robustness run (exit 2, no traceback)
     for bad, said in ((tmp_path / "missing" / "r.json", "does not exist"), (tmp_path, "is a directory")):
-        r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--report", str(bad)])
-        assert r.exit_code == 2 and "--report" in r.output and said in r.output, r.output
+        r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--out", str(bad)])
+        assert r.exit_code == 2 and "'--out'" in r.output and said in r.output, r.output
         assert "perturbed rollouts" not in r.output
     spec.write_text("[params.mass]\nrel = 0.1\n")
-    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec)])
+    r = runner.invoke(cli, ["verify", str(ctrl), "--robust", str(spec), "--overwrite"])  # the report of the first run
     assert r.exit_code == 2 and "robust.params.mass" in r.output
 
 
@@ -351,7 +351,7 @@ def test_cartpole_kernel_matches_reference() -> None:
 
 
 def test_robust_module_needs_no_plot_extra() -> None:
-    """tshc.robust and tshc verify --robust --no-figure import no matplotlib (the ``plot`` extra)."""
+    """tshc.robust and tshc verify --robust --no-figures import no matplotlib (the ``plot`` extra)."""
     import subprocess
     import sys
 

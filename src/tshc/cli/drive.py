@@ -15,7 +15,10 @@ from tshc.cli.options import (
     need_matplotlib,
     no_check_hash_option,
     out_option,
+    overwrite_option,
     plant_option,
+    quiet_option,
+    refuse_existing,
 )
 
 #: the fields of a pose on the command line
@@ -55,7 +58,8 @@ POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
     help="Instead of one setpoint: drive the [[setpoint]] sequence of this TOML route, re-planning at each one "
     "(docs/usage.md, Routes).",
 )
-@out_option("With --route: write route.json and route.png (needs matplotlib) into this directory.", required=False)
+@out_option("With --route only: write route.json and route.png (needs matplotlib) into this directory.", required=False)
+@overwrite_option("Replace route.json and route.png in --out.")
 @click.option(
     "--no-strict",
     "no_strict",
@@ -71,6 +75,7 @@ POSE_FIELDS = "X_M,Y_M,PSI_DEG[,V_KMH]"
 )
 @no_check_hash_option
 @json_option("Print the plan and the result as one JSON object.")
+@quiet_option("Print only the final line (the result; with --route the totals).")
 def drive_cmd(
     controller: Path,
     setpoint: str | None,
@@ -78,10 +83,12 @@ def drive_cmd(
     obstacles_path: Path | None,
     route_path: Path | None,
     out: Path | None,
+    overwrite: bool,
     no_strict: bool,
     weights: str | None,
     no_check_hash: bool,
     as_json: bool,
+    quiet: bool,
 ):
     """Drive CONTROLLER (kinematic bicycle) to a setpoint, or from a start pose, in simulation and report.
 
@@ -98,22 +105,31 @@ def drive_cmd(
     from tshc.files.controller_file import IntegrityError
     from tshc.online import Controller, SetpointError
 
-    if route_path is not None and (setpoint is not None or start is not None or obstacles_path is not None):
+    if route_path is not None and (
+        setpoint is not None or start is not None or obstacles_path is not None or weights is not None or no_strict
+    ):
         raise click.UsageError(
-            "give either --setpoint or --route (--route drives its own setpoints: leave out --setpoint, --start and "
-            "--obstacles)"
+            "give either --setpoint or --route (--route drives its own setpoints with the weights and strictness of "
+            "ROUTE.toml: leave out --setpoint, --start, --obstacles, --weights and --no-strict)"
         )
     if setpoint is None and route_path is None and start is None:
         raise click.UsageError("give either --setpoint or --route (or --start alone: drive from a start pose)")
+    if out is not None and route_path is None:
+        raise click.BadParameter(
+            "applies to --route only (--setpoint and --start write no files; --json prints the result)",
+            param_hint="'--out'",
+        )
+    if setpoint is None and (weights is not None or no_strict):
+        raise click.UsageError("--weights and --no-strict apply to --setpoint (the goal tuple it is served by)")
+    w = floats(weights, "'--weights'", (3,), "W_D,W_PSI,W_V", nonnegative=True) if weights is not None else None
     if route_path is not None:
-        _drive_route(controller, route_path, out, no_check_hash, as_json)
+        _drive_route(controller, route_path, out, overwrite, no_check_hash, as_json, quiet)
         return
     z0 = None
     if start is not None:
         z = floats(start, "'--start'", (3, 4), POSE_FIELDS)
         z0 = [z[0], z[1], math.radians(z[2]), (z[3] if len(z) == 4 else 0.0) / 3.6]
     obstacles = _read_obstacles(obstacles_path) if obstacles_path is not None else None
-    w = floats(weights, "'--weights'", (3,)) if weights is not None else None
     try:
         ctl = Controller.load(controller, check_hash=not no_check_hash)
     except IntegrityError as e:
@@ -122,7 +138,7 @@ def drive_cmd(
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     if setpoint is None:
         assert z0 is not None
-        _drive_from(ctl, z0, obstacles, as_json)
+        _drive_from(ctl, z0, obstacles, as_json, quiet)
         return
     sp = floats(setpoint, "'--setpoint'", (3, 4), POSE_FIELDS)
     sp = [sp[0], sp[1], math.radians(sp[2]), (sp[3] if len(sp) == 4 else 0.0) / 3.6]
@@ -134,11 +150,16 @@ def drive_cmd(
                 "from Python (PartitionedController.drive)",
                 param_hint="'CONTROLLER'",
             )
+        if w is not None:
+            raise click.BadParameter(
+                "a partition by start pose picks its member by --start, not by weights; leave out --weights",
+                param_hint="'--weights'",
+            )
         try:
             d = ctl.drive(sp, start=z_start, obstacles=obstacles)
         except ValueError as e:
-            raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-        _report_setpoint_drive(ctl.members[d["member"]], d, sp, as_json)
+            raise click.BadParameter(str(e), param_hint=_hint(e)) from None
+        _report_setpoint_drive(ctl.members[d["member"]], d, sp, as_json, quiet)
         return
     try:
         d = ctl.drive(sp, start=z_start, weights=w, strict=not no_strict, obstacles=obstacles)
@@ -147,8 +168,23 @@ def drive_cmd(
             str(e).replace("pass strict=False, CLI --no-strict,", "pass --no-strict"), param_hint="'--setpoint'"
         ) from None
     except ValueError as e:
-        raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-    _report_setpoint_drive(ctl, d, sp, as_json)
+        raise click.BadParameter(str(e), param_hint=_hint(e)) from None
+    _report_setpoint_drive(ctl, d, sp, as_json, quiet)
+
+
+#: the option a drive's ValueError is about, by the field its message starts with (else the file)
+_FIELD_OPTIONS = {
+    "weights": "'--weights'",
+    "obstacles": "'--obstacles'",
+    "start": "'--start'",
+    "setpoint": "'--setpoint'",
+}
+
+
+def _hint(e: Exception) -> str:
+    """The option to name for a drive's ValueError: the one whose field its message starts with, else CONTROLLER."""
+    field = str(e).split(":", 1)[0].split("[", 1)[0].strip()
+    return _FIELD_OPTIONS.get(field, "'CONTROLLER'")
 
 
 #: what ``tshc drive --json`` reports of a run besides the plan
@@ -177,7 +213,7 @@ def _fmt_crash(d: dict) -> str:
     return out
 
 
-def _drive_from(ctl, z0: list[float], obstacles, as_json: bool) -> None:
+def _drive_from(ctl, z0: list[float], obstacles, as_json: bool, quiet: bool = False) -> None:
     """``tshc drive CONTROLLER --start X,Y,PSI_DEG[,V_KMH]``: from a start pose to the shared goal."""
     import math
 
@@ -195,10 +231,12 @@ def _drive_from(ctl, z0: list[float], obstacles, as_json: bool) -> None:
         sd = d["start_distance"]
         where = "on it" if sd == 0.0 else f"{sd:.3f} m from it"
         g = d["goal"]
-        click.echo(
-            f"start [{z0[0]:g} m, {z0[1]:g} m, {math.degrees(z0[2]):g} deg, {z0[3] * 3.6:g} km/h]: nearest "
-            f"training start pose {owner} ({where}); goal [{g[0]:.3f} m, {g[1]:.3f} m, {math.degrees(g[2]):.2f} deg]"
-        )
+        if not quiet:
+            click.echo(
+                f"start [{z0[0]:g} m, {z0[1]:g} m, {math.degrees(z0[2]):g} deg, {z0[3] * 3.6:g} km/h]: nearest "
+                f"training start pose {owner} ({where}); goal [{g[0]:.3f} m, {g[1]:.3f} m, "
+                f"{math.degrees(g[2]):.2f} deg]"
+            )
         click.echo(
             f"drove {d['steps']} steps ({d['steps'] * ts:.2f} s, path {-d['path_length']:.2f} m): "
             f"{'parked' if d['parked'] else 'NOT parked'}{_fmt_crash(d)}"
@@ -207,7 +245,7 @@ def _drive_from(ctl, z0: list[float], obstacles, as_json: bool) -> None:
         raise SystemExit(1)
 
 
-def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool) -> None:
+def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool, quiet: bool = False) -> None:
     """The report of ``tshc drive --setpoint`` (one controller, or the member that drove)."""
     import math
 
@@ -223,12 +261,13 @@ def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool) -> None
             return f"{e['distance']:.3f} m, {math.degrees(e['heading']):.2f} deg, {e['speed'] * 3.6:.2f} km/h"
 
         goal = p["goal"]
-        click.echo(
-            f"setpoint [{sp[0]:g} m, {sp[1]:g} m, {math.degrees(sp[2]):g} deg, {sp[3] * 3.6:g} km/h]: served by "
-            f"tasks[{p['task']}] (goal heading {math.degrees(goal[2]):.2f} deg{', mirrored' if p['mirror'] else ''}), "
-            f"whose reached goal is {fmt(p['error'])} from the setpoint "
-            f"({'certified' if p['certified'] else 'NOT certified'}: tolerances {fmt(t)})"
-        )
+        if not quiet:
+            click.echo(
+                f"setpoint [{sp[0]:g} m, {sp[1]:g} m, {math.degrees(sp[2]):g} deg, {sp[3] * 3.6:g} km/h]: served by "
+                f"tasks[{p['task']}] (goal heading {math.degrees(goal[2]):.2f} deg"
+                f"{', mirrored' if p['mirror'] else ''}), whose reached goal is {fmt(p['error'])} from the setpoint "
+                f"({'certified' if p['certified'] else 'NOT certified'}: tolerances {fmt(t)})"
+            )
         click.echo(
             f"drove {d['steps']} steps ({d['steps'] * ctl.ts:.2f} s, path {-d['path_length']:.2f} m), "
             f"{'done at the served goal' if d['goal_reached'] else 'the served goal not reached'}; final error "
@@ -239,7 +278,15 @@ def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool) -> None
         raise SystemExit(1)
 
 
-def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_hash: bool, as_json: bool) -> None:
+def _drive_route(
+    controller: Path,
+    route_path: Path,
+    out: Path | None,
+    overwrite: bool,
+    no_check_hash: bool,
+    as_json: bool,
+    quiet: bool = False,
+) -> None:
     """``tshc drive CONTROLLER --route ROUTE.toml``: one line per leg and the totals (tshc.online.route)."""
     import math
 
@@ -250,6 +297,7 @@ def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_
 
     if out is not None:
         need_matplotlib(hint="")
+        refuse_existing([out / "route.json", out / "route.png"], overwrite)
     try:
         ctl = Controller.load(controller, check_hash=not no_check_hash)
     except (IntegrityError, ValueError) as e:
@@ -271,7 +319,7 @@ def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_
     if as_json:
         click.echo(json.dumps(doc, default=float))
     else:
-        for leg in res["legs"]:
+        for leg in [] if quiet else res["legs"]:
             err = leg["error"]
             click.echo(
                 f"leg {leg['leg']}: tasks[{leg['task']}]{' mirrored' if leg['mirror'] else ''}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import click
@@ -14,13 +15,20 @@ from tshc.cli.options import INPUT_FILE, no_check_hash_option, out_option, overw
 @click.argument("controller", type=INPUT_FILE)
 @click.option("--format", "fmt", type=click.Choice(["c"]), default="c", show_default=True, help="Output language.")
 @out_option("Header file to write, e.g. controller.h.", directory=False)
-@click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")
+@click.option(
+    "--prefix",
+    default="tshc",
+    show_default=True,
+    callback=lambda ctx, param, value: _check_prefix(value, ctx, param),
+    help="Prefix of the generated C names: a C identifier of 1-32 characters.",
+)
 @overwrite_option("Replace an existing, different --out file.", "force")
 @no_check_hash_option
 def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, no_check_hash: bool) -> None:
     """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan).
 
-    Exit code 2: CONTROLLER is not a valid controller file or does not match its recorded hashes."""
+    Exit code 2: CONTROLLER is not a valid controller file or does not match its recorded hashes, --prefix is not a
+    C identifier, or --out exists with other content (without --overwrite)."""
     from tshc.export.c import main_export
 
     writable_file(out, "'--out'")
@@ -31,3 +39,16 @@ def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, 
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     click.echo(f"wrote {path}")
+
+
+#: a C identifier of 1-32 characters (the prefix of every generated name)
+C_PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
+
+
+def _check_prefix(value: str, ctx: click.Context, param: click.Parameter) -> str:
+    """``--prefix``: refused (exit 2, naming it) before the file is read unless it is a C identifier."""
+    if not C_PREFIX.fullmatch(value):
+        raise click.BadParameter(
+            f"{value!r} must be a C identifier of 1-32 characters ([A-Za-z_][A-Za-z0-9_]*)", ctx=ctx, param=param
+        )
+    return value

@@ -1,5 +1,12 @@
-"""What the commands share: option decorators (``--out``, ``--seed``, ``--precision``, ``--plant``, ...), the
-parsing of comma-separated option values, the logger set-up, and help text that another module declares."""
+"""What the commands share: option decorators (``--out``, ``--overwrite``, ``--quiet``, ``--seed``, ``--precision``,
+``--plant``, ...), the parsing of comma-separated option values, the checks of output paths, the logger set-up, and
+help text that another module declares.
+
+One option vocabulary for every command (docs/usage.md, "Options every command spells the same"): ``--out`` is
+where a command's output goes (a folder, or one file where the command says so), ``--overwrite`` lets it replace
+files that exist there (refused otherwise, exit 2), ``--resume`` continues an interrupted run, ``--quiet`` prints
+only the final summary, ``--no-figures`` skips the PNG figures, ``--budget-rollouts`` / ``--budget-s`` are budgets
+in rollouts / seconds. A second spelling an option accepts (``aliases``) is left out of ``--help``."""
 
 from __future__ import annotations
 
@@ -64,13 +71,41 @@ ny_option = click.option(
 )
 
 
-def out_option(help: str, required: bool = True, directory: bool = True) -> Callable:
-    """``--out``: the directory a command writes into (``directory=False``: one file)."""
+class AliasOption(click.Option):
+    """An option with further spellings (``aliases``) that the command line accepts and ``--help`` does not show;
+    an error message names the option by its first spelling."""
+
+    def __init__(self, param_decls: Sequence[str], aliases: Sequence[str] = (), **kwargs: Any) -> None:
+        super().__init__([*param_decls, *aliases], **kwargs)
+        self.aliases = tuple(aliases)
+
+    def _shown(self) -> list[str]:
+        return [o for o in self.opts if o not in self.aliases]
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        opts = self.opts
+        self.opts = self._shown()
+        try:
+            return super().get_help_record(ctx)
+        finally:
+            self.opts = opts
+
+    def get_error_hint(self, ctx: click.Context | None) -> str:
+        return " / ".join(f"'{o}'" for o in self._shown())
+
+
+def option(*param_decls: str, aliases: Sequence[str] = (), **kwargs: Any) -> Callable:
+    """``click.option`` with hidden ``aliases`` (:class:`AliasOption`)."""
+    return click.option(*param_decls, cls=AliasOption, aliases=aliases, **kwargs)
+
+
+def out_option(help: str, required: bool = True, directory: bool = True, aliases: Sequence[str] = ()) -> Callable:
+    """``--out``: where a command's output goes, the folder it writes into (``directory=False``: one file)."""
     if directory:
         kind = click.Path(file_okay=False, dir_okay=True, path_type=Path)
     else:
         kind = click.Path(dir_okay=False, path_type=Path)
-    return click.option("--out", "out", required=required, type=kind, help=help)
+    return option("--out", "out", aliases=aliases, required=required, type=kind, help=help)
 
 
 def seed_option(help: str = "Random seed.", default: int | None = 0) -> Callable:
@@ -99,16 +134,18 @@ def backend_option(choices: Sequence[str], help: str, default: str | None = None
     )
 
 
-def flag(name: str, help: str, dest: str | None = None) -> Callable:
+def flag(name: str, help: str, dest: str | None = None, aliases: Sequence[str] = ()) -> Callable:
     """An on/off option such as ``--quiet``, ``--overwrite``, ``--resume``, ``--no-figures``, ``--json``."""
-    return click.option(name, *([dest] if dest else []), is_flag=True, help=help)
+    return option(name, *([dest] if dest else []), aliases=aliases, is_flag=True, help=help)
 
 
-def quiet_option(help: str) -> Callable:
+def quiet_option(help: str = "Print only the final summary line.") -> Callable:
+    """``--quiet``: no progress lines and no notes (kernel compilation); the final summary only."""
     return flag("--quiet", help)
 
 
 def overwrite_option(help: str, dest: str | None = None) -> Callable:
+    """``--overwrite``: replace the files in ``--out`` that the command writes (refused without it, exit 2)."""
     return flag("--overwrite", help, dest)
 
 
@@ -117,7 +154,27 @@ def resume_option(help: str = "Continue the interrupted run in --out from its ch
 
 
 def no_figures_option(help: str = "Skip the PNG figures (no matplotlib needed).") -> Callable:
-    return flag("--no-figures", help)
+    """``--no-figures`` (also spelled ``--no-figure``)."""
+    return flag("--no-figures", help, "no_figures", aliases=("--no-figure",))
+
+
+def budget_rollouts_option(help: str, default: int) -> Callable:
+    """``--budget-rollouts``: a budget counted in full rollouts (also spelled ``--budget``)."""
+    return option(
+        "--budget-rollouts",
+        "budget_rollouts",
+        aliases=("--budget",),
+        type=click.IntRange(min=1),
+        default=default,
+        show_default=True,
+        help=help,
+    )
+
+
+def budget_s_option(help: str, default: float, min_open: bool = False) -> Callable:
+    """``--budget-s``: a budget in seconds (``min_open``: any positive number, else at least 1 s)."""
+    kind = click.FloatRange(min=0.0, min_open=True) if min_open else click.FloatRange(min=1.0)
+    return click.option("--budget-s", "budget_s", type=kind, default=default, show_default=True, help=help)
 
 
 def json_option(help: str) -> Callable:
@@ -149,16 +206,22 @@ def csv_ints(value: str, name: str) -> list[int]:
     return items
 
 
-def floats(value: str, name: str, n: tuple[int, ...], fields: str = "") -> list[float]:
-    """Comma-separated finite numbers, as many as one of ``n``; ``fields`` names them in the message."""
+def floats(value: str, name: str, n: tuple[int, ...], fields: str = "", nonnegative: bool = False) -> list[float]:
+    """Comma-separated finite numbers (``nonnegative``: each >= 0), as many as one of ``n``; ``fields`` names them
+    in the message."""
     try:
         items = [float(v) for v in value.split(",")]
     except ValueError:
         items = []
-    if len(items) not in n or not all(math.isfinite(v) for v in items):
+    if (
+        len(items) not in n
+        or not all(math.isfinite(v) for v in items)
+        or (nonnegative and not all(v >= 0 for v in items))
+    ):
         want = " or ".join(str(k) for k in n)
         raise click.BadParameter(
-            f"{value!r} must be {want} comma-separated finite numbers{f' {fields}' if fields else ''}",
+            f"{value!r} must be {want} comma-separated finite numbers{' >= 0' if nonnegative else ''}"
+            f"{f' {fields}' if fields else ''}",
             param_hint=name,
         )
     return items
@@ -168,10 +231,31 @@ def floats(value: str, name: str, n: tuple[int, ...], fields: str = "") -> list[
 INPUT_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 
-def refuse_existing(path: Path, overwrite: bool, hint: str = "'--out'") -> None:
-    """Refuse (exit 2) before any work to replace an existing result file unless ``--overwrite`` was given."""
-    if path.exists() and not overwrite:
-        raise click.BadParameter(f"{path} already exists; pass --overwrite to replace it", param_hint=hint)
+def refuse_existing(paths: Path | Sequence[Path], overwrite: bool, hint: str = "'--out'") -> None:
+    """Refuse (exit 2) before any work to replace existing output files or folders unless ``--overwrite`` was
+    given; the message names every one that exists."""
+    if overwrite:
+        return
+    there = [p for p in ([paths] if isinstance(paths, Path) else paths) if p.exists()]
+    if there:
+        names = ", ".join(str(p) for p in there)
+        raise click.BadParameter(
+            f"{names} already exist{'s' if len(there) == 1 else ''}; pass --overwrite to replace "
+            f"{'it' if len(there) == 1 else 'them'}",
+            param_hint=hint,
+        )
+
+
+def refuse_unfinished(paths: Sequence[Path], resume: bool, overwrite: bool) -> None:
+    """Refuse (exit 2) before any work to start over an interrupted run (the files it left, ``paths``) unless
+    ``--resume`` continues it or ``--overwrite`` replaces it."""
+    there = [p for p in paths if p.exists()]
+    if there and not (resume or overwrite):
+        raise click.BadParameter(
+            f"{', '.join(map(str, there))} already exist{'s' if len(there) == 1 else ''} (an interrupted run); pass "
+            "--resume to continue it or --overwrite to start afresh",
+            param_hint="'--out'",
+        )
 
 
 def writable_file(path: Path, hint: str) -> None:

@@ -10,6 +10,8 @@ from tshc.cli.options import (
     DeclaredCommand,
     DeclaredOption,
     aisle_option,
+    budget_rollouts_option,
+    budget_s_option,
     csv_choice,
     csv_ints,
     need_matplotlib,
@@ -21,6 +23,7 @@ from tshc.cli.options import (
     precision_option,
     quiet_option,
     refuse_existing,
+    refuse_unfinished,
     resume_option,
     seed_option,
     seeds_option,
@@ -30,7 +33,11 @@ from tshc.cli.options import (
 
 @click.group()
 def reproduce() -> None:
-    """Reproduce an experiment of the paper."""
+    """Reproduce an experiment of the paper, or one of ours.
+
+    exp1, exp2, exp3 and exp4 continue an interrupted run with --resume; exp5, exp6, exp6-rl, compare and
+    exp3 --partition do not: they refuse an --out that holds any of their files, and with --overwrite start afresh.
+    """
 
 
 @reproduce.command("exp4")
@@ -59,6 +66,8 @@ def reproduce_exp4(
     from tshc.experiments import exp4
 
     set_quiet(quiet)
+    if not (out / "controller.json").exists():  # a finished run: refused by name below unless --overwrite
+        refuse_unfinished([out / "checkpoint.json"], resume, overwrite)
     try:
         summary = exp4.reproduce(
             out, seed=seed, n=n, quiet=quiet, overwrite=overwrite, precision=precision, resume=resume
@@ -120,13 +129,17 @@ def reproduce_exp5(
     overwrite: bool,
     quiet: bool,
 ) -> None:
-    """Experiment 5 (ours): kinematic bicycle against the dynamic single-track model (docs/experiments.md)."""
+    """Experiment 5 (ours): kinematic bicycle against the dynamic single-track model (docs/experiments.md).
+
+    Does not resume: an --out that holds summary.json, a figure or a run folder of the chosen parts is refused
+    (exit 2); --overwrite starts afresh and writes over them."""
     from tshc.experiments import exp5
 
     need_matplotlib(not no_figures)
     set_quiet(quiet)
-    chosen = csv_choice(parts, exp5.PARTS, "--parts")
-    refuse_existing(out / "summary.json", overwrite)
+    chosen = csv_choice(parts, exp5.PARTS, "'--parts'")
+    runs = [exp5.run_name(w, model, feat) for w, model, feat in exp5.RUNS if w in chosen]
+    refuse_existing([out / n for n in ("summary.json", *(f"fig_{c}.png" for c in chosen), *runs)], overwrite)
     summary = exp5.reproduce(
         out,
         seed=seed,
@@ -147,15 +160,14 @@ def reproduce_exp5(
 
 
 @reproduce.command("exp6")
-@out_option("Output directory.")
+@out_option(
+    "Output directory (created if missing): <scenario>/controller.json, log.jsonl, tasks.json, path.png, summary.json."
+)
 @seed_option()
-@click.option(
-    "--budget-s",
-    type=click.FloatRange(min=1.0),
-    default=450.0,
-    show_default=True,
-    help="Budget of the search per network, the whole curriculum (s, on --clock); the grid stage gets at least a "
+@budget_s_option(
+    "Budget of the search per network, the whole curriculum (s, on --clock); the grid stage gets at least a "
     "quarter of it.",
+    450.0,
 )
 @click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
 @click.option(
@@ -236,7 +248,10 @@ def reproduce_exp6(
     quiet: bool,
 ) -> None:
     """Experiment 6 (ours): up to four networks per parking scenario (a partition by start pose), certified per
-    start pose (docs/experiments.md)."""
+    start pose (docs/experiments.md).
+
+    Does not resume: an --out that holds summary.json or a folder of a chosen scenario is refused (exit 2);
+    --overwrite starts afresh and writes over them."""
     from tshc.experiments import exp6
 
     try:
@@ -247,6 +262,8 @@ def reproduce_exp6(
         ) from None
     need_matplotlib(not no_figures)
     set_quiet(quiet)
+    chosen = tuple(scenarios) or tuple(exp6.SCENARIOS)
+    refuse_existing([out / n for n in ("summary.json", *chosen)], overwrite)
     try:
         summary = exp6.reproduce(
             out,
@@ -259,7 +276,7 @@ def reproduce_exp6(
             share=share,
             clock=clock,
             workers=workers,
-            scenarios=tuple(scenarios) or tuple(exp6.SCENARIOS),
+            scenarios=chosen,
             nx=nx,
             ny=ny,
             figures=not no_figures,
@@ -324,6 +341,9 @@ def reproduce_exp2(
         raise click.BadParameter(
             f"{studies!r}: use letters from {''.join(exp2.STUDIES)}, e.g. abc or b", param_hint="'--studies'"
         )
+    # a study that was running when the run stopped: its log, and no controller.json yet
+    left = [out / st / "log.jsonl" for st in chosen if not (out / st / "controller.json").exists()]
+    refuse_unfinished(left, resume, overwrite)
     try:
         summary = exp2.reproduce(
             out,
@@ -451,10 +471,7 @@ def reproduce_exp3(
             raise click.BadParameter("applies to one network; a partitioned run starts over", param_hint="'--resume'")
         if partition != "auto" and not (partition.isdigit() and int(partition) >= 1):
             raise click.BadParameter(f"{partition!r} must be an integer >= 1 or 'auto'", param_hint="'--partition'")
-        if (out / "partition.json").exists() and not overwrite:
-            raise click.BadParameter(
-                f"{out / 'partition.json'} already exists; pass --overwrite to replace it", param_hint="'--out'"
-            )
+        refuse_existing([out / "partition.json", out / "summary.json"], overwrite)  # it does not resume
         try:
             s = exp3.reproduce_partitioned(
                 out,
@@ -482,6 +499,8 @@ def reproduce_exp3(
 
     if variant is not None and (selection != "return" or elitism):
         raise click.BadParameter("give either --variant or --selection/--elitism, not both", param_hint="'--variant'")
+    if not (out / "controller.json").exists():  # a finished run: refused by name below unless --overwrite
+        refuse_unfinished([out / "checkpoint.json"], resume, overwrite)
     try:
         s = exp3.reproduce(
             out,
@@ -524,19 +543,20 @@ def reproduce_exp3(
     show_default=True,
     help="Comma-separated methods; ppo, ddpg and sac_her need the baselines extra (pip install 'tshc[baselines]').",
 )
-@click.option(
-    "--budget",
-    type=click.IntRange(min=1),
-    default=1000,
-    show_default=True,
-    help="Full rollouts per method and seed (the paper: 1000).",
-)
+@budget_rollouts_option("Full rollouts per method and seed (the paper: 1000).", 1000)
 @no_figures_option("Skip Fig. 4 (no matplotlib needed).")
 @overwrite_option("Replace an existing summary.json in --out.")
 @resume_option("Keep the records of the interrupted run in --out; run the rest.")
 @quiet_option("Print only the final table.")
 def reproduce_exp1(
-    out: Path, seeds: str, methods: str, budget: int, no_figures: bool, overwrite: bool, resume: bool, quiet: bool
+    out: Path,
+    seeds: str,
+    methods: str,
+    budget_rollouts: int,
+    no_figures: bool,
+    overwrite: bool,
+    resume: bool,
+    quiet: bool,
 ) -> None:
     """Experiment 1: TSHC against PPO, DDPG, SAC+HER and OpenAI-ES on one sparse task (paper Sect. IV-A)."""
     from tshc.experiments import exp1
@@ -550,7 +570,7 @@ def reproduce_exp1(
             out,
             seeds=seed_list,
             methods=method_list,
-            budget=budget,
+            budget=budget_rollouts,
             figures=not no_figures,
             overwrite=overwrite,
             quiet=quiet,
@@ -569,6 +589,16 @@ def reproduce_exp1(
         )
     if s["tshc_controller_verify_ok"] is False:
         raise SystemExit(1)
+
+
+#: what ``reproduce compare`` writes into --out
+COMPARE_FILES = (
+    "summary.json",
+    "curves.json",
+    "tasks_vs_time.png",
+    "tshc_grid_controller.json",
+    "tshc_exp4_controller.json",
+)
 
 
 @reproduce.command("compare", cls=DeclaredCommand)
@@ -609,7 +639,10 @@ def reproduce_compare(
     quiet: bool,
 ) -> None:
     """The baselines a user would pick instead: MPC, CMA-ES, swing-up + LQR, beside TSHC (needs the compare
-    extra: pip install 'tshc[compare]')."""
+    extra: pip install 'tshc[compare]').
+
+    Does not resume: an --out that holds any of its files is refused (exit 2); --overwrite starts afresh and
+    writes over them."""
     from tshc.experiments import compare
 
     missing = compare.missing_extra()
@@ -621,7 +654,7 @@ def reproduce_compare(
     set_quiet(quiet)
     part_list = csv_choice(parts, compare.PARTS, "'--parts'")
     seed_list = csv_ints(seeds, "'--seeds'")
-    refuse_existing(out / "summary.json", overwrite)
+    refuse_existing([out / n for n in COMPARE_FILES], overwrite)
     overrides = {k: v for k, v in (("n_restarts", restarts), ("n_iter", iterations)) if v is not None}
     s = compare.reproduce(
         out,
@@ -641,14 +674,11 @@ def reproduce_compare(
 @out_option(
     "Output directory (created if missing) for summary.json.",
 )
-@click.option(
-    "--budget-s",
-    "budget_s",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=1800.0,
-    show_default=True,
-    help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's most per scenario: "
+@budget_s_option(
+    "Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's most per scenario: "
     "4 networks x 450 s).",
+    1800.0,
+    min_open=True,
 )
 @seeds_option()
 @click.option(
@@ -667,7 +697,10 @@ def reproduce_exp6_rl(
     out: Path, budget_s: float, seeds: str, scenarios, nx: int, ny: int, aisle: float, overwrite: bool, quiet: bool
 ) -> None:
     """Experiment 6, RL side: SAC+HER on the parking goal env for --budget-s seconds per seed, then the exact
-    parking test from every start pose (needs the baselines extra: pip install 'tshc[baselines]')."""
+    parking test from every start pose (needs the baselines extra: pip install 'tshc[baselines]').
+
+    Does not resume: an --out that holds summary.json (written after every seed) is refused (exit 2);
+    --overwrite starts afresh."""
     from tshc.experiments import exp6_rl
 
     missing = exp6_rl.missing_extra()
@@ -677,6 +710,7 @@ def reproduce_exp6_rl(
         )
     set_quiet(quiet)
     seed_list = csv_ints(seeds, "'--seeds'")
+    refuse_existing(out / "summary.json", overwrite)
     try:
         s = exp6_rl.reproduce(
             out,

@@ -14,7 +14,13 @@ from tshc.cli.options import (
     allow_import_option,
     backend_option,
     need_matplotlib,
+    no_figures_option,
+    out_option,
+    overwrite_option,
     plant_option,
+    quiet_option,
+    refuse_existing,
+    set_quiet,
     writable_file,
 )
 
@@ -53,14 +59,16 @@ from tshc.cli.options import (
     help="Also re-simulate every task on perturbed plant instances drawn from this TOML spec (docs/usage.md, "
     "Robustness) and write a separate robustness report.",
 )
-@click.option(
-    "--report",
-    "report",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Robustness report (JSON; a PNG figure beside it). Default: CONTROLLER's name + .robustness.json.",
+@out_option(
+    "With --robust: the robustness report (JSON; a PNG figure beside it, same name). Default: CONTROLLER's name + "
+    ".robustness.json.",
+    required=False,
+    directory=False,
+    aliases=("--report",),
 )
-@click.option("--no-figure", is_flag=True, help="Robustness report without the figure (no matplotlib needed).")
+@overwrite_option("Replace an existing robustness report (JSON and PNG).")
+@no_figures_option("Robustness report without the figure (no matplotlib needed).")
+@quiet_option("Print only the result lines: no backend note, no compile notes, no per-task robustness table.")
 def verify_cmd(
     controller: Path,
     backend: str,
@@ -68,22 +76,28 @@ def verify_cmd(
     plant_model: str | None = None,
     vehicle: str = "2",
     robust: Path | None = None,
-    report: Path | None = None,
-    no_figure: bool = False,
+    out: Path | None = None,
+    overwrite: bool = False,
+    no_figures: bool = False,
+    quiet: bool = False,
 ) -> None:
     """Re-simulate every task of CONTROLLER in float64 and check each claim (docs/format.md).
 
     With --robust, then re-simulate every task on the spec's perturbed instances and write the success rates
-    (95% Wilson intervals) and worst final errors to a separate report; the certificate is not touched.
+    (95% Wilson intervals) and worst final errors to a separate report (--out); the certificate is not touched.
 
-    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file or spec.
+    Exit code 0: every claim holds; 1: some claim does not (listed); 2: not a valid controller file or spec, or
+    a report that exists (without --overwrite).
     """
     import json
 
+    set_quiet(quiet)
+    if out is not None and robust is None:
+        raise click.BadParameter("applies to --robust only (the robustness report)", param_hint="'--out'")
     if plant_model is not None:
         _run_on_plant_model(controller, plant_model, int(vehicle), backend)
         return
-    need_matplotlib(robust is not None and not no_figure, ", or pass --no-figure")
+    need_matplotlib(robust is not None and not no_figures)
 
     from tshc.files.controller_file import read_controller, verify
     from tshc.online import is_partition
@@ -94,7 +108,9 @@ def verify_cmd(
     except (ValueError, UnicodeDecodeError) as e:
         raise click.BadParameter(f"document: not valid JSON ({e})", param_hint="'CONTROLLER'") from None
     if robust is not None:  # before the re-simulation and the robustness run
-        writable_file(report or controller.with_name(controller.stem + ".robustness.json"), "'--report'")
+        out = out or controller.with_name(controller.stem + ".robustness.json")
+        writable_file(out, "'--out'")
+        refuse_existing([out, *([] if no_figures else [out.with_suffix(".png")])], overwrite)
     if (
         robust is not None
         and isinstance(raw, dict)
@@ -120,7 +136,7 @@ def verify_cmd(
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
-    backend = _verify_backend(doc, backend)
+    backend = _verify_backend(doc, backend, quiet)
     failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
     if failures and failures[0].startswith("invalid controller file"):
         raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
@@ -132,11 +148,12 @@ def verify_cmd(
     _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
     if robust is not None:
-        _robust_report(controller, doc, robust, report, backend, not no_figure)
+        assert out is not None
+        _robust_report(controller, doc, robust, out, backend, not no_figures, quiet)
 
 
 def _robust_report(
-    controller: Path, doc: dict, spec_path: Path, report: Path | None, backend: str, figure: bool
+    controller: Path, doc: dict, spec_path: Path, report: Path, backend: str, figure: bool, quiet: bool
 ) -> None:
     """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
     from tshc.files.controller_file import problem_from_dict
@@ -146,11 +163,10 @@ def _robust_report(
         spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'--robust'") from None
-    if report is None:
-        report = controller.with_name(controller.stem + ".robustness.json")
     rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))
     paths = write_report(rep, report, figure=figure)
-    click.echo(format_summary(rep["robustness"]))
+    table = format_summary(rep["robustness"])
+    click.echo(table.splitlines()[0] if quiet else table)  # quiet: the totals line
     click.echo("wrote " + ", ".join(paths.values()))
 
 
@@ -175,8 +191,9 @@ def _run_on_plant_model(controller: Path, plant_model: str, vehicle: int, backen
     )
 
 
-def _verify_backend(doc: dict, backend: str) -> str:
-    """Resolve ``--backend auto`` and say on stderr what the re-simulation costs (numba may compile first)."""
+def _verify_backend(doc: dict, backend: str, quiet: bool = False) -> str:
+    """Resolve ``--backend auto`` and say on stderr (unless ``quiet``) what the re-simulation costs (numba may
+    compile first)."""
     from tshc.files.controller_file import auto_backend, problem_from_dict
 
     try:
@@ -193,7 +210,8 @@ def _verify_backend(doc: dict, backend: str) -> str:
         if not kernel_is_compiled(problem):
             why = " (compiling its kernel first, once per machine: tens of seconds)"
     steps = sum(t.t_max for t in problem.tasks)
-    click.echo(f"verify: {problem.n_tasks} tasks, up to {steps} steps, float64 on {backend}{why}", err=True)
+    if not quiet:
+        click.echo(f"verify: {problem.n_tasks} tasks, up to {steps} steps, float64 on {backend}{why}", err=True)
     return backend
 
 

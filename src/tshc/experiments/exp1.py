@@ -297,7 +297,9 @@ def reproduce(
                 f"{out / 'summary.json'}: this run has finished; nothing to resume (nothing was written)"
             )
         if old.get("budget_rollouts") != budget:
-            raise ValueError(f"--resume: the run in {out} used --budget {old.get('budget_rollouts')}, not {budget}")
+            raise ValueError(
+                f"--resume: the run in {out} used --budget-rollouts {old.get('budget_rollouts')}, not {budget}"
+            )
         prior = [r for r in old.get("records", []) if r["method"] in methods and r["seed"] in seeds]
     else:
         out = prepare_out(out_dir, overwrite, marker="summary.json")

@@ -112,11 +112,27 @@ def _display_units(problem: Problem) -> dict[str, tuple[float, str]]:
     return out
 
 
-def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+def figure_names(problem: Problem, with_log: bool) -> list[str]:
+    """The names of the figures :func:`plot_run` draws for ``problem`` (``with_log``: a log with rows), each
+    written as ``NAME.png``."""
+    plant = problem.plant
+    if plant.figures:
+        names = list(plant.figures)
+    elif plant.pose_states is None:
+        names = ["time_series"]
+    else:
+        names = ["trajectories", "longest_task", "time_series"]
+    return names + (["learning_curve"] if with_log else [])
+
+
+def plot_run(
+    run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None, overwrite: bool = True
+) -> dict[str, Path]:
     """Write the figures of the run in ``run_dir`` into ``out_dir`` (default ``run_dir``); returns name -> path.
 
-    Raises FileNotFoundError without ``controller.json``, ValueError for an invalid controller file or log, and
-    ImportError without matplotlib.
+    Raises FileNotFoundError without ``controller.json``, ValueError for an invalid controller file or log,
+    ImportError without matplotlib, and (``overwrite=False``) FileExistsError naming the figure files that exist
+    already, before any simulation.
     """
     from tshc.engine import trajectories
     from tshc.plots import figures as plots
@@ -128,6 +144,9 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
         raise FileNotFoundError(f"{ctrl} does not exist; DIR must be the --out of tshc train or reproduce")
     problem, theta = problem_from_dict(read_controller(ctrl))
     rows = read_log(run_dir / "log.jsonl") if (run_dir / "log.jsonl").is_file() else []
+    there = [out / f"{name}.png" for name in figure_names(problem, bool(rows)) if (out / f"{name}.png").exists()]
+    if there and not overwrite:
+        raise FileExistsError(f"{', '.join(map(str, there))} already exist{'s' if len(there) == 1 else ''}")
     plots.new_axes()  # fail early (ImportError) before any simulation
     out.mkdir(parents=True, exist_ok=True)
     trajs = trajectories(problem, theta)
