@@ -32,7 +32,7 @@ from tshc.cli.options import (
     ["auto", "numba", "python"],
     "Engine for the float64 re-simulation (python: the plain libm reference, about 10,000 steps/s). auto: numba "
     "when its kernel is compiled on this machine or the file has more than 80,000 task-steps, else python (no "
-    "compilation).",
+    "compilation); numba for a partitioned file and for --plant-model.",
     default="auto",
 )
 @allow_import_option("Gym controller files: allow importing this recorded success predicate (repeatable; docs/gym.md).")
