@@ -208,8 +208,8 @@ def test_quiet_prints_only_the_final_line() -> None:
     r = _run("verify", str(EXP4), "--backend", "python", "--quiet")
     assert r.exit_code == 0
     assert re.fullmatch(
-        rf"{re.escape(str(EXP4))}: ok, 1 tasks? re-simulated in float64, 1 solved as claimed\n", r.output
+        rf"{re.escape(str(EXP4))}: ok, 1 task re-simulated in float64, 1 solved as claimed\n", r.output
     )
     r = _run("verify", str(EXP4), "--backend", "python")
-    assert re.match(r"verify: 1 tasks?, up to 3000 steps, float64 on python\n", r.output)
+    assert re.match(r"verify: 1 task, up to 3000 steps, float64 on python\n", r.output)
     assert r.output.count("\n") == 2

@@ -338,3 +338,8 @@ class DeclaredCommand(click.Command):
             if isinstance(p, DeclaredOption):
                 p.resolve()
         return super().parse_args(ctx, args)
+
+
+def tasks(n: int) -> str:
+    """``"1 task"``, ``"3 tasks"``: a count of tasks in a message."""
+    return f"{n} task{'' if n == 1 else 's'}"

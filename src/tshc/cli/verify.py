@@ -21,6 +21,7 @@ from tshc.cli.options import (
     quiet_option,
     refuse_existing,
     set_quiet,
+    tasks,
     writable_file,
 )
 
@@ -128,7 +129,7 @@ def verify_cmd(
         n = sum(len(m["tasks"]) for m in raw["members"])
         _exit_on_failures(controller, failures, f"{len(raw['members'])} members")
         click.echo(
-            f"{controller}: ok, {len(raw['members'])} members, {n} tasks re-simulated in float64, "
+            f"{controller}: ok, {len(raw['members'])} members, {tasks(n)} re-simulated in float64, "
             f"{len(raw.get('tasks_solved', []))} tasks solved as claimed"
         )
         return
@@ -145,8 +146,8 @@ def verify_cmd(
     failures = integrity_issues(doc) + failures  # an edit that leaves the behaviour as it was, too
     n = len(doc.get("tasks") or [])
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
-    _exit_on_failures(controller, failures, f"{n} tasks")
-    click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
+    _exit_on_failures(controller, failures, tasks(n))
+    click.echo(f"{controller}: ok, {tasks(n)} re-simulated in float64, {n_solved} solved as claimed")
     if robust is not None:
         assert out is not None
         _robust_report(controller, doc, robust, out, backend, not no_figures, quiet)
@@ -211,7 +212,7 @@ def _verify_backend(doc: dict, backend: str, quiet: bool = False) -> str:
             why = " (compiling its kernel first, once per machine: tens of seconds)"
     steps = sum(t.t_max for t in problem.tasks)
     if not quiet:
-        click.echo(f"verify: {problem.n_tasks} tasks, up to {steps} steps, float64 on {backend}{why}", err=True)
+        click.echo(f"verify: {tasks(problem.n_tasks)}, up to {steps} steps, float64 on {backend}{why}", err=True)
     return backend
 
 
@@ -236,5 +237,5 @@ def _verify_gym(controller: Path, doc: dict, allow_import: tuple[str, ...]) -> N
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     n = len(doc["tasks"])
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved") is True)
-    _exit_on_failures(controller, failures, f"{n} tasks")
-    click.echo(f"{controller}: ok, {n} tasks re-simulated through {doc['env']['id']}, {n_solved} solved as claimed")
+    _exit_on_failures(controller, failures, tasks(n))
+    click.echo(f"{controller}: ok, {tasks(n)} re-simulated through {doc['env']['id']}, {n_solved} solved as claimed")

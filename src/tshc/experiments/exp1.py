@@ -47,7 +47,7 @@ METHODS = ("tshc", "ppo", "ddpg", "sac_her", "openai_es")
 SB3_METHODS = ("ppo", "ddpg", "sac_her")
 
 CONFIG: dict[str, dict[str, Any]] = {
-    # ---- fixed by the paper (Sect. IV-A) and the issue ----------------------------------------------------
+    # ---- fixed by the paper (Sect. IV-A) and this comparison ----------------------------------------------
     "paper": {
         "start": list(EXP1_START),
         "goal": list(EXP1_GOAL),  # x [m], y [m], psi [rad], v [m/s]

@@ -233,7 +233,7 @@ def _restart_table(history: list[dict], n_tasks: int) -> list[dict]:
 
 
 def write_figures(out: Path, problem: Problem, theta: np.ndarray, history: list[dict]) -> dict[str, str]:
-    """The four figures of the issue from a float64 re-simulation of ``theta`` (engine arithmetic)."""
+    """The four figures of Experiment 3 from a float64 re-simulation of ``theta`` (engine arithmetic)."""
     from tshc.engine import trajectories
     from tshc.plots import figures as plots
 
