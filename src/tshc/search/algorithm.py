@@ -47,6 +47,13 @@ from tshc.files.validate import integer, keys, number, table
 
 SIGMA_MODES = ("constant", "random", "log_random", "adaptive")
 SIGMA_PER = ("restart", "iteration")
+#: the fields of a :class:`SigmaRule` each mode uses (what ``to_dict`` records)
+SIGMA_FIELDS = {
+    "constant": ("value",),
+    "random": ("lo", "hi", "per"),
+    "log_random": ("lo", "hi", "per"),
+    "adaptive": ("beta", "sigma_min", "sigma_max"),
+}
 SELECTIONS = ("return", "tasks")
 NOISES = ("pcg", "counter")
 STATE_FORMAT = "tshc-state/1"
@@ -115,7 +122,9 @@ class SigmaRule:
             object.__setattr__(self, k, float(getattr(self, k)))
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """``mode`` and the fields that mode uses (:data:`SIGMA_FIELDS`); ``from_dict`` gives the rule back, the
+        unused fields at their defaults."""
+        return {"mode": self.mode, **{k: getattr(self, k) for k in SIGMA_FIELDS[self.mode]}}
 
     @classmethod
     def from_dict(cls, d: dict) -> SigmaRule:
