@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
                     "seed": seed,
                     "wall_time_s": s["wall_time_s"],
                     "restarts_solved": s["restarts_solved"],
-                    "best_paths": [r["best_path"] for r in s["restarts"] if r["solved"]],
+                    "best_paths_m": [r["best_path_m"] for r in s["restarts"] if r["solved"]],
                     "theta_star_solved": s["task_result"]["solved"],
                     "verify_ok": s["verify_ok"],
                     "rollout_steps_per_s": s["rollout_steps_per_s"],

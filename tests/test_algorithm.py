@@ -334,21 +334,21 @@ def test_runner_callback_history_and_bookkeeping():
         "iteration",
         "sigma",
         "n_tasks_star",
-        "best_path",
+        "best_path_m",
         "best_ret",
         "best_so_far",
         "wall_time_s",
-        "rollout_steps",
+        "iteration_rollout_steps",
     }
     assert all(set(r) == keys for r in rows)
     assert [r["iteration"] for r in rows] == [0, 1, 2, 3, 4] * 2
-    assert all(r["rollout_steps"] == 6 * 3 * 3 for r in rows) and res.rollout_steps == 10 * 54
+    assert all(r["iteration_rollout_steps"] == 6 * 3 * 3 for r in rows) and res.rollout_steps == 10 * 54
     assert [r["wall_time_s"] for r in rows] == sorted(r["wall_time_s"] for r in rows)
     assert [r["restart"] for r in res.restarts_solved] == [0, 1]
     for r in res.restarts_solved:
-        full = [h["best_path"] for h in rows if h["restart"] == r["restart"] and h["n_tasks_star"] == 3]
-        assert r["solved"] == bool(full)
-        assert r["best_path"] == (max(full) if full else None)
+        full = [h["best_path_m"] for h in rows if h["restart"] == r["restart"] and h["n_tasks_star"] == 3]
+        assert r["solved"] == bool(full) and all(m >= 0 for m in full)
+        assert r["best_path"] == (-min(full) if full else None)  # the search's record keeps P
     assert res.n_solved == max(r["best_so_far"] for r in rows)
 
 

@@ -114,7 +114,7 @@ def test_document_contents(docs, i: int) -> None:
     for k, t in enumerate(doc["tasks"]):
         e, r = CASES[i]["tasks"][k]["expected"], t["result"]
         assert (r["solved"], r["steps"]) == (e["solved"], e["steps"])
-        assert close(r["path_length"], e["path_length"]) and close(r["final_state"], e["final_state"])
+        assert close(r["path_m"], -e["path_length"]) and close(r["final_state"], e["final_state"])
     for g in doc["goal_tuples"]:
         assert g["intended"] == CASES[i]["tasks"][g["task"]]["goal"]
         assert g["reached"] == doc["tasks"][g["task"]]["result"]["final_state"]
@@ -225,12 +225,12 @@ def test_verify_solved_flipped(docs, i: int) -> None:
 def test_verify_small_changes(docs) -> None:
     doc = copy.deepcopy(docs[2])
     doc["tasks"][3]["result"]["steps"] -= 1
-    doc["tasks"][4]["result"]["path_length"] *= 1 + 1e-7
+    doc["tasks"][4]["result"]["path_m"] *= 1 + 1e-7
     doc["tasks"][5]["result"]["final_state"][2] += 1e-6
     issues = verify(doc)
     assert [s[:9] for s in issues] == ["tasks[3]:", "tasks[4]:", "tasks[5]:"]
     doc = copy.deepcopy(docs[2])
-    doc["tasks"][4]["result"]["path_length"] *= 1 + 1e-12  # within 1e-9
+    doc["tasks"][4]["result"]["path_m"] *= 1 + 1e-12  # within 1e-9
     assert verify(doc) == []
 
 
@@ -349,7 +349,7 @@ BAD = [
     ("tasks/0/colour", "red", r"^tasks\[0\]: unknown .*colour"),
     (
         "tasks/5/result",
-        {"solved": 1, "steps": 3, "path_length": 0.0, "final_state": [0, 0, 0, 0]},
+        {"solved": 1, "steps": 3, "path_m": 0.0, "final_state": [0, 0, 0, 0]},
         r"^tasks\[5\]\.result\.solved",
     ),
     (

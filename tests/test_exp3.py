@@ -38,14 +38,14 @@ def test_lower_bound_is_r_min_times_heading_and_matches_reeds_shepp(reeds_shepp_
 def test_path_ratios_by_hand():
     prob = exp3.build_problem(psi_goal_deg=[0.0, 90.0, 180.0], t_max=10)
     r_min = prob.model.r_min
-    P = np.array([-0.5, -2.0 * r_min * math.pi / 2, -30.0])
+    length = np.array([0.5, 2.0 * r_min * math.pi / 2, 30.0])
     solved = np.array([True, True, False])
-    out = exp3.path_ratios(prob, P, solved)
+    out = exp3.path_ratios(prob, length, solved)
     rows = out["per_task"]
     assert [r["psi_goal_deg"] for r in rows] == [0.0, 90.0, 180.0]
     assert rows[0]["ratio"] is None  # lower bound 0
     assert rows[1]["ratio"] == pytest.approx(2.0, rel=1e-12)
-    assert rows[2]["ratio"] is None and rows[2]["path_length_m"] == 30.0  # unsolved: no ratio
+    assert rows[2]["ratio"] is None and rows[2]["path_m"] == 30.0  # unsolved: no ratio
     assert out["total_path_m"] == pytest.approx(0.5 + r_min * math.pi, rel=1e-12)  # solved tasks only
     assert out["total_lower_bound_m"] == pytest.approx(r_min * math.pi / 2, rel=1e-12)
     assert out["total_ratio"] == pytest.approx((0.5 + r_min * math.pi) / (r_min * math.pi / 2), rel=1e-12)
@@ -240,7 +240,7 @@ def test_reproduce_exp3_small_writes_everything(tmp_path):
     assert [(r["restart"], r["iteration"]) for r in rows] == [(0, 0), (0, 1), (1, 0), (1, 1)]
     assert all(10.0 <= r["sigma"] <= 1000.0 for r in rows)  # U[10, 1000] per iteration
     assert s["max_tasks_any_iteration"] == max(r["n_tasks_star"] for r in rows) >= s["tasks_solved_search"]
-    for key in ("n_tasks_star", "best_path", "best_ret", "wall_time_s"):
+    for key in ("n_tasks_star", "best_path_m", "best_ret", "wall_time_s"):
         assert key in rows[0]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_tasks"] == 5 and summary["early_break"] is False  # refinement is the default

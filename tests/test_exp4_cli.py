@@ -121,10 +121,12 @@ def test_tiny_reproduce(tmp_path: Path) -> None:
     assert len(lines) == s["iterations"] and 1 <= len(lines) <= 2
     rows = [json.loads(ln) for ln in lines]
     assert [r["iteration"] for r in rows] == list(range(len(rows)))
-    assert all(r["rollout_steps"] > 0 for r in rows)
-    assert sum(r["rollout_steps"] for r in rows) == s["rollout_steps"]
+    assert all(r["iteration_rollout_steps"] > 0 for r in rows)
+    assert sum(r["iteration_rollout_steps"] for r in rows) == s["rollout_steps"]
     assert json.loads((out / "summary.json").read_text()) == json.loads(json.dumps(s))
     assert (s["n"], s["t_max"], s["seed"], len(s["restarts"])) == (50, 300, 0, 1)
+    assert s["task_result"]["path_m"] > 0 and set(s["restarts"][0]) == {"restart", "solved", "best_path_m"}
+    assert s["path_m"] is None or s["path_m"] > 0  # theta*'s path in the search, metres
     doc = read_controller(out / "controller.json")
     assert verify(doc) == [] and s["verify_ok"]
     assert doc["training"]["seed"] == 0 and doc["training"]["history"] == "log.jsonl"

@@ -56,7 +56,7 @@ def test_two_setpoints_by_hand(ctl) -> None:
     assert n0 == first["steps"] and leg0["task"] == first["task"] == 3
     np.testing.assert_array_equal(res["states"][: n0 + 1], first["states"])
     assert leg0["done"] and leg0["ended_by"] == "done" and leg0["solved"] == first["solved"]
-    assert leg0["path_length"] == pytest.approx(-first["path_length"], rel=1e-12)
+    assert leg0["path_m"] == -first["path_length"] > 0  # the same sum, in metres
     local = to_frame(sp2, end0)
     assert local == pytest.approx(tuple(reached), abs=1e-12)  # the hand composition, seen from the leg's start
     plan = ctl.plan(local)
@@ -68,7 +68,7 @@ def test_two_setpoints_by_hand(ctl) -> None:
     final = res["states"][-1]
     assert e["heading"] == pytest.approx(abs(math.remainder(final[2] - sp2[2], 2 * math.pi)), abs=1e-12)
     assert res["time_s"] == pytest.approx((leg0["steps"] + leg1["steps"]) * 0.01)
-    assert res["path_length"] == pytest.approx(leg0["path_length"] + leg1["path_length"])
+    assert res["path_m"] == pytest.approx(leg0["path_m"] + leg1["path_m"])
 
 
 def test_switch_after_moves_on_and_params_change_only_the_machine(ctl) -> None:

@@ -204,7 +204,7 @@ def test_train_loop_equals_run_tshc_and_writes_outputs(tmp_path: Path) -> None:
     assert s["verify_ok"] and s["verify_failures"] == []
     rows = _log(tmp_path / "run")
     for a, b in zip(rows, ref.history, strict=True):
-        for k in ("restart", "iteration", "sigma", "n_tasks_star", "best_so_far", "rollout_steps"):
+        for k in ("restart", "iteration", "sigma", "n_tasks_star", "best_so_far", "iteration_rollout_steps"):
             assert a[k] == b[k]
     ck = read_checkpoint(tmp_path / "run" / "checkpoint.json")
     assert ck["format"] == CHECKPOINT_FORMAT and ck["state"]["done"] and ck["book"]["n_log"] == 8
@@ -266,13 +266,20 @@ def test_refuses_to_overwrite_without_resume_or_force(tmp_path: Path) -> None:
 
 def test_progress_line() -> None:
     """Restart and iteration numbered from 0 as in log.jsonl (with the last index), the path positive in metres."""
-    row = {"restart": 1, "iteration": 4, "sigma": 123.4, "n_tasks_star": 17, "best_so_far": 18, "p_star": -52.25}
+    row = {
+        "restart": 1,
+        "iteration": 4,
+        "sigma": 123.4,
+        "n_tasks_star": 17,
+        "best_so_far": 18,
+        "best_so_far_path_m": 52.25,
+    }
     line = format_progress(row, 19, 3, 20, 4.1e7, 75.0)
     assert line == (
         "restart 1/2 iteration   4/19  sigma      123  i* solves  17/19  best so far  18 (path    52.25 m)   "
         "4.1e+07 steps/s  ETA 01:15"
     )
-    line = format_progress({**row, "p_star": float("-inf")}, 19, 3, 20, 0.0, float("nan"))
+    line = format_progress({**row, "best_so_far_path_m": None}, 19, 3, 20, 0.0, float("nan"))
     assert "(path        - m)" in line and line.endswith("ETA --:--")
     assert format_progress(row, 19, 3, 20, 1.0, 3725.0).endswith("ETA 1:02:05")
 

@@ -151,8 +151,15 @@ def drive_cmd(
     _report_setpoint_drive(ctl, d, sp, as_json)
 
 
-#: what ``tshc drive --json`` reports of a run besides the plan
-DRIVE_KEYS = ("steps", "path_length", "final_state", "crashed", "collision", "min_clearance")
+#: what ``tshc drive --json`` reports of a run besides the plan (``path_m``: the driven path length, m)
+DRIVE_KEYS = ("steps", "path_m", "final_state", "crashed", "collision", "min_clearance")
+
+
+def _with_path_m(d: dict) -> dict:
+    """A drive record with its path as ``path_m`` (m, >= 0) instead of the engine's P (``path_length``)."""
+    from tshc.files.runfiles import path_m
+
+    return {**d, "path_m": path_m(d["path_length"])}
 
 
 def _read_obstacles(path: Path) -> tuple:
@@ -185,6 +192,7 @@ def _drive_from(ctl, z0: list[float], obstacles, as_json: bool) -> None:
         d = ctl.drive_from(z0, obstacles=obstacles)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'--start'") from None
+    d = _with_path_m(d)
     member = d.get("member")
     keep = ("parked", "task", "start_distance", "start", "goal", *DRIVE_KEYS)
     if as_json:
@@ -211,6 +219,7 @@ def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool) -> None
     """The report of ``tshc drive --setpoint`` (one controller, or the member that drove)."""
     import math
 
+    d = _with_path_m(d)
     p = d["plan"]
     if as_json:
         keep = ("solved", "goal_reached", "parked", "error", "task", "mirror", "certified", *DRIVE_KEYS)
@@ -276,13 +285,13 @@ def _drive_route(controller: Path, route_path: Path, out: Path | None, no_check_
             click.echo(
                 f"leg {leg['leg']}: tasks[{leg['task']}]{' mirrored' if leg['mirror'] else ''}"
                 f"{'' if leg['certified'] else ' (NOT certified)'}, {leg['ended_by']} after {leg['time_s']:.2f} s, "
-                f"path {leg['path_length']:.2f} m; error {err['distance']:.3f} m, "
+                f"path {leg['path_m']:.2f} m; error {err['distance']:.3f} m, "
                 f"{math.degrees(err['heading']):.2f} deg, {err['speed'] * 3.6:.2f} km/h: "
                 f"{'solved' if leg['solved'] else 'NOT solved'}"
             )
         click.echo(
             f"route: {res['legs_solved']}/{res['n_legs']} legs solved in {res['time_s']:.2f} s, path "
-            f"{res['path_length']:.2f} m{'' if out is None else f'; wrote {out}'}"
+            f"{res['path_m']:.2f} m{'' if out is None else f'; wrote {out}'}"
         )
     if res["legs_solved"] < res["n_legs"]:
         raise SystemExit(1)

@@ -74,10 +74,10 @@ def reproduce_exp4(
     )
     if not quiet:
         for r in summary["restarts"]:
-            p = "-" if r["best_path"] is None else f"{-r['best_path']:.2f} m"
+            p = "-" if r["best_path_m"] is None else f"{r['best_path_m']:.2f} m"
             click.echo(f"  restart {r['restart']}: solved={r['solved']} shortest solving path {p}")
     click.echo(
-        f"theta*: solved={tr['solved']} steps={tr['steps']} path {-tr['path_length']:.2f} m; "
+        f"theta*: solved={tr['solved']} steps={tr['steps']} path {tr['path_m']:.2f} m; "
         f"verify {'ok' if summary['verify_ok'] else 'FAILED'}; wrote {out}"
     )
     if not summary["verify_ok"]:

@@ -356,7 +356,7 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
     from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
     from tshc.engine import trajectories
     from tshc.experiments.exp3 import heading_lower_bound
-    from tshc.files.controller_file import problem_from_dict
+    from tshc.files.controller_file import claimed_path_m, problem_from_dict
 
     cfg = MPCConfig(**mpc_opts)
     out: dict[str, Any] = {"config": cfg.to_dict(), "problems": {}}
@@ -390,13 +390,13 @@ def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], sa
                         "cold_reseeds": r["reseeds"],
                         "final_state": r["final_state"],
                     },
-                    "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": -cert["path_length"]},
+                    "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": claimed_path_m(cert)},
                 }
             )
             say(
                 f"  mpc {name} psi {rows[-1]['psi_goal_deg']:g} deg: solved={r['solved']} steps={r['steps']} "
                 f"path {r['path_length_m']:.2f} m, median {1e3 * (rows[-1]['mpc']['per_step_median_s'] or 0):.1f} ms"
-                f" (tshc: solved={cert['solved']} path {-cert['path_length']:.2f} m)"
+                f" (tshc: solved={cert['solved']} path {claimed_path_m(cert):.2f} m)"
             )
         tp, theta = problem_from_dict(doc)
         trajs = trajectories(tp, theta)

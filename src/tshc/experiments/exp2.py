@@ -48,7 +48,16 @@ import numpy as np
 from tshc.engine import EvalResult
 from tshc.experiments.settings import experiment_settings
 from tshc.files.controller_file import controller_dict, evaluate_float64, verify, write_controller
-from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.files.runfiles import (
+    announcer,
+    finite_or_none,
+    jsonl_log,
+    machine_info,
+    path_m,
+    prepare_out,
+    warm_up,
+    write_json,
+)
 from tshc.plants.cartpole import CartPoleParams, stabilise, swing_up
 from tshc.problem import Problem
 from tshc.problem.features import Features
@@ -252,9 +261,10 @@ def search(
             "iteration": rec.iteration,
             "sigma": rec.sigma,
             "n_tasks_star": rec.n_tasks_star,
+            "best_path_m": path_m(rec.best_path),
             "best_ret": rec.best_ret,
             "best_so_far": state.n_star,
-            "rollout_steps": it.steps,
+            "iteration_rollout_steps": it.steps,
         }
         if monitor is None:
             hit = rec.n_tasks_star == problem.n_tasks

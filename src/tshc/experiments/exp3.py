@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
-from tshc.files.controller_file import controller_dict, verify, write_controller
+from tshc.files.controller_file import claimed_path_m, controller_dict, verify, write_controller
 from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
 from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
@@ -149,17 +149,18 @@ def heading_lower_bound(psi_goal: float, params: BicycleParams) -> float:
 
 
 def path_ratios(problem: Problem, path: np.ndarray, solved: np.ndarray) -> dict:
-    """Per-task driven path length against :func:`heading_lower_bound`, and the totals over solved tasks."""
+    """Per-task driven path length (``path``: metres, >= 0) against :func:`heading_lower_bound`, and the totals over
+    solved tasks."""
     rows, tot_len, tot_lb = [], 0.0, 0.0
     for k, task in enumerate(problem.tasks):
-        length = -float(path[k])  # P is the negative path length
+        length = float(path[k])
         lb = heading_lower_bound(task.goal[2], problem.model)
         ok = bool(solved[k])
         rows.append(
             {
                 "psi_goal_deg": round(task.goal[2] / DEG, 9),
                 "solved": ok,
-                "path_length_m": length,
+                "path_m": length,
                 "lower_bound_m": lb,
                 "ratio": length / lb if (ok and lb > 0) else None,
             }
@@ -220,15 +221,16 @@ def _restart_table(history: list[dict], n_tasks: int) -> list[dict]:
     out: dict[int, dict] = {}
     for row in history:
         e = out.setdefault(
-            row["restart"], {"restart": row["restart"], "max_tasks": 0, "first_full_iteration": None, "best_path": None}
+            row["restart"],
+            {"restart": row["restart"], "max_tasks": 0, "first_full_iteration": None, "best_path_m": None},
         )
         e["max_tasks"] = max(e["max_tasks"], row["n_tasks_star"])
         if row["n_tasks_star"] == n_tasks:
             if e["first_full_iteration"] is None:
                 e["first_full_iteration"] = row["iteration"]
-            p = row["best_path"]
-            if math.isfinite(p) and (e["best_path"] is None or p > e["best_path"]):
-                e["best_path"] = p
+            m = row["best_path_m"]
+            if m is not None and math.isfinite(m) and (e["best_path_m"] is None or m < e["best_path_m"]):
+                e["best_path_m"] = m
     return [out[k] for k in sorted(out)]
 
 
@@ -367,7 +369,7 @@ def reproduce(
     write_controller(out / "controller.json", doc)
     failures = verify(doc, backend=backend)
     solved = np.array([t["result"]["solved"] for t in doc["tasks"]])
-    path = np.array([t["result"]["path_length"] for t in doc["tasks"]])  # P (<= 0), semantics §8
+    path = np.array([claimed_path_m(t["result"]) for t in doc["tasks"]])  # driven length (m), semantics §8
     ratios = path_ratios(problem, path, solved)
     interp = interpolation(problem, theta, backend)
     libm = libm_agreement(problem, theta, doc)
@@ -518,7 +520,7 @@ def reproduce_partitioned(
         n_ok = 0
         for j, t in zip(idx, mem["tasks"], strict=True):
             if t["result"]["solved"] and not solved[j]:
-                solved[j], path[j] = True, t["result"]["path_length"]
+                solved[j], path[j] = True, claimed_path_m(t["result"])
                 n_ok += 1
         rows.append(
             {

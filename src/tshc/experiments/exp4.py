@@ -19,7 +19,17 @@ import numpy as np
 
 from tshc.experiments.settings import bicycle_paper_settings, experiment_settings
 from tshc.files.controller_file import controller_dict, verify, write_controller
-from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.files.runfiles import (
+    announcer,
+    finite_or_none,
+    jsonl_log,
+    machine_info,
+    path_m,
+    prepare_out,
+    restart_record,
+    warm_up,
+    write_json,
+)
 from tshc.plants.bicycle import BicycleParams
 from tshc.problem import Problem
 from tshc.problem.constraints import VVC
@@ -142,7 +152,7 @@ def reproduce(
             if not quiet and row["n_tasks_star"] == problem.n_tasks:
                 say(
                     f"  restart {row['restart']}: solved at iteration {row['iteration']} "
-                    f"(path {-row['best_path']:.2f} m, {row['wall_time_s']:.1f} s)"
+                    f"(path {row['best_path_m']:.2f} m, {row['wall_time_s']:.1f} s)"
                 )
 
         result = run_tshc(
@@ -188,18 +198,11 @@ def reproduce(
         "wall_time_s": result.wall_time_s,
         "compile_s": compile_s,
         "restarts_solved": n_solved_restarts,
-        "restarts": [
-            {
-                "restart": r["restart"],
-                "solved": bool(r["solved"]),
-                "best_path": finite_or_none(r["best_path"]),
-            }
-            for r in result.restarts_solved
-        ],
+        "restarts": [restart_record(r) for r in result.restarts_solved],
         "rollout_steps": int(result.rollout_steps),
         "rollout_steps_per_s": result.rollout_steps / result.wall_time_s if result.wall_time_s > 0 else None,
         "n_solved": int(result.n_solved),
-        "path": finite_or_none(result.path),
+        "path_m": finite_or_none(path_m(result.path)),
         "task_result": task_result,
         "verify_ok": not failures,
         "verify_failures": failures,
@@ -212,6 +215,6 @@ def reproduce(
         f"exp4: {n_solved_restarts}/{config.n_restarts} restarts solved in {result.wall_time_s:.1f} s "
         f"({summary['rollout_steps_per_s'] or 0:.3g} rollout-steps/s); "
         f"theta*: solved={task_result['solved']} steps={task_result['steps']} "
-        f"path {-task_result['path_length']:.2f} m; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
+        f"path {task_result['path_m']:.2f} m; verify {'ok' if not failures else 'FAILED'}; wrote {out}"
     )
     return summary

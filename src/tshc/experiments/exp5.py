@@ -30,7 +30,16 @@ from typing import Any
 import numpy as np
 
 from tshc.files.controller_file import controller_dict, evaluate_float64, verify, write_controller
-from tshc.files.runfiles import announcer, finite_or_none, jsonl_log, machine_info, prepare_out, warm_up, write_json
+from tshc.files.runfiles import (
+    announcer,
+    finite_or_none,
+    jsonl_log,
+    machine_info,
+    path_m,
+    prepare_out,
+    warm_up,
+    write_json,
+)
 from tshc.plants import single_track as st
 from tshc.problem import Problem
 from tshc.problem.constraints import VVC
@@ -221,7 +230,7 @@ def task_measures(traj: dict, task: Task, model: str, ts: float) -> dict:
     return {
         "solved": bool(traj["solved"]),
         "steps": int(traj["steps"]),
-        "path_m": -float(traj["path_length"]),
+        "path_m": path_m(traj["path_length"]),
         "peak_lat_acc": float(np.max(np.abs(a_lat))) if len(a_lat) else 0.0,
         "end_distance_m": float(math.hypot(end[0] - gx, end[1] - gy)),
         "end_heading_err_deg": math.degrees(math.remainder(float(end[ih]) - gpsi, 2 * math.pi)),

@@ -36,7 +36,7 @@ import numpy as np
 
 from tshc.engine import evaluate, trajectories
 from tshc.files import validate
-from tshc.files.controller_file import controller_dict, verify, write_controller
+from tshc.files.controller_file import claimed_path_m, controller_dict, verify, write_controller
 from tshc.files.runfiles import announcer, jsonl_log, machine_info, prepare_out, write_json
 from tshc.problem import Problem, parking
 from tshc.problem.tasks import Task
@@ -232,7 +232,7 @@ def measure(problem: Problem, trajs: list[dict], doc: dict) -> list[dict]:
                 "steps": int(res["steps"]),
                 "direction_changes": direction_changes(tr["states"][1:, 3]),
                 "clearance_m": res.get("clearance"),
-                "path_length_m": -float(res["path_length"]),
+                "path_m": claimed_path_m(res),
                 "reeds_shepp_m": reeds_shepp_length(_pose(t.start), _pose(t.goal), r_min),
             }
         )
@@ -579,7 +579,7 @@ def reproduce(
             if solved
             else None,
             "mean_path_over_reeds_shepp_solved": (
-                float(np.mean([r["path_length_m"] / r["reeds_shepp_m"] for r in solved])) if solved else None
+                float(np.mean([r["path_m"] / r["reeds_shepp_m"] for r in solved])) if solved else None
             ),
         }
         summary["scenarios"][name] = s

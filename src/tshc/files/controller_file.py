@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from tshc.engine.reference import goal_flag, plant_context
-from tshc.files.runfiles import json_default, write_json
+from tshc.files.runfiles import json_default, path_m, write_json
 from tshc.files.validate import ValidationError, number
 from tshc.files.validate import integer as _integer
 from tshc.files.validate import is_int as _is_int
@@ -71,9 +71,12 @@ TASK_KEYS = (
     "expected",
     "perturbation",
 )
-RESULT_KEYS = ("solved", "steps", "path_length", "final_state")
+RESULT_KEYS = ("solved", "steps", "path_m", "final_state")
 #: optional result claims: ``clearance`` (m), on tasks with obstacles (semantics §10)
 RESULT_OPTIONAL = ("clearance",)
+#: the path claim of files that record the engine's P (minus the driven length) instead of ``path_m``; read, not
+#: written
+RESULT_P_KEY = "path_length"
 
 
 # --------------------------------------------------------------------------------------------- validation
@@ -263,9 +266,22 @@ def _network(doc: dict, features: Features, n_outputs: int, n_inputs: int) -> tu
     return net, theta
 
 
+def path_key(r: dict) -> str:
+    """The key of a result's path claim: ``path_m`` (written), or ``path_length`` (P) in files that have it."""
+    return RESULT_P_KEY if RESULT_P_KEY in r and "path_m" not in r else "path_m"
+
+
+def claimed_path_m(r: dict) -> float:
+    """The driven path length (m, >= 0) a task's ``result`` claims: its ``path_m``, or minus the ``path_length``
+    (P) of a file that records P."""
+    return 0.0 - float(r[RESULT_P_KEY]) if path_key(r) == RESULT_P_KEY else float(r["path_m"])
+
+
 def _result(r: Any, where: str, n_state: int) -> None:
     r = _obj(r, where)
-    _keys(r, where, RESULT_KEYS + RESULT_OPTIONAL, RESULT_KEYS)
+    path = path_key(r)
+    required = tuple(path if k == "path_m" else k for k in RESULT_KEYS)
+    _keys(r, where, required + RESULT_OPTIONAL, required)
     if "clearance" in r:
         c = _number(r["clearance"], f"{where}.clearance", finite=False)
         if not c >= 0:
@@ -273,7 +289,9 @@ def _result(r: Any, where: str, n_state: int) -> None:
     if not isinstance(r["solved"], bool):
         raise ValueError(f"{where}.solved: {r['solved']!r} must be true or false")
     _integer(r["steps"], f"{where}.steps", 0)
-    _number(r["path_length"], f"{where}.path_length", finite=False)
+    length = _number(r[path], f"{where}.{path}", finite=False)
+    if path == "path_m" and length < 0:
+        raise ValueError(f"{where}.path_m: {length} must be a driven path length >= 0 m")
     _numbers(r["final_state"], f"{where}.final_state", n_state, finite=False)
 
 
@@ -456,7 +474,7 @@ def controller_dict(
         d["result"] = {
             "solved": solved,
             "steps": int(results.steps[0, k]),
-            "path_length": float(results.path[0, k]),
+            "path_m": path_m(results.path[0, k]),
             "final_state": final,
         }
         if clear[k] is not None:
@@ -629,10 +647,10 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
     holds. ``backend``: ``numba``, ``python`` or ``auto`` (:func:`auto_backend`: numba when its kernel is
     compiled, else the plain-Python reference for small files).
 
-    Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_length`` and
-    ``final_state`` to ``RTOL`` (scaled by ``max(1, |value|)``); a solved claim's final state lies within the
-    task's tolerances; each goal tuple belongs to a solved task and names its goal and the re-simulated
-    final state.
+    Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_m`` (or the ``path_length``
+    of a file that records P) and ``final_state`` to ``RTOL`` (scaled by ``max(1, |value|)``); a solved claim's
+    final state lies within the task's tolerances; each goal tuple belongs to a solved task and names its goal
+    and the re-simulated final state.
     """
     try:
         problem, theta = problem_from_dict(doc)
@@ -658,8 +676,10 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
             )
         if r["steps"] != s_steps:
             issues.append(f"{w}: claims steps={r['steps']}, re-simulation gives {s_steps}")
-        if not _close(float(r["path_length"]), s_path):
-            issues.append(f"{w}: claims path_length={r['path_length']!r}, re-simulation gives {s_path!r}")
+        key = path_key(r)
+        s_claim = s_path if key == RESULT_P_KEY else path_m(s_path)  # compared in the file's own sign
+        if not _close(float(r[key]), s_claim):
+            issues.append(f"{w}: claims {key}={r[key]!r}, re-simulation gives {s_claim!r}")
         bad = [i for i in range(len(s_final)) if not _close(float(r["final_state"][i]), s_final[i])]
         if bad:
             issues.append(

@@ -23,6 +23,14 @@ def finite_or_none(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def path_m(p: float) -> float:
+    """The driven path length in metres (>= 0) of the engine's P (semantics §2: minus the driven length; 0 for a
+    plant without a path hook). What every file and message reports (docs/format.md, "Signs and units"); P
+    itself stays inside the engine and the search. Non-finite P (a crash on a non-finite state) gives +inf or
+    NaN, written as null."""
+    return 0.0 - float(p)  # 0.0 - 0.0 is 0.0: no -0.0 in a file
+
+
 def prepare_out(
     out_dir: str | os.PathLike, overwrite: bool, marker: str = "controller.json", resume: bool = False
 ) -> Path:
@@ -185,6 +193,18 @@ def training_doc(spec: Any, book: dict, interrupted: bool = False) -> dict:
     return doc
 
 
+def restart_record(entry: dict) -> dict:
+    """A restart of a summary: ``restart``, ``solved`` (i* solved every task in some iteration) and
+    ``best_path_m``, the shortest path (m) of such a full solution in that restart (null: none), from the
+    search's per-restart entry (``tshc.search.runner.TSHCResult.restarts_solved``, which keeps P)."""
+    p = entry["best_path"]
+    return {
+        "restart": int(entry["restart"]),
+        "solved": bool(entry["solved"]),
+        "best_path_m": None if p is None else finite_or_none(path_m(p)),
+    }
+
+
 def run_summary(
     spec: Any,
     doc: dict,
@@ -202,7 +222,7 @@ def run_summary(
     problem = spec.problem
     solved = [bool(t["result"]["solved"]) for t in doc["tasks"]]
     wall = float(book["wall_time_s"])
-    restarts = [book["per_restart"][k] for k in sorted(book["per_restart"], key=int)]
+    restarts = [restart_record(book["per_restart"][k]) for k in sorted(book["per_restart"], key=int)]
     return {
         "experiment": "train",
         "config_source": spec.source,
@@ -221,7 +241,7 @@ def run_summary(
         "tasks_solved_search": int(n_star),
         "all_solved": all(solved),
         "unsolved_tasks": [k for k, s in enumerate(solved) if not s],
-        "best_path_search": finite_or_none(p_star),
+        "best_path_search_m": finite_or_none(path_m(p_star)),
         "max_tasks_any_iteration": max((r["n_tasks_star"] for r in history), default=0),
         "restarts_solved": sum(1 for r in restarts if r["solved"]),
         "restarts": restarts,

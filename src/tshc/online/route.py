@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from tshc.engine import reference as ref
+from tshc.files.runfiles import path_m
 from tshc.files.validate import ValidationError, keys, number, table
 from tshc.online.controller import Controller
 from tshc.online.poses import pose_index
@@ -138,8 +139,8 @@ def run_route(ctl: Controller, route: Route) -> dict:
     Each leg: ``setpoint`` (route frame), the serving ``task``, ``certified``, ``mirror``, ``done`` (the intended
     goal reached), ``solved`` (the final state within the serving task's tolerances of the *requested* setpoint),
     ``error`` (final state against the setpoint, one per tolerance key: the bicycle's distance m, wrapped heading
-    rad, speed m/s), ``steps``, ``time_s``, ``path_length`` (positive), ``crashed`` and ``ended_by`` (done |
-    switch | max_s | crash).
+    rad, speed m/s), ``steps``, ``time_s``, ``path_m`` (the driven path length, m), ``crashed`` and ``ended_by``
+    (done | switch | max_s | crash). Totals: ``legs_solved``, ``n_legs``, ``time_s``, ``path_m``, ``params``.
     """
     pose = pose_index(ctl.plant, "route")
     if ctl.plant.n_state != 4:
@@ -169,13 +170,13 @@ def run_route(ctl: Controller, route: Route) -> dict:
             limit, why = int(round(leg.max_s / ts)), "max_s"
         else:
             limit, why = task.t_max, "max_s"
-        ended, crashed, steps, path, run = why, False, 0, 0.0, 0
+        ended, crashed, steps, P, run = why, False, 0, 0.0, 0
         goal_local = tuple(float(c) for c in p.goal)
         for _t in range(limit):
             u = tuple(float(c) for c in ctl.act(to_frame(z, origin, pose), goal_local))
             zn = tuple(float(c) for c in plant.step(z, u, sim["p"], sim["ts"]))
             if plant.path is not None:
-                path -= float(plant.path(z, u, zn, sim["p"], sim["ts"]))
+                P += float(plant.path(z, u, zn, sim["p"], sim["ts"]))
             z = zn
             steps += 1
             states.append(z)
@@ -205,7 +206,7 @@ def run_route(ctl: Controller, route: Route) -> dict:
                 "error": dict(zip(keys, err, strict=True)),
                 "steps": steps,
                 "time_s": steps * ts,
-                "path_length": path,
+                "path_m": path_m(P),
                 "crashed": crashed,
                 "ended_by": ended,
             }
@@ -217,7 +218,7 @@ def run_route(ctl: Controller, route: Route) -> dict:
         "legs_solved": sum(leg["solved"] for leg in legs),
         "n_legs": len(route.legs),
         "time_s": sum(leg["time_s"] for leg in legs),
-        "path_length": sum(leg["path_length"] for leg in legs),
+        "path_m": sum(leg["path_m"] for leg in legs),
         "params": dict(route.params),
         "states": np.array(states),
         "controls": np.array(controls),

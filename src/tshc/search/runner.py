@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from tshc.files.runfiles import path_m
 from tshc.problem.networks import init_mean_of
 from tshc.search.algorithm import TSHCConfig, TSHCState, init
 
@@ -53,27 +54,30 @@ def update_restart_entry(entry: dict, rec: Any, n_tasks: int) -> None:
 
 
 def iteration_row(rec: Any, state: TSHCState, wall_time_s: float, steps: int, **extra: Any) -> dict:
-    """One log row for an ``IterationRecord`` (see :func:`run_tshc`); ``extra`` keys go before the timing."""
+    """One log row (a line of ``log.jsonl``, the columns of docs/format.md "Signs and units") for an
+    ``IterationRecord``: path lengths in metres (>= 0, minus the engine's P), ``wall_time_s`` since the run
+    started, ``iteration_rollout_steps`` this iteration's; ``extra`` keys go before the timing."""
     return {
         "restart": rec.restart,
         "iteration": rec.iteration,
         "sigma": rec.sigma,
         "n_tasks_star": rec.n_tasks_star,
-        "best_path": rec.best_path,
+        "best_path_m": path_m(rec.best_path),
         "best_ret": rec.best_ret,
         "best_so_far": state.n_star,
         **extra,
         "wall_time_s": wall_time_s,
-        "rollout_steps": steps,
+        "iteration_rollout_steps": steps,
     }
 
 
 def format_progress(row: dict, n_tasks: int, cfg_restarts: int, cfg_iter: int, steps_per_s: float, eta_s: float) -> str:
     """One progress line: restart and iteration numbered from 0 as in log.jsonl and the plots (with their last
-    index), sigma, tasks solved by i* and by the anytime best theta* with its path length -P* in metres,
-    rollout-steps/s and ETA (an upper bound when the early break may end restarts sooner)."""
-    p = row.get("p_star")
-    p_txt = f"{-p:8.2f} m" if p is not None and math.isfinite(p) else "       - m"
+    index), sigma, tasks solved by i* and by the anytime best theta* with its path length in metres
+    (``best_so_far_path_m``), rollout-steps/s and ETA (an upper bound when the early break may end restarts
+    sooner)."""
+    p = row.get("best_so_far_path_m")
+    p_txt = f"{p:8.2f} m" if p is not None and math.isfinite(p) else "       - m"
     return (
         f"restart {row['restart']}/{cfg_restarts - 1} iteration {row['iteration']:>3}/{cfg_iter - 1}  "
         f"sigma {row['sigma']:8.3g}  i* solves {row['n_tasks_star']:>3}/{n_tasks}  best so far {row['best_so_far']:>3} "
@@ -162,7 +166,8 @@ class Iteration:
 
 
 CHECKPOINT_FORMAT = "tshc-run-checkpoint/1"
-_FLOAT_ROW_KEYS = ("best_path", "best_ret", "p_star")
+#: log-row numbers a checkpoint holds as null, and what the null stood for: no path (P = -inf) or J = -inf
+_NULL_ROW_VALUES = {"best_path_m": math.inf, "best_so_far_path_m": math.inf, "best_ret": -math.inf}
 
 
 @dataclass
@@ -221,7 +226,7 @@ class RunCheckpoint:
                 f"--resume: the run in {self.path.parent} was started with other settings: {', '.join(diff)}"
             )
         rows = [
-            {k: (-math.inf if k in _FLOAT_ROW_KEYS and v is None else v) for k, v in row.items()}
+            {k: (_NULL_ROW_VALUES[k] if k in _NULL_ROW_VALUES and v is None else v) for k, v in row.items()}
             for row in doc["history"]
         ]
         return Resumed(
@@ -236,8 +241,9 @@ def restarts_from_rows(rows: Sequence[dict], n_tasks: int) -> list[dict]:
         entry = per.setdefault(int(row["restart"]), new_restart_entry(int(row["restart"])))
         if row["n_tasks_star"] == n_tasks:
             entry["solved"] = True
-            p = row["best_path"]
-            if p is not None and p > -math.inf and (entry["best_path"] is None or p > entry["best_path"]):
+            m = row["best_path_m"]
+            p = -math.inf if m is None else 0.0 - m  # the row's metres back to P
+            if p > -math.inf and (entry["best_path"] is None or p > entry["best_path"]):
                 entry["best_path"] = p
     return [per[r] for r in sorted(per)]
 
@@ -271,13 +277,13 @@ def run_tshc(
     with ``ray_options``, bitwise equal to ``numba``). With ``precision="float32"`` the search runs on float32
     lanes and theta* must be re-simulated in float64.
 
-    Hooks, after every iteration: ``callback(row)`` with the log row (restart, iteration (0-based), sigma,
-    n_tasks_star (N_{i*}), best_path (P_{i*}), best_ret (J_{i*}), best_so_far (N*), wall_time_s (since start),
-    rollout_steps (this iteration's)); ``on_iteration(Iteration)`` for logging, checkpoints and monitors, which
-    stops the run early by returning True. ``checkpoint`` saves the run after every iteration; ``resumed`` (from
-    :meth:`RunCheckpoint.load`) continues it, and the result then covers the whole run. With ``report``, one
-    progress line per iteration (restart, iteration, tasks solved, best P, rollout-steps/s, ETA) goes to the
-    ``tshc.progress`` logger at INFO level.
+    Hooks, after every iteration: ``callback(row)`` with the log row (:func:`iteration_row`: restart, iteration
+    (0-based), sigma, n_tasks_star (N_{i*}), best_path_m (-P_{i*}, m), best_ret (J_{i*}), best_so_far (N*),
+    wall_time_s (since start), iteration_rollout_steps (this iteration's)); ``on_iteration(Iteration)`` for
+    logging, checkpoints and monitors, which stops the run early by returning True. ``checkpoint`` saves the run
+    after every iteration; ``resumed`` (from :meth:`RunCheckpoint.load`) continues it, and the result then covers
+    the whole run. With ``report``, one progress line per iteration (restart, iteration, tasks solved, the best
+    path in metres, rollout-steps/s, ETA) goes to the ``tshc.progress`` logger at INFO level.
     """
     if evaluate_state is None:
         if evaluate is None:
@@ -315,7 +321,8 @@ def run_tshc(
             rate = (total_steps - steps_prior) / elapsed if elapsed > 0 else 0.0
             eta = elapsed / (len(history) - n_prior) * iterations_left(state)
             cfg = state.config
-            line = format_progress(dict(row, p_star=state.p_star), state.n_tasks, cfg.n_restarts, cfg.n_iter, rate, eta)
+            shown = dict(row, best_so_far_path_m=path_m(state.p_star))
+            line = format_progress(shown, state.n_tasks, cfg.n_restarts, cfg.n_iter, rate, eta)
             PROGRESS.info(line)
         if on_iteration is not None and on_iteration(Iteration(rec, state, result, steps, elapsed)):
             break

@@ -31,7 +31,15 @@ import numpy as np
 
 from tshc.files.config import TrainSpec
 from tshc.files.controller_file import controller_dict, verify, write_controller
-from tshc.files.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json, write_text_atomic
+from tshc.files.runfiles import (
+    finite_or_none,
+    machine_info,
+    path_m,
+    run_summary,
+    training_doc,
+    write_json,
+    write_text_atomic,
+)
 from tshc.problem import Problem
 from tshc.search.algorithm import TSHCState, init
 from tshc.search.runner import (
@@ -292,7 +300,9 @@ def train(
                 entry = book["per_restart"].setdefault(str(rec.restart), new_restart_entry(rec.restart))
                 update_restart_entry(entry, rec, T)
                 wall = wall0 + time.perf_counter() - t0
-                row = iteration_row(rec, state, wall, it.steps, p_star=state.p_star, improved_best=rec.improved_best)
+                row = iteration_row(
+                    rec, state, wall, it.steps, best_so_far_path_m=path_m(state.p_star), improved_best=rec.improved_best
+                )
                 log.write(_row_json(row) + "\n")
                 log.flush()
                 history.append(row)
