@@ -241,7 +241,7 @@ def test_zero_perturbation_reproduces_the_certificate(trained) -> None:
         r = t["result"]
         for s in range(3):
             assert bool(raw["solved"][k, s]) == r["solved"] and int(raw["steps"][k, s]) == r["steps"]
-            assert float(raw["path"][k, s]) == r["path_length"]
+            assert 0.0 - float(raw["path"][k, s]) == r["path_m"]
             assert [float(c) for c in raw["final"][k, s]] == r["final_state"]
     assert rep["robustness"]["total"]["rate"] == 1.0
 
@@ -255,7 +255,7 @@ def test_a_breaking_perturbation_is_reported_failing(trained) -> None:
     assert sec["total"]["successes"] == 0
     for t in sec["tasks"]:
         assert t["nominal_solved"] and t["rate"] == 0.0 and t["wilson95"] == [0.0, pytest.approx(wilson(0, 4)[1])]
-        assert t["worst_final_error"]["psi"] > 10 * DEG
+        assert t["worst_final_error"]["psi_rad"] > 10 * DEG
 
 
 def test_evaluation_is_deterministic_and_reports(trained, tmp_path: Path) -> None:
@@ -267,7 +267,7 @@ def test_evaluation_is_deterministic_and_reports(trained, tmp_path: Path) -> Non
     for t in a["tasks"]:
         lo, hi = wilson(t["successes"], t["n"])
         assert t["wilson95"] == [lo, hi] and t["rate"] == t["successes"] / 6
-        assert set(t["worst_final_error"]) == {"x", "y", "psi", "v", "distance"}
+        assert set(t["worst_final_error"]) == {"x_m", "y_m", "psi_rad", "v_mps", "distance_m"}
     out = write_report({"format": "tshc-robustness/1", "robustness": a}, tmp_path / "r.json", figure=False)
     back = json.loads(Path(out["json"]).read_text())
     assert back["robustness"]["total"] == a["total"] and "_raw" not in back["robustness"]

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from tshc.files.runfiles import path_m
 from tshc.plants import wrap
 from tshc.problem import Problem
 from tshc.problem.tasks import DELAY_MAX, NOISE_DISTS, Perturbation, Task, TaskSet
@@ -270,17 +271,44 @@ def multiply_tasks(
 
 
 # ------------------------------------------------------------------------------------------------ evaluating
+#: the key suffix of an SI unit in a report (docs/format.md, "Signs and units")
+SI_SUFFIX = {"m": "m", "rad": "rad", "m/s": "mps"}
+#: the SI unit of a quantity a plant declares in another unit (``Plant.units``)
+SI_OF_DECLARED = {"deg": "rad", "km/h": "m/s"}
+
+
+def error_unit(plant: Any, name: str) -> str | None:
+    """The SI unit of the final error of state ``name`` (or ``distance``) as far as the plant says it: ``m`` for
+    the workspace and pose positions and their distance, ``rad`` for an angle, else the SI unit of the unit the
+    plant declares for the state (deg: rad, km/h: m/s); None when the plant declares none."""
+    positions = set(plant.workspace_states or ()) | set((plant.pose_states or ())[:2])
+    if name == "distance" or name in positions:
+        return "m"
+    if name in plant.angles:
+        return "rad"
+    return SI_OF_DECLARED.get(plant.units.get(name, ""))
+
+
+def error_key(plant: Any, name: str) -> str:
+    """The report key of a final error: the state (or ``distance``) and its SI unit (:func:`error_unit`), e.g.
+    ``x_m``, ``psi_rad``, ``v_mps``; the bare name for a state whose plant declares no unit."""
+    unit = error_unit(plant, name)
+    return name if unit is None else f"{name}_{SI_SUFFIX[unit]}"
+
+
 def final_errors(problem: Problem, task: Task, final: np.ndarray) -> dict[str, float]:
-    """|final - goal| per state (angles wrapped) and, for a plant with workspace states, their distance."""
+    """|final - goal| per state (angles wrapped) and, for a plant with workspace states, their distance, in SI
+    units, keyed by :func:`error_key` (``x_m``, ``y_m``, ``psi_rad``, ``v_mps``, ``distance_m``)."""
     plant = problem.plant
     ang = set(plant.angle_index())
     out = {}
     for i, name in enumerate(plant.states):
         e = float(final[i]) - task.goal[i]
-        out[name] = abs(wrap(e) if i in ang else e)
+        out[error_key(plant, name)] = abs(wrap(e) if i in ang else e)
     if plant.workspace_states is not None:
         ix, iy = (plant.states.index(s) for s in plant.workspace_states)
-        out["distance"] = math.hypot(float(final[ix]) - task.goal[ix], float(final[iy]) - task.goal[iy])
+        d = math.hypot(float(final[ix]) - task.goal[ix], float(final[iy]) - task.goal[iy])
+        out[error_key(plant, "distance")] = d
     return out
 
 
@@ -301,7 +329,8 @@ def evaluate_robust(
     """Simulate ``theta`` on ``samples`` perturbed instances of every task (:func:`sample`) in float64.
 
     Returns the ``robustness`` section: per task and in total the successes, rate and 95% Wilson interval, the
-    worst (largest) final error per state over the samples, median steps and mean path length; ``nominal``
+    worst (largest) final error per state over the samples (SI, the unit in the key: :func:`final_errors`),
+    median steps and the mean driven path length ``mean_path_m`` (m); ``nominal``
     (an EvalResult [1, T] or per-task solved flags) adds each task's nominal outcome.
     """
     from tshc.engine import evaluate
@@ -336,7 +365,7 @@ def evaluate_robust(
             "wilson95": [lo, hi],
             "worst_final_error": {key: _nan_max([e[key] for e in errs]) for key in errs[0]},
             "median_steps": float(np.median(steps[k])),
-            "mean_path_length": float(np.mean(path[k])),
+            "mean_path_m": path_m(float(np.mean(path[k]))),
         }
         if nom_solved is not None:
             row["nominal_solved"] = bool(nom_solved[k])
@@ -440,7 +469,7 @@ def plot_report(sec: dict, path: Path) -> Path:
 
     a2.xaxis.set_major_locator(MaxNLocator(integer=True))
     a2.set_xlabel("task")
-    a2.set_ylabel("worst final error")
+    a2.set_ylabel("worst final error (SI, unit in the legend)")
     a2.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
