@@ -204,12 +204,10 @@ def test_quiet_prints_only_the_final_line() -> None:
     assert loud.exit_code == quiet.exit_code == 0
     assert loud.output.splitlines()[0].startswith("setpoint [0 m, 0 m, 0 deg, 0 km/h]: served by tasks[0]")
     assert quiet.output.splitlines() == loud.output.splitlines()[1:]
-    assert quiet.output.startswith("drove 1 steps (0.01 s, path 0.00 m), done at the served goal")
+    assert quiet.output.startswith("drove 1 step (0.01 s, path 0.00 m), done at the served goal")
     r = _run("verify", str(EXP4), "--backend", "python", "--quiet")
     assert r.exit_code == 0
-    assert re.fullmatch(
-        rf"{re.escape(str(EXP4))}: ok, 1 task re-simulated in float64, 1 solved as claimed\n", r.output
-    )
+    assert re.fullmatch(rf"{re.escape(str(EXP4))}: ok, 1 task re-simulated in float64, 1 solved as claimed\n", r.output)
     r = _run("verify", str(EXP4), "--backend", "python")
     assert re.match(r"verify: 1 task, up to 3000 steps, float64 on python\n", r.output)
     assert r.output.count("\n") == 2

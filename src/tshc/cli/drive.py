@@ -10,6 +10,7 @@ import click
 
 from tshc.cli.options import (
     INPUT_FILE,
+    count,
     floats,
     json_option,
     need_matplotlib,
@@ -246,7 +247,7 @@ def _drive_from(ctl, z0: list[float], obstacles, as_json: bool, quiet: bool = Fa
                 f"{math.degrees(g[2]):.2f} deg]"
             )
         click.echo(
-            f"drove {d['steps']} steps ({d['steps'] * ts:.2f} s, path {-d['path_length']:.2f} m): "
+            f"drove {count(d['steps'], 'step')} ({d['steps'] * ts:.2f} s, path {-d['path_length']:.2f} m): "
             f"{'parked' if d['parked'] else 'NOT parked'}{_fmt_crash(d)}"
         )
     if not d["parked"]:
@@ -278,7 +279,7 @@ def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool, quiet: 
                 f"({'certified' if p['certified'] else 'NOT certified'}: tolerances {fmt(t)})"
             )
         click.echo(
-            f"drove {d['steps']} steps ({d['steps'] * ctl.ts:.2f} s, path {-d['path_length']:.2f} m), "
+            f"drove {count(d['steps'], 'step')} ({d['steps'] * ctl.ts:.2f} s, path {-d['path_length']:.2f} m), "
             f"{'done at the served goal' if d['goal_reached'] else 'the served goal not reached'}; final error "
             f"{fmt(d['error'])}: {'within' if d['solved'] else 'NOT within'} the tolerances of the setpoint"
             f"{_fmt_crash(d)}"

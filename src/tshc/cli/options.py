@@ -340,6 +340,11 @@ class DeclaredCommand(click.Command):
         return super().parse_args(ctx, args)
 
 
+def count(n: int, word: str) -> str:
+    """``"1 task"``, ``"3 tasks"``: a count in a message."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 def tasks(n: int) -> str:
-    """``"1 task"``, ``"3 tasks"``: a count of tasks in a message."""
-    return f"{n} task{'' if n == 1 else 's'}"
+    """``"1 task"``, ``"3 tasks"``."""
+    return count(n, "task")
