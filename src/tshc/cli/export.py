@@ -14,7 +14,7 @@ from tshc.cli.options import INPUT_FILE, no_check_hash_option, out_option, overw
 @plant_option
 @click.argument("controller", type=INPUT_FILE)
 @click.option(
-    "--format", "fmt", type=click.Choice(["c", "commonroad"]), default="c", show_default=True, help="Output language."
+    "--format", "fmt", type=click.Choice(["c", "commonroad"]), default="c", show_default=True, help="Output format."
 )
 @out_option("File to write: the C header (controller.h) or the primitives (primitives.xml).", directory=False)
 @click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names.")

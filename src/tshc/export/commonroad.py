@@ -63,8 +63,6 @@ WHEELBASE_TOL = 1e-6
 #: default tolerances of the successor relation: velocity (m/s) and steering angle (rad)
 SPEED_TOL = 0.15
 STEER_TOL = 0.1
-#: the only plant whose trajectories are KS trajectories
-PLANT = "kinematic_bicycle"
 
 
 class ClaimError(Exception):
@@ -181,14 +179,14 @@ def primitives(doc: dict) -> tuple[list[Primitive], int]:
     from commonroad.scenario.trajectory import Trajectory
 
     from tshc.engine.reference import rollout
+    from tshc.plants import bicycle
 
-    doc = check_format(doc)
-    if doc.get("model", {}).get("name") != PLANT:
+    problem, theta = problem_from_dict(check_format(doc))
+    if problem.plant.name != bicycle.PLANT.name:  # the one plant whose trajectories are KS trajectories
         raise ValueError(
-            f"model.name: {doc.get('model', {}).get('name')!r}; CommonRoad motion primitives are exported from "
-            f"{PLANT} controllers only"
+            f"model.name: {problem.plant.name!r}; CommonRoad motion primitives are exported from "
+            f"{bicycle.PLANT.name} controllers only"
         )
-    problem, theta = problem_from_dict(doc)
     vehicle = vehicle_of(problem.model)
     check_limits(problem.model, vehicle)
     b = float(vehicle_parameters(vehicle).b)
