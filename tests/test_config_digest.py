@@ -67,6 +67,7 @@ def gym_digest(spec) -> str:
 
 
 DIGESTS = {
+    "examples/commonroad_bmw320i.toml": "05c42b3ec92f7f15",
     "examples/exp2.toml": "c7eed5f9d2235f9e",
     "examples/exp3.toml": "79ee763a1c7bdbdf",
     "examples/exp4.toml": "bb3c699bfced570a",
