@@ -283,3 +283,18 @@ def test_cli_a_missing_extra_exits_2_with_the_pip_command(tmp_path: Path, monkey
     assert r.exit_code == 2
     assert "--format commonroad needs commonroad-io: pip install 'tshc[commonroad]'" in r.output
     assert not out.exists()
+
+
+@needs_extra
+def test_a_start_away_from_the_origin_is_moved_into_the_frame_of_the_first_state() -> None:
+    """Rear axle from (1, 2) at heading 0.5 rad, 0.1 m per step straight on: the KS states run along +x from (0, 0)
+    with orientation 0, and the steering angle of state k is the one applied in step k - 1."""
+    psi0 = 0.5
+    S = np.array([[1.0 + 0.1 * k * math.cos(psi0), 2.0 + 0.1 * k * math.sin(psi0), psi0, 1.0] for k in range(4)])
+    U = np.array([[1.0, 0.01], [1.0, 0.02], [1.0, 0.03]])
+    states = cr.ks_states(S, U, B2)
+    assert [s.position[0] for s in states] == pytest.approx([0.0, 0.1, 0.2, 0.3], abs=1e-15)
+    assert [s.position[1] for s in states] == pytest.approx([0.0] * 4, abs=1e-15)
+    assert [s.orientation for s in states] == [0.0] * 4
+    assert [s.steering_angle for s in states] == [0.0, 0.01, 0.02, 0.03]
+    assert [s.time_step for s in states] == [0, 1, 2, 3]
