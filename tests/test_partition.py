@@ -209,6 +209,23 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     res = CliRunner().invoke(cli, ["export", str(out / "partition.json"), "--out", str(tmp_path / "p.h")])
     assert res.exit_code == 0 and "#define TSHC_N_MEMBERS 2" in (tmp_path / "p.h").read_text()
     assert isinstance(Controller.load(out / "partition.json"), PartitionedController)
+    # tshc drive dispatches a heading partition by setpoint: a solved task's reached goal is served by its member
+    m, k = next(
+        (m, k)
+        for m, mem in enumerate(doc["members"])
+        for k, t in enumerate(mem["tasks"])
+        if t["result"]["solved"]
+    )
+    z = doc["members"][m]["tasks"][k]["result"]["final_state"]
+    sp = f"{z[0]},{z[1]},{math.degrees(z[2])},{z[3] * 3.6}"
+    res = CliRunner().invoke(cli, ["drive", str(out / "partition.json"), "--setpoint", sp, "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output)
+    assert d["member"] == m and d["task"] == k and d["solved"] and d["certified"]
+    res = CliRunner().invoke(cli, ["drive", str(out / "partition.json"), "--setpoint", sp])
+    assert res.exit_code == 0 and f"served by members[{m}].tasks[{k}]" in res.output, res.output
+    res = CliRunner().invoke(cli, ["drive", str(out / "partition.json"), "--setpoint", "50,50,10"])
+    assert res.exit_code == 2 and "--setpoint" in res.output and "--no-strict" in res.output, res.output
     # a refused rerun keeps the file; a bad --partition names the option
     before = (out / "partition.json").read_bytes()
     res = CliRunner().invoke(cli, args[:-1])

@@ -145,19 +145,25 @@ def drive_cmd(
     sp = [sp[0], sp[1], math.radians(sp[2]), (sp[3] if len(sp) == 4 else 0.0) / 3.6]
     z_start = z0 if z0 is not None else [0.0, 0.0, 0.0, 0.0]
     if not isinstance(ctl, Controller):
-        if ctl.rule != "nearest_start" or z0 is None:
+        if ctl.rule == "nearest_start" and z0 is None:
             raise click.BadParameter(
-                "a partitioned file: tshc drive takes a partition by start pose with --start; drive the others "
-                "from Python (PartitionedController.drive)",
+                "a partition by start pose picks its member by --start; give --start with --setpoint",
                 param_hint="'CONTROLLER'",
             )
-        if w is not None:
+        if ctl.rule == "nearest_start" and w is not None:
             raise click.BadParameter(
                 "a partition by start pose picks its member by --start, not by weights; leave out --weights",
                 param_hint="'--weights'",
             )
-        try:
-            d = ctl.drive(sp, start=z_start, obstacles=obstacles)
+        try:  # a partition by heading range: the member whose reached goal is nearest the setpoint serves it
+            if ctl.rule == "nearest_start":
+                d = ctl.drive(sp, start=z_start, obstacles=obstacles)
+            else:
+                d = ctl.drive(sp, start=z_start, obstacles=obstacles, weights=w, strict=not no_strict)
+        except SetpointError as e:
+            raise click.BadParameter(
+                str(e).replace("pass strict=False, CLI --no-strict,", "pass --no-strict"), param_hint="'--setpoint'"
+            ) from None
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint=_hint(e)) from None
         _report_setpoint_drive(ctl.members[d["member"]], d, sp, as_json, quiet)
@@ -271,10 +277,11 @@ def _report_setpoint_drive(ctl, d: dict, sp: list[float], as_json: bool, quiet: 
             return f"{e['distance']:.3f} m, {math.degrees(e['heading']):.2f} deg, {e['speed'] * 3.6:.2f} km/h"
 
         goal = p["goal"]
+        who = f"members[{d['member']}]." if "member" in d else ""
         if not quiet:
             click.echo(
                 f"setpoint [{sp[0]:g} m, {sp[1]:g} m, {math.degrees(sp[2]):g} deg, {sp[3] * 3.6:g} km/h]: served by "
-                f"tasks[{p['task']}] (goal heading {math.degrees(goal[2]):.2f} deg"
+                f"{who}tasks[{p['task']}] (goal heading {math.degrees(goal[2]):.2f} deg"
                 f"{', mirrored' if p['mirror'] else ''}), whose reached goal is {fmt(p['error'])} from the setpoint "
                 f"({'certified' if p['certified'] else 'NOT certified'}: tolerances {fmt(t)})"
             )

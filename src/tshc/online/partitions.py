@@ -187,18 +187,29 @@ class PartitionedController:
         start: Sequence[float] | None = None,
         t_max: int | None = None,
         obstacles: Sequence | None = None,
+        weights: Sequence[float] | None = None,
+        strict: bool = False,
     ) -> dict:
         """Select the member and drive it in simulation (:meth:`tshc.online.Controller.drive`): by setpoint
         (``nearest_reached_goal``; the member's own plan picks the same goal tuple, the global nearest one being
-        nearest within it too) or by ``start`` (``nearest_start``; default: every state 0)."""
+        nearest within it too; ``weights`` and ``strict`` are that plan's) or by ``start`` (``nearest_start``;
+        default: every state 0)."""
         z0 = (0.0,) * self.plant.n_state if start is None else start
         if self.rule == "nearest_start":
             member = self.dispatch_start(z0)[0]
-            out = self.members[member].drive(setpoint, start=z0, t_max=t_max, obstacles=obstacles)
+            out = self.members[member].drive(
+                setpoint, start=z0, t_max=t_max, obstacles=obstacles, weights=weights, strict=strict
+            )
         else:
             _goal, _mirror, member = self.plan(setpoint)
             out = self.members[member].drive(
-                setpoint, start=z0, t_max=t_max, heading_weight=self.heading_weight, obstacles=obstacles
+                setpoint,
+                start=z0,
+                t_max=t_max,
+                heading_weight=self.heading_weight,
+                obstacles=obstacles,
+                weights=weights,
+                strict=strict,
             )
         out["member"] = member
         return out
