@@ -142,9 +142,12 @@ def test_a_file_never_imports_its_plant(tmp_path: Path) -> None:
     doc["model"]["name"] = "not_loaded_plant"
     with pytest.raises(PlantError, match=r"nor a loaded one \(loaded now: .*point_mass.*\).*--plant") as e:
         problem_from_dict(doc)
-    # the path is the file's word: the message says that passing it runs that code, and whose hash it must have
-    sha = doc["model"]["plant"]["source_sha256"]
-    assert "the file says its plant's code is" in str(e.value) and f"begins {sha[:16]}" in str(e.value)
+    # the path is the file's word: the message says that passing it runs that code, and whose code has its hash
+    sha, ref = doc["model"]["plant"]["source_sha256"], doc["model"]["plant"]["ref"]
+    assert f"the file names {ref!r} as its plant's code, and --plant {ref} would import and run that code" in str(
+        e.value
+    )
+    assert f"source hash {sha[:16]}... is that of the plant 'point_mass' loaded from {PLANT_FILE}" in str(e.value)
 
 
 def test_cli_verify_needs_plant_option(tmp_path: Path, plant_copy: Path) -> None:
@@ -653,10 +656,12 @@ def test_a_plant_file_that_fails_to_load_is_named_with_its_line(tmp_path: Path) 
         tmp_path, "pm_nolimits", 'Channel("force", "f_min", "f_max", "df_min", "df_max")', 'Channel("force")'
     )
     line = next(i for i, s in enumerate(Path(ref[:-6]).read_text().splitlines(), 1) if 'Channel("force")' in s)
-    with pytest.raises(PlantError, match=rf"pm_nolimits\.py:{line} failed to load: TypeError: .*missing"):
+    msg = rf"pm_nolimits\.py:{line} failed to load: ValueError: Channel\('force'\)\.lo: a channel needs its absolute"
+    with pytest.raises(PlantError, match=msg):
         load_plant_ref(ref)
     r = CliRunner().invoke(cli, ["export", "--plant", ref, str(tmp_path / "none.json"), "--out", "o.h"])
-    assert r.exit_code == 2 and "failed to load: TypeError" in r.output and r.exception is not None
+    assert r.exit_code == 2 and "failed to load: ValueError: Channel('force').lo" in r.output
+    assert r.exception is not None
     assert isinstance(r.exception, SystemExit)
     bad = tmp_path / "pm_syntax.py"
     bad.write_text("x = (\n")
@@ -665,8 +670,8 @@ def test_a_plant_file_that_fails_to_load_is_named_with_its_line(tmp_path: Path) 
 
 
 def test_inverted_limits_and_a_step_of_the_wrong_length_are_refused(tmp_path: Path) -> None:
-    """Limits read from the parameter record must be finite with lo <= hi; a step must return one value per
-    state. Both are refused when the problem is built, before any rollout."""
+    """Limits read from the parameter record must be finite with lo <= hi (refused when the problem is built,
+    before any rollout); a step must return one value per state (refused as the plant loads)."""
     ref = _variant(
         tmp_path,
         "pm_inverted",
@@ -679,5 +684,6 @@ def test_inverted_limits_and_a_step_of_the_wrong_length_are_refused(tmp_path: Pa
     with pytest.raises(ValueError, match=r"model\.params\.df_min, model\.params\.df_max"):
         problem(ref)
     ref = _variant(tmp_path, "pm_three", "return (x + ts * v, v + ts * u[0] / p.mass)", "return (x + ts * v, v, 0.0)")
-    with pytest.raises(ValueError, match=r"plant 'pm_three': step returns 3 values for its 2 states \(x, v\)"):
-        problem(ref)
+    msg = r"pm_three\.py:20: plant 'pm_three', step\(\): returns 3 values for its 2 states \(x, v\)"
+    with pytest.raises(ValueError, match=msg):  # refused as the plant loads, before any problem
+        load_plant_ref(ref)

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from tshc.plants import BUILTINS, ELEMENTARY, Plant, function_ast
-from tshc.plants.plant import module_constant, module_helper
+from tshc.plants.plant import PlantCodeError, module_constant, module_helper
 
 NET_MLP, NET_LSTM, NET_GRU = 0, 1, 2
 
@@ -174,10 +174,6 @@ def _obstacle_extras() -> Extras:
 
 
 # ------------------------------------------------------------------------------------------------ AST rewriting
-class PlantCodeError(ValueError):
-    """A plant function the generator cannot compile; names the function and what to change."""
-
-
 def _fold(node: ast.AST, names: Callable[[str], float | None] = lambda _: None) -> float | None:
     """The value of a constant expression (numbers, math.pi/math.e, the numeric constants ``names`` resolves,
     + - * / ** of them), else None."""
@@ -357,6 +353,34 @@ def plant_functions_source(plant: Plant, roles: list[tuple[Callable, str, int | 
             done[h] = hp
             todo.append((hfn, HELPER_PREFIX + h, hp))
     return "".join(parts)
+
+
+def compile_error(plant: Plant, feature: str, e: Exception) -> str:
+    """What a numba error while compiling a kernel of ``plant`` says to its author: the plant function it arose in
+    (file:line of its ``def``) and numba's reason, without numba's traceback."""
+    import re
+
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(e))
+    found = re.search(r"def ((?:p|ph)_\w+)\(", text)
+    fn: Any = None
+    if found is not None:
+        name = found.group(1)
+        roles = {k: f for f, k, _ in kernel_roles(plant, feature)}
+        fn = roles.get(name)
+        if fn is None and name.startswith(HELPER_PREFIX):
+            fn = module_helper(plant.step, name[len(HELPER_PREFIX) :])
+    reasons = [
+        ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith(("Failed in", "During"))
+    ]
+    reason = reasons[0] if reasons else type(e).__name__
+    if fn is not None and getattr(fn, "__code__", None) is not None:
+        where = f"{fn.__code__.co_filename}:{fn.__code__.co_firstlineno}: plant {plant.name!r}, {fn.__name__}()"
+    else:
+        where = f"{plant.source}: plant {plant.name!r}"
+    return (
+        f"{where}: numba cannot compile it into the kernel: {reason} (docs/plants.md, 'What a plant function may "
+        "contain')"
+    )
 
 
 def uses_arg(fn: Any, pos: int) -> bool:

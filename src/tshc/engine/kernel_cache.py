@@ -108,6 +108,7 @@ def kernel_module(
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
     mod.__dict__["_tshc_label"] = label
+    mod.__dict__["_tshc_plant"] = plant, feature
     mod.__dict__["_tshc_marker"] = d / f"k_{digest}.compiled"
     _MODULES[key] = mod
     return mod
@@ -162,7 +163,13 @@ def call_first(mod: ModuleType, fn_name: str, args: tuple[Any, ...]) -> Any:
         fresh = not marker.exists()  # after the wait: another process may have compiled it meanwhile
         if fresh:
             log.info("compiling kernel %s (%s), once per machine ...", mod.__dict__["_tshc_label"], fn_name)
-        out = _uninterrupted(fn, args)
+        try:
+            out = _uninterrupted(fn, args)
+        except numba.core.errors.NumbaError as e:  # a user plant's code numba cannot compile: name it, no traceback
+            plant, feature = mod.__dict__["_tshc_plant"]
+            if plant.builtin:
+                raise
+            raise codegen.PlantCodeError(codegen.compile_error(plant, feature, e)) from None
         dt = time.perf_counter() - t0
         if fresh:
             try:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import re
@@ -31,6 +32,7 @@ from tshc.files.validate import is_int as _is_int
 from tshc.files.validate import keys as _keys
 from tshc.files.validate import numbers as _numbers
 from tshc.plants import BUILTIN_PLANTS, Plant, PlantError, get_plant, plant_names
+from tshc.plants.registry import whose_source_hash
 from tshc.problem import Problem
 from tshc.problem.constraints import VVC, VVC_KINDS
 from tshc.problem.features import Features
@@ -38,12 +40,19 @@ from tshc.problem.geometry import obstacle_from
 from tshc.problem.networks import GATES, MLP, NETWORK_KINDS, RecurrentNet, make_network
 from tshc.problem.tasks import Perturbation, Task, TaskSet
 
+log = logging.getLogger("tshc")
 FORMAT = "tshc-controller/2"
 #: formats this version reads: /1 (built-in plants, 4 states, no plant record) and /2
 FORMATS = ("tshc-controller/1", FORMAT)
 #: Relative tolerance of ``verify`` on path length and final state (about 1e-9 relative, as the golden tests);
 #: the error allowed is ``RTOL * max(1, |re-simulated value|)``.
 RTOL = 1e-9
+#: ``verify`` on the plain-Python reference: its elementary functions are libm's, the kernel's (which made the
+#: claims of a trained file) its own, within about 2 ulp, and a difference of an ulp grows along a rollout,
+#: without bound on a chaotic one. So the reference checks every task's solved claim, and on a solved task its
+#: steps exactly and its path length and final state to ``REFERENCE_RTOL * max(1, |value|)``; an unsolved task's
+#: steps, path length and final state are compared for the report only (docs/plants.md, "Verify, plot, export").
+REFERENCE_RTOL = 1e-6
 
 TOP_KEYS = (
     "format",
@@ -120,10 +129,11 @@ def _plant(m: dict) -> Plant:
         loaded = [n for n in plant_names() if n not in BUILTIN_PLANTS]
         have = f" (loaded now: {', '.join(loaded)})" if loaded else ""
         if ref:  # the file's word only: say whose code that is before anyone runs it
-            sha = str(rec.get("source_sha256", ""))[:16] if rec else ""
+            sha = str(rec.get("source_sha256", "")) if rec else ""
+            whose = whose_source_hash(sha, ref)
             advice = (
-                f"the file says its plant's code is {ref!r}; --plant {ref} would run that code, so check it is "
-                f"yours first (the file's source hash begins {sha})"
+                f"the file names {ref!r} as its plant's code, and --plant {ref} would import and run that code: "
+                f"pass it only if that code is yours; the file's source hash {sha[:16]}... {whose}"
             )
         else:
             advice = "pass --plant module:PLANT"
@@ -333,10 +343,28 @@ def _goal_tuples(v: Any, n_tasks: int, n_state: int) -> None:
         _numbers(g["reached"], f"{w}.reached", n_state, finite=False)
 
 
+#: tshc's other controller files: format -> what the file is and what takes it (the refusal of a reader of
+#: tshc-controller files says so)
+OTHER_FORMATS = {
+    "tshc-gym-controller/1": (
+        "a Gymnasium-trained controller file (tshc train of a [gym] config, docs/gym.md); tshc verify re-simulates "
+        "it through its environment, while plot, export, drive and the online controller take tshc-controller files"
+    ),
+    "tshc-partition/1": (
+        "a partitioned controller file (several networks and a dispatcher); tshc verify, tshc export, tshc drive "
+        "--start (a partition by start pose) and tshc.online.PartitionedController take it; each of its members "
+        "is a tshc-controller file"
+    ),
+}
+
+
 def check_format(doc: Any) -> dict:
-    """The document as a dict if its ``format`` is one this version reads (:data:`FORMATS`), else ValueError."""
+    """The document as a dict if its ``format`` is one this version reads (:data:`FORMATS`), else ValueError
+    (saying what the file is when it is another of tshc's files, :data:`OTHER_FORMATS`)."""
     doc = _obj(doc, "document")
     fmt = doc.get("format")
+    if fmt in OTHER_FORMATS:
+        raise ValueError(f"format: {fmt!r} is {OTHER_FORMATS[fmt]} ({', '.join(FORMATS)})")
     if fmt not in FORMATS:
         what = "missing" if fmt is None else f"{fmt!r} is not a tshc controller format"
         raise ValueError(f"format: {what}; a tshc controller file has one of {', '.join(FORMATS)}")
@@ -632,7 +660,8 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
     Checked: every task has a ``result``; ``solved`` and ``steps`` exactly; ``path_length`` and
     ``final_state`` to ``RTOL`` (scaled by ``max(1, |value|)``); a solved claim's final state lies within the
     task's tolerances; each goal tuple belongs to a solved task and names its goal and the re-simulated
-    final state.
+    final state. On the ``python`` backend (the reference, libm) the rule of :data:`REFERENCE_RTOL` instead, and
+    the largest difference from the file's numbers is logged (``tshc`` logger).
     """
     try:
         problem, theta = problem_from_dict(doc)
@@ -644,6 +673,16 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
     ctx = plant_context(problem)
     issues: list[str] = []
     clear = _clearances(problem, theta)
+    reference = backend == "python"
+    rtol = REFERENCE_RTOL if reference else RTOL
+    largest: list[tuple[float, str]] = [(0.0, "")]
+
+    def close(claim: float, sim: float, where: str, compared: bool = True) -> bool:
+        d = abs(claim - sim) / max(1.0, abs(sim)) if math.isfinite(claim) and math.isfinite(sim) else 0.0
+        if d > largest[0][0]:
+            largest[0] = (d, where)
+        return _close(claim, sim, rtol) or not compared
+
     for k, (task, td) in enumerate(zip(problem.tasks, doc["tasks"], strict=True)):
         w = f"tasks[{k}]"
         r = td.get("result")
@@ -652,21 +691,26 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
             continue
         s_solved, s_steps = bool(res.solved[0, k]), int(res.steps[0, k])
         s_path, s_final = float(res.path[0, k]), [float(c) for c in res.final_state[0, k]]
+        strict = not (reference and not r["solved"])  # the reference compares an unsolved task's numbers for the log
         if r["solved"] != s_solved:
             issues.append(
                 f"{w}: claims solved={r['solved']}, re-simulation gives solved={s_solved} after {s_steps} steps"
             )
-        if r["steps"] != s_steps:
+        if r["steps"] != s_steps and strict:
             issues.append(f"{w}: claims steps={r['steps']}, re-simulation gives {s_steps}")
-        if not _close(float(r["path_length"]), s_path):
+        if not close(float(r["path_length"]), s_path, f"{w}.path_length", strict):
             issues.append(f"{w}: claims path_length={r['path_length']!r}, re-simulation gives {s_path!r}")
-        bad = [i for i in range(len(s_final)) if not _close(float(r["final_state"][i]), s_final[i])]
+        bad = [
+            i
+            for i in range(len(s_final))
+            if not close(float(r["final_state"][i]), s_final[i], f"{w}.final_state[{i}]", strict)
+        ]
         if bad:
             issues.append(
                 f"{w}: claims final_state={r['final_state']}, re-simulation gives {s_final} (components {bad} differ)"
             )
         ck = clear[k]
-        if ck is not None and not _close(float(r.get("clearance", math.nan)), ck):
+        if ck is not None and not _close(float(r.get("clearance", math.nan)), ck):  # the kernel's, on any backend
             issues.append(f"{w}: claims clearance={r.get('clearance')!r}, re-simulation gives {clear[k]!r} m")
         if r["solved"]:
             fs = [float(c) for c in r["final_state"]]
@@ -689,6 +733,16 @@ def verify(doc: dict, backend: str = "auto") -> list[str]:
         if not res.solved[0, k]:
             issues.append(f"{w}: tasks[{k}] is not solved on re-simulation, so it has no reached goal")
         sim = [float(c) for c in res.final_state[0, k]]
-        if not all(_close(float(a), b) for a, b in zip(g["reached"], sim, strict=True)):
+        if not all(_close(float(a), b, rtol) for a, b in zip(g["reached"], sim, strict=True)):
             issues.append(f"{w}: reached {g['reached']} differs from the re-simulated final state {sim} of tasks[{k}]")
+    if reference:
+        d, where = largest[0]
+        log.info(
+            "verify on the plain-Python reference: the largest difference from the file's numbers is %.3g relative%s "
+            "(the reference rule: solved claims exactly, a solved task's steps exactly and its path length and final "
+            "state to %g)",
+            d,
+            f", {where}" if where else "",
+            REFERENCE_RTOL,
+        )
     return issues

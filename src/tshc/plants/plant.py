@@ -53,26 +53,49 @@ import sys
 import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 # ----------------------------------------------------------------------------------------- elementary functions
 # Plain-Python (libm) versions: the reference and the online controller call the plant's functions with these. The
-# numba kernel binds the same names to vectorisable versions (tshc.engine.fastmath, float64 or float32).
+# numba kernel binds the same names to vectorisable versions (tshc.engine.fastmath, float64 or float32). Where libm
+# raises (a negative square root, the sine of infinity, the floor of NaN) these return what the kernel computes
+# (NaN, or the infinity itself), so a rollout that leaves the finite numbers ends the same way in both: as a crash.
 
-sqrt = math.sqrt
-floor = math.floor
 tanh = math.tanh
-sin = math.sin
-cos = math.cos
+
+
+def sqrt(x: float) -> float:
+    """Square root; NaN below 0 (libm raises there)."""
+    return math.sqrt(x) if x >= 0.0 else math.nan
+
+
+def floor(x: float) -> float:
+    """The largest whole number <= x, as a float; NaN and the infinities are their own floor."""
+    return float(math.floor(x)) if math.isfinite(x) else x
+
+
+def sin(x: float) -> float:
+    """Sine; NaN for a non-finite argument (libm raises on the infinities)."""
+    return math.sin(x) if math.isfinite(x) else math.nan
+
+
+def cos(x: float) -> float:
+    """Cosine; NaN for a non-finite argument."""
+    return math.cos(x) if math.isfinite(x) else math.nan
 
 
 def sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)``; one call in the kernel (shared argument reduction)."""
+    if not math.isfinite(x):
+        return math.nan, math.nan
     return math.sin(x), math.cos(x)
 
 
 def wrap(a: float) -> float:
-    """Angle wrapped to [-pi, pi): ``a - 2 pi floor((a + pi) / 2 pi)`` (eq. (1)'s heading error)."""
+    """Angle wrapped to [-pi, pi): ``a - 2 pi floor((a + pi) / 2 pi)`` (eq. (1)'s heading error); NaN for a
+    non-finite angle."""
+    if not math.isfinite(a):
+        return math.nan
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
@@ -96,14 +119,29 @@ class Channel:
     """
 
     name: str
-    lo: str
-    hi: str
+    lo: str = ""
+    hi: str = ""
     rate_lo: str | None = None
     rate_hi: str | None = None
     prev_state: str | None = None
     window: Callable | None = None
     gears: bool = False
     hold: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.name, str) and self.name):
+            raise ValueError(f"Channel: name {self.name!r} must be a non-empty string")
+        for what in ("lo", "hi", "rate_lo", "rate_hi"):
+            f = getattr(self, what)
+            if what in ("lo", "hi") and not f:
+                raise ValueError(
+                    f"Channel({self.name!r}).{what}: a channel needs its absolute limits lo and hi, each the name of a "
+                    f"field of the parameter record: Channel({self.name!r}, 'u_min', 'u_max')"
+                )
+            if f is not None and not (isinstance(f, str) and f.isidentifier()):
+                raise ValueError(
+                    f"Channel({self.name!r}).{what}: {f!r} must be the name of a field of the parameter record"
+                )
 
     @property
     def rate_limited(self) -> bool:
@@ -376,6 +414,46 @@ class Plant:
             ns.update(zip(self.extra_params, (float(v) for v in self.pack_extra(problem)), strict=True))  # type: ignore[misc]
         return _Record(ns)
 
+    def check_calls(self, z: tuple, g: tuple, tol: tuple, p: Any, ts: float, feature: str) -> None:
+        """Call the step, the hooks and the feature vector ``feature`` once, on state ``z``, goal ``g`` and
+        tolerances ``tol`` with zero controls (a problem's first task): each must return what it declares (the step
+        one number per state, a feature vector its ``n``, a window hook two, the goal, crash and path hooks one
+        value). ValueError naming the plant, the function and the counts; an arithmetic error (a division by zero,
+        a math domain error) depends on the state and is left to the rollout."""
+        u = (0.0,) * self.n_control
+        a = (0.0,) * self.n_control
+        calls: list[tuple[str, Callable, tuple, int]] = [("step", self.step, (z, u, p, ts), self.n_state)]
+        feat = self.features[feature]
+        calls.append((f"feature vector {feature!r}", feat.fn, (z, g, a, p), feat.n))
+        if self.goal is not None:
+            calls.append(("goal hook", self.goal, (z, g, tol, p), 1))
+        if self.crash is not None:
+            calls.append(("crash hook", self.crash, (z, p), 1))
+        if self.path is not None:
+            calls.append(("path hook", self.path, (z, u, z, p, ts), 1))
+        for c in self.controls:
+            if c.window is not None:
+                calls.append((f"window hook of channel {c.name!r}", c.window, (z, g, p), 2))
+        for role, fn, args, n in calls:
+            where = f"plant {self.name!r}, {fn.__name__}()" + ("" if role == fn.__name__ else f" ({role})")
+            try:
+                out = fn(*args)
+            except ArithmeticError:  # e.g. 1 / u[0] at zero controls: the kernel's inf; the rollout's matter
+                continue
+            except Exception as e:
+                if isinstance(e, ValueError) and "math domain error" in str(e):  # sqrt(-1): the kernel's nan
+                    continue  # noqa: BLE001 - the plant author's code: say where, without a traceback
+                raise ValueError(
+                    f"{where}{_frame(e, fn)}: raises {type(e).__name__}: {e} (called on the first task's start with "
+                    "zero controls)"
+                ) from None
+            got, count = _returned(out)
+            if count == n and (n == 1) == (not isinstance(out, (tuple, list))):
+                continue
+            if fn is self.step:
+                raise ValueError(f"{where}: returns {got} for its {self.n_state} states ({', '.join(self.states)})")
+            raise ValueError(f"{where}: returns {got}; it must return {'one value' if n == 1 else f'{n} values'}")
+
     # ------------------------------------------------------------------------------------------ identity
     def functions(self) -> dict[str, Callable]:
         """Every user function of the plant by its role (what the engine compiles)."""
@@ -417,6 +495,27 @@ class Plant:
         return self.module.startswith("tshc.plants.")
 
 
+def _returned(out: Any) -> tuple[str, int | None]:
+    """What a plant function returned, for messages (``"3 values"``, ``"one value"``, ``"a str"``), and how many
+    numbers that is (None: not numbers)."""
+    if isinstance(out, (tuple, list)):
+        if all(isinstance(v, (int, float)) or hasattr(v, "__float__") for v in out):
+            return f"{len(out)} value{'' if len(out) == 1 else 's'}", len(out)
+        return f"a {type(out).__name__} of {', '.join(type(v).__name__ for v in out)}", None
+    if isinstance(out, (int, float)) or (hasattr(out, "__float__") and not isinstance(out, str)):
+        return "one value", 1
+    return f"a {type(out).__name__}", None
+
+
+def _frame(e: BaseException, fn: Callable) -> str:
+    """`` (file:line)`` of the innermost traceback frame of ``e`` in ``fn``'s file, else ''."""
+    import traceback
+
+    path = getattr(getattr(fn, "__code__", None), "co_filename", None)
+    frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == path]
+    return f" ({path}:{frames[-1].lineno})" if frames else ""
+
+
 class _Record:
     """Attribute access to a dict of parameters (the hooks' ``p`` in plain Python)."""
 
@@ -450,3 +549,387 @@ def module_constant(fn: Callable, name: str) -> float | None:
     if isinstance(obj, (int, float)) and not isinstance(obj, bool):
         return float(obj)
     return None
+
+
+# ------------------------------------------------------------------------------------------------- the checker
+class PlantCodeError(ValueError):
+    """A plant function outside what the kernel compiles (docs/plants.md, "What a plant function may contain"):
+    names the file and line, the plant, the function and what to write instead."""
+
+
+#: the constants of ``math`` a plant function may read
+MATH_CONSTANTS = ("pi", "e", "tau")
+#: how many arguments each function a plant function may call takes
+CALL_ARITY = {**{f: 1 for f in ELEMENTARY}, "abs": 1, "min": 2, "max": 2}
+
+#: what to write instead of a construct the kernel does not take (statement or expression type -> advice)
+_INSTEAD = {
+    ast.If: "an if statement: write a conditional expression, a if cond else b",
+    ast.For: "a loop: write its steps out (a plant function is assignments and one return)",
+    ast.While: "a loop: write its steps out (a plant function is assignments and one return)",
+    ast.AugAssign: "an augmented assignment (x += ...): write x = x + ...",
+    ast.AnnAssign: "an annotated assignment: drop the annotation (x = ...)",
+    ast.BoolOp: "'and' / 'or': write (a) & (b) or (a) | (b) of parenthesised conditions",
+    ast.ListComp: "a comprehension: write the tuple out, (f(z[0]), f(z[1]))",
+    ast.SetComp: "a comprehension: write the tuple out, (f(z[0]), f(z[1]))",
+    ast.DictComp: "a comprehension: write the tuple out, (f(z[0]), f(z[1]))",
+    ast.GeneratorExp: "a comprehension: write the tuple out, (f(z[0]), f(z[1]))",
+    ast.List: "a list: write a tuple, (a, b)",
+    ast.Set: "a set: write a tuple, (a, b)",
+    ast.Dict: "a dict: read parameters as p.field, numbers from module constants",
+    ast.Lambda: "a lambda: write a helper function in the plant's module",
+    ast.NamedExpr: "an assignment expression (:=): assign on a line of its own",
+    ast.JoinedStr: "a string: a plant function computes numbers only",
+    ast.Starred: "a starred expression: write the entries out",
+    ast.Slice: "a slice: write the entries out, (z[0], z[1])",
+}
+_BINOPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.BitAnd, ast.BitOr)
+_BINOP_INSTEAD = {
+    ast.FloorDiv: "'//': write floor(a / b)",
+    ast.Mod: "'%': write a - b * floor(a / b)",
+    ast.BitXor: "'^': write (a) != (b) for conditions",
+}
+_CMPOPS = (ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
+
+
+def _elementary_objects() -> dict[str, Any]:
+    mod = sys.modules[__name__]
+    return {n: getattr(mod, n) for n in ELEMENTARY}
+
+
+class _Checker:
+    """Check one plant function (or helper) against the rules of docs/plants.md; every refusal a PlantCodeError
+    with file:line. ``lengths``: argument position -> its tuple's entries (names), where known; ``p_pos``: where
+    the parameter record is; ``returns``: the number of values the function must return (1: one value, not a
+    tuple; None: unknown, a helper)."""
+
+    def __init__(
+        self,
+        plant: Plant,
+        fn: Callable,
+        role: str,
+        n_args: int | None,
+        lengths: dict[int, tuple[str, ...]],
+        p_pos: int | None,
+        returns: int | None,
+    ) -> None:
+        self.plant, self.fn, self.role, self.returns = plant, fn, role, returns
+        self.file = getattr(getattr(fn, "__code__", None), "co_filename", None) or plant.source
+        self.line0 = getattr(getattr(fn, "__code__", None), "co_firstlineno", 1) - 1
+        self.node = function_ast(fn)
+        args = self.node.args
+        self.args = [a.arg for a in args.args]
+        if args.posonlyargs or args.vararg or args.kwonlyargs or args.kwarg or args.defaults:
+            self.fail(self.node, "keyword-only, default or starred parameters: take plain positional parameters")
+        if n_args is not None and len(self.args) != n_args:
+            self.fail(self.node, f"takes {len(self.args)} parameters ({', '.join(self.args)}); it needs {n_args}")
+        self.lengths = {self.args[i]: n for i, n in lengths.items() if i < len(self.args)}
+        self.p_arg = self.args[p_pos] if p_pos is not None and p_pos < len(self.args) else None
+        self.params = plant.kernel_param_names
+        self.bound: set[str] = set(self.args)
+        self.tuples: dict[str, int] = {}  # locals bound to a tuple literal: their length
+        self.helpers: dict[str, tuple[Callable, int | None]] = {}
+
+    def fail(self, node: ast.AST, what: str) -> NoReturn:
+        line = self.line0 + getattr(node, "lineno", 1)
+        name = self.fn.__name__
+        where = f"{name}()" if self.role == name else f"{name}() ({self.role})"
+        raise PlantCodeError(f"{self.file}:{line}: plant {self.plant.name!r}, {where}: {what}")
+
+    # ------------------------------------------------------------------------------------------ statements
+    def run(self) -> dict[str, tuple[Callable, int | None]]:
+        body = list(self.node.body)
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            if isinstance(body[0].value.value, str):
+                body = body[1:]  # the docstring
+        if not body or not isinstance(body[-1], ast.Return) or body[-1].value is None:
+            self.fail(body[-1] if body else self.node, "must end with 'return' of its value")
+        for s in body[:-1]:
+            if isinstance(s, ast.Assign):
+                self.assign(s)
+            elif isinstance(s, ast.Return):
+                self.fail(s, "returns before its last line: one 'return', at the end")
+            else:
+                self.fail(s, _INSTEAD.get(type(s), f"the statement '{ast.unparse(s).splitlines()[0]}'") + _WHAT)
+        ret = body[-1]
+        assert isinstance(ret, ast.Return) and ret.value is not None
+        self.expr(ret.value)
+        self.check_return(ret.value)
+        return self.helpers
+
+    def assign(self, s: ast.Assign) -> None:
+        if len(s.targets) != 1:
+            self.fail(s, "assigns to several targets at once: one target per assignment")
+        self.expr(s.value)
+        target = s.targets[0]
+        n = self.count(s.value)
+        if isinstance(target, ast.Tuple):
+            if n is not None and n != len(target.elts):
+                self.fail(s, f"unpacks {self.what(s.value)} into {len(target.elts)} names")
+        self.bind(target, s)
+        if isinstance(target, ast.Name):
+            if n is not None and isinstance(s.value, ast.Tuple):
+                self.tuples[target.id] = n
+            else:
+                self.tuples.pop(target.id, None)
+
+    def bind(self, target: ast.AST, s: ast.AST) -> None:
+        if isinstance(target, ast.Name):
+            if target.id in CALL_ARITY or target.id == self.p_arg:
+                what = "the parameter record" if target.id == self.p_arg else "a function"
+                self.fail(s, f"assigns to {target.id!r}, which names {what}")
+            self.bound.add(target.id)
+            self.tuples.pop(target.id, None)
+        elif isinstance(target, ast.Tuple):
+            for e in target.elts:
+                self.bind(e, s)
+        else:
+            self.fail(s, f"assigns to {ast.unparse(target)}: assign to names (x = ..., or x, v = ...)")
+
+    def count(self, e: ast.AST) -> int | None:
+        """How many values ``e`` is, where the source says: a tuple literal, an argument tuple, sincos."""
+        if isinstance(e, ast.Tuple):
+            return len(e.elts)
+        if isinstance(e, ast.Name):
+            if e.id in self.lengths:
+                return len(self.lengths[e.id])
+            return self.tuples.get(e.id)
+        if isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id == "sincos":
+            return 2
+        if isinstance(e, ast.IfExp):
+            a, b = self.count(e.body), self.count(e.orelse)
+            if a != b:
+                if a is not None and b is not None:
+                    self.fail(e, f"a conditional expression of {a} values and of {b} values: give both sides as many")
+                return None
+            return a
+        return None
+
+    def what(self, e: ast.AST) -> str:
+        n = self.count(e)
+        if isinstance(e, ast.Name) and e.id in self.lengths:
+            return f"{e.id} (its {n} entries: {', '.join(self.lengths[e.id])})"
+        return f"{n} values"
+
+    def scalar(self, e: ast.AST) -> bool:
+        """Whether ``e`` is one number by its form (arithmetic, a comparison, an entry, a parameter, a constant)."""
+        if isinstance(e, ast.Call):
+            return isinstance(e.func, ast.Name) and e.func.id in CALL_ARITY and e.func.id != "sincos"
+        if isinstance(e, ast.IfExp):
+            return self.scalar(e.body) or self.scalar(e.orelse)
+        if isinstance(e, ast.Subscript):  # an entry of an argument tuple (a helper's result may nest tuples)
+            return isinstance(e.value, ast.Name) and e.value.id in self.lengths
+        return isinstance(e, (ast.BinOp, ast.UnaryOp, ast.Compare, ast.Constant, ast.Attribute))
+
+    def check_return(self, value: ast.AST) -> None:
+        n = self.count(value)
+        if self.returns is not None and self.returns > 1 and n is None and self.scalar(value):
+            n = 1
+        if self.returns == 1:
+            if n is not None:
+                self.fail(value, f"returns {n} values; it must return one value")
+        elif self.returns is not None and n is not None and n != self.returns:
+            got = "one value" if n == 1 else f"{n} values"
+            if self.role == "step":
+                ns, states = self.plant.n_state, ", ".join(self.plant.states)
+                self.fail(value, f"returns {got} for its {ns} states ({states})")
+            self.fail(value, f"returns {got}; it must return {self.returns}")
+
+    # ------------------------------------------------------------------------------------------ expressions
+    def expr(self, e: ast.AST) -> None:
+        if isinstance(e, ast.Constant):
+            if isinstance(e.value, (bool, int, float)):
+                return
+            self.fail(e, f"the constant {e.value!r}: a plant function computes numbers only")
+        elif isinstance(e, ast.Name):
+            self.name(e)
+        elif isinstance(e, ast.Attribute):
+            self.attribute(e)
+        elif isinstance(e, ast.Subscript):
+            self.subscript(e)
+        elif isinstance(e, ast.Call):
+            self.call(e)
+        elif isinstance(e, ast.BinOp):
+            if not isinstance(e.op, _BINOPS):
+                self.fail(e, _BINOP_INSTEAD.get(type(e.op), f"the operator in '{ast.unparse(e)}'") + _WHAT)
+            self.expr(e.left)
+            self.expr(e.right)
+        elif isinstance(e, ast.UnaryOp):
+            if isinstance(e.op, ast.Invert):
+                self.fail(e, "'~': write 'not c' for a condition")
+            self.expr(e.operand)
+        elif isinstance(e, ast.Compare):
+            for op in e.ops:
+                if not isinstance(op, _CMPOPS):
+                    self.fail(e, f"the comparison '{ast.unparse(e)}': compare numbers with < <= > >= == !=")
+            for x in (e.left, *e.comparators):
+                self.expr(x)
+        elif isinstance(e, ast.IfExp):
+            for x in (e.test, e.body, e.orelse):
+                self.expr(x)
+            self.count(e)
+        elif isinstance(e, ast.Tuple):
+            for x in e.elts:
+                self.expr(x)
+        else:
+            self.fail(e, _INSTEAD.get(type(e), f"the expression '{ast.unparse(e)}'") + _WHAT)
+
+    def name(self, e: ast.Name) -> None:
+        n = e.id
+        if n in self.bound:
+            if n == self.p_arg:
+                self.fail(e, f"uses the parameter record {n!r} itself: read {n}.field, or pass {n} to a helper")
+            return
+        if n in CALL_ARITY or module_helper(self.fn, n) is not None:
+            self.fail(e, f"uses the function {n} as a value: call it")
+        if module_constant(self.fn, n) is not None:
+            return
+        if n in self.fn.__globals__:
+            self.fail(
+                e,
+                f"reads {n!r}, which is not a number ({type(self.fn.__globals__[n]).__name__}): module "
+                "constants must be int or float (a tuple of numbers belongs in the parameter record)",
+            )
+        self.fail(
+            e,
+            f"reads {n!r}, which is neither a parameter, a local assigned above nor a numeric constant of "
+            "the plant's module",
+        )
+
+    def attribute(self, e: ast.Attribute) -> None:
+        if isinstance(e.value, ast.Name) and e.value.id == self.p_arg and self.p_arg is not None:
+            if e.attr not in self.params:
+                known = ", ".join(self.params)
+                self.fail(e, f"{self.p_arg}.{e.attr} is not a parameter (the record's float fields: {known})")
+            return
+        if isinstance(e.value, ast.Name) and e.value.id == "math" and self.fn.__globals__.get("math") is math:
+            if e.attr in MATH_CONSTANTS:
+                return
+            if e.attr in ELEMENTARY:
+                self.fail(e, f"math.{e.attr}: {_USE.format(f=e.attr)}")
+            self.fail(
+                e,
+                f"math.{e.attr} is not available: of math, only the constants "
+                f"{', '.join('math.' + c for c in MATH_CONSTANTS)}",
+            )
+        self.fail(e, f"the attribute {ast.unparse(e)}: read parameters as {self.p_arg or 'p'}.field")
+
+    def subscript(self, e: ast.Subscript) -> None:
+        if isinstance(e.slice, ast.Slice):
+            self.fail(e, _INSTEAD[ast.Slice])
+        if not isinstance(e.value, ast.Name):
+            self.fail(e, f"the index '{ast.unparse(e)}': index a name (z[0], or a helper's result assigned first)")
+        self.expr(e.value)
+        k = e.slice
+        if isinstance(k, ast.UnaryOp) and isinstance(k.op, ast.USub):
+            self.fail(e, f"'{ast.unparse(e)}': index from 0")
+        if not (isinstance(k, ast.Constant) and isinstance(k.value, int) and not isinstance(k.value, bool)):
+            self.fail(e, f"'{ast.unparse(e)}': the index must be a whole number written out (z[0], z[1])")
+        name = e.value.id
+        n = len(self.lengths[name]) if name in self.lengths else self.tuples.get(name)
+        if n is not None and k.value >= n:
+            entries = f": {', '.join(self.lengths[name])}" if name in self.lengths else ""
+            self.fail(e, f"'{ast.unparse(e)}' is out of range: {name} has {n} entr{'y' if n == 1 else 'ies'}{entries}")
+
+    def call(self, e: ast.Call) -> None:
+        f = e.func
+        if e.keywords or any(isinstance(a, ast.Starred) for a in e.args):
+            self.fail(e, f"'{ast.unparse(e)}': keyword or starred arguments; pass each argument by position")
+        if isinstance(f, ast.Attribute):
+            if isinstance(f.value, ast.Name) and f.value.id == "math" and f.attr in ELEMENTARY:
+                self.fail(e, f"math.{f.attr}(): {_USE.format(f=f.attr)}")
+            self.fail(e, f"calls {ast.unparse(f)}(): a plant function calls {_CALLS} and functions of its own module")
+        if not isinstance(f, ast.Name):
+            self.fail(e, f"'{ast.unparse(e)}': only plain function calls")
+        assert isinstance(f, ast.Name)
+        helper = module_helper(self.fn, f.id) if f.id not in CALL_ARITY else None
+        for a in e.args:  # a helper may get the caller's parameter record
+            if not (helper is not None and isinstance(a, ast.Name) and a.id == self.p_arg):
+                self.expr(a)
+        if f.id in self.bound:
+            self.fail(e, f"calls {f.id}(), a parameter or local")
+        if f.id in CALL_ARITY:
+            obj = self.fn.__globals__.get(f.id, None)
+            allowed = _elementary_objects().get(f.id) if f.id in ELEMENTARY else None
+            if f.id in ELEMENTARY and obj is not allowed:
+                where = getattr(obj, "__module__", None) or type(obj).__name__
+                self.fail(e, f"calls {f.id}() of {where}, not tshc.plants' {f.id} (from tshc.plants import {f.id})")
+            if f.id not in ELEMENTARY and f.id in self.fn.__globals__:
+                self.fail(e, f"calls {f.id}(), which the plant's module redefines; the builtin {f.id} is meant")
+            if len(e.args) != CALL_ARITY[f.id]:
+                n = CALL_ARITY[f.id]
+                self.fail(e, f"{f.id}() takes {n} argument{'s' if n > 1 else ''}, got {len(e.args)}")
+            return
+        if helper is None:
+            self.fail(e, f"calls {f.id}(); a plant function calls {_CALLS} and functions of its own module")
+        assert helper is not None
+        n = len(inspect.signature(helper).parameters)
+        if n != len(e.args):
+            self.fail(e, f"calls the helper {f.id}() with {len(e.args)} arguments; it takes {n}")
+        at = [i for i, a in enumerate(e.args) if isinstance(a, ast.Name) and a.id == self.p_arg]
+        p_pos = at[0] if at else None
+        known = self.helpers.get(f.id)
+        if len(at) > 1 or (known is not None and known[1] != p_pos):
+            self.fail(e, f"{f.id}() must get the parameter record at one argument position")
+        self.helpers[f.id] = (helper, p_pos)
+
+
+_CALLS = ", ".join(sorted(CALL_ARITY))
+_USE = "use tshc.plants' {f} (from tshc.plants import {f}; {f}(x))"
+_WHAT = " (docs/plants.md, 'What a plant function may contain')"
+
+
+def _roles(plant: Plant) -> list[tuple[str, Callable, int, dict[int, tuple[str, ...]], int, int | None]]:
+    """Every function of ``plant``: (role, function, parameters, argument tuples, position of p, values it
+    returns)."""
+    S, C = plant.states, tuple(c.name for c in plant.controls)
+    T = plant.tolerance_keys
+    out: list[tuple[str, Callable, int, dict[int, tuple[str, ...]], int, int | None]] = [
+        ("step", plant.step, 4, {0: S, 1: C}, 2, plant.n_state)
+    ]
+    if plant.goal is not None:
+        out.append(("goal hook", plant.goal, 4, {0: S, 1: S, 2: T}, 3, 1))
+    if plant.crash is not None:
+        out.append(("crash hook", plant.crash, 2, {0: S}, 1, 1))
+    if plant.path is not None:
+        out.append(("path hook", plant.path, 5, {0: S, 1: C, 2: S}, 3, 1))
+    if plant.errors is not None:
+        out.append(("errors hook", plant.errors, 3, {0: S, 1: S}, 2, len(T)))
+    for c in plant.controls:
+        if c.window is not None:
+            out.append((f"window hook of channel {c.name!r}", c.window, 3, {0: S, 1: S}, 2, 2))
+    for name, feat in plant.features.items():
+        out.append((f"feature vector {name!r}", feat.fn, 4, {0: S, 1: S, 2: C}, 3, feat.n))
+    return out
+
+
+def check_plant_code(plant: Plant) -> None:
+    """Refuse (PlantCodeError, with file:line and what to write instead) any function of ``plant`` or helper they
+    call that uses a construct outside docs/plants.md's "What a plant function may contain": what this accepts,
+    the kernel compiles with the semantics of the plain-Python reference. Also checks each function's parameter
+    count, its argument tuples' indices and unpackings, and the number of values it returns where the source
+    shows it (a tuple literal)."""
+    todo: list[tuple[Callable, str, int | None, dict, int | None, int | None]] = [
+        (fn, role, n, lengths, p, ret) for role, fn, n, lengths, p, ret in _roles(plant)
+    ]
+    done: dict[Any, int | None] = {}
+    while todo:
+        fn, role, n, lengths, p, ret = todo.pop(0)
+        try:
+            helpers = _Checker(plant, fn, role, n, lengths, p, ret).run()
+        except (OSError, TypeError, SyntaxError, ValueError) as e:
+            if isinstance(e, PlantCodeError):
+                raise
+            raise PlantCodeError(  # no source to read (a builtin, a lambda, a function typed into a REPL)
+                f"plant {plant.name!r}, {role} {getattr(fn, '__qualname__', fn)}: must be a plain 'def' function of a "
+                f"module whose source tshc can read ({type(e).__name__}: {e})"
+            ) from None
+        for name, (h, hp) in helpers.items():
+            if h in done:
+                if done[h] != hp:
+                    raise PlantCodeError(
+                        f"plant {plant.name!r}: helper {name}() must get the parameter record at one argument position"
+                    )
+                continue
+            done[h] = hp
+            todo.append((h, f"helper called by {fn.__name__}()", None, {}, hp, None))

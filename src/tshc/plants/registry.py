@@ -12,7 +12,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from tshc.plants.plant import Plant
+from tshc.plants.plant import Plant, check_plant_code
 
 #: built-in plants: name -> module defining ``PLANT``
 BUILTIN_PLANTS = {
@@ -30,9 +30,11 @@ class PlantError(ValueError):
 
 
 def register(plant: Plant) -> Plant:
-    """Make a user plant known by its name for this process (``Problem(model_name=plant.name)``)."""
+    """Make a user plant known by its name for this process (``Problem(model_name=plant.name)``). Its functions
+    are checked first (:func:`tshc.plants.plant.check_plant_code`: PlantCodeError with file:line)."""
     if plant.name in BUILTIN_PLANTS:
         raise PlantError(f"plant.name: {plant.name!r} is a built-in plant's name; choose another")
+    check_plant_code(plant)
     _USER_PLANTS[plant.name] = plant
     return plant
 
@@ -98,6 +100,7 @@ def _installed(name: str) -> Plant | None:
             plant = ep.load()
             if not isinstance(plant, Plant) or plant.name != name:
                 raise PlantError(f"plant: entry point {ep.value!r} ({ENTRY_POINT_GROUP}) is not a Plant named {name!r}")
+            check_plant_code(plant)
             _USER_PLANTS[name] = plant
             return plant
     return None
@@ -122,3 +125,42 @@ def get_plant(name: str) -> Plant:
 
 def plant_names() -> tuple[str, ...]:
     return tuple(BUILTIN_PLANTS) + tuple(_USER_PLANTS)
+
+
+def plants_with_source_hash(sha: str) -> list[Plant]:
+    """The built-in plants and the plants loaded in this process whose module's source has the sha256 ``sha``
+    (:meth:`Plant.source_hash`); nothing is imported for it."""
+    builtin = [importlib.import_module(m).PLANT for m in BUILTIN_PLANTS.values() if m in sys.modules]
+    return [p for p in (*builtin, *_USER_PLANTS.values()) if p.source_hash() == sha]
+
+
+def file_source_hash(path: str | Path) -> str | None:
+    """sha256 of a Python file's source as :meth:`Plant.source_hash` computes it for its module, read without
+    running it; None when there is no readable file."""
+    import tokenize
+
+    try:
+        with tokenize.open(Path(path).expanduser()) as f:
+            text = f.read()
+    except (OSError, SyntaxError, UnicodeDecodeError):
+        return None
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def whose_source_hash(sha: str, ref: str | None = None) -> str:
+    """Which code has the recorded source hash ``sha``, for a file that names a plant tshc has not loaded: the
+    plants loaded now (or built in) with that hash, and whether the file ``ref`` points at has it (read, never
+    run). A clause for messages: ``"is that of no plant loaded now, and that of /x/quad.py (read, not run)"``."""
+    owners = [f"the plant {p.name!r} loaded from {p.source}" for p in plants_with_source_hash(sha)]
+    out = "is that of " + " and of ".join(owners) if owners else "is that of no plant loaded now"
+    mod_part = (ref or "").partition(":")[0]
+    if mod_part.endswith(".py"):
+        path = Path(mod_part).expanduser()
+        got = file_source_hash(path)
+        if got is None:
+            out += f", and there is no readable file {path}"
+        elif got == sha:
+            out += f", and that of {path} (read, not run)"
+        else:
+            out += f", and not that of {path} (read, not run): not the code the controller was certified on"
+    return out

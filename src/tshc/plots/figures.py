@@ -136,6 +136,53 @@ def plot_trajectories(
     return _save(trajectory_figure(trajs, labels_deg, title, goals), path)
 
 
+def state_path_figure(
+    trajs: Sequence[dict],
+    columns: tuple[int, int],
+    labels: tuple[str, str],
+    goals: Sequence[Sequence[float]] | None = None,
+    title: str = "all tasks",
+    ax: Any = None,
+) -> Any:
+    """Every task's path in the plane of two states (``columns`` of each ``states`` array, axis ``labels``):
+    solid when solved, dashed when not, the start a dot, the end an x and the goal (``goals``: one state vector
+    per task) a plus in the task's colour; up to :data:`DISCRETE_TASKS` tasks in the legend by number. Drawn into
+    ``ax`` or a new figure."""
+    fig, ax = new_axes(ax, (7.5, 6))
+    from matplotlib import colormaps
+    from matplotlib.lines import Line2D
+
+    i, j = columns
+    few = len(trajs) <= DISCRETE_TASKS
+    cmap = colormaps["tab10" if few else "viridis"]
+    for k, tr in enumerate(trajs):
+        c = cmap(k % 10) if few else cmap(k / max(1, len(trajs) - 1))
+        st = tr["states"]
+        label = f"task {k}: {'solved' if tr['solved'] else 'not solved'}" if few else None
+        ax.plot(st[:, i], st[:, j], color=c, lw=0.9, ls="-" if tr["solved"] else "--", label=label)
+        ax.plot(st[0, i], st[0, j], marker="o", color=c, ms=4, ls="")
+        ax.plot(st[-1, i], st[-1, j], marker="x", color=c, ms=5, ls="")
+        if goals is not None:
+            ax.plot(goals[k][i], goals[k][j], marker="+", color=c, ms=9, ls="")
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [
+        Line2D([], [], color="0.3", ls="-", label="solved (solid)"),
+        Line2D([], [], color="0.3", ls="--", label="not solved (dashed)"),
+        Line2D([], [], color="0.3", marker="o", ls="", ms=4, label="start"),
+        Line2D([], [], color="0.3", marker="x", ls="", label="end of each path"),
+    ]
+    if goals is not None:
+        handles.append(Line2D([], [], color="0.3", marker="+", ls="", ms=9, label="goal"))
+    ax.legend(handles=handles, fontsize=7, loc="best")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def heading_arrow(ax, z, color, length: float = 0.8, lw: float = 1.5) -> None:
     ax.annotate(
         "",

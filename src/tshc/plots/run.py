@@ -5,7 +5,10 @@ Every figure comes from a float64 re-simulation of the controller file's theta w
 Otherwise a plant with ``pose_states``: all tasks' paths (``trajectories.png``, paper Fig. 5 left), the solved task
 with the longest path, forward and reverse segments coloured (``longest_task.png``, Figs. 5-6), and every state
 and applied control against time (``time_series.png``: every task when there are at most 10, else that longest
-one); any other plant: every state and applied control against time (``time_series.png``). All:
+one); a plant with ``workspace_states``: every task's path in the plane of those two states
+(``trajectories.png``) and ``time_series.png``; any other plant: every state and applied control against time
+(``time_series.png``). In ``time_series.png`` an angle state (``Plant.angles``) is drawn within half a turn of
+its task's goal, ``goal + wrap(angle - goal)``, so a swing-up that ends upright ends on its goal line. All:
 ``learning_curve.png`` (tasks solved by i* per iteration) when ``log.jsonl`` is there.
 """
 
@@ -28,8 +31,9 @@ from tshc.problem.tasks import DEG
 #: the figures of :func:`plot_run` per plant, as ``tshc plot --help`` lists them
 FIGURES_HELP = (
     "A plant's own figures under their names (Plant.figures); else, for a plant with pose states, "
-    "trajectories.png, longest_task.png and time_series.png, and for any other plant time_series.png; "
-    "learning_curve.png when the run has a log.jsonl."
+    "trajectories.png, longest_task.png and time_series.png, for a plant with workspace states trajectories.png "
+    "(the path in those two states) and time_series.png, and for any other plant time_series.png (angles within "
+    "half a turn of the goal); learning_curve.png when the run has a log.jsonl."
 )
 
 
@@ -56,12 +60,23 @@ def plot_time_series(trajs: list[dict], problem: Problem, path: str | os.PathLik
     return Path(path)
 
 
+def _with_breaks(t: np.ndarray, values: np.ndarray, goal: float) -> tuple[np.ndarray, np.ndarray]:
+    """An angle's samples drawn within half a turn of ``goal``: ``goal + wrap(value - goal)``, in [goal - pi,
+    goal + pi), and the time axis, each with a NaN inserted where the drawn angle jumps by a turn (so no line
+    crosses the panel)."""
+    d = np.asarray(values, dtype=np.float64) - goal
+    w = goal + d - 2.0 * math.pi * np.floor((d + math.pi) / (2.0 * math.pi))
+    jumps = np.flatnonzero(np.abs(np.diff(w)) > math.pi) + 1
+    return np.insert(np.asarray(t, dtype=np.float64), jumps, np.nan), np.insert(w, jumps, np.nan)
+
+
 def time_series_figure(
     trajs: list[dict], problem: Problem, axes: Any = None, task_indices: list[int] | None = None
 ) -> Any:
     """Any plant: every state and every applied control against time [s], one panel each (named after the
     plant's states and channels; the bicycle's heading and steering in degrees, speed in km/h), one line per task,
-    the goal of each task dotted. Draws into ``n_state + n_control`` given axes or a new figure. ``trajs`` are the
+    the goal of each task dotted. An angle state (``Plant.angles``) is drawn within half a turn of its task's goal
+    (``goal + wrap(angle - goal)``). Draws into ``n_state + n_control`` given axes or a new figure. ``trajs`` are the
     tasks ``task_indices`` of ``problem`` (default: all, in order)."""
     task_indices = list(range(len(trajs))) if task_indices is None else list(task_indices)
     plant = problem.plant
@@ -69,14 +84,17 @@ def time_series_figure(
     ts = problem.model.ts
     fig, axes = new_axes_column(ns + nc, axes, (8, 1.6 * (ns + nc) + 1))
     unit = _display_units(problem)
+    angles = set(plant.angle_index())
     for k, tr in zip(task_indices, trajs, strict=True):
         st = tr["states"]
         t = np.arange(len(st)) * ts
         label = f"task {k}: {'solved' if tr['solved'] else 'not solved'}"
         for i in range(ns):
             f, _ = unit[plant.states[i]]
-            line = axes[i].plot(t, st[:, i] * f, lw=0.9, label=label if i == 0 else None)[0]
-            axes[i].axhline(problem.tasks[k].goal[i] * f, color=line.get_color(), ls=":", lw=0.6)
+            goal = problem.tasks[k].goal[i]
+            ti, yi = _with_breaks(t, st[:, i], goal) if i in angles else (t, st[:, i])
+            line = axes[i].plot(ti, yi * f, lw=0.9, label=label if i == 0 else None)[0]
+            axes[i].axhline(goal * f, color=line.get_color(), ls=":", lw=0.6)
         for c in range(nc):
             f, _ = unit[f"control:{plant.controls[c].name}"]
             axes[ns + c].step(t[1:], tr["controls"][:, c] * f, where="pre", lw=0.8)
@@ -139,21 +157,34 @@ def plot_run(run_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
             figure(trajs, problem).savefig(out / f"{name}.png", dpi=120)
             files[name] = out / f"{name}.png"
     elif plant.pose_states is None:
+        if plant.workspace_states is not None:  # the path in the plane of the two workspace states
+            cols = (plant.states.index(plant.workspace_states[0]), plant.states.index(plant.workspace_states[1]))
+            unit = _display_units(problem)
+            labels = (
+                f"{plant.workspace_states[0]}{unit[plant.workspace_states[0]][1]}",
+                f"{plant.workspace_states[1]}{unit[plant.workspace_states[1]][1]}",
+            )
+            fig = plots.state_path_figure(
+                trajs, cols, labels, [t.goal for t in problem.tasks], f"{plant.name}: {n_ok}/{len(trajs)} tasks solved"
+            )
+            fig.savefig(out / "trajectories.png", dpi=120)
+            files["trajectories"] = out / "trajectories.png"
         files["time_series"] = plot_time_series(trajs, problem, out / "time_series.png")
     else:
         pose = [plant.states.index(s) for s in plant.pose_states]
         ip = pose[2]
         heads = [t.goal[ip] / DEG for t in problem.tasks]
         goals = [tuple(t.goal[i] for i in pose) for t in problem.tasks]
+        on_pose = [{**t, "states": t["states"][:, pose]} for t in trajs]  # the figures read (x, y, heading) first
         files["trajectories"] = plots.plot_trajectories(
-            trajs, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved", goals
+            on_pose, heads, out / "trajectories.png", f"{n_ok}/{len(trajs)} tasks solved", goals
         )
         solved = [k for k, t in enumerate(trajs) if t["solved"]] or list(range(len(trajs)))
         k = max(solved, key=lambda i: (-trajs[i]["path_length"], trajs[i]["steps"]))
         tr = trajs[k]
         length = -tr["path_length"] if math.isfinite(tr["path_length"]) else math.nan
         files["longest_task"] = plots.plot_task(
-            tr,
+            on_pose[k],
             out / "longest_task.png",
             f"task {k} (goal heading {heads[k]:g} deg): {length:.1f} m, {tr['steps']} steps"
             f"{'' if tr['solved'] else ', not solved'}",

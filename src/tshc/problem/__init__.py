@@ -164,12 +164,16 @@ class Problem:
                         raise ValueError(
                             f"tasks[{k}].{what}[{i}]: {c.prev_state} {z[i]} must lie in [{c.lo}, {c.hi}] = [{lo}, {hi}]"
                         )
+        if self.tasks:  # each plant function returns what it declares (a wrong count would be simulated silently)
+            t0 = self.tasks[0]
+            tol = tuple(t0.tolerance[k] for k in plant.tolerance_keys)
+            plant.check_calls(t0.start, t0.goal, tol, plant.record(m, self), float(m.ts), self.features.name)
         if self.has_obstacles:
             self._check_start_poses()
 
     def _check_limits(self) -> None:
         """Every channel's limits are finite numbers with lo <= hi (absolute and rate), read from the parameter
-        record; a plant's step returns one number per state (a wrong count would be simulated silently)."""
+        record."""
         plant, m = self.plant, self.model
         for c in plant.controls:
             for a, b in ((c.lo, c.hi), (c.rate_lo, c.rate_hi)):
@@ -187,18 +191,6 @@ class Problem:
                         f"model.params.{a}, model.params.{b}: channel {c.name!r} needs finite limits with "
                         f"{a} <= {b}, got {lo!r} and {hi!r}"
                     )
-        if self.tasks:
-            z = tuple(float(v) for v in self.tasks[0].start)
-            u = tuple(0.0 for _ in plant.controls)
-            try:
-                out = plant.step(z, u, plant.record(m, self), float(m.ts))
-            except Exception:  # noqa: BLE001 - a step that fails here fails in the rollout, with its own message
-                return
-            if len(out) != plant.n_state:
-                raise ValueError(
-                    f"plant {plant.name!r}: step returns {len(out)} values for its {plant.n_state} states "
-                    f"({', '.join(plant.states)})"
-                )
 
     @property
     def has_obstacles(self) -> bool:

@@ -282,8 +282,23 @@ def train(
 
     wall0 = float(book["wall_time_s"])
     steps0, n_log0 = int(book["rollout_steps"]), int(book["n_log"])
+
+    def discard() -> bool:
+        """Before a fresh run's first iteration: remove what it wrote (and the folder it created); whether it did."""
+        if resume or int(book["n_log"]) != 0:
+            return False
+        for written_path in (ck_path, log_path):
+            written_path.unlink(missing_ok=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
+        return True
+
     try:
-        compile_s = evaluate_state.warm_up()  # inside: Ctrl-C while compiling still writes a resumed run's anytime best
+        try:
+            compile_s = evaluate_state.warm_up()  # Ctrl-C while compiling still writes a resumed run's anytime best
+        except ValueError:  # a plant's code the kernel cannot compile (PlantCodeError): leave no run behind
+            discard()
+            raise
         t0 = time.perf_counter()
         with open(log_path, "a", encoding="utf-8") as log:
 
@@ -326,11 +341,7 @@ def train(
             )
     except KeyboardInterrupt:
         written = False
-        if not resume and int(book["n_log"]) == 0:  # before the first iteration (kernel compilation): leave nothing
-            for written_path in (ck_path, log_path):
-                written_path.unlink(missing_ok=True)
-            if created and not any(out.iterdir()):
-                out.rmdir()
+        if discard():  # before the first iteration (kernel compilation): leave nothing
             return TrainOutcome(summary=None, interrupted=True, controller_written=False)
         theta = state.best[0]
         if theta is not None:
@@ -367,10 +378,14 @@ def _finish(
     theta, n_star, p_star, _ = state.best
     if theta is None:
         theta = np.zeros(problem.n_params)
+    from tshc.engine import kernel_cache
+
     t_post = time.perf_counter()
+    compiled = kernel_cache.COMPILE_S[0]
     doc = controller_dict(problem, theta, training=training_doc(spec, book), backend=_post(spec))
     write_controller(out / "controller.json", doc)
     failures = verify(doc, backend=_post(spec))
+    compile_s += kernel_cache.COMPILE_S[0] - compiled  # the certificate's own kernels (the file records no reward)
     summary = run_summary(spec, doc, book, history, compile_s, t_post, theta, n_star, p_star, failures)
     summary["machine"] = machine_info()
     write_json(out / "summary.json", summary)
