@@ -157,13 +157,18 @@ REFUSED = {
         "p.weight",
         "p.weight is not a parameter (the record's float fields: ts, mass, f_min, f_max, df_min, df_max)",
     ),
+    "helper without p": (
+        "def step(z, u, p, ts):\n    x, v = z\n    return (x + ts * v, v + ts * accel(u[0], 2.0))\n",
+        "return f / q.mass",
+        "reads q.mass, but gets no parameter record: pass the caller's p to it",
+    ),
     "a string": (
         "def step(z, u, p, ts):\n    x, v = z\n    s = 'fast'\n    return (x, v)\n",
         "s = 'fast'",
         "the constant 'fast': a plant function computes numbers only",
     ),
 }
-HEAD = "import math\n\nfrom numpy import sin\n\nOFFSET = (1.0, 2.0)\n\n\n"
+HEAD = "import math\n\nfrom numpy import sin\n\nOFFSET = (1.0, 2.0)\n\n\ndef accel(f, q):\n    return f / q.mass\n\n\n"
 
 
 @pytest.mark.parametrize("case", list(REFUSED))
@@ -174,7 +179,17 @@ def test_a_construct_outside_the_list_is_refused_with_file_and_line(tmp_path: Pa
     path = _variant(tmp_path, "pm_bad", step, HEAD)
     with pytest.raises(PlantCodeError) as e:
         load_plant_ref(f"{path}:PLANT")
-    assert str(e.value).startswith(f"{path}:{_line(path, where)}: plant 'pm_bad', step(): {message}")
+    fn = "accel() (helper called by step())" if "q.mass" in where else "step()"
+    assert str(e.value).startswith(f"{path}:{_line(path, where)}: plant 'pm_bad', {fn}: {message}")
+
+
+def test_the_shipped_plants_keep_to_the_rules() -> None:
+    """The built-in plants and the example pass the checker that user plants go through."""
+    from tshc.plants import BUILTIN_PLANTS, check_plant_code, get_plant
+
+    for name in BUILTIN_PLANTS:
+        check_plant_code(get_plant(name))
+    check_plant_code(load_plant_ref(f"{QUADROTOR}:PLANT"))
 
 
 def test_a_refused_plant_stops_train_before_any_file(tmp_path: Path) -> None:
@@ -286,7 +301,8 @@ NESTED = (
 
 def test_a_kernel_compile_error_names_the_plant_file_and_leaves_no_run(tmp_path: Path) -> None:
     """What the check lets through and numba still refuses: exit 2 naming the function's file:line and numba's
-    reason, and no run files (a rerun is not refused as "already holds a run"); a file the user had there stays."""
+    reason, and no run files (a rerun is not refused as "already holds a run"); a file the user had there stays.
+    verify on the kernel says the same, exit 2."""
     path = _variant(tmp_path, "pm_nested", NESTED[1], NESTED[0])
     config = tmp_path / "pm.toml"
     config.write_text(
@@ -303,6 +319,13 @@ def test_a_kernel_compile_error_names_the_plant_file_and_leaves_no_run(tmp_path:
         assert f"{path}:{_line(path, 'def pair')}: plant 'pm_nested', pair(): numba cannot compile it" in r.output
         assert "Cannot unify" in r.output and "Traceback" not in r.output
         assert sorted(f.name for f in out.iterdir()) == ["notes.txt"]
+    p = _problem(f"{path}:PLANT")  # the plain-Python reference runs it: a file to verify on the kernel
+    write_controller(out / "controller.json", controller_dict(p, np.zeros(p.n_params), backend="python"))
+    r = CliRunner().invoke(
+        cli, ["verify", str(out / "controller.json"), "--plant", f"{path}:PLANT", "--backend", "numba"]
+    )
+    assert r.exit_code == 2 and isinstance(r.exception, SystemExit), r.output
+    assert "Invalid value for '--plant'" in r.output and "pair(): numba cannot compile it" in r.output
 
 
 # ------------------------------------------------------------------------------- verify's reference rule

@@ -121,7 +121,10 @@ def verify_cmd(
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
     backend = _verify_backend(doc, backend)
-    failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
+    try:
+        failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
+    except ValueError as e:  # a plant's code numba cannot compile (PlantCodeError, with its file and line)
+        raise click.BadParameter(str(e), param_hint="'--plant'") from None
     if failures and failures[0].startswith("invalid controller file"):
         raise click.BadParameter(failures[0], param_hint="'CONTROLLER'")
     from tshc.files.controller_file import integrity_issues

@@ -812,6 +812,8 @@ class _Checker:
                 f"math.{e.attr} is not available: of math, only the constants "
                 f"{', '.join('math.' + c for c in MATH_CONSTANTS)}",
             )
+        if self.p_arg is None and isinstance(e.value, ast.Name) and e.value.id in self.args:
+            self.fail(e, f"reads {ast.unparse(e)}, but gets no parameter record: pass the caller's p to it")
         self.fail(e, f"the attribute {ast.unparse(e)}: read parameters as {self.p_arg or 'p'}.field")
 
     def subscript(self, e: ast.Subscript) -> None:
