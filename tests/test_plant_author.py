@@ -550,3 +550,43 @@ def test_a_file_naming_other_code_says_whose_code_has_its_hash(tmp_path: Path) -
     r = CliRunner().invoke(cli, ["plot", str(run)])
     assert r.exit_code == 2 and "would import and run that code" in r.output
     assert not marker.exists()
+
+
+def test_a_feature_written_as_a_lambda_is_named_with_its_line(tmp_path: Path) -> None:
+    path = _variant(tmp_path, "pm_lambda", STEP)
+    text = path.read_text().replace("Feature(delta, 3,", "Feature(lambda z, g, a, p: (z[0], z[1], a[0]), 3,")
+    path.write_text(text)
+    with pytest.raises(PlantCodeError) as e:
+        load_plant_ref(f"{path}:PLANT")
+    assert str(e.value).startswith(
+        f"{path}:{_line(path, 'lambda z, g, a, p')}: plant 'pm_lambda', feature vector 'delta' <lambda>: must be a "
+        "plain 'def' function"
+    )
+
+
+def test_a_division_by_zero_in_the_reference_names_the_task_and_line(tmp_path: Path) -> None:
+    """Where the kernel computes an infinity (and the state crashes as non-finite), Python raises: the reference
+    says which task and which line, and verify exits 2 with it."""
+    step = "def step(z, u, p, ts):\n    x, v = z\n    return (x + ts * v, v + ts * u[0] / p.mass + 0.0 / (x - 0.05))\n"
+    path = _variant(tmp_path, "pm_div", step)
+    tasks = [Task(start=(0.0, 1.0), goal=(0.5, 0.0), tolerance={"x": 0.05, "v": 0.05}, t_max=20)]
+    p = _problem(f"{path}:PLANT", tasks=tasks)  # x = 0.05 after one step of 0.05 s at 1 m/s
+    msg = (
+        f"plant 'pm_div' ({path}:{_line(path, '0.0 / (x - 0.05)')}): raises ZeroDivisionError (float division by "
+        "zero) on tasks[0] in the plain-Python reference, where the kernel computes an infinity or NaN"
+    )
+    with pytest.raises(ValueError) as e:
+        evaluate(p, np.zeros((1, p.n_params)), "python")
+    assert str(e.value).startswith(msg)
+    from tshc.engine.result import EvalResult
+
+    claims = EvalResult(  # the kernel's: the state turns non-finite in step 2, a crash
+        solved=np.array([[False]]),
+        steps=np.array([[2]]),
+        path=np.zeros((1, 1)),
+        ret=np.full((1, 1), -np.inf),
+        final_state=np.array([[[0.1, np.nan]]]),
+    )
+    write_controller(tmp_path / "c.json", controller_dict(p, np.zeros(p.n_params), results=claims))
+    r = CliRunner().invoke(cli, ["verify", str(tmp_path / "c.json"), "--plant", f"{path}:PLANT", "--backend", "python"])
+    assert r.exit_code == 2 and isinstance(r.exception, SystemExit) and msg in " ".join(r.output.split())

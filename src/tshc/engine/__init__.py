@@ -44,9 +44,9 @@ def evaluate(problem: Problem, thetas: np.ndarray, backend: str = "numba", preci
     if backend == "python":
         if precision != "float64":
             raise ValueError("precision: the python backend is float64 only")
-        from tshc.engine.reference import rollout
+        from tshc.engine.reference import reference_rollout
 
-        rows = [[rollout(problem, th, k) for k in range(problem.n_tasks)] for th in thetas]
+        rows = [[reference_rollout(problem, th, k) for k in range(problem.n_tasks)] for th in thetas]
         return EvalResult(
             solved=np.array([[r["solved"] for r in row] for row in rows], dtype=bool),
             steps=np.array([[r["steps"] for r in row] for row in rows], dtype=np.int64),

@@ -185,6 +185,25 @@ def measured(pert, plant, z, t: int) -> tuple[float, ...]:
     return tuple(out)
 
 
+def reference_rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
+    """:func:`rollout`, with an arithmetic error of the plant's Python functions (a division by zero, an overflow:
+    where the kernel computes an infinity or NaN, Python raises) as a ValueError naming the task and the plant's
+    file and line."""
+    try:
+        return rollout(problem, theta, task_index, record)
+    except ArithmeticError as e:
+        import traceback
+
+        plant = problem.plant
+        frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == plant.source]
+        at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
+        raise ValueError(
+            f"plant {plant.name!r}{at}: raises {type(e).__name__} ({e}) on tasks[{task_index}] in the plain-Python "
+            "reference, where the kernel computes an infinity or NaN; re-simulate on the numba kernel (--backend "
+            "numba)"
+        ) from None
+
+
 def rollout(problem: Problem, theta: np.ndarray, task_index: int, record: bool = False) -> dict:
     """Simulate task ``task_index`` with parameters ``theta``; returns solved, steps, P, J, final state.
 

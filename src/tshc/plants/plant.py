@@ -438,11 +438,11 @@ class Plant:
             where = f"plant {self.name!r}, {fn.__name__}()" + ("" if role == fn.__name__ else f" ({role})")
             try:
                 out = fn(*args)
-            except ArithmeticError:  # e.g. 1 / u[0] at zero controls: the kernel's inf; the rollout's matter
+            except ArithmeticError:  # 1 / u[0] at zero controls (the kernel's inf): a matter of the state
                 continue
-            except Exception as e:
-                if isinstance(e, ValueError) and "math domain error" in str(e):  # sqrt(-1): the kernel's nan
-                    continue  # noqa: BLE001 - the plant author's code: say where, without a traceback
+            except Exception as e:  # noqa: BLE001 - the plant author's code: say where, without a traceback
+                if isinstance(e, ValueError) and "math domain error" in str(e):  # libm's, the kernel's NaN
+                    continue
                 raise ValueError(
                     f"{where}{_frame(e, fn)}: raises {type(e).__name__}: {e} (called on the first task's start with "
                     "zero controls)"
@@ -922,9 +922,11 @@ def check_plant_code(plant: Plant) -> None:
         except (OSError, TypeError, SyntaxError, ValueError) as e:
             if isinstance(e, PlantCodeError):
                 raise
+            code = getattr(fn, "__code__", None)
+            at = f"{code.co_filename}:{code.co_firstlineno}: " if code is not None else ""
             raise PlantCodeError(  # no source to read (a builtin, a lambda, a function typed into a REPL)
-                f"plant {plant.name!r}, {role} {getattr(fn, '__qualname__', fn)}: must be a plain 'def' function of a "
-                f"module whose source tshc can read ({type(e).__name__}: {e})"
+                f"{at}plant {plant.name!r}, {role} {getattr(fn, '__qualname__', fn)}: must be a plain 'def' function "
+                f"of a module whose source tshc can read ({type(e).__name__}: {e})"
             ) from None
         for name, (h, hp) in helpers.items():
             if h in done:
