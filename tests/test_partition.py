@@ -211,10 +211,7 @@ def test_cli_partitioned_exp3_verify_export_and_load(tmp_path):
     assert isinstance(Controller.load(out / "partition.json"), PartitionedController)
     # tshc drive dispatches a heading partition by setpoint: a solved task's reached goal is served by its member
     m, k = next(
-        (m, k)
-        for m, mem in enumerate(doc["members"])
-        for k, t in enumerate(mem["tasks"])
-        if t["result"]["solved"]
+        (m, k) for m, mem in enumerate(doc["members"]) for k, t in enumerate(mem["tasks"]) if t["result"]["solved"]
     )
     z = doc["members"][m]["tasks"][k]["result"]["final_state"]
     sp = f"{z[0]},{z[1]},{math.degrees(z[2])},{z[3] * 3.6}"
