@@ -182,7 +182,7 @@ def test_a_file_that_records_p_still_reads_and_verifies() -> None:
     assert r["path_length"] < 0 and claimed_path_m(r) == -r["path_length"]
     assert integrity_issues(doc) == [] and verify(doc, backend="python") == []
     bad = copy.deepcopy(doc)
-    bad["tasks"][0]["result"]["path_length"] *= 1 + 1e-7
+    bad["tasks"][0]["result"]["path_length"] *= 1 + 1e-5  # beyond the reference rule's 1e-6
     assert [s.split("=")[0] for s in verify(bad, backend="python")] == ["tasks[0]: claims path_length"]
 
 
