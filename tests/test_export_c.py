@@ -16,6 +16,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -25,7 +26,7 @@ import pytest
 from oracles import cartpole
 from oracles.bicycle import mirror_state
 
-from tshc.export.c import c_double, export_c, main_export
+from tshc.export.c import c_double, export_c, export_partition_c, main_export
 from tshc.files.controller_file import controller_dict, problem_from_dict, read_controller, write_controller
 from tshc.online.controller import Controller
 from tshc.plants.bicycle import BicycleParams
@@ -659,3 +660,388 @@ def test_a_user_car_plant_gets_the_same_c(name: str, tmp_path: Path) -> None:
     assert "kinematic_bicycle" not in header and "my_car" in header
     out = drive_recorded(header, (REFERENCE / f"{name}.cases").read_text(), False, tmp_path)
     assert hashlib.sha256(out.encode()).hexdigest() == RECORDED[name]["outputs_sha256"]
+
+
+# ------------------------------------------------------------------------------- names, conditions and helpers
+# A plant whose functions use locals named like C keywords (int, double, float, auto, signed), <math.h> names (sin,
+# cos, exp, NAN), the generated C's own names (s, f, m, k, u, a, tshc_act) and the docs' idioms: `s, c =
+# sincos(...)`, conditions kept in locals and combined with & (the quadrotor's goal test), helpers of the module
+# that take the state tuple, return a nested tuple or a condition, and call each other.
+CLASH_CAR = """
+import math
+from dataclasses import dataclass
+
+from tshc.plants import KMH, Channel, Feature, Mirror, Plant, sincos, sqrt, wrap
+
+GAIN = 1.0
+
+
+@dataclass(frozen=True)
+class Params:
+    ts: float = 0.01
+    wheelbase: float = 3.5
+    v_min: float = -10.0 * KMH
+    v_max: float = 50.0 * KMH
+    dv_min: float = -4.0
+    dv_max: float = 2.5
+    delta_min: float = -35.0 * math.pi / 180.0
+    delta_max: float = 35.0 * math.pi / 180.0
+    ddelta_min: float = -60.0 * math.pi / 180.0
+    ddelta_max: float = 60.0 * math.pi / 180.0
+    margin: float = 1.0
+
+
+def step(z, u, p, ts):
+    x, y, psi, _ = z
+    v, delta = u
+    sp, cp = sincos(psi)
+    sd, cd = sincos(delta)
+    return (x + ts * v * cp, y + ts * v * sp, psi + ts / p.wheelbase * v * (sd / cd), v)
+
+
+def dist(dx, dy):
+    return sqrt(dx * dx + dy * dy)
+
+
+def rotate(z, g, p):
+    s, c = sincos(z[2])
+    ex, ey = g[0] - z[0], g[1] - z[1]
+    return (c * ex + s * ey, -s * ex + c * ey), dist(ex, ey) * GAIN + 0.0 * p.margin
+
+
+def near(e, tol):
+    return e <= tol
+
+
+def window(z, g, p):
+    lo, hi = g[3] - p.margin, g[3] + p.margin
+    return lo, hi
+
+
+def goal(z, g, tol, p):
+    s, f = z[0] - g[0], z[1] - g[1]
+    double = wrap(z[2] - g[2])
+    ok = near(dist(s, f), tol[0])
+    heading = abs(double) <= tol[1]
+    slow = abs(z[3] - g[3]) <= tol[2]
+    return ok & heading & slow
+
+
+def errors(z, g, p):
+    u, a = z[0] - g[0], z[1] - g[1]
+    return (dist(u, a), abs(wrap(z[2] - g[2])), abs(z[3] - g[3]))
+
+
+def features(z, g, a, p):
+    (int, float), auto = rotate(z, g, p)
+    signed = wrap(g[2] - z[2])
+    sin, cos = sincos(signed)
+    tshc_act = g[3] - z[3]
+    f = a[1]
+    s = f
+    m = max(int, float, auto)
+    k = 1.0 if (m > 0) & (not (auto < 0)) else 0.5
+    s += 0.0 * k
+    exp = math.sqrt(abs(int)) * 0.0
+    NAN = exp
+    return (int + NAN, float, signed + 0.0 * (sin + cos), tshc_act, s)
+
+
+PLANT = Plant(
+    name="NAME",
+    states=("x", "y", "psi", "v"),
+    controls=(
+        Channel("v", "v_min", "v_max", "dv_min", "dv_max", prev_state="v", window=window, hold=0.0),
+        Channel("delta", "delta_min", "delta_max", "ddelta_min", "ddelta_max"),
+    ),
+    params=Params,
+    step=step,
+    goal=goal,
+    tolerances=("distance", "heading", "speed"),
+    angles=("psi",),
+    pose_states=("x", "y", "psi"),
+    features={"steer": Feature(features, 5, (1.0, 1.0, math.pi, 5.0 / 3.6), n_scale=4)},
+    mirror=Mirror(states=("y", "psi"), controls=("delta",), by="psi"),
+    errors=errors,
+)
+"""
+
+
+def compile_main(d: Path) -> Path:
+    """``d/main.c`` compiled with CFLAGS (warnings are errors) into ``d/main``."""
+    exe = d / "main"
+    res = subprocess.run([GCC, *CFLAGS, "-o", str(exe), str(d / "main.c"), "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return exe
+
+
+def user_plant_doc(source: str, name: str, tmp_path: Path, features: str, sd: float = 1.0, **kw) -> tuple[dict, str]:
+    """A controller document on the plant ``source`` (written to ``tmp_path/name.py``) with random weights; the
+    plant reference for --plant."""
+    from tshc.plants.registry import load_plant_ref
+
+    path = tmp_path / f"{name}.py"
+    path.write_text(source.replace('"NAME"', repr(name)))
+    ref = f"{path}:PLANT"
+    plant = load_plant_ref(ref)
+    problem = Problem(
+        network=MLP(kw.pop("layers", (5, 6, 2))),
+        features=Features(features),
+        model=plant.params(),
+        model_name=plant.name,
+        **kw,
+    )
+    theta = np.random.default_rng(5).normal(0.0, sd, problem.n_params)
+    return controller_dict(problem, theta, backend="python"), ref
+
+
+def test_plant_locals_named_like_c_and_helpers_translate_and_match_the_controller(tmp_path: Path) -> None:
+    """Locals named s, f, int, double, sin, NAN, tshc_act ..., conditions combined with & and the module's helpers
+    (a nested tuple returned, the state tuple passed, a condition returned) give C that compiles with -Wall
+    -Wextra -pedantic -Werror and steps, plans and mirrors like Controller.act and Controller.plan."""
+    doc, _ = user_plant_doc(
+        CLASH_CAR, "clash_car", tmp_path, "steer", tasks=heading_grid(psi_goal_deg=[30.0, 120.0], t_max=120)
+    )
+    doc["goal_tuples"] = [
+        {"task": k, "intended": list(t["goal"]), "reached": [g + 0.01 for g in t["goal"]]}
+        for k, t in enumerate(doc["tasks"])
+    ]
+    header = export_c(doc)
+    for local in ("s", "f", "int", "double", "float", "auto", "signed", "sin", "cos", "exp", "NAN", "tshc_act"):
+        assert re.search(rf"\b(double|int) l_{local} = ", header), local
+    assert "static inline void tshc__h0_rotate(const double x_0[4], const double x_1[4], double out_[3])" in header
+    assert "static inline int tshc__h0_near(double x_0, double x_1)" in header
+    assert "int l_heading = " in header  # a condition in a local is an int; & of ints compiles
+    cc = CController(doc, tmp_path / "c")
+    ctl = Controller.from_dict(doc)
+    steps = 0
+    for k, task in enumerate(ctl.problem.tasks):
+        for mirror in (False, True):
+            sim = ctl.simulate(k, mirror=mirror)
+            start, goal = (mirror_state(task.start), mirror_state(task.goal)) if mirror else (task.start, task.goal)
+            states = sim["states"][:-1]
+            a = cc.steps(start, mirror, states, np.tile(goal, (len(states), 1)))
+            assert_controls_close(a, sim["controls"], f"task {k} mirror={mirror}")
+            steps += len(states)
+    assert steps == 4 * 120
+    rng = np.random.default_rng(4)
+    sp = np.column_stack([rng.uniform(-3, 3, 300), rng.uniform(-3, 3, 300), rng.uniform(-4, 4, 300), np.zeros(300)])
+    mirror, goal, task, certified = cc.plan(sp)
+    for k, z in enumerate(sp):
+        p = ctl.plan(z)
+        assert (mirror[k], task[k], certified[k]) == (int(p.mirror), p.task, p.certified)
+        assert np.array_equal(goal[k], p.goal)
+    assert 0 < mirror.sum() < len(sp) and set(task) == {0, 1}
+
+
+QUADROTOR = Path(__file__).parents[1] / "examples" / "plants" / "quadrotor2d.py"
+
+
+def test_the_quadrotor_example_exports_c_that_compiles(tmp_path: Path) -> None:
+    """docs/plants.md's quadrotor (its goal test keeps conditions in locals and returns near & level & slow):
+    tshc export --plant writes a header that compiles with -Wall -Werror and whose tshc_step equals
+    Controller.act."""
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+    from tshc.plants.registry import load_plant_ref
+
+    ref = f"{QUADROTOR}:PLANT"
+    plant = load_plant_ref(ref)
+    tol = {"distance": 0.1, "angle": 0.087, "speed": 0.2, "rate": 0.5}
+    start = (0.0, 3.0, 0.0, 0.0, 0.0, 0.0)
+    problem = Problem(
+        tasks=[Task(start=start, goal=(2.0, 3.0, 0.0, 0.0, 0.0, 0.0), tolerance=tol, t_max=40)],
+        network=MLP((6, 2)),
+        features=Features("quad_goal_delta"),
+        model=plant.params(),
+        model_name=plant.name,
+    )
+    theta = np.random.default_rng(3).normal(0.0, 0.5, problem.n_params)
+    src = write_controller(tmp_path / "quad.json", controller_dict(problem, theta, backend="python"))
+    out = tmp_path / "quad.h"
+    r = CliRunner().invoke(cli, ["export", "--plant", ref, str(src), "--out", str(out)])
+    assert r.exit_code == 0 and r.output == f"wrote {out}\n", r.output
+    assert "int l_near = " in out.read_text() and "return ((l_near & l_level) & l_slow);" in out.read_text()
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "quad.h"\nint main(void) {\n    tshc_memory m;\n'
+        "    double z[6], g[6] = {2.0, 3.0, 0.0, 0.0, 0.0, 0.0}, a[2];\n    int k;\n"
+        '    for (k = 0; k < 6; ++k) if (scanf("%lf", &z[k]) != 1) return 1;\n'
+        "    tshc_reset(&m, z, 0);\n"
+        '    while (scanf("%lf %lf %lf %lf %lf %lf", z, z + 1, z + 2, z + 3, z + 4, z + 5) == 6) {\n'
+        '        tshc_step(&m, z, g, a);\n        printf("%.17g %.17g\\n", a[0], a[1]);\n    }\n    return 0;\n}\n'
+    )
+    exe = compile_main(tmp_path)
+    ctl = Controller(problem, theta)
+    sim = ctl.simulate(0)
+    rows = "\n".join(" ".join(repr(float(v)) for v in z) for z in [start, *sim["states"][:-1]])
+    got = subprocess.run([str(exe)], input=rows, capture_output=True, text=True, check=True).stdout.split()
+    assert_controls_close(np.array(got, dtype=float).reshape(-1, 2), sim["controls"], "quadrotor")
+
+
+REFUSED = {  # a construct the C translator does not write, in the features function; what the refusal names
+    "    return (g[0] - z[0], (g[1] - z[1]) % 2.0, g[2] - z[2], g[3] - z[3], a[1])": "the operator Mod",
+    "    if g[0] > z[0]:\n        return (1.0, 0.0, 0.0, 0.0, a[1])\n    return (0.0, 0.0, 0.0, 0.0, a[1])": (
+        "the statement if g[0] > z[0]:"
+    ),
+    "    return (g[0] - z[0], g[1] and z[1], g[2] - z[2], g[3] - z[3], a[1])": "'and' / 'or' of numbers",
+    "    return (g[0] - z[0], math.exp(z[1]), g[2] - z[2], g[3] - z[3], a[1])": "the call math.exp()",
+}
+
+
+@pytest.mark.parametrize("body", list(REFUSED))
+def test_an_untranslatable_construct_is_refused_naming_the_file_line(body: str, tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+
+    start = CLASH_CAR.index("def features(z, g, a, p):\n") + len("def features(z, g, a, p):\n")
+    end = CLASH_CAR.index("\n\n\nPLANT")
+    source = CLASH_CAR[:start] + body + CLASH_CAR[end:]
+    name = f"refused_{list(REFUSED).index(body)}"
+    doc, ref = user_plant_doc(source, name, tmp_path, "steer", tasks=heading_grid(psi_goal_deg=[30.0], t_max=5))
+    src = write_controller(tmp_path / "c.json", doc)
+    out = tmp_path / "c.h"
+    r = CliRunner().invoke(cli, ["export", "--plant", ref, str(src), "--out", str(out)])
+    line = source[: source.index(body)].count("\n") + 1
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+    said = " ".join(r.output.split())
+    assert f"plant {name!r} cannot be exported to C: plant function {name}.features ({tmp_path / name}.py:" in said
+    assert f".py:{line}): {REFUSED[body]}" in said and said.endswith(" has no C translation"), said
+    assert not out.exists()
+
+
+def test_a_prefix_that_plant_locals_could_collide_with_is_refused(built) -> None:
+    doc, _ = built["bicycle-5-8-2-sd1"]
+    for prefix in ("l", "l_ctl"):
+        with pytest.raises(ValueError, match=r"name_prefix: .* is reserved: the plant's local variables are named l_"):
+            export_c(doc, prefix)
+    assert "lc_act" in export_c(doc, "lc")
+
+
+def test_a_header_that_does_not_compile_is_not_written(built, tmp_path: Path, monkeypatch) -> None:
+    """The compile check of main_export: a header the compiler rejects is refused (naming the compiler's error and
+    the plant function the line came from), and nothing is written."""
+    import tshc.export.c as export_module
+
+    doc, _ = built["bicycle-5-8-2-sd1"]
+    src = write_controller(tmp_path / "controller.json", doc)
+    good = export_c(doc)
+    hook = good.index("static inline int tshc__goal(")  # the bicycle's goal hook, translated
+    broken = good[:hook] + good[hook:].replace("return (", "return ((", 1)  # a parenthesis left open
+    assert broken != good and export_module.compile_error(good) is None
+    monkeypatch.setattr(export_module, "export_c", lambda d, name_prefix="tshc": broken)
+    out = tmp_path / "controller.h"
+    with pytest.raises(ValueError, match=r"model: the generated header does not compile with .*bicycle\.py:\d+.*"):
+        main_export(src, out)
+    assert not out.exists()
+    main_export(src, out, compile_check=False)  # asked not to check: written as it is
+    assert out.read_text() == broken
+
+
+# --------------------------------------------------------------------------------- status codes
+STATUS_MAIN = r"""
+#include <stdio.h>
+#include "controller.h"
+int main(void)
+{
+    double nan = NAN, inf = HUGE_VAL;
+    double sp[4] = {0.0, 0.0, 1.0, 0.0}, goal[4] = {7.0, 7.0, 7.0, 7.0}, w[3] = {1.0, 1.0, 1.0};
+    double z[4] = {0.0, 0.0, 0.0, 0.0}, a[2], b[2];
+    tshc_plan_info info;
+    tshc_memory m, m2;
+    int k, r;
+    /* plan: each entry NaN, then +-inf; goal untouched, info.task -1 */
+    for (k = 0; k < 4; ++k) {
+        double bad[4] = {0.0, 0.0, 1.0, 0.0};
+        bad[k] = nan;
+        info.task = 5;
+        r = tshc_plan(bad, NULL, goal, &info);
+        printf("%d %d ", r, info.task);
+        bad[k] = k % 2 ? inf : -inf;
+        printf("%d ", tshc_plan(bad, NULL, goal, &info));
+    }
+    printf("%g\n", goal[0]);
+    w[1] = nan;
+    printf("%d ", tshc_plan(sp, w, goal, &info));
+    w[1] = -1.0;
+    printf("%d ", tshc_plan(sp, w, goal, &info));
+    w[1] = inf;
+    printf("%d %g\n", tshc_plan(sp, w, goal, &info), goal[0]);
+    r = tshc_plan(sp, NULL, goal, &info);
+    printf("%d %d\n", r, info.task);
+    /* step: a NaN state or goal between two steps changes nothing but its own output */
+    tshc_reset(&m, z, r);
+    tshc_reset(&m2, z, r);
+    for (k = 0; k < 40; ++k) {
+        double zk[4] = {0.01 * k, 0.002 * k, 0.01 * k, 0.05 * k}, zbad[4] = {0.01 * k, nan, 0.0, 0.0};
+        double gbad[4] = {goal[0], goal[1], inf, goal[3]};
+        if (tshc_step(&m, zk, goal, a) != TSHC_OK) return 3;
+        if (k % 3 == 0) {
+            double held[2];
+            printf("%d ", tshc_step(&m2, zbad, goal, held));
+            if (held[0] != (k ? b[0] : 0.0) || held[1] != (k ? b[1] : 0.0)) return 4; /* the last applied */
+            printf("%d ", tshc_step(&m2, zk, gbad, held));
+        }
+        if (tshc_step(&m2, zk, goal, b) != TSHC_OK) return 5;
+        if (a[0] != b[0] || a[1] != b[1]) return 6;
+    }
+    z[3] = nan; /* reset still resets (the speed channel's last value 0) and says so */
+    r = tshc_reset(&m, z, 0);
+    printf("\n%d %g ", r, m.u_prev[0]);
+    r = tshc_step(&m, z, goal, a);
+    printf("%d %g\n", r, a[0]);
+    return 0;
+}
+"""
+
+
+def test_non_finite_setpoints_states_and_weights_return_error_codes(tmp_path: Path) -> None:
+    """tshc_plan with a NaN or infinite setpoint returns TSHC_ERR_NOT_FINITE (-2) instead of serving it by task 0,
+    bad weights TSHC_ERR_WEIGHTS (-3); tshc_step with a NaN state or goal returns -2, writes the last applied
+    controls and leaves the memory as it was (Controller.plan and act refuse the same with a ValueError)."""
+    doc = read_controller(REFERENCE / "exp4.json")
+    ctl = Controller.from_dict(doc)
+    with pytest.raises(ValueError, match="setpoint"):
+        ctl.plan([0.0, math.nan, 1.0, 0.0])
+    header = export_c(doc)
+    assert "#define TSHC_ERR_NOT_FINITE (-2)" in header and "#define TSHC_ERR_WEIGHTS (-3)" in header
+    (tmp_path / "controller.h").write_text(header)
+    (tmp_path / "main.c").write_text(STATUS_MAIN)
+    exe = compile_main(tmp_path)
+    run = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout
+    lines = run.stdout.splitlines()
+    assert lines[0] == "-2 -1 -2 " * 4 + "7"
+    assert lines[1] == "-3 -3 -3 7"
+    p = ctl.plan([0.0, 0.0, 1.0, 0.0])
+    assert lines[2] == f"{int(p.mirror)} {p.task}"
+    assert lines[3].split() == ["-2"] * 28
+    assert lines[4] == "-2 0 -2 0"
+
+
+def test_the_partition_dispatcher_returns_error_codes(tmp_path: Path) -> None:
+    from tshc.online.partitions import PARTITION_FORMAT
+
+    members = [read_controller(REFERENCE / f"{n}.json") for n in ("exp4", "exp3")]
+    doc = {"format": PARTITION_FORMAT, "dispatch": {"rule": "nearest_reached_goal"}, "members": members}
+    (tmp_path / "part.h").write_text(export_partition_c(doc, name_prefix="pc"))
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "part.h"\nint main(void) {\n'
+        "    double sp[4] = {0.0, 0.0, 1.0, 0.0}, bad[4] = {0.0, 0.0, NAN, 0.0}, goal[4], a[2];\n"
+        "    int mirror, member, r[7], k;\n    pc_memory mem;\n"
+        "    member = pc_plan(sp, PC_HEADING_WEIGHT, goal, &mirror);\n"
+        "    r[0] = pc_plan(bad, PC_HEADING_WEIGHT, goal, &mirror);\n"
+        "    r[1] = pc_plan(sp, -1.0, goal, &mirror);\n"
+        "    r[2] = pc_plan(sp, NAN, goal, &mirror);\n"
+        "    r[3] = pc_reset(&mem, member, sp, mirror);\n"
+        "    r[4] = pc_step(&mem, bad, goal, a);\n"
+        "    r[5] = pc_reset(&mem, 9, sp, 0);\n"
+        "    r[6] = pc_step(&mem, sp, goal, a);\n"
+        '    printf("%d", member);\n'
+        '    for (k = 0; k < 7; ++k) printf(" %d", r[k]);\n'
+        "    return 0;\n}\n"
+    )
+    exe = compile_main(tmp_path)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    assert out[1:] == ["-2", "-3", "-3", "0", "-2", "-4", "-4"] and out[0] in ("0", "1")

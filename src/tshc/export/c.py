@@ -15,11 +15,21 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from tshc.export.c_plant import CTranslationError, c_array, c_double, c_matrix, can_plan, plant_code
+from tshc.export.c_plant import (
+    CTranslationError,
+    c_array,
+    c_double,
+    c_matrix,
+    can_plan,
+    check_prefix,
+    plant_code,
+    status_defines,
+)
 from tshc.files.controller_file import (
     check_format,
     problem_from_dict,
@@ -34,15 +44,11 @@ from tshc.problem.networks import GATES, MLP, RecurrentNet
 EXPORT_FORMATS = ("c",)
 #: Network kinds the C exporter can write (every plant whose functions translate, tshc.export.c_plant).
 EXPORT_NETWORK_KINDS = ("mlp", "lstm", "gru")
-_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
 
 
 def _check_doc(doc: dict, name_prefix: str):
     """Validate the document for export; returns ``(problem, theta)``."""
-    if not (isinstance(name_prefix, str) and _IDENT.fullmatch(name_prefix)):
-        raise ValueError(
-            f"name_prefix: {name_prefix!r} must be a C identifier of 1-32 characters ([A-Za-z_][A-Za-z0-9_]*)"
-        )
+    check_prefix(name_prefix)
     doc = check_format(doc)
     net = doc.get("network")
     kind = net.get("kind") if isinstance(net, dict) else None
@@ -270,7 +276,7 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
         f"  void {p}_features(const double z[{ns}], const double goal[{ns}], const double a_prev[{nc}],"
         f" double s[{P}_N_IN]);",
         "      The plant's feature vector, translated from its Python definition (a_prev: the last raw outputs).",
-        f"  void {p}_reset({p}_memory *m, const double start[{ns}], int mirror);",
+        f"  int {p}_reset({p}_memory *m, const double start[{ns}], int mirror);",
         "      Start an episode at state start"
         + (
             f"; mirror != 0 serves it by control mirroring ({', '.join(mirror.states)} negated before the"
@@ -278,10 +284,10 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
             else " (mirror is unused: the plant declares no symmetry)."
         ),
         *([f"      network, {', '.join(mirror.controls)} after it)."] if mirror else []),
-        f"  void {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}]);",
+        f"  int {p}_step({p}_memory *m, const double z[{ns}], const double goal[{ns}], double a[{nc}]);",
         "      One sampling step (tshc.Controller.act): measured state and goal (NULL: all zero) -> the controls",
         "      to apply, each inside its channel's window (absolute limits, window hook, rate limits); the memory",
-        "      advances.",
+        f"      advances. Returns {P}_OK.",
         f"      m.done latches after {P}_DONE_T_GOAL consecutive goal hits (until reset or a different goal)"
         + (";" if held else "."),
         *(
@@ -306,8 +312,19 @@ def _header_comment(p: str, P: str, problem, n_tuples: int) -> str:
             "      Returns the mirror flag for "
             + f"{p}_reset"
             + (f" (1 when wrap({mirror.by}) < 0)" if mirror else " (always 0)")
-            + ", or -1 without goal tuples.",
+            + f", or {P}_ERR_NO_GOAL_TUPLES (-1)",
+            f"      without goal tuples, {P}_ERR_NOT_FINITE (-2) for a setpoint with a NaN or an infinity,",
+            f"      {P}_ERR_WEIGHTS (-3) for a weight that is not a finite number >= 0; on an error goal is not",
+            "      written and info->task is -1.",
         ]
+    lines += [
+        "",
+        f"Status codes: {p}_reset and {p}_step return {P}_OK (0), or {P}_ERR_NOT_FINITE (-2) when start, the",
+        "state or the goal holds a NaN or an infinity (tshc.Controller refuses such a state with a ValueError).",
+        f"Then {p}_step writes the last applied controls to a and the memory does not advance; {p}_reset still",
+        "resets the memory, with 0 as the last applied value of a channel whose state in start is not finite.",
+        "A caller may ignore the status: every path writes defined outputs.",
+    ]
     return "/*\n" + "\n".join((" * " + s).rstrip() for s in lines) + "\n */"
 
 
@@ -366,8 +383,13 @@ def main_export(
     force: bool = False,
     name_prefix: str = "tshc",
     check_hash: bool = True,
+    compile_check: bool = True,
 ) -> Path:
     """Read a controller file, export it in ``fmt`` and write ``out_path`` atomically (temp file + os.replace).
+
+    With ``compile_check`` the header is compiled first (:func:`compile_error`, where a C compiler runs here): a
+    header that does not compile raises ValueError naming the compiler's error and the plant function, and
+    nothing is written.
 
     An existing ``out_path`` with different content is never replaced unless ``force``; one with identical
     content is left as it is. Raises ValueError for an unknown format or an invalid/unexportable controller
@@ -393,7 +415,64 @@ def main_export(
         text = export_partition_c(raw, name_prefix=name_prefix)
     else:
         text = export_c(read_controller(controller_path, check_hash=check_hash), name_prefix=name_prefix)
+    if compile_check:
+        error = compile_error(text)
+        if error is not None:
+            raise ValueError(f"model: {error}; nothing was written")
     return write_export(text, out_path, force)
+
+
+def c_compiler() -> list[str] | None:
+    """The C compiler command: ``$CC`` (split like a shell), else ``cc``, ``gcc`` or ``clang`` on the PATH."""
+    import shlex
+    import shutil
+
+    cc = os.environ.get("CC")
+    if cc:
+        return shlex.split(cc)
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return [found]
+    return None
+
+
+def compile_error(text: str, flags: Sequence[str] = ("-std=c99",)) -> str | None:
+    """Compile a header (``-fsyntax-only`` and ``flags``) with :func:`c_compiler`: ``None`` when it compiles or
+    when no compiler runs here, else the compiler's first error with the plant function the header line was
+    translated from."""
+    import subprocess
+    import tempfile
+
+    cc = c_compiler()
+    if cc is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="tshc-cc-") as d:
+        Path(d, "controller.h").write_text(text, encoding="utf-8")
+        Path(d, "check.c").write_text('#include "controller.h"\nint main(void) { return 0; }\n', encoding="utf-8")
+        try:
+            res = subprocess.run(
+                [*cc, *flags, "-fsyntax-only", "check.c"], cwd=d, capture_output=True, text=True, timeout=120
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+    if res.returncode == 0:
+        return None
+    errors = [ln for ln in res.stderr.splitlines() if "error" in ln] or res.stderr.splitlines() or ["(no message)"]
+    first = errors[0]
+    m = re.search(r"controller\.h:(\d+)", first)
+    origin = ""
+    if m:  # the nearest comment above the line that names a plant file:line
+        above = text.splitlines()[: int(m.group(1))]
+        for ln in reversed(above):
+            o = re.search(r"\(([^()\s]+\.py:\d+)\)", ln)
+            if o:
+                origin = f" in the C translated from {o.group(1)}"
+                break
+    return (
+        f"the generated header does not compile with {' '.join(cc)}{origin} ({first.strip()}); the plant uses a "
+        "construct the C translator writes wrongly: simplify that function"
+    )
 
 
 def write_export(text: str, out_path: str | os.PathLike, force: bool = False) -> Path:
@@ -444,8 +523,8 @@ def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
     reached = c_matrix([r[2] for r in rows] or zeros)
     k = len(doc["members"])
     mem_fields = "\n".join(f"    {p}_m{m}_memory m{m};" for m in range(k))
-    reset_cases = "\n".join(f"    case {m}: {p}_m{m}_reset(&mem->m{m}, start, mirror); break;" for m in range(k))
-    step_cases = "\n".join(f"    case {m}: {p}_m{m}_step(&mem->m{m}, z, goal, a); break;" for m in range(k))
+    reset_cases = "\n".join(f"    case {m}: return {p}_m{m}_reset(&mem->m{m}, start, mirror);" for m in range(k))
+    step_cases = "\n".join(f"    case {m}: return {p}_m{m}_step(&mem->m{m}, z, goal, a);" for m in range(k))
     mirror = plant.mirror
     if mirror is not None:  # setpoints with a wrapped mirror.by below 0 are served mirrored (Plant.mirror)
         neg = {plant.states.index(s) for s in mirror.states}
@@ -467,6 +546,8 @@ def export_partition_c(doc: dict, name_prefix: str = "tshc") -> str:
 #define {P}_N_MEMBERS {k}
 #define {P}_N_GOALS {n}
 #define {P}_HEADING_WEIGHT {c_double(hw)}
+{chr(10).join(status_defines(P))}
+#define {P}_ERR_MEMBER (-4) /* reset, step: no member of that index */
 static const int {p}__goal_member[{max(n, 1)}] = {{{member_tab}}};
 static const double {p}__goal_intended[{max(n, 1)}][{ns}] = {intended};
 static const double {p}__goal_reached[{max(n, 1)}][{ns}] = {reached};
@@ -481,13 +562,18 @@ typedef struct {{
 }} {p}_memory;
 /* goal: the intended goal to feed {p}_step (real frame); *mirror as in a single controller's plan. The distance
    of a reached goal from the setpoint: hypot over ({", ".join(plant.pose_states[:2])}) + heading_weight * |wrapped
-   {plant.pose_states[2]} difference| (the plant's pose_states). Returns the member index, or -1 when no member has a
-   goal tuple. */
+   {plant.pose_states[2]} difference| (the plant's pose_states). Returns the member index, or {P}_ERR_NO_GOAL_TUPLES
+   (-1) when no member has a goal tuple, {P}_ERR_NOT_FINITE (-2) for a setpoint with a NaN or an infinity,
+   {P}_ERR_WEIGHTS (-3) for a heading_weight that is not a finite number >= 0; on an error goal and *mirror are not
+   written. */
 static inline int {p}_plan(const double setpoint[{ns}], double heading_weight, double goal[{ns}], int *mirror)
 {{
     double zz[{ns}];
     int k, best = -1;
     double best_cost = INFINITY;
+    for (k = 0; k < {ns}; ++k)
+        if (!isfinite(setpoint[k])) return {P}_ERR_NOT_FINITE;
+    if (!(isfinite(heading_weight) && heading_weight >= 0.0)) return {P}_ERR_WEIGHTS;
     {flag}
 {zz}
     for (k = 0; k < {P}_N_GOALS; ++k) {{
@@ -498,26 +584,28 @@ static inline int {p}_plan(const double setpoint[{ns}], double heading_weight, d
             best = k;
         }}
     }}
-    if (best < 0) return -1;
+    if (best < 0) return {P}_ERR_NO_GOAL_TUPLES;
 {goal}
     return {p}__goal_member[best];
 }}
-static inline void {p}_reset({p}_memory *mem, int member, const double start[{ns}], int mirror)
+/* reset and step return the member's status ({P}_OK, {P}_ERR_NOT_FINITE), {P}_ERR_MEMBER for no such member
+   (step then writes zeros) */
+static inline int {p}_reset({p}_memory *mem, int member, const double start[{ns}], int mirror)
 {{
     mem->member = member;
     switch (member) {{
 {reset_cases}
-    default: break;
+    default: return {P}_ERR_MEMBER;
     }}
 }}
-static inline void {p}_step({p}_memory *mem, const double z[{ns}], const double goal[{ns}], double a[{nc}])
+static inline int {p}_step({p}_memory *mem, const double z[{ns}], const double goal[{ns}], double a[{nc}])
 {{
     int k;
     switch (mem->member) {{
 {step_cases}
     default:
         for (k = 0; k < {nc}; ++k) a[k] = 0.0;
-        break;
+        return {P}_ERR_MEMBER;
     }}
 }}
 """
@@ -558,11 +646,15 @@ static const double {p}__start_goal[{n}][{ns}] = {{
    ties to the first member, then its first pose (tshc.online.PartitionedController.dispatch_start, bit for
    bit).
    goal (if not NULL) receives the goal of that pose's task, to feed {p}_step; no mirroring: call
-   {p}_reset(&mem, member, start, 0). */
+   {p}_reset(&mem, member, start, 0). Returns {P}_ERR_NOT_FINITE (-2) for a start with a NaN or an infinity,
+   {P}_ERR_WEIGHTS (-3) for a heading_weight that is not a finite number >= 0 (goal not written). */
 static inline int {p}_dispatch_start(const double start[{ns}], double heading_weight, double goal[{ns}])
 {{
     int k, best = -1;
     double best_d2 = INFINITY;
+    for (k = 0; k < {ns}; ++k)
+        if (!isfinite(start[k])) return {P}_ERR_NOT_FINITE;
+    if (!(isfinite(heading_weight) && heading_weight >= 0.0)) return {P}_ERR_WEIGHTS;
     for (k = 0; k < {P}_N_STARTS; ++k) {{
         double dx = start[{ix}] - {p}__start_pose[k][0];
         double dy = start[{iy}] - {p}__start_pose[k][1];
