@@ -203,13 +203,13 @@ def test_reproduce_all_methods_tiny(tmp_path):
     assert "sac_her" in r.output and "params" in r.output
 
 
-def test_core_never_imports_torch_ray_or_the_compare_extra():
+def test_core_never_imports_torch_ray_onnx_or_the_compare_extra():
     import subprocess
     import sys
 
     code = (
         "import sys, tshc, tshc.cli, tshc.engine, tshc.search.train, tshc.gym.envs, tshc.online.controller, "
-        "tshc.export.c, tshc.experiments.exp1, tshc.experiments.exp3, tshc.experiments.compare, "
+        "tshc.export.c, tshc.export.onnx, tshc.experiments.exp1, tshc.experiments.exp3, tshc.experiments.compare, "
         "tshc.baselines.openai_es\n"
         "from tshc.engine import evaluate\n"
         "from tshc.experiments.exp1 import build_problem\n"
@@ -218,7 +218,7 @@ def test_core_never_imports_torch_ray_or_the_compare_extra():
         "evaluate(p, np.zeros((1, p.n_params)))\n"
         "from tshc.experiments.compare import missing_extra, wilson\n"
         "wilson(3, 10)\n"
-        "extras = ('torch', 'stable_baselines3', 'ray', 'casadi', 'cma', 'control')\n"
+        "extras = ('torch', 'stable_baselines3', 'ray', 'casadi', 'cma', 'control', 'onnx', 'onnxruntime')\n"
         "print(sorted(m for m in extras if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

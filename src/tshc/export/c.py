@@ -475,13 +475,14 @@ def compile_error(text: str, flags: Sequence[str] = ("-std=c99",)) -> str | None
     )
 
 
-def write_export(text: str, out_path: str | os.PathLike, force: bool = False) -> Path:
-    """Write exported source ``text`` atomically; an existing different file is kept unless ``force``."""
+def write_export(text: str | bytes, out_path: str | os.PathLike, force: bool = False) -> Path:
+    """Write an export (source ``text``, or ``bytes`` such as an ONNX model) atomically; an existing different
+    file is kept unless ``force``."""
     out = Path(out_path)
     if out.is_dir():
         raise IsADirectoryError(f"out: {out} is a directory; give a file name such as controller.h")
     if out.exists():
-        if out.read_text(encoding="utf-8") == text:
+        if out.read_bytes() == (text if isinstance(text, bytes) else text.encode("utf-8")):
             return out
         if not force:
             raise FileExistsError(

@@ -112,8 +112,9 @@ def json_default(o: Any) -> Any:
     raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
 
 
-def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = None) -> Path:
-    """Write ``text`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``).
+def write_text_atomic(path: str | os.PathLike, text: str | bytes, mode: int | None = None) -> Path:
+    """Write ``text`` (UTF-8, or ``bytes`` as they are) to ``path`` atomically (temp file in the same directory,
+    fsync, ``os.replace``).
 
     On any failure the temp file is removed and an existing file at ``path`` is left untouched. ``mode``: the
     file's permissions; by default those of the file it replaces, else 0o644.
@@ -128,7 +129,10 @@ def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = Non
             except FileNotFoundError:
                 mode = 0o644
         os.fchmod(fd, mode)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+        f: Any
+        with (
+            os.fdopen(fd, "wb") if isinstance(text, bytes) else os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        ) as f:
             fd = -1
             f.write(text)
             f.flush()

@@ -178,7 +178,7 @@ class Controller(SetpointServing):
             u = self.hold()
         else:
             s = ref.features(ctx, state, goal, self.a_prev)  # step 1
-            u_raw, self.net_state = self.problem.network.step(self.theta, s, self.net_state)  # step 2
+            u_raw, self.net_state = self.network_step(s, self.net_state)  # step 2
             z_mem = [float(c) for c in state]
             for k, c in enumerate(plant.controls):
                 if c.prev_state is not None:
@@ -188,6 +188,11 @@ class Controller(SetpointServing):
             self.u_prev = list(u)
             self.a_prev = [float(a) for a in u_raw[: plant.n_control]]
         return np.array(mirror_controls(plant, u) if self.mirror else u, dtype=np.float64)
+
+    def network_step(self, s: Any, state: Any) -> tuple[np.ndarray, Any]:
+        """The network on feature vector ``s`` from recurrent state ``state``: ``(outputs, new state)``
+        (``problem.network.step``; :class:`tshc.export.onnx.OnnxController` runs an exported graph instead)."""
+        return self.problem.network.step(self.theta, s, state)
 
     def hold(self) -> tuple[float, ...]:
         """What a done controller applies (network frame): each channel's hold value, the others' last value.
