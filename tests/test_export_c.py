@@ -886,6 +886,9 @@ REFUSED = {  # a construct the C translator does not write, in the features func
     ),
     "    return (g[0] - z[0], g[1] and z[1], g[2] - z[2], g[3] - z[3], a[1])": "'and' / 'or' of numbers",
     "    return (g[0] - z[0], math.exp(z[1]), g[2] - z[2], g[3] - z[3], a[1])": "the call math.exp()",
+    "    q = (p, a[1])\n    return (g[0] - z[0], g[1] - z[1], g[2] - z[2], g[3] - z[3], q[1])": (
+        "a tuple holding the parameter record ((p, a[1]))"
+    ),
 }
 
 
@@ -930,7 +933,7 @@ def test_a_header_that_does_not_compile_is_not_written(built, tmp_path: Path, mo
     hook = good.index("static inline int tshc__goal(")  # the bicycle's goal hook, translated
     broken = good[:hook] + good[hook:].replace("return (", "return ((", 1)  # a parenthesis left open
     assert broken != good and export_module.compile_error(good) is None
-    monkeypatch.setattr(export_module, "export_c", lambda d, name_prefix="tshc": broken)
+    monkeypatch.setattr(export_module, "export_c", lambda d, name_prefix="tshc", precision="float64": broken)
     out = tmp_path / "controller.h"
     with pytest.raises(ValueError, match=r"model: the generated header does not compile with .*bicycle\.py:\d+.*"):
         main_export(src, out)
@@ -1045,3 +1048,157 @@ def test_the_partition_dispatcher_returns_error_codes(tmp_path: Path) -> None:
     exe = compile_main(tmp_path)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
     assert out[1:] == ["-2", "-3", "-3", "0", "-2", "-4", "-4"] and out[0] in ("0", "1")
+
+
+# --------------------------------------------------------------------------------- float32: no double anywhere
+FLOAT_FLAGS = [*CFLAGS, "-Wdouble-promotion"]
+ARM_GCC = shutil.which("arm-none-eabi-gcc")
+ARM_FLAGS = ["-std=c99", "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2"]
+# every function of a controller header, called from functions with external linkage (so the code is emitted)
+UNIT = r"""
+#include "controller.h"
+int ctl_reset(tshc_memory *m, const tshc_real start[4], int mirror) { return tshc_reset(m, start, mirror); }
+int ctl_step(tshc_memory *m, const tshc_real z[4], const tshc_real goal[4], tshc_real a[TSHC_N_OUT])
+{
+    return tshc_step(m, z, goal, a);
+}
+void ctl_act(const float s[TSHC_N_IN], float u[TSHC_N_OUT]) { tshc_act(s, u); }
+#ifdef TSHC_N_GOAL_TUPLES
+int ctl_plan(const tshc_real sp[4], tshc_real goal[4], tshc_plan_info *info) { return tshc_plan(sp, 0, goal, info); }
+#endif
+"""
+
+
+def code_of(header: str) -> str:
+    """The header without its comments."""
+    return re.sub(r"/\*.*?\*/", "", header, flags=re.S)
+
+
+@pytest.fixture(scope="module")
+def float_docs(built, tmp_path_factory) -> dict[str, dict]:
+    from tshc.problem.networks import RecurrentNet
+
+    out = {n: read_controller(REFERENCE / f"{n}.json") for n in ("exp4", "exp3", "cartpole", "spatial")}
+    for kind, layers in (("lstm", (5, 4, 3, 2)), ("gru", (5, 6, 2))):
+        prob = Problem(tasks=heading_grid(psi_goal_deg=[30.0], t_max=20), network=RecurrentNet(kind, layers))
+        out[kind] = make_doc(prob, 1.0, seed=3)
+    out["clash_car"], _ = user_plant_doc(
+        CLASH_CAR, "clash_car_f", tmp_path_factory.mktemp("f32"), "steer", tasks=heading_grid(psi_goal_deg=[30.0])
+    )
+    return out
+
+
+@pytest.mark.parametrize("name", ["exp4", "exp3", "cartpole", "spatial", "lstm", "gru", "clash_car", "partition"])
+def test_a_float32_header_has_no_double(float_docs, name: str, tmp_path: Path) -> None:
+    """--precision float32: gcc -std=c99 -Wall -Wextra -pedantic -Wdouble-promotion -Werror is clean, no double in
+    the code, every floating literal float (f suffix), only the float functions of <math.h>; the same API."""
+    from tshc.online.partitions import PARTITION_FORMAT
+
+    if name == "partition":
+        members = [float_docs["exp4"], float_docs["exp3"]]
+        doc = {"format": PARTITION_FORMAT, "dispatch": {"rule": "nearest_reached_goal"}, "members": members}
+        header = export_partition_c(doc, precision="float32")
+    else:
+        header = export_c(float_docs[name], precision="float32")
+    code = code_of(header)
+    assert not re.search(r"\bdouble\b", code)
+    assert re.findall(r"(?<![\w.])(?:\d+\.\d*|\d+[eE][-+]?\d+)(?:[eE][-+]?\d+)?(?![\w.])", code) == []
+    assert not re.search(r"\b(sin|cos|tanh|exp|sqrt|floor|fabs|remainder|hypot|pow)\(", code)
+    assert len(re.findall(r"\d\.\d*(?:e[-+]?\d+)?f\b", code)) > 10
+    assert "typedef float tshc_real;" in header or "typedef float tshc_m0_real;" in header
+    (tmp_path / "controller.h").write_text(header)
+    (tmp_path / "unit.c").write_text(UNIT if name != "partition" else '#include "controller.h"\n')
+    res = subprocess.run(
+        [GCC, *FLOAT_FLAGS, "-c", str(tmp_path / "unit.c"), "-o", str(tmp_path / "unit.o")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    if name != "partition":
+        assert "void tshc_act(const float s[TSHC_N_IN], float u[TSHC_N_OUT])" in header and "tshc_act_d" not in code
+        assert re.search(r"TSHC_API int tshc_step\(tshc_memory \*m, const float z\[\d\], const float goal", code)
+
+
+def float_loops(doc: dict, precision: str, tmp_path: Path) -> list[tuple[bool, int]]:
+    """``(solved, steps)`` of every certified task of a bicycle controller, plain then mirrored, with the header of
+    ``precision`` against the plant in double (data/export_c/closed_loop.c)."""
+    d = tmp_path / precision
+    d.mkdir()
+    (d / "controller.h").write_text(export_c(doc, precision=precision))
+    exe = d / "loop"
+    flags = FLOAT_FLAGS if precision == "float32" else CFLAGS
+    res = subprocess.run(
+        [GCC, *flags, "-I", str(d), str(REFERENCE / "closed_loop.c"), "-o", str(exe), "-lm"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    lines = []
+    for t in doc["tasks"]:
+        if t["result"]["solved"]:
+            s, g, tol = t["start"], t["goal"], t["tolerance"]
+            for flag, f in ((0, 1.0), (1, -1.0)):
+                nums = (s[0], f * s[1], f * s[2], s[3], g[0], f * g[1], f * g[2], g[3])
+                nums += (tol["distance"], tol["heading"], tol["speed"])
+                ts, wb = doc["model"]["params"]["ts"], doc["model"]["params"]["wheelbase"]
+                tail = f"{t['t_goal']} {t['t_max']} {flag} {float(wb).hex()} {float(ts).hex()}"
+                lines.append("loop " + " ".join(float(v).hex() for v in nums) + " " + tail)
+    out = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True, check=True)
+    return [(r.split()[0] == "1", int(r.split()[1])) for r in out.stdout.splitlines()]
+
+
+@pytest.mark.parametrize("name", ["exp4", "exp3"])
+def test_the_float32_controller_solves_every_certified_task_on_the_double_plant(name: str, tmp_path: Path) -> None:
+    """The Experiment 4 and the 19-task Experiment 3 controllers in float, closed-loop on the bicycle in double:
+    every certified task, plain and mirrored, is still solved, within a few steps of the double header."""
+    doc = read_controller(REFERENCE / f"{name}.json")
+    f32, f64 = float_loops(doc, "float32", tmp_path), float_loops(doc, "float64", tmp_path)
+    n = {"exp4": 2, "exp3": 38}[name]
+    assert len(f32) == n and all(s for s, _ in f32) and all(s for s, _ in f64)
+    certified_steps = [t["result"]["steps"] for t in doc["tasks"] if t["result"]["solved"] for _ in (0, 1)]
+    print(f"{name}: steps float - double {[a[1] - b[1] for a, b in zip(f32, f64, strict=True)]}")
+    assert max(abs(a[1] - b[1]) for a, b in zip(f32, f64, strict=True)) <= 10
+    assert max(abs(a[1] - c) for a, c in zip(f64, certified_steps, strict=True)) <= 10
+
+
+@pytest.mark.skipif(ARM_GCC is None, reason="arm-none-eabi-gcc not installed")
+@pytest.mark.parametrize("name", ["exp3", "lstm", "cartpole"])
+def test_the_float32_header_builds_for_a_cortex_m4f_without_soft_float(float_docs, name: str, tmp_path: Path) -> None:
+    """arm-none-eabi-gcc -mcpu=cortex-m4 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -O2: the float header compiles
+    warning-free and calls no soft-float routine (__aeabi_d*, __aeabi_f*); the double header calls several."""
+    nm, size = shutil.which("arm-none-eabi-nm"), shutil.which("arm-none-eabi-size")
+    assert nm and size
+    soft = {}
+    for precision in ("float32", "float64"):
+        d = tmp_path / precision
+        d.mkdir()
+        (d / "controller.h").write_text(export_c(float_docs[name], precision=precision))
+        (d / "unit.c").write_text(UNIT)
+        obj = d / "unit.o"
+        flags = [*ARM_FLAGS, "-Wall", "-Wextra", "-Werror", *(["-Wdouble-promotion"] if precision == "float32" else [])]
+        res = subprocess.run([ARM_GCC, *flags, "-c", str(d / "unit.c"), "-o", str(obj)], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        syms = subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
+        soft[precision] = sorted(s for s in syms if s.startswith(("__aeabi_d", "__aeabi_f")))
+        text = subprocess.run([size, str(obj)], capture_output=True, text=True, check=True).stdout.splitlines()[1]
+        print(f"{name} {precision}: size text {text.split()[0]} bytes, soft-float calls {soft[precision]}")
+    assert soft["float32"] == []
+    assert "__aeabi_dmul" in soft["float64"] and "__aeabi_dadd" in soft["float64"]
+
+
+def test_the_cli_writes_a_float32_header(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from tshc.cli import cli
+
+    src = REFERENCE / "exp4.json"
+    out = tmp_path / "f.h"
+    r = CliRunner().invoke(cli, ["export", str(src), "--precision", "float32", "--out", str(out)])
+    assert r.exit_code == 0 and r.output == f"wrote {out}\n", r.output
+    assert out.read_text() == export_c(read_controller(src), precision="float32")
+    assert (
+        "typedef float tshc_real;" in out.read_text()
+        and "(tshc export --format c --precision float32)" in out.read_text()
+    )
+    with pytest.raises(ValueError, match=r"precision: 'float16' is not one of float64, float32"):
+        export_c(read_controller(src), precision="float16")

@@ -223,3 +223,25 @@ def test_random_feature_vectors_and_a_bad_graph(docs) -> None:
     with pytest.raises(ValueError, match=r"model: the exported graph differs from the network by .* nothing was"):
         ox.check_session(docs["gru"], model)
     assert math.isfinite(ox.check_session(docs["gears"], ox.export_onnx(docs["gears"])))
+
+
+def test_a_float32_graph(docs, tmp_path: Path) -> None:
+    """--precision float32: every tensor float; within float rounding of the network (closed loops: 1e-4)."""
+    src = write_controller(tmp_path / "gru.json", docs["gru"])
+    out = tmp_path / "gru32.onnx"
+    r = CliRunner().invoke(cli, ["export", str(src), "--format", "onnx", "--precision", "float32", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    model = onnx.load(str(out))
+    types = {t.type.tensor_type.elem_type for t in [*model.graph.input, *model.graph.output]}
+    assert types == {onnx.TensorProto.FLOAT}
+    assert {t.data_type for t in model.graph.initializer if t.data_type != onnx.TensorProto.INT64} == {
+        onnx.TensorProto.FLOAT
+    }
+    assert {p.key: p.value for p in model.metadata_props}["tshc.precision"] == "float32"
+    for name in ("exp4", "spatial", "gru"):
+        res = ox.closed_loop_differences(docs[name], ox.export_onnx(docs[name], "float32"))
+        print(f"{name} float32: {res}")
+        assert 0 < res["steps"] and res["max_abs_diff"] <= 1e-4
+    c = ox.load_onnx_controller(docs["gru"], out)
+    for k in certified(docs["gru"]):
+        assert c.simulate(k)["solved"]

@@ -23,9 +23,18 @@ from tshc.cli.options import INPUT_FILE, no_check_hash_option, out_option, overw
 )
 @out_option("File to write, e.g. controller.h (c) or controller.onnx (onnx).", directory=False)
 @click.option("--prefix", default="tshc", show_default=True, help="Prefix of the generated C names (--format c).")
+@click.option(
+    "--precision",
+    type=click.Choice(["float64", "float32"]),
+    default="float64",
+    show_default=True,
+    help="Arithmetic of the export: double, or float only (c: no double anywhere, for a single-precision FPU).",
+)
 @overwrite_option("Replace an existing, different --out file.", "force")
 @no_check_hash_option
-def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, no_check_hash: bool) -> None:
+def export_cmd(
+    controller: Path, fmt: str, out: Path, prefix: str, precision: str, force: bool, no_check_hash: bool
+) -> None:
     """Export CONTROLLER as a dependency-free C99 header (tshc_act, tshc_step, tshc_plan) or its network as an ONNX
     graph (docs/export.md).
 
@@ -42,11 +51,21 @@ def export_cmd(controller: Path, fmt: str, out: Path, prefix: str, force: bool, 
             raise click.UsageError(f"--format onnx needs {', '.join(missing)}: {onnx_export.INSTALL_HINT}")
     try:
         if fmt == "onnx":
-            path = onnx_export.main_export_onnx(controller, out, force=force, check_hash=not no_check_hash)
+            path = onnx_export.main_export_onnx(
+                controller, out, force=force, check_hash=not no_check_hash, precision=precision
+            )
         else:
             from tshc.export.c import main_export
 
-            path = main_export(controller, out, fmt=fmt, force=force, name_prefix=prefix, check_hash=not no_check_hash)
+            path = main_export(
+                controller,
+                out,
+                fmt=fmt,
+                force=force,
+                name_prefix=prefix,
+                check_hash=not no_check_hash,
+                precision=precision,
+            )
     except FileExistsError as e:
         raise click.BadParameter(str(e), param_hint="'--out'") from None
     except ValueError as e:

@@ -359,7 +359,10 @@ class _Fn:
         if isinstance(e, (ast.Tuple, ast.List)):
             if any(isinstance(x, ast.Starred) for x in e.elts):
                 raise self.fail(e, f"the starred tuple {ast.unparse(e)}")
-            return tuple(self.expr(x) for x in e.elts)
+            vals = tuple(self.expr(x) for x in e.elts)
+            if any(v is PARAM for v in vals):
+                raise self.fail(e, f"a tuple holding the parameter record ({ast.unparse(e)})")
+            return vals
         if isinstance(e, ast.BinOp):
             a, b = self.scalar(e.left), self.scalar(e.right)
             if isinstance(e.op, ast.Pow):
@@ -390,13 +393,13 @@ class _Fn:
                 left = right
             return Scalar(parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")", cond=True)
         if isinstance(e, ast.BoolOp):
-            vals = [self.scalar(v) for v in e.values]
-            if not all(v.cond for v in vals):
+            conds = [self.scalar(v) for v in e.values]
+            if not all(v.cond for v in conds):
                 raise self.fail(
                     e, f"'and' / 'or' of numbers ({ast.unparse(e)}; Python returns an operand: write 'a if c else b')"
                 )
             op = " && " if isinstance(e.op, ast.And) else " || "
-            return Scalar("(" + op.join(v.code for v in vals) + ")", cond=True)
+            return Scalar("(" + op.join(v.code for v in conds) + ")", cond=True)
         if isinstance(e, ast.IfExp):
             test = self.cond(self.scalar(e.test))
             body, orelse = self.expr(e.body), self.expr(e.orelse)
