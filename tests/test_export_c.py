@@ -7,6 +7,13 @@ step against features + ``MLP.forward`` + the semantics §7 force scaling. Bit f
 ``data/export_c`` (the Experiment 3 and 4 controllers, a cart-pole, a spatial-VVC bicycle) reproduce the recorded
 outputs of C written by hand for the bicycle and the cart-pole, and a user's car plant that declares what the
 bicycle declares gets C that reproduces them too.
+
+A plant whose locals are named like C keywords, <math.h> names and the generated names, keeps conditions in locals
+and calls helpers of its module gets C that compiles warning-free and steps like ``Controller.act`` (the quadrotor
+example too); an untranslatable construct is refused with its file:line; non-finite setpoints, states and weights
+return error codes. ``--precision float32``: no double anywhere (``-Wdouble-promotion``), the Experiment 3 and 4
+controllers still solve every certified task closed-loop on the double plant, and the header builds for a
+Cortex-M4F without soft-float routines (where arm-none-eabi-gcc is installed).
 """
 
 from __future__ import annotations
