@@ -203,13 +203,13 @@ def test_reproduce_all_methods_tiny(tmp_path):
     assert "sac_her" in r.output and "params" in r.output
 
 
-def test_core_never_imports_torch_ray_or_the_compare_or_commonroad_extras():
+def test_core_never_imports_torch_ray_onnx_or_the_compare_or_commonroad_extras():
     import subprocess
     import sys
 
     code = (
         "import sys, tshc, tshc.cli, tshc.engine, tshc.search.train, tshc.gym.envs, tshc.online.controller, "
-        "tshc.export.c, tshc.export.commonroad, tshc.experiments.exp1, tshc.experiments.exp3, "
+        "tshc.export.c, tshc.export.commonroad, tshc.export.onnx, tshc.experiments.exp1, tshc.experiments.exp3, "
         "tshc.experiments.compare, tshc.baselines.openai_es\n"
         "from tshc.engine import evaluate\n"
         "from tshc.experiments.exp1 import build_problem\n"
@@ -220,7 +220,7 @@ def test_core_never_imports_torch_ray_or_the_compare_or_commonroad_extras():
         "wilson(3, 10)\n"
         "tshc.export.commonroad.missing_extra()\n"
         "extras = ('torch', 'stable_baselines3', 'ray', 'casadi', 'cma', 'control', 'commonroad', 'commonroad_dc', "
-        "'vehiclemodels')\n"
+        "'vehiclemodels', 'onnx', 'onnxruntime')\n"
         "print(sorted(m for m in extras if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -242,7 +242,7 @@ def test_cli_writes_the_file_and_keeps_a_different_one(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "already exists with different content; pass --overwrite" in r.output
     assert out.read_text(encoding="utf-8") == "mine\n"
     r = runner.invoke(cli, ["export", str(CONTROLLER), "--format", "commonroad", "--out", str(out), "--prefix", "x"])
-    assert r.exit_code == 2 and "'--prefix': names the C identifiers; --format commonroad writes none" in r.output
+    assert r.exit_code == 2 and "'--prefix': names C symbols; --format commonroad writes none" in r.output
 
 
 @needs_extra
