@@ -60,14 +60,14 @@ def _check_doc(doc: dict, name_prefix: str):
     kind = net.get("kind") if isinstance(net, dict) else None
     if kind not in EXPORT_NETWORK_KINDS:
         raise ValueError(
-            f"network.kind: {kind!r} cannot be exported to C by this version of tshc "
+            f"network.kind: {kind!r} cannot be exported to C "
             f"(supported: {', '.join(EXPORT_NETWORK_KINDS)})"
         )
     problem, theta = problem_from_dict(doc)
     if not isinstance(problem.network, (MLP, RecurrentNet)):
         raise ValueError(f"network.kind: {kind!r} did not build an MLP, LSTM or GRU controller")
     if getattr(problem.model, "gears", ()):
-        raise ValueError("model.params.gears: the gear channel cannot be exported to C by this version of tshc")
+        raise ValueError("model.params.gears: a gear channel cannot be exported to C")
     try:  # the plant's functions translated to C
         plant_code("t", "T", problem, _plant_params(problem), list(doc.get("goal_tuples") or []))
     except CTranslationError as e:
