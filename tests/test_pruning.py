@@ -120,7 +120,7 @@ def test_training_with_pruning_is_bit_identical():
         b = run_tshc(p, cfg, 3, evaluate=ev)
         np.testing.assert_array_equal(a.theta, b.theta)
         assert (a.n_solved, a.path, a.ret) == (b.n_solved, b.path, b.ret)
-        strip = ("wall_time_s", "rollout_steps")
+        strip = ("wall_time_s", "iteration_rollout_steps")  # pruning skips rollout steps
         assert [{k: v for k, v in h.items() if k not in strip} for h in a.history] == [
             {k: v for k, v in h.items() if k not in strip} for h in b.history
         ]
