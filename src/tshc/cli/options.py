@@ -7,6 +7,8 @@ import importlib
 import inspect
 import logging
 import math
+import os
+import stat
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,10 +42,22 @@ plant_option = click.option(
     help="Load a user plant (its module's PLANT, or the attribute named after ':'); repeatable. Files and configs "
     "that name a user plant are honoured only for plants loaded this way (docs/plants.md).",
 )
+
+
+class FiniteFloatRange(click.FloatRange):
+    """``click.FloatRange`` that also refuses NaN and infinite values (click lets NaN through every bound)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return rv
+
+
 #: the parallel parking scene's aisle width (tshc.problem.parking.AISLE, AISLE_RANGE)
 aisle_option = click.option(
     "--aisle",
-    type=click.FloatRange(4.0, 10.0),
+    type=FiniteFloatRange(4.0, 10.0),
     default=6.0,
     show_default=True,
     help="Parallel slot: metres from the parked cars' outer side to the opposite wall.",
@@ -64,13 +78,43 @@ ny_option = click.option(
 )
 
 
+def unusable(path: Path) -> str | None:
+    """Why no file or folder can be made at ``path`` (a name longer than the file system allows, a file where a
+    folder of the path must be); None when it can, or exists."""
+    parts = path.parts
+    for i in range(len(parts), -1, -1):
+        here = Path(*parts[:i]) if i else Path(".")
+        try:
+            st = os.stat(here)
+        except FileNotFoundError:
+            continue
+        except OSError as e:
+            return f"{here}: {e.strerror}"
+        if i < len(parts) and not stat.S_ISDIR(st.st_mode):
+            return f"{here} is a file, not a folder"
+        try:
+            limit = os.pathconf(here, "PC_NAME_MAX")
+        except (OSError, ValueError):
+            limit = 255
+        long = [p for p in parts[i:] if len(os.fsencode(p)) > limit]
+        return f"the name {long[0][:24]}... is longer than {limit} bytes" if long else None
+    return None
+
+
+def _usable(ctx: click.Context, param: click.Parameter, value: Path | None) -> Path | None:
+    reason = None if value is None else unusable(value)
+    if reason is not None:
+        raise click.BadParameter(f"{value}: cannot be created ({reason})", ctx=ctx, param=param)
+    return value
+
+
 def out_option(help: str, required: bool = True, directory: bool = True) -> Callable:
     """``--out``: the directory a command writes into (``directory=False``: one file)."""
     if directory:
         kind = click.Path(file_okay=False, dir_okay=True, path_type=Path)
     else:
         kind = click.Path(dir_okay=False, path_type=Path)
-    return click.option("--out", "out", required=required, type=kind, help=help)
+    return click.option("--out", "out", required=required, type=kind, callback=_usable, help=help)
 
 
 def seed_option(help: str = "Random seed.", default: int | None = 0) -> Callable:
@@ -177,6 +221,9 @@ def refuse_existing(path: Path, overwrite: bool, hint: str = "'--out'") -> None:
 def writable_file(path: Path, hint: str) -> None:
     """Refuse (exit 2, naming the option) before any work an output file whose folder does not exist or that is a
     folder itself."""
+    reason = unusable(path)
+    if reason is not None:
+        raise click.BadParameter(f"{path}: cannot be created ({reason})", param_hint=hint)
     if path.is_dir():
         raise click.BadParameter(f"{path} is a folder; name the file to write", param_hint=hint)
     if not path.parent.is_dir():
