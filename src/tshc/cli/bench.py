@@ -14,14 +14,14 @@ from tshc.cli.options import json_option
 @click.option(
     "--n",
     "candidates",
-    type=click.IntRange(min=1),
+    type=click.IntRange(1, 1_000_000),
     default=1000,
     show_default=True,
     help="Candidates (parameter vectors) evaluated by numba, as n of Algorithm 1.",
 )
 @click.option(
     "--tasks",
-    type=click.IntRange(min=1),
+    type=click.IntRange(1, 10_000),
     default=181,
     show_default=True,
     help="Headings evenly spaced over [0, 180] deg.",

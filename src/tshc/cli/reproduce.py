@@ -9,6 +9,7 @@ import click
 from tshc.cli.options import (
     DeclaredCommand,
     DeclaredOption,
+    FiniteFloatRange,
     aisle_option,
     csv_choice,
     csv_ints,
@@ -151,16 +152,16 @@ def reproduce_exp5(
 @seed_option()
 @click.option(
     "--budget-s",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=450.0,
     show_default=True,
     help="Budget of the search per network, the whole curriculum (s, on --clock); the grid stage gets at least a "
     "quarter of it.",
 )
-@click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
+@click.option("--n", type=click.IntRange(2, 1_000_000), default=50, show_default=True, help="Candidates per iteration.")
 @click.option(
     "--stage-s",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=150.0,
     show_default=True,
     help="The most seconds an attempt at a curriculum stage before the last (the whole grid) may take.",
@@ -267,7 +268,7 @@ def reproduce_exp6(
             quiet=quiet,
             aisle=aisle,
         )
-    except FileExistsError as e:
+    except (FileExistsError, ValueError) as e:
         raise click.UsageError(str(e)) from None
     for name, s in summary["scenarios"].items():
         click.echo(
@@ -362,7 +363,7 @@ def reproduce_exp2(
 @click.option(
     "--step-deg",
     "tasks_step",
-    type=click.FloatRange(min=0.01, max=180.0),
+    type=FiniteFloatRange(min=0.01, max=180.0),
     default=1.0,
     show_default=True,
     help="Heading grid step in degrees: 1 gives the paper's 181 tasks, 10 gives 19.",
@@ -644,7 +645,7 @@ def reproduce_compare(
 @click.option(
     "--budget-s",
     "budget_s",
-    type=click.FloatRange(min=0.0, min_open=True),
+    type=FiniteFloatRange(min=0.0, min_open=True),
     default=1800.0,
     show_default=True,
     help="Wall-time budget of the SAC+HER training per scenario and seed, in seconds (TSHC's most per scenario: "
@@ -691,6 +692,8 @@ def reproduce_exp6_rl(
         )
     except FileExistsError as e:
         raise click.BadParameter(str(e), param_hint="'--out'") from None
+    except ValueError as e:
+        raise click.UsageError(str(e)) from None
     for name, sc in s["scenarios"].items():
         for r in sc["runs"]:
             click.echo(
