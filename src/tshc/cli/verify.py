@@ -4,6 +4,7 @@ report; ``--plant-model``: the file's theta on another plant model."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -84,6 +85,8 @@ def verify_cmd(
         _run_on_plant_model(controller, plant_model, int(vehicle), backend)
         return
     need_matplotlib(robust is not None and not no_figure, ", or pass --no-figure")
+    if report is not None and robust is None:
+        raise click.BadParameter("applies with --robust only (the robustness report)", param_hint="'--report'")
 
     from tshc.files.controller_file import read_controller, verify
     from tshc.online import is_partition
@@ -120,6 +123,7 @@ def verify_cmd(
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    spec = _robust_spec(doc, robust) if robust is not None else None  # refused before any re-simulation
     backend = _verify_backend(doc, backend)
     failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
     if failures and failures[0].startswith("invalid controller file"):
@@ -131,21 +135,29 @@ def verify_cmd(
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
     _exit_on_failures(controller, failures, f"{n} tasks")
     click.echo(f"{controller}: ok, {n} tasks re-simulated in float64, {n_solved} solved as claimed")
-    if robust is not None:
-        _robust_report(controller, doc, robust, report, backend, not no_figure)
+    if spec is not None:
+        _robust_report(controller, doc, spec, report, backend, not no_figure)
 
 
-def _robust_report(
-    controller: Path, doc: dict, spec_path: Path, report: Path | None, backend: str, figure: bool
-) -> None:
-    """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
+def _robust_spec(doc: dict, spec_path: Path) -> Any:
+    """``--robust SPEC``: the spec for the file's plant (None when the file itself is invalid: verify says why)."""
     from tshc.files.controller_file import problem_from_dict
-    from tshc.robust import format_summary, load_spec, robustness_of_file, write_report
+    from tshc.robust import load_spec
 
     try:
-        spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
+        plant = problem_from_dict(doc)[0].plant
+    except ValueError:
+        return None
+    try:
+        return load_spec(spec_path, plant)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'--robust'") from None
+
+
+def _robust_report(controller: Path, doc: dict, spec: Any, report: Path | None, backend: str, figure: bool) -> None:
+    """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
+    from tshc.robust import format_summary, robustness_of_file, write_report
+
     if report is None:
         report = controller.with_name(controller.stem + ".robustness.json")
     rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))
