@@ -543,6 +543,8 @@ def load_config(
             text, source = Path(path).read_text(encoding="utf-8"), str(path)
         except OSError as e:
             raise ConfigError(f"config: cannot read {path}: {e.strerror}") from None
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"config: {path} is not valid TOML: not UTF-8 ({e.reason} at byte {e.start})") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -103,6 +103,10 @@ def plant_record(plant: Plant) -> dict:
     }
 
 
+def _is_names(v: Any) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
 def _plant(m: dict) -> Plant:
     """The plant a file names: a built-in, or a user plant this process loaded (``--plant``) whose source hash
     equals the recorded one. Never imports code on the file's word."""
@@ -113,6 +117,10 @@ def _plant(m: dict) -> Plant:
     if rec is not None:
         rec = _obj(rec, "model.plant")
         _keys(rec, "model.plant", PLANT_KEYS, ("source_sha256",))
+        for key, v in rec.items():
+            text = key in ("ref", "source_sha256")
+            if not (isinstance(v, str) or key == "ref" and v is None if text else _is_names(v)):
+                raise ValueError(f"model.plant.{key}: {v!r} must be {'a string' if text else 'a list of names'}")
     try:
         plant = get_plant(name)
     except PlantError:
