@@ -135,7 +135,7 @@ def read_checkpoint(path: Path) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             doc = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, ValueError) as e:  # ValueError: not JSON, or not UTF-8
         raise TrainError(f"--resume: {path} is not a readable checkpoint ({e})") from None
     if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
         fmt = doc.get("format") if isinstance(doc, dict) else None
@@ -212,7 +212,10 @@ def _read_log(path: Path, n: int) -> list[dict]:
     good = [ln for ln in lines if ln.strip()][:n]
     if len(good) < n:
         raise TrainError(f"--resume: {path} has {len(good)} complete rows, the checkpoint counts {n}")
-    rows = [json.loads(ln) for ln in good]
+    try:
+        rows = [json.loads(ln) for ln in good]
+    except ValueError as e:
+        raise TrainError(f"--resume: {path} has a row that is not JSON ({e}); the run cannot be resumed") from None
     with open(path, "wb") as f:
         f.write(b"".join(ln + b"\n" for ln in good))
     return rows
