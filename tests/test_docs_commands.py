@@ -14,7 +14,7 @@ and other programs skipped), and every inline code span that starts so, are one 
 
 from __future__ import annotations
 
-import os
+import logging
 import re
 import shlex
 from dataclasses import dataclass
@@ -205,25 +205,27 @@ def with_budget(args: list[str]) -> list[str]:
     return args
 
 
-def run_block(lines: list[DocLine], tmp_path: Path, budget: bool) -> None:
+def run_block(lines: list[DocLine], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, budget: bool) -> None:
+    """Run a block's lines in order in ``tmp_path`` (with the repository's examples/ in it)."""
     (tmp_path / "examples").symlink_to(REPO / "examples")
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    log = logging.getLogger("tshc")
+    level = log.level
     try:
         for line in lines:
             args = with_budget(line.args) if budget else line.args
             r = CliRunner().invoke(cli, args)
             assert r.exit_code == line.exit_code, f"{line} (run as tshc {' '.join(args)}): {r.output[-2000:]}"
     finally:
-        os.chdir(cwd)
+        log.setLevel(level)
 
 
 @pytest.mark.parametrize("lines", _blocks(heavy=False), ids=lambda b: f"{b[0].doc}:{b[0].line}")
-def test_the_examples_run(lines: list[DocLine], tmp_path: Path) -> None:
-    run_block(lines, tmp_path, budget=True)
+def test_the_examples_run(lines: list[DocLine], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    run_block(lines, tmp_path, monkeypatch, budget=True)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("lines", _blocks(heavy=True), ids=lambda b: f"{b[0].doc}:{b[0].line}")
-def test_the_experiment_examples_run(lines: list[DocLine], tmp_path: Path) -> None:
-    run_block(lines, tmp_path, budget=False)
+def test_the_experiment_examples_run(lines: list[DocLine], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    run_block(lines, tmp_path, monkeypatch, budget=False)
