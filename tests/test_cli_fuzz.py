@@ -1056,6 +1056,12 @@ def _exp4_with(path: tuple, value: Any) -> bytes:
     return json.dumps(doc).encode()
 
 
+def _partition_with_member(m: int, value: Any) -> bytes:
+    doc = json.loads(_partitions()["partition_nearest_reached_goal.json"])
+    doc["members"][m] = value
+    return json.dumps(doc).encode()
+
+
 def _with_log_rows(box: Sandbox, n: int) -> bytes:
     """The sandbox's checkpoint, counting ``n`` rows of log.jsonl."""
     doc = json.loads(box.seeds.files["checkpoint"][0][1])
@@ -1148,6 +1154,12 @@ REGRESSIONS = [
         {"in/c.json": _exp4_with(("model", "plant", "source_sha256"), 7)},
         "model.plant.source_sha256: 7 must be a string",
         id="controller-plant-hash-not-a-string",
+    ),
+    pytest.param(
+        ["export", "in/p.json", "--out", "new.h"],
+        {"in/p.json": _partition_with_member(1, -math.inf)},
+        "members[1]: must be a JSON object, got float",
+        id="partition-member-not-an-object",
     ),
     pytest.param(
         ["train", "--out", "in/run", "--resume"],

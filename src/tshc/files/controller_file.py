@@ -546,6 +546,7 @@ def integrity_issues(doc: dict) -> list[str]:
 
 def require_integrity(doc: dict, where: str) -> None:
     """Raise :class:`IntegrityError` when ``doc`` does not match its recorded hashes (:func:`integrity_issues`)."""
+    _obj(doc, where)
     issues = integrity_issues(doc)
     if issues:
         raise IntegrityError(
