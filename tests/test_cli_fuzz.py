@@ -1062,6 +1062,12 @@ def _partition_with_member(m: int, value: Any) -> bytes:
     return json.dumps(doc).encode()
 
 
+def _checkpoint_without(box: Sandbox, key: str) -> bytes:
+    doc = json.loads(box.seeds.files["checkpoint"][0][1])
+    del doc[key]
+    return json.dumps(doc).encode()
+
+
 def _with_log_rows(box: Sandbox, n: int) -> bytes:
     """The sandbox's checkpoint, counting ``n`` rows of log.jsonl."""
     doc = json.loads(box.seeds.files["checkpoint"][0][1])
@@ -1154,6 +1160,24 @@ REGRESSIONS = [
         {"in/c.json": _exp4_with(("model", "plant", "source_sha256"), 7)},
         "model.plant.source_sha256: 7 must be a string",
         id="controller-plant-hash-not-a-string",
+    ),
+    pytest.param(
+        ["plot", "in/run"],
+        {"in/run/controller.json": _exp4_with(("features", "name"), ["goal_delta_steer"])},
+        "features.name: ['goal_delta_steer'] is not one of",
+        id="controller-features-name-a-list",
+    ),
+    pytest.param(
+        ["verify", "in/c.json"],
+        {"in/c.json": _exp4_with(("non_finite",), {"tasks[0].result.path_length": ["nan"]})},
+        "non_finite.tasks[0].result.path_length: ['nan'] must be",
+        id="controller-non-finite-entry-a-list",
+    ),
+    pytest.param(
+        ["train", "--out", "in/run", "--resume"],
+        lambda box: {"in/run/checkpoint.json": _checkpoint_without(box, "book")},
+        "checkpoint.book: expected a table, got NoneType",
+        id="resume-checkpoint-without-book",
     ),
     pytest.param(
         ["export", "in/p.json", "--out", "new.h"],

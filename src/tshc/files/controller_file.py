@@ -192,7 +192,7 @@ def _vvc(doc: dict) -> VVC:
 def _features(doc: dict, plant: Plant) -> Features:
     f = _obj(doc["features"], "features")
     _keys(f, "features", ("name", "scale"), ("name", "scale"))
-    if f["name"] not in plant.features:
+    if not isinstance(f["name"], str) or f["name"] not in plant.features:
         raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(plant.features)}")
     n = plant.features[f["name"]].n_scaled
     if not isinstance(f["scale"], list) or len(f["scale"]) != n:
@@ -594,7 +594,7 @@ def restore_non_finite(doc: Any) -> Any:
     if not isinstance(rec, dict):
         raise ValueError(f"non_finite: must be an object of path -> 'nan' | 'inf' | '-inf', got {rec!r}")
     for where, what in rec.items():
-        if what not in _NON_FINITE:
+        if not isinstance(what, str) or what not in _NON_FINITE:
             raise ValueError(f"non_finite.{where}: {what!r} must be 'nan', 'inf' or '-inf'")
         parts = [p for p in re.split(r"\.|\[(\d+)\]", where) if p]
         node: Any = doc

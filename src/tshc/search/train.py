@@ -32,6 +32,7 @@ import numpy as np
 from tshc.files.config import TrainSpec
 from tshc.files.controller_file import controller_dict, verify, write_controller
 from tshc.files.runfiles import finite_or_none, machine_info, run_summary, training_doc, write_json, write_text_atomic
+from tshc.files.validate import ValidationError, integer, keys, number, table
 from tshc.problem import Problem
 from tshc.search.algorithm import TSHCState, init
 from tshc.search.runner import (
@@ -49,6 +50,8 @@ if TYPE_CHECKING:
     from tshc.gym.train import GymTrainSpec
 
 CHECKPOINT_FORMAT = "tshc-train-checkpoint/1"
+#: the checkpoint's ``book``: log rows written, rollout steps, wall time, per-restart results, number of resumes
+BOOK_KEYS = ("n_log", "rollout_steps", "wall_time_s", "per_restart", "resumes")
 #: Files a run writes into DIR; any of them present means DIR holds (part of) a run.
 RUN_FILES = ("controller.json", "log.jsonl", "summary.json", "checkpoint.json")
 #: Backends that give the same bits (ray runs the numba kernel), so a run may be resumed on the other one.
@@ -146,6 +149,16 @@ def read_checkpoint(path: Path) -> dict:
     missing = [k for k in ("config", "seed", "backend", "precision") if k not in run]
     if missing:
         raise TrainError(f"checkpoint.run: lacks {', '.join(missing)} in {path}; the checkpoint cannot be resumed")
+    try:
+        book = table(doc.get("book"), "checkpoint.book")
+        keys(book, "checkpoint.book", list(book), BOOK_KEYS[:4])  # the four it counts by must be there
+        for k in ("n_log", "rollout_steps", "resumes"):
+            integer(book.get(k, 0), f"checkpoint.book.{k}", 0)
+        number(book["wall_time_s"], "checkpoint.book.wall_time_s", lo=0.0)
+        for r, entry in table(book["per_restart"], "checkpoint.book.per_restart").items():
+            table(entry, f"checkpoint.book.per_restart.{r}")
+    except ValidationError as e:
+        raise TrainError(f"{e} in {path}; the checkpoint cannot be resumed") from None
     return doc
 
 
