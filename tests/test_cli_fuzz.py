@@ -20,6 +20,7 @@ or unreadable file, ...) must end with exit code 2, not start work. Every case h
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import importlib.machinery
 import json
@@ -335,6 +336,7 @@ class Seeds:
     files: dict[str, list[tuple[str, bytes]]]
 
 
+@functools.cache
 def _partitions() -> dict[str, bytes]:
     """Partitioned controller files of two real members, dispatched by reached goal and by start pose."""
     from tshc.files.controller_file import problem_from_dict
@@ -348,11 +350,25 @@ def _partitions() -> dict[str, bytes]:
     }
 
 
+@functools.cache
+def _gym_controllers() -> dict[str, bytes]:
+    """A gym controller file (``tshc-gym-controller/1``) of examples/mountaincar.toml's problem, zero weights (its
+    episodes are simulated once here); none without gymnasium."""
+    try:
+        from tshc.files.config import load_config
+        from tshc.gym.certificate import gym_controller_dict
+    except ImportError:
+        return {}
+    problem = load_config(EXAMPLES / "mountaincar.toml").problem
+    return {"mountaincar.json": json.dumps(gym_controller_dict(problem, [0.0] * problem.n_params)).encode()}
+
+
 def build_sandbox(root: Path) -> Seeds:
     """The files every case finds (real and valid; the cases add corrupted ones)."""
     root.mkdir(parents=True, exist_ok=True)
     ctl = {p.name: p.read_bytes() for p in sorted((DATA / "export_c").glob("*.json")) if p.name != "reference.json"}
     ctl.update(_partitions())
+    ctl.update(_gym_controllers())
     shutil.copy(DATA / "export_c" / "exp4.json", root / "ctl.json")
     shutil.copy(DATA / "export_c" / "cartpole.json", root / "cartpole.json")
     (root / "cfg.toml").write_text(TINY_CONFIG)
@@ -876,8 +892,15 @@ def _stub_module(name: str) -> types.ModuleType:
 HEAVY = ("stable_baselines3", "torch", "cma", "control", "casadi", "ray")
 
 
+@pytest.fixture(scope="session")
+def seed_files() -> None:
+    """The seed files that take a simulation to make, made once before any guard is in place."""
+    _partitions()
+    _gym_controllers()
+
+
 @pytest.fixture
-def guarded(monkeypatch: pytest.MonkeyPatch):
+def guarded(monkeypatch: pytest.MonkeyPatch, seed_files: None):
     """Every place where work starts raises WorkStarted; the tshc logger, user plants and cwd restored after."""
     import concurrent.futures
     import multiprocessing
@@ -1062,6 +1085,12 @@ def _partition_with_member(m: int, value: Any) -> bytes:
     return json.dumps(doc).encode()
 
 
+def _gym_with(path: tuple, value: Any) -> bytes:
+    doc = json.loads(_gym_controllers()["mountaincar.json"])
+    _parent(doc, path)[path[-1]] = value
+    return json.dumps(doc).encode()
+
+
 def _checkpoint_without(box: Sandbox, key: str) -> bytes:
     doc = json.loads(box.seeds.files["checkpoint"][0][1])
     del doc[key]
@@ -1178,6 +1207,13 @@ REGRESSIONS = [
         lambda box: {"in/run/checkpoint.json": _checkpoint_without(box, "book")},
         "checkpoint.book: expected a table, got NoneType",
         id="resume-checkpoint-without-book",
+    ),
+    pytest.param(
+        ["verify", "in/g.json", "--backend", "python"],
+        lambda box: {"in/g.json": _gym_with(("action", "high", 0), None)},
+        "action.high: [None] must be a list of numbers",
+        id="gym-controller-action-bound-not-a-number",
+        marks=_needs("gymnasium"),
     ),
     pytest.param(
         ["export", "in/p.json", "--out", "new.h"],

@@ -258,8 +258,12 @@ def verify_gym_dict(doc: dict, allow_import: bool | str | Iterable[str] = False)
     problem, theta = gym_problem_from_dict(doc, allow_import)
     issues: list[str] = []
     act = doc.get("action") or {}
+    if not isinstance(act, dict):
+        raise GymFileError(f"action: {act!r} must be a table of the env's action bounds low and high")
     for key, have in (("low", problem.action_low), ("high", problem.action_high)):
         rec = act.get(key)
+        if rec is not None and not (isinstance(rec, list) and all(is_num(v) for v in rec)):
+            raise GymFileError(f"action.{key}: {rec!r} must be a list of numbers")
         if rec is not None and [float(v) for v in rec] != list(have):
             issues.append(f"action.{key}: the file records {rec}, the env has {list(have)}")
     res = evaluate_gym(problem, theta[None], workers=1)
