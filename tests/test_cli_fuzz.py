@@ -1246,14 +1246,15 @@ def test_regressions_are_refused(argv: list[str], files: Any, says: str, guarded
 
 
 def test_fuzz_the_command_line(guarded, tmp_path: Path) -> None:
-    """560 generated cases over every command: no traceback, no changed file, bad input refused before work."""
+    """560 generated cases (40 per command at least) over every command: no traceback, no changed file, bad
+    input refused before work."""
     from tshc.cli import cli
 
-    res = fuzz(N_DEFAULT, seed=0, tmp=tmp_path)
+    leaves = {" ".join(w) for w, _ in leaf_commands(cli)}
+    res = fuzz(max(N_DEFAULT, 40 * len(leaves)), seed=0, tmp=tmp_path)
     print(_report(res))
     assert not res["defects"], "\n".join(res["defects"][:30])
     assert res["cases"] >= 500
-    leaves = {" ".join(w) for w, _ in leaf_commands(cli)}
     assert leaves <= set(res["per_command"]), leaves - set(res["per_command"])
     assert all(sum(res["per_command"][c].values()) >= 30 for c in leaves), res["per_command"]
 
