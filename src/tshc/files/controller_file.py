@@ -119,7 +119,8 @@ def _plant(m: dict) -> Plant:
         _keys(rec, "model.plant", PLANT_KEYS, ("source_sha256",))
         for key, v in rec.items():
             text = key in ("ref", "source_sha256")
-            if not (isinstance(v, str) or key == "ref" and v is None if text else _is_names(v)):
+            ok = (isinstance(v, str) or (key == "ref" and v is None)) if text else _is_names(v)
+            if not ok:
                 raise ValueError(f"model.plant.{key}: {v!r} must be {'a string' if text else 'a list of names'}")
     try:
         plant = get_plant(name)
