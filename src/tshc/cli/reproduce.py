@@ -9,6 +9,7 @@ import click
 from tshc.cli.options import (
     DeclaredCommand,
     DeclaredOption,
+    FiniteFloatRange,
     aisle_option,
     budget_rollouts_option,
     budget_s_option,
@@ -169,10 +170,10 @@ def reproduce_exp5(
     "quarter of it.",
     450.0,
 )
-@click.option("--n", type=click.IntRange(min=2), default=50, show_default=True, help="Candidates per iteration.")
+@click.option("--n", type=click.IntRange(2, 1_000_000), default=50, show_default=True, help="Candidates per iteration.")
 @click.option(
     "--stage-s",
-    type=click.FloatRange(min=1.0),
+    type=FiniteFloatRange(min=1.0),
     default=150.0,
     show_default=True,
     help="The most seconds an attempt at a curriculum stage before the last (the whole grid) may take.",
@@ -284,7 +285,7 @@ def reproduce_exp6(
             quiet=quiet,
             aisle=aisle,
         )
-    except FileExistsError as e:
+    except (FileExistsError, ValueError) as e:
         raise click.UsageError(str(e)) from None
     for name, s in summary["scenarios"].items():
         click.echo(
@@ -382,7 +383,7 @@ def reproduce_exp2(
 @click.option(
     "--step-deg",
     "tasks_step",
-    type=click.FloatRange(min=0.01, max=180.0),
+    type=FiniteFloatRange(min=0.01, max=180.0),
     default=1.0,
     show_default=True,
     help="Heading grid step in degrees: 1 gives the paper's 181 tasks, 10 gives 19.",
@@ -725,6 +726,8 @@ def reproduce_exp6_rl(
         )
     except FileExistsError as e:
         raise click.BadParameter(str(e), param_hint="'--out'") from None
+    except ValueError as e:
+        raise click.UsageError(str(e)) from None
     for name, sc in s["scenarios"].items():
         for r in sc["runs"]:
             click.echo(

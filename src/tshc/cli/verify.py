@@ -4,6 +4,7 @@ report; ``--plant-model``: the file's theta on another plant model."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -137,6 +138,7 @@ def verify_cmd(
         doc = read_controller(controller)
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="'CONTROLLER'") from None
+    spec = _robust_spec(doc, robust) if robust is not None else None  # refused before any re-simulation
     backend = _verify_backend(doc, backend, quiet)
     try:
         failures = verify(doc, backend=backend)  # a plant not loaded or changed: "invalid controller file", exit 2
@@ -151,22 +153,32 @@ def verify_cmd(
     n_solved = sum(1 for t in doc["tasks"] if (t.get("result") or {}).get("solved"))
     _exit_on_failures(controller, failures, tasks(n))
     click.echo(f"{controller}: ok, {tasks(n)} re-simulated in float64, {n_solved} solved as claimed")
-    if robust is not None:
+    if spec is not None:
         assert out is not None
-        _robust_report(controller, doc, robust, out, backend, not no_figures, quiet)
+        _robust_report(controller, doc, spec, out, backend, not no_figures, quiet)
+
+
+def _robust_spec(doc: dict, spec_path: Path) -> Any:
+    """``--robust SPEC``: the spec for the file's plant (None when the file itself is invalid: verify says why)."""
+    from tshc.files.controller_file import problem_from_dict
+    from tshc.robust import load_spec
+
+    try:
+        plant = problem_from_dict(doc)[0].plant
+    except ValueError:
+        return None
+    try:
+        return load_spec(spec_path, plant)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="'--robust'") from None
 
 
 def _robust_report(
-    controller: Path, doc: dict, spec_path: Path, report: Path, backend: str, figure: bool, quiet: bool
+    controller: Path, doc: dict, spec: Any, report: Path, backend: str, figure: bool, quiet: bool
 ) -> None:
     """``tshc verify --robust``: the robustness report of a verified controller file (tshc.robust)."""
-    from tshc.files.controller_file import problem_from_dict
-    from tshc.robust import format_summary, load_spec, robustness_of_file, write_report
+    from tshc.robust import format_summary, robustness_of_file, write_report
 
-    try:
-        spec = load_spec(spec_path, problem_from_dict(doc)[0].plant)
-    except ValueError as e:
-        raise click.BadParameter(str(e), param_hint="'--robust'") from None
     rep = robustness_of_file(doc, spec, backend=backend, source=str(controller))
     paths = write_report(rep, report, figure=figure)
     table = format_summary(rep["robustness"])

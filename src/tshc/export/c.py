@@ -60,8 +60,7 @@ def _check_doc(doc: dict, name_prefix: str):
     kind = net.get("kind") if isinstance(net, dict) else None
     if kind not in EXPORT_NETWORK_KINDS:
         raise ValueError(
-            f"network.kind: {kind!r} cannot be exported to C "
-            f"(supported: {', '.join(EXPORT_NETWORK_KINDS)})"
+            f"network.kind: {kind!r} cannot be exported to C (supported: {', '.join(EXPORT_NETWORK_KINDS)})"
         )
     problem, theta = problem_from_dict(doc)
     if not isinstance(problem.network, (MLP, RecurrentNet)):

@@ -115,6 +115,10 @@ def plant_record(plant: Plant) -> dict:
     }
 
 
+def _is_names(v: Any) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
 def _plant(m: dict) -> Plant:
     """The plant a file names: a built-in, or a user plant this process loaded (``--plant``) whose source hash
     equals the recorded one. Never imports code on the file's word."""
@@ -125,6 +129,11 @@ def _plant(m: dict) -> Plant:
     if rec is not None:
         rec = _obj(rec, "model.plant")
         _keys(rec, "model.plant", PLANT_KEYS, ("source_sha256",))
+        for key, v in rec.items():
+            text = key in ("ref", "source_sha256")
+            ok = (isinstance(v, str) or (key == "ref" and v is None)) if text else _is_names(v)
+            if not ok:
+                raise ValueError(f"model.plant.{key}: {v!r} must be {'a string' if text else 'a list of names'}")
     try:
         plant = get_plant(name)
     except PlantError:
@@ -197,7 +206,7 @@ def _vvc(doc: dict) -> VVC:
 def _features(doc: dict, plant: Plant) -> Features:
     f = _obj(doc["features"], "features")
     _keys(f, "features", ("name", "scale"), ("name", "scale"))
-    if f["name"] not in plant.features:
+    if not isinstance(f["name"], str) or f["name"] not in plant.features:
         raise ValueError(f"features.name: {f['name']!r} is not one of {', '.join(plant.features)}")
     n = plant.features[f["name"]].n_scaled
     if not isinstance(f["scale"], list) or len(f["scale"]) != n:
@@ -584,6 +593,7 @@ def integrity_issues(doc: dict) -> list[str]:
 
 def require_integrity(doc: dict, where: str) -> None:
     """Raise :class:`IntegrityError` when ``doc`` does not match its recorded hashes (:func:`integrity_issues`)."""
+    _obj(doc, where)
     issues = integrity_issues(doc)
     if issues:
         raise IntegrityError(
@@ -631,7 +641,7 @@ def restore_non_finite(doc: Any) -> Any:
     if not isinstance(rec, dict):
         raise ValueError(f"non_finite: must be an object of path -> 'nan' | 'inf' | '-inf', got {rec!r}")
     for where, what in rec.items():
-        if what not in _NON_FINITE:
+        if not isinstance(what, str) or what not in _NON_FINITE:
             raise ValueError(f"non_finite.{where}: {what!r} must be 'nan', 'inf' or '-inf'")
         parts = [p for p in re.split(r"\.|\[(\d+)\]", where) if p]
         node: Any = doc
