@@ -227,9 +227,9 @@ def cartpole_problem(layers: tuple[int, ...] = (5, 64, 64, 1), t_max: int = 300)
     )
 
 
-def make_doc(problem: Problem, sd: float, seed: int) -> dict:
+def make_doc(problem: Problem, sd: float, seed: int, backend: str = "numba") -> dict:
     theta = np.random.default_rng(seed).normal(0.0, sd, problem.n_params)
-    return controller_dict(problem, theta)
+    return controller_dict(problem, theta, backend=backend)
 
 
 CONTROLLERS = {
@@ -1093,7 +1093,7 @@ def float_docs(built, tmp_path_factory) -> dict[str, dict]:
     out = {n: read_controller(REFERENCE / f"{n}.json") for n in ("exp4", "exp3", "cartpole", "spatial")}
     for kind, layers in (("lstm", (5, 4, 3, 2)), ("gru", (5, 6, 2))):
         prob = Problem(tasks=heading_grid(psi_goal_deg=[30.0], t_max=20), network=RecurrentNet(kind, layers))
-        out[kind] = make_doc(prob, 1.0, seed=3)
+        out[kind] = make_doc(prob, 1.0, seed=3, backend="python")  # one 20-step task: no kernel to compile
     out["clash_car"], _ = user_plant_doc(
         CLASH_CAR, "clash_car_f", tmp_path_factory.mktemp("f32"), "steer", tasks=heading_grid(psi_goal_deg=[30.0])
     )

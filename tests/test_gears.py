@@ -177,5 +177,5 @@ def test_gear_controller_file_verify_deploy_and_export() -> None:
         assert sim["steps"] == res.steps[0, k]
         np.testing.assert_allclose(sim["final_state"], res.final_state[0, k], rtol=1e-9, atol=1e-9)
     assert ctl.gear in (0, 1, 2)
-    with pytest.raises(ValueError, match=r"model\.params\.gears: the gear channel cannot be exported"):
+    with pytest.raises(ValueError, match=r"model\.params\.gears: a gear channel cannot be exported"):
         export_c(doc)
