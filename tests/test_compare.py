@@ -66,8 +66,11 @@ def test_mpc_prediction_is_the_plant():
     np.testing.assert_allclose(got, [*z[:3], v, d], rtol=0, atol=1e-13)
 
 
-def test_mpc_solves_an_easy_task_inside_the_windows():
-    pytest.importorskip("casadi")
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_mpc_solves_an_easy_task_inside_the_windows(solver):
+    ca = pytest.importorskip("casadi")
+    if not ca.has_nlpsol(solver):
+        pytest.skip(f"casadi has no {solver} plugin")
     from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
 
     p, vvc = BicycleParams(), VVC("constant_margin", margin=5 * KMH)
@@ -78,13 +81,14 @@ def test_mpc_solves_an_easy_task_inside_the_windows():
         tolerance=bicycle_tolerance(),
         t_max=1500,
     )
-    cfg = MPCConfig(n_intervals=10, steps_per_interval=50, substeps=10, solve_every=10)
+    cfg = MPCConfig(n_intervals=10, steps_per_interval=50, substeps=10, solve_every=10, solver=solver)
     mpc = BicycleMPC(p, vvc, 0.0, cfg)
     r = run_task(mpc, task, record=True)
     assert r["solved"], (r["steps"], r["final_state"])
     z = r["final_state"]
     assert math.hypot(z[0] - task.goal[0], z[1] - task.goal[1]) <= 0.25 and abs(z[2] - a) <= DEG
-    assert r_arc * a * 0.9 <= r["path_length_m"] <= 1.5 * r_arc * a  # no detour
+    assert r_arc * a * 0.9 <= r["path_m"] <= 1.5 * r_arc * a  # no detour, a positive length in metres
+    assert r["path_m"] == pytest.approx(p.ts * np.abs(r["controls"][:, 0]).sum(), rel=1e-12)
     assert len(r["solve_times_s"]) == math.ceil(r["steps"] / 10)
     v, d = r["controls"][:, 0], r["controls"][:, 1]
     assert np.all(np.abs(v) <= 5 * KMH + 1e-12) and np.all(np.abs(d) <= p.delta_max + 1e-12)
@@ -240,7 +244,7 @@ def test_cli_refuses_unknown_part(tmp_path):
     from tshc.cli import cli
 
     r = CliRunner().invoke(cli, ["reproduce", "compare", "--out", str(tmp_path / "c"), "--parts", "mpc,ppo"])
-    assert r.exit_code == 2 and "ppo" in r.output and "search, mpc, cartpole" in r.output
+    assert r.exit_code == 2 and "ppo" in r.output and "search, mpc, mpc-cartpole, cartpole" in r.output
 
 
 @pytest.mark.slow
@@ -254,6 +258,8 @@ def test_reproduce_compare_tiny_writes_every_part(tmp_path):
 
     s = compare.reproduce(
         tmp_path / "c",
+        parts=("search", "mpc", "cartpole"),
+        mpc_solvers=["ipopt"],
         grid_step_deg=90.0,
         t_max=300,
         tshc_overrides={"n_restarts": 1, "n_iter": 2, "n": 20},
@@ -267,7 +273,7 @@ def test_reproduce_compare_tiny_writes_every_part(tmp_path):
     on_disk = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert on_disk["n_grid_tasks"] == 3 and [r["evaluations"] for r in s["search"]] == [40, 40, 40, 40]
     grid = s["mpc"]["problems"]["grid"]
-    assert grid["tasks"][0]["mpc"]["solved"] and grid["tasks"][0]["mpc"]["steps"] == 1  # 0 deg: at the goal
-    assert grid["summary"]["c"]["max_abs_diff_controls"] < 1e-9
+    assert grid["tasks"][0]["mpc"]["ipopt"]["solved"] and grid["tasks"][0]["mpc"]["ipopt"]["steps"] == 1  # at the goal
+    assert grid["c"]["max_abs_diff_controls"] < 1e-9
     assert s["cartpole"]["lqr"]["swing_up"]["nominal"] and s["cartpole"]["lqr"]["nominal_goal_step"] == [390, 250]
     assert (tmp_path / "c" / "tshc_grid_controller.json").exists()

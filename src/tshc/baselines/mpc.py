@@ -1,5 +1,6 @@
-"""Nonlinear MPC (CasADi + IPOPT) on the kinematic bicycle: the online controller a user would pick instead of a
-TSHC network (needs ``pip install 'tshc[compare]'``).
+"""Nonlinear MPC on the kinematic bicycle: the online controller a user would pick instead of a TSHC network (needs
+``pip install 'tshc[compare]'``), solved by IPOPT or Fatrop through CasADi, or by acados SQP-RTI
+(:mod:`tshc.baselines.acados_mpc`, its own environment); one NLP, the same for every solver.
 
 Prediction model: the plant of semantics §1-2 with the speed and steering *rates* ``(a_k, w_k)`` as decision
 variables, held over ``N`` move-blocked intervals of ``m`` plant steps each. Inside an interval the state
@@ -21,11 +22,13 @@ Cost (goal ``g``, heading error through ``1 - cos`` so that it is smooth and 2 p
 ``sum_{k=1..N} q_k [w_pos |p_k - p_g|^2 + w_heading 2 (1 - cos(psi_k - psi_g)) + w_speed (v_k - v_g)^2]
 + w_rate sum_k (a_k^2 / a_s^2 + w_k^2 / w_s^2)``, ``q_k = 1`` on the stages and ``q_N = terminal`` at the end,
 ``a_s, w_s`` the rate limits. Warm start: the previous solve's primal and dual solution (IPOPT's warm-start
-options); the first solve of an episode is cold from each of :data:`INITIAL_GUESSES` (a constant steering rate to
-one side, forward or reverse) and keeps the cheapest local optimum, because the all-zero plan is a stationary
-point (at v = 0 steering does not move the heading). For the same reason a solve that finds the car standing
-outside the goal with a plan that keeps it standing (every planned node speed below 1e-3 m/s) is cold again from
-the same guesses (``reseeds`` counts them); the closed loop stops at the goal, so this only happens short of it.
+options; Fatrop takes the primal one; acados SQP-RTI does one Gauss-Newton SQP iteration from its previous
+iterate per solve); the first solve of an episode is cold from each of :data:`INITIAL_GUESSES` (a constant
+steering rate to one side, forward or reverse; acados: full SQP) and keeps the cheapest local optimum, because
+the all-zero plan is a stationary point (at v = 0 steering does not move the heading). For the same reason a
+solve that finds the car standing outside the goal with a plan that keeps it standing (every planned node speed
+below 1e-3 m/s) is cold again from the same guesses (``reseeds`` counts them); the closed loop stops at the goal,
+so this only happens short of it.
 """
 
 from __future__ import annotations
@@ -45,13 +48,16 @@ from tshc.plants.bicycle import step as plant_step
 from tshc.problem.constraints import VVC, clip, rate_window, vvc_bounds
 from tshc.problem.tasks import Task
 
+#: the solvers of :class:`BicycleMPC` (``MPCConfig.solver``): IPOPT and Fatrop through CasADi, acados SQP-RTI
+SOLVERS = ("ipopt", "fatrop", "acados")
+
 #: first-solve initial guesses: (speed rate as a fraction of the limit, steering rate as a fraction of the limit)
 INITIAL_GUESSES = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
 
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Horizon, cost and IPOPT options (defaults: docs/experiments.md, "What compare runs")."""
+    """Horizon, cost and solver options (defaults: docs/experiments.md, "What compare runs")."""
 
     n_intervals: int = 24  # N: move-blocked intervals
     steps_per_interval: int = 50  # m: plant steps per interval (0.5 s at ts = 0.01 s; horizon N m ts = 12 s)
@@ -62,12 +68,17 @@ class MPCConfig:
     w_rate: float = 1e-3  # on the rates scaled by their limits
     substeps: int = 10  # plant steps per Euler step of the prediction (1: the plant's own ts, exact)
     solve_every: int = 10  # plant steps between solves; in between the plan's first rates are held
-    max_iter: int = 100  # IPOPT iterations per solve
-    tol: float = 1e-6  # IPOPT tol
-    first_max_iter: int = 500  # IPOPT iterations of each first (cold) solve
+    max_iter: int = 100  # iterations per warm solve (IPOPT, Fatrop; acados SQP-RTI: always 1)
+    tol: float = 1e-6  # convergence tolerance
+    first_max_iter: int = 500  # iterations of each first (cold) solve (acados: full SQP iterations)
+    solver: str = "ipopt"  # one of SOLVERS
+    qp_iter_max: int = 100  # acados: HPIPM iterations per QP
 
     def __post_init__(self) -> None:
-        for name in ("n_intervals", "steps_per_interval", "substeps", "solve_every", "max_iter", "first_max_iter"):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"mpc.solver: {self.solver!r} must be one of {', '.join(SOLVERS)}")
+        names = ("n_intervals", "steps_per_interval", "substeps", "solve_every", "max_iter", "first_max_iter")
+        for name in (*names, "qp_iter_max"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"mpc.{name}: {v!r} must be an integer >= 1")
@@ -112,23 +123,65 @@ def interval_map(params: BicycleParams, m: int, substeps: int = 1) -> ca.Functio
 
 class BicycleMPC:
     """One NLP (multiple shooting over the move-blocked intervals) built once per (params, VVC, goal speed,
-    config); :meth:`solve` gives the rates to apply from a measured state."""
+    config); :meth:`solve` gives the rates to apply from a measured state. ``config.solver`` picks the solver:
+    IPOPT or Fatrop through CasADi (the same NLP; Fatrop needs its variables stage by stage,
+    ``(s_0, u_0, s_1, ..., s_N)``, and the gap-closing constraints as ``s_{k+1} - F(s_k, u_k)``, IPOPT keeps the
+    states, then the rates), or acados SQP-RTI (:mod:`tshc.baselines.acados_mpc`, the same OCP as nonlinear least
+    squares; ``acados_python`` names the Python of the acados installation, default the environment variable
+    ``TSHC_ACADOS_PYTHON``). Call :meth:`close` (or use ``with``) to stop an acados server."""
 
-    def __init__(self, params: BicycleParams, vvc: VVC, v_goal: float, config: MPCConfig | None = None) -> None:
+    def __init__(
+        self,
+        params: BicycleParams,
+        vvc: VVC,
+        v_goal: float,
+        config: MPCConfig | None = None,
+        acados_python: str | None = None,
+    ) -> None:
         self.params, self.vvc, self.config = params, vvc, config or MPCConfig()
         c = self.config
         N, m = c.n_intervals, c.steps_per_interval
         self.v_lo, self.v_hi = speed_box(params, vvc, v_goal)
         Fk = interval_map(params, m, c.substeps)
+        self.N, self.m = N, m
+        self.Fk = Fk
+        self._warm: dict[str, Any] | None = None
+        self.reseeds = 0
+        self._acados: Any = None
+        a_s = max(-params.dv_min, params.dv_max)
+        w_s = max(-params.ddelta_min, params.ddelta_max)
+        inf = math.inf
+        s_lo = [-inf, -inf, -inf, self.v_lo, params.delta_min]
+        s_hi = [inf, inf, inf, self.v_hi, params.delta_max]
+        u_lo, u_hi = [params.dv_min, params.ddelta_min], [params.dv_max, params.ddelta_max]
+        stagewise = c.solver != "ipopt"
+        # where node k's state and interval k's rates lie in the decision vector
+        if stagewise:
+            self._ix = np.array([[7 * k + i for i in range(5)] for k in range(N + 1)])
+            self._iu = np.array([[7 * k + 5 + i for i in range(2)] for k in range(N)])
+        else:
+            self._ix = np.array([[5 * k + i for i in range(5)] for k in range(N + 1)])
+            self._iu = np.array([[5 * (N + 1) + 2 * k + i for i in range(2)] for k in range(N)])
+        n_w = 7 * N + 5
+        self.lbx, self.ubx = np.empty(n_w), np.empty(n_w)
+        self.lbx[self._ix], self.ubx[self._ix] = s_lo, s_hi
+        self.lbx[self._iu], self.ubx[self._iu] = u_lo, u_hi
+        self.n_g = 5 * (N + 1)
+        if c.solver == "acados":
+            self._build_acados(acados_python, a_s, w_s)
+            return
         S = ca.SX.sym("S", 5, N + 1)
         U = ca.SX.sym("U", 2, N)
         P = ca.SX.sym("P", 5 + 4)  # measured state (x, y, psi, v, delta_prev), goal (x, y, psi, v)
-        g_list = [S[:, 0] - P[0:5]]
-        a_s = max(-params.dv_min, params.dv_max)
-        w_s = max(-params.ddelta_min, params.ddelta_max)
+        g_list = [] if stagewise else [S[:, 0] - P[0:5]]
         J: Any = 0
         for k in range(N):
-            g_list.append(Fk(S[:, k], U[:, k]) - S[:, k + 1])
+            if stagewise:
+                g_list.append(S[:, k + 1] - Fk(S[:, k], U[:, k]))
+                if k == 0:
+                    g_list.append(S[:, 0] - P[0:5])
+            else:
+                g_list.append(Fk(S[:, k], U[:, k]) - S[:, k + 1])
             q = c.terminal if k == N - 1 else 1.0
             sk = S[:, k + 1]
             e_p = (sk[0] - P[5]) ** 2 + (sk[1] - P[6]) ** 2
@@ -136,39 +189,96 @@ class BicycleMPC:
             e_v = (sk[3] - P[8]) ** 2
             J += q * (c.w_pos * e_p + c.w_heading * e_psi + c.w_speed * e_v)
             J += c.w_rate * ((U[0, k] / a_s) ** 2 + (U[1, k] / w_s) ** 2)
-        w = ca.veccat(S, U)
+        if stagewise:
+            w = ca.vertcat(*[ca.vertcat(S[:, k], U[:, k]) for k in range(N)], S[:, N])
+        else:
+            w = ca.veccat(S, U)
         nlp = {"x": w, "p": P, "f": J, "g": ca.vertcat(*g_list)}
-        opts: dict[str, Any] = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": 0,
-            "ipopt.tol": c.tol,
-            "ipopt.max_iter": c.max_iter,
-            "ipopt.warm_start_init_point": "yes",
-            "ipopt.warm_start_bound_push": 1e-9,
-            "ipopt.warm_start_mult_bound_push": 1e-9,
-            "ipopt.mu_init": 1e-4,
-        }
-        cold = dict(opts)
-        cold.update({"ipopt.warm_start_init_point": "no", "ipopt.max_iter": c.first_max_iter})
-        cold.pop("ipopt.mu_init")
-        self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
-        self.cold_solver = ca.nlpsol("mpc_cold", "ipopt", nlp, cold)
-        inf = math.inf
-        s_lo = [-inf, -inf, -inf, self.v_lo, params.delta_min]
-        s_hi = [inf, inf, inf, self.v_hi, params.delta_max]
-        self.lbx = np.concatenate([np.tile(s_lo, N + 1), np.tile([params.dv_min, params.ddelta_min], N)])
-        self.ubx = np.concatenate([np.tile(s_hi, N + 1), np.tile([params.dv_max, params.ddelta_max], N)])
-        self.n_g = 5 * (N + 1)
-        self.N, self.m = N, m
-        self.Fk = Fk
-        self._warm: dict[str, Any] | None = None
-        self.reseeds = 0
+        warm, cold = solver_options(c, self.n_g)
+        self.solver = ca.nlpsol("mpc", c.solver, nlp, warm)
+        self.cold_solver = ca.nlpsol("mpc_cold", c.solver, nlp, cold)
 
+    # ------------------------------------------------------------------------------------------ acados
+    def _build_acados(self, python: str | None, a_s: float, w_s: float) -> None:
+        from tshc.baselines.acados_mpc import AcadosClient, acados_python, acados_status
+
+        python = acados_python(python)
+        ok, why = acados_status(python)
+        if not ok:
+            raise RuntimeError(why)
+        assert python is not None
+        p, c = self.params, self.config
+        spec = {
+            "n_intervals": c.n_intervals,
+            "steps_per_interval": c.steps_per_interval,
+            "substeps": c.substeps,
+            "horizon_s": c.n_intervals * c.steps_per_interval * p.ts,
+            "w_state": [c.w_pos, c.w_pos, c.w_heading, c.w_heading, c.w_speed],
+            "w_rate": [c.w_rate, c.w_rate],
+            "terminal": c.terminal,
+            "lbu": [p.dv_min, p.ddelta_min],
+            "ubu": [p.dv_max, p.ddelta_max],
+            "idxbx": [3, 4],
+            "lbx": [self.v_lo, p.delta_min],
+            "ubx": [self.v_hi, p.delta_max],
+            "max_iter": c.first_max_iter,
+            "qp_iter_max": c.qp_iter_max,
+            "levenberg_marquardt": 0.0,
+            "tol": c.tol,
+        }
+        self._acados = AcadosClient(python)
+        try:
+            self.acados_build = self._acados.request(
+                cmd="build", plant="bicycle", params=p.to_dict(), config=spec, dir=str(self._acados.dir / "ocp")
+            )
+        except BaseException:
+            self.close()
+            raise
+        self.acados_version = why
+
+    def _acados_solve(self, kind: str, s0: np.ndarray, goal: np.ndarray, w0: np.ndarray | None) -> dict:
+        req: dict[str, Any] = {"solver": kind, "x0": s0.tolist(), "trajectory": True}
+        req["yref"] = [goal[0], goal[1], math.cos(goal[2]), math.sin(goal[2]), goal[3]]
+        if w0 is not None:
+            req["init"] = {"x": w0[self._ix].tolist(), "u": w0[self._iu].tolist()}
+        r = self._acados.request(cmd="solve", **req)
+        w = np.empty(7 * self.N + 5)
+        w[self._ix], w[self._iu] = np.asarray(r["x"]), np.asarray(r["u"])
+        r["w"] = w
+        return r
+
+    def close(self) -> None:
+        """Stop the acados server (nothing to do for the CasADi solvers)."""
+        if self._acados is not None:
+            self._acados.close()
+            self._acados = None
+
+    def __enter__(self) -> BicycleMPC:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------------------ the loop
     def reset(self) -> None:
         """Forget the warm start (a new episode)."""
         self._warm = None
         self.reseeds = 0
+
+    def warm_key(self) -> tuple[bytes, ...] | None:
+        """The warm start's bytes (None before the first solve of an episode): equal keys at equal measured
+        states mean the next solve repeats the last one."""
+        if self._warm is None:
+            return None
+        return tuple(np.asarray(v).tobytes() for v in self._warm.values())
+
+    def plan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last solve's plan: node states [N+1, 5] (``x, y, psi, v, delta``, the measured state first) and
+        interval rates [N, 2]."""
+        if self._warm is None:
+            raise ValueError("plan: no solve since the last reset")
+        x = np.asarray(self._warm["x"]).ravel()
+        return x[self._ix], x[self._iu]
 
     def _at_rest(self, s0: np.ndarray) -> bool:
         """The car stands (|v| < 1e-3 m/s) and the previous plan keeps it standing at every node."""
@@ -176,7 +286,7 @@ class BicycleMPC:
             return False
         assert self._warm is not None
         x = np.asarray(self._warm["x"]).ravel()
-        return bool(np.all(np.abs(x[3 : 5 * (self.N + 1) : 5]) < 1e-3))
+        return bool(np.all(np.abs(x[self._ix[:, 3]]) < 1e-3))
 
     def _guess(self, s0: np.ndarray, frac_a: float, frac_w: float) -> np.ndarray:
         p = self.params
@@ -195,13 +305,19 @@ class BicycleMPC:
                 u[1] = 0.0
             U.append(u)
             S.append(np.array(self.Fk(s, u)).ravel())
-        return np.concatenate([np.concatenate(S), np.concatenate(U)])
+        out = np.empty(7 * self.N + 5)
+        out[self._ix], out[self._iu] = np.array(S), np.array(U)
+        return out
 
     def solve(self, s0, goal) -> tuple[float, float, dict]:
         """Rates ``(a_0, w_0)`` of the optimal plan from ``s0 = (x, y, psi, v, delta_prev)`` to ``goal``, and
-        solver facts (IPOPT status, iterations, cost)."""
+        solver facts (status, iterations, cost; acados also ``solve_s``, the seconds its solves took in the
+        server, the pipe excluded)."""
         s0 = np.asarray(s0, dtype=float)
-        par = np.concatenate([s0, np.asarray(goal, dtype=float)])
+        goal = np.asarray(goal, dtype=float)
+        if self._acados is not None:
+            return self._solve_acados(s0, goal)
+        par = np.concatenate([s0, goal])
         if self._warm is not None and self._at_rest(s0):
             self._warm = None  # the all-rest plan is a stationary point: start cold again (module doc)
             self.reseeds += 1
@@ -222,16 +338,76 @@ class BicycleMPC:
             stats = self.solver.stats()
         self._warm = {"x": r["x"], "lam_x": r["lam_x"], "lam_g": r["lam_g"]}
         x = np.array(r["x"]).ravel()
-        u0 = x[5 * (self.N + 1) : 5 * (self.N + 1) + 2]
-        info = {"status": stats["return_status"], "success": bool(stats["success"]), "iter": int(stats["iter_count"])}
+        u0 = x[self._iu[0]]
+        info = {"status": str(stats["return_status"]), "success": bool(stats["success"])}
+        info["iter"] = int(stats["iter_count"])
         info["cost"] = float(r["f"])
         return float(u0[0]), float(u0[1]), info
+
+    def _solve_acados(self, s0: np.ndarray, goal: np.ndarray) -> tuple[float, float, dict]:
+        if self._warm is not None and self._at_rest(s0):
+            self._warm = None
+            self.reseeds += 1
+        solve_s = 0.0
+        r: dict | None = None
+        if self._warm is not None:
+            r = self._acados_solve("rti", s0, goal, None)
+            solve_s += r["solve_s"]
+            if not r["finite"]:  # a failed QP left no usable plan: start cold again
+                self._warm, r = None, None
+                self.reseeds += 1
+        if r is None:
+            best: Any = None
+            for fa, fw in INITIAL_GUESSES:
+                q = self._acados_solve("sqp", s0, goal, self._guess(s0, fa, fw))
+                solve_s += q["solve_s"]
+                ok = q["status"] == 0 and q["finite"]
+                if best is None or (ok, -q["cost"]) > (best[1], -best[0]["cost"]):
+                    best = (q, ok)
+            r = best[0]
+            w = r["w"]
+            self._acados.request(cmd="set", solver="rti", x=w[self._ix].tolist(), u=w[self._iu].tolist())
+        assert r is not None
+        self._warm = {"x": r["w"], "key": np.frombuffer(bytes.fromhex(r["key"]), dtype=np.uint8)}
+        u0 = r["w"][self._iu[0]]
+        info = {"status": str(r["status"]), "success": r["status"] == 0, "iter": int(r["iter"]), "cost": r["cost"]}
+        info["solve_s"] = solve_s
+        return float(u0[0]), float(u0[1]), info
+
+
+def solver_options(c: MPCConfig, n_g: int) -> tuple[dict, dict]:
+    """CasADi ``nlpsol`` options of the warm and the cold solver for ``c.solver`` (IPOPT or Fatrop; ``n_g``
+    equality constraints, Fatrop's structure detection needs to know them)."""
+    if c.solver == "ipopt":
+        opts: dict[str, Any] = {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": 0,
+            "ipopt.tol": c.tol,
+            "ipopt.max_iter": c.max_iter,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+            "ipopt.mu_init": 1e-4,
+        }
+        cold = dict(opts)
+        cold.update({"ipopt.warm_start_init_point": "no", "ipopt.max_iter": c.first_max_iter})
+        cold.pop("ipopt.mu_init")
+        return opts, cold
+    # Fatrop: a primal warm start (its CasADi interface takes no dual one) with a small barrier parameter and a
+    # small push off the bounds, so that the previous plan is not pushed into the interior
+    base = {"structure_detection": "auto", "equality": [True] * n_g, "print_time": 0, "fatrop.print_level": 0}
+    base["fatrop.tol"] = c.tol
+    opts = dict(base, **{"fatrop.max_iter": c.max_iter, "fatrop.mu_init": 1e-4, "fatrop.bound_push": 1e-8})
+    cold = dict(base, **{"fatrop.max_iter": c.first_max_iter})
+    return opts, cold
 
 
 def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     """Closed loop of ``mpc`` on one task with the plant's step, windows and goal test (eq. 1 with
-    ``task.t_goal``, at most ``task.t_max`` steps). Returns solved, steps, path length [m], final state, the
-    solve times [s] (one per solve: every ``solve_every`` plant steps) and the solver statuses; stops early
+    ``task.t_goal``, at most ``task.t_max`` steps). Returns solved, steps, ``path_m`` (the driven length, positive
+    metres), final state, the solve times [s] (one per solve: every ``solve_every`` plant steps; acados: the
+    server's own, ``call_times_s`` the calls with the pipe) and the solver statuses; stops early
     (unsolved) when the loop reaches a fixed point (state, steering and warm start bitwise unchanged at a solve:
     every later step would repeat it). With ``record``: ``states`` and the applied ``controls`` (v, delta)."""
     params, vvc = mpc.params, mpc.vvc
@@ -245,6 +421,7 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     run = 0
     solved = False
     times: list[float] = []
+    round_trips: list[float] = []
     statuses: dict[str, int] = {}
     iters: list[int] = []
     states = [z]
@@ -256,14 +433,17 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     controls = []
     for t in range(task.t_max):
         if t % every == 0:
-            key = None if mpc._warm is None else (z, d_prev, *(np.asarray(v).tobytes() for v in mpc._warm.values()))
+            wk = mpc.warm_key()
+            key = None if wk is None else (z, d_prev, *wk)
             if key is not None and key == prev_key:
                 fixed_point = True
                 break
             prev_key = key
             t0 = time.perf_counter()
             a, w, info = mpc.solve((*z, d_prev), task.goal)
-            times.append(time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            times.append(info.get("solve_s", t1 - t0))
+            round_trips.append(t1 - t0)
             statuses[info["status"]] = statuses.get(info["status"], 0) + 1
             iters.append(info["iter"])
         # the plant's windows (semantics §2 step 3); the rate plan lies inside them up to rounding
@@ -291,13 +471,14 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     out = {
         "solved": solved,
         "steps": steps,
-        "path_length_m": path,
+        "path_m": path,
         "final_state": list(z),
         "fixed_point_stop": fixed_point,
         "solve_times_s": times,
-        "ipopt_status": statuses,
-        "ipopt_iter_median": float(np.median(iters)) if iters else None,
-        "ipopt_iter_max": int(max(iters)) if iters else None,
+        "call_times_s": round_trips,
+        "solver_status": statuses,
+        "iter_median": float(np.median(iters)) if iters else None,
+        "iter_max": int(max(iters)) if iters else None,
         "reseeds": mpc.reseeds,
     }
     if record:

@@ -625,6 +625,26 @@ COMPARE_FILES = (
     default=None,
     help="TSHC iterations per restart (default: Experiment 3's 20).",
 )
+@click.option(
+    "--mpc-solvers",
+    cls=DeclaredOption,
+    declared={"help": "tshc.experiments.compare:MPC_SOLVERS_HELP"},
+    default=None,
+)
+@click.option(
+    "--acados-python",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="The Python of an acados installation (its own Python 3.12 environment with comma-deps-acados; "
+    "default: the environment variable TSHC_ACADOS_PYTHON).",
+)
+@click.option(
+    "--mpc-perturbed",
+    cls=DeclaredOption,
+    declared={"help": "tshc.experiments.compare:MPC_PERTURBED_HELP"},
+    type=click.IntRange(min=0),
+    default=None,
+)
 @no_figures_option("Skip tasks_vs_time.png (no matplotlib needed).")
 @overwrite_option("Replace an existing summary.json in --out.")
 @quiet_option("Print only the final lines.")
@@ -634,6 +654,9 @@ def reproduce_compare(
     parts: str,
     restarts: int | None,
     iterations: int | None,
+    mpc_solvers: str | None,
+    acados_python: Path | None,
+    mpc_perturbed: int | None,
     no_figures: bool,
     overwrite: bool,
     quiet: bool,
@@ -654,6 +677,16 @@ def reproduce_compare(
     set_quiet(quiet)
     part_list = csv_choice(parts, compare.PARTS, "'--parts'")
     seed_list = csv_ints(seeds, "'--seeds'")
+    solver_list = None if mpc_solvers is None else csv_choice(mpc_solvers, compare.MPC_SOLVERS, "'--mpc-solvers'")
+    acados = None if acados_python is None else str(acados_python)
+    # named solvers must run; so must acados when its Python is named
+    named = solver_list if solver_list is not None else (["acados"] if acados is not None else [])
+    if named and ("mpc" in part_list or "mpc-cartpole" in part_list):
+        try:
+            compare.require_solvers(named, acados)
+        except RuntimeError as e:
+            hint = "'--mpc-solvers'" if solver_list is not None else "'--acados-python'"
+            raise click.BadParameter(str(e), param_hint=hint) from None
     refuse_existing([out / n for n in COMPARE_FILES], overwrite)
     overrides = {k: v for k, v in (("n_restarts", restarts), ("n_iter", iterations)) if v is not None}
     s = compare.reproduce(
@@ -664,6 +697,9 @@ def reproduce_compare(
         overwrite=overwrite,
         figures=not no_figures,
         tshc_overrides=overrides,
+        mpc_solvers=solver_list,
+        acados_python=acados,
+        mpc_n_perturb=mpc_perturbed,
     )
     for line in compare.summary_lines(s):
         click.echo(line)

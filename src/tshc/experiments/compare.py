@@ -49,8 +49,14 @@ CONFIG: dict[str, Any] = {
     # CMA-ES: same number of candidate evaluations as TSHC's 10 x 20 x 500
     "cma": {"sigma0": 100.0, "popsize": None},
     "cma_objectives": {"return": "sum_j", "tasks": "tasks"},  # paired with TSHC's selection rule
-    # MPC (tshc.baselines.mpc.MPCConfig)
+    # MPC (tshc.baselines.mpc.MPCConfig, every solver); plant steps between solves per solver: the period each
+    # sustains (IPOPT: 10, 100 ms; Fatrop and acados SQP-RTI: every 10 ms step)
     "mpc": {},
+    "mpc_solve_every": {"ipopt": 10, "fatrop": 1, "acados": 1},
+    # cart-pole MPC (tshc.baselines.cart_pole_mpc.CartPoleMPCConfig): every 20 ms step, each solver
+    "cart_pole_mpc": {},
+    "cart_pole_mpc_solve_every": {"ipopt": 1, "fatrop": 1, "acados": 1},
+    "mpc_n_perturb": 100,  # perturbed cart-poles the MPC runs on (the first of the n_perturb models)
     # cart-pole: Experiment 2 study (b), both tasks in one network, paper settings; perturbed models
     "cartpole_seed": 0,
     "n_perturb": 100,
@@ -105,6 +111,11 @@ def mass_perturbations(base, n: int, rel: float, seed: int) -> list:
     return [
         dataclasses.replace(base, mass_cart=base.mass_cart * a, mass_pole=base.mass_pole * b) for a, b in f.tolist()
     ]
+
+
+def _load() -> list[float]:
+    """The 1-, 5- and 15-minute load averages (what ``uptime`` shows), beside each timed part."""
+    return [round(v, 2) for v in os.getloadavg()]
 
 
 def _pct(x: Sequence[float], q: float) -> float | None:
@@ -350,95 +361,265 @@ def search_comparison(problem, seeds: Sequence[int], say, tshc_overrides: dict, 
 
 
 # ------------------------------------------------------------------------------------------------ MPC
-def mpc_comparison(tasks_by_name: dict[str, Any], tshc_docs: dict[str, dict], say, mpc_opts: dict, repeats: int):
-    """Closed-loop MPC on every task of each problem in ``tasks_by_name`` beside the TSHC controller of
-    ``tshc_docs`` (the same name): per task, solved / steps / path; per problem, the per-step times."""
+def solver_availability(solvers: Sequence[str], acados_python: str | None = None) -> dict[str, dict]:
+    """For each MPC solver: ``available`` and ``detail`` (the version, or why it cannot run, one line with the
+    install hint): IPOPT and Fatrop through CasADi's plugins, acados through :func:`tshc.baselines.acados_mpc.
+    acados_status` of ``acados_python`` (default: the environment variable ``TSHC_ACADOS_PYTHON``)."""
+    import casadi as ca
+
+    version = ca.CasadiMeta.version()
+    out: dict[str, dict] = {}
+    for s in solvers:
+        if s in ("ipopt", "fatrop"):
+            ok = bool(ca.has_nlpsol(s))
+            detail = f"casadi {version} nlpsol plugin {s!r}"
+            if not ok:
+                detail = f"{s}: casadi {version} has no nlpsol plugin {s!r} (Fatrop ships with casadi >= 3.6.7)"
+            out[s] = {"available": ok, "detail": detail}
+        elif s == "acados":
+            from tshc.baselines.acados_mpc import acados_python as which
+            from tshc.baselines.acados_mpc import acados_status
+
+            ok, detail = acados_status(which(acados_python))
+            out[s] = {"available": ok, "detail": detail}
+        else:
+            raise ValueError(f"mpc solvers: {s!r} is not one of {', '.join(MPC_SOLVERS)}")
+    return out
+
+
+def _solve_stats(times: list[float], period_s: float, solve_period_s: float) -> dict:
+    med, p99 = _pct(times, 50), _pct(times, 99)
+    return {
+        "mpc_solves": len(times),
+        "mpc_per_step_median_s": med,
+        "mpc_per_step_p99_s": p99,
+        "mpc_per_step_max_s": max(times) if times else None,
+        "control_period_s": period_s,
+        "solve_period_s": solve_period_s,
+        "meets_control_period_median": None if med is None else bool(med <= period_s),
+        "meets_control_period_p99": None if p99 is None else bool(p99 <= period_s),
+        "mpc_solves_over_control_period": int(sum(t > period_s for t in times)),
+        "mpc_solves_over_solve_period": int(sum(t > solve_period_s for t in times)),
+    }
+
+
+def mpc_comparison(
+    tasks_by_name: dict[str, Any],
+    tshc_docs: dict[str, dict],
+    say,
+    mpc_opts: dict,
+    repeats: int,
+    solvers: Sequence[str] = ("ipopt",),
+    acados_python: str | None = None,
+    solve_every: dict[str, int] | None = None,
+):
+    """Closed-loop MPC with each available solver of ``solvers`` on every task of each problem in
+    ``tasks_by_name`` beside the TSHC controller of ``tshc_docs`` (the same name): per task, solved / steps /
+    path; per problem and solver, the per-solve times; the C controller's step time once per problem, in this
+    process. A solver that cannot run is listed under ``solvers`` with the reason and has no rows."""
     from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
     from tshc.engine import trajectories
     from tshc.experiments.exp3 import heading_lower_bound
     from tshc.files.controller_file import claimed_path_m, problem_from_dict
 
-    cfg = MPCConfig(**mpc_opts)
-    out: dict[str, Any] = {"config": cfg.to_dict(), "problems": {}}
+    every = {**CONFIG["mpc_solve_every"], **(solve_every or {})}
+    avail = solver_availability(solvers, acados_python)
+    run = [s for s in solvers if avail[s]["available"]]
+    for s in solvers:
+        if not avail[s]["available"]:
+            say(f"  mpc {s}: not run: {avail[s]['detail']}")
+    cfgs = {s: MPCConfig(**{"solve_every": every[s], **mpc_opts, "solver": s}) for s in run}
+    out: dict[str, Any] = {"solvers": avail, "config": {s: c.to_dict() for s, c in cfgs.items()}, "problems": {}}
     for name, problem in tasks_by_name.items():
         doc = tshc_docs[name]
-        t0 = time.perf_counter()
-        mpc = BicycleMPC(problem.model, problem.vvc, problem.tasks[0].goal[3], cfg)
-        build_s = time.perf_counter() - t0
-        rows, times, first = [], [], []
+        tp, theta = problem_from_dict(doc)
+        trajs = trajectories(tp, theta)
+        c = time_c_controller(doc, trajs, tp.tasks, repeats)
+        rows: list[dict] = []
         for k, task in enumerate(problem.tasks):
-            r = run_task(mpc, task)
-            times += r["solve_times_s"]
-            first += r["solve_times_s"][:1]
             cert = doc["tasks"][k]["result"]
-            lb = heading_lower_bound(task.goal[2], problem.model)
             rows.append(
                 {
                     "psi_goal_deg": round(math.degrees(task.goal[2]), 9),
                     "t_max": task.t_max,
-                    "lower_bound_m": lb,
-                    "mpc": {
+                    "lower_bound_m": heading_lower_bound(task.goal[2], problem.model),
+                    "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": claimed_path_m(cert)},
+                    "mpc": {},
+                }
+            )
+        by_solver: dict[str, Any] = {}
+        for s in run:
+            cfg = cfgs[s]
+            t0 = time.perf_counter()
+            with BicycleMPC(problem.model, problem.vvc, problem.tasks[0].goal[3], cfg, acados_python) as mpc:
+                build_s = time.perf_counter() - t0
+                times: list[float] = []
+                first: list[float] = []
+                calls: list[float] = []
+                for k, task in enumerate(problem.tasks):
+                    r = run_task(mpc, task)
+                    times += r["solve_times_s"]
+                    first += r["solve_times_s"][:1]
+                    calls += r["call_times_s"]
+                    rows[k]["mpc"][s] = {
                         "solved": r["solved"],
                         "steps": r["steps"],
-                        "path_m": r["path_length_m"],
+                        "path_m": r["path_m"],
                         "fixed_point_stop": r["fixed_point_stop"],
                         "per_step_median_s": _pct(r["solve_times_s"], 50),
                         "per_step_p99_s": _pct(r["solve_times_s"], 99),
-                        "ipopt_status": r["ipopt_status"],
-                        "ipopt_iter_median": r["ipopt_iter_median"],
-                        "ipopt_iter_max": r["ipopt_iter_max"],
+                        "solver_status": r["solver_status"],
+                        "iter_median": r["iter_median"],
+                        "iter_max": r["iter_max"],
                         "cold_reseeds": r["reseeds"],
                         "final_state": r["final_state"],
-                    },
-                    "tshc": {"solved": cert["solved"], "steps": cert["steps"], "path_m": claimed_path_m(cert)},
-                }
-            )
-            say(
-                f"  mpc {name} psi {rows[-1]['psi_goal_deg']:g} deg: solved={r['solved']} steps={r['steps']} "
-                f"path {r['path_length_m']:.2f} m, median {1e3 * (rows[-1]['mpc']['per_step_median_s'] or 0):.1f} ms"
-                f" (tshc: solved={cert['solved']} path {claimed_path_m(cert):.2f} m)"
-            )
-        tp, theta = problem_from_dict(doc)
-        trajs = trajectories(tp, theta)
-        c = time_c_controller(doc, trajs, tp.tasks, repeats)
-        med = _pct(times, 50)
-        p99 = _pct(times, 99)
-        both = [r for r in rows if r["mpc"]["solved"] and r["tshc"]["solved"]]
-        summ = {
-            "n_tasks": len(rows),
-            "mpc_solved": sum(r["mpc"]["solved"] for r in rows),
-            "tshc_solved": sum(r["tshc"]["solved"] for r in rows),
-            "both_solved": len(both),
-            "mpc_path_both_m": sum(r["mpc"]["path_m"] for r in both),
-            "tshc_path_both_m": sum(r["tshc"]["path_m"] for r in both),
-            "lower_bound_both_m": sum(r["lower_bound_m"] for r in both),
-            "mpc_solves": len(times),
-            "plant_steps": sum(r["mpc"]["steps"] for r in rows),
+                    }
+                    m = rows[k]["mpc"][s]
+                    say(
+                        f"  mpc {name} {s} psi {rows[k]['psi_goal_deg']:g} deg: solved={r['solved']} "
+                        f"steps={r['steps']} path {r['path_m']:.2f} m, median "
+                        f"{1e3 * (m['per_step_median_s'] or 0):.2f} ms (tshc: solved={rows[k]['tshc']['solved']} "
+                        f"path {rows[k]['tshc']['path_m']:.2f} m)"
+                    )
+            both = [r for r in rows if r["mpc"][s]["solved"] and r["tshc"]["solved"]]
+            summ = {
+                "n_tasks": len(rows),
+                "mpc_solved": sum(r["mpc"][s]["solved"] for r in rows),
+                "tshc_solved": sum(r["tshc"]["solved"] for r in rows),
+                "both_solved": len(both),
+                "mpc_path_both_m": sum(r["mpc"][s]["path_m"] for r in both),
+                "tshc_path_both_m": sum(r["tshc"]["path_m"] for r in both),
+                "lower_bound_both_m": sum(r["lower_bound_m"] for r in both),
+                "plant_steps": sum(r["mpc"][s]["steps"] for r in rows),
+                "mpc_build_s": build_s,
+                "solve_every": cfg.solve_every,
+                **_solve_stats(times, problem.model.ts, problem.model.ts * cfg.solve_every),
+                "mpc_first_solve_median_s": _pct(first, 50),
+                "mpc_first_solve_max_s": max(first) if first else None,
+                "mpc_call_median_s": _pct(calls, 50),
+                "mpc_call_p99_s": _pct(calls, 99),
+            }
+            if "per_step_median_s" in c and summ["mpc_per_step_median_s"] is not None:
+                summ["ratio_median_mpc_over_c"] = summ["mpc_per_step_median_s"] / c["per_step_median_s"]
+                summ["ratio_p99_mpc_over_c"] = summ["mpc_per_step_p99_s"] / c["per_step_p99_s"]
+            by_solver[s] = summ
+        out["problems"][name] = {"c": c, "solvers": by_solver, "tasks": rows}
+    return out
+
+
+def cart_pole_mpc_comparison(
+    problem,
+    theta,
+    say,
+    repeats: int,
+    n_perturb: int,
+    rel: float,
+    perturb_seed: int,
+    solvers: Sequence[str] = ("ipopt",),
+    acados_python: str | None = None,
+    mpc_opts: dict | None = None,
+    solve_every: dict[str, int] | None = None,
+) -> dict:
+    """Cart-pole MPC (:mod:`tshc.baselines.cart_pole_mpc`) with each available solver on the Experiment 2 tasks of
+    ``problem``, nominal and on the first ``n_perturb`` models of :func:`mass_perturbations`, beside the network
+    ``theta`` (TSHC, Experiment 2 study (b)) on the same models and its C step time measured in this process."""
+    from tshc.baselines.cart_pole_mpc import CartPoleMPC, CartPoleMPCConfig, run_task
+    from tshc.engine import evaluate, trajectories
+    from tshc.files.controller_file import controller_dict, problem_from_dict
+
+    every = {**CONFIG["cart_pole_mpc_solve_every"], **(solve_every or {})}
+    avail = solver_availability(solvers, acados_python)
+    run = [s for s in solvers if avail[s]["available"]]
+    for s in solvers:
+        if not avail[s]["available"]:
+            say(f"  cart-pole mpc {s}: not run: {avail[s]['detail']}")
+    cfgs = {s: CartPoleMPCConfig(**{"solve_every": every[s], **(mpc_opts or {}), "solver": s}) for s in run}
+    nominal = problem.model
+    models = [nominal, *mass_perturbations(nominal, n_perturb, rel, perturb_seed)]
+    from tshc.experiments import exp2
+
+    names = [exp2.STUDIES["b"][0][k] for k in range(problem.n_tasks)]
+    doc = controller_dict(problem, theta, training={"by": "reproduce compare"})
+    tp, th = problem_from_dict(doc)
+    c = time_c_controller(doc, trajectories(tp, th), tp.tasks, repeats)
+    tshc_ok = np.array(
+        [evaluate(dataclasses.replace(problem, model=m), np.asarray(theta)[None], "numba").solved[0] for m in models]
+    )
+
+    def rates(ok: np.ndarray) -> dict:
+        d = {}
+        for k, nm in enumerate(names):
+            kk = int(ok[1:, k].sum())
+            d[nm] = {"nominal": bool(ok[0, k]), "perturbed": kk, "wilson95": list(wilson(kk, n_perturb))}
+        kb = int(ok[1:].all(axis=1).sum())
+        d["both"] = {"nominal": bool(ok[0].all()), "perturbed": kb, "wilson95": list(wilson(kb, n_perturb))}
+        return d
+
+    out: dict[str, Any] = {
+        "solvers": avail,
+        "config": {s: cf.to_dict() for s, cf in cfgs.items()},
+        "tasks": names,
+        "n_perturb": n_perturb,
+        "perturb_rel": rel,
+        "perturb_seed": perturb_seed,
+        "c": c,
+        "tshc": rates(tshc_ok),
+        "mpc": {},
+    }
+    for s in run:
+        t0 = time.perf_counter()
+        with CartPoleMPC(nominal, cfgs[s], acados_python) as mpc:
+            build_s = time.perf_counter() - t0
+            ok = np.zeros((len(models), problem.n_tasks), dtype=bool)
+            nominal_rows = []
+            times: list[float] = []
+            pert_times: list[float] = []
+            for i, m in enumerate(models):
+                for k, task in enumerate(problem.tasks):
+                    r = run_task(mpc, task, m)
+                    ok[i, k] = r["solved"]
+                    (times if i == 0 else pert_times).extend(r["solve_times_s"])
+                    if i == 0:
+                        nominal_rows.append(
+                            {
+                                "task": names[k],
+                                "solved": r["solved"],
+                                "crashed": r["crashed"],
+                                "steps": r["steps"],
+                                "per_step_median_s": _pct(r["solve_times_s"], 50),
+                                "per_step_p99_s": _pct(r["solve_times_s"], 99),
+                                "first_solve_s": r["solve_times_s"][0] if r["solve_times_s"] else None,
+                                "solver_status": r["solver_status"],
+                                "final_state": r["final_state"],
+                            }
+                        )
+                        say(
+                            f"  cart-pole mpc {s} {names[k]}: solved={r['solved']} steps={r['steps']}, median "
+                            f"{1e3 * (nominal_rows[-1]['per_step_median_s'] or 0):.2f} ms"
+                        )
+            rt = rates(ok)
+            say(f"  cart-pole mpc {s}: both tasks on {rt['both']['perturbed']}/{n_perturb} perturbed models")
+        ts = nominal.ts
+        out["mpc"][s] = {
+            **rt,
+            "nominal_tasks": nominal_rows,
             "mpc_build_s": build_s,
-            "mpc_per_step_median_s": med,
-            "mpc_per_step_p99_s": p99,
-            "mpc_per_step_max_s": max(times) if times else None,
-            "mpc_first_solve_median_s": _pct(first, 50),
-            "mpc_first_solve_max_s": max(first) if first else None,
-            "mpc_solves_per_control_step": 1.0 / cfg.solve_every,
-            "control_period_s": problem.model.ts,
-            "mpc_solves_over_control_period": int(sum(t > problem.model.ts for t in times)),
-            "mpc_solves_over_solve_period": int(sum(t > problem.model.ts * cfg.solve_every for t in times)),
-            "c": c,
+            "solve_every": cfgs[s].solve_every,
+            **_solve_stats(times, ts, ts * cfgs[s].solve_every),
+            "perturbed_per_step_median_s": _pct(pert_times, 50),
+            "perturbed_per_step_p99_s": _pct(pert_times, 99),
         }
+        med = out["mpc"][s]["mpc_per_step_median_s"]
         if "per_step_median_s" in c and med is not None:
-            summ["ratio_median_mpc_over_c"] = med / c["per_step_median_s"]
-            summ["ratio_p99_mpc_over_c"] = p99 / c["per_step_p99_s"]
-        out["problems"][name] = {"summary": summ, "tasks": rows}
+            out["mpc"][s]["ratio_median_mpc_over_c"] = med / c["per_step_median_s"]
+            out["mpc"][s]["ratio_p99_mpc_over_c"] = out["mpc"][s]["mpc_per_step_p99_s"] / c["per_step_p99_s"]
     return out
 
 
 # ------------------------------------------------------------------------------------------------ cart-pole
-def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed: int, tshc_overrides: dict):
-    """Experiment 2 study (b) network (TSHC, paper settings) and the swing-up + LQR controller on the two
-    Experiment 2 tasks, nominal and on :func:`mass_perturbations`."""
-    from tshc.baselines.lqr import SwingUpLQR, lqr_gain, run_task
-    from tshc.engine import evaluate
+def train_exp2_network(say, seed: int, tshc_overrides: dict) -> tuple[Any, np.ndarray, Any]:
+    """The Experiment 2 study (b) network (TSHC, paper settings unless overridden): ``(problem, theta, result)``,
+    theta zeros when the search found none."""
     from tshc.experiments import exp2
     from tshc.search.runner import run_tshc, tiny_problem
 
@@ -448,6 +629,20 @@ def cartpole_comparison(say, seed: int, n_perturb: int, rel: float, perturb_seed
     res = run_tshc(problem, config, seed, evaluate=exp2.make_evaluate(problem))
     theta = res.theta if res.theta is not None else np.zeros(problem.n_params)
     say(f"  tshc exp2 (b) seed {seed}: {res.n_solved}/2 in search, {res.wall_time_s:.1f} s")
+    return problem, theta, res
+
+
+def cartpole_comparison(
+    say, seed: int, n_perturb: int, rel: float, perturb_seed: int, tshc_overrides: dict, trained=None
+):
+    """Experiment 2 study (b) network (TSHC, paper settings; ``trained``: the output of
+    :func:`train_exp2_network`, else trained here) and the swing-up + LQR controller on the two Experiment 2
+    tasks, nominal and on :func:`mass_perturbations`."""
+    from tshc.baselines.lqr import SwingUpLQR, lqr_gain, run_task
+    from tshc.engine import evaluate
+    from tshc.experiments import exp2
+
+    problem, theta, res = trained or train_exp2_network(say, seed, tshc_overrides)
     nominal = problem.model
     models = [nominal, *mass_perturbations(nominal, n_perturb, rel, perturb_seed)]
     ctrl = SwingUpLQR(nominal)
@@ -522,12 +717,32 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
 
 # ------------------------------------------------------------------------------------------------ reproduce
 #: the comparisons :func:`reproduce` runs (``tshc reproduce compare --parts``)
-PARTS = ("search", "mpc", "cartpole")
+PARTS = ("search", "mpc", "mpc-cartpole", "cartpole")
 DEFAULT_PARTS = ",".join(PARTS)
 PARTS_HELP = (
-    "Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (CasADi MPC vs the C controller), cartpole "
-    "(swing-up + LQR vs the Experiment 2 network)."
+    "Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (MPC vs the C controller on the bicycle), "
+    "mpc-cartpole (MPC vs the Experiment 2 network, nominal and perturbed), cartpole (swing-up + LQR vs the "
+    "Experiment 2 network)."
 )
+#: the MPC solvers of the mpc parts (``--mpc-solvers``)
+MPC_SOLVERS = ("ipopt", "fatrop", "acados")
+MPC_SOLVERS_HELP = (
+    "Comma-separated MPC solvers of the mpc parts: ipopt, fatrop (both through CasADi), acados (SQP-RTI, its own "
+    "Python: --acados-python). Default: all three, a solver that cannot run reported as such; a solver named "
+    "here that cannot run stops the command before any work."
+)
+
+MPC_PERTURBED_HELP = (
+    "Perturbed cart-poles (the first of the cartpole part's mass perturbations) the MPC of mpc-cartpole runs on "
+    "(default 100; 0: the nominal model only)."
+)
+
+
+def require_solvers(solvers: Sequence[str], acados_python: str | None = None) -> None:
+    """RuntimeError with the reason (and install hint) when a solver of ``solvers`` cannot run."""
+    bad = [v["detail"] for v in solver_availability(solvers, acados_python).values() if not v["available"]]
+    if bad:
+        raise RuntimeError("; ".join(bad))
 
 
 def reproduce(
@@ -547,17 +762,36 @@ def reproduce(
     cma_opts: dict | None = None,
     n_perturb: int | None = None,
     c_repeats: int | None = None,
+    mpc_solvers: Sequence[str] | None = None,
+    acados_python: str | None = None,
+    mpc_solve_every: dict[str, int] | None = None,
+    cart_pole_mpc_opts: dict | None = None,
+    cart_pole_mpc_solve_every: dict[str, int] | None = None,
+    mpc_n_perturb: int | None = None,
 ) -> dict:
-    """Run the comparisons of ``parts`` (``search``: TSHC vs CMA-ES; ``mpc``: MPC vs the C controller;
-    ``cartpole``: swing-up + LQR vs the Experiment 2 network) and write summary.json, curves.json and the figure.
+    """Run the comparisons of ``parts`` (``search``: TSHC vs CMA-ES; ``mpc``: MPC vs the C controller on the
+    bicycle; ``mpc-cartpole``: MPC vs the Experiment 2 network; ``cartpole``: swing-up + LQR vs the Experiment 2
+    network) and write summary.json, curves.json and the figure.
 
-    The keyword overrides shrink the run for tests (a coarser grid, fewer restarts, fewer perturbed models); the
-    defaults are :data:`CONFIG`. Checks the ``compare`` extra before any work (RuntimeError with the hint).
+    ``mpc_solvers``: the MPC solvers (default all of :data:`MPC_SOLVERS`, those that cannot run reported in the
+    summary and skipped; named ones that cannot run raise RuntimeError before any work); ``acados_python``: the
+    Python of the acados installation (default the environment variable ``TSHC_ACADOS_PYTHON``). The keyword
+    overrides shrink the run for tests (a coarser grid, fewer restarts, fewer perturbed models); the defaults are
+    :data:`CONFIG`. Checks the ``compare`` extra before any work (RuntimeError with the hint).
     """
     require_extra()
     bad = [p for p in parts if p not in PARTS]
     if bad or not parts:
         raise ValueError(f"parts: {list(parts)!r} must be a non-empty subset of {', '.join(PARTS)}")
+    if mpc_solvers is not None:
+        wrong = [v for v in mpc_solvers if v not in MPC_SOLVERS]
+        if wrong or not mpc_solvers:
+            raise ValueError(
+                f"mpc_solvers: {list(mpc_solvers)!r} must be a non-empty subset of {', '.join(MPC_SOLVERS)}"
+            )
+        if "mpc" in parts or "mpc-cartpole" in parts:
+            require_solvers(mpc_solvers, acados_python)
+    solvers = list(MPC_SOLVERS if mpc_solvers is None else mpc_solvers)
     seeds = list(CONFIG["seeds"] if seeds is None else seeds)
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: {seeds!r} must be a non-empty list of integers >= 0")
@@ -588,8 +822,8 @@ def reproduce(
     }
     curves: dict[str, Any] = {}
     thetas: dict = {}
-    if "search" in parts or "mpc" in parts:
-        sr = search_comparison(grid, seeds if "search" in parts else seeds[:1], say, tshc_overrides, cma_opts or {})
+    if "search" in parts:
+        sr = search_comparison(grid, seeds, say, tshc_overrides, cma_opts or {})
         thetas = sr["thetas"]
         if "search" in parts:
             summary["search"] = [{k: v for k, v in r.items() if k != "curve"} for r in sr["runs"]]
@@ -603,6 +837,10 @@ def reproduce(
     if "mpc" in parts:
         # the TSHC controllers the MPC is held against: the tasks-first grid network of the first seed, and
         # Experiment 4's network (its reproduce settings, float64 search)
+        if ("tshc", "tasks", seeds[0]) not in thetas:  # without the search part: the one network the MPC needs
+            t = _tshc_run(grid, seeds[0], "tasks", say, tshc_overrides)
+            thetas[("tshc", "tasks", seeds[0])] = t["theta"]
+            summary["tshc_grid_search_wall_time_s"] = t["wall_time_s"]
         theta_grid = thetas.get(("tshc", "tasks", seeds[0]))
         if theta_grid is None:
             theta_grid = np.zeros(grid.n_params)
@@ -616,19 +854,51 @@ def reproduce(
         doc4 = controller_dict(p4, theta4, training={"seed": seeds[0], "by": "reproduce compare"})
         write_controller(out / "tshc_exp4_controller.json", doc4)
         repeats = int(CONFIG["c_repeats"] if c_repeats is None else c_repeats)
+        load_before = _load()
         mp = mpc_comparison(
-            {"grid": grid, "exp4": p4}, {"grid": doc_grid, "exp4": doc4}, say, mpc_opts or CONFIG["mpc"], repeats
+            {"grid": grid, "exp4": p4},
+            {"grid": doc_grid, "exp4": doc4},
+            say,
+            mpc_opts or CONFIG["mpc"],
+            repeats,
+            solvers,
+            acados_python,
+            mpc_solve_every,
         )
-        mp["problems"]["exp4"]["summary"]["tshc_search_wall_time_s"] = r4.wall_time_s
+        mp["problems"]["exp4"]["tshc_search_wall_time_s"] = r4.wall_time_s
+        mp["load_before"], mp["load_after"] = load_before, _load()
         summary["mpc"] = mp
+    n_pert = int(CONFIG["n_perturb"] if n_perturb is None else n_perturb)
+    trained = None
+    if "mpc-cartpole" in parts or "cartpole" in parts:
+        trained = train_exp2_network(say, int(CONFIG["cartpole_seed"]), dict(exp2_overrides or {}))
+    if "mpc-cartpole" in parts:
+        assert trained is not None
+        load_before = _load()
+        summary["mpc_cartpole"] = cart_pole_mpc_comparison(
+            trained[0],
+            trained[1],
+            say,
+            int(CONFIG["c_repeats"] if c_repeats is None else c_repeats),
+            int(CONFIG["mpc_n_perturb"] if mpc_n_perturb is None else mpc_n_perturb),
+            float(CONFIG["perturb_rel"]),
+            int(CONFIG["perturb_seed"]),
+            solvers,
+            acados_python,
+            cart_pole_mpc_opts or CONFIG["cart_pole_mpc"],
+            cart_pole_mpc_solve_every,
+        )
+        summary["mpc_cartpole"]["load_before"] = load_before
+        summary["mpc_cartpole"]["load_after"] = _load()
     if "cartpole" in parts:
         summary["cartpole"] = cartpole_comparison(
             say,
             int(CONFIG["cartpole_seed"]),
-            int(CONFIG["n_perturb"] if n_perturb is None else n_perturb),
+            n_pert,
             float(CONFIG["perturb_rel"]),
             int(CONFIG["perturb_seed"]),
             dict(exp2_overrides or {}),
+            trained,
         )
     summary["total_s"] = time.perf_counter() - t_start
     summary["load_at_end"] = [round(v, 2) for v in os.getloadavg()]
@@ -665,22 +935,113 @@ __all__ = [
 ]
 
 
+def _ms(v: float | None) -> str:
+    return "-" if v is None else f"{1e3 * v:.2f} ms"
+
+
+def _ns(v: float | None) -> str:
+    return "-" if v is None else f"{1e9 * v:.0f} ns"
+
+
+def _ratio(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1e}"
+
+
+def _yes(v: bool | None) -> str:
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def _cell(d: dict) -> str:
+    lo, hi = d["wilson95"]
+    return f"{d['perturbed']} [{lo:.3f}, {hi:.3f}]"
+
+
+#: the problems of the bicycle MPC table, as docs/benchmarks.md names them
+PROBLEM_NAMES = {"grid": "19-task grid", "exp4": "Experiment 4 (180 deg)"}
+
+
+def mpc_table(s: dict) -> list[str]:
+    """The bicycle MPC table of a summary (``--parts mpc``), in the form docs/benchmarks.md gives it: one row per
+    problem and solver, a solver that did not run with its reason."""
+    mp = s.get("mpc")
+    if not mp:
+        return []
+    head = (
+        "| problem | solver | solves every | MPC solved | TSHC solved | path MPC / TSHC / lower bound (both solved) "
+        "| MPC per solve median, p99 | within the control period (median, p99) | solves over it | "
+        "C step median, p99 | ratio MPC / C (median, p99) |"
+    )
+    lines = [head, "|" + "---|" * 11]
+    for name, pr in mp["problems"].items():
+        c = pr["c"]
+        label = PROBLEM_NAMES.get(name, name)
+        c_cell = f"{_ns(c.get('per_step_median_s'))}, {_ns(c.get('per_step_p99_s'))}"
+        for solver, av in mp["solvers"].items():
+            m = pr["solvers"].get(solver)
+            if m is None:
+                lines.append(f"| {label} | {solver} | not run: {av['detail']} | - | - | - | - | - | - | {c_cell} | - |")
+                continue
+            ts = m["control_period_s"]
+            path = f"{m['mpc_path_both_m']:.2f} / {m['tshc_path_both_m']:.2f} / {m['lower_bound_both_m']:.2f} m"
+            lines.append(
+                f"| {label} | {solver} | {m['solve_every']} x {1e3 * ts:g} ms | {m['mpc_solved']}/{m['n_tasks']} | "
+                f"{m['tshc_solved']}/{m['n_tasks']} | {path} | "
+                f"{_ms(m['mpc_per_step_median_s'])}, {_ms(m['mpc_per_step_p99_s'])} | "
+                f"{_yes(m['meets_control_period_median'])}, {_yes(m['meets_control_period_p99'])} | "
+                f"{m['mpc_solves_over_control_period']}/{m['mpc_solves']} | {c_cell} | "
+                f"{_ratio(m.get('ratio_median_mpc_over_c'))}, {_ratio(m.get('ratio_p99_mpc_over_c'))} |"
+            )
+    return lines
+
+
+def mpc_cartpole_table(s: dict) -> list[str]:
+    """The cart-pole MPC table of a summary (``--parts mpc-cartpole``), in the form docs/benchmarks.md gives it:
+    one row per solver and one for the TSHC network, nominal and on the perturbed models (95% Wilson)."""
+    cp = s.get("mpc_cartpole")
+    if not cp:
+        return []
+    n = cp["n_perturb"]
+    t0, t1 = cp["tasks"]
+    head = (
+        f"| controller | solves every | nominal {t0} / {t1} (steps) | per solve median, p99 | "
+        f"within the control period (median, p99) | solves over it | perturbed ({n}): {t0} | {t1} | both |"
+    )
+    lines = [head, "|" + "---|" * 9]
+    for solver, av in cp["solvers"].items():
+        m = cp["mpc"].get(solver)
+        if m is None:
+            lines.append(f"| MPC {solver} | not run: {av['detail']} | - | - | - | - | - | - | - |")
+            continue
+        nom = " / ".join(f"{'yes' if r['solved'] else 'no'} ({r['steps']})" for r in m["nominal_tasks"])
+        lines.append(
+            f"| MPC {solver} | {m['solve_every']} x {1e3 * m['control_period_s']:g} ms | {nom} | "
+            f"{_ms(m['mpc_per_step_median_s'])}, {_ms(m['mpc_per_step_p99_s'])} | "
+            f"{_yes(m['meets_control_period_median'])}, {_yes(m['meets_control_period_p99'])} | "
+            f"{m['mpc_solves_over_control_period']}/{m['mpc_solves']} | {_cell(m[t0])} | {_cell(m[t1])} | "
+            f"{_cell(m['both'])} |"
+        )
+    t, c = cp["tshc"], cp["c"]
+    nom = " / ".join("yes" if t[k]["nominal"] else "no" for k in (t0, t1))
+    lines.append(
+        f"| TSHC network (C `tshc_step`) | every step | {nom} | {_ns(c.get('per_step_median_s'))}, "
+        f"{_ns(c.get('per_step_p99_s'))} | - | - | {_cell(t[t0])} | {_cell(t[t1])} | {_cell(t['both'])} |"
+    )
+    return lines
+
+
 def summary_lines(s: dict) -> list[str]:
-    """What ``tshc reproduce compare`` prints of a summary: one line per search run, MPC problem and the
-    cart-pole comparison."""
+    """What ``tshc reproduce compare`` prints of a summary: one line per search run, the MPC tables and the
+    swing-up + LQR comparison."""
     lines = [
         f"{r['method']:7s} {r['objective']:6s} seed {r['seed']}: {r['float64']['tasks_solved']}/"
         f"{s['n_grid_tasks']} tasks (float64), {r['wall_time_s']:.1f} s, {r['evaluations']} candidates"
         for r in s.get("search", [])
     ]
-    for name, pr in s.get("mpc", {}).get("problems", {}).items():
-        m = pr["summary"]
-        c = m["c"]
-        lines.append(
-            f"mpc {name}: {m['mpc_solved']}/{m['n_tasks']} solved (tshc {m['tshc_solved']}), per step median "
-            f"{1e3 * (m['mpc_per_step_median_s'] or 0):.2f} ms, p99 {1e3 * (m['mpc_per_step_p99_s'] or 0):.2f} ms; "
-            f"C controller median {1e9 * c.get('per_step_median_s', float('nan')):.0f} ns"
-        )
+    for part, table in (("mpc", mpc_table(s)), ("mpc_cartpole", mpc_cartpole_table(s))):
+        if table:
+            lo, hi = s[part]["load_before"], s[part]["load_after"]
+            lines += table
+            lines.append(f"(load average before {lo}, after {hi})")
     cp = s.get("cartpole")
     if cp:
         n = cp["n_perturb"]
