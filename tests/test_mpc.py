@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -56,6 +57,42 @@ def test_fatrop_reaches_ipopts_optimum_of_one_nlp():
     assert abs(a_f - a_i) < 1e-5 and abs(w_f - w_i) < 1e-5
     np.testing.assert_allclose(s_f, s_i, atol=1e-2)
     assert s_f.shape == (11, 5)
+
+
+def test_mpc_on_a_perturbed_instance_runs_as_the_engine_runs_it():
+    from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
+    from tshc.plants.bicycle import step as bicycle_step
+    from tshc.problem.tasks import Perturbation, Task, bicycle_tolerance
+
+    p = BicycleParams()
+    a = 20 * DEG
+    pert = Perturbation(params={"wheelbase": 3.7, "ddelta_min": -0.8, "ddelta_max": 0.8}, delay=2)
+    task = Task(
+        (0, 0, 0, 0), (8 * math.sin(a), 8 * (1 - math.cos(a)), a, 0), bicycle_tolerance(), 1500, perturbation=pert
+    )
+    mpc = BicycleMPC(p, VVC("constant_margin", margin=5 * KMH), 0.0, MPCConfig(n_intervals=10))
+    r = run_task(mpc, task, record=True)
+    assert r["solved"]  # the nominal MPC still reaches the goal on this instance
+    u, c, z = r["controls"], r["commands"], r["states"]
+    assert u[:2].tolist() == [[0.0, 0.0], [0.0, 0.0]]  # the delay line starts at the start speed, no steering
+    np.testing.assert_array_equal(u[2:], c[:-2])  # each command applied two steps later
+    pq = pert.model(p)
+    for t in range(len(u)):  # the plant steps with the perturbed wheelbase
+        assert bicycle_step(tuple(z[t]), tuple(u[t]), pq, p.ts) == tuple(z[t + 1])
+    dd = np.diff(np.concatenate([[0.0], c[:, 1]])) / p.ts
+    assert dd.max() <= 0.8 + 1e-9 and dd.min() >= -0.8 - 1e-9 and np.abs(dd).max() > 0.79  # the perturbed limits
+
+
+def test_robust_spec_is_the_examples_one():
+    import tomllib
+
+    from tshc.experiments.compare import CONFIG, robust_spec
+    from tshc.plants.bicycle import PLANT
+    from tshc.robust import load_spec
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "robust_bicycle.toml"
+    assert CONFIG["robust_spec"] == tomllib.loads(path.read_text())
+    assert robust_spec(PLANT) == load_spec(path, PLANT)
 
 
 def test_solver_name_is_checked():
@@ -227,7 +264,7 @@ def _summary() -> dict:
     return {
         "mpc": {
             "solvers": solvers,
-            "problems": {"grid": {"c": c, "solvers": {"fatrop": m}}},
+            "problems": {"grid": {"c": c, "solvers": {"fatrop": m}, "tasks": [{}] * 19}},
             "load_before": [3.1, 3.7, 3.5],
             "load_after": [4.0, 3.9, 3.6],
         },

@@ -41,7 +41,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from tshc.plants.bicycle import BicycleParams
+from tshc.engine.reference import measured
+from tshc.plants.bicycle import PLANT, BicycleParams
 from tshc.plants.bicycle import goal as plant_goal
 from tshc.plants.bicycle import path as plant_path
 from tshc.plants.bicycle import step as plant_step
@@ -409,13 +410,25 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     metres), final state, the solve times [s] (one per solve: every ``solve_every`` plant steps; acados: the
     server's own, ``call_times_s`` the calls with the pipe) and the solver statuses; stops early
     (unsolved) when the loop reaches a fixed point (state, steering and warm start bitwise unchanged at a solve:
-    every later step would repeat it). With ``record``: ``states`` and the applied ``controls`` (v, delta)."""
+    every later step would repeat it). With ``record``: ``states`` and the applied ``controls`` (v, delta), and for
+    a task with a perturbation the ``commands`` (what the MPC sent).
+
+    A task with a perturbation (a held-out instance of :func:`tshc.robust.sample`) runs as the engine runs it
+    (docs/usage.md, "Robustness"): the MPC, still built on the nominal model, sees the measured state (the
+    perturbation's measurement noise, :func:`tshc.engine.reference.measured`) and its own previous steering
+    command; the command windows use the perturbed limits; the actuator applies each command ``delay`` steps
+    later (the delay line starts at the start speed and zero steering); the plant steps and its path use the
+    perturbed parameters; the goal test reads the true state with the nominal tolerances."""
     params, vvc = mpc.params, mpc.vvc
     if speed_box(params, vvc, task.goal[3]) != (mpc.v_lo, mpc.v_hi):
         raise ValueError("task.goal: its speed gives other VVC bounds than the MPC was built for")
     mpc.reset()
     tols = (task.tolerance["distance"], task.tolerance["heading"], task.tolerance["speed"])
+    pert = task.perturbation
+    pq = params if pert is None else pert.model(params)  # the plant side
+    delay = 0 if pert is None else pert.delay
     z = tuple(task.start)
+    line_v, line_d = [float(z[3])] * 3, [0.0] * 3  # the actuator's delay line, newest first
     d_prev = 0.0
     path = 0.0
     run = 0
@@ -431,39 +444,42 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     every = mpc.config.solve_every
     a = w = 0.0
     controls = []
+    commands = []
     for t in range(task.t_max):
+        zm = z if pert is None else measured(pert, PLANT, z, t)
         if t % every == 0:
             wk = mpc.warm_key()
-            key = None if wk is None else (z, d_prev, *wk)
+            key = None if wk is None else (zm, d_prev, *wk)
+            if key is not None and delay:
+                key = (*key, tuple(line_v), tuple(line_d))
             if key is not None and key == prev_key:
                 fixed_point = True
                 break
             prev_key = key
             t0 = time.perf_counter()
-            a, w, info = mpc.solve((*z, d_prev), task.goal)
+            a, w, info = mpc.solve((*zm, d_prev), task.goal)
             t1 = time.perf_counter()
             times.append(info.get("solve_s", t1 - t0))
             round_trips.append(t1 - t0)
             statuses[info["status"]] = statuses.get(info["status"], 0) + 1
             iters.append(info["iter"])
         # the plant's windows (semantics §2 step 3); the rate plan lies inside them up to rounding
-        e_d = math.hypot(z[0] - task.goal[0], z[1] - task.goal[1])
+        e_d = math.hypot(zm[0] - task.goal[0], zm[1] - task.goal[1])
         lo_v, hi_v = vvc_bounds(vvc, params.v_min, params.v_max, task.goal[3], e_d)
-        lo_v, hi_v = rate_window(
-            z[3], max(lo_v, params.v_min), min(hi_v, params.v_max), params.dv_min, params.dv_max, params.ts
-        )
-        lo_d, hi_d = rate_window(
-            d_prev, params.delta_min, params.delta_max, params.ddelta_min, params.ddelta_max, params.ts
-        )
-        v_t = clip(z[3] + params.ts * a, lo_v, hi_v)
+        lo_v, hi_v = rate_window(zm[3], max(lo_v, pq.v_min), min(hi_v, pq.v_max), pq.dv_min, pq.dv_max, params.ts)
+        lo_d, hi_d = rate_window(d_prev, pq.delta_min, pq.delta_max, pq.ddelta_min, pq.ddelta_max, params.ts)
+        v_t = clip(zm[3] + params.ts * a, lo_v, hi_v)
         d_t = clip(d_prev + params.ts * w, lo_d, hi_d)
-        zn = plant_step(z, (v_t, d_t), params, params.ts)
-        path -= plant_path(z, (v_t, d_t), zn, params, params.ts)  # the plant's path hook (negative increments)
+        u = (v_t, d_t) if delay == 0 else (line_v[delay - 1], line_d[delay - 1])
+        zn = plant_step(z, u, pq, params.ts)
+        path -= plant_path(z, u, zn, pq, params.ts)  # the plant's path hook (negative increments)
         steps += 1
+        line_v, line_d = [v_t, *line_v[:-1]], [d_t, *line_d[:-1]]
         z, d_prev = tuple(float(c) for c in zn), d_t
         if record:
             states.append(z)
-            controls.append((v_t, d_t))
+            controls.append(u)
+            commands.append((v_t, d_t))
         run = run + 1 if plant_goal(z, task.goal, tols, params) else 0  # the plant's goal test, eq. (1)
         if run >= task.t_goal:
             solved = True
@@ -484,4 +500,6 @@ def run_task(mpc: BicycleMPC, task: Task, record: bool = False) -> dict:
     if record:
         out["states"] = np.array(states)
         out["controls"] = np.array(controls).reshape(-1, 2)
+        if pert is not None:
+            out["commands"] = np.array(commands).reshape(-1, 2)
     return out

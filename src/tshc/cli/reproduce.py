@@ -598,6 +598,7 @@ COMPARE_FILES = (
     "tasks_vs_time.png",
     "tshc_grid_controller.json",
     "tshc_exp4_controller.json",
+    "tshc_exp4_robust_controller.json",
 )
 
 
@@ -645,6 +646,13 @@ COMPARE_FILES = (
     type=click.IntRange(min=0),
     default=None,
 )
+@click.option(
+    "--mpc-heldout",
+    cls=DeclaredOption,
+    declared={"help": "tshc.experiments.compare:MPC_HELDOUT_HELP"},
+    type=click.IntRange(min=1),
+    default=None,
+)
 @no_figures_option("Skip tasks_vs_time.png (no matplotlib needed).")
 @overwrite_option("Replace an existing summary.json in --out.")
 @quiet_option("Print only the final lines.")
@@ -657,6 +665,7 @@ def reproduce_compare(
     mpc_solvers: str | None,
     acados_python: Path | None,
     mpc_perturbed: int | None,
+    mpc_heldout: int | None,
     no_figures: bool,
     overwrite: bool,
     quiet: bool,
@@ -681,7 +690,7 @@ def reproduce_compare(
     acados = None if acados_python is None else str(acados_python)
     # named solvers must run; so must acados when its Python is named
     named = solver_list if solver_list is not None else (["acados"] if acados is not None else [])
-    if named and ("mpc" in part_list or "mpc-cartpole" in part_list):
+    if named and any(p.startswith("mpc") for p in part_list):
         try:
             compare.require_solvers(named, acados)
         except RuntimeError as e:
@@ -700,6 +709,7 @@ def reproduce_compare(
         mpc_solvers=solver_list,
         acados_python=acados,
         mpc_n_perturb=mpc_perturbed,
+        mpc_heldout=mpc_heldout,
     )
     for line in compare.summary_lines(s):
         click.echo(line)

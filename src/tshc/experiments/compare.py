@@ -57,6 +57,23 @@ CONFIG: dict[str, Any] = {
     "cart_pole_mpc": {},
     "cart_pole_mpc_solve_every": {"ipopt": 1, "fatrop": 1, "acados": 1},
     "mpc_n_perturb": 100,  # perturbed cart-poles the MPC runs on (the first of the n_perturb models)
+    # held-out perturbed bicycles of mpc-robust: examples/robust_bicycle.toml's spec, drawn with seed 7 (as
+    # benchmarks/bench_robust.py), mpc_heldout instances per task; the robust-trained Experiment 4 network: its
+    # task times k instances drawn with seed 1000 + seed (tshc.robust.multiply_tasks), nominal task kept
+    "robust_spec": {
+        "samples": 100,
+        "seed": 0,
+        "params": {
+            "wheelbase": {"dist": "uniform", "rel": 0.05},
+            "steering_rate": {"fields": ["ddelta_min", "ddelta_max"], "dist": "uniform", "rel": 0.2},
+        },
+        "delay": {"min": 0, "max": 3},
+        "noise": {"dist": "normal", "x": 0.01, "y": 0.01, "psi": 0.002, "v": 0.02},
+        "initial": {"dist": "uniform", "x": 0.05, "y": 0.05, "psi": 0.005},
+    },
+    "robust_heldout_seed": 7,
+    "mpc_heldout": 20,
+    "robust_train": {"k": 3, "seed": 1000},
     # cart-pole: Experiment 2 study (b), both tasks in one network, paper settings; perturbed models
     "cartpole_seed": 0,
     "n_perturb": 100,
@@ -616,6 +633,106 @@ def cart_pole_mpc_comparison(
     return out
 
 
+def robust_spec(plant: Any = None):
+    """The perturbation spec of mpc-robust (:data:`CONFIG` ``robust_spec``, the one of
+    examples/robust_bicycle.toml) as a :class:`tshc.robust.RobustSpec`, its names checked against ``plant``."""
+    from tshc.robust import spec_from_dict
+
+    return spec_from_dict(CONFIG["robust_spec"], plant)
+
+
+def mpc_robust_comparison(
+    problems: dict[str, Any],
+    thetas: dict[str, np.ndarray],
+    say,
+    seed: int,
+    exp4_config,
+    heldout: int,
+    solvers: Sequence[str] = ("ipopt",),
+    acados_python: str | None = None,
+    mpc_opts: dict | None = None,
+    solve_every: dict[str, int] | None = None,
+) -> dict:
+    """Every controller on the same ``heldout`` perturbed instances of each task of each problem
+    (:func:`tshc.robust.sample` of :func:`robust_spec`, seed ``robust_heldout_seed``): the MPC of each available
+    solver (built on the nominal model, :func:`tshc.baselines.mpc.run_task`), the nominal-trained TSHC networks
+    ``thetas`` and, for Experiment 4, a robust-trained network (its task times ``robust_train.k`` instances,
+    trained here with ``exp4_config``; :func:`tshc.robust.evaluate_robust` for both networks). Success rates with
+    95% Wilson intervals over all instances of a problem."""
+    from tshc.baselines.mpc import BicycleMPC, MPCConfig, run_task
+    from tshc.robust import evaluate_robust, multiply_tasks, sample
+    from tshc.search.runner import run_tshc
+
+    spec = robust_spec(problems["exp4"].plant)
+    hseed = int(CONFIG["robust_heldout_seed"])
+    every = {**CONFIG["mpc_solve_every"], **(solve_every or {})}
+    avail = solver_availability(solvers, acados_python)
+    run = [s for s in solvers if avail[s]["available"]]
+    for s in solvers:
+        if not avail[s]["available"]:
+            say(f"  mpc-robust {s}: not run: {avail[s]['detail']}")
+    cfgs = {s: MPCConfig(**{"solve_every": every[s], **(mpc_opts or {}), "solver": s}) for s in run}
+    rt = CONFIG["robust_train"]
+    p4 = problems["exp4"]
+    rprob = multiply_tasks(p4, spec, int(rt["k"]), seed=int(rt["seed"]) + seed)
+    r = run_tshc(rprob, exp4_config, seed)
+    say(f"  tshc exp4 robust-trained (k {rt['k']}) seed {seed}: {r.n_solved}/{rprob.n_tasks} in search")
+    robust_trained: dict[str, dict[str, Any]] = {
+        "exp4": {
+            "k": int(rt["k"]),
+            "train_seed": int(rt["seed"]) + seed,
+            "search_solved": int(r.n_solved),
+            "search_tasks": rprob.n_tasks,
+            "search_wall_time_s": r.wall_time_s,
+            "theta": r.theta,
+            "problem": rprob,
+        }
+    }
+
+    def rate(k: int, n: int) -> dict:
+        return {"successes": k, "n": n, "rate": k / n if n else None, "wilson95": list(wilson(k, n))}
+
+    out: dict[str, Any] = {
+        "solvers": avail,
+        "config": {s: c.to_dict() for s, c in cfgs.items()},
+        "spec": spec.to_dict(),
+        "heldout_per_task": heldout,
+        "heldout_seed": hseed,
+        "robust_trained": robust_trained,
+        "problems": {},
+    }
+    for name, problem in problems.items():
+        inst = sample(problem, spec, samples=heldout, seed=hseed)
+        n = problem.n_tasks * heldout
+        res: dict[str, Any] = {"n_tasks": problem.n_tasks, "instances": n, "tshc": {}, "mpc": {}}
+        nets: dict[str, Any] = {"nominal-trained": thetas[name]}
+        if name in robust_trained and robust_trained[name]["theta"] is not None:
+            nets["robust-trained"] = robust_trained[name]["theta"]
+        for label, th in nets.items():
+            sec = evaluate_robust(problem, th, spec, samples=heldout, seed=hseed)
+            res["tshc"][label] = rate(int(sec["total"]["successes"]), n)
+        for s in run:
+            ok = 0
+            times: list[float] = []
+            with BicycleMPC(problem.model, problem.vvc, problem.tasks[0].goal[3], cfgs[s], acados_python) as mpc:
+                for row in inst:
+                    for task in row:
+                        q = run_task(mpc, task)
+                        ok += int(q["solved"])
+                        times += q["solve_times_s"]
+            ts = problem.model.ts
+            res["mpc"][s] = {
+                **rate(ok, n),
+                "solve_every": cfgs[s].solve_every,
+                **_solve_stats(times, ts, ts * cfgs[s].solve_every),
+            }
+            say(f"  mpc-robust {name} {s}: {ok}/{n} held-out instances solved")
+        for label, v in res["tshc"].items():
+            say(f"  mpc-robust {name} tshc {label}: {v['successes']}/{n} held-out instances solved")
+        out["problems"][name] = res
+    return out
+
+
 # ------------------------------------------------------------------------------------------------ cart-pole
 def train_exp2_network(say, seed: int, tshc_overrides: dict) -> tuple[Any, np.ndarray, Any]:
     """The Experiment 2 study (b) network (TSHC, paper settings unless overridden): ``(problem, theta, result)``,
@@ -717,12 +834,13 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
 
 # ------------------------------------------------------------------------------------------------ reproduce
 #: the comparisons :func:`reproduce` runs (``tshc reproduce compare --parts``)
-PARTS = ("search", "mpc", "mpc-cartpole", "cartpole")
+PARTS = ("search", "mpc", "mpc-cartpole", "mpc-robust", "cartpole")
 DEFAULT_PARTS = ",".join(PARTS)
 PARTS_HELP = (
     "Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (MPC vs the C controller on the bicycle), "
-    "mpc-cartpole (MPC vs the Experiment 2 network, nominal and perturbed), cartpole (swing-up + LQR vs the "
-    "Experiment 2 network)."
+    "mpc-cartpole (MPC vs the Experiment 2 network, nominal and perturbed), mpc-robust (MPC vs the nominal- and "
+    "robust-trained networks on held-out perturbed bicycles), cartpole (swing-up + LQR vs the Experiment 2 "
+    "network)."
 )
 #: the MPC solvers of the mpc parts (``--mpc-solvers``)
 MPC_SOLVERS = ("ipopt", "fatrop", "acados")
@@ -735,6 +853,11 @@ MPC_SOLVERS_HELP = (
 MPC_PERTURBED_HELP = (
     "Perturbed cart-poles (the first of the cartpole part's mass perturbations) the MPC of mpc-cartpole runs on "
     "(default 100; 0: the nominal model only)."
+)
+
+MPC_HELDOUT_HELP = (
+    "Held-out perturbed instances per task (examples/robust_bicycle.toml's spec, seed 7) that mpc-robust runs "
+    "every controller on (default 20)."
 )
 
 
@@ -768,6 +891,7 @@ def reproduce(
     cart_pole_mpc_opts: dict | None = None,
     cart_pole_mpc_solve_every: dict[str, int] | None = None,
     mpc_n_perturb: int | None = None,
+    mpc_heldout: int | None = None,
 ) -> dict:
     """Run the comparisons of ``parts`` (``search``: TSHC vs CMA-ES; ``mpc``: MPC vs the C controller on the
     bicycle; ``mpc-cartpole``: MPC vs the Experiment 2 network; ``cartpole``: swing-up + LQR vs the Experiment 2
@@ -789,7 +913,7 @@ def reproduce(
             raise ValueError(
                 f"mpc_solvers: {list(mpc_solvers)!r} must be a non-empty subset of {', '.join(MPC_SOLVERS)}"
             )
-        if "mpc" in parts or "mpc-cartpole" in parts:
+        if any(p.startswith("mpc") for p in parts):
             require_solvers(mpc_solvers, acados_python)
     solvers = list(MPC_SOLVERS if mpc_solvers is None else mpc_solvers)
     seeds = list(CONFIG["seeds"] if seeds is None else seeds)
@@ -834,7 +958,7 @@ def reproduce(
                     summary["figure"] = "tasks_vs_time.png"
                 except ImportError:
                     summary["figure"] = None
-    if "mpc" in parts:
+    if "mpc" in parts or "mpc-robust" in parts:
         # the TSHC controllers the MPC is held against: the tasks-first grid network of the first seed, and
         # Experiment 4's network (its reproduce settings, float64 search)
         if ("tshc", "tasks", seeds[0]) not in thetas:  # without the search part: the one network the MPC needs
@@ -853,6 +977,7 @@ def reproduce(
         theta4 = r4.theta if r4.theta is not None else np.zeros(p4.n_params)
         doc4 = controller_dict(p4, theta4, training={"seed": seeds[0], "by": "reproduce compare"})
         write_controller(out / "tshc_exp4_controller.json", doc4)
+    if "mpc" in parts:
         repeats = int(CONFIG["c_repeats"] if c_repeats is None else c_repeats)
         load_before = _load()
         mp = mpc_comparison(
@@ -868,6 +993,32 @@ def reproduce(
         mp["problems"]["exp4"]["tshc_search_wall_time_s"] = r4.wall_time_s
         mp["load_before"], mp["load_after"] = load_before, _load()
         summary["mpc"] = mp
+    if "mpc-robust" in parts:
+        load_before = _load()
+        rb = mpc_robust_comparison(
+            {"exp4": p4, "grid": grid},
+            {"exp4": theta4, "grid": np.asarray(theta_grid, dtype=np.float64)},
+            say,
+            seeds[0],
+            c4,
+            int(CONFIG["mpc_heldout"] if mpc_heldout is None else mpc_heldout),
+            solvers,
+            acados_python,
+            mpc_opts or CONFIG["mpc"],
+            mpc_solve_every,
+        )
+        if rb["robust_trained"]["exp4"]["theta"] is not None:
+            rdoc = controller_dict(
+                rb["robust_trained"]["exp4"]["problem"],
+                rb["robust_trained"]["exp4"]["theta"],
+                training={"seed": seeds[0], "by": "reproduce compare", "robust_k": CONFIG["robust_train"]["k"]},
+            )
+            write_controller(out / "tshc_exp4_robust_controller.json", rdoc)
+        for v in rb["robust_trained"].values():
+            v.pop("problem", None)
+            v.pop("theta", None)
+        rb["load_before"], rb["load_after"] = load_before, _load()
+        summary["mpc_robust"] = rb
     n_pert = int(CONFIG["n_perturb"] if n_perturb is None else n_perturb)
     trained = None
     if "mpc-cartpole" in parts or "cartpole" in parts:
@@ -956,8 +1107,9 @@ def _cell(d: dict) -> str:
     return f"{d['perturbed']} [{lo:.3f}, {hi:.3f}]"
 
 
-#: the problems of the bicycle MPC table, as docs/benchmarks.md names them
-PROBLEM_NAMES = {"grid": "19-task grid", "exp4": "Experiment 4 (180 deg)"}
+def _problem_label(name: str, n_tasks: int) -> str:
+    """A problem of the bicycle MPC table as docs/benchmarks.md names it."""
+    return {"grid": f"{n_tasks}-task grid", "exp4": "Experiment 4 (180 deg)"}.get(name, name)
 
 
 def mpc_table(s: dict) -> list[str]:
@@ -974,7 +1126,7 @@ def mpc_table(s: dict) -> list[str]:
     lines = [head, "|" + "---|" * 11]
     for name, pr in mp["problems"].items():
         c = pr["c"]
-        label = PROBLEM_NAMES.get(name, name)
+        label = _problem_label(name, len(pr["tasks"]))
         c_cell = f"{_ns(c.get('per_step_median_s'))}, {_ns(c.get('per_step_p99_s'))}"
         for solver, av in mp["solvers"].items():
             m = pr["solvers"].get(solver)
@@ -1029,6 +1181,39 @@ def mpc_cartpole_table(s: dict) -> list[str]:
     return lines
 
 
+def mpc_robust_table(s: dict) -> list[str]:
+    """The held-out perturbed bicycle table of a summary (``--parts mpc-robust``), in the form docs/benchmarks.md
+    gives it: per problem the TSHC networks and the MPC of each solver on the same instances (95% Wilson)."""
+    rb = s.get("mpc_robust")
+    if not rb:
+        return []
+    lines = [
+        "| problem | instances | controller | solves every | held-out solved | rate [95% Wilson] | "
+        "per solve median, p99 |",
+        "|" + "---|" * 7,
+    ]
+    for name, pr in rb["problems"].items():
+        label = _problem_label(name, pr["n_tasks"])
+        n = pr["instances"]
+
+        def cell(d: dict) -> str:
+            lo, hi = d["wilson95"]
+            return f"{d['successes']}/{d['n']} | {d['rate']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+        for net, d in pr["tshc"].items():
+            lines.append(f"| {label} | {n} | TSHC {net} | every step | {cell(d)} | - |")
+        for solver, av in rb["solvers"].items():
+            m = pr["mpc"].get(solver)
+            if m is None:
+                lines.append(f"| {label} | {n} | MPC {solver} | not run: {av['detail']} | - | - | - |")
+                continue
+            lines.append(
+                f"| {label} | {n} | MPC {solver} | {m['solve_every']} x {1e3 * m['control_period_s']:g} ms | "
+                f"{cell(m)} | {_ms(m['mpc_per_step_median_s'])}, {_ms(m['mpc_per_step_p99_s'])} |"
+            )
+    return lines
+
+
 def summary_lines(s: dict) -> list[str]:
     """What ``tshc reproduce compare`` prints of a summary: one line per search run, the MPC tables and the
     swing-up + LQR comparison."""
@@ -1037,7 +1222,8 @@ def summary_lines(s: dict) -> list[str]:
         f"{s['n_grid_tasks']} tasks (float64), {r['wall_time_s']:.1f} s, {r['evaluations']} candidates"
         for r in s.get("search", [])
     ]
-    for part, table in (("mpc", mpc_table(s)), ("mpc_cartpole", mpc_cartpole_table(s))):
+    tables = (("mpc", mpc_table(s)), ("mpc_cartpole", mpc_cartpole_table(s)), ("mpc_robust", mpc_robust_table(s)))
+    for part, table in tables:
         if table:
             lo, hi = s[part]["load_before"], s[part]["load_after"]
             lines += table
