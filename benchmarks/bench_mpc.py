@@ -1,15 +1,17 @@
 """Real-time MPC against the exported TSHC controller: the tables of docs/benchmarks.md, "Real-time MPC", in one
 command.
 
-    python benchmarks/bench_mpc.py --out DIR [--acados-python VENV/bin/python] [--restarts 2] [--mpc-perturbed 100]
+    python benchmarks/bench_mpc.py --out DIR [--acados-python VENV/bin/python] [--restarts 2]
+        [--parts mpc,mpc-cartpole,mpc-robust] [--mpc-perturbed 100] [--mpc-heldout 20]
     python benchmarks/bench_mpc.py --summary DIR/summary.json
 
-Runs ``python -m tshc reproduce compare --parts mpc,mpc-cartpole`` (every MPC solver: IPOPT and Fatrop through
-CasADi, acados SQP-RTI where ``--acados-python`` or ``TSHC_ACADOS_PYTHON`` names its Python; one that cannot run is
-a row saying why) and prints what the docs give beside each table: the machine (``lscpu`` model name, cores), the
-command, the date, the versions and the load average before and after each part, then the two tables in the form
-the docs use. ``--summary`` prints the same from a finished run. Timings on a shared machine are inflated: rerun
-on a quiet one and compare the ratios of one run.
+Runs ``python -m tshc reproduce compare --parts mpc,mpc-cartpole,mpc-robust`` (every MPC solver: IPOPT and
+Fatrop through CasADi, acados SQP-RTI where ``--acados-python`` or ``TSHC_ACADOS_PYTHON`` names its Python; one that
+cannot run is a row saying why) and prints what the docs give beside each table: the machine (``lscpu`` model name,
+cores), the command, the date, the versions and the load average before and after each part, then the tables in
+the form the docs use (the bicycle, the cart-pole and the held-out perturbed bicycles). ``--summary`` prints the
+same from a finished run. Timings on a shared machine are inflated: rerun on a quiet one and compare the ratios of
+one run.
 """
 
 from __future__ import annotations
@@ -35,7 +37,9 @@ def lscpu_model() -> str:
 
 
 def report(summary: dict, command: str) -> list[str]:
-    from tshc.experiments.compare import mpc_cartpole_table, mpc_table
+    from tshc.experiments.compare import mpc_cartpole_table, mpc_robust_table, mpc_table
+
+    tables = {"mpc": mpc_table, "mpc_cartpole": mpc_cartpole_table, "mpc_robust": mpc_robust_table}
 
     m = summary.get("machine", {})
     lines = [
@@ -43,7 +47,7 @@ def report(summary: dict, command: str) -> list[str]:
         f"command: {command}",
         f"date: {summary.get('date', datetime.date.today().isoformat())}",
     ]
-    for part in ("mpc", "mpc_cartpole"):
+    for part in tables:
         p = summary.get(part)
         if not p:
             continue
@@ -52,7 +56,7 @@ def report(summary: dict, command: str) -> list[str]:
         for name, v in p["solvers"].items():
             lines.append(f"  {name}: {'available' if v['available'] else 'not run'}: {v['detail']}")
         lines.append("")
-        lines += mpc_table(summary) if part == "mpc" else mpc_cartpole_table(summary)
+        lines += tables[part](summary)
     return lines
 
 
@@ -62,7 +66,9 @@ def main() -> int:
     ap.add_argument("--summary", type=Path, help="print the report of a finished run's summary.json instead")
     ap.add_argument("--acados-python", default=None, help="the Python of the acados environment")
     ap.add_argument("--restarts", type=int, default=2, help="TSHC restarts of the grid network (default 2)")
+    ap.add_argument("--parts", default="mpc,mpc-cartpole,mpc-robust", help="the MPC parts of reproduce compare")
     ap.add_argument("--mpc-perturbed", type=int, default=None, help="perturbed cart-poles (default 100)")
+    ap.add_argument("--mpc-heldout", type=int, default=None, help="held-out bicycles per task (default 40 / 5)")
     ap.add_argument("--seeds", default="0")
     a = ap.parse_args()
     if a.summary is not None:
@@ -71,12 +77,14 @@ def main() -> int:
         return 0
     if a.out is None:
         ap.error("--out or --summary is required")
-    cmd = [sys.executable, "-m", "tshc", "reproduce", "compare", "--out", str(a.out), "--parts", "mpc,mpc-cartpole"]
+    cmd = [sys.executable, "-m", "tshc", "reproduce", "compare", "--out", str(a.out), "--parts", a.parts]
     cmd += ["--seeds", a.seeds, "--restarts", str(a.restarts), "--no-figures"]
     if a.acados_python:
         cmd += ["--acados-python", a.acados_python]
     if a.mpc_perturbed is not None:
         cmd += ["--mpc-perturbed", str(a.mpc_perturbed)]
+    if a.mpc_heldout is not None:
+        cmd += ["--mpc-heldout", str(a.mpc_heldout)]
     shown = "python -m tshc " + " ".join(shlex.quote(c) for c in cmd[3:])
     r = subprocess.run(cmd)
     if r.returncode != 0:

@@ -244,7 +244,7 @@ def test_cli_refuses_unknown_part(tmp_path):
     from tshc.cli import cli
 
     r = CliRunner().invoke(cli, ["reproduce", "compare", "--out", str(tmp_path / "c"), "--parts", "mpc,ppo"])
-    assert r.exit_code == 2 and "ppo" in r.output and "search, mpc, mpc-cartpole, cartpole" in r.output
+    assert r.exit_code == 2 and "ppo" in r.output and "search, mpc, mpc-cartpole, mpc-robust, cartpole" in r.output
 
 
 @pytest.mark.slow

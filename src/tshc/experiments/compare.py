@@ -1,23 +1,30 @@
 """The baselines a user would pick instead of TSHC, side by side on the same tasks and machine in one run
 (``python -m tshc reproduce compare --out DIR``; needs ``pip install 'tshc[compare]'``).
 
-Three comparisons (docs/experiments.md, "What compare runs"):
+The comparisons (docs/experiments.md, "What compare runs"):
 
-1. **Online MPC against the TSHC controller** on the 19-task heading grid (Experiment 3 at 10 deg) and the
-   Experiment 4 task: nonlinear MPC with CasADi/IPOPT (:mod:`tshc.baselines.mpc`) closes the loop on the plant of
-   semantics §1-2 with the same windows and goal test; reported per task: solved, steps, path length, and the
-   time per control step (median, p99) against the exported C controller's (``tshc export --format c``, compiled
-   with gcc and timed step by step on its own closed-loop states, in the same run).
-2. **CMA-ES against Algorithm 1** (:mod:`tshc.baselines.cmaes`) on the 19-task grid: the same engine scores,
-   two objectives (sum of J; tasks first, then J) beside TSHC with the matching selection rule (``return``: the
-   paper's step 29; ``tasks``), the same budget of candidate evaluations, the same seeds; tasks solved by the
-   anytime best against wall time, and the float64 re-simulation of each final best.
-3. **Energy swing-up + LQR against the Experiment 2 network** (:mod:`tshc.baselines.lqr`) on the Experiment 2 tasks
-   and goal test, on the nominal cart-pole and on ``n_perturb`` cart-pole models with both masses drawn
-   uniformly within +-10% (:func:`mass_perturbations`), with 95% Wilson intervals on the success rates.
+1. **Online MPC against the TSHC controller** (``mpc``) on the 19-task heading grid (Experiment 3 at 10 deg) and the
+   Experiment 4 task: nonlinear MPC (:mod:`tshc.baselines.mpc`) solved by IPOPT and Fatrop through CasADi and by
+   acados SQP-RTI (its own environment, :mod:`tshc.baselines.acados_mpc`), each at the solve period it sustains,
+   closes the loop on the plant of semantics §1-2 with the same windows and goal test; reported per task and
+   solver: solved, steps, path; per problem and solver the time per solve (median, p99) and the solves longer than
+   the control period, against the exported C controller's step (``tshc export --format c``, compiled with gcc and
+   timed step by step on its own closed-loop states, in the same run).
+2. **MPC on the cart-pole** (``mpc-cartpole``, :mod:`tshc.baselines.cart_pole_mpc`): the Experiment 2 tasks with
+   every solver, nominal and on the perturbed cart-poles of 4., beside the Experiment 2 network and its C step.
+3. **MPC on held-out perturbed bicycles** (``mpc-robust``): the instances of examples/robust_bicycle.toml's spec
+   (:func:`robust_spec`, seed 7), every solver beside the nominal- and a robust-trained TSHC network.
+4. **Energy swing-up + LQR against the Experiment 2 network** (``cartpole``, :mod:`tshc.baselines.lqr`) on the
+   Experiment 2 tasks and goal test, on the nominal cart-pole and on ``n_perturb`` cart-pole models with both
+   masses drawn uniformly within +-10% (:func:`mass_perturbations`), with 95% Wilson intervals on the success rates.
+5. **CMA-ES against Algorithm 1** (``search``, :mod:`tshc.baselines.cmaes`) on the 19-task grid: the same engine
+   scores, two objectives (sum of J; tasks first, then J) beside TSHC with the matching selection rule
+   (``return``: the paper's step 29; ``tasks``), the same budget of candidate evaluations, the same seeds; tasks
+   solved by the anytime best against wall time, and the float64 re-simulation of each final best.
 
-:func:`reproduce` writes ``summary.json`` (every figure), ``curves.json`` (the search curves), the two TSHC
-controller files it times and, with matplotlib, ``tasks_vs_time.png``.
+:func:`reproduce` writes ``summary.json`` (every figure), ``curves.json`` (the search curves), the TSHC controller
+files it times and, with matplotlib, ``tasks_vs_time.png``; :func:`summary_lines` gives the MPC tables in the form
+of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -72,7 +79,7 @@ CONFIG: dict[str, Any] = {
         "initial": {"dist": "uniform", "x": 0.05, "y": 0.05, "psi": 0.005},
     },
     "robust_heldout_seed": 7,
-    "mpc_heldout": 20,
+    "mpc_heldout": {"exp4": 40, "grid": 5},  # per task (the grid: 19 tasks x 5)
     "robust_train": {"k": 3, "seed": 1000},
     # cart-pole: Experiment 2 study (b), both tasks in one network, paper settings; perturbed models
     "cartpole_seed": 0,
@@ -647,13 +654,13 @@ def mpc_robust_comparison(
     say,
     seed: int,
     exp4_config,
-    heldout: int,
+    heldout: dict[str, int],
     solvers: Sequence[str] = ("ipopt",),
     acados_python: str | None = None,
     mpc_opts: dict | None = None,
     solve_every: dict[str, int] | None = None,
 ) -> dict:
-    """Every controller on the same ``heldout`` perturbed instances of each task of each problem
+    """Every controller on the same ``heldout[name]`` perturbed instances of each task of each problem
     (:func:`tshc.robust.sample` of :func:`robust_spec`, seed ``robust_heldout_seed``): the MPC of each available
     solver (built on the nominal model, :func:`tshc.baselines.mpc.run_task`), the nominal-trained TSHC networks
     ``thetas`` and, for Experiment 4, a robust-trained network (its task times ``robust_train.k`` instances,
@@ -702,14 +709,15 @@ def mpc_robust_comparison(
         "problems": {},
     }
     for name, problem in problems.items():
-        inst = sample(problem, spec, samples=heldout, seed=hseed)
-        n = problem.n_tasks * heldout
+        h = int(heldout[name])
+        inst = sample(problem, spec, samples=h, seed=hseed)
+        n = problem.n_tasks * h
         res: dict[str, Any] = {"n_tasks": problem.n_tasks, "instances": n, "tshc": {}, "mpc": {}}
         nets: dict[str, Any] = {"nominal-trained": thetas[name]}
         if name in robust_trained and robust_trained[name]["theta"] is not None:
             nets["robust-trained"] = robust_trained[name]["theta"]
         for label, th in nets.items():
-            sec = evaluate_robust(problem, th, spec, samples=heldout, seed=hseed)
+            sec = evaluate_robust(problem, th, spec, samples=h, seed=hseed)
             res["tshc"][label] = rate(int(sec["total"]["successes"]), n)
         for s in run:
             ok = 0
@@ -857,7 +865,7 @@ MPC_PERTURBED_HELP = (
 
 MPC_HELDOUT_HELP = (
     "Held-out perturbed instances per task (examples/robust_bicycle.toml's spec, seed 7) that mpc-robust runs "
-    "every controller on (default 20)."
+    "every controller on (default 40 for the Experiment 4 task, 5 for each of the 19 grid tasks)."
 )
 
 
@@ -1001,7 +1009,7 @@ def reproduce(
             say,
             seeds[0],
             c4,
-            int(CONFIG["mpc_heldout"] if mpc_heldout is None else mpc_heldout),
+            dict(CONFIG["mpc_heldout"]) if mpc_heldout is None else {"exp4": mpc_heldout, "grid": mpc_heldout},
             solvers,
             acados_python,
             mpc_opts or CONFIG["mpc"],
