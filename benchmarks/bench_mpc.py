@@ -43,7 +43,7 @@ def report(summary: dict, command: str) -> list[str]:
 
     m = summary.get("machine", {})
     lines = [
-        f"machine: {lscpu_model()} ({m.get('cpu_count')} logical CPUs), {m.get('platform')}",
+        f"machine: {summary.get('lscpu_model') or m.get('cpu')} ({m.get('cpu_count')} logical CPUs), {m.get('platform')}",
         f"command: {command}",
         f"date: {summary.get('date', datetime.date.today().isoformat())}",
     ]
@@ -91,7 +91,7 @@ def main() -> int:
         return r.returncode
     path = a.out / "summary.json"
     s = json.loads(path.read_text())
-    s["command"], s["date"] = shown, datetime.date.today().isoformat()
+    s["command"], s["date"], s["lscpu_model"] = shown, datetime.date.today().isoformat(), lscpu_model()
     from tshc.files.runfiles import write_json
 
     write_json(path, s)
