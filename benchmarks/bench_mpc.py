@@ -42,8 +42,9 @@ def report(summary: dict, command: str) -> list[str]:
     tables = {"mpc": mpc_table, "mpc_cartpole": mpc_cartpole_table, "mpc_robust": mpc_robust_table}
 
     m = summary.get("machine", {})
+    cpu = summary.get("lscpu_model") or m.get("cpu")
     lines = [
-        f"machine: {summary.get('lscpu_model') or m.get('cpu')} ({m.get('cpu_count')} logical CPUs), {m.get('platform')}",
+        f"machine: {cpu} ({m.get('cpu_count')} logical CPUs), {m.get('platform')}",
         f"command: {command}",
         f"date: {summary.get('date', datetime.date.today().isoformat())}",
     ]
