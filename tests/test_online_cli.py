@@ -323,7 +323,7 @@ def test_help_an_experiment_or_a_plot_declares_is_read_when_a_command_shows_it(t
     assert f"--plant-model[{'|'.join(exp5.PLANT_MODELS)}]" in shown
     assert words(exp5.PLANT_MODEL_HELP) in shown and words(exp5.VEHICLE_HELP) in shown
     shown = words(CliRunner().invoke(cli, ["reproduce", "compare", "--help"]).output)
-    assert words(compare.PARTS_HELP) in shown and f"[default:{','.join(compare.PARTS)}]" in shown
+    assert words(compare.PARTS_HELP) in shown and f"[default:{compare.DEFAULT_PARTS}]" in shown
     assert words(FIGURES_HELP) in words(CliRunner().invoke(cli, ["plot", "--help"]).output)
     f = tmp_path / "c.json"
     f.write_text("{}")

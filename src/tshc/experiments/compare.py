@@ -843,12 +843,13 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
 # ------------------------------------------------------------------------------------------------ reproduce
 #: the comparisons :func:`reproduce` runs (``tshc reproduce compare --parts``)
 PARTS = ("search", "mpc", "mpc-cartpole", "mpc-robust", "cartpole")
-DEFAULT_PARTS = ",".join(PARTS)
+#: the default parts: every part but mpc-robust, which trains a robust network and takes about 45 min on 2 cores
+DEFAULT_PARTS = ",".join(p for p in PARTS if p != "mpc-robust")
 PARTS_HELP = (
     "Comma-separated comparisons: search (TSHC vs CMA-ES), mpc (MPC vs the C controller on the bicycle), "
     "mpc-cartpole (MPC vs the Experiment 2 network, nominal and perturbed), mpc-robust (MPC vs the nominal- and "
-    "robust-trained networks on held-out perturbed bicycles), cartpole (swing-up + LQR vs the Experiment 2 "
-    "network)."
+    "robust-trained networks on held-out perturbed bicycles; not in the default, about 45 min on 2 cores), "
+    "cartpole (swing-up + LQR vs the Experiment 2 network)."
 )
 #: the MPC solvers of the mpc parts (``--mpc-solvers``)
 MPC_SOLVERS = ("ipopt", "fatrop", "acados")
