@@ -28,7 +28,7 @@ def test_lower_bound_is_r_min_times_heading_and_matches_reeds_shepp(reeds_shepp_
     r_min = 3.5 / math.tan(35 * DEG)  # wheelbase / tan(delta_max), by hand
     assert r_min == pytest.approx(4.99852, abs=1e-5)
     assert exp3.heading_lower_bound(math.pi, params) == pytest.approx(r_min * math.pi, rel=1e-15)
-    assert exp3.heading_lower_bound(math.pi, params) == pytest.approx(15.70, abs=0.01)  # the 15.7 m
+    assert exp3.heading_lower_bound(math.pi, params) == pytest.approx(15.70, abs=0.01)  # the 180 deg bound, 15.7 m
     assert len(reeds_shepp_exp3) == 181
     for deg, length in reeds_shepp_exp3:
         assert exp3.heading_lower_bound(deg * DEG, params) == pytest.approx(length, abs=6e-5)  # csv has 4 decimals
