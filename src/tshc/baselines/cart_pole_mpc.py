@@ -30,9 +30,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from tshc.baselines.mpc import SOLVERS
+from tshc.baselines import cart_pole_advance
+from tshc.baselines.mpc import SOLVERS, MPCSession
 from tshc.plants import cartpole as cp
-from tshc.plants import wrap
 from tshc.problem.tasks import Task
 
 #: first-solve initial guesses: a constant force, as a fraction of the limit, over the first interval; none after
@@ -107,7 +107,7 @@ def interval_map(p: cp.CartPoleParams, m: int, substeps: int = 1) -> ca.Function
     return ca.Function("F", [z, u], [ca.vertcat(x, xd, th, thd)])
 
 
-class CartPoleMPC:
+class CartPoleMPC(MPCSession):
     """The OCP built once per (design parameters, config); :meth:`solve` gives the force from a measured state.
     Solvers and layouts as :class:`tshc.baselines.mpc.BicycleMPC`."""
 
@@ -197,29 +197,6 @@ class CartPoleMPC:
             self.close()
             raise
         self.acados_version = why
-
-    def close(self) -> None:
-        """Stop the acados server (nothing to do for the CasADi solvers)."""
-        if self._acados is not None:
-            self._acados.close()
-            self._acados = None
-
-    def __enter__(self) -> CartPoleMPC:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def reset(self) -> None:
-        """Forget the warm start (a new episode)."""
-        self._warm = None
-        self.reseeds = 0
-
-    def warm_key(self) -> tuple[bytes, ...] | None:
-        """As :meth:`tshc.baselines.mpc.BicycleMPC.warm_key`."""
-        if self._warm is None:
-            return None
-        return tuple(np.asarray(v).tobytes() for v in self._warm.values())
 
     def _guess(self, z0: np.ndarray, frac: float) -> np.ndarray:
         Z = [np.array(z0, dtype=float)]
@@ -323,14 +300,12 @@ def run_task(mpc: CartPoleMPC, task: Task, plant: cp.CartPoleParams | None = Non
             statuses[info["status"]] = statuses.get(info["status"], 0) + 1
             iters.append(info["iter"])
         force = min(max(f, plant.force_min), plant.force_max)
-        z = tuple(float(v) for v in cp.step(z, (force,), plant, plant.ts))
+        z, run, crashed = cart_pole_advance(z, force, plant, tol, run)
         steps += 1
         if record:
             states.append(z)
-        if not all(math.isfinite(v) for v in z) or abs(z[0]) > plant.track_limit:
-            crashed = True
+        if crashed:
             break
-        run = run + 1 if abs(wrap(z[2])) <= tol else 0
         if run >= task.t_goal:
             solved = True
             break

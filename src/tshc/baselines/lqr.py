@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
+from tshc.baselines import cart_pole_advance
 from tshc.plants import cartpole as cp
 from tshc.plants import wrap
 from tshc.problem.tasks import DEG, Task
@@ -121,14 +122,12 @@ def run_task(ctrl: SwingUpLQR, task: Task, plant: cp.CartPoleParams, record: boo
     states = [z]
     for _t in range(task.t_max):
         f = ctrl.force(z)
-        z = tuple(float(v) for v in cp.step(z, (f,), plant, plant.ts))
+        z, run, crashed = cart_pole_advance(z, f, plant, tol, run)
         steps += 1
         if record:
             states.append(z)
-        if not all(math.isfinite(v) for v in z) or abs(z[0]) > plant.track_limit:
-            crashed = True
+        if crashed:
             break
-        run = run + 1 if abs(wrap(z[2])) <= tol else 0
         if run >= task.t_goal:
             solved = True
             break

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Self
 
 import casadi as ca
 import numpy as np
@@ -122,7 +122,41 @@ def interval_map(params: BicycleParams, m: int, substeps: int = 1) -> ca.Functio
     return ca.Function("F", [s, u], [ca.vertcat(x, y, psi, v, d)])
 
 
-class BicycleMPC:
+class MPCSession:
+    """What every MPC baseline shares around its solver: the warm start of the episode (``_warm``, a dict of
+    arrays, None before the first solve), the cold-start count ``reseeds`` and an acados server (``_acados``,
+    None for the CasADi solvers) stopped by :meth:`close` or at the end of a ``with`` block."""
+
+    _warm: dict | None
+    _acados: Any
+    reseeds: int
+
+    def close(self) -> None:
+        """Stop the acados server (nothing to do for the CasADi solvers)."""
+        if self._acados is not None:
+            self._acados.close()
+            self._acados = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def reset(self) -> None:
+        """Forget the warm start (a new episode)."""
+        self._warm = None
+        self.reseeds = 0
+
+    def warm_key(self) -> tuple[bytes, ...] | None:
+        """The warm start's bytes (None before the first solve of an episode): equal keys at equal measured
+        states mean the next solve repeats the last one."""
+        if self._warm is None:
+            return None
+        return tuple(np.asarray(v).tobytes() for v in self._warm.values())
+
+
+class BicycleMPC(MPCSession):
     """One NLP (multiple shooting over the move-blocked intervals) built once per (params, VVC, goal speed,
     config); :meth:`solve` gives the rates to apply from a measured state. ``config.solver`` picks the solver:
     IPOPT or Fatrop through CasADi (the same NLP; Fatrop needs its variables stage by stage,
@@ -248,30 +282,7 @@ class BicycleMPC:
         r["w"] = w
         return r
 
-    def close(self) -> None:
-        """Stop the acados server (nothing to do for the CasADi solvers)."""
-        if self._acados is not None:
-            self._acados.close()
-            self._acados = None
-
-    def __enter__(self) -> BicycleMPC:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     # ------------------------------------------------------------------------------------------ the loop
-    def reset(self) -> None:
-        """Forget the warm start (a new episode)."""
-        self._warm = None
-        self.reseeds = 0
-
-    def warm_key(self) -> tuple[bytes, ...] | None:
-        """The warm start's bytes (None before the first solve of an episode): equal keys at equal measured
-        states mean the next solve repeats the last one."""
-        if self._warm is None:
-            return None
-        return tuple(np.asarray(v).tobytes() for v in self._warm.values())
 
     def plan(self) -> tuple[np.ndarray, np.ndarray]:
         """The last solve's plan: node states [N+1, 5] (``x, y, psi, v, delta``, the measured state first) and
