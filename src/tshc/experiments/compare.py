@@ -570,15 +570,6 @@ def cart_pole_mpc_comparison(
         [evaluate(dataclasses.replace(problem, model=m), np.asarray(theta)[None], "numba").solved[0] for m in models]
     )
 
-    def rates(ok: np.ndarray) -> dict:
-        d = {}
-        for k, nm in enumerate(names):
-            kk = int(ok[1:, k].sum())
-            d[nm] = {"nominal": bool(ok[0, k]), "perturbed": kk, "wilson95": list(wilson(kk, n_perturb))}
-        kb = int(ok[1:].all(axis=1).sum())
-        d["both"] = {"nominal": bool(ok[0].all()), "perturbed": kb, "wilson95": list(wilson(kb, n_perturb))}
-        return d
-
     out: dict[str, Any] = {
         "solvers": avail,
         "config": {s: cf.to_dict() for s, cf in cfgs.items()},
@@ -587,7 +578,7 @@ def cart_pole_mpc_comparison(
         "perturb_rel": rel,
         "perturb_seed": perturb_seed,
         "c": c,
-        "tshc": rates(tshc_ok),
+        "tshc": cart_pole_rates(tshc_ok, names, n_perturb),
         "mpc": {},
     }
     for s in run:
@@ -621,7 +612,7 @@ def cart_pole_mpc_comparison(
                             f"  cart-pole mpc {s} {names[k]}: solved={r['solved']} steps={r['steps']}, median "
                             f"{1e3 * (nominal_rows[-1]['per_step_median_s'] or 0):.2f} ms"
                         )
-            rt = rates(ok)
+            rt = cart_pole_rates(ok, names, n_perturb)
             say(f"  cart-pole mpc {s}: both tasks on {rt['both']['perturbed']}/{n_perturb} perturbed models")
         ts = nominal.ts
         out["mpc"][s] = {
@@ -787,17 +778,8 @@ def cartpole_comparison(
         t_tshc += time.perf_counter() - t1
         t_lqr += t1 - t0
 
-    def rates(ok: np.ndarray) -> dict:
-        d = {}
-        for k, nm in enumerate(names):
-            kk = int(ok[1:, k].sum())
-            d[nm] = {"nominal": bool(ok[0, k]), "perturbed": kk, "wilson95": list(wilson(kk, n_perturb))}
-        kb = int(ok[1:].all(axis=1).sum())
-        d["both"] = {"nominal": bool(ok[0].all()), "perturbed": kb, "wilson95": list(wilson(kb, n_perturb))}
-        return d
-
-    lq = rates(lqr_ok)
-    ts = rates(tshc_ok)
+    lq = cart_pole_rates(lqr_ok, names, n_perturb)
+    ts = cart_pole_rates(tshc_ok, names, n_perturb)
     say(f"  cart-pole: LQR both {lq['both']['perturbed']}/{n_perturb}, TSHC both {ts['both']['perturbed']}/{n_perturb}")
     return {
         "n_perturb": n_perturb,
@@ -838,6 +820,18 @@ def write_figure(path: Path, runs: list[dict], n_tasks: int) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def cart_pole_rates(ok: np.ndarray, names: list[str], n_perturb: int) -> dict:
+    """Per task name and for both tasks together: solved on the nominal model (row 0 of ``ok``) and on how many of
+    the ``n_perturb`` perturbed models (the other rows), with its 95% Wilson interval."""
+    d = {}
+    for k, nm in enumerate(names):
+        kk = int(ok[1:, k].sum())
+        d[nm] = {"nominal": bool(ok[0, k]), "perturbed": kk, "wilson95": list(wilson(kk, n_perturb))}
+    kb = int(ok[1:].all(axis=1).sum())
+    d["both"] = {"nominal": bool(ok[0].all()), "perturbed": kb, "wilson95": list(wilson(kb, n_perturb))}
+    return d
 
 
 # ------------------------------------------------------------------------------------------------ reproduce
